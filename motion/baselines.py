@@ -1,0 +1,121 @@
+"""The paper's comparison clusterers, on the same inputs as Affinity Propagation.
+
+- HAC (single, complete, average on any distance; ward on Euclidean features): scipy.
+- K-means on feature vectors, ``n_runs`` restarts, random or k-means++ initialisation:
+  scikit-learn.
+- K-medoids (PAM) on a precomputed distance matrix, ``n_runs`` restarts: scikit-learn-extra.
+
+Each returns a :class:`Clustering`; like the paper, all are cut at a given number of clusters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.cluster.hierarchy import cut_tree, fcluster, linkage
+from scipy.spatial.distance import squareform
+from sklearn.cluster import KMeans
+from sklearn_extra.cluster import KMedoids
+
+from motion.evaluation import relabel
+
+HAC_METHODS = ("single", "complete", "average", "ward")
+
+
+@dataclass(frozen=True)
+class Clustering:
+    """``labels`` (n,) in 0..K-1; ``exemplars`` (K,) point indices for exemplar-based methods
+    (K-medoids), else None; ``details`` anything method-specific worth logging."""
+
+    labels: np.ndarray
+    exemplars: np.ndarray | None = None
+    n_iter: int | None = None
+    converged: bool | None = None
+    details: dict = field(default_factory=dict)
+
+    @property
+    def n_clusters(self) -> int:
+        return int(len(np.unique(self.labels)))
+
+
+def hac_linkage(method: str, *, features=None, distances=None) -> np.ndarray:
+    """The scipy linkage matrix (n-1, 4) of ``features`` (n, d) or of ``distances`` (n, n).
+
+    Ward needs Euclidean features; the other methods take either.
+    """
+    if method not in HAC_METHODS:
+        raise ValueError(f"unknown HAC method {method!r}; choose from {HAC_METHODS}")
+    if (features is None) == (distances is None):
+        raise ValueError("give exactly one of features or distances")
+    if features is not None:
+        return linkage(np.asarray(features, dtype=float), method=method, metric="euclidean")
+    if method == "ward":
+        raise ValueError("ward linkage needs Euclidean feature vectors, not a distance matrix")
+    condensed = squareform(np.asarray(distances, dtype=float), checks=False)
+    return linkage(condensed, method=method)
+
+
+def hac(method: str, n_clusters: int, *, features=None, distances=None) -> Clustering:
+    """HAC cut at ``n_clusters``; ``details['linkage']`` keeps the whole hierarchy."""
+    tree = hac_linkage(method, features=features, distances=distances)
+    labels = fcluster(tree, t=n_clusters, criterion="maxclust") - 1
+    return Clustering(relabel(labels), details={"linkage": tree})
+
+
+def levels_matching(tree: np.ndarray, true_labels) -> list[int]:
+    """The numbers of clusters k at which cutting the hierarchy reproduces ``true_labels``."""
+    true_codes = relabel(np.unique(np.asarray(true_labels), return_inverse=True)[1])
+    n = tree.shape[0] + 1
+    cuts = cut_tree(tree)  # (n, n): column j is the cut into n - j clusters
+    matches = []
+    for column in range(n):
+        if np.array_equal(relabel(cuts[:, column]), true_codes):
+            matches.append(n - column)
+    return sorted(matches)
+
+
+def kmeans(
+    features, n_clusters: int, *, n_runs: int = 50, init: str = "k-means++", seed: int = 0
+) -> Clustering:
+    """Best of ``n_runs`` K-means runs (lowest inertia); ``init`` 'k-means++' or 'random'."""
+    if init not in ("k-means++", "random"):
+        raise ValueError(f"init must be 'k-means++' or 'random', got {init!r}")
+    model = KMeans(n_clusters=n_clusters, init=init, n_init=n_runs, random_state=seed)
+    model.fit(np.asarray(features, dtype=float))
+    return Clustering(
+        relabel(model.labels_),
+        n_iter=int(model.n_iter_),
+        converged=bool(model.n_iter_ < model.max_iter),
+        details={"inertia": float(model.inertia_)},
+    )
+
+
+def kmedoids(distances, n_clusters: int, *, n_runs: int = 50, seed: int = 0) -> Clustering:
+    """Best of ``n_runs`` PAM runs on ``distances`` (n, n), each from a k-medoids++ start.
+
+    Returns the exemplars (medoids) ordered so that ``labels[exemplars[k]] == k``.
+    """
+    distances = np.asarray(distances, dtype=float)
+    best = None
+    for run in range(n_runs):
+        model = KMedoids(
+            n_clusters=n_clusters,
+            metric="precomputed",
+            method="pam",
+            init="k-medoids++",
+            max_iter=300,
+            random_state=seed + run,
+        ).fit(distances)
+        if best is None or model.inertia_ < best.inertia_ - 1e-12:
+            best = model
+    medoids = np.sort(best.medoid_indices_)
+    labels = np.argmin(distances[:, medoids], axis=1)
+    labels[medoids] = np.arange(len(medoids))
+    return Clustering(
+        labels,
+        exemplars=medoids,
+        n_iter=int(best.n_iter_),
+        converged=bool(best.n_iter_ < 300),
+        details={"inertia": float(best.inertia_)},
+    )

@@ -1,0 +1,309 @@
+"""The capture format: loading, validating and writing motion data sets.
+
+A data set is a folder ``<root>/<name>/`` holding
+
+- ``recordings/<recording_id>.csv``: a header row of channel names, then one row per frame.
+  An optional ``t`` column gives the time of each frame in seconds; without it the frame rate
+  comes from ``fps`` in ``dataset.toml``.
+- ``labels.csv`` (optional, for evaluation only): ``recording_id,label`` or, for recordings that
+  hold several motions, ``recording_id,start,end,label`` with start/end in seconds.
+- ``dataset.toml`` (optional): ``fps``, ``units``, ``presegmented`` and a ``[defaults]`` table of
+  parameters for this data set (``preference``, ``n_basis``, ``threshold``, ...).
+
+Every problem is raised as :class:`CaptureError` whose message names the file, the line (or
+setting) and what is wrong.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+TIME_COLUMN = "t"
+
+
+class CaptureError(ValueError):
+    """A data set does not follow the capture format; the message says where and why."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One recording: ``values[k, c]`` is channel ``channels[c]`` at ``times[k]`` seconds.
+
+    Shapes: ``times`` (T,), ``values`` (T, C).
+    """
+
+    recording_id: str
+    channels: tuple[str, ...]
+    times: np.ndarray
+    values: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.values.shape[0])
+
+
+@dataclass(frozen=True)
+class LabelledInterval:
+    """A ground-truth label for a recording, or for the time span [start, end] seconds of it."""
+
+    recording_id: str
+    label: str
+    start: float | None = None
+    end: float | None = None
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """A loaded, validated data set. ``recordings`` are sorted by id."""
+
+    name: str
+    path: Path
+    recordings: tuple[Recording, ...]
+    labels: tuple[LabelledInterval, ...] = ()
+    fps: float | None = None
+    units: str | None = None
+    presegmented: bool = False
+    defaults: dict = field(default_factory=dict)
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return self.recordings[0].channels
+
+    @property
+    def has_labels(self) -> bool:
+        return len(self.labels) > 0
+
+    def recording(self, recording_id: str) -> Recording:
+        for recording in self.recordings:
+            if recording.recording_id == recording_id:
+                return recording
+        raise KeyError(recording_id)
+
+
+def is_dataset_folder(path: Path) -> bool:
+    """True when ``path`` looks like a capture-format data set (has ``recordings/*.csv``)."""
+    recordings = Path(path) / "recordings"
+    return recordings.is_dir() and any(recordings.glob("*.csv"))
+
+
+def list_datasets(root: Path) -> list[str]:
+    """Names of the data-set folders directly under ``root``, sorted."""
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    return sorted(p.name for p in root.iterdir() if p.is_dir() and is_dataset_folder(p))
+
+
+def load_dataset(path: Path) -> Dataset:
+    """Load and validate the data set in folder ``path``.
+
+    Raises :class:`CaptureError` naming the file and place of the first problem found.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise CaptureError(f"{path}: data set folder does not exist")
+    settings = _read_settings(path / "dataset.toml")
+    fps = settings.get("fps")
+    recording_files = sorted((path / "recordings").glob("*.csv"))
+    if not recording_files:
+        raise CaptureError(f"{path / 'recordings'}: no <recording_id>.csv files found")
+    recordings = tuple(_read_recording(f, fps) for f in recording_files)
+
+    first = recordings[0]
+    for recording in recordings[1:]:
+        if recording.channels != first.channels:
+            raise CaptureError(
+                f"{path / 'recordings' / (recording.recording_id + '.csv')}: channels "
+                f"{list(recording.channels)} differ from {list(first.channels)} in "
+                f"{first.recording_id}.csv; all recordings of a data set need the same channels"
+            )
+    labels = _read_labels(path / "labels.csv", {r.recording_id for r in recordings})
+    return Dataset(
+        name=path.name,
+        path=path,
+        recordings=recordings,
+        labels=labels,
+        fps=fps,
+        units=settings.get("units"),
+        presegmented=bool(settings.get("presegmented", False)),
+        defaults=dict(settings.get("defaults", {})),
+    )
+
+
+def _read_settings(toml_path: Path) -> dict:
+    if not toml_path.exists():
+        return {}
+    try:
+        settings = tomllib.loads(toml_path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise CaptureError(f"{toml_path}: not valid TOML: {error}") from error
+    known = {"fps", "units", "presegmented", "defaults", "description", "source"}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise CaptureError(f"{toml_path}: unknown setting(s) {unknown}; known: {sorted(known)}")
+    if "fps" in settings:
+        fps = settings["fps"]
+        if not isinstance(fps, int | float) or isinstance(fps, bool) or not fps > 0:
+            raise CaptureError(f"{toml_path}: fps must be a positive number, got {fps!r}")
+        settings["fps"] = float(fps)
+    if "presegmented" in settings and not isinstance(settings["presegmented"], bool):
+        raise CaptureError(f"{toml_path}: presegmented must be true or false")
+    if not isinstance(settings.get("defaults", {}), dict):
+        raise CaptureError(f"{toml_path}: [defaults] must be a table")
+    return settings
+
+
+def _read_recording(csv_path: Path, fps: float | None) -> Recording:
+    with open(csv_path, newline="") as handle:
+        rows = list(csv.reader(handle))
+    if not rows:
+        raise CaptureError(f"{csv_path}: file is empty (expected a header row of channel names)")
+    header = [name.strip() for name in rows[0]]
+    if any(name == "" for name in header):
+        raise CaptureError(f"{csv_path}:1: header has an empty column name: {rows[0]}")
+    if all(_is_number(name) for name in header):
+        raise CaptureError(f"{csv_path}:1: missing header row (first row is all numbers)")
+    if len(set(header)) != len(header):
+        raise CaptureError(f"{csv_path}:1: duplicate column names in header {header}")
+    data_rows = rows[1:]
+    if not data_rows:
+        raise CaptureError(f"{csv_path}: header only, no frames")
+    values = np.empty((len(data_rows), len(header)))
+    for index, row in enumerate(data_rows):
+        line = index + 2
+        if len(row) != len(header):
+            raise CaptureError(
+                f"{csv_path}:{line}: {len(row)} cells, but the header has {len(header)} columns"
+            )
+        for column, cell in enumerate(row):
+            try:
+                number = float(cell)
+            except ValueError:
+                raise CaptureError(
+                    f"{csv_path}:{line}: column {header[column]!r} holds {cell!r}, not a number"
+                ) from None
+            if not math.isfinite(number):
+                raise CaptureError(
+                    f"{csv_path}:{line}: column {header[column]!r} is {cell!r} "
+                    "(NaN/Inf not allowed)"
+                )
+            values[index, column] = number
+
+    if TIME_COLUMN in header:
+        time_index = header.index(TIME_COLUMN)
+        times = values[:, time_index].copy()
+        values = np.delete(values, time_index, axis=1)
+        channels = tuple(name for name in header if name != TIME_COLUMN)
+        steps = np.diff(times)
+        if np.any(steps <= 0):
+            bad = int(np.argmax(steps <= 0))
+            raise CaptureError(
+                f"{csv_path}:{bad + 3}: time {times[bad + 1]} is not after the previous frame's "
+                f"{times[bad]} (timestamps must strictly increase)"
+            )
+    else:
+        if fps is None:
+            raise CaptureError(
+                f"{csv_path}: no '{TIME_COLUMN}' column and no fps in dataset.toml: "
+                "cannot tell the time of the frames"
+            )
+        channels = tuple(header)
+        times = np.arange(values.shape[0]) / fps
+    if not channels:
+        raise CaptureError(f"{csv_path}:1: no channel columns besides '{TIME_COLUMN}'")
+    if values.shape[0] < 2:
+        raise CaptureError(f"{csv_path}: only one frame; a motion needs at least two")
+    return Recording(csv_path.stem, channels, times, values)
+
+
+def _read_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledInterval, ...]:
+    if not labels_path.exists():
+        return ()
+    with open(labels_path, newline="") as handle:
+        rows = list(csv.reader(handle))
+    if not rows:
+        raise CaptureError(f"{labels_path}: file is empty (expected a header row)")
+    header = [name.strip() for name in rows[0]]
+    if header not in (["recording_id", "label"], ["recording_id", "start", "end", "label"]):
+        raise CaptureError(
+            f"{labels_path}:1: header must be 'recording_id,label' or "
+            f"'recording_id,start,end,label', got {','.join(header)!r}"
+        )
+    labels = []
+    for index, row in enumerate(rows[1:]):
+        line = index + 2
+        if len(row) != len(header):
+            raise CaptureError(f"{labels_path}:{line}: {len(row)} cells, expected {len(header)}")
+        record = dict(zip(header, (cell.strip() for cell in row), strict=True))
+        if record["recording_id"] not in recording_ids:
+            raise CaptureError(
+                f"{labels_path}:{line}: unknown recording {record['recording_id']!r} "
+                "(no such file in recordings/)"
+            )
+        if record["label"] == "":
+            raise CaptureError(f"{labels_path}:{line}: empty label")
+        start = end = None
+        if "start" in record:
+            try:
+                start, end = float(record["start"]), float(record["end"])
+            except ValueError:
+                raise CaptureError(f"{labels_path}:{line}: start/end must be seconds") from None
+            if not end > start:
+                raise CaptureError(f"{labels_path}:{line}: end {end} is not after start {start}")
+        labels.append(LabelledInterval(record["recording_id"], record["label"], start, end))
+    return tuple(labels)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def write_dataset(
+    path: Path,
+    recordings: list[Recording],
+    labels: list[LabelledInterval] | None = None,
+    settings_toml: str | None = None,
+    write_times: bool = False,
+) -> None:
+    """Write recordings (and labels, and a ``dataset.toml`` text) as a capture-format folder.
+
+    Values are written with 6 decimals (micrometres for positions in metres).
+    """
+    path = Path(path)
+    (path / "recordings").mkdir(parents=True, exist_ok=True)
+    for recording in recordings:
+        with open(path / "recordings" / f"{recording.recording_id}.csv", "w", newline="") as f:
+            writer = csv.writer(f)
+            header = list(recording.channels)
+            if write_times:
+                header = [TIME_COLUMN, *header]
+            writer.writerow(header)
+            for k in range(recording.n_frames):
+                row = [f"{v:.6f}" for v in recording.values[k]]
+                if write_times:
+                    row = [f"{recording.times[k]:.6f}", *row]
+                writer.writerow(row)
+    if labels:
+        with_interval = any(label.start is not None for label in labels)
+        with open(path / "labels.csv", "w", newline="") as f:
+            writer = csv.writer(f)
+            if with_interval:
+                writer.writerow(["recording_id", "start", "end", "label"])
+                for label in labels:
+                    writer.writerow([label.recording_id, label.start, label.end, label.label])
+            else:
+                writer.writerow(["recording_id", "label"])
+                for label in labels:
+                    writer.writerow([label.recording_id, label.label])
+    if settings_toml is not None:
+        (path / "dataset.toml").write_text(settings_toml)

@@ -1,0 +1,210 @@
+"""Dynamic Movement Primitives as in the paper's eqs. (1)-(3), one per segment and channel.
+
+Transformation system (per channel)::
+
+    tau * dz/dt = alpha_z * (beta_z * (g - y) - z)
+    tau * dy/dt = z + f
+
+Second-order canonical system with the same constants, its phase ``x`` running from 0 to 1::
+
+    tau * dv/dt = alpha_z * (beta_z * (1 - x) - v)
+    tau * dx/dt = v
+
+Forcing term with Gaussian basis functions psi_i(x) = exp(-h_i (x - c_i)^2)::
+
+    f(x, v) = sum_i psi_i(x) w_i v / sum_i psi_i(x)
+
+``beta_z = alpha_z / 4`` makes both systems critically damped, so that they share one rate
+``omega = alpha_z / (2 tau)`` and the closed form ``x(t) = 1 - (1 + omega t) exp(-omega t)``,
+``v(t) = tau * omega^2 * t * exp(-omega t)`` is used instead of integrating the phase.
+``tau`` is chosen per segment so that the phase reaches ``PHASE_AT_END`` (0.99) at the segment's
+last frame.
+
+Scaling: none. Ijspeert et al. multiply f by (g - y0) so that a motion's shape scales with its
+amplitude; fitting then divides by (g - y0), which blows up, or flips sign, for a channel that
+starts and ends at the same value (the height z of every block move, which leaves and lands on
+the table). Here f stays in the channel's own units: the weights w_i are in the channel's units
+(metres for positions), a rollout to a new goal keeps the demonstrated deviation from the
+spring's path in absolute terms, and the weight vectors of all segments live in one unit so that
+the Euclidean distance between them (the paper's similarity) is meaningful.
+
+Fitting follows Ijspeert, Nakanishi & Schaal (2002): z is integrated along the demonstration
+(z driven by the demonstrated y), the target is ``f_target = tau * dy/dt - z`` and the weights are
+the ridge-regularised least-squares fit of ``f`` to it, for all channels at once
+(see :func:`fit_dmp` for why the ridge).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+ALPHA_Z = 25.0
+BETA_Z = ALPHA_Z / 4.0
+PHASE_AT_END = 0.99
+SUBSTEPS = 10  # Euler sub-steps per sample interval, in fitting and rollout alike
+RIDGE = 1e-2  # default relative ridge penalty; see fit_dmp
+
+# omega * T at which x(T) = PHASE_AT_END: solves 1 - (1 + u) exp(-u) = PHASE_AT_END.
+_U_END = brentq(lambda u: 1.0 - (1.0 + u) * np.exp(-u) - PHASE_AT_END, 0.1, 50.0)
+
+
+@dataclass(frozen=True)
+class DMP:
+    """A fitted DMP of a C-channel motion.
+
+    ``weights`` (C, n_basis) in the channel units; ``y0``, ``goal`` (C,); ``tau`` and
+    ``duration`` in seconds; ``dt`` the sample interval of the demonstration in seconds.
+    """
+
+    weights: np.ndarray
+    y0: np.ndarray
+    goal: np.ndarray
+    tau: float
+    duration: float
+    dt: float
+    channels: tuple[str, ...] = ()
+
+    @property
+    def n_basis(self) -> int:
+        return int(self.weights.shape[1])
+
+    @property
+    def feature_vector(self) -> np.ndarray:
+        """The stacked weights, channel by channel, shape (C * n_basis,)."""
+        return self.weights.ravel()
+
+
+def tau_for_duration(duration: float) -> float:
+    """The tau (seconds) at which the canonical phase reaches PHASE_AT_END after ``duration``."""
+    return ALPHA_Z * duration / (2.0 * _U_END)
+
+
+def canonical_state(t: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Phase x and its scaled velocity v = tau dx/dt at times ``t`` (s); both shaped like t."""
+    omega = ALPHA_Z / (2.0 * tau)
+    decay = np.exp(-omega * t)
+    x = 1.0 - (1.0 + omega * t) * decay
+    v = tau * omega**2 * t * decay
+    return x, v
+
+
+def basis_functions(n_basis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Centres c (n_basis,) and widths h (n_basis,) of the Gaussian basis in phase x.
+
+    The centres are the phase at evenly spaced times over the motion, so each basis function
+    covers an equal share of the motion's duration; h = 1 / (gap to the next centre)^2.
+    """
+    if n_basis < 1:
+        raise ValueError(f"n_basis must be >= 1, got {n_basis}")
+    times = np.linspace(0.0, 1.0, n_basis)
+    centres, _ = canonical_state(times, tau_for_duration(1.0))
+    if n_basis == 1:
+        return centres, np.array([1.0])
+    gaps = np.diff(centres)
+    gaps = np.append(gaps, gaps[-1])
+    return centres, 1.0 / gaps**2
+
+
+def _forcing_design(x: np.ndarray, v: np.ndarray, n_basis: int) -> np.ndarray:
+    """Matrix (T, n_basis) with f = design @ w: psi_i(x) v / sum_j psi_j(x)."""
+    centres, widths = basis_functions(n_basis)
+    psi = np.exp(-widths * (x[:, None] - centres) ** 2)
+    return psi * (v / np.maximum(psi.sum(axis=1), 1e-300))[:, None]
+
+
+def fit_dmp(
+    times: np.ndarray,
+    positions: np.ndarray,
+    n_basis: int = 10,
+    channels: tuple[str, ...] = (),
+    ridge: float = RIDGE,
+) -> DMP:
+    """Fit a DMP to a demonstration: ``positions`` (T, C) at ``times`` (T,) seconds.
+
+    ``ridge`` is the Tikhonov penalty on the weights relative to the mean diagonal of the
+    regression's Gram matrix. Near the start and end of a motion the canonical velocity v, which
+    gates f, is almost 0, so the weights of the first and last basis functions are barely
+    determined by the data and would otherwise chase tracking noise (tens of times its size).
+    The default 1e-2 keeps them tame at the price of about 2-3 % of the motion's range in
+    reproduction error; 0 gives the plain least-squares fit.
+    """
+    if ridge < 0:
+        raise ValueError(f"ridge must be >= 0, got {ridge}")
+    positions = np.asarray(positions, dtype=float)
+    if positions.ndim == 1:
+        positions = positions[:, None]
+    times = np.asarray(times, dtype=float) - float(times[0])
+    if positions.shape[0] < 3:
+        raise ValueError(f"a DMP needs at least 3 frames, got {positions.shape[0]}")
+    duration = float(times[-1])
+    tau = tau_for_duration(duration)
+    y0, goal = positions[0].copy(), positions[-1].copy()
+
+    velocity = np.gradient(positions, times, axis=0)
+    z = _integrate_z_along(times, positions, goal, tau)
+    f_target = tau * velocity - z  # (T, C)
+
+    x, v = canonical_state(times, tau)
+    design = _forcing_design(x, v, n_basis)
+    gram = design.T @ design
+    penalty = ridge * np.trace(gram) / n_basis
+    weights = np.linalg.solve(gram + penalty * np.eye(n_basis), design.T @ f_target).T
+    dt = float(np.median(np.diff(times)))
+    return DMP(weights, y0, goal, tau, duration, dt, tuple(channels))
+
+
+def _integrate_z_along(
+    times: np.ndarray, positions: np.ndarray, goal: np.ndarray, tau: float
+) -> np.ndarray:
+    """z at each frame (T, C), integrating its equation with y = the demonstration, z(0) = 0."""
+    z = np.zeros_like(positions)
+    state = np.zeros(positions.shape[1])
+    for k in range(len(times) - 1):
+        h = (times[k + 1] - times[k]) / SUBSTEPS
+        for s in range(SUBSTEPS):
+            y = positions[k] + (positions[k + 1] - positions[k]) * (s / SUBSTEPS)
+            state = state + h / tau * ALPHA_Z * (BETA_Z * (goal - y) - state)
+        z[k + 1] = state
+    return z
+
+
+def rollout(
+    dmp: DMP,
+    y0: np.ndarray | None = None,
+    goal: np.ndarray | None = None,
+    tau: float | None = None,
+    dt: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate the DMP from ``y0`` towards ``goal`` with time constant ``tau``.
+
+    Defaults are the fitted values. The motion lasts ``duration * tau / dmp.tau`` seconds,
+    sampled every ``dt`` seconds (default: the demonstration's). Returns times (T,) and
+    positions (T, C).
+    """
+    y0 = dmp.y0 if y0 is None else np.asarray(y0, dtype=float)
+    goal = dmp.goal if goal is None else np.asarray(goal, dtype=float)
+    tau = dmp.tau if tau is None else float(tau)
+    dt = dmp.dt if dt is None else float(dt)
+    if tau <= 0 or dt <= 0:
+        raise ValueError("tau and dt must be positive")
+    duration = dmp.duration * tau / dmp.tau
+    n_frames = int(round(duration / dt)) + 1
+    times = np.linspace(0.0, duration, n_frames)
+
+    positions = np.empty((n_frames, len(y0)))
+    y, z = y0.astype(float).copy(), np.zeros(len(y0))
+    positions[0] = y
+    h = (times[1] - times[0]) / SUBSTEPS if n_frames > 1 else 0.0
+    for k in range(n_frames - 1):
+        for s in range(SUBSTEPS):
+            t = times[k] + s * h
+            x, v = canonical_state(np.array([t]), tau)
+            f = (_forcing_design(x, v, dmp.n_basis) @ dmp.weights.T)[0]
+            z_next = z + h / tau * ALPHA_Z * (BETA_Z * (goal - y) - z)
+            y = y + h / tau * (z + f)
+            z = z_next
+        positions[k + 1] = y
+    return times, positions

@@ -1,0 +1,52 @@
+"""The paper's robustness check: cluster a random subset, then the full set."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.metrics import adjusted_rand_score
+
+from motion.affinity import APResult, affinity_propagation
+
+
+@dataclass(frozen=True)
+class SubsetTrial:
+    """One trial: ``subset`` (m,) point indices; the subset's AP result; the agreement (ARI) of
+    the subset's clusters with the full clustering restricted to the subset; ``survived`` when
+    that agreement is perfect and the number of clusters is the same."""
+
+    subset: np.ndarray
+    subset_result: APResult
+    ari_with_full: float
+    survived: bool
+
+
+def subset_then_full(
+    S: np.ndarray,
+    full: APResult,
+    *,
+    fraction: float = 0.7,
+    n_trials: int = 10,
+    seed: int = 0,
+    **ap_options,
+) -> list[SubsetTrial]:
+    """Cluster ``n_trials`` random subsets of ``fraction`` of the points with the same AP options
+    (a numeric preference keeps its value; "median"/"min" are recomputed on the subset, as a
+    user would) and compare each with ``full``, the AP result on all points."""
+    if not 0 < fraction < 1:
+        raise ValueError(f"fraction must be in (0, 1), got {fraction}")
+    n = S.shape[0]
+    size = max(2, int(round(fraction * n)))
+    rng = np.random.default_rng(seed)
+    trials = []
+    for _ in range(n_trials):
+        subset = np.sort(rng.choice(n, size=size, replace=False))
+        options = dict(ap_options)
+        if np.ndim(options.get("preference", "median")) == 1:
+            options["preference"] = np.asarray(options["preference"])[subset]
+        result = affinity_propagation(S[np.ix_(subset, subset)], **options)
+        ari = float(adjusted_rand_score(full.labels[subset], result.labels))
+        same_count = result.n_clusters == len(np.unique(full.labels[subset]))
+        trials.append(SubsetTrial(subset, result, ari, bool(ari > 1 - 1e-12 and same_count)))
+    return trials

@@ -56,7 +56,8 @@ class DMP:
     """A fitted DMP of a C-channel motion.
 
     ``weights`` (C, n_basis) in the channel units; ``y0``, ``goal`` (C,); ``tau`` and
-    ``duration`` in seconds; ``dt`` the sample interval of the demonstration in seconds.
+    ``duration`` in seconds; ``dt`` the sample interval of the demonstration in seconds;
+    ``ridge`` the penalty the weights were fitted with.
     """
 
     weights: np.ndarray
@@ -66,6 +67,7 @@ class DMP:
     duration: float
     dt: float
     channels: tuple[str, ...] = ()
+    ridge: float = 0.0
 
     @property
     def n_basis(self) -> int:
@@ -153,7 +155,7 @@ def fit_dmp(
     penalty = ridge * np.trace(gram) / n_basis
     weights = np.linalg.solve(gram + penalty * np.eye(n_basis), design.T @ f_target).T
     dt = float(np.median(np.diff(times)))
-    return DMP(weights, y0, goal, tau, duration, dt, tuple(channels))
+    return DMP(weights, y0, goal, tau, duration, dt, tuple(channels), ridge)
 
 
 def _integrate_z_along(
@@ -208,3 +210,8 @@ def rollout(
             z = z_next
         positions[k + 1] = y
     return times, positions
+
+
+def feature_matrix(dmps: list[DMP]) -> np.ndarray:
+    """The paper's features: each DMP's stacked weights, one row per DMP, (n, C * n_basis)."""
+    return np.stack([dmp.feature_vector for dmp in dmps])

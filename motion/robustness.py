@@ -24,7 +24,7 @@ class SubsetTrial:
 
 def subset_then_full(
     S: np.ndarray,
-    full: APResult,
+    full_labels: np.ndarray,
     *,
     fraction: float = 0.7,
     n_trials: int = 10,
@@ -33,7 +33,7 @@ def subset_then_full(
 ) -> list[SubsetTrial]:
     """Cluster ``n_trials`` random subsets of ``fraction`` of the points with the same AP options
     (a numeric preference keeps its value; "median"/"min" are recomputed on the subset, as a
-    user would) and compare each with ``full``, the AP result on all points."""
+    user would) and compare each with ``full_labels`` (n,), AP's clusters of all points."""
     if not 0 < fraction < 1:
         raise ValueError(f"fraction must be in (0, 1), got {fraction}")
     n = S.shape[0]
@@ -46,7 +46,7 @@ def subset_then_full(
         if np.ndim(options.get("preference", "median")) == 1:
             options["preference"] = np.asarray(options["preference"])[subset]
         result = affinity_propagation(S[np.ix_(subset, subset)], **options)
-        ari = float(adjusted_rand_score(full.labels[subset], result.labels))
-        same_count = result.n_clusters == len(np.unique(full.labels[subset]))
+        ari = float(adjusted_rand_score(full_labels[subset], result.labels))
+        same_count = result.n_clusters == len(np.unique(full_labels[subset]))
         trials.append(SubsetTrial(subset, result, ari, bool(ari > 1 - 1e-12 and same_count)))
     return trials

@@ -1,0 +1,53 @@
+# The two commands: `make run` (materialize everything on every data set) and `make test`.
+# Both create .venv and install the locked dependency set when needed.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-from-lock
+export DAGSTER_HOME ?= $(CURDIR)/.dagster
+
+.PHONY: install run test lint format ui mlflow-ui blocks lock clean
+
+$(STAMP): requirements.lock pyproject.toml
+	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -e .
+	touch $(STAMP)
+
+install: $(STAMP)
+
+run: $(STAMP)
+	mkdir -p $(DAGSTER_HOME)
+	$(BIN)/python -m pipelines.run_all
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: $(STAMP)
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+ui: $(STAMP)
+	mkdir -p $(DAGSTER_HOME)
+	$(BIN)/dagster dev -w workspace.yaml
+
+mlflow-ui: $(STAMP)
+	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db --port 5000
+
+blocks: $(STAMP)
+	$(BIN)/python -m motion.blocks data/blocks
+
+# Re-resolve the newest versions allowed by pyproject.toml into requirements.lock.
+lock:
+	rm -rf /tmp/motion-lock-venv && $(PYTHON) -m venv /tmp/motion-lock-venv
+	/tmp/motion-lock-venv/bin/pip install --quiet ".[dev]"
+	(echo "# Pinned dependency set for Python 3.11 (runtime + dev tools). Regenerate with 'make lock'."; \
+	 /tmp/motion-lock-venv/bin/pip freeze --exclude-editable | grep -v '^motion-prototypes') > requirements.lock
+
+clean:
+	rm -rf $(VENV) .dagster mlflow.db mlartifacts

@@ -1,0 +1,71 @@
+"""dmp_models and dmp_similarity: one DMP per segment, and the paper's similarity between them."""
+
+import dagster as dg
+import numpy as np
+from pydantic import Field
+
+from motion.capture import Dataset
+from motion.dmp import DMP, RIDGE, feature_matrix, fit_dmp, rollout
+from motion.segmentation import Segment
+from motion.similarity import negative_euclidean
+from pipelines.config import resolve
+from pipelines.partitions import datasets
+
+
+class DMPConfig(dg.Config):
+    n_basis: int | None = Field(
+        default=None, description="basis functions per channel; None = data set default, else 10"
+    )
+    ridge: float = Field(default=RIDGE, description="relative ridge penalty of the weight fit")
+
+
+class SimilarityConfig(dg.Config):
+    squared: bool = Field(default=False, description="negative squared Euclidean distance")
+
+
+@dg.asset(partitions_def=datasets, group_name="dmp")
+def dmp_models(
+    context: dg.AssetExecutionContext,
+    config: DMPConfig,
+    capture: Dataset,
+    segments: list[Segment],
+) -> list[DMP]:
+    """A DMP (eqs. 1-3) per segment; its stacked weights are the segment's feature vector."""
+    n_basis = int(resolve(config.n_basis, capture, "n_basis", 10))
+    models = [
+        fit_dmp(s.times, s.values, n_basis=n_basis, channels=capture.channels, ridge=config.ridge)
+        for s in segments
+    ]
+    errors = []
+    for model, segment in zip(models, segments, strict=True):
+        _, reproduced = rollout(model)
+        n = min(len(reproduced), segment.n_frames)
+        errors.append(float(np.max(np.abs(reproduced[:n] - segment.values[:n]))))
+    context.add_output_metadata(
+        {
+            "models": len(models),
+            "n_basis": n_basis,
+            "features_per_model": int(models[0].feature_vector.size),
+            "reproduction_error_max": round(max(errors), 5),
+            "reproduction_error_median": round(float(np.median(errors)), 5),
+        }
+    )
+    return models
+
+
+@dg.asset(partitions_def=datasets, group_name="dmp")
+def dmp_similarity(
+    context: dg.AssetExecutionContext, config: SimilarityConfig, dmp_models: list[DMP]
+) -> np.ndarray:
+    """S (n, n): negative Euclidean distance between the DMP weight vectors (the paper's)."""
+    S = negative_euclidean(feature_matrix(dmp_models), squared=config.squared)
+    off_diagonal = S[~np.eye(len(S), dtype=bool)]
+    context.add_output_metadata(
+        {
+            "n": len(S),
+            "median": round(float(np.median(off_diagonal)), 5),
+            "min": round(float(off_diagonal.min()), 5),
+            "squared": config.squared,
+        }
+    )
+    return S

@@ -1,0 +1,79 @@
+"""evaluation_<model>: every clustering of one model side by side (the paper's comparison)."""
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+
+from motion.baselines import HAC_METHODS
+from motion.evaluation import same_exemplars
+from pipelines.partitions import datasets
+from pipelines.reporting import ClusteringRun
+from pipelines.resources import MLflowTracking
+
+CLUSTERINGS = ["ap", *(f"hac_{m}" for m in HAC_METHODS), "kmeans", "kmedoids"]
+
+
+def comparison_table(runs: dict[str, ClusteringRun]) -> pd.DataFrame:
+    """One row per clustering: clusters, ARI, NMI, purity, iterations, converged, seconds and
+    whether a HAC hierarchy holds the true classes at some level."""
+    rows = []
+    for name, run in runs.items():
+        levels = run.details.get("exact_levels")
+        rows.append(
+            {
+                "algorithm": run.algorithm,
+                "asset": name,
+                "n_clusters": run.n_clusters,
+                "ari": run.scores.get("ari", np.nan),
+                "nmi": run.scores.get("nmi", np.nan),
+                "purity": run.scores.get("purity", np.nan),
+                "iterations": run.n_iter,
+                "converged": run.converged,
+                "seconds": run.seconds,
+                "exact_levels": "" if levels is None else (",".join(map(str, levels)) or "none"),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def evaluation_asset(model: str) -> dg.AssetsDefinition:
+    ins = {name: dg.AssetIn(f"{name}_{model}") for name in CLUSTERINGS}
+    ins["sweep"] = dg.AssetIn(f"preference_sweep_{model}")
+    ins["subset"] = dg.AssetIn(f"subset_then_full_{model}")
+
+    @dg.asset(name=f"evaluation_{model}", partitions_def=datasets, group_name=model, ins=ins)
+    def evaluation(context: dg.AssetExecutionContext, mlflow: MLflowTracking, **inputs):
+        """The comparison table (DataFrame, one row per algorithm), logged to the parent run."""
+        runs = {f"{name}_{model}": inputs[name] for name in CLUSTERINGS}
+        table = comparison_table(runs)
+        ap, kmedoids = inputs["ap"], inputs["kmedoids"]
+        same = same_exemplars(ap.exemplars, kmedoids.exemplars)
+        ranges = inputs["sweep"]["ranges"]
+        subset = inputs["subset"]
+        summary = (
+            f"# {model.upper()} clusterings of `{context.partition_key}`\n\n"
+            f"{table.round(3).to_markdown(index=False)}\n\n"
+            f"AP and K-medoids chose the same exemplars: {'yes' if same else 'no'}.\n\n"
+            f"Median preference {inputs['sweep']['median']['preference']:.4g}: "
+            f"{inputs['sweep']['median']['n_clusters']} clusters; minimum preference "
+            f"{inputs['sweep']['min']['preference']:.4g}: {inputs['sweep']['min']['n_clusters']}"
+            " clusters.\n\n"
+            f"## Stable preference ranges\n\n{ranges.round(4).to_markdown(index=False)}\n\n"
+            f"## Subset then full\n\n{subset['survived'].mean():.0%} of {len(subset)} random "
+            f"subsets kept their clusters on the full set.\n"
+        )
+        mlflow.log_to_parent(
+            dagster_run_id=context.run.run_id,
+            dataset=context.partition_key,
+            artifacts={f"evaluation_{model}.csv": table, f"evaluation_{model}.md": summary},
+        )
+        context.add_output_metadata(
+            {
+                "table": dg.MetadataValue.md(table.round(3).to_markdown(index=False)),
+                "ap_kmedoids_same_exemplars": same,
+                "summary": dg.MetadataValue.md(summary),
+            }
+        )
+        return table
+
+    return evaluation

@@ -1,0 +1,56 @@
+"""segments: the recordings split at switches between rest and movement."""
+
+import dagster as dg
+from pydantic import Field
+
+from motion.capture import Dataset
+from motion.segmentation import Segment, SegmentationSettings, segment_dataset
+from pipelines.config import resolve
+from pipelines.partitions import datasets
+
+
+class SegmentsConfig(dg.Config):
+    """Segmentation settings; None = the data set's default, else the library's."""
+
+    threshold: float | None = Field(
+        default=None, description="displacement (channel units) across `window` frames"
+    )
+    window: int | None = Field(default=None, description="frames")
+    min_length: int | None = Field(default=None, description="shortest segment, frames")
+    pad: int | None = Field(default=None, description="frames added before and after a run")
+
+
+@dg.asset(partitions_def=datasets, group_name="stages")
+def segments(
+    context: dg.AssetExecutionContext, config: SegmentsConfig, capture: Dataset
+) -> list[Segment]:
+    """One segment per motion (pre-segmented data sets: one per recording)."""
+    library = SegmentationSettings()
+    settings = SegmentationSettings(
+        threshold=float(resolve(config.threshold, capture, "threshold", library.threshold)),
+        window=int(resolve(config.window, capture, "window", library.window)),
+        min_length=int(resolve(config.min_length, capture, "min_length", library.min_length)),
+        pad=int(resolve(config.pad, capture, "pad", library.pad)),
+    )
+    found = segment_dataset(capture, settings)
+    per_recording = {r.recording_id: 0 for r in capture.recordings}
+    for segment in found:
+        per_recording[segment.recording_id] += 1
+    without = [rid for rid, count in per_recording.items() if count == 0]
+    if without:
+        context.log.warning(f"no motion found in {len(without)} recording(s): {without}")
+    if len(found) < 2:
+        raise ValueError(
+            f"data set {capture.name!r}: {len(found)} segment(s) found with {settings}; "
+            "clustering needs at least two (lower `threshold` or `min_length`?)"
+        )
+    context.add_output_metadata(
+        {
+            "segments": len(found),
+            "recordings_without_motion": len(without),
+            "frames_min": min(s.n_frames for s in found),
+            "frames_max": max(s.n_frames for s in found),
+            "settings": dg.MetadataValue.json(settings.__dict__),
+        }
+    )
+    return found

@@ -1,0 +1,38 @@
+"""The Dagster code location: every asset, the MLflow resource, IO and the executor."""
+
+import dagster as dg
+
+from assets_defs.capture import capture
+from assets_defs.clustering import clustering_assets
+from assets_defs.dmp import dmp_models, dmp_similarity
+from assets_defs.evaluation import evaluation_asset
+from assets_defs.segments import segments
+from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
+from pipelines.resources import MLflowTracking
+from pipelines.settings import storage_dir
+
+ASSETS = [
+    capture,
+    segments,
+    dmp_models,
+    dmp_similarity,
+    *clustering_assets("dmp"),
+    preference_sweep_asset("dmp"),
+    subset_then_full_asset("dmp"),
+    evaluation_asset("dmp"),
+]
+
+RESOURCES = {
+    "mlflow": MLflowTracking(),
+    "io_manager": dg.FilesystemIOManager(base_dir=str(storage_dir())),
+}
+
+everything_job = dg.define_asset_job("everything", selection=dg.AssetSelection.all())
+
+defs = dg.Definitions(
+    assets=ASSETS,
+    resources=RESOURCES,
+    jobs=[everything_job],
+    # Two cores: two steps at a time.
+    executor=dg.multiprocess_executor.configured({"max_concurrent": 2}),
+)

@@ -1,0 +1,109 @@
+"""Matplotlib figures for the assets' metadata and MLflow artifacts (headless, Agg backend)."""
+
+from __future__ import annotations
+
+import base64
+import io
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+
+def confusion_heatmap(table: pd.DataFrame, title: str):
+    """The paper's Table I as a heatmap: rows = found clusters, columns = true classes."""
+    fig, ax = plt.subplots(figsize=(1.2 + 0.9 * table.shape[1], 0.9 + 0.45 * table.shape[0]))
+    ax.imshow(table.to_numpy(), cmap="Blues", vmin=0, vmax=1, aspect="auto")
+    ax.set_xticks(range(table.shape[1]), table.columns)
+    ax.set_yticks(range(table.shape[0]), table.index)
+    for (i, j), value in np.ndenumerate(table.to_numpy()):
+        ax.text(
+            j,
+            i,
+            f"{value:.2f}",
+            ha="center",
+            va="center",
+            color="white" if value > 0.6 else "black",
+            fontsize=8,
+        )
+    ax.set_xlabel("true class (column-normalised)")
+    ax.set_title(title, fontsize=9)
+    return fig
+
+
+def similarity_by_cluster(S: np.ndarray, labels: np.ndarray, title: str):
+    """The similarity matrix with points ordered by cluster, cluster borders drawn."""
+    order = np.argsort(labels, kind="stable")
+    fig, ax = plt.subplots(figsize=(4.2, 3.6))
+    image = ax.imshow(S[np.ix_(order, order)], cmap="viridis")
+    fig.colorbar(image, ax=ax, label="similarity")
+    for edge in np.flatnonzero(np.diff(labels[order])) + 0.5:
+        ax.axhline(edge, color="white", lw=0.8)
+        ax.axvline(edge, color="white", lw=0.8)
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("segment (ordered by cluster)")
+    return fig
+
+
+def sweep_curve(preferences: np.ndarray, n_clusters: np.ndarray, title: str, marks=()):
+    """Number of clusters over the preference grid (log-scaled magnitude)."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    ax.step(-preferences, n_clusters, where="mid")
+    ax.set_xscale("log")
+    ax.invert_xaxis()
+    for label, value in marks:
+        ax.axvline(-value, ls="--", lw=0.8, color="grey")
+        ax.text(-value, ax.get_ylim()[1] * 0.95, label, rotation=90, fontsize=7, va="top")
+    ax.set_xlabel("-preference (log scale; preference increases to the right)")
+    ax.set_ylabel("clusters")
+    ax.set_title(title, fontsize=9)
+    return fig
+
+
+def cluster_overlays(segments, labels: np.ndarray, exemplars, channels, title: str):
+    """Each cluster's segments (thin) overlaid with its exemplar (thick), over normalised time;
+    one column per cluster, one row per channel (at most 6 channels shown)."""
+    n_clusters = int(labels.max()) + 1
+    shown = list(range(min(len(channels), 6)))
+    fig, axes = plt.subplots(
+        len(shown),
+        n_clusters,
+        squeeze=False,
+        sharey="row",
+        figsize=(2.2 * n_clusters + 0.6, 1.7 * len(shown) + 0.6),
+    )
+    for k in range(n_clusters):
+        for row, c in enumerate(shown):
+            ax = axes[row, k]
+            for i in np.flatnonzero(labels == k):
+                segment = segments[i]
+                u = np.linspace(0, 1, segment.n_frames)
+                ax.plot(u, segment.values[:, c], color="0.6", lw=0.7)
+            if exemplars is not None:
+                segment = segments[int(exemplars[k])]
+                ax.plot(np.linspace(0, 1, segment.n_frames), segment.values[:, c], color="C3", lw=2)
+            if row == 0:
+                name = segments[int(exemplars[k])].segment_id if exemplars is not None else ""
+                ax.set_title(f"cluster {k} {name}", fontsize=8)
+            if k == 0:
+                ax.set_ylabel(channels[c])
+            ax.tick_params(labelsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def markdown_image(fig, alt: str) -> str:
+    """Markdown that shows the figure inline (a PNG data URI), for Dagster's metadata panel."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=80, bbox_inches="tight")
+    encoded = base64.b64encode(buffer.getvalue()).decode()
+    return f"![{alt}](data:image/png;base64,{encoded})"
+
+
+def close(*figures) -> None:
+    for fig in figures:
+        plt.close(fig)

@@ -1,0 +1,167 @@
+"""What every clustering asset does after clustering: score it, plot it, log it to MLflow and
+describe it in the asset's metadata. One mechanism for AP and all baselines, DMP and HMM alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+
+from motion.evaluation import confusion_table, scores
+from motion.segmentation import Segment
+from pipelines import plots
+from pipelines.resources import MLflowTracking
+
+
+@dataclass(frozen=True)
+class ClusteringRun:
+    """A clustering asset's value. ``labels`` (n,), ``exemplars`` (K,) or None; ``scores``
+    holds ari/nmi/purity when the data set has labels; ``details`` method-specific extras."""
+
+    model: str
+    algorithm: str
+    params: dict
+    labels: np.ndarray
+    exemplars: np.ndarray | None
+    n_iter: int | None
+    converged: bool | None
+    seconds: float
+    scores: dict = field(default_factory=dict)
+    mlflow_run_id: str | None = None
+    details: dict = field(default_factory=dict)
+
+    @property
+    def n_clusters(self) -> int:
+        return int(len(np.unique(self.labels[self.labels >= 0])))
+
+
+def true_labels(segments: list[Segment]) -> np.ndarray | None:
+    """The segments' ground-truth labels (n,), or None unless every segment has one."""
+    labels = [segment.label for segment in segments]
+    return None if any(label is None for label in labels) else np.asarray(labels)
+
+
+def segment_table(segments: list[Segment], labels: np.ndarray, exemplars) -> pd.DataFrame:
+    """One row per segment: id, recording, frames, cluster, whether it is an exemplar."""
+    is_exemplar = np.zeros(len(segments), dtype=bool)
+    if exemplars is not None:
+        is_exemplar[np.asarray(exemplars, dtype=int)] = True
+    return pd.DataFrame(
+        {
+            "segment_id": [s.segment_id for s in segments],
+            "recording_id": [s.recording_id for s in segments],
+            "start_frame": [s.start for s in segments],
+            "stop_frame": [s.stop for s in segments],
+            "label": [s.label for s in segments],
+            "cluster": labels,
+            "is_exemplar": is_exemplar,
+        }
+    )
+
+
+def report_clustering(
+    context: dg.AssetExecutionContext,
+    mlflow: MLflowTracking,
+    *,
+    model: str,
+    algorithm: str,
+    params: dict,
+    labels: np.ndarray,
+    exemplars: np.ndarray | None,
+    n_iter: int | None,
+    converged: bool | None,
+    seconds: float,
+    segments: list[Segment],
+    channels: tuple[str, ...],
+    similarity: np.ndarray,
+    features: str = "paper",
+    details: dict | None = None,
+    extra_metrics: dict | None = None,
+) -> ClusteringRun:
+    """Score, plot and log one clustering; attach the Dagster metadata; return its value."""
+    dataset = context.partition_key
+    truth = true_labels(segments)
+    valid = labels >= 0
+    run_scores = scores(labels[valid], truth[valid]) if truth is not None and valid.any() else {}
+    n_clusters = int(len(np.unique(labels[valid])))
+
+    title = f"{algorithm} on {model} · {dataset} · {n_clusters} clusters"
+    figures, artifacts = {}, {}
+    artifacts["labels.csv"] = segment_table(segments, labels, exemplars)
+    if exemplars is not None:
+        artifacts["exemplars.csv"] = pd.DataFrame(
+            {
+                "cluster": np.arange(len(exemplars)),
+                "segment_id": [segments[int(e)].segment_id for e in exemplars],
+                "index": exemplars,
+            }
+        )
+    confusion = None
+    if run_scores and valid.all():
+        ids = [s.segment_id for s in segments]
+        confusion = confusion_table(labels, truth, exemplars, ids)
+        artifacts["confusion.csv"] = confusion
+        figures["confusion.png"] = plots.confusion_heatmap(confusion, title)
+    if valid.all():
+        figures["similarity_by_cluster.png"] = plots.similarity_by_cluster(
+            similarity, labels, title
+        )
+        figures["clusters.png"] = plots.cluster_overlays(
+            segments, labels, exemplars, channels, title
+        )
+    metrics = {
+        "n_clusters": n_clusters,
+        **run_scores,
+        "iterations": n_iter,
+        "converged": None if converged is None else float(converged),
+        "seconds": seconds,
+        **(extra_metrics or {}),
+    }
+    run_id = mlflow.log_run(
+        dagster_run_id=context.run.run_id,
+        dataset=dataset,
+        run_name=f"{algorithm} · {model}",
+        tags={"model": model, "algorithm": algorithm, "features": features},
+        params=params,
+        metrics=metrics,
+        artifacts={**artifacts, **figures},
+    )
+
+    metadata = {
+        "n_clusters": n_clusters,
+        "seconds": round(seconds, 4),
+        "mlflow_run_id": run_id,
+        **{key: round(value, 4) for key, value in run_scores.items()},
+    }
+    if n_iter is not None:
+        metadata["iterations"] = n_iter
+    if converged is not None:
+        metadata["converged"] = bool(converged)
+    if confusion is not None:
+        metadata["confusion"] = dg.MetadataValue.md(confusion.round(2).to_markdown())
+    if "confusion.png" in figures:
+        metadata["confusion_plot"] = dg.MetadataValue.md(
+            plots.markdown_image(figures["confusion.png"], "confusion matrix")
+        )
+    if "clusters.png" in figures:
+        metadata["clusters_plot"] = dg.MetadataValue.md(
+            plots.markdown_image(figures["clusters.png"], "segments per cluster")
+        )
+    context.add_output_metadata(metadata)
+    plots.close(*figures.values())
+    return ClusteringRun(
+        model=model,
+        algorithm=algorithm,
+        params=params,
+        labels=labels,
+        exemplars=exemplars,
+        n_iter=n_iter,
+        converged=converged,
+        seconds=seconds,
+        scores=run_scores,
+        mlflow_run_id=run_id,
+        details=details or {},
+    )

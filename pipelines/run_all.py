@@ -1,0 +1,70 @@
+"""`make run`: materialize every asset for every data set under the data root, then print the
+comparison tables. Runs are recorded in the Dagster instance at $DAGSTER_HOME (so they show in
+the UI) and logged to MLflow.
+
+    python -m pipelines.run_all [--dataset NAME ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import dagster as dg
+
+from pipelines.definitions import ASSETS, RESOURCES
+from pipelines.partitions import datasets
+from pipelines.settings import data_root, default_tracking_uri
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", action="append", help="only this data set (repeatable)")
+    args = parser.parse_args(argv)
+    known = datasets.get_partition_keys()
+    names = args.dataset or known
+    unknown = sorted(set(names) - set(known))
+    if unknown:
+        print(f"unknown data set(s) {unknown}; under {data_root()} there are {known}")
+        return 2
+    if not names:
+        print(f"no data sets under {data_root()} (folders with recordings/*.csv)")
+        return 2
+
+    instance = dg.DagsterInstance.get()
+    failed = []
+    for name in names:
+        print(f"\n=== {name}: materializing {len(ASSETS)} assets ===", flush=True)
+        result = dg.materialize(
+            ASSETS,
+            partition_key=name,
+            resources=RESOURCES,
+            instance=instance,
+            run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}},
+            raise_on_error=False,
+        )
+        if not result.success:
+            failed.append(name)
+            for event in result.all_events:
+                if event.is_step_failure:
+                    print(f"FAILED {event.step_key}: {event.event_specific_data.error.message}")
+            continue
+        print(result.output_for_node("evaluation_dmp").round(3).to_markdown(index=False))
+        sweep = result.output_for_node("preference_sweep_dmp")
+        print(
+            f"\nAP at the median preference ({sweep['median']['preference']:.4g}): "
+            f"{sweep['median']['n_clusters']} clusters; at the minimum "
+            f"({sweep['min']['preference']:.4g}): {sweep['min']['n_clusters']} clusters."
+        )
+        print("Stable preference ranges (preference_sweep_dmp):")
+        print(sweep["ranges"].round(4).to_markdown(index=False))
+        print(f"Dagster run {result.run_id}")
+    print(f"\nMLflow store: {default_tracking_uri()} (experiment motion-prototypes)")
+    if failed:
+        print(f"data sets that failed: {failed}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

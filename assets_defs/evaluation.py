@@ -60,7 +60,8 @@ def evaluation_asset(model: str) -> dg.AssetsDefinition:
             " clusters.\n\n"
             f"## Stable preference ranges\n\n{ranges.round(4).to_markdown(index=False)}\n\n"
             f"## Subset then full\n\n{subset['survived'].mean():.0%} of {len(subset)} random "
-            f"subsets kept their clusters on the full set.\n"
+            f"subsets kept their clusters on the full set; in "
+            f"{subset['nested'].mean():.0%} the two partitions differ only by merged clusters.\n"
         )
         mlflow.log_to_parent(
             dagster_run_id=context.run.run_id,

@@ -161,6 +161,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
                 "full_clusters": ap_run.n_clusters,
                 "ari_with_full": [t.ari_with_full for t in trials],
                 "survived": [t.survived for t in trials],
+                "nested": [t.nested for t in trials],
             }
         )
         survived = float(table["survived"].mean())
@@ -184,6 +185,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         context.add_output_metadata(
             {
                 "survived_fraction": survived,
+                "nested_fraction": float(table["nested"].mean()),
                 "trials": dg.MetadataValue.md(table.round(3).to_markdown(index=False)),
                 "mlflow_run_id": run_id,
             }

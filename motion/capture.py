@@ -185,8 +185,10 @@ def _read_recording(csv_path: Path, fps: float | None) -> Recording:
             try:
                 number = float(cell)
             except ValueError:
+                hint = " (cells are separated by ',')" if (";" in cell or "\t" in cell) else ""
                 raise CaptureError(
-                    f"{csv_path}:{line}: column {header[column]!r} holds {cell!r}, not a number"
+                    f"{csv_path}:{line}: column {header[column]!r} holds {cell!r}, "
+                    f"not a number{hint}"
                 ) from None
             if not math.isfinite(number):
                 raise CaptureError(

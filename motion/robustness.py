@@ -14,12 +14,14 @@ from motion.affinity import APResult, affinity_propagation
 class SubsetTrial:
     """One trial: ``subset`` (m,) point indices; the subset's AP result; the agreement (ARI) of
     the subset's clusters with the full clustering restricted to the subset; ``survived`` when
-    that agreement is perfect and the number of clusters is the same."""
+    that agreement is perfect and the number of clusters is the same; ``nested`` when the two
+    partitions differ only by merges (one refines the other: no cluster is cut across)."""
 
     subset: np.ndarray
     subset_result: APResult
     ari_with_full: float
     survived: bool
+    nested: bool
 
 
 def subset_then_full(
@@ -48,5 +50,14 @@ def subset_then_full(
         result = affinity_propagation(S[np.ix_(subset, subset)], **options)
         ari = float(adjusted_rand_score(full_labels[subset], result.labels))
         same_count = result.n_clusters == len(np.unique(full_labels[subset]))
-        trials.append(SubsetTrial(subset, result, ari, bool(ari > 1 - 1e-12 and same_count)))
+        survived = bool(ari > 1 - 1e-12 and same_count)
+        nested = refines(full_labels[subset], result.labels) or refines(
+            result.labels, full_labels[subset]
+        )
+        trials.append(SubsetTrial(subset, result, ari, survived, nested))
     return trials
+
+
+def refines(fine: np.ndarray, coarse: np.ndarray) -> bool:
+    """True when every cluster of ``fine`` lies inside a single cluster of ``coarse``."""
+    return all(len(np.unique(coarse[fine == k])) == 1 for k in np.unique(fine))

@@ -1,0 +1,154 @@
+"""The whole asset graph materialized in pytest on the blocks data set, with a throw-away IO
+store and MLflow SQLite store; the results are read back from Dagster and from MLflow."""
+
+import dagster as dg
+import mlflow
+import numpy as np
+import pytest
+
+from motion.evaluation import scores
+from pipelines.definitions import ASSETS
+from pipelines.reporting import true_labels
+from pipelines.resources import MLflowTracking
+
+CLUSTERING_ALGORITHMS = {
+    "ap",
+    "hac-single",
+    "hac-complete",
+    "hac-average",
+    "hac-ward",
+    "kmeans",
+    "kmedoids",
+}
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("pipeline")
+    return {
+        "uri": f"sqlite:///{folder / 'mlflow.db'}",
+        "resources": {
+            "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{folder / 'mlflow.db'}"),
+            "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
+        },
+        "instance": dg.DagsterInstance.ephemeral(),
+    }
+
+
+@pytest.fixture(scope="module")
+def full_run(store):
+    result = dg.materialize(
+        ASSETS, partition_key="blocks", resources=store["resources"], instance=store["instance"]
+    )
+    assert result.success
+    return result
+
+
+def test_default_preference_gives_the_four_motion_types(full_run):
+    ap = full_run.output_for_node("ap_dmp")
+    segments = full_run.output_for_node("segments")
+    assert ap.n_clusters == 4
+    assert ap.converged
+    assert ap.scores["ari"] == 1.0
+    truth = true_labels(segments)
+    # each exemplar is a recording of its own cluster's motion type
+    assert sorted(truth[ap.exemplars].tolist()) == ["LR", "LRt", "RL", "RLt"]
+
+
+def test_default_preference_lies_in_the_stable_four_cluster_range(full_run):
+    sweep = full_run.output_for_node("preference_sweep_dmp")
+    dataset = full_run.output_for_node("capture")
+    default = float(dataset.defaults["preference"])
+    ranges = sweep["ranges"]
+    four = ranges[ranges["n_clusters"] == 4]
+    assert len(four) == 1, ranges
+    assert four["preference_low"].iloc[0] <= default <= four["preference_high"].iloc[0]
+    assert four["n_points"].iloc[0] >= 5  # a range, not a lucky grid point
+    assert sweep["median"]["n_clusters"] == 2
+
+
+def test_median_preference_splits_left_to_right_from_right_to_left(full_run, store):
+    result = dg.materialize(
+        ASSETS,
+        partition_key="blocks",
+        resources=store["resources"],
+        instance=store["instance"],
+        selection=["ap_dmp"],
+        run_config={"ops": {"ap_dmp": {"config": {"preference": "median"}}}},
+    )
+    ap = result.output_for_node("ap_dmp")
+    truth = true_labels(full_run.output_for_node("segments"))
+    direction = np.array([label.startswith("LR") for label in truth])
+    assert ap.n_clusters == 2
+    assert scores(ap.labels, direction)["ari"] == 1.0
+
+
+def test_evaluation_table_has_every_algorithm(full_run):
+    table = full_run.output_for_node("evaluation_dmp")
+    assert set(table["algorithm"]) == CLUSTERING_ALGORITHMS
+    assert (table["n_clusters"] == 4).all()  # baselines are cut at AP's number of clusters
+    assert table.loc[table["algorithm"] == "kmedoids", "ari"].iloc[0] == 1.0
+    ward = table.loc[table["algorithm"] == "hac-ward", "exact_levels"].iloc[0]
+    assert "4" in ward.split(",")
+
+
+def test_subset_then_full(full_run):
+    trials = full_run.output_for_node("subset_then_full_dmp")
+    assert len(trials) == 10
+    assert (trials["subset_size"] == round(0.7 * 24)).all()
+    # Subsets with fewer members per type sometimes merge two types at the same preference
+    # (measured: 6 of 10 trials keep all four clusters), but never cut a cluster across.
+    assert trials["survived"].mean() >= 0.5
+    assert trials["nested"].all()
+    assert (trials.loc[trials["survived"], "ari_with_full"] == 1.0).all()
+
+
+def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
+    mlflow.set_tracking_uri(store["uri"])
+    runs = mlflow.search_runs(
+        experiment_names=["motion-prototypes"],
+        filter_string=f"tags.dagster_run_id = '{full_run.run_id}'",
+    )
+    parents = runs[runs["tags.motion.run_level"] == "parent"]
+    assert len(parents) == 1
+    parent_id = parents["run_id"].iloc[0]
+    children = runs[runs["tags.mlflow.parentRunId"] == parent_id]
+    assert set(children["tags.algorithm"]) == CLUSTERING_ALGORITHMS | {"ap-sweep", "ap-subset"}
+    clusterings = children[children["tags.algorithm"].isin(CLUSTERING_ALGORITHMS)]
+    assert len(clusterings) == len(CLUSTERING_ALGORITHMS)
+    assert (clusterings["tags.dataset"] == "blocks").all()
+    assert (clusterings["tags.model"] == "dmp").all()
+    assert (clusterings["tags.features"] == "paper").all()
+    for metric in ("n_clusters", "ari", "nmi", "purity", "seconds"):
+        assert clusterings[f"metrics.{metric}"].notna().all(), metric
+    ap = clusterings[clusterings["tags.algorithm"] == "ap"].iloc[0]
+    assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
+    assert ap["metrics.converged"] == 1.0 and ap["metrics.iterations"] > 0
+    assert ap["params.preference"] == "-1.2" and ap["params.damping"] == "0.9"
+    assert ap["params.n_basis"] == "10"
+
+    client = mlflow.MlflowClient(tracking_uri=store["uri"])
+    artifacts = {a.path for a in client.list_artifacts(ap["run_id"])}
+    assert {
+        "labels.csv",
+        "exemplars.csv",
+        "confusion.csv",
+        "confusion.png",
+        "similarity_by_cluster.png",
+        "clusters.png",
+    } <= artifacts
+    assert {a.path for a in client.list_artifacts(parent_id)} >= {
+        "evaluation_dmp.csv",
+        "evaluation_dmp.md",
+    }
+
+
+def test_asset_metadata_is_attached(full_run):
+    materializations = {
+        m.asset_key.to_user_string(): m for m in full_run.asset_materializations_for_node("ap_dmp")
+    }
+    metadata = materializations["ap_dmp"].metadata
+    assert metadata["n_clusters"].value == 4
+    assert metadata["ari"].value == 1.0
+    assert "LRt" in metadata["confusion"].value
+    assert metadata["clusters_plot"].value.startswith("![segments per cluster](data:image/png")

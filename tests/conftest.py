@@ -1,0 +1,21 @@
+"""Shared fixtures: the embedded data sets and a throw-away MLflow store."""
+
+from pathlib import Path
+
+import pytest
+
+PROJECT_DIR = Path(__file__).resolve().parents[1]
+DATA_DIR = PROJECT_DIR / "data"
+SHARED_DATA_DIR = PROJECT_DIR.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def blocks_path() -> Path:
+    return DATA_DIR / "blocks"
+
+
+@pytest.fixture(scope="session")
+def blocks(blocks_path):
+    from motion.capture import load_dataset
+
+    return load_dataset(blocks_path)

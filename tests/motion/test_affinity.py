@@ -1,0 +1,246 @@
+"""The AP engine against a loop-by-loop transcription of the paper's eqs. (5)-(6) and against
+scikit-learn's AffinityPropagation; invariants with hypothesis."""
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from sklearn.cluster import AffinityPropagation
+
+from motion.affinity import (
+    AffinityPropagationWarning,
+    affinity_propagation,
+    preference_grid,
+    preference_range,
+    resolve_preference,
+    stable_ranges,
+)
+from motion.evaluation import relabel
+from motion.similarity import negative_euclidean
+
+
+def reference_ap(S, preference, damping, max_iter, convergence_iter):
+    """Frey & Dueck's message passing written out entry by entry, no vectorisation."""
+    n = len(S)
+    S = [[float(S[i][k]) for k in range(n)] for i in range(n)]
+    for i in range(n):
+        S[i][i] = float(preference[i])
+    R = [[0.0] * n for _ in range(n)]
+    A = [[0.0] * n for _ in range(n)]
+    history = []
+    converged = False
+    iteration = 0
+    while iteration < max_iter:
+        iteration += 1
+        for i in range(n):  # eq. (5)
+            for k in range(n):
+                competitor = max(A[i][j] + S[i][j] for j in range(n) if j != k)
+                R[i][k] = damping * R[i][k] + (1 - damping) * (S[i][k] - competitor)
+        new_A = [[0.0] * n for _ in range(n)]
+        for i in range(n):  # eq. (6)
+            for k in range(n):
+                if i == k:
+                    value = sum(max(0.0, R[j][k]) for j in range(n) if j != k)
+                else:
+                    support = sum(max(0.0, R[j][k]) for j in range(n) if j not in (i, k))
+                    value = min(0.0, R[k][k] + support)
+                new_A[i][k] = damping * A[i][k] + (1 - damping) * value
+        A = new_A
+        exemplars = tuple(k for k in range(n) if A[k][k] + R[k][k] > 0)
+        history.append(exemplars)
+        recent = history[-convergence_iter:]
+        if len(recent) == convergence_iter and len(set(recent)) == 1 and exemplars:
+            converged = True
+            break
+    # Final assignment and exemplar refinement, as in Frey & Dueck's apcluster.m
+    exemplars = list(history[-1])
+    labels = [max(range(len(exemplars)), key=lambda c: S[i][exemplars[c]]) for i in range(n)]
+    for c, e in enumerate(exemplars):
+        labels[e] = c
+    refined = []
+    for c in range(len(exemplars)):
+        members = [i for i in range(n) if labels[i] == c]
+        refined.append(max(members, key=lambda j: sum(S[i][j] for i in members)))
+    refined.sort()
+    labels = [max(range(len(refined)), key=lambda c: S[i][refined[c]]) for i in range(n)]
+    for c, e in enumerate(refined):
+        labels[e] = c
+    return refined, labels, iteration, converged
+
+
+def blobs(seed, n_per=5, centres=((0, 0), (6, 0), (0, 6)), spread=1.0):
+    rng = np.random.default_rng(seed)
+    points = np.concatenate([rng.normal(c, spread, (n_per, 2)) for c in centres])
+    return negative_euclidean(points, squared=True)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("preference", ["median", "min"])
+def test_matches_loop_transcription_of_the_equations(seed, preference):
+    S = blobs(seed, n_per=4)
+    pref = resolve_preference(S, preference)
+    result = affinity_propagation(
+        S, preference=pref, damping=0.7, max_iter=300, convergence_iter=15
+    )
+    exemplars, labels, n_iter, converged = reference_ap(S, pref, 0.7, 300, 15)
+    assert result.exemplars.tolist() == exemplars
+    assert result.labels.tolist() == labels
+    assert result.n_iter == n_iter
+    assert result.converged == converged
+
+
+def test_matches_loop_transcription_on_blocks_similarities(blocks):
+    from motion.dmp import feature_matrix, fit_dmp
+    from motion.segmentation import SegmentationSettings, segment_dataset
+
+    d = blocks.defaults
+    segments = segment_dataset(
+        blocks, SegmentationSettings(d["threshold"], d["window"], d["min_length"], d["pad"])
+    )
+    S = negative_euclidean(feature_matrix([fit_dmp(s.times, s.values) for s in segments]))
+    pref = resolve_preference(S, float(d["preference"]))
+    result = affinity_propagation(
+        S, preference=pref, damping=0.9, max_iter=400, convergence_iter=50
+    )
+    exemplars, labels, n_iter, converged = reference_ap(S, pref, 0.9, 400, 50)
+    assert (result.exemplars.tolist(), result.labels.tolist()) == (exemplars, labels)
+    assert (result.n_iter, result.converged) == (n_iter, converged)
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("damping", [0.5, 0.9])
+def test_matches_scikit_learn(seed, damping):
+    S = blobs(seed, n_per=20, centres=((0, 0), (5, 0), (0, 5), (5, 5)), spread=1.2)
+    pref = float(np.median(S))  # the value scikit-learn would use, passed to both
+    ours = affinity_propagation(
+        S, preference=pref, damping=damping, max_iter=500, convergence_iter=30
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        theirs = AffinityPropagation(
+            affinity="precomputed",
+            preference=pref,
+            damping=damping,
+            max_iter=500,
+            convergence_iter=30,
+            random_state=0,
+        ).fit(S)
+    assert ours.converged
+    assert ours.exemplars.tolist() == theirs.cluster_centers_indices_.tolist()
+    assert np.array_equal(ours.labels, theirs.labels_)
+    assert abs(ours.n_iter - theirs.n_iter_) <= 1  # scikit-learn counts the stopping check
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), data=st.data())
+def test_permuting_points_permutes_labels(seed, data):
+    S = blobs(seed, n_per=int(data.draw(st.integers(2, 6))))
+    n = len(S)
+    order = np.array(data.draw(st.permutations(range(n))))
+    pref = data.draw(st.sampled_from(["median", "min"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        plain = affinity_propagation(S, preference=pref, damping=0.8, convergence_iter=30)
+        permuted = affinity_propagation(
+            S[np.ix_(order, order)], preference=pref, damping=0.8, convergence_iter=30
+        )
+    # permuted point j is original point order[j]: same partition, same exemplar points
+    assert np.array_equal(relabel(permuted.labels), relabel(plain.labels[order]))
+    # A two-member cluster has two equally good exemplars (a true tie, broken by order).
+    if plain.n_clusters and np.bincount(plain.labels).min() > 2:
+        assert sorted(order[permuted.exemplars].tolist()) == plain.exemplars.tolist()
+    assert permuted.n_iter == plain.n_iter
+    assert permuted.net_similarity == pytest.approx(plain.net_similarity, rel=1e-9)
+
+
+def test_preference_forms():
+    S = blobs(1)
+    off = S[~np.eye(len(S), dtype=bool)]
+    assert np.all(resolve_preference(S, "median") == np.median(off))
+    assert np.all(resolve_preference(S, "min") == off.min())
+    assert np.all(resolve_preference(S, "-2.5") == -2.5)
+    assert np.all(resolve_preference(S, -4) == -4.0)
+    vector = np.linspace(-5, -1, len(S))
+    assert np.array_equal(resolve_preference(S, vector), vector)
+    with pytest.raises(ValueError, match="'median', 'min' or a number"):
+        resolve_preference(S, "mean")
+    with pytest.raises(ValueError, match="shape"):
+        resolve_preference(S, np.zeros(3))
+
+
+def test_lower_preference_means_fewer_clusters():
+    S = blobs(2)
+    counts = [affinity_propagation(S, preference=p).n_clusters for p in ("min", "median")]
+    assert counts[0] <= counts[1]
+
+
+def test_preference_range_bounds_give_one_and_n_clusters():
+    S = blobs(3)
+    p_min, p_max = preference_range(S)
+    assert p_min < p_max < 0
+    assert affinity_propagation(S, preference=2 * p_min).n_clusters == 1
+    assert affinity_propagation(S, preference=p_max / 2).n_clusters == len(S)
+    grid = preference_grid(S, 30)
+    assert np.all(np.diff(grid) > 0) and grid[0] < p_min and grid[-1] > p_max
+
+
+def test_deterministic_and_noise_only_on_request():
+    S = blobs(4, n_per=10)
+    first, second = affinity_propagation(S), affinity_propagation(S)
+    assert np.array_equal(first.labels, second.labels) and first.n_iter == second.n_iter
+    noisy = affinity_propagation(S, noise_seed=7)
+    assert np.array_equal(relabel(noisy.labels), relabel(first.labels))
+
+
+def test_non_convergence_is_reported():
+    S = blobs(5, n_per=10)
+    with pytest.warns(AffinityPropagationWarning, match="did not converge"):
+        result = affinity_propagation(S, damping=0.5, max_iter=30, convergence_iter=50)
+    assert not result.converged and result.n_iter == 30 and result.n_clusters > 0
+
+
+def test_no_exemplar_gives_minus_one_labels():
+    S = blobs(6)
+    with pytest.warns(AffinityPropagationWarning, match="no exemplar"):
+        result = affinity_propagation(S, max_iter=1, convergence_iter=1, damping=0.99)
+    assert result.n_clusters == 0 and np.all(result.labels == -1) and not result.converged
+
+
+def test_net_similarity_is_the_objective():
+    S = blobs(7)
+    result = affinity_propagation(S)
+    pref = result.preference
+    expected = (
+        sum(
+            S[i, result.exemplars[result.labels[i]]]
+            for i in range(len(S))
+            if i not in result.exemplars
+        )
+        + pref[result.exemplars].sum()
+    )
+    assert result.net_similarity == pytest.approx(expected)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [({"damping": 0.3}, "damping"), ({"damping": 1.0}, "damping"), ({"max_iter": 0}, "max_iter")],
+)
+def test_bad_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        affinity_propagation(blobs(0), **kwargs)
+    with pytest.raises(ValueError, match="square"):
+        affinity_propagation(np.zeros((2, 3)))
+    bad = blobs(0)
+    bad[0, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        affinity_propagation(bad)
+
+
+def test_stable_ranges_groups_consecutive_counts():
+    prefs = np.array([-8.0, -4.0, -2.0, -1.0, -0.5])
+    ranges = stable_ranges(prefs, np.array([1, 1, 2, 2, 5]))
+    assert [(r["n_clusters"], r["n_points"]) for r in ranges] == [(1, 2), (2, 2), (5, 1)]
+    assert ranges[1]["preference_low"] == -2.0 and ranges[1]["preference_high"] == -1.0
+    assert ranges[1]["preference_mid"] == pytest.approx(-np.sqrt(2.0))

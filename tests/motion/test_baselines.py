@@ -1,0 +1,73 @@
+"""Baselines checked against independent constructions: single linkage = minimum spanning tree
+components, PAM = brute-force best medoids, K-means restarts never worse than one run."""
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.spatial.distance import cdist
+from sklearn.cluster import KMeans
+
+from motion import baselines
+from motion.evaluation import relabel
+
+
+def points(seed, n_per=6, centres=((0, 0), (4, 0), (0, 4)), spread=0.8):
+    rng = np.random.default_rng(seed)
+    return np.concatenate([rng.normal(c, spread, (n_per, 2)) for c in centres])
+
+
+@pytest.mark.parametrize("k", [2, 3, 5])
+def test_single_linkage_equals_spanning_tree_components(k):
+    X = points(0)
+    distances = cdist(X, X)
+    ours = baselines.hac("single", k, distances=distances)
+    tree = minimum_spanning_tree(distances).toarray()
+    edges = np.argwhere(tree > 0)
+    weights = tree[tree > 0]
+    for index in np.argsort(weights)[::-1][: k - 1]:  # drop the k-1 longest edges
+        tree[tuple(edges[index])] = 0
+    _, components = connected_components(tree, directed=False)
+    assert np.array_equal(relabel(ours.labels), relabel(components))
+
+
+def test_features_and_distances_give_the_same_hierarchy():
+    X = points(1)
+    for method in ("single", "complete", "average"):
+        a = baselines.hac(method, 3, features=X)
+        b = baselines.hac(method, 3, distances=cdist(X, X))
+        assert np.array_equal(a.labels, b.labels)
+    with pytest.raises(ValueError, match="ward"):
+        baselines.hac("ward", 3, distances=cdist(X, X))
+
+
+def test_levels_matching_finds_the_level_that_reproduces_the_classes():
+    X = points(2, spread=0.4)
+    truth = np.repeat(["a", "b", "c"], 6)
+    tree = baselines.hac_linkage("ward", features=X)
+    assert 3 in baselines.levels_matching(tree, truth)
+    shuffled = truth.copy()
+    shuffled[[0, 6]] = shuffled[[6, 0]]  # two points swap classes: no level can match
+    assert baselines.levels_matching(tree, shuffled) == []
+
+
+def test_kmedoids_finds_the_brute_force_optimum():
+    X = points(3, n_per=4)
+    D = cdist(X, X)
+    ours = baselines.kmedoids(D, 3, n_runs=10, seed=0)
+    best = min(itertools.combinations(range(len(X)), 3), key=lambda m: D[:, m].min(axis=1).sum())
+    assert ours.exemplars.tolist() == sorted(best)
+    assert ours.details["inertia"] == pytest.approx(D[:, best].min(axis=1).sum())
+    assert np.array_equal(ours.labels[ours.exemplars], np.arange(3))
+
+
+@pytest.mark.parametrize("init", ["k-means++", "random"])
+def test_kmeans_restarts_are_never_worse_than_one_run(init):
+    X = points(4)
+    best = baselines.kmeans(X, 3, n_runs=20, init=init, seed=0)
+    single = KMeans(3, init=init, n_init=1, random_state=0).fit(X)
+    assert best.details["inertia"] <= single.inertia_ + 1e-9
+    assert best.n_clusters == 3
+    with pytest.raises(ValueError, match="init"):
+        baselines.kmeans(X, 3, init="forgy")

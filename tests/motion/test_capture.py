@@ -1,0 +1,116 @@
+"""Loading and validating the capture format: good data loads, every bad file gets an error that
+names the file, the line and the problem."""
+
+import numpy as np
+import pytest
+
+from motion.capture import CaptureError, list_datasets, load_dataset
+
+
+def make_dataset(root, files: dict[str, str], toml: str | None = "fps = 10\n", labels=None):
+    folder = root / "set"
+    (folder / "recordings").mkdir(parents=True)
+    for name, text in files.items():
+        (folder / "recordings" / name).write_text(text)
+    if toml is not None:
+        (folder / "dataset.toml").write_text(toml)
+    if labels is not None:
+        (folder / "labels.csv").write_text(labels)
+    return folder
+
+
+GOOD = "x,y\n0,0\n1,1\n2,2\n"
+
+
+def test_blocks_loads_with_labels_and_defaults(blocks):
+    assert len(blocks.recordings) == 24
+    assert blocks.channels == ("y", "z")
+    assert blocks.fps == 30
+    assert len(blocks.labels) == 24
+    assert sorted({label.label for label in blocks.labels}) == ["LR", "LRt", "RL", "RLt"]
+    first = blocks.recordings[0]
+    assert np.allclose(np.diff(first.times), 1 / 30)
+    assert blocks.defaults["n_basis"] == 10
+
+
+def test_time_column_is_used_and_removed(tmp_path):
+    folder = make_dataset(tmp_path, {"a.csv": "t,x\n0.0,1\n0.5,2\n1.5,3\n"}, toml=None)
+    recording = load_dataset(folder).recordings[0]
+    assert recording.channels == ("x",)
+    assert recording.times.tolist() == [0.0, 0.5, 1.5]
+
+
+def test_list_datasets_finds_only_capture_folders(tmp_path):
+    make_dataset(tmp_path, {"a.csv": GOOD})
+    (tmp_path / "not_a_dataset").mkdir()
+    assert list_datasets(tmp_path) == ["set"]
+    assert list_datasets(tmp_path / "missing") == []
+
+
+@pytest.mark.parametrize(
+    "text, where, what",
+    [
+        ("", "a.csv", "empty"),
+        ("x,y\n", "a.csv", "header only"),
+        ("x,y\n1,2\n", "a.csv", "one frame"),
+        ("1,2\n3,4\n5,6\n", "a.csv:1", "missing header"),
+        ("x,y\n1,2\n3,nan\n", "a.csv:3", "NaN/Inf"),
+        ("x,y\n1,2\n3,inf\n", "a.csv:3", "NaN/Inf"),
+        ("x,y\n1,2\n3,abc\n4,5\n", "a.csv:3", "'abc', not a number"),
+        ("x,y\n1,2\n3\n4,5\n", "a.csv:3", "1 cells, but the header has 2"),
+        ("x;y\n1;2\n3;4\n", "a.csv:2", "not a number"),  # wrong delimiter: one column "x;y"
+        ("x,x\n1,2\n3,4\n", "a.csv:1", "duplicate"),
+        ("t,x\n0,1\n1,2\n1,3\n", "a.csv:4", "strictly increase"),
+        ("t,x\n0,1\n2,2\n1,3\n", "a.csv:4", "strictly increase"),
+    ],
+)
+def test_bad_recording_is_named_with_line(tmp_path, text, where, what):
+    folder = make_dataset(tmp_path, {"a.csv": text})
+    with pytest.raises(CaptureError) as error:
+        load_dataset(folder)
+    message = str(error.value)
+    assert where in message
+    assert what in message
+
+
+def test_channels_must_agree_between_recordings(tmp_path):
+    folder = make_dataset(tmp_path, {"a.csv": GOOD, "b.csv": "x,z\n0,0\n1,1\n"})
+    with pytest.raises(CaptureError, match=r"b\.csv: channels \['x', 'z'\] differ"):
+        load_dataset(folder)
+
+
+def test_frame_times_need_t_or_fps(tmp_path):
+    folder = make_dataset(tmp_path, {"a.csv": GOOD}, toml=None)
+    with pytest.raises(CaptureError, match=r"a\.csv: no 't' column and no fps"):
+        load_dataset(folder)
+
+
+@pytest.mark.parametrize(
+    "toml, what",
+    [
+        ("fps = -3\n", "fps must be a positive number"),
+        ("fps = [\n", "not valid TOML"),
+        ("fsp = 30\n", "unknown setting"),
+    ],
+)
+def test_bad_settings(tmp_path, toml, what):
+    folder = make_dataset(tmp_path, {"a.csv": GOOD}, toml=toml)
+    with pytest.raises(CaptureError, match=what) as error:
+        load_dataset(folder)
+    assert "dataset.toml" in str(error.value)
+
+
+@pytest.mark.parametrize(
+    "labels, where, what",
+    [
+        ("recording_id,label\nzzz,A\n", "labels.csv:2", "unknown recording 'zzz'"),
+        ("id,label\na,A\n", "labels.csv:1", "header must be"),
+        ("recording_id,label\na,\n", "labels.csv:2", "empty label"),
+        ("recording_id,start,end,label\na,1,0.5,A\n", "labels.csv:2", "not after start"),
+    ],
+)
+def test_bad_labels(tmp_path, labels, where, what):
+    folder = make_dataset(tmp_path, {"a.csv": GOOD}, labels=labels)
+    with pytest.raises(CaptureError) as error:
+        load_dataset(folder)
+    assert where in str(error.value) and what in str(error.value)

@@ -1,0 +1,131 @@
+"""DMPs: the closed-form canonical system against its ODE, the rollout against an independent
+integration of eqs. (1)-(3), reproduction of demonstrations, zero-amplitude channels and
+generalisation to new goals and time constants."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from motion.dmp import (
+    ALPHA_Z,
+    BETA_Z,
+    PHASE_AT_END,
+    basis_functions,
+    canonical_state,
+    feature_matrix,
+    fit_dmp,
+    rollout,
+    tau_for_duration,
+)
+
+
+def minimum_jerk_move(duration=1.5, fps=30.0, start=(-0.3, 0.0), goal=(0.0, 0.0), lift=0.12):
+    t = np.arange(0, duration + 1e-9, 1 / fps)
+    s = t / duration
+    progress = 10 * s**3 - 15 * s**4 + 6 * s**5
+    y = start[0] + (goal[0] - start[0]) * progress
+    z = start[1] + (goal[1] - start[1]) * progress + lift * np.sin(np.pi * s) ** 2
+    return t, np.column_stack([y, z])
+
+
+def test_canonical_closed_form_solves_the_second_order_system():
+    tau = 0.8
+
+    def canonical(t, state):
+        x, v = state
+        return [v / tau, ALPHA_Z * (BETA_Z * (1 - x) - v) / tau]
+
+    t = np.linspace(0, 1.2, 50)
+    numeric = solve_ivp(canonical, (0, 1.2), [0.0, 0.0], t_eval=t, rtol=1e-10, atol=1e-12)
+    x, v = canonical_state(t, tau)
+    assert np.allclose(numeric.y[0], x, atol=1e-7)
+    assert np.allclose(numeric.y[1], v, atol=1e-6)
+    x_end, _ = canonical_state(np.array([2.0]), tau_for_duration(2.0))
+    assert x_end[0] == pytest.approx(PHASE_AT_END)
+
+
+def test_rollout_matches_an_independent_integration_of_the_equations():
+    t, demo = minimum_jerk_move()
+    dmp = fit_dmp(t, demo, n_basis=10)
+    centres, widths = basis_functions(10)
+
+    def system(time, state):  # eqs. (1)-(3) as printed, integrated by scipy
+        y, z = state[:2], state[2:]
+        x, v = canonical_state(np.array([time]), dmp.tau)
+        psi = np.exp(-widths * (x[0] - centres) ** 2)
+        f = dmp.weights @ psi * v[0] / psi.sum()
+        dz = ALPHA_Z * (BETA_Z * (dmp.goal - y) - z) / dmp.tau
+        dy = (z + f) / dmp.tau
+        return np.concatenate([dy, dz])
+
+    times, ours = rollout(dmp)
+    state0 = np.concatenate([dmp.y0, np.zeros(2)])
+    reference = solve_ivp(system, (0, times[-1]), state0, t_eval=times, rtol=1e-9, atol=1e-11)
+    assert np.max(np.abs(reference.y[:2].T - ours)) < 2e-3  # Euler with 10 sub-steps
+
+
+@pytest.mark.parametrize(
+    "n_basis, ridge, bound", [(10, 0.0, 2e-3), (20, 0.0, 1e-3), (10, 1e-2, 1.5e-2)]
+)
+def test_rollout_reproduces_the_demonstration(n_basis, ridge, bound):
+    t, demo = minimum_jerk_move()
+    dmp = fit_dmp(t, demo, n_basis=n_basis, ridge=ridge)
+    times, positions = rollout(dmp)
+    assert len(times) == len(t)
+    assert np.max(np.abs(positions - demo)) < bound  # metres, on a 0.3 m move
+
+
+def test_blocks_segments_are_reproduced(blocks):
+    from motion.segmentation import SegmentationSettings, segment_dataset
+
+    d = blocks.defaults
+    settings = SegmentationSettings(d["threshold"], d["window"], d["min_length"], d["pad"])
+    for segment in segment_dataset(blocks, settings):
+        dmp = fit_dmp(segment.times, segment.values, n_basis=10)
+        _, positions = rollout(dmp)
+        extent = np.ptp(segment.values, axis=0).max()
+        assert np.max(np.abs(positions - segment.values)) < 0.04 * extent
+
+
+def test_channel_that_returns_to_its_start_has_tame_weights():
+    # z leaves the table and lands at the same height: g - y0 = 0 exactly.
+    t, demo = minimum_jerk_move(lift=0.12)
+    demo[-1, 1] = demo[0, 1]
+    dmp = fit_dmp(t, demo, n_basis=10)
+    assert np.all(np.isfinite(dmp.weights))
+    assert np.max(np.abs(dmp.weights[1])) < 5.0  # metres; an amplitude division gives inf
+    _, positions = rollout(dmp)
+    assert np.max(np.abs(positions[:, 1] - demo[:, 1])) < 0.01
+    # and a twice as high lift gives (about) twice the weights: linear in the motion
+    double = fit_dmp(t, np.column_stack([demo[:, 0], 2 * demo[:, 1]]), n_basis=10)
+    assert np.allclose(double.weights[1], 2 * dmp.weights[1], rtol=1e-6, atol=1e-9)
+
+
+def test_rollout_to_new_goal_and_time_constant():
+    t, demo = minimum_jerk_move()
+    dmp = fit_dmp(t, demo, n_basis=10)
+    new_goal = np.array([0.2, 0.05])
+    _, moved = rollout(dmp, y0=np.array([-0.1, 0.0]), goal=new_goal)
+    assert moved[0].tolist() == [-0.1, 0.0]
+    # Within 1 cm at t = T: the forcing term (absolute units, no amplitude scaling) still acts
+    # while the phase approaches 1, and the spring has covered 99 % of the way.
+    assert np.allclose(moved[-1], new_goal, atol=0.01)
+    slow_times, slow = rollout(dmp, tau=2 * dmp.tau)
+    assert slow_times[-1] == pytest.approx(2 * t[-1], rel=1e-6)
+    # the same path, twice as slow: compare at matching phases
+    assert np.max(np.abs(slow[::2][: len(demo)] - rollout(dmp)[1])) < 0.01
+
+
+def test_feature_matrix_stacks_weights_channel_by_channel():
+    t, demo = minimum_jerk_move()
+    dmp = fit_dmp(t, demo, n_basis=7)
+    features = feature_matrix([dmp, dmp])
+    assert features.shape == (2, 14)
+    assert np.array_equal(features[0, :7], dmp.weights[0])
+
+
+def test_fit_rejects_bad_input():
+    with pytest.raises(ValueError, match="at least 3 frames"):
+        fit_dmp(np.array([0.0, 0.1]), np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="ridge"):
+        fit_dmp(np.arange(5.0), np.zeros((5, 1)), ridge=-1)

@@ -1,0 +1,79 @@
+"""The two documented entry points, run as a user runs them: the Dagster CLI materialization of
+every asset for `blocks`, and `make run`; both against throw-away Dagster and MLflow stores."""
+
+import os
+import subprocess
+
+import mlflow
+import pytest
+
+from tests.conftest import PROJECT_DIR
+
+VENV_BIN = PROJECT_DIR / ".venv" / "bin"
+
+
+@pytest.fixture
+def isolated_env(tmp_path):
+    home = tmp_path / "dagster_home"
+    home.mkdir()
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    env = {
+        **os.environ,
+        "DAGSTER_HOME": str(home),
+        "MLFLOW_TRACKING_URI": uri,
+        "PATH": f"{VENV_BIN}:{os.environ['PATH']}",
+    }
+    return env, uri
+
+
+def nested_runs(uri):
+    mlflow.set_tracking_uri(uri)
+    runs = mlflow.search_runs(experiment_names=["motion-prototypes"])
+    return runs[runs["tags.mlflow.parentRunId"].notna()]
+
+
+def test_cli_materializes_every_asset_for_blocks(isolated_env):
+    env, uri = isolated_env
+    command = [
+        "dagster",
+        "asset",
+        "materialize",
+        "-m",
+        "pipelines.definitions",
+        "--select",
+        "*",
+        "--partition",
+        "blocks",
+    ]
+    done = subprocess.run(
+        command, cwd=PROJECT_DIR, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "RUN_SUCCESS" in done.stderr + done.stdout
+    runs = nested_runs(uri)
+    assert len(runs) == 9  # 7 clusterings + sweep + subset check, from separate processes
+    assert runs["tags.mlflow.parentRunId"].nunique() == 1
+    ap = runs[runs["tags.algorithm"] == "ap"].iloc[0]
+    assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
+
+
+def test_make_run_prints_the_comparison_table(isolated_env):
+    env, uri = isolated_env
+    done = subprocess.run(
+        ["make", "run"], cwd=PROJECT_DIR, env=env, capture_output=True, text=True, timeout=900
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    table_lines = [line for line in done.stdout.splitlines() if line.startswith("| ")]
+    rows = {line.split("|")[1].strip(): line for line in table_lines}
+    for algorithm in (
+        "ap",
+        "hac-single",
+        "hac-complete",
+        "hac-average",
+        "hac-ward",
+        "kmeans",
+        "kmedoids",
+    ):
+        assert algorithm in rows
+    assert "AP at the median preference" in done.stdout
+    assert set(nested_runs(uri)["tags.algorithm"]) >= {"ap", "kmeans", "kmedoids", "hac-ward"}

@@ -1,12 +1,15 @@
 """The clustering assets: Affinity Propagation and the paper's baselines, in parallel on the same
 similarity (and, for Ward and K-means, the same feature vectors).
 
-Built by factories so that each motion model (``dmp``, later ``hmm``) gets the same set of
-assets, named ``<algorithm>_<model>``. Baselines are cut at the number of clusters AP found
-(the paper's comparison) unless ``n_clusters`` is set.
+One factory builds every clustering asset ``<name>_<model>`` for a motion model (``dmp``, and the
+``hmm`` branch): it loads the common inputs, times the clustering function, and hands the
+outcome to :func:`pipelines.reporting.report_clustering`. Baselines are cut at the number of
+clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 """
 
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import dagster as dg
 import numpy as np
@@ -15,8 +18,8 @@ from pydantic import Field
 from motion import baselines
 from motion.affinity import affinity_propagation
 from motion.capture import Dataset
-from motion.dmp import feature_matrix
-from motion.segmentation import Segment
+from motion.evaluation import scores
+from motion.segmentation import Segmentation
 from pipelines.config import APConfig
 from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun, report_clustering, true_labels
@@ -36,247 +39,252 @@ class KMeansConfig(RestartsConfig):
     init: str = Field(default="k-means++", description="'k-means++' or 'random'")
 
 
-def model_params(models: list) -> dict:
-    """The settings of the motion models that shaped every clustering on them."""
-    first = models[0]
-    return {"n_basis": first.n_basis, "ridge": first.ridge, "n_segments": len(models)}
+@dataclass
+class Inputs:
+    """What a clustering function gets: the data set, its segments, the motion models, the
+    similarity matrix S (n, n), the feature matrix (n, d) when the model has one, and AP's run
+    (for the number of clusters to cut at)."""
+
+    capture: Dataset
+    segments: Segmentation
+    models: list
+    similarity: np.ndarray
+    features: np.ndarray | None
+    ap_run: ClusteringRun | None
 
 
-def _cut_at(config: BaselineConfig, ap_run: ClusteringRun) -> int:
-    return config.n_clusters if config.n_clusters > 0 else max(ap_run.n_clusters, 1)
+@dataclass
+class Outcome:
+    """What a clustering function returns; ``params`` are its own settings."""
+
+    labels: np.ndarray
+    params: dict
+    exemplars: np.ndarray | None = None
+    n_iter: int | None = None
+    converged: bool | None = None
+    details: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
 
 
-def ap_asset(model: str) -> dg.AssetsDefinition:
-    @dg.asset(
-        name=f"ap_{model}",
-        partitions_def=datasets,
-        group_name=model,
-        ins={
-            "similarity": dg.AssetIn(f"{model}_similarity"),
-            "models": dg.AssetIn(f"{model}_models"),
-        },
-    )
-    def ap(
-        context: dg.AssetExecutionContext,
-        config: APConfig,
-        mlflow: MLflowTracking,
-        capture: Dataset,
-        segments: list[Segment],
-        models: list,
-        similarity: np.ndarray,
-    ) -> ClusteringRun:
-        """Affinity Propagation (the project's engine) on the similarity matrix."""
-        options = config.options(capture)
-        start = time.perf_counter()
-        result = affinity_propagation(similarity, **options)
-        seconds = time.perf_counter() - start
-        if not result.converged:
-            context.log.warning(
-                f"AP did not converge in {result.n_iter} iterations ({result.n_clusters} "
-                "exemplars at the last one); raise damping or max_iter"
-            )
-        return report_clustering(
-            context,
-            mlflow,
-            model=model,
-            algorithm="ap",
-            params={
-                **options,
-                "preference_value": float(result.preference[0]),
-                **model_params(models),
-            },
-            labels=result.labels,
-            exemplars=result.exemplars,
-            n_iter=result.n_iter,
-            converged=result.converged,
-            seconds=seconds,
-            segments=segments,
-            channels=capture.channels,
-            similarity=similarity,
-            details={"net_similarity": result.net_similarity},
-            extra_metrics={"net_similarity": result.net_similarity},
+def cut_at(config: BaselineConfig, inputs: Inputs) -> int:
+    return config.n_clusters if config.n_clusters > 0 else max(inputs.ap_run.n_clusters, 1)
+
+
+def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
+    options = config.options(inputs.capture)
+    result = affinity_propagation(inputs.similarity, **options)
+    if not result.converged:
+        context.log.warning(
+            f"AP did not converge in {result.n_iter} iterations ({result.n_clusters} "
+            "exemplars at the last one); raise damping or max_iter"
         )
-
-    return ap
-
-
-def hac_asset(model: str, method: str) -> dg.AssetsDefinition:
-    @dg.asset(
-        name=f"hac_{method}_{model}",
-        partitions_def=datasets,
-        group_name=model,
-        ins={
-            "similarity": dg.AssetIn(f"{model}_similarity"),
-            "models": dg.AssetIn(f"{model}_models"),
-            "ap_run": dg.AssetIn(f"ap_{model}"),
-        },
+    return Outcome(
+        labels=result.labels,
+        params={**options, "preference_value": float(result.preference[0])},
+        exemplars=result.exemplars,
+        n_iter=result.n_iter,
+        converged=result.converged,
+        details={"net_similarity": result.net_similarity},
+        metrics={"net_similarity": result.net_similarity},
     )
-    def hac(
-        context: dg.AssetExecutionContext,
-        config: BaselineConfig,
-        mlflow: MLflowTracking,
-        capture: Dataset,
-        segments: list[Segment],
-        models: list,
-        similarity: np.ndarray,
-        ap_run: ClusteringRun,
-    ) -> ClusteringRun:
-        """Hierarchical agglomerative clustering, cut at AP's number of clusters."""
-        n_clusters = _cut_at(config, ap_run)
-        start = time.perf_counter()
-        if method == "ward":  # Ward needs Euclidean vectors: the DMP weights themselves
-            clustering = baselines.hac(method, n_clusters, features=feature_matrix(models))
+
+
+def hac_runner(method: str) -> Callable:
+    def run_hac(context, config: BaselineConfig, inputs: Inputs) -> Outcome:
+        n_clusters = cut_at(config, inputs)
+        if method == "ward":  # Ward needs Euclidean vectors: the features themselves
+            clustering = baselines.hac(method, n_clusters, features=inputs.features)
         else:
-            clustering = baselines.hac(method, n_clusters, distances=-similarity)
-        seconds = time.perf_counter() - start
-        truth = true_labels(segments)
-        levels = []
+            clustering = baselines.hac(method, n_clusters, distances=-inputs.similarity)
+        truth = true_labels(inputs.segments)
+        levels = None
         if truth is not None:
             levels = baselines.levels_matching(clustering.details["linkage"], truth)
-        return report_clustering(
-            context,
-            mlflow,
-            model=model,
-            algorithm=f"hac-{method}",
-            params={
-                "method": method,
-                "n_clusters": n_clusters,
-                "exact_levels": levels,
-                **model_params(models),
-            },
+        return Outcome(
             labels=clustering.labels,
-            exemplars=None,
-            n_iter=None,
-            converged=None,
-            seconds=seconds,
-            segments=segments,
-            channels=capture.channels,
-            similarity=similarity,
+            params={"method": method, "n_clusters": n_clusters, "exact_levels": levels or []},
             details={"exact_levels": levels},
-            extra_metrics={"exact_level": float(bool(levels)) if truth is not None else None},
+            metrics={"exact_level": None if levels is None else float(bool(levels))},
         )
 
-    return hac
+    return run_hac
 
 
-def kmeans_asset(model: str) -> dg.AssetsDefinition:
+def run_kmeans(context, config: KMeansConfig, inputs: Inputs) -> Outcome:
+    """K-means with the configured initialisation; the other one is run too and reported."""
+    if config.init not in ("k-means++", "random"):
+        raise ValueError(f"init must be 'k-means++' or 'random', got {config.init!r}")
+    n_clusters = cut_at(config, inputs)
+    runs = {
+        init: baselines.kmeans(
+            inputs.features, n_clusters, n_runs=config.n_runs, init=init, seed=config.seed
+        )
+        for init in ("k-means++", "random")
+    }
+    chosen = runs[config.init]
+    truth = true_labels(inputs.segments)
+    metrics = {"inertia": chosen.details["inertia"]}
+    for init, run in runs.items():
+        name = init.replace("-", "").replace("+", "p")  # kmeanspp, random
+        metrics[f"inertia_{name}"] = run.details["inertia"]
+        if truth is not None:
+            metrics[f"ari_{name}"] = scores(run.labels, truth)["ari"]
+    return Outcome(
+        labels=chosen.labels,
+        params={
+            "n_clusters": n_clusters,
+            "n_runs": config.n_runs,
+            "init": config.init,
+            "seed": config.seed,
+        },
+        n_iter=chosen.n_iter,
+        converged=chosen.converged,
+        details={"inertia": chosen.details["inertia"]},
+        metrics=metrics,
+    )
+
+
+def run_kmedoids(context, config: RestartsConfig, inputs: Inputs) -> Outcome:
+    n_clusters = cut_at(config, inputs)
+    clustering = baselines.kmedoids(
+        -inputs.similarity, n_clusters, n_runs=config.n_runs, seed=config.seed
+    )
+    return Outcome(
+        labels=clustering.labels,
+        params={"n_clusters": n_clusters, "n_runs": config.n_runs, "seed": config.seed},
+        exemplars=clustering.exemplars,
+        n_iter=clustering.n_iter,
+        converged=clustering.converged,
+        details=clustering.details,
+        metrics={"inertia": clustering.details["inertia"]},
+    )
+
+
+def clustering_asset(
+    model: str,
+    name: str,
+    algorithm: str,
+    config_type: type[dg.Config],
+    run: Callable[..., Outcome],
+    features: Callable[[list], np.ndarray] | None,
+    description: str,
+) -> dg.AssetsDefinition:
+    """Asset ``<name>_<model>`` running ``run(context, config, inputs)`` and reporting it.
+
+    ``features(models)`` gives the feature matrix for methods that need vectors (None for
+    models without one). Every clustering but AP also reads ``ap_<model>`` for its cluster count.
+    """
+    ins = {
+        "similarity": dg.AssetIn(f"{model}_similarity"),
+        "models": dg.AssetIn(f"{model}_models"),
+    }
+    if name != "ap":
+        ins["ap_run"] = dg.AssetIn(f"ap_{model}")
+
     @dg.asset(
-        name=f"kmeans_{model}",
+        name=f"{name}_{model}",
         partitions_def=datasets,
         group_name=model,
-        ins={
-            "similarity": dg.AssetIn(f"{model}_similarity"),
-            "models": dg.AssetIn(f"{model}_models"),
-            "ap_run": dg.AssetIn(f"ap_{model}"),
-        },
+        ins=ins,
+        description=description,
     )
-    def kmeans(
+    def clustering(
         context: dg.AssetExecutionContext,
-        config: KMeansConfig,
+        config: config_type,
         mlflow: MLflowTracking,
         capture: Dataset,
-        segments: list[Segment],
+        segments: Segmentation,
         models: list,
         similarity: np.ndarray,
-        ap_run: ClusteringRun,
+        **ap_run,
     ) -> ClusteringRun:
-        """K-means on the feature vectors, best of n_runs restarts."""
-        n_clusters = _cut_at(config, ap_run)
-        start = time.perf_counter()
-        clustering = baselines.kmeans(
-            feature_matrix(models),
-            n_clusters,
-            n_runs=config.n_runs,
-            init=config.init,
-            seed=config.seed,
+        inputs = Inputs(
+            capture,
+            segments,
+            models,
+            similarity,
+            features(models) if features is not None else None,
+            ap_run.get("ap_run"),
         )
+        start = time.perf_counter()
+        outcome = run(context, config, inputs)
         seconds = time.perf_counter() - start
+        params = {
+            **outcome.params,
+            **segments.fit_settings(),
+            **models[0].fit_settings(),
+            "n_segments": len(segments),
+        }
         return report_clustering(
             context,
             mlflow,
             model=model,
-            algorithm="kmeans",
-            params={
-                "n_clusters": n_clusters,
-                "n_runs": config.n_runs,
-                "init": config.init,
-                "seed": config.seed,
-                **model_params(models),
-            },
-            labels=clustering.labels,
-            exemplars=None,
-            n_iter=clustering.n_iter,
-            converged=clustering.converged,
+            algorithm=algorithm,
+            params=params,
+            labels=outcome.labels,
+            exemplars=outcome.exemplars,
+            n_iter=outcome.n_iter,
+            converged=outcome.converged,
             seconds=seconds,
             segments=segments,
             channels=capture.channels,
             similarity=similarity,
-            details=clustering.details,
-            extra_metrics={"inertia": clustering.details["inertia"]},
+            details=outcome.details,
+            extra_metrics=outcome.metrics,
         )
 
-    return kmeans
+    return clustering
 
 
-def kmedoids_asset(model: str) -> dg.AssetsDefinition:
-    @dg.asset(
-        name=f"kmedoids_{model}",
-        partitions_def=datasets,
-        group_name=model,
-        ins={
-            "similarity": dg.AssetIn(f"{model}_similarity"),
-            "models": dg.AssetIn(f"{model}_models"),
-            "ap_run": dg.AssetIn(f"ap_{model}"),
-        },
+def clustering_assets(
+    model: str, features: Callable[[list], np.ndarray] | None
+) -> list[dg.AssetsDefinition]:
+    """AP and every baseline that applies to one motion model.
+
+    Ward and K-means need Euclidean feature vectors; a model without them (``features=None``)
+    gets AP, HAC single/complete/average and K-medoids on its precomputed distances.
+    """
+    specs = [
+        (
+            "ap",
+            "ap",
+            APConfig,
+            run_ap,
+            "Affinity Propagation (the project's engine) on the similarity matrix.",
+        )
+    ]
+    for method in baselines.HAC_METHODS:
+        if method == "ward" and features is None:
+            continue
+        specs.append(
+            (
+                f"hac_{method}",
+                f"hac-{method}",
+                BaselineConfig,
+                hac_runner(method),
+                f"HAC ({method} linkage), cut at AP's number of clusters.",
+            )
+        )
+    if features is not None:
+        specs.append(
+            (
+                "kmeans",
+                "kmeans",
+                KMeansConfig,
+                run_kmeans,
+                "K-means on the feature vectors, best of n_runs restarts.",
+            )
+        )
+    specs.append(
+        (
+            "kmedoids",
+            "kmedoids",
+            RestartsConfig,
+            run_kmedoids,
+            "K-medoids (PAM) on the distances -S, best of n_runs restarts.",
+        )
     )
-    def kmedoids(
-        context: dg.AssetExecutionContext,
-        config: RestartsConfig,
-        mlflow: MLflowTracking,
-        capture: Dataset,
-        segments: list[Segment],
-        models: list,
-        similarity: np.ndarray,
-        ap_run: ClusteringRun,
-    ) -> ClusteringRun:
-        """K-medoids (PAM) on the distances -S, best of n_runs restarts; exemplars = medoids."""
-        n_clusters = _cut_at(config, ap_run)
-        start = time.perf_counter()
-        clustering = baselines.kmedoids(
-            -similarity, n_clusters, n_runs=config.n_runs, seed=config.seed
-        )
-        seconds = time.perf_counter() - start
-        return report_clustering(
-            context,
-            mlflow,
-            model=model,
-            algorithm="kmedoids",
-            params={
-                "n_clusters": n_clusters,
-                "n_runs": config.n_runs,
-                "seed": config.seed,
-                **model_params(models),
-            },
-            labels=clustering.labels,
-            exemplars=clustering.exemplars,
-            n_iter=clustering.n_iter,
-            converged=clustering.converged,
-            seconds=seconds,
-            segments=segments,
-            channels=capture.channels,
-            similarity=similarity,
-            details=clustering.details,
-            extra_metrics={"inertia": clustering.details["inertia"]},
-        )
-
-    return kmedoids
-
-
-def clustering_assets(model: str) -> list[dg.AssetsDefinition]:
-    """AP and every baseline for one motion model."""
     return [
-        ap_asset(model),
-        *(hac_asset(model, method) for method in baselines.HAC_METHODS),
-        kmeans_asset(model),
-        kmedoids_asset(model),
+        clustering_asset(model, name, algorithm, config_type, run, features, description)
+        for name, algorithm, config_type, run, description in specs
     ]

@@ -6,7 +6,7 @@ from pydantic import Field
 
 from motion.capture import Dataset
 from motion.dmp import DMP, RIDGE, feature_matrix, fit_dmp, rollout
-from motion.segmentation import Segment
+from motion.segmentation import Segmentation
 from motion.similarity import negative_euclidean
 from pipelines.config import resolve
 from pipelines.partitions import datasets
@@ -28,7 +28,7 @@ def dmp_models(
     context: dg.AssetExecutionContext,
     config: DMPConfig,
     capture: Dataset,
-    segments: list[Segment],
+    segments: Segmentation,
 ) -> list[DMP]:
     """A DMP (eqs. 1-3) per segment; its stacked weights are the segment's feature vector."""
     n_basis = int(resolve(config.n_basis, capture, "n_basis", 10))

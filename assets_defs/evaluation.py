@@ -11,11 +11,13 @@ from pipelines.reporting import ClusteringRun
 from pipelines.resources import MLflowTracking
 
 CLUSTERINGS = ["ap", *(f"hac_{m}" for m in HAC_METHODS), "kmeans", "kmedoids"]
+NEEDS_FEATURES = {"hac_ward", "kmeans"}  # Euclidean vectors, not a precomputed distance
 
 
-def comparison_table(runs: dict[str, ClusteringRun]) -> pd.DataFrame:
+def comparison_table(runs: dict[str, ClusteringRun], not_applicable=()) -> pd.DataFrame:
     """One row per clustering: clusters, ARI, NMI, purity, iterations, converged, seconds and
-    whether a HAC hierarchy holds the true classes at some level."""
+    whether a HAC hierarchy holds the true classes at some level; a row saying so for each
+    algorithm in ``not_applicable`` (names such as "hac-ward")."""
     rows = []
     for name, run in runs.items():
         levels = run.details.get("exact_levels")
@@ -33,19 +35,23 @@ def comparison_table(runs: dict[str, ClusteringRun]) -> pd.DataFrame:
                 "exact_levels": "" if levels is None else (",".join(map(str, levels)) or "none"),
             }
         )
+    for algorithm in not_applicable:
+        rows.append({"algorithm": algorithm, "asset": "not applicable: needs Euclidean features"})
     return pd.DataFrame(rows)
 
 
-def evaluation_asset(model: str) -> dg.AssetsDefinition:
-    ins = {name: dg.AssetIn(f"{name}_{model}") for name in CLUSTERINGS}
+def evaluation_asset(model: str, has_features: bool = True) -> dg.AssetsDefinition:
+    clusterings = [c for c in CLUSTERINGS if has_features or c not in NEEDS_FEATURES]
+    missing = [c.replace("_", "-") for c in CLUSTERINGS if c not in clusterings]
+    ins = {name: dg.AssetIn(f"{name}_{model}") for name in clusterings}
     ins["sweep"] = dg.AssetIn(f"preference_sweep_{model}")
     ins["subset"] = dg.AssetIn(f"subset_then_full_{model}")
 
     @dg.asset(name=f"evaluation_{model}", partitions_def=datasets, group_name=model, ins=ins)
     def evaluation(context: dg.AssetExecutionContext, mlflow: MLflowTracking, **inputs):
         """The comparison table (DataFrame, one row per algorithm), logged to the parent run."""
-        runs = {f"{name}_{model}": inputs[name] for name in CLUSTERINGS}
-        table = comparison_table(runs)
+        runs = {f"{name}_{model}": inputs[name] for name in clusterings}
+        table = comparison_table(runs, not_applicable=missing)
         ap, kmedoids = inputs["ap"], inputs["kmedoids"]
         same = same_exemplars(ap.exemplars, kmedoids.exemplars)
         ranges = inputs["sweep"]["ranges"]

@@ -4,7 +4,7 @@ import dagster as dg
 from pydantic import Field
 
 from motion.capture import Dataset
-from motion.segmentation import Segment, SegmentationSettings, segment_dataset
+from motion.segmentation import Segmentation, SegmentationSettings, segment_dataset
 from pipelines.config import resolve
 from pipelines.partitions import datasets
 
@@ -23,7 +23,7 @@ class SegmentsConfig(dg.Config):
 @dg.asset(partitions_def=datasets, group_name="stages")
 def segments(
     context: dg.AssetExecutionContext, config: SegmentsConfig, capture: Dataset
-) -> list[Segment]:
+) -> Segmentation:
     """One segment per motion (pre-segmented data sets: one per recording)."""
     library = SegmentationSettings()
     settings = SegmentationSettings(
@@ -53,4 +53,4 @@ def segments(
             "settings": dg.MetadataValue.json(settings.__dict__),
         }
     )
-    return found
+    return Segmentation(tuple(found), None if capture.presegmented else settings)

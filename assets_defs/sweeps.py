@@ -13,7 +13,7 @@ from motion.affinity import preference_grid, preference_sweep, resolve_preferenc
 from motion.capture import Dataset
 from motion.evaluation import scores
 from motion.robustness import subset_then_full
-from motion.segmentation import Segment
+from motion.segmentation import Segmentation
 from pipelines import plots
 from pipelines.config import APConfig
 from pipelines.partitions import datasets
@@ -46,7 +46,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         config: SweepConfig,
         mlflow: MLflowTracking,
         capture: Dataset,
-        segments: list[Segment],
+        segments: Segmentation,
         similarity: np.ndarray,
     ) -> dict:
         """Number of clusters over a grid of preferences, and the stable ranges of that number.
@@ -89,7 +89,8 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             table["preference"].to_numpy(),
             table["n_clusters"].to_numpy(),
             f"preference sweep · {model} · {context.partition_key}",
-            marks=[(name, info["preference"]) for name, info in named.items()],
+            marks=[(name, info["preference"]) for name, info in named.items()]
+            + _default_mark(capture),
         )
         run_id = mlflow.log_run(
             dagster_run_id=context.run.run_id,
@@ -193,3 +194,11 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         return table
 
     return subset_check
+
+
+def _default_mark(capture: Dataset) -> list[tuple[str, float]]:
+    """The data set's default preference as a plot mark, when it is a number."""
+    try:
+        return [("default", float(capture.defaults["preference"]))]
+    except (KeyError, ValueError):
+        return []

@@ -73,6 +73,10 @@ class DMP:
     def n_basis(self) -> int:
         return int(self.weights.shape[1])
 
+    def fit_settings(self) -> dict:
+        """The settings the DMP was fitted with (for logging)."""
+        return {"n_basis": self.n_basis, "ridge": self.ridge}
+
     @property
     def feature_vector(self) -> np.ndarray:
         """The stacked weights, channel by channel, shape (C * n_basis,)."""

@@ -56,6 +56,32 @@ class Segment:
         return float(self.times[-1] - self.times[0])
 
 
+@dataclass(frozen=True)
+class Segmentation:
+    """The segments of a data set with the settings that produced them (None: pre-segmented).
+
+    Behaves as a sequence of :class:`Segment`.
+    """
+
+    segments: tuple[Segment, ...]
+    settings: SegmentationSettings | None
+
+    def __len__(self) -> int:
+        return len(self.segments)
+
+    def __iter__(self):
+        return iter(self.segments)
+
+    def __getitem__(self, index: int) -> Segment:
+        return self.segments[index]
+
+    def fit_settings(self) -> dict:
+        """The settings that shaped every model and clustering downstream (for logging)."""
+        if self.settings is None:
+            return {"presegmented": True}
+        return {"presegmented": False, **self.settings.__dict__}
+
+
 def moving_intervals(values: np.ndarray, settings: SegmentationSettings) -> list[tuple[int, int]]:
     """Frame intervals ``[(start, stop), ...]`` (stop exclusive) where ``values`` (T, C) moves."""
     n_frames = values.shape[0]

@@ -8,6 +8,7 @@ from assets_defs.dmp import dmp_models, dmp_similarity
 from assets_defs.evaluation import evaluation_asset
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
+from motion.dmp import feature_matrix
 from pipelines.resources import MLflowTracking
 from pipelines.settings import storage_dir
 
@@ -16,7 +17,7 @@ ASSETS = [
     segments,
     dmp_models,
     dmp_similarity,
-    *clustering_assets("dmp"),
+    *clustering_assets("dmp", features=feature_matrix),
     preference_sweep_asset("dmp"),
     subset_then_full_asset("dmp"),
     evaluation_asset("dmp"),

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from motion.evaluation import confusion_table, scores
-from motion.segmentation import Segment
+from motion.segmentation import Segmentation
 from pipelines import plots
 from pipelines.resources import MLflowTracking
 
@@ -38,13 +38,13 @@ class ClusteringRun:
         return int(len(np.unique(self.labels[self.labels >= 0])))
 
 
-def true_labels(segments: list[Segment]) -> np.ndarray | None:
+def true_labels(segments: Segmentation) -> np.ndarray | None:
     """The segments' ground-truth labels (n,), or None unless every segment has one."""
     labels = [segment.label for segment in segments]
     return None if any(label is None for label in labels) else np.asarray(labels)
 
 
-def segment_table(segments: list[Segment], labels: np.ndarray, exemplars) -> pd.DataFrame:
+def segment_table(segments: Segmentation, labels: np.ndarray, exemplars) -> pd.DataFrame:
     """One row per segment: id, recording, frames, cluster, whether it is an exemplar."""
     is_exemplar = np.zeros(len(segments), dtype=bool)
     if exemplars is not None:
@@ -74,7 +74,7 @@ def report_clustering(
     n_iter: int | None,
     converged: bool | None,
     seconds: float,
-    segments: list[Segment],
+    segments: Segmentation,
     channels: tuple[str, ...],
     similarity: np.ndarray,
     features: str = "paper",

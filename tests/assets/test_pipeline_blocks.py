@@ -126,6 +126,10 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
     assert ap["metrics.converged"] == 1.0 and ap["metrics.iterations"] > 0
     assert ap["params.preference"] == "-1.2" and ap["params.damping"] == "0.9"
     assert ap["params.n_basis"] == "10"
+    assert ap["params.threshold"] == "0.01" and ap["params.n_segments"] == "24"
+    kmeans = clusterings[clusterings["tags.algorithm"] == "kmeans"].iloc[0]
+    assert kmeans["params.init"] == "k-means++"
+    assert kmeans["metrics.ari_kmeanspp"] == 1.0 and kmeans["metrics.ari_random"] >= 0
 
     client = mlflow.MlflowClient(tracking_uri=store["uri"])
     artifacts = {a.path for a in client.list_artifacts(ap["run_id"])}

@@ -5,8 +5,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-from-lock
 export DAGSTER_HOME ?= $(CURDIR)/.dagster
+DATA_DIR := $(or $(MOTION_DATA_DIR),$(CURDIR)/data)
+# NATOPS is imported from here into $(DATA_DIR)/natops (git-ignored) when the folder exists;
+# `make run NATOPS=` skips it.
+NATOPS ?= $(CURDIR)/../shared/data/natops
 
-.PHONY: install run test lint format ui mlflow-ui blocks lock clean
+.PHONY: install run test lint format ui mlflow-ui blocks natops lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
@@ -17,9 +21,15 @@ $(STAMP): requirements.lock pyproject.toml
 
 install: $(STAMP)
 
-run: $(STAMP)
+run: $(STAMP) natops
 	mkdir -p $(DAGSTER_HOME)
 	$(BIN)/python -m pipelines.run_all
+
+natops: $(STAMP)
+	@if [ -n "$(NATOPS)" ] && [ -d "$(NATOPS)" ] && [ ! -d "$(DATA_DIR)/natops" ]; then \
+	  $(BIN)/python -m motion.importers.uea $(DATA_DIR)/natops $(NATOPS)/NATOPS_TRAIN.ts \
+	    $(NATOPS)/NATOPS_TEST.ts --description "NATOPS arm gestures (AALTD'16), 6 classes"; \
+	fi
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

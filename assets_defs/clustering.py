@@ -45,6 +45,7 @@ class Inputs:
     similarity matrix S (n, n), the feature matrix (n, d) when the model has one, and AP's run
     (for the number of clusters to cut at)."""
 
+    model: str
     capture: Dataset
     segments: Segmentation
     models: list
@@ -71,7 +72,7 @@ def cut_at(config: BaselineConfig, inputs: Inputs) -> int:
 
 
 def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
-    options = config.options(inputs.capture)
+    options = config.options(inputs.capture, inputs.model)
     result = affinity_propagation(inputs.similarity, **options)
     if not result.converged:
         context.log.warning(
@@ -199,6 +200,7 @@ def clustering_asset(
         **ap_run,
     ) -> ClusteringRun:
         inputs = Inputs(
+            model,
             capture,
             segments,
             models,

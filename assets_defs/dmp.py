@@ -31,7 +31,7 @@ def dmp_models(
     segments: Segmentation,
 ) -> list[DMP]:
     """A DMP (eqs. 1-3) per segment; its stacked weights are the segment's feature vector."""
-    n_basis = int(resolve(config.n_basis, capture, "n_basis", 10))
+    n_basis = int(resolve(config.n_basis, capture, "n_basis", 10, "dmp"))
     models = [
         fit_dmp(s.times, s.values, n_basis=n_basis, channels=capture.channels, ridge=config.ridge)
         for s in segments

@@ -15,7 +15,7 @@ from motion.evaluation import scores
 from motion.robustness import subset_then_full
 from motion.segmentation import Segmentation
 from pipelines import plots
-from pipelines.config import APConfig
+from pipelines.config import APConfig, resolve
 from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun, true_labels
 from pipelines.resources import MLflowTracking
@@ -90,7 +90,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             table["n_clusters"].to_numpy(),
             f"preference sweep · {model} · {context.partition_key}",
             marks=[(name, info["preference"]) for name, info in named.items()]
-            + _default_mark(capture),
+            + _default_mark(capture, model),
         )
         run_id = mlflow.log_run(
             dagster_run_id=context.run.run_id,
@@ -143,7 +143,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         ap_run: ClusteringRun,
     ) -> pd.DataFrame:
         """AP on random subsets vs. AP on all segments (``ap_<model>``): one row per trial."""
-        options = config.options(capture)
+        options = config.options(capture, model)
         # Same numeric preference as the full run, so that subset and full set are comparable.
         options["preference"] = ap_run.params["preference_value"]
         trials = subset_then_full(
@@ -196,9 +196,9 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
     return subset_check
 
 
-def _default_mark(capture: Dataset) -> list[tuple[str, float]]:
+def _default_mark(capture: Dataset, model: str) -> list[tuple[str, float]]:
     """The data set's default preference as a plot mark, when it is a number."""
     try:
-        return [("default", float(capture.defaults["preference"]))]
-    except (KeyError, ValueError):
+        return [("default", float(resolve(None, capture, "preference", None, model)))]
+    except (TypeError, ValueError):
         return []

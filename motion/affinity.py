@@ -246,9 +246,11 @@ def preference_grid(S: np.ndarray, n_points: int = 80) -> np.ndarray:
     :func:`preference_range`), for similarities that are all negative (distances negated).
     """
     p_min, p_max = preference_range(S)
-    if p_max >= 0:
+    if p_min >= 0:
         raise ValueError("preference_grid expects negative similarities (negated distances)")
-    low, high = 3.0 * abs(p_min), abs(p_max) / 2.0
+    # p_max >= 0 happens when two points are identical (or a noisy distance came out < 0)
+    high = abs(p_max) / 2.0 if p_max < 0 else abs(p_min) * 1e-4
+    low = 3.0 * abs(p_min)
     low = max(low, 2.0 * high)
     return -np.geomspace(low, high, n_points)
 

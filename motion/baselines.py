@@ -10,6 +10,7 @@ Each returns a :class:`Clustering`; like the paper, all are cut at a given numbe
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,14 +100,17 @@ def kmedoids(distances, n_clusters: int, *, n_runs: int = 50, seed: int = 0) -> 
     distances = np.asarray(distances, dtype=float)
     best = None
     for run in range(n_runs):
-        model = KMedoids(
-            n_clusters=n_clusters,
-            metric="precomputed",
-            method="pam",
-            init="k-medoids++",
-            max_iter=300,
-            random_state=seed + run,
-        ).fit(distances)
+        with warnings.catch_warnings():
+            # scikit-learn-extra 0.3.0 calls a helper that scikit-learn 1.8 deprecated
+            warnings.filterwarnings("ignore", "Function stable_cumsum", FutureWarning)
+            model = KMedoids(
+                n_clusters=n_clusters,
+                metric="precomputed",
+                method="pam",
+                init="k-medoids++",
+                max_iter=300,
+                random_state=seed + run,
+            ).fit(distances)
         if best is None or model.inertia_ < best.inertia_ - 1e-12:
             best = model
     medoids = np.sort(best.medoid_indices_)

@@ -48,6 +48,8 @@ threshold = 0.01
 window = 5
 min_length = 10
 pad = 3
+
+[defaults.dmp]
 n_basis = 10
 # inside the stable 4-cluster range of preference_sweep_dmp (LR, LRt, RL, RLt)
 preference = "{DEFAULT_PREFERENCE:g}"

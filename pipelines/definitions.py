@@ -4,8 +4,10 @@ import dagster as dg
 
 from assets_defs.capture import capture
 from assets_defs.clustering import clustering_assets
+from assets_defs.comparison import dmp_vs_hmm
 from assets_defs.dmp import dmp_models, dmp_similarity
 from assets_defs.evaluation import evaluation_asset
+from assets_defs.hmm import hmm_models, hmm_similarity
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
 from motion.dmp import feature_matrix
@@ -21,6 +23,13 @@ ASSETS = [
     preference_sweep_asset("dmp"),
     subset_then_full_asset("dmp"),
     evaluation_asset("dmp"),
+    hmm_models,
+    hmm_similarity,
+    *clustering_assets("hmm", features=None),
+    preference_sweep_asset("hmm"),
+    subset_then_full_asset("hmm"),
+    evaluation_asset("hmm", has_features=False),
+    dmp_vs_hmm,
 ]
 
 RESOURCES = {

@@ -11,6 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+
+MAX_CLUSTERS_SHOWN = 12
 
 
 def confusion_heatmap(table: pd.DataFrame, title: str):
@@ -65,43 +68,55 @@ def sweep_curve(preferences: np.ndarray, n_clusters: np.ndarray, title: str, mar
 
 def cluster_overlays(segments, labels: np.ndarray, exemplars, channels, title: str):
     """Each cluster's segments (thin) overlaid with its exemplar (thick), over normalised time;
-    one column per cluster, one row per channel (at most 6 channels shown)."""
-    n_clusters = int(labels.max()) + 1
+    one column per cluster (the MAX_CLUSTERS_SHOWN largest), one row per channel (at most 6)."""
+    sizes = np.bincount(labels)
+    clusters = sorted(np.argsort(-sizes, kind="stable")[:MAX_CLUSTERS_SHOWN].tolist())
     shown = list(range(min(len(channels), 6)))
     fig, axes = plt.subplots(
         len(shown),
-        n_clusters,
+        len(clusters),
         squeeze=False,
         sharey="row",
-        figsize=(2.2 * n_clusters + 0.6, 1.7 * len(shown) + 0.6),
+        figsize=(2.2 * len(clusters) + 0.6, 1.7 * len(shown) + 0.6),
     )
-    for k in range(n_clusters):
+    for column, k in enumerate(clusters):
+        members = np.flatnonzero(labels == k)
         for row, c in enumerate(shown):
-            ax = axes[row, k]
-            for i in np.flatnonzero(labels == k):
-                segment = segments[i]
-                u = np.linspace(0, 1, segment.n_frames)
-                ax.plot(u, segment.values[:, c], color="0.6", lw=0.7)
+            ax = axes[row, column]
+            lines = [
+                np.column_stack([np.linspace(0, 1, segments[i].n_frames), segments[i].values[:, c]])
+                for i in members
+            ]
+            ax.add_collection(LineCollection(lines, colors="0.6", linewidths=0.7))
+            ax.autoscale_view()
             if exemplars is not None:
                 segment = segments[int(exemplars[k])]
                 ax.plot(np.linspace(0, 1, segment.n_frames), segment.values[:, c], color="C3", lw=2)
             if row == 0:
                 name = segments[int(exemplars[k])].segment_id if exemplars is not None else ""
                 ax.set_title(f"cluster {k} {name}", fontsize=8)
-            if k == 0:
+            if column == 0:
                 ax.set_ylabel(channels[c])
             ax.tick_params(labelsize=7)
+    if len(clusters) < len(sizes):
+        title += f" (the {len(clusters)} largest of {len(sizes)} clusters)"
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     return fig
 
 
-def markdown_image(fig, alt: str) -> str:
-    """Markdown that shows the figure inline (a PNG data URI), for Dagster's metadata panel."""
+def png_bytes(fig, dpi: int = 90) -> bytes:
+    """The figure as PNG bytes (rendered once, then used for MLflow and Dagster alike)."""
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=80, bbox_inches="tight")
-    encoded = base64.b64encode(buffer.getvalue()).decode()
-    return f"![{alt}](data:image/png;base64,{encoded})"
+    fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
+    return buffer.getvalue()
+
+
+def markdown_image(image, alt: str) -> str:
+    """Markdown that shows a figure (or PNG bytes) inline as a data URI, for Dagster's metadata
+    panel."""
+    data = image if isinstance(image, bytes) else png_bytes(image, dpi=80)
+    return f"![{alt}](data:image/png;base64,{base64.b64encode(data).decode()})"
 
 
 def close(*figures) -> None:

@@ -112,6 +112,8 @@ def report_clustering(
         figures["clusters.png"] = plots.cluster_overlays(
             segments, labels, exemplars, channels, title
         )
+    images = {name: plots.png_bytes(fig) for name, fig in figures.items()}
+    plots.close(*figures.values())
     metrics = {
         "n_clusters": n_clusters,
         **run_scores,
@@ -127,7 +129,7 @@ def report_clustering(
         tags={"model": model, "algorithm": algorithm, "features": features},
         params=params,
         metrics=metrics,
-        artifacts={**artifacts, **figures},
+        artifacts={**artifacts, **images},
     )
 
     metadata = {
@@ -142,16 +144,15 @@ def report_clustering(
         metadata["converged"] = bool(converged)
     if confusion is not None:
         metadata["confusion"] = dg.MetadataValue.md(confusion.round(2).to_markdown())
-    if "confusion.png" in figures:
+    if "confusion.png" in images:
         metadata["confusion_plot"] = dg.MetadataValue.md(
-            plots.markdown_image(figures["confusion.png"], "confusion matrix")
+            plots.markdown_image(images["confusion.png"], "confusion matrix")
         )
-    if "clusters.png" in figures:
+    if "clusters.png" in images:
         metadata["clusters_plot"] = dg.MetadataValue.md(
-            plots.markdown_image(figures["clusters.png"], "segments per cluster")
+            plots.markdown_image(images["clusters.png"], "segments per cluster")
         )
     context.add_output_metadata(metadata)
-    plots.close(*figures.values())
     return ClusteringRun(
         model=model,
         algorithm=algorithm,

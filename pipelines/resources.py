@@ -92,7 +92,8 @@ class MLflowTracking(dg.ConfigurableResource):
     ) -> str:
         """Log one nested run under the parent of (dagster_run_id, dataset); returns its id.
 
-        ``artifacts`` maps file names to DataFrames (CSV), matplotlib figures (PNG), or text.
+        ``artifacts`` maps file names to DataFrames (CSV), matplotlib figures (PNG), bytes
+        (written as they are) or text.
         Metric values that are None or NaN are left out (e.g. ARI without labels).
         """
         from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
@@ -151,6 +152,8 @@ class MLflowTracking(dg.ConfigurableResource):
                 path = Path(folder) / name
                 if isinstance(value, pd.DataFrame):
                     value.to_csv(path, index=value.index.name is not None)
+                elif isinstance(value, bytes):
+                    path.write_bytes(value)
                 elif hasattr(value, "savefig"):
                     value.savefig(path, dpi=110, bbox_inches="tight")
                 else:

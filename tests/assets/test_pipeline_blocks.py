@@ -58,7 +58,7 @@ def test_default_preference_gives_the_four_motion_types(full_run):
 def test_default_preference_lies_in_the_stable_four_cluster_range(full_run):
     sweep = full_run.output_for_node("preference_sweep_dmp")
     dataset = full_run.output_for_node("capture")
-    default = float(dataset.defaults["preference"])
+    default = float(dataset.defaults["dmp"]["preference"])
     ranges = sweep["ranges"]
     four = ranges[ranges["n_clusters"] == 4]
     assert len(four) == 1, ranges
@@ -112,7 +112,7 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
     parents = runs[runs["tags.motion.run_level"] == "parent"]
     assert len(parents) == 1
     parent_id = parents["run_id"].iloc[0]
-    children = runs[runs["tags.mlflow.parentRunId"] == parent_id]
+    children = runs[(runs["tags.mlflow.parentRunId"] == parent_id) & (runs["tags.model"] == "dmp")]
     assert set(children["tags.algorithm"]) == CLUSTERING_ALGORITHMS | {"ap-sweep", "ap-subset"}
     clusterings = children[children["tags.algorithm"].isin(CLUSTERING_ALGORITHMS)]
     assert len(clusterings) == len(CLUSTERING_ALGORITHMS)
@@ -156,3 +156,60 @@ def test_asset_metadata_is_attached(full_run):
     assert metadata["ari"].value == 1.0
     assert "LRt" in metadata["confusion"].value
     assert metadata["clusters_plot"].value.startswith("![segments per cluster](data:image/png")
+
+
+def test_hmm_branch_on_blocks(full_run):
+    ap = full_run.output_for_node("ap_hmm")
+    sweep = full_run.output_for_node("preference_sweep_hmm")
+    # ap_hmm runs at the median preference (blocks sets no HMM preference)
+    assert ap.params["preference"] == "median"
+    assert sweep["median"]["n_clusters"] == ap.n_clusters
+    # a clean split: no cluster mixes left-to-right with right-to-left motions
+    truth = true_labels(full_run.output_for_node("segments"))
+    direction = np.array([label.startswith("LR") for label in truth])
+    for k in range(ap.n_clusters):
+        assert len(set(direction[ap.labels == k])) == 1
+    assert ap.scores["ari"] > 0.6
+    table = full_run.output_for_node("evaluation_hmm")
+    applicable = table[table["asset"].str.endswith("_hmm")]
+    assert set(applicable["algorithm"]) == {
+        "ap",
+        "hac-single",
+        "hac-complete",
+        "hac-average",
+        "kmedoids",
+    }
+    not_applicable = table[~table["asset"].str.endswith("_hmm")]
+    assert set(not_applicable["algorithm"]) == {"hac-ward", "kmeans"}
+    assert (not_applicable["asset"].str.contains("not applicable")).all()
+
+
+def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
+    mlflow.set_tracking_uri(store["uri"])
+    runs = mlflow.search_runs(
+        experiment_names=["motion-prototypes"],
+        filter_string=f"tags.dagster_run_id = '{full_run.run_id}' and tags.model = 'hmm'",
+    )
+    assert set(runs["tags.algorithm"]) == {
+        "ap",
+        "hac-single",
+        "hac-complete",
+        "hac-average",
+        "kmedoids",
+        "ap-sweep",
+        "ap-subset",
+    }
+    ap = runs[runs["tags.algorithm"] == "ap"].iloc[0]
+    assert ap["params.n_states"] == "5" and ap["metrics.ari"] > 0.6
+    parent_id = ap["tags.mlflow.parentRunId"]
+    client = mlflow.MlflowClient(tracking_uri=store["uri"])
+    names = {a.path for a in client.list_artifacts(parent_id)}
+    assert {"evaluation_dmp.md", "evaluation_hmm.md", "dmp_vs_hmm.md", "dmp_vs_hmm.png"} <= names
+
+
+def test_dmp_vs_hmm(full_run):
+    comparison = full_run.output_for_node("dmp_vs_hmm")
+    dmp, hmm = full_run.output_for_node("ap_dmp"), full_run.output_for_node("ap_hmm")
+    assert comparison["contingency"].to_numpy().sum() == 24
+    assert comparison["contingency"].shape == (dmp.n_clusters, hmm.n_clusters)
+    assert 0 < comparison["ari"] <= 1

@@ -100,7 +100,7 @@ def test_matches_loop_transcription_on_blocks_similarities(blocks):
         blocks, SegmentationSettings(d["threshold"], d["window"], d["min_length"], d["pad"])
     )
     S = negative_euclidean(feature_matrix([fit_dmp(s.times, s.values) for s in segments]))
-    pref = resolve_preference(S, float(d["preference"]))
+    pref = resolve_preference(S, float(d["dmp"]["preference"]))
     result = affinity_propagation(
         S, preference=pref, damping=0.9, max_iter=400, convergence_iter=50
     )

@@ -22,7 +22,7 @@ def test_four_motion_types_six_each(blocks):
     for label in blocks.labels:
         counts[label.label] = counts.get(label.label, 0) + 1
     assert counts == {"LR": 6, "LRt": 6, "RL": 6, "RLt": 6}
-    assert float(blocks.defaults["preference"]) == DEFAULT_PREFERENCE
+    assert float(blocks.defaults["dmp"]["preference"]) == DEFAULT_PREFERENCE
 
 
 def test_moves_go_the_labelled_way(blocks):

@@ -30,7 +30,7 @@ def test_blocks_loads_with_labels_and_defaults(blocks):
     assert sorted({label.label for label in blocks.labels}) == ["LR", "LRt", "RL", "RLt"]
     first = blocks.recordings[0]
     assert np.allclose(np.diff(first.times), 1 / 30)
-    assert blocks.defaults["n_basis"] == 10
+    assert blocks.defaults["dmp"]["n_basis"] == 10
 
 
 def test_time_column_is_used_and_removed(tmp_path):

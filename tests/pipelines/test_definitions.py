@@ -10,9 +10,7 @@ import dagster as dg
 from pipelines.definitions import defs
 from tests.conftest import PROJECT_DIR
 
-CONTRACT_ASSETS = {
-    "capture",
-    "segments",
+DMP_ASSETS = {
     "dmp_models",
     "dmp_similarity",
     "ap_dmp",
@@ -26,6 +24,19 @@ CONTRACT_ASSETS = {
     "subset_then_full_dmp",
     "evaluation_dmp",
 }
+HMM_ASSETS = {  # no Ward, no K-means: they need Euclidean vectors, not a distance matrix
+    "hmm_models",
+    "hmm_similarity",
+    "ap_hmm",
+    "hac_single_hmm",
+    "hac_complete_hmm",
+    "hac_average_hmm",
+    "kmedoids_hmm",
+    "preference_sweep_hmm",
+    "subset_then_full_hmm",
+    "evaluation_hmm",
+}
+CONTRACT_ASSETS = {"capture", "segments", "dmp_vs_hmm"} | DMP_ASSETS | HMM_ASSETS
 
 
 def test_definitions_load_with_the_contract_asset_names():
@@ -38,9 +49,17 @@ def test_definitions_load_with_the_contract_asset_names():
 
 def test_baselines_run_beside_each_other_not_after_one_another():
     graph = defs.resolve_asset_graph()
-    for name in ("hac_single_dmp", "hac_ward_dmp", "kmeans_dmp", "kmedoids_dmp"):
-        parents = {p.to_user_string() for p in graph.get(dg.AssetKey(name)).parent_keys}
-        assert parents == {"capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"}
+    for model in ("dmp", "hmm"):
+        for name in ("hac_single", "hac_average", "kmedoids"):
+            key = dg.AssetKey(f"{name}_{model}")
+            parents = {p.to_user_string() for p in graph.get(key).parent_keys}
+            assert parents == {
+                "capture",
+                "segments",
+                f"{model}_models",
+                f"{model}_similarity",
+                f"ap_{model}",
+            }
 
 
 def test_a_new_folder_under_the_data_root_is_a_new_partition(tmp_path):

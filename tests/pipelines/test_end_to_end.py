@@ -2,6 +2,7 @@
 every asset for `blocks`, and `make run`; both against throw-away Dagster and MLflow stores."""
 
 import os
+import shutil
 import subprocess
 
 import mlflow
@@ -57,10 +58,18 @@ def test_cli_materializes_every_asset_for_blocks(isolated_env):
     assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
 
 
-def test_make_run_prints_the_comparison_table(isolated_env):
+def test_make_run_prints_the_comparison_table(isolated_env, tmp_path, blocks_path):
     env, uri = isolated_env
+    data_root = tmp_path / "data"  # blocks only (a developer's data/ may hold more)
+    shutil.copytree(blocks_path, data_root / "blocks")
+    env = {**env, "MOTION_DATA_DIR": str(data_root)}
     done = subprocess.run(
-        ["make", "run"], cwd=PROJECT_DIR, env=env, capture_output=True, text=True, timeout=900
+        ["make", "run", "NATOPS="],
+        cwd=PROJECT_DIR,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     table_lines = [line for line in done.stdout.splitlines() if line.startswith("| ")]
@@ -76,4 +85,5 @@ def test_make_run_prints_the_comparison_table(isolated_env):
     ):
         assert algorithm in rows
     assert "AP at the median preference" in done.stdout
+    assert "blocks · DMP models" in done.stdout and "blocks · HMM models" in done.stdout
     assert set(nested_runs(uri)["tags.algorithm"]) >= {"ap", "kmeans", "kmedoids", "hac-ward"}

@@ -1,0 +1,80 @@
+"""dmp_vs_hmm: the two motion models' AP clusterings side by side, as the paper discusses:
+which recordings they group differently, and whether they choose the same exemplars."""
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+
+from motion.evaluation import scores
+from motion.segmentation import Segmentation
+from pipelines import plots
+from pipelines.partitions import datasets
+from pipelines.reporting import ClusteringRun
+from pipelines.resources import MLflowTracking
+
+
+def grouped_differently(labels_a: np.ndarray, labels_b: np.ndarray) -> np.ndarray:
+    """Indices of points not in the cluster of ``labels_b`` that best matches their
+    ``labels_a`` cluster (the cluster of b sharing most members with it)."""
+    different = []
+    for k in np.unique(labels_a):
+        members = np.flatnonzero(labels_a == k)
+        match = np.bincount(labels_b[members]).argmax()
+        different.extend(members[labels_b[members] != match].tolist())
+    return np.array(sorted(different), dtype=int)
+
+
+@dg.asset(partitions_def=datasets, group_name="comparison")
+def dmp_vs_hmm(
+    context: dg.AssetExecutionContext,
+    mlflow: MLflowTracking,
+    segments: Segmentation,
+    ap_dmp: ClusteringRun,
+    ap_hmm: ClusteringRun,
+) -> dict:
+    """Contingency of DMP vs. HMM clusters, the segments grouped differently (both ways), the
+    agreement (ARI) and the exemplars the two choose in common."""
+    ids = np.array([s.segment_id for s in segments])
+    contingency = pd.crosstab(
+        pd.Series(ap_dmp.labels, name="DMP cluster"), pd.Series(ap_hmm.labels, name="HMM cluster")
+    )
+    differently = sorted(
+        set(ids[grouped_differently(ap_dmp.labels, ap_hmm.labels)])
+        | set(ids[grouped_differently(ap_hmm.labels, ap_dmp.labels)])
+    )
+    shared = sorted(set(ids[ap_dmp.exemplars]) & set(ids[ap_hmm.exemplars]))
+    agreement = scores(ap_dmp.labels, ap_hmm.labels)["ari"]
+    fig = plots.confusion_heatmap(
+        contingency / contingency.to_numpy().sum(axis=0, keepdims=True),
+        f"DMP (rows) vs HMM (columns) clusters · {context.partition_key} · ARI {agreement:.2f}",
+    )
+    summary = (
+        f"# DMP vs. HMM clusterings of `{context.partition_key}`\n\n"
+        f"ARI between the two: {agreement:.3f}. DMP: {ap_dmp.n_clusters} clusters, HMM: "
+        f"{ap_hmm.n_clusters}.\n\nExemplars in common: {len(shared)} of "
+        f"{len(ap_dmp.exemplars)} / {len(ap_hmm.exemplars)} ({', '.join(shared) or 'none'}).\n\n"
+        f"Grouped differently ({len(differently)}): {', '.join(differently) or 'none'}.\n\n"
+        f"{contingency.to_markdown()}\n"
+    )
+    mlflow.log_to_parent(
+        dagster_run_id=context.run.run_id,
+        dataset=context.partition_key,
+        artifacts={"dmp_vs_hmm.md": summary, "dmp_vs_hmm.csv": contingency, "dmp_vs_hmm.png": fig},
+    )
+    context.add_output_metadata(
+        {
+            "ari_between_models": round(agreement, 4),
+            "same_exemplars": len(shared) == len(ap_dmp.exemplars) == len(ap_hmm.exemplars),
+            "exemplars_in_common": len(shared),
+            "grouped_differently": len(differently),
+            "summary": dg.MetadataValue.md(summary),
+            "plot": dg.MetadataValue.md(plots.markdown_image(fig, "DMP vs HMM clusters")),
+        }
+    )
+    plots.close(fig)
+    return {
+        "ari": agreement,
+        "contingency": contingency,
+        "grouped_differently": differently,
+        "exemplars_in_common": shared,
+    }

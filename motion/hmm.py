@@ -1,0 +1,330 @@
+"""Gaussian HMMs per segment and the paper's symmetrised Monte-Carlo distance between them.
+
+Models: one ``hmmlearn.hmm.GaussianHMM`` (diagonal covariances, Baum-Welch) per segment, fitted
+on values standardised per channel over the whole data set, so that one ``min_covar`` suits
+channels in metres and in radians alike and all models live in the same space.
+
+Distance, eq. (4) with the sign that makes it a distance: for O sampled from model j,
+
+    D(i, j) = (1/T) [log P(O | lambda_j) - log P(O | lambda_i)]   (>= 0 on average, 0 if i == j)
+
+averaged over ``n_samples`` sequences per model, then symmetrised: (D(i, j) + D(j, i)) / 2.
+
+Speed: every model is sampled once (vectorised, not hmmlearn's per-step Python ``sample``), then
+every sample is scored under every model by :func:`log_likelihoods`, a batched scaled forward
+algorithm: emission log-densities for all (frame, model, state) come from two matrix products,
+and the log-space forward recursion runs over all (sample, model) pairs at once, in blocks
+of models.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+from hmmlearn.hmm import GaussianHMM
+
+LOG_2PI = np.log(2.0 * np.pi)
+RETRIES = 5  # Baum-Welch restarts (next seeds) when a fit collapses to NaN parameters
+
+
+@dataclass(frozen=True)
+class HMM:
+    """A fitted diagonal Gaussian HMM with K states on D standardised channels.
+
+    ``startprob`` (K,), ``transmat`` (K, K), ``means`` (K, D), ``variances`` (K, D);
+    ``iterations`` Baum-Welch iterations run; ``converged`` True only when the log-likelihood
+    gain fell below ``tol`` before ``n_iter`` (hmmlearn's own flag is also True when iterations run
+    out); ``n_frames`` of the segment; ``warnings`` what hmmlearn or the degeneracy check said.
+    """
+
+    startprob: np.ndarray
+    transmat: np.ndarray
+    means: np.ndarray
+    variances: np.ndarray
+    iterations: int
+    converged: bool
+    n_frames: int
+    log_likelihood: float
+    settings: dict
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def n_states(self) -> int:
+        return int(self.means.shape[0])
+
+    def fit_settings(self) -> dict:
+        """The settings the HMM was fitted with (for logging)."""
+        return dict(self.settings)
+
+
+def free_parameters(n_states: int, n_channels: int) -> int:
+    """Free parameters of a diagonal Gaussian HMM: start, transitions, means, variances."""
+    k, d = n_states, n_channels
+    return (k - 1) + k * (k - 1) + 2 * k * d
+
+
+def fit_hmm(
+    values: np.ndarray,
+    *,
+    n_states: int = 5,
+    n_iter: int = 100,
+    tol: float = 1e-2,
+    min_covar: float = 1e-3,
+    seed: int = 0,
+) -> HMM:
+    """Fit one HMM by Baum-Welch to ``values`` (T, D), already standardised.
+
+    A fit with fewer observed numbers (T * D) than free parameters, or fewer frames than
+    states, is kept but flagged in ``warnings`` (it memorises rather than models the motion).
+    """
+    values = np.asarray(values, dtype=float)
+    n_frames, n_channels = values.shape
+    if n_frames < 2:
+        raise ValueError(f"an HMM needs at least 2 frames, got {n_frames}")
+    notes = []
+    if n_frames < n_states:
+        notes.append(f"{n_frames} frames for {n_states} states")
+    n_free = free_parameters(n_states, n_channels)
+    if n_frames * n_channels < n_free:
+        notes.append(f"{n_frames * n_channels} observed values for {n_free} free parameters")
+    model, iterations = None, 0
+    for attempt in range(RETRIES):
+        candidate = GaussianHMM(
+            n_components=n_states,
+            covariance_type="diag",
+            min_covar=min_covar,
+            n_iter=n_iter,
+            tol=tol,
+            random_state=seed + attempt,
+        )
+        with warnings.catch_warnings(record=True) as caught, _captured_log("hmmlearn") as logged:
+            warnings.simplefilter("always")
+            candidate.fit(values)
+        notes.extend(str(w.message).splitlines()[0] for w in caught)
+        notes.extend(logged)
+        if _finite(candidate):
+            model, iterations = candidate, int(candidate.monitor_.iter)
+            break
+        # Baum-Welch can collapse (a state left with one frame, probabilities underflowing to
+        # NaN); a different initial clustering usually avoids it.
+        notes.append(f"fit with seed {seed + attempt} gave NaN parameters; retried")
+    if model is None:
+        raise ValueError(
+            f"Baum-Welch gave NaN parameters {RETRIES} times ({n_frames} frames, "
+            f"{n_channels} channels, {n_states} states): try fewer states or a larger min_covar"
+        )
+    unused = np.flatnonzero(model.transmat_.sum(axis=1) == 0)
+    if unused.size:  # a state Baum-Welch never visits: make it absorbing so rows sum to 1
+        transmat = model.transmat_.copy()
+        transmat[unused, unused] = 1.0
+        model.transmat_ = transmat
+        notes.append(f"state(s) {unused.tolist()} never visited (made absorbing)")
+    return HMM(
+        startprob=model.startprob_.copy(),
+        transmat=model.transmat_.copy(),
+        means=model.means_.copy(),
+        variances=np.asarray(model._covars_).copy(),  # (K, D) for diagonal covariances
+        iterations=iterations,
+        converged=bool(model.monitor_.converged and iterations < n_iter),
+        n_frames=n_frames,
+        log_likelihood=float(model.score(values)),
+        settings={
+            "n_states": n_states,
+            "n_iter": n_iter,
+            "tol": tol,
+            "min_covar": min_covar,
+            "seed": seed,
+        },
+        warnings=tuple(notes),
+    )
+
+
+def _finite(model: GaussianHMM) -> bool:
+    parts = (model.startprob_, model.transmat_, model.means_, model._covars_)
+    return all(np.all(np.isfinite(part)) for part in parts) and model.startprob_.sum() > 0
+
+
+@contextmanager
+def _captured_log(name: str):
+    """Collect what logger ``name`` says (hmmlearn reports fitting trouble by logging)."""
+    messages: list[str] = []
+
+    class Collect(logging.Handler):
+        def emit(self, record):
+            messages.append(record.getMessage().splitlines()[0])
+
+    logger = logging.getLogger(name)
+    handler, propagate = Collect(level=logging.WARNING), logger.propagate
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield messages
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
+
+
+def to_hmmlearn(model: HMM) -> GaussianHMM:
+    """The same model as an hmmlearn object (for scoring or sampling with hmmlearn)."""
+    hmm = GaussianHMM(n_components=model.n_states, covariance_type="diag", init_params="")
+    hmm.n_features = model.means.shape[1]
+    hmm.startprob_ = model.startprob
+    hmm.transmat_ = model.transmat
+    hmm.means_ = model.means
+    hmm.covars_ = model.variances
+    return hmm
+
+
+def sample(model: HMM, length: int, n_samples: int, rng: np.random.Generator) -> np.ndarray:
+    """``n_samples`` observation sequences (n_samples, length, D) drawn from ``model``."""
+    cumulative_start = np.cumsum(model.startprob)
+    cumulative_trans = np.cumsum(model.transmat, axis=1)
+    states = np.empty((n_samples, length), dtype=int)
+    draws = rng.random((n_samples, length))
+    states[:, 0] = np.minimum(
+        np.searchsorted(cumulative_start, draws[:, 0], side="right"), model.n_states - 1
+    )
+    for t in range(1, length):
+        rows = cumulative_trans[states[:, t - 1]]  # (n_samples, K)
+        states[:, t] = np.minimum((rows <= draws[:, t, None]).sum(axis=1), model.n_states - 1)
+    noise = rng.standard_normal((n_samples, length, model.means.shape[1]))
+    return model.means[states] + noise * np.sqrt(model.variances[states])
+
+
+def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 64) -> np.ndarray:
+    """L (S, M): log P(sequences[s] | models[m]) for S sequences (S, T, D) of equal length T.
+
+    Forward algorithm in log space, vectorised over all (sequence, model) pairs; models are
+    taken ``block`` at a time so that the emission array (S, T, block, K) stays small.
+    """
+    sequences = np.asarray(sequences, dtype=float)
+    n_seq, length, _ = sequences.shape
+    flat = sequences.reshape(n_seq * length, -1)
+    squares = flat**2
+    result = np.empty((n_seq, len(models)))
+    for first in range(0, len(models), block):
+        chunk = models[first : first + block]
+        means = np.stack([m.means for m in chunk])  # (B, K, D)
+        precisions = 1.0 / np.stack([m.variances for m in chunk])
+        n_models, n_states, n_channels = means.shape
+        # log N(o; mu, diag var) = -0.5 [sum o^2/var - 2 o.mu/var + sum mu^2/var + sum log 2pi var]
+        quadratic = squares @ precisions.reshape(-1, n_channels).T  # (S*T, B*K)
+        quadratic -= 2.0 * flat @ (means * precisions).reshape(-1, n_channels).T
+        constant = (means**2 * precisions).sum(-1) - np.log(precisions).sum(-1)
+        constant += n_channels * LOG_2PI
+        log_b = -0.5 * (quadratic + constant.reshape(1, -1))
+        log_b = log_b.reshape(n_seq, length, n_models, n_states)
+
+        transmat = np.stack([m.transmat for m in chunk])  # (B, K, K)
+        with np.errstate(divide="ignore"):  # log(0) = -inf for impossible starts/transitions
+            log_alpha = np.log(np.stack([m.startprob for m in chunk]))[None] + log_b[:, 0]
+        for t in range(1, length):
+            # log-space forward with a per-(sample, model) shift: the transition step is a
+            # batched matrix product on exp(log_alpha - max) in [0, 1], so that no emission
+            # density is ever exponentiated on its own (no underflow however unlikely it is).
+            shift = log_alpha.max(axis=-1, keepdims=True)
+            propagated = np.einsum("smk,mkj->smj", np.exp(log_alpha - shift), transmat)
+            with np.errstate(divide="ignore"):
+                log_alpha = np.log(propagated) + shift + log_b[:, t]
+        top = log_alpha.max(axis=-1, keepdims=True)
+        total = (np.log(np.exp(log_alpha - top).sum(-1, keepdims=True)) + top)[..., 0]
+        result[:, first : first + len(chunk)] = total
+    return result
+
+
+@dataclass(frozen=True)
+class DistanceSamples:
+    """The Monte-Carlo material of eq. (4): ``owner[s]`` is the model that generated sequence s,
+    ``log_lik[s, m]`` its log-likelihood under model m, ``lengths[s]`` its length T."""
+
+    owner: np.ndarray
+    log_lik: np.ndarray
+    lengths: np.ndarray
+
+
+def draw_samples(
+    models: list[HMM],
+    lengths: list[int],
+    n_samples: int,
+    seed: int,
+) -> list[np.ndarray]:
+    """Per model m, ``n_samples`` sequences of length ``lengths[m]``: (n_samples, T_m, D)."""
+    rng = np.random.default_rng(seed)
+    return [
+        sample(model, length, n_samples, rng) for model, length in zip(models, lengths, strict=True)
+    ]
+
+
+def score_samples(models: list[HMM], samples: list[np.ndarray]) -> DistanceSamples:
+    """Score every sampled sequence under every model, grouping sequences by length."""
+    owners = np.repeat(np.arange(len(models)), [len(s) for s in samples])
+    sequences = [sequence for group in samples for sequence in group]
+    lengths = np.array([len(sequence) for sequence in sequences])
+    log_lik = np.empty((len(sequences), len(models)))
+    for length in np.unique(lengths):
+        rows = np.flatnonzero(lengths == length)
+        log_lik[rows] = log_likelihoods(models, np.stack([sequences[r] for r in rows]))
+    return DistanceSamples(owners, log_lik, lengths)
+
+
+def distance_matrix(material: DistanceSamples, n_models: int) -> np.ndarray:
+    """The symmetrised eq. (4) distance (n_models, n_models) from scored samples."""
+    per_frame = material.log_lik / material.lengths[:, None]
+    # one-sided[i, j] = mean over samples s of model j of (L[s, j] - L[s, i]) / T_s
+    own = per_frame[np.arange(len(per_frame)), material.owner]
+    counts = np.bincount(material.owner, minlength=n_models)
+    sums = np.zeros((n_models, n_models))
+    np.add.at(sums, material.owner, own[:, None] - per_frame)  # sums[j, i]
+    one_sided = (sums / counts[:, None]).T
+    distance = 0.5 * (one_sided + one_sided.T)
+    np.fill_diagonal(distance, 0.0)
+    return distance
+
+
+def hmm_distances(
+    models: list[HMM],
+    lengths: list[int],
+    n_samples: int = 1,
+    seed: int = 0,
+) -> np.ndarray:
+    """D (n, n), the symmetrised eq. (4) distance, with ``n_samples`` sequences of length
+    ``lengths[m]`` drawn from each model m (batched scoring)."""
+    samples = draw_samples(models, lengths, n_samples, seed)
+    return distance_matrix(score_samples(models, samples), len(models))
+
+
+def hmm_distances_naive(models: list[HMM], samples: list[np.ndarray]) -> np.ndarray:
+    """The same distance by N^2 calls of hmmlearn's ``score`` on the same samples (reference)."""
+    learned = [to_hmmlearn(model) for model in models]
+    n = len(models)
+    one_sided = np.zeros((n, n))
+    for j, group in enumerate(samples):
+        for sequence in group:
+            own = learned[j].score(sequence)
+            for i in range(n):
+                one_sided[i, j] += (own - learned[i].score(sequence)) / len(sequence)
+        one_sided[:, j] /= len(group)
+    distance = 0.5 * (one_sided + one_sided.T)
+    np.fill_diagonal(distance, 0.0)
+    return distance
+
+
+@dataclass(frozen=True)
+class Standardiser:
+    """Per-channel ``mean`` and ``scale`` (D,) over all frames of a data set's segments."""
+
+    mean: np.ndarray
+    scale: np.ndarray
+
+    @classmethod
+    def fit(cls, arrays: list[np.ndarray]) -> Standardiser:
+        stacked = np.concatenate(arrays)
+        scale = stacked.std(axis=0)
+        return cls(stacked.mean(axis=0), np.where(scale > 0, scale, 1.0))
+
+    def __call__(self, values: np.ndarray) -> np.ndarray:
+        return (values - self.mean) / self.scale

@@ -1,0 +1,1 @@
+"""Importers that turn other motion formats into the capture format (see motion.capture)."""

@@ -1,0 +1,94 @@
+"""HMMs and the eq. (4) distance: properties of the distance, the batched forward algorithm
+against hmmlearn, sampling against the model's own statistics."""
+
+import numpy as np
+import pytest
+from hmmlearn.hmm import GaussianHMM
+
+from motion.hmm import (
+    Standardiser,
+    distance_matrix,
+    draw_samples,
+    fit_hmm,
+    free_parameters,
+    hmm_distances,
+    hmm_distances_naive,
+    log_likelihoods,
+    sample,
+    score_samples,
+    to_hmmlearn,
+)
+from motion.segmentation import SegmentationSettings, segment_dataset
+
+
+@pytest.fixture(scope="module")
+def blocks_models(blocks):
+    d = blocks.defaults
+    settings = SegmentationSettings(d["threshold"], d["window"], d["min_length"], d["pad"])
+    segments = segment_dataset(blocks, settings)
+    standardise = Standardiser.fit([s.values for s in segments])
+    models = [fit_hmm(standardise(s.values), n_states=5, seed=0) for s in segments]
+    return segments, models
+
+
+def test_batched_forward_agrees_with_hmmlearn(blocks_models):
+    segments, models = blocks_models
+    rng = np.random.default_rng(0)
+    sequences = np.stack([sample(models[3], 40, 1, rng)[0], sample(models[17], 40, 1, rng)[0]])
+    ours = log_likelihoods(models, sequences, block=7)  # blocks that do not divide 24
+    reference = np.array([[to_hmmlearn(m).score(seq) for m in models] for seq in sequences])
+    assert np.allclose(ours, reference, rtol=0, atol=1e-6)
+
+
+def test_batched_distance_matrix_equals_the_naive_hmmlearn_loop(blocks_models):
+    segments, models = blocks_models
+    samples = draw_samples(models, [s.n_frames for s in segments], n_samples=2, seed=3)
+    batched = distance_matrix(score_samples(models, samples), len(models))
+    naive = hmm_distances_naive(models, samples)
+    assert np.max(np.abs(batched - naive)) < 1e-6
+
+
+def test_distance_properties(blocks_models):
+    segments, models = blocks_models
+    lengths = [s.n_frames for s in segments]
+    D = hmm_distances(models, lengths, n_samples=3, seed=0)
+    assert np.allclose(D, D.T)
+    assert np.all(np.diag(D) == 0)
+    off = D[~np.eye(len(D), dtype=bool)]
+    assert off.mean() > 0 and np.mean(off >= 0) > 0.95
+    # identical models: distance exactly 0 (the same samples scored by the same model)
+    twins = [models[0], models[0]]
+    assert hmm_distances(twins, [lengths[0]] * 2, n_samples=2)[0, 1] == 0.0
+    # between motion types larger than within a type
+    labels = np.array([s.label for s in segments])
+    same = labels[:, None] == labels[None, :]
+    off_diagonal = ~np.eye(len(D), dtype=bool)
+    assert np.median(D[same & off_diagonal]) * 3 < np.median(D[~same])
+
+
+def test_sampling_follows_the_model():
+    model = fit_hmm(np.random.default_rng(1).normal(size=(200, 2)), n_states=2, seed=0)
+    draws = sample(model, 400, 50, np.random.default_rng(2))
+    assert draws.shape == (50, 400, 2)
+    stationary = np.linalg.matrix_power(model.transmat, 500)[0]
+    expected_mean = stationary @ model.means
+    assert np.allclose(draws.reshape(-1, 2).mean(axis=0), expected_mean, atol=0.05)
+
+
+def test_convergence_is_judged_by_the_iteration_count():
+    values = np.random.default_rng(4).normal(size=(60, 3))
+    capped = fit_hmm(values, n_states=3, n_iter=2, tol=1e-12, seed=0)
+    assert capped.iterations == 2 and not capped.converged
+    reference = GaussianHMM(3, "diag", n_iter=2, tol=1e-12, random_state=0).fit(values)
+    assert reference.monitor_.converged  # hmmlearn says "converged" when it ran out
+    free = fit_hmm(values, n_states=3, n_iter=500, tol=1e-2, seed=0)
+    assert free.converged and free.iterations < 500
+
+
+def test_degenerate_fit_is_flagged_not_fatal():
+    values = np.random.default_rng(5).normal(size=(8, 6))  # 48 numbers, 5 states: 89 params
+    model = fit_hmm(values, n_states=5, seed=0)
+    assert free_parameters(5, 6) == 4 + 20 + 60
+    assert any("free parameters" in note for note in model.warnings)
+    assert np.allclose(model.transmat.sum(axis=1), 1.0)
+    assert np.all(np.isfinite(model.means))

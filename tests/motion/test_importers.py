@@ -1,0 +1,72 @@
+"""The UEA .ts importer: the real NATOPS files, and malformed files that get a clear error."""
+
+import numpy as np
+import pytest
+
+from motion.capture import CaptureError, load_dataset
+from motion.importers.uea import import_ts, main, read_ts
+from tests.conftest import SHARED_DATA_DIR
+
+NATOPS = SHARED_DATA_DIR / "natops"
+
+HEADER = (
+    "@problemName X\n@timeStamps false\n@univariate false\n@dimensions 2\n"
+    "@equalLength true\n@classLabel true a b\n@data\n"
+)
+
+
+def test_natops_imports_as_360_labelled_gestures(tmp_path):
+    count = import_ts([NATOPS / "NATOPS_TRAIN.ts", NATOPS / "NATOPS_TEST.ts"], tmp_path / "natops")
+    assert count == 360
+    dataset = load_dataset(tmp_path / "natops")
+    assert dataset.presegmented
+    assert len(dataset.channels) == 24
+    assert dataset.channels[:3] == ("hand_tip_left_x", "hand_tip_left_y", "hand_tip_left_z")
+    assert {r.n_frames for r in dataset.recordings} == {51}
+    classes = [label.label for label in dataset.labels]
+    assert sorted(set(classes)) == ["1.0", "2.0", "3.0", "4.0", "5.0", "6.0"]
+    assert all(classes.count(c) == 60 for c in set(classes))
+    # the first value of the first case, as in the file
+    first = dataset.recording("NATOPS_TRAIN_001")
+    assert first.values[0, 0] == pytest.approx(-0.372758)
+    cases, _ = read_ts(NATOPS / "NATOPS_TRAIN.ts")
+    assert np.allclose(first.values, cases[0].values, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "body, where, what",
+    [
+        ("", "x.ts", "empty"),
+        ("@problemName X\n1,2:3,4:a\n", "x.ts:2", "expected a @keyword"),
+        ("@problemName X\n@dimensions 2\n", "x.ts", "no @data"),
+        (HEADER, "x.ts", "no cases"),
+        (HEADER + "1,2,3:4,5,6:a\n1,2:3:b\n", "x.ts:9", "different lengths"),
+        (HEADER + "1,2,3:4,5,6\n", "x.ts:8", "1 dimensions, the header says 2"),
+        (HEADER + "1,x,3:4,5,6:a\n", "x.ts:8", "'x', not a number"),
+        (HEADER + "1,?,3:4,5,6:a\n", "x.ts:8", "'?', not a number"),
+        (HEADER + "1,nan,3:4,5,6:a\n", "x.ts:8", "NaN"),
+        (HEADER + "1;2;3:4;5;6:a\n", "x.ts:8", "not a number"),
+        (HEADER + "1:4:a\n", "x.ts:8", "at least two frames"),
+        (HEADER.replace("@timeStamps false", "@timeStamps true"), "x.ts", "not supported"),
+    ],
+)
+def test_malformed_ts_files_are_refused_with_file_and_line(tmp_path, body, where, what):
+    path = tmp_path / "x.ts"
+    path.write_text(body)
+    with pytest.raises(CaptureError) as error:
+        read_ts(path)
+    assert where in str(error.value) and what in str(error.value)
+
+
+def test_command_line_reports_errors_without_a_traceback(tmp_path, capsys):
+    bad = tmp_path / "x.ts"
+    bad.write_text(HEADER + "1,x:4,5:a\n")
+    assert main([str(tmp_path / "out"), str(bad)]) == 1
+    assert "x.ts:8" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # nothing half-written
+    good = tmp_path / "good.ts"
+    good.write_text(HEADER + "1,2,3:4,5,6:a\n7,8,9:1,2,3:b\n")
+    assert main([str(tmp_path / "out"), str(good), "--channels", "p,q", "--fps", "10"]) == 0
+    dataset = load_dataset(tmp_path / "out")
+    assert dataset.channels == ("p", "q") and dataset.fps == 10
+    assert [label.label for label in dataset.labels] == ["a", "b"]

@@ -52,9 +52,10 @@ def test_cli_materializes_every_asset_for_blocks(isolated_env):
     assert done.returncode == 0, done.stderr[-3000:]
     assert "RUN_SUCCESS" in done.stderr + done.stdout
     runs = nested_runs(uri)
-    assert len(runs) == 9  # 7 clusterings + sweep + subset check, from separate processes
+    # DMP: 7 clusterings + sweep + subset check; HMM: 5 + 2; all from separate processes
+    assert len(runs) == 16
     assert runs["tags.mlflow.parentRunId"].nunique() == 1
-    ap = runs[runs["tags.algorithm"] == "ap"].iloc[0]
+    ap = runs[(runs["tags.algorithm"] == "ap") & (runs["tags.model"] == "dmp")].iloc[0]
     assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
 
 

@@ -37,14 +37,20 @@ from motion.importers.uea import import_ts
 RESULTS = Path(__file__).parent / "results" / "hmm_distance.md"
 
 
-def measured(function):
-    tracemalloc.start()
+def timed(function):
     start = time.perf_counter()
     value = function()
-    seconds = time.perf_counter() - start
+    return value, time.perf_counter() - start
+
+
+def peak_mib(function) -> float:
+    """Peak traced memory of a second, separate call (tracemalloc slows Python-heavy code
+    several-fold, so it never wraps the timed call)."""
+    tracemalloc.start()
+    function()
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    return value, seconds, peak / 2**20
+    return peak / 2**20
 
 
 def naive_end_to_end(models: list[HMM], lengths: list[int], seed: int) -> np.ndarray:
@@ -96,11 +102,15 @@ def synthetic_models(n: int, n_states=5, n_channels=24, length=51, seed=0):
 def run_case(name: str, models, lengths, rows: list[str]) -> None:
     n = len(models)
     print(f"{name}: N = {n}, batched ...", flush=True)
-    (batched, samples), batched_s, batched_mb = measured(
-        lambda: batched_end_to_end(models, lengths, 0)
-    )
+    (batched, samples), batched_s = timed(lambda: batched_end_to_end(models, lengths, 0))
+    batched_mb = peak_mib(lambda: batched_end_to_end(models, lengths, 0))
     print(f"{name}: naive (hmmlearn sample + N^2 score) ...", flush=True)
-    _, naive_s, naive_mb = measured(lambda: naive_end_to_end(models, lengths, 0))
+    naive, naive_s = timed(lambda: naive_end_to_end(models, lengths, 0))
+    # The naive loop holds only the N x N result beside hmmlearn's per-call temporaries: its
+    # peak is measured on the first 50 models and the result matrix added.
+    subset = min(n, 50)
+    naive_mb = peak_mib(lambda: naive_end_to_end(models[:subset], lengths[:subset], 0))
+    naive_mb += (n * n - subset * subset) * 8 / 2**20
     agreement = np.max(np.abs(hmm_distances_naive(models, samples) - batched)) if n <= 400 else None
     rows.append(
         f"| {name} | {n} | {naive_s:.1f} | {naive_mb:.1f} | {batched_s:.2f} | {batched_mb:.1f} "

@@ -11,8 +11,9 @@ s(k,k). After every iteration the exemplars are the points with r(k,k) + a(k,k) 
 converged when that set has stayed the same for ``convergence_iter`` iterations.
 
 Unlike scikit-learn, the engine is deterministic by default (no tie-breaking noise unless a
-``noise_seed`` is given), reports non-convergence in the result (and with a warning), and keeps
-its work in three n x n arrays besides the input.
+``noise_seed`` is given), reports non-convergence and oscillation in the result (and with a
+warning), and keeps its work in two n x n arrays (R, A) besides the input, updated in place by
+compiled kernels (:mod:`motion._ap_kernels`) that stream over them row by row.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+
+from motion import _ap_kernels as kernels
 
 
 class AffinityPropagationWarning(UserWarning):
@@ -35,7 +38,10 @@ class APResult:
     found); ``exemplars`` (K,) point index of each cluster's exemplar, ``labels[exemplars[k]] ==
     k``; ``n_iter`` iterations run; ``converged`` whether the exemplar set was stable for
     convergence_iter iterations before max_iter; ``net_similarity`` sum of each point's similarity
-    to its exemplar plus the exemplars' preferences; ``preference`` (n,) the diagonal used.
+    to its exemplar plus the exemplars' preferences; ``preference`` (n,) the diagonal used;
+    ``oscillation_period`` the length of the last cycle of exemplar sets detected (None if
+    none); ``damping`` the damping at the end (higher than asked when adaptive damping raised
+    it); ``messages`` the final (R, A) when asked for (to warm-start a later run).
     """
 
     labels: np.ndarray
@@ -44,10 +50,17 @@ class APResult:
     converged: bool
     net_similarity: float
     preference: np.ndarray
+    oscillation_period: int | None = None
+    damping: float | None = None
+    messages: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def n_clusters(self) -> int:
         return int(len(self.exemplars))
+
+    @property
+    def oscillated(self) -> bool:
+        return self.oscillation_period is not None
 
 
 def resolve_preference(
@@ -61,13 +74,19 @@ def resolve_preference(
     number, so that Dagster configs can pass preferences as text.
     """
     n = S.shape[0]
+    return preference_vector(preference, n, lambda: S[~np.eye(n, dtype=bool)])
+
+
+def preference_vector(preference, n: int, off_diagonal) -> np.ndarray:
+    """As :func:`resolve_preference`, with ``off_diagonal()`` giving the similarities that
+    "median" and "min" are taken over (called only for those)."""
     if isinstance(preference, str):
         key = preference.strip().lower()
         if key in ("median", "min"):
-            off_diagonal = S[~np.eye(n, dtype=bool)]
-            if off_diagonal.size == 0:
+            values = np.asarray(off_diagonal())
+            if values.size == 0:
                 return np.zeros(n)
-            value = np.median(off_diagonal) if key == "median" else off_diagonal.min()
+            value = np.median(values) if key == "median" else values.min()
             return np.full(n, float(value))
         try:
             preference = float(key)
@@ -93,126 +112,231 @@ def affinity_propagation(
     max_iter: int = 1000,
     convergence_iter: int = 100,
     noise_seed: int | None = None,
+    dtype: type = np.float64,
+    adaptive_damping: bool = False,
+    init_messages: tuple[np.ndarray, np.ndarray] | None = None,
+    return_messages: bool = False,
 ) -> APResult:
     """Cluster n points given their pairwise similarities ``S`` (n, n), larger = more similar.
 
     The diagonal of ``S`` is ignored; ``preference`` (see :func:`resolve_preference`) takes its
     place. Defaults are those of Frey & Dueck's reference implementation (damping 0.9, 1000
-    iterations at most, stop after 100 unchanged ones). ``noise_seed``: add tiny seeded noise to
-    S to break exact ties (as scikit-learn always does); off by default, keeping runs exactly
-    reproducible.
+    iterations at most, stop after 100 unchanged ones).
+
+    - ``noise_seed``: add tiny seeded noise to S to break exact ties (as scikit-learn always
+      does); off by default, keeping runs exactly reproducible. Costs a copy of S.
+    - ``dtype``: ``np.float64`` or ``np.float32`` (half the memory; S is converted once).
+    - ``adaptive_damping``: when the exemplar sets start cycling (detected in any case and
+      reported as ``oscillation_period``), raise damping by 0.05 (up to 0.99) and go on, as
+      adaptive AP (Wang et al. 2007) does.
+    - ``init_messages``: (R, A) to start from instead of zeros, e.g. a previous run's
+      ``messages`` extended by :func:`extend_messages` (incremental AP).
+    - ``return_messages``: keep the final (R, A) in the result.
+
+    Memory: R and A, n x n each, beside S itself (not copied when it is already of ``dtype``
+    and C-ordered).
     """
-    S = _validated(S, damping, max_iter, convergence_iter)
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float32, np.float64):
+        raise ValueError(f"dtype must be float32 or float64, got {dtype}")
+    S = _validated(S, damping, max_iter, convergence_iter, dtype)
     n = S.shape[0]
     pref = resolve_preference(S, preference)
     if n == 1:
-        return APResult(
-            np.zeros(1, dtype=int), np.zeros(1, dtype=int), 0, True, float(pref[0]), pref
-        )
-
-    S = S.copy()
-    np.fill_diagonal(S, pref)
+        one = np.zeros(1, dtype=int)
+        return APResult(one, one, 0, True, float(pref[0]), pref, None, damping)
     if noise_seed is not None:
         rng = np.random.default_rng(noise_seed)
-        scale = np.finfo(float).eps * np.abs(S) + np.finfo(float).tiny * 100
-        S += scale * rng.standard_normal((n, n))
+        scale = np.finfo(dtype).eps * np.abs(S) + np.finfo(dtype).tiny * 100
+        S = (S + scale * rng.standard_normal((n, n))).astype(dtype)
 
-    R = np.zeros((n, n))
-    A = np.zeros((n, n))
-    work = np.empty((n, n))  # the one scratch array
-    rows = np.arange(n)
-    exemplar_mask = np.zeros(n, dtype=bool)
-    unchanged, converged, n_iter = 0, False, 0
+    if init_messages is None:
+        R, A = np.zeros((n, n), dtype), np.zeros((n, n), dtype)
+    else:
+        R, A = (np.array(m, dtype=dtype, order="C") for m in init_messages)
+        if R.shape != (n, n) or A.shape != (n, n):
+            raise ValueError(f"init_messages must be two ({n}, {n}) arrays")
+    pref_typed = pref.astype(dtype)
+    support = np.empty(n, dtype)
 
+    def step(current_damping: float) -> None:
+        kernels.dense_responsibilities(S, pref_typed, A, R, current_damping)
+        kernels.dense_column_support(R, support)
+        kernels.dense_availabilities(R, support, A, current_damping)
+
+    def exemplar_mask() -> np.ndarray:
+        return (np.diagonal(A) + np.diagonal(R)) > 0
+
+    run = _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping)
+    messages = (R, A) if return_messages else None
+    exemplars = np.flatnonzero(run.mask)
+    if exemplars.size == 0:
+        _warn_no_exemplar(run.n_iter, run.period)
+        return APResult(
+            np.full(n, -1),
+            exemplars,
+            run.n_iter,
+            False,
+            float("nan"),
+            pref,
+            run.period,
+            run.damping,
+            messages,
+        )
+    if not run.converged:
+        _warn_not_converged(max_iter, run.period)
+    labels, exemplars = assign_to_exemplars(S, pref, exemplars)
+    return APResult(
+        labels,
+        exemplars,
+        run.n_iter,
+        run.converged,
+        net_similarity(S, pref, labels, exemplars),
+        pref,
+        run.period,
+        run.damping,
+        messages,
+    )
+
+
+OSCILLATION_WINDOW = 50  # iterations within which a repeated exemplar set counts as a cycle
+OSCILLATION_REPEATS = 3  # changes in a row that revisit a recent set: an oscillation
+
+
+@dataclass
+class _Run:
+    mask: np.ndarray
+    n_iter: int
+    converged: bool
+    period: int | None
+    damping: float
+
+
+def _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, adaptive) -> _Run:
+    """Iterate ``step(damping)`` until the exemplar set has been unchanged for
+    ``convergence_iter`` iterations, watching for cycles of exemplar sets."""
+    mask = np.zeros(0, dtype=bool)
+    unchanged, n_iter, period, revisits = 0, 0, None, 0
+    last_seen: dict[int, int] = {}
     for iteration in range(1, max_iter + 1):
         n_iter = iteration
-        # Responsibilities, eq. (5): the best and second-best a + s of each row.
-        np.add(A, S, out=work)
-        best = np.argmax(work, axis=1)
-        first = work[rows, best]
-        work[rows, best] = -np.inf
-        second = np.max(work, axis=1)
-        np.subtract(S, first[:, None], out=work)
-        work[rows, best] = S[rows, best] - second
-        R *= damping
-        work *= 1.0 - damping
-        R += work
-
-        # Availabilities, eq. (6): column sums of the positive responsibilities.
-        np.maximum(R, 0.0, out=work)
-        work[rows, rows] = R[rows, rows]
-        column_sums = work.sum(axis=0)
-        np.subtract(column_sums[None, :], work, out=work)  # a(i,k) before the min with 0
-        diagonal = work[rows, rows].copy()
-        np.minimum(work, 0.0, out=work)
-        work[rows, rows] = diagonal
-        A *= damping
-        work *= 1.0 - damping
-        A += work
-
-        new_mask = (A[rows, rows] + R[rows, rows]) > 0
-        if np.array_equal(new_mask, exemplar_mask):
+        step(damping)
+        new_mask = exemplar_mask()
+        if np.array_equal(new_mask, mask):
             unchanged += 1
         else:
-            exemplar_mask, unchanged = new_mask, 1
-        if unchanged >= convergence_iter and exemplar_mask.any():
-            converged = True
-            break
-
-    exemplars = np.flatnonzero(exemplar_mask)
-    if exemplars.size == 0:
-        warnings.warn(
-            f"Affinity propagation found no exemplar after {n_iter} iterations "
-            "(preference too low or no convergence); all labels are -1",
-            AffinityPropagationWarning,
-            stacklevel=2,
-        )
-        return APResult(np.full(n, -1), exemplars, n_iter, False, float("nan"), pref)
-    if not converged:
-        warnings.warn(
-            f"Affinity propagation did not converge in {max_iter} iterations; the result is the "
-            "last iteration's exemplar set (try a higher damping or max_iter)",
-            AffinityPropagationWarning,
-            stacklevel=2,
-        )
-    labels, exemplars = assign_to_exemplars(S, exemplars)
-    net_similarity = float(S[np.arange(n), exemplars[labels]].sum())
-    return APResult(labels, exemplars, n_iter, converged, net_similarity, pref)
+            mask, unchanged = new_mask, 1
+            key = hash(np.packbits(mask).tobytes())
+            seen = last_seen.get(key)
+            if seen is not None and iteration - seen <= OSCILLATION_WINDOW:
+                revisits += 1
+                if revisits >= OSCILLATION_REPEATS:
+                    period = iteration - seen
+                    revisits = 0
+                    if adaptive and damping < 0.99:
+                        damping = min(round(damping + 0.05, 10), 0.99)
+            else:
+                revisits = 0
+            last_seen[key] = iteration
+            if len(last_seen) > 4 * OSCILLATION_WINDOW:  # forget sets not seen for long
+                last_seen = {
+                    k: v for k, v in last_seen.items() if iteration - v <= OSCILLATION_WINDOW
+                }
+        if unchanged >= convergence_iter and mask.any():
+            return _Run(mask, n_iter, True, period, damping)
+    return _Run(mask, n_iter, False, period, damping)
 
 
-def assign_to_exemplars(S: np.ndarray, exemplars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _warn_no_exemplar(n_iter: int, period: int | None) -> None:
+    cycling = f"; the exemplar sets cycle with period {period}" if period else ""
+    warnings.warn(
+        f"Affinity propagation found no exemplar after {n_iter} iterations{cycling} "
+        "(preference too low or no convergence); all labels are -1",
+        AffinityPropagationWarning,
+        stacklevel=3,
+    )
+
+
+def _warn_not_converged(max_iter: int, period: int | None) -> None:
+    cycling = f"; the exemplar sets cycle with period {period}" if period else ""
+    warnings.warn(
+        f"Affinity propagation did not converge in {max_iter} iterations{cycling}; the result "
+        "is the last iteration's exemplar set (try a higher damping, adaptive_damping or "
+        "max_iter)",
+        AffinityPropagationWarning,
+        stacklevel=3,
+    )
+
+
+def assign_to_exemplars(
+    S: np.ndarray, pref: np.ndarray, exemplars: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Final clusters from a set of exemplars, as in Frey & Dueck's reference code.
 
-    ``S`` (n, n) holds the preferences on its diagonal. Each point joins its most similar
-    exemplar; then each cluster's exemplar becomes the member with the largest summed similarity
-    to the other members, and points are assigned once more. Returns labels (n,) and the
-    exemplars (K,) in increasing index order, ``labels[exemplars[k]] == k``.
+    ``S`` (n, n) similarities whose diagonal is replaced by ``pref`` (n,). Each point joins its
+    most similar exemplar; then each cluster's exemplar becomes the member with the largest
+    summed similarity to the members, and points are assigned once more. Returns labels (n,)
+    and the exemplars (K,) in increasing index order, ``labels[exemplars[k]] == k``.
     """
     exemplars = np.asarray(exemplars)
-    labels = np.argmax(S[:, exemplars], axis=1)
-    labels[exemplars] = np.arange(len(exemplars))
+    labels = _nearest_exemplar(S, pref, exemplars)
     refined = np.empty_like(exemplars)
     for k in range(len(exemplars)):
         members = np.flatnonzero(labels == k)
-        refined[k] = members[np.argmax(S[np.ix_(members, members)].sum(axis=0))]
+        block = np.array(S[np.ix_(members, members)], dtype=float)
+        np.fill_diagonal(block, pref[members])
+        refined[k] = members[np.argmax(block.sum(axis=0))]
     refined = np.sort(refined)
-    labels = np.argmax(S[:, refined], axis=1)
-    labels[refined] = np.arange(len(refined))
-    return labels, refined
+    return _nearest_exemplar(S, pref, refined), refined
 
 
-def _validated(S, damping, max_iter, convergence_iter) -> np.ndarray:
-    S = np.asarray(S, dtype=float)
+def _nearest_exemplar(S: np.ndarray, pref: np.ndarray, exemplars: np.ndarray) -> np.ndarray:
+    columns = np.array(S[:, exemplars], dtype=float)
+    columns[exemplars, np.arange(len(exemplars))] = pref[exemplars]
+    labels = np.argmax(columns, axis=1)
+    labels[exemplars] = np.arange(len(exemplars))
+    return labels
+
+
+def net_similarity(S: np.ndarray, pref: np.ndarray, labels: np.ndarray, exemplars) -> float:
+    """Sum of each point's similarity to its exemplar, the exemplars counting their preference."""
+    chosen = exemplars[labels]
+    values = np.array(S[np.arange(len(labels)), chosen], dtype=float)
+    values[exemplars] = pref[exemplars]
+    return float(values.sum())
+
+
+def extend_messages(
+    messages: tuple[np.ndarray, np.ndarray], n_new: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(R, A) of n points padded with zero rows and columns for ``n_new`` points appended."""
+    R, A = messages
+    n = R.shape[0]
+    grown = []
+    for M in (R, A):
+        bigger = np.zeros((n + n_new, n + n_new), dtype=M.dtype)
+        bigger[:n, :n] = M
+        grown.append(bigger)
+    return grown[0], grown[1]
+
+
+def _validated(S, damping, max_iter, convergence_iter, dtype=np.float64) -> np.ndarray:
+    S = np.ascontiguousarray(S, dtype=dtype)
     if S.ndim != 2 or S.shape[0] != S.shape[1] or S.shape[0] == 0:
         raise ValueError(f"S must be a non-empty square matrix, got shape {S.shape}")
-    off_diagonal = ~np.eye(S.shape[0], dtype=bool)
-    if not np.all(np.isfinite(S[off_diagonal])):
+    finite = np.isfinite(S)
+    np.fill_diagonal(finite, True)  # the diagonal is replaced by the preference
+    if not finite.all():
         raise ValueError("S holds NaN or infinite similarities")
+    _check_options(damping, max_iter, convergence_iter)
+    return S
+
+
+def _check_options(damping: float, max_iter: int, convergence_iter: int) -> None:
     if not 0.5 <= damping < 1.0:
         raise ValueError(f"damping must be in [0.5, 1), got {damping}")
     if max_iter < 1 or convergence_iter < 1:
         raise ValueError("max_iter and convergence_iter must be >= 1")
-    return S
 
 
 def preference_range(S: np.ndarray) -> tuple[float, float]:
@@ -291,3 +415,120 @@ def stable_ranges(preferences: np.ndarray, n_clusters: np.ndarray) -> list[dict]
             )
             start = i
     return ranges
+
+
+def sparse_affinity_propagation(
+    S,
+    *,
+    preference: str | float | np.ndarray = "median",
+    damping: float = 0.9,
+    max_iter: int = 1000,
+    convergence_iter: int = 100,
+    adaptive_damping: bool = False,
+) -> APResult:
+    """AP on a sparse similarity graph (scipy.sparse, n x n): one message pair per stored edge,
+    as Frey & Dueck's sparse variant. Pairs without an edge never exchange messages (their
+    similarity counts as -inf); the stored diagonal is ignored and the preference used instead.
+
+    ``preference`` "median" / "min" are taken over the stored off-diagonal similarities. A point
+    with no edge to any exemplar joins the cluster of its most similar labelled neighbour; one in
+    a connected component without exemplar gets label -1 (reported in a warning). Memory: a few
+    arrays of one value per edge; no n x n array.
+    """
+    from scipy import sparse
+
+    if not sparse.issparse(S) or S.shape[0] != S.shape[1]:
+        raise ValueError("S must be a square scipy.sparse matrix")
+    _check_options(damping, max_iter, convergence_iter)
+    graph = sparse.csr_matrix(S, dtype=np.float64, copy=True)
+    n = graph.shape[0]
+    graph.setdiag(0.0)  # make sure every row stores its diagonal (the preference goes there)
+    graph.sort_indices()
+    coo = graph.tocoo()
+    off = coo.row != coo.col
+    if not np.all(np.isfinite(coo.data[off])):
+        raise ValueError("S holds NaN or infinite similarities")
+    pref = preference_vector(preference, n, lambda: coo.data[off])
+    indptr, indices = graph.indptr.astype(np.int64), graph.indices.astype(np.int64)
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    diagonal = np.flatnonzero(rows == indices)
+    s = graph.data.copy()
+    s[diagonal] = pref
+    r, a, support = np.zeros_like(s), np.zeros_like(s), np.empty(n)
+
+    def step(current_damping: float) -> None:
+        kernels.sparse_responsibilities(indptr, indices, s, a, r, current_damping)
+        kernels.sparse_availabilities(indptr, indices, diagonal, r, a, support, current_damping)
+
+    def exemplar_mask() -> np.ndarray:
+        return (a[diagonal] + r[diagonal]) > 0
+
+    run = _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping)
+    exemplars = np.flatnonzero(run.mask)
+    if exemplars.size == 0:
+        _warn_no_exemplar(run.n_iter, run.period)
+        return APResult(
+            np.full(n, -1),
+            exemplars,
+            run.n_iter,
+            False,
+            float("nan"),
+            pref,
+            run.period,
+            run.damping,
+        )
+    if not run.converged:
+        _warn_not_converged(max_iter, run.period)
+    labels, exemplars = kernels.sparse_assign(indptr, indices, s, exemplars)
+    unassigned = int((labels < 0).sum())
+    if unassigned:
+        warnings.warn(
+            f"{unassigned} point(s) have no edge to any exemplar: label -1",
+            AffinityPropagationWarning,
+            stacklevel=2,
+        )
+    total = float(kernels.sparse_net_similarity(indptr, indices, s, labels, exemplars))
+    return APResult(
+        labels, exemplars, run.n_iter, run.converged, total, pref, run.period, run.damping
+    )
+
+
+def preference_for_k(
+    S: np.ndarray, k: int, *, max_steps: int = 40, **ap_options
+) -> tuple[float, APResult]:
+    """A preference at which AP finds exactly ``k`` clusters, by bisection within the exact
+    preference range (the bounds that give 1 and n clusters), as R's ``apclusterK``.
+
+    Bisects the preference's magnitude geometrically when the range is all negative (as for
+    negated distances), else linearly. Returns the preference and its result; when no
+    preference within ``max_steps`` gives exactly k, returns the closest one found and warns.
+    """
+    n = S.shape[0]
+    if not 1 <= k <= n:
+        raise ValueError(f"k must be between 1 and {n}, got {k}")
+    p_min, p_max = preference_range(S)
+    low, high = p_min, p_max  # clusters(low) ~ 1, clusters(high) ~ n
+    best = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        for _ in range(max_steps):
+            if low < 0 and high < 0:
+                middle = -float(np.sqrt(low * high))
+            else:
+                middle = (low + high) / 2.0
+            result = affinity_propagation(S, preference=middle, **ap_options)
+            if best is None or abs(result.n_clusters - k) < abs(best[1].n_clusters - k):
+                best = (middle, result)
+            if result.n_clusters == k:
+                return middle, result
+            if result.n_clusters < k:
+                low = middle
+            else:
+                high = middle
+    warnings.warn(
+        f"no preference in {max_steps} bisection steps gives exactly {k} clusters; "
+        f"returning {best[0]:.6g} with {best[1].n_clusters}",
+        AffinityPropagationWarning,
+        stacklevel=2,
+    )
+    return best

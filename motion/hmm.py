@@ -13,8 +13,8 @@ averaged over ``n_samples`` sequences per model, then symmetrised: (D(i, j) + D(
 Speed: every model is sampled once (vectorised, not hmmlearn's per-step Python ``sample``), then
 every sample is scored under every model by :func:`log_likelihoods`, a batched scaled forward
 algorithm: emission log-densities for all (frame, model, state) come from two matrix products,
-and the log-space forward recursion runs over all (sample, model) pairs at once, in blocks
-of models.
+and the log-space forward recursion runs over all (sample, model) pairs at once in a compiled
+kernel (:mod:`motion._hmm_kernels`), in blocks of models.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from hmmlearn.hmm import GaussianHMM
+
+from motion._hmm_kernels import forward_log_likelihoods
 
 LOG_2PI = np.log(2.0 * np.pi)
 RETRIES = 5  # Baum-Welch restarts (next seeds) when a fit collapses to NaN parameters
@@ -195,7 +197,7 @@ def sample(model: HMM, length: int, n_samples: int, rng: np.random.Generator) ->
     return model.means[states] + noise * np.sqrt(model.variances[states])
 
 
-def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 64) -> np.ndarray:
+def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 128) -> np.ndarray:
     """L (S, M): log P(sequences[s] | models[m]) for S sequences (S, T, D) of equal length T.
 
     Forward algorithm in log space, vectorised over all (sequence, model) pairs; models are
@@ -204,7 +206,7 @@ def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 64) -
     sequences = np.asarray(sequences, dtype=float)
     n_seq, length, _ = sequences.shape
     flat = sequences.reshape(n_seq * length, -1)
-    squares = flat**2
+    features = np.hstack([flat**2, flat])  # (S*T, 2D): o^2 and o side by side
     result = np.empty((n_seq, len(models)))
     for first in range(0, len(models), block):
         chunk = models[first : first + block]
@@ -212,26 +214,24 @@ def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 64) -
         precisions = 1.0 / np.stack([m.variances for m in chunk])
         n_models, n_states, n_channels = means.shape
         # log N(o; mu, diag var) = -0.5 [sum o^2/var - 2 o.mu/var + sum mu^2/var + sum log 2pi var]
-        quadratic = squares @ precisions.reshape(-1, n_channels).T  # (S*T, B*K)
-        quadratic -= 2.0 * flat @ (means * precisions).reshape(-1, n_channels).T
+        weights = np.hstack(
+            [
+                precisions.reshape(-1, n_channels),
+                -2.0 * (means * precisions).reshape(-1, n_channels),
+            ]
+        )
+        log_b = features @ weights.T  # (S*T, B*K), one matrix product
         constant = (means**2 * precisions).sum(-1) - np.log(precisions).sum(-1)
-        constant += n_channels * LOG_2PI
-        log_b = -0.5 * (quadratic + constant.reshape(1, -1))
-        log_b = log_b.reshape(n_seq, length, n_models, n_states)
-
-        transmat = np.stack([m.transmat for m in chunk])  # (B, K, K)
+        log_b += (constant + n_channels * LOG_2PI).reshape(1, -1)
+        log_b *= -0.5
+        log_b = log_b.reshape(n_seq, length, n_models, n_states)  # (S, T, B, K), no copy
+        transmat = np.ascontiguousarray(np.stack([m.transmat for m in chunk]))  # (B, K, K)
         with np.errstate(divide="ignore"):  # log(0) = -inf for impossible starts/transitions
-            log_alpha = np.log(np.stack([m.startprob for m in chunk]))[None] + log_b[:, 0]
-        for t in range(1, length):
-            # log-space forward with a per-(sample, model) shift: the transition step is a
-            # batched matrix product on exp(log_alpha - max) in [0, 1], so that no emission
-            # density is ever exponentiated on its own (no underflow however unlikely it is).
-            shift = log_alpha.max(axis=-1, keepdims=True)
-            propagated = np.einsum("smk,mkj->smj", np.exp(log_alpha - shift), transmat)
-            with np.errstate(divide="ignore"):
-                log_alpha = np.log(propagated) + shift + log_b[:, t]
-        top = log_alpha.max(axis=-1, keepdims=True)
-        total = (np.log(np.exp(log_alpha - top).sum(-1, keepdims=True)) + top)[..., 0]
+            log_trans = np.log(transmat)
+            log_start = np.log(np.stack([m.startprob for m in chunk]))
+        total = np.empty((n_models, n_seq))
+        forward_log_likelihoods(log_b, log_start, transmat, log_trans, total)
+        total = total.T
         result[:, first : first + len(chunk)] = total
     return result
 

@@ -1,0 +1,226 @@
+"""Compiled (numba) message updates for Affinity Propagation, dense and sparse.
+
+Each dense update walks the n x n arrays row by row, so one iteration reads S, R and A about
+twice and writes R and A once, with no n x n temporaries (scikit-learn allocates several per
+iteration). Rows are split across cores (``prange``); every row's arithmetic runs in a fixed
+order, so results do not depend on the number of threads.
+
+The preference is passed as a vector and stands in for the diagonal of S, which is never read:
+the caller's S is used as it is, without a copy.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import prange
+
+COLUMN_BLOCK = 256  # columns per task when summing positive responsibilities
+
+
+@numba.njit(parallel=True, cache=True)
+def dense_responsibilities(S, pref, A, R, damping):  # pragma: no cover - compiled
+    """R <- damping R + (1 - damping) (s(i,k) - max_{k' != k} [a(i,k') + s(i,k')])."""
+    n = S.shape[0]
+    keep = R.dtype.type(damping)
+    take = R.dtype.type(1.0 - damping)
+    for i in prange(n):
+        first = -np.inf
+        second = -np.inf
+        best = 0
+        for k in range(n):
+            s = pref[i] if k == i else S[i, k]
+            value = A[i, k] + s
+            if value > first:
+                second = first
+                first = value
+                best = k
+            elif value > second:
+                second = value
+        for k in range(n):
+            s = pref[i] if k == i else S[i, k]
+            competitor = second if k == best else first
+            R[i, k] = keep * R[i, k] + take * (s - competitor)
+
+
+@numba.njit(parallel=True, cache=True)
+def dense_column_support(R, support):  # pragma: no cover - compiled
+    """support[k] <- r(k,k) + sum_{i != k} max(0, r(i,k)), rows summed in order."""
+    n = R.shape[0]
+    n_blocks = (n + COLUMN_BLOCK - 1) // COLUMN_BLOCK
+    for block in prange(n_blocks):
+        start = block * COLUMN_BLOCK
+        stop = min(start + COLUMN_BLOCK, n)
+        for k in range(start, stop):
+            support[k] = 0.0
+        for i in range(n):
+            for k in range(start, stop):
+                r = R[i, k]
+                if i == k or r > 0:
+                    support[k] += r
+
+
+@numba.njit(parallel=True, cache=True)
+def dense_availabilities(R, support, A, damping):  # pragma: no cover - compiled
+    """A <- damping A + (1 - damping) a_new, eq. (6), from the column support."""
+    n = R.shape[0]
+    keep = A.dtype.type(damping)
+    take = A.dtype.type(1.0 - damping)
+    for i in prange(n):
+        for k in range(n):
+            if i == k:
+                new = support[k] - R[k, k]
+            else:
+                r = R[i, k]
+                new = support[k] - (r if r > 0 else 0.0)
+                if new > 0:
+                    new = 0.0
+            A[i, k] = keep * A[i, k] + take * new
+
+
+@numba.njit(cache=True)
+def sparse_responsibilities(indptr, indices, s, a, r, damping):  # pragma: no cover
+    """As dense_responsibilities, over the edges of a CSR graph (each row holds its diagonal)."""
+    n = len(indptr) - 1
+    for i in range(n):
+        first = -np.inf
+        second = -np.inf
+        best = -1
+        for e in range(indptr[i], indptr[i + 1]):
+            value = a[e] + s[e]
+            if value > first:
+                second = first
+                first = value
+                best = e
+            elif value > second:
+                second = value
+        for e in range(indptr[i], indptr[i + 1]):
+            competitor = second if e == best else first
+            r[e] = damping * r[e] + (1.0 - damping) * (s[e] - competitor)
+
+
+@numba.njit(cache=True)
+def sparse_availabilities(indptr, indices, diagonal, r, a, support, damping):  # pragma: no cover
+    """As dense_column_support + dense_availabilities, over the edges of a CSR graph;
+    ``diagonal[k]`` is the edge index of (k, k)."""
+    n = len(indptr) - 1
+    for k in range(n):
+        support[k] = 0.0
+    for i in range(n):  # rows in order, as the dense column sums
+        for e in range(indptr[i], indptr[i + 1]):
+            k = indices[e]
+            if i == k or r[e] > 0:
+                support[k] += r[e]
+    for i in range(n):
+        for e in range(indptr[i], indptr[i + 1]):
+            k = indices[e]
+            if i == k:
+                new = support[k] - r[e]
+            else:
+                new = support[k] - (r[e] if r[e] > 0 else 0.0)
+                if new > 0:
+                    new = 0.0
+            a[e] = damping * a[e] + (1.0 - damping) * new
+
+
+@numba.njit(cache=True)
+def _sparse_nearest(indptr, indices, s, column_to_cluster, labels):  # pragma: no cover
+    n = len(indptr) - 1
+    for i in range(n):
+        best_value = -np.inf
+        best = -1
+        for e in range(indptr[i], indptr[i + 1]):
+            c = column_to_cluster[indices[e]]
+            if c >= 0 and s[e] > best_value:
+                best_value = s[e]
+                best = c
+        labels[i] = best
+    for k in range(n):
+        if column_to_cluster[k] >= 0:
+            labels[k] = column_to_cluster[k]
+
+
+@numba.njit(cache=True)
+def _sparse_refine(indptr, indices, s, labels, n_clusters, sizes, exemplars):  # pragma: no cover
+    """Per cluster, the member with the largest summed similarity from all members, among the
+    members that every member has an edge to (else the exemplar stays)."""
+    n = len(indptr) - 1
+    total = np.zeros(n)
+    count = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        c = labels[i]
+        if c < 0:
+            continue
+        for e in range(indptr[i], indptr[i + 1]):
+            j = indices[e]
+            if labels[j] == c:
+                total[j] += s[e]
+                count[j] += 1
+    best_value = np.full(n_clusters, -np.inf)
+    refined = exemplars.copy()
+    for j in range(n):  # increasing j: ties go to the lowest index, as numpy's argmax
+        c = labels[j]
+        if c >= 0 and count[j] == sizes[c] and total[j] > best_value[c]:
+            best_value[c] = total[j]
+            refined[c] = j
+    return refined
+
+
+def sparse_assign(indptr, indices, s, exemplars):
+    """Labels (n,) and refined, sorted exemplars as dense ``assign_to_exemplars`` does, using
+    only stored edges (``s`` holds the preferences on the diagonal edges). A point without an
+    edge to any exemplar joins its most similar labelled neighbour's cluster; one in a component
+    without exemplar stays -1."""
+    n = len(indptr) - 1
+    column_to_cluster = np.full(n, -1, dtype=np.int64)
+    column_to_cluster[exemplars] = np.arange(len(exemplars))
+    labels = np.empty(n, dtype=np.int64)
+    _sparse_nearest(indptr, indices, s, column_to_cluster, labels)
+    sizes = np.bincount(labels[labels >= 0], minlength=len(exemplars))
+    refined = np.sort(
+        _sparse_refine(
+            indptr, indices, s, labels, len(exemplars), sizes, np.asarray(exemplars, dtype=np.int64)
+        )
+    )
+    column_to_cluster[:] = -1
+    column_to_cluster[refined] = np.arange(len(refined))
+    _sparse_nearest(indptr, indices, s, column_to_cluster, labels)
+    _join_through_neighbours(indptr, indices, s, labels)
+    return labels, refined
+
+
+@numba.njit(cache=True)
+def _join_through_neighbours(indptr, indices, s, labels):  # pragma: no cover
+    """A point with no edge to an exemplar joins the cluster of its most similar labelled
+    neighbour, repeatedly, until no unlabelled point touches a labelled one."""
+    n = len(indptr) - 1
+    changed = True
+    while changed:
+        changed = False
+        for i in range(n):
+            if labels[i] >= 0:
+                continue
+            best_value = -np.inf
+            best = -1
+            for e in range(indptr[i], indptr[i + 1]):
+                j = indices[e]
+                if j != i and labels[j] >= 0 and s[e] > best_value:
+                    best_value = s[e]
+                    best = labels[j]
+            if best >= 0:
+                labels[i] = best
+                changed = True
+
+
+@numba.njit(cache=True)
+def sparse_net_similarity(indptr, indices, s, labels, exemplars):  # pragma: no cover
+    total = 0.0
+    n = len(indptr) - 1
+    for i in range(n):
+        if labels[i] < 0:
+            continue
+        target = exemplars[labels[i]]
+        for e in range(indptr[i], indptr[i + 1]):
+            if indices[e] == target:
+                total += s[e]
+    return total

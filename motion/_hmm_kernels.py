@@ -1,0 +1,74 @@
+"""Compiled (numba) forward algorithm for many (model, sequence) pairs at once."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+FAST_PATH_RANGE = -600.0  # log ratio to the best state above which exp() stays a normal float
+
+
+@numba.njit(parallel=True, cache=True)
+def forward_log_likelihoods(log_b, log_start, transmat, log_trans, out):  # pragma: no cover
+    """out[b, s] = log P(sequence s | model b) by the forward algorithm in log space.
+
+    ``log_b`` (S, T, B, K) emission log-densities, ``log_start`` (B, K), ``transmat`` and
+    ``log_trans`` (B, K, K). For each state j the step is
+    log sum_k exp(alpha(k) + log A(k, j)). Fast path: with shift = max_k alpha(k), the sum
+    of exp(alpha(k) - shift) A(k, j), exact while j's largest incoming term is within e^-600 of
+    the shift (every term that matters is then a normal float). Otherwise (a state reachable
+    only from states far less likely than the best one, which the next emissions may still
+    favour enormously) the sum is taken around j's own largest term, so that no path is lost
+    however unlikely it is.
+    """
+    n_seq, length, n_models, n_states = log_b.shape
+    for pair in prange(n_models * n_seq):
+        b = pair // n_seq
+        s = pair % n_seq
+        alpha = np.empty(n_states)
+        nxt = np.empty(n_states)
+        weights = np.empty(n_states)
+        for k in range(n_states):
+            alpha[k] = log_start[b, k] + log_b[s, 0, b, k]
+        for t in range(1, length):
+            shift = -np.inf
+            for k in range(n_states):
+                if alpha[k] > shift:
+                    shift = alpha[k]
+            for k in range(n_states):
+                weights[k] = math.exp(alpha[k] - shift)
+            for j in range(n_states):
+                top = -np.inf
+                for k in range(n_states):
+                    v = alpha[k] + log_trans[b, k, j]
+                    if v > top:
+                        top = v
+                if top == -np.inf:
+                    value = -np.inf
+                elif top - shift > FAST_PATH_RANGE:
+                    total = 0.0
+                    for k in range(n_states):
+                        total += weights[k] * transmat[b, k, j]
+                    value = math.log(total) + shift
+                else:
+                    acc = 0.0
+                    for k in range(n_states):
+                        acc += math.exp(alpha[k] + log_trans[b, k, j] - top)
+                    value = top + math.log(acc)
+                nxt[j] = value + log_b[s, t, b, j]
+            for k in range(n_states):
+                alpha[k] = nxt[k]
+        top = -np.inf
+        for k in range(n_states):
+            if alpha[k] > top:
+                top = alpha[k]
+        if top == -np.inf:
+            out[b, s] = -np.inf
+        else:
+            acc = 0.0
+            for k in range(n_states):
+                acc += math.exp(alpha[k] - top)
+            out[b, s] = top + math.log(acc)

@@ -1,0 +1,188 @@
+"""The engine beyond the paper: sparse graphs, float32, warm starts (incremental AP), oscillation
+detection and adaptive damping, target K, and the scikit-learn style estimator."""
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy import sparse
+from scipy.sparse.csgraph import connected_components
+from sklearn.base import clone
+from sklearn.neighbors import NearestNeighbors
+
+from motion.affinity import (
+    AffinityPropagationWarning,
+    affinity_propagation,
+    extend_messages,
+    preference_for_k,
+    preference_range,
+    sparse_affinity_propagation,
+)
+from motion.estimator import AffinityPropagation
+from motion.evaluation import relabel, scores
+from motion.similarity import negative_euclidean
+
+
+def blobs(seed, n_per=15, n_centres=4, dim=2, spread=1.0, gap=8.0):
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(0, gap, (n_centres, dim))
+    points = np.concatenate([rng.normal(c, spread, (n_per, dim)) for c in centres])
+    return points, np.repeat(np.arange(n_centres), n_per)
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("damping", [0.5, 0.9])
+def test_sparse_on_the_complete_graph_equals_dense(seed, damping):
+    X, _ = blobs(seed)
+    S = negative_euclidean(X, squared=True)
+    dense = affinity_propagation(S, damping=damping)
+    complete = sparse.csr_matrix(S)  # every off-diagonal pair stored (no zeros off the diagonal)
+    assert complete.nnz >= len(S) * (len(S) - 1)
+    ours = sparse_affinity_propagation(complete, damping=damping)
+    assert np.array_equal(ours.labels, dense.labels)
+    assert np.array_equal(ours.exemplars, dense.exemplars)
+    assert ours.n_iter == dense.n_iter and ours.converged == dense.converged
+    assert ours.net_similarity == pytest.approx(dense.net_similarity, rel=1e-12)
+
+
+def test_sparse_on_a_knn_graph_splits_but_never_mixes_the_blobs():
+    centres = np.array([[0, 0], [30, 0], [0, 30], [30, 30], [60, 15]], dtype=float)
+    rng = np.random.default_rng(7)
+    X = np.concatenate([rng.normal(c, 1.0, (60, 2)) for c in centres])
+    truth = np.repeat(np.arange(5), 60)
+    distances, neighbours = NearestNeighbors(n_neighbors=15).fit(X).kneighbors(X)
+    rows = np.repeat(np.arange(len(X)), 15)
+    graph = sparse.csr_matrix(
+        (-(distances.ravel() ** 2), (rows, neighbours.ravel())), shape=(len(X), len(X))
+    )
+    graph = graph.maximum(graph.T)  # symmetric: an edge when either is the other's neighbour
+    result = sparse_affinity_propagation(graph, preference=-200.0)
+    assert result.converged
+    # a point is left out (-1) only in a connected piece of the graph without any exemplar
+    _, piece = connected_components(graph, directed=False)
+    with_exemplar = set(piece[result.exemplars].tolist())
+    for i in np.flatnonzero(result.labels < 0):
+        assert piece[i] not in with_exemplar
+    assert (result.labels >= 0).mean() > 0.9
+    # A point can only choose an exemplar among its neighbours, so a blob of 60 points with
+    # about 15 neighbours each needs several exemplars; but no cluster crosses blobs.
+    assert result.n_clusters >= 5
+    labelled = result.labels >= 0
+    assert scores(result.labels[labelled], truth[labelled])["purity"] == 1.0
+    # every member is the exemplar's neighbour, or reaches it through members
+    for k, exemplar in enumerate(result.exemplars):
+        assert result.labels[exemplar] == k
+
+
+def test_float32_agrees_with_float64_on_separated_data():
+    X, truth = blobs(3, n_per=40, n_centres=6, dim=10, gap=10.0)
+    S = negative_euclidean(X, squared=True)
+    double = affinity_propagation(S)
+    single = affinity_propagation(S, dtype=np.float32)
+    assert np.array_equal(single.labels, double.labels)
+    assert np.array_equal(single.exemplars, double.exemplars)
+    assert np.array_equal(relabel(double.labels), relabel(truth))
+
+
+def test_incremental_start_reaches_the_cold_start_partition_in_fewer_iterations():
+    X, _ = blobs(11, n_per=50, n_centres=5, dim=5, gap=10.0)
+    order = np.random.default_rng(0).permutation(len(X))
+    X = X[order]
+    old, new = X[:200], X
+    S_old = negative_euclidean(old, squared=True)
+    S_new = negative_euclidean(new, squared=True)
+    pref = float(np.median(S_new[~np.eye(len(S_new), dtype=bool)]))
+    first = affinity_propagation(S_old, preference=pref, return_messages=True)
+    cold = affinity_propagation(S_new, preference=pref)
+    warm = affinity_propagation(
+        S_new, preference=pref, init_messages=extend_messages(first.messages, 50)
+    )
+    assert warm.converged and cold.converged
+    assert np.array_equal(warm.labels, cold.labels)
+    assert np.array_equal(warm.exemplars, cold.exemplars)
+    assert warm.n_iter < cold.n_iter
+
+
+def test_extend_messages_pads_with_zeros():
+    R, A = np.ones((3, 3)), 2 * np.ones((3, 3))
+    R2, A2 = extend_messages((R, A), 2)
+    assert R2.shape == A2.shape == (5, 5)
+    assert np.all(R2[:3, :3] == 1) and np.all(A2[:3, :3] == 2)
+    assert np.all(R2[3:] == 0) and np.all(A2[:, 3:] == 0)
+
+
+def oscillating_case():
+    """Four points on a square, all ties: with low damping the exemplar sets cycle."""
+    S = -np.array([[0, 1, 2, 1], [1, 0, 1, 2], [2, 1, 0, 1], [1, 2, 1, 0]], dtype=float)
+    return S
+
+
+def test_oscillation_is_detected_and_reported():
+    with pytest.warns(AffinityPropagationWarning, match="cycle with period"):
+        result = affinity_propagation(
+            oscillating_case(), preference=-2.0, damping=0.5, max_iter=300, convergence_iter=30
+        )
+    assert result.oscillated and result.oscillation_period >= 2
+    assert not result.converged
+    assert result.damping == 0.5  # nothing changed it: adaptive damping is off by default
+
+
+def test_adaptive_damping_raises_damping_when_oscillating():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        result = affinity_propagation(
+            oscillating_case(),
+            preference=-2.0,
+            damping=0.5,
+            max_iter=300,
+            convergence_iter=30,
+            adaptive_damping=True,
+        )
+    assert result.damping > 0.5
+    assert result.oscillated
+
+
+def test_well_separated_data_does_not_oscillate():
+    X, _ = blobs(5)
+    result = affinity_propagation(negative_euclidean(X, squared=True))
+    assert result.converged and not result.oscillated
+
+
+@pytest.mark.parametrize("k", [2, 3, 4, 6])
+def test_preference_for_k_gives_exactly_k_clusters(k):
+    X, _ = blobs(2, n_per=12, n_centres=4)
+    S = negative_euclidean(X, squared=True)
+    preference, result = preference_for_k(S, k)
+    assert result.n_clusters == k
+    p_min, p_max = preference_range(S)
+    assert p_min <= preference <= p_max
+    again = affinity_propagation(S, preference=preference)
+    assert again.n_clusters == k
+
+
+def test_estimator_follows_scikit_learn_conventions():
+    X, truth = blobs(4, n_per=20, n_centres=3)
+    model = AffinityPropagation(preference="median", damping=0.8)
+    assert model.get_params()["damping"] == 0.8
+    model.set_params(damping=0.7, convergence_iter=50)
+    copy = clone(model)
+    assert copy.get_params() == model.get_params() and copy is not model
+    assert not hasattr(copy, "labels_")
+    fitted = model.fit(X)
+    assert fitted is model
+    engine = affinity_propagation(
+        negative_euclidean(X, squared=True), damping=0.7, convergence_iter=50
+    )
+    assert np.array_equal(model.labels_, engine.labels)
+    assert np.array_equal(model.cluster_centers_indices_, engine.exemplars)
+    assert np.array_equal(model.fit_predict(X), model.labels_)
+    assert np.array_equal(
+        model.predict(X[model.cluster_centers_indices_]),
+        np.arange(len(model.cluster_centers_indices_)),
+    )
+    assert np.array_equal(model.predict(X), model.labels_)  # each point's nearest exemplar
+    precomputed = AffinityPropagation(affinity="precomputed", damping=0.7, convergence_iter=50)
+    precomputed.fit(negative_euclidean(X, squared=True))
+    assert np.array_equal(precomputed.labels_, model.labels_)
+    with pytest.raises(ValueError, match="predict needs feature vectors"):
+        precomputed.predict(X)

@@ -21,6 +21,7 @@ from motion.capture import Dataset
 from motion.evaluation import scores
 from motion.segmentation import Segmentation
 from pipelines.config import APConfig
+from pipelines.messages import APMessageStore
 from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun, report_clustering, true_labels
 from pipelines.resources import MLflowTracking
@@ -52,6 +53,7 @@ class Inputs:
     similarity: np.ndarray
     features: np.ndarray | None
     ap_run: ClusteringRun | None
+    message_store: APMessageStore | None = None
 
 
 @dataclass
@@ -72,8 +74,28 @@ def cut_at(config: BaselineConfig, inputs: Inputs) -> int:
 
 
 def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
+    """AP, warm-started from the last run's messages when the settings are the same (only
+    segments that are new start from zero: incremental AP)."""
     options = config.options(inputs.capture, inputs.model)
-    result = affinity_propagation(inputs.similarity, **options)
+    ids = [s.segment_id for s in inputs.segments]
+    asset = f"ap_{inputs.model}"
+    # Messages belong to one similarity: same models, same AP options.
+    settings = {**options, **inputs.models[0].fit_settings(), **inputs.segments.fit_settings()}
+    store = inputs.message_store
+    warm = store.warm_start(asset, context.partition_key, settings, ids) if store else None
+    result = affinity_propagation(
+        inputs.similarity,
+        **options,
+        init_messages=warm[0] if warm else None,
+        return_messages=store is not None,
+    )
+    if store is not None:
+        store.save(asset, context.partition_key, settings, ids, result.messages)
+    if warm:
+        context.log.info(
+            f"warm start from the last run's messages ({warm[1]} of {len(ids)} "
+            f"segments carried over): {result.n_iter} iterations"
+        )
     if not result.converged:
         context.log.warning(
             f"AP did not converge in {result.n_iter} iterations ({result.n_clusters} "
@@ -81,12 +103,23 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         )
     return Outcome(
         labels=result.labels,
-        params={**options, "preference_value": float(result.preference[0])},
+        params={
+            **options,
+            "preference_value": float(result.preference[0]),
+            "warm_start": bool(warm),
+        },
         exemplars=result.exemplars,
         n_iter=result.n_iter,
         converged=result.converged,
-        details={"net_similarity": result.net_similarity},
-        metrics={"net_similarity": result.net_similarity},
+        details={
+            "net_similarity": result.net_similarity,
+            "warm_start": bool(warm),
+            "oscillation_period": result.oscillation_period,
+        },
+        metrics={
+            "net_similarity": result.net_similarity,
+            "warm_started_segments": warm[1] if warm else 0,
+        },
     )
 
 
@@ -193,6 +226,7 @@ def clustering_asset(
         context: dg.AssetExecutionContext,
         config: config_type,
         mlflow: MLflowTracking,
+        ap_messages: APMessageStore,
         capture: Dataset,
         segments: Segmentation,
         models: list,
@@ -207,6 +241,7 @@ def clustering_asset(
             similarity,
             features(models) if features is not None else None,
             ap_run.get("ap_run"),
+            ap_messages if name == "ap" else None,
         )
         start = time.perf_counter()
         outcome = run(context, config, inputs)

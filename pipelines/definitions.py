@@ -11,6 +11,7 @@ from assets_defs.hmm import hmm_models, hmm_similarity
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
 from motion.dmp import feature_matrix
+from pipelines.messages import APMessageStore
 from pipelines.resources import MLflowTracking
 from pipelines.settings import storage_dir
 
@@ -34,6 +35,7 @@ ASSETS = [
 
 RESOURCES = {
     "mlflow": MLflowTracking(),
+    "ap_messages": APMessageStore(),
     "io_manager": dg.FilesystemIOManager(base_dir=str(storage_dir())),
 }
 

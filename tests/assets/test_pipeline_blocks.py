@@ -8,6 +8,7 @@ import pytest
 
 from motion.evaluation import scores
 from pipelines.definitions import ASSETS
+from pipelines.messages import APMessageStore
 from pipelines.reporting import true_labels
 from pipelines.resources import MLflowTracking
 
@@ -29,6 +30,7 @@ def store(tmp_path_factory):
         "uri": f"sqlite:///{folder / 'mlflow.db'}",
         "resources": {
             "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{folder / 'mlflow.db'}"),
+            "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
             "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
         },
         "instance": dg.DagsterInstance.ephemeral(),
@@ -213,3 +215,21 @@ def test_dmp_vs_hmm(full_run):
     assert comparison["contingency"].to_numpy().sum() == 24
     assert comparison["contingency"].shape == (dmp.n_clusters, hmm.n_clusters)
     assert 0 < comparison["ari"] <= 1
+
+
+def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store):
+    cold = full_run.output_for_node("ap_dmp")
+    assert not cold.details["warm_start"]
+    again = dg.materialize(
+        ASSETS,
+        partition_key="blocks",
+        resources=store["resources"],
+        instance=store["instance"],
+        selection=["ap_dmp"],
+    )
+    warm = again.output_for_node("ap_dmp")
+    assert warm.details["warm_start"]
+    assert np.array_equal(warm.labels, cold.labels)
+    assert np.array_equal(warm.exemplars, cold.exemplars)
+    # started at the converged messages: only the convergence_iter confirmation iterations
+    assert warm.n_iter == 100 < cold.n_iter

@@ -20,7 +20,12 @@ COLUMN_BLOCK = 256  # columns per task when summing positive responsibilities
 
 @numba.njit(parallel=True, cache=True)
 def dense_responsibilities(S, pref, A, R, damping):  # pragma: no cover - compiled
-    """R <- damping R + (1 - damping) (s(i,k) - max_{k' != k} [a(i,k') + s(i,k')])."""
+    """R <- damping R + (1 - damping) (s(i,k) - max_{k' != k} [a(i,k') + s(i,k')]).
+
+    Per row: the best and second best a + s (the diagonal taking the preference), then one
+    branch-free, vectorisable pass over the row, then the two special entries (the best
+    column, which competes with the second best, and the diagonal) written apart.
+    """
     n = S.shape[0]
     keep = R.dtype.type(damping)
     take = R.dtype.type(1.0 - damping)
@@ -29,18 +34,21 @@ def dense_responsibilities(S, pref, A, R, damping):  # pragma: no cover - compil
         second = -np.inf
         best = 0
         for k in range(n):
-            s = pref[i] if k == i else S[i, k]
-            value = A[i, k] + s
+            value = A[i, k] + (pref[i] if k == i else S[i, k])
             if value > first:
                 second = first
                 first = value
                 best = k
             elif value > second:
                 second = value
+        old_best = R[i, best]
+        old_diagonal = R[i, i]
         for k in range(n):
-            s = pref[i] if k == i else S[i, k]
-            competitor = second if k == best else first
-            R[i, k] = keep * R[i, k] + take * (s - competitor)
+            R[i, k] = keep * R[i, k] + take * (S[i, k] - first)
+        s_best = pref[i] if best == i else S[i, best]
+        R[i, best] = keep * old_best + take * (s_best - second)
+        if best != i:
+            R[i, i] = keep * old_diagonal + take * (pref[i] - first)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -55,9 +63,9 @@ def dense_column_support(R, support):  # pragma: no cover - compiled
             support[k] = 0.0
         for i in range(n):
             for k in range(start, stop):
-                r = R[i, k]
-                if i == k or r > 0:
-                    support[k] += r
+                support[k] += max(R[i, k], 0.0)
+        for k in range(start, stop):  # the diagonal counts as it is, positive or not
+            support[k] += R[k, k] - max(R[k, k], 0.0)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -67,15 +75,10 @@ def dense_availabilities(R, support, A, damping):  # pragma: no cover - compiled
     keep = A.dtype.type(damping)
     take = A.dtype.type(1.0 - damping)
     for i in prange(n):
+        old_diagonal = A[i, i]
         for k in range(n):
-            if i == k:
-                new = support[k] - R[k, k]
-            else:
-                r = R[i, k]
-                new = support[k] - (r if r > 0 else 0.0)
-                if new > 0:
-                    new = 0.0
-            A[i, k] = keep * A[i, k] + take * new
+            A[i, k] = keep * A[i, k] + take * min(support[k] - max(R[i, k], 0.0), 0.0)
+        A[i, i] = keep * old_diagonal + take * (support[i] - R[i, i])
 
 
 @numba.njit(cache=True)
@@ -108,9 +111,10 @@ def sparse_availabilities(indptr, indices, diagonal, r, a, support, damping):  #
         support[k] = 0.0
     for i in range(n):  # rows in order, as the dense column sums
         for e in range(indptr[i], indptr[i + 1]):
-            k = indices[e]
-            if i == k or r[e] > 0:
-                support[k] += r[e]
+            support[indices[e]] += max(r[e], 0.0)
+    for k in range(n):  # the diagonal counts as it is, positive or not (as in the dense code)
+        e = diagonal[k]
+        support[k] += r[e] - max(r[e], 0.0)
     for i in range(n):
         for e in range(indptr[i], indptr[i + 1]):
             k = indices[e]

@@ -25,7 +25,7 @@ from sklearn.cluster import AffinityPropagation
 from sklearn.metrics import adjusted_rand_score
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import blobs, timed, timed_with_peak  # noqa: E402
+from common import blobs, timed, timed_with_peak, write_results  # noqa: E402
 
 from motion.affinity import affinity_propagation  # noqa: E402
 from motion.similarity import negative_euclidean  # noqa: E402
@@ -117,21 +117,16 @@ def main() -> None:
         points, _ = blobs(n)
         run("blobs 20-D", points, rows)
         run("DMP weights (blocks moves)", features[:n], rows)
-    text = "\n".join(
+    write_results(
+        RESULTS,
+        "Dense AP: motion.affinity vs. scikit-learn",
         [
-            "# Dense AP: motion.affinity vs. scikit-learn",
-            "",
             f"damping {DAMPING}, max_iter {MAX_ITER}, convergence_iter {CONVERGENCE_ITER}, "
             "preference = median similarity for both; float64; 2 cores, one run: compare "
-            "within a row.",
-            "",
-            *rows,
-            "",
-        ]
+            "within a row."
+        ],
+        rows,
     )
-    RESULTS.parent.mkdir(exist_ok=True)
-    RESULTS.write_text(text)
-    print(text)
 
 
 if __name__ == "__main__":

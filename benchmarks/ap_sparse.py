@@ -26,7 +26,7 @@ from sklearn.metrics import adjusted_rand_score
 from sklearn.neighbors import NearestNeighbors
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import blobs, timed, timed_with_peak  # noqa: E402
+from common import blobs, timed, timed_with_peak, write_results  # noqa: E402
 
 from motion.affinity import affinity_propagation, sparse_affinity_propagation  # noqa: E402
 from motion.similarity import negative_euclidean  # noqa: E402
@@ -50,61 +50,70 @@ def main() -> None:
     parser.add_argument("--preference-scale", type=float, default=10.0)
     args = parser.parse_args()
     rows = [
-        "| n | k | edges | graph s | AP s | iterations | converged | clusters "
-        "| AP peak MiB (traced) | process max RSS MiB | ARI vs dense | dense s |",
-        "|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|---:|",
+        "| n | k | edges | graph s | adaptive damping | AP s | iterations | converged "
+        "| final damping | clusters | AP peak MiB (traced) | process max RSS MiB |",
+        "|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|",
     ]
     # compile the kernels outside the measurement
     warm = knn_graph(blobs(200)[0], 10)
     sparse_affinity_propagation(warm, max_iter=3, convergence_iter=1)
+    dense_check = []  # (n, points, options, sparse labels): run after all sparse sizes
     for n in args.sizes:
         points, _ = blobs(n, n_centres=max(20, n // 500), seed=n)
         graph, graph_s = timed(partial(knn_graph, points, args.k))
         off = graph.data[graph.data < 0]
         preference = args.preference_scale * float(np.median(off))
-        options = dict(
-            preference=preference,
-            damping=DAMPING,
-            max_iter=MAX_ITER,
-            convergence_iter=CONVERGENCE_ITER,
-        )
-        result, ap_s, ap_mb = timed_with_peak(
-            partial(sparse_affinity_propagation, graph, **options)
-        )
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        agreement, dense_s = "", ""
-        if n <= 10_000:
-            S = negative_euclidean(points, squared=True)
-            dense, seconds = timed(partial(affinity_propagation, S, **options))
-            agreement = (
-                f"{adjusted_rand_score(dense.labels, result.labels):.3f} "
-                f"(dense: {dense.n_clusters} clusters)"
+        for adaptive in (False, True):
+            options = dict(
+                preference=preference,
+                damping=DAMPING,
+                max_iter=MAX_ITER,
+                convergence_iter=CONVERGENCE_ITER,
+                adaptive_damping=adaptive,
             )
-            dense_s = f"{seconds:.1f}"
-            del S, dense
-        rows.append(
-            f"| {n} | {args.k} | {graph.nnz} | {graph_s:.1f} | {ap_s:.1f} | {result.n_iter} "
-            f"| {result.converged} | {result.n_clusters} | {ap_mb:.0f} | {rss:.0f} "
-            f"| {agreement} | {dense_s} |"
+            result, ap_s, ap_mb = timed_with_peak(
+                partial(sparse_affinity_propagation, graph, **options)
+            )
+            # the dense check runs last, so this is the sparse runs' own peak
+            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            rows.append(
+                f"| {n} | {args.k} | {graph.nnz} | {graph_s:.1f} | {adaptive} "
+                f"| {ap_s:.1f} | {result.n_iter} | {result.converged} "
+                f"| {result.damping:.2f} | {result.n_clusters} | {ap_mb:.0f} | {rss:.0f} |"
+            )
+            print(rows[-1], flush=True)
+            if n <= 10_000:
+                dense_check.append((n, points, options, result))
+    footer = [
+        "## Sparse vs. dense on the same points and preference",
+        "",
+        "| n | adaptive damping | sparse clusters | dense clusters | dense converged "
+        "| dense s | ARI sparse vs. dense |",
+        "|---:|---|---:|---:|---|---:|---:|",
+    ]
+    for n, points, options, result in dense_check:
+        S = negative_euclidean(points, squared=True)
+        dense, seconds = timed(partial(affinity_propagation, S, **options))
+        footer.append(
+            f"| {n} | {options['adaptive_damping']} | {result.n_clusters} | {dense.n_clusters} "
+            f"| {dense.converged} | {seconds:.1f} "
+            f"| {adjusted_rand_score(dense.labels, result.labels):.3f} |"
         )
-        print(rows[-1], flush=True)
-    text = "\n".join(
+        print(footer[-1], flush=True)
+        del S, dense
+    write_results(
+        RESULTS,
+        "Sparse AP on k-nearest-neighbour graphs",
         [
-            "# Sparse AP on k-nearest-neighbour graphs",
-            "",
             f"damping {DAMPING}, max_iter {MAX_ITER}, convergence_iter {CONVERGENCE_ITER}; "
             f"preference = {args.preference_scale} x the median edge similarity; blobs in 20-D "
             "(n / 500 centres). One run on a 2-core machine. A point can only choose an exemplar "
             "among its neighbours, so sparse AP finds more, smaller clusters than dense AP at "
-            "the same preference; the ARI column shows how far the two partitions agree.",
-            "",
-            *rows,
-            "",
-        ]
+            "the same preference; the ARI column shows how far the two partitions agree."
+        ],
+        rows,
+        footer,
     )
-    RESULTS.parent.mkdir(exist_ok=True)
-    RESULTS.write_text(text)
-    print(text)
 
 
 if __name__ == "__main__":

@@ -33,3 +33,13 @@ def blobs(n: int, dim: int = 20, n_centres: int = 20, seed: int = 0, spread: flo
     centres = rng.normal(0.0, 6.0, (n_centres, dim))
     labels = rng.integers(0, n_centres, n)
     return centres[labels] + rng.normal(0.0, spread, (n, dim)), labels
+
+
+def write_results(path, title: str, notes: list[str], rows: list[str], footer=()) -> str:
+    """Write a benchmark's Markdown table (title, notes, the table rows, footer lines) to
+    ``path`` and return the text."""
+    text = "\n".join([f"# {title}", "", *notes, "", *rows, "", *footer, ""])
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(text)
+    print(text)
+    return text

@@ -14,12 +14,16 @@ Writes benchmarks/results/hmm_distance.md.
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import timed, write_results  # noqa: E402
 
 from motion.capture import load_dataset
 from motion.hmm import (
@@ -35,12 +39,6 @@ from motion.hmm import (
 from motion.importers.uea import import_ts
 
 RESULTS = Path(__file__).parent / "results" / "hmm_distance.md"
-
-
-def timed(function):
-    start = time.perf_counter()
-    value = function()
-    return value, time.perf_counter() - start
 
 
 def peak_mib(function) -> float:
@@ -101,6 +99,7 @@ def synthetic_models(n: int, n_states=5, n_channels=24, length=51, seed=0):
 
 def run_case(name: str, models, lengths, rows: list[str]) -> None:
     n = len(models)
+    batched_end_to_end(models[:3], lengths[:3], 0)  # compile (or load) the kernel first
     print(f"{name}: N = {n}, batched ...", flush=True)
     (batched, samples), batched_s = timed(lambda: batched_end_to_end(models, lengths, 0))
     batched_mb = peak_mib(lambda: batched_end_to_end(models, lengths, 0))
@@ -148,22 +147,16 @@ def main() -> None:
         models, lengths = synthetic_models(args.n_synthetic)
         run_case("synthetic (5 states, 24 channels, T = 51)", models, lengths, rows)
 
-    text = "\n".join(
+    write_results(
+        RESULTS,
+        "HMM distance matrix: naive hmmlearn loop vs. batched forward algorithm",
         [
-            "# HMM distance matrix: naive hmmlearn loop vs. batched forward algorithm",
-            "",
             "One sampled sequence per model of its segment's length; times include sampling.",
             "Measured in one run on one machine (2 cores, shared): compare within a row.",
-            "",
-            *rows,
-            "",
-            *notes,
-            "",
-        ]
+        ],
+        rows,
+        notes,
     )
-    RESULTS.parent.mkdir(exist_ok=True)
-    RESULTS.write_text(text)
-    print(text)
 
 
 if __name__ == "__main__":

@@ -170,21 +170,8 @@ def affinity_propagation(
     run = _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping)
     messages = (R, A) if return_messages else None
     exemplars = np.flatnonzero(run.mask)
-    if exemplars.size == 0:
-        _warn_no_exemplar(run.n_iter, run.period)
-        return APResult(
-            np.full(n, -1),
-            exemplars,
-            run.n_iter,
-            False,
-            float("nan"),
-            pref,
-            run.period,
-            run.damping,
-            messages,
-        )
-    if not run.converged:
-        _warn_not_converged(max_iter, run.period)
+    if _report(run, max_iter):
+        return _without_exemplars(n, run, pref, messages)
     labels, exemplars = assign_to_exemplars(S, pref, exemplars)
     return APResult(
         labels,
@@ -247,24 +234,39 @@ def _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, ada
     return _Run(mask, n_iter, False, period, damping)
 
 
-def _warn_no_exemplar(n_iter: int, period: int | None) -> None:
-    cycling = f"; the exemplar sets cycle with period {period}" if period else ""
-    warnings.warn(
-        f"Affinity propagation found no exemplar after {n_iter} iterations{cycling} "
-        "(preference too low or no convergence); all labels are -1",
-        AffinityPropagationWarning,
-        stacklevel=3,
-    )
+def _report(run: _Run, max_iter: int) -> bool:
+    """Warn about a run that found no exemplar or did not converge; True when no exemplar."""
+    cycling = f"; the exemplar sets cycle with period {run.period}" if run.period else ""
+    if not run.mask.any():
+        warnings.warn(
+            f"Affinity propagation found no exemplar after {run.n_iter} iterations{cycling} "
+            "(preference too low or no convergence); all labels are -1",
+            AffinityPropagationWarning,
+            stacklevel=3,
+        )
+        return True
+    if not run.converged:
+        warnings.warn(
+            f"Affinity propagation did not converge in {max_iter} iterations{cycling}; the "
+            "result is the last iteration's exemplar set (try a higher damping, "
+            "adaptive_damping or max_iter)",
+            AffinityPropagationWarning,
+            stacklevel=3,
+        )
+    return False
 
 
-def _warn_not_converged(max_iter: int, period: int | None) -> None:
-    cycling = f"; the exemplar sets cycle with period {period}" if period else ""
-    warnings.warn(
-        f"Affinity propagation did not converge in {max_iter} iterations{cycling}; the result "
-        "is the last iteration's exemplar set (try a higher damping, adaptive_damping or "
-        "max_iter)",
-        AffinityPropagationWarning,
-        stacklevel=3,
+def _without_exemplars(n: int, run: _Run, pref: np.ndarray, messages=None) -> APResult:
+    return APResult(
+        np.full(n, -1),
+        np.zeros(0, dtype=int),
+        run.n_iter,
+        False,
+        float("nan"),
+        pref,
+        run.period,
+        run.damping,
+        messages,
     )
 
 
@@ -465,20 +467,8 @@ def sparse_affinity_propagation(
 
     run = _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping)
     exemplars = np.flatnonzero(run.mask)
-    if exemplars.size == 0:
-        _warn_no_exemplar(run.n_iter, run.period)
-        return APResult(
-            np.full(n, -1),
-            exemplars,
-            run.n_iter,
-            False,
-            float("nan"),
-            pref,
-            run.period,
-            run.damping,
-        )
-    if not run.converged:
-        _warn_not_converged(max_iter, run.period)
+    if _report(run, max_iter):
+        return _without_exemplars(n, run, pref)
     labels, exemplars = kernels.sparse_assign(indptr, indices, s, exemplars)
     unassigned = int((labels < 0).sum())
     if unassigned:

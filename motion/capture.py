@@ -167,7 +167,7 @@ def _read_recording(csv_path: Path, fps: float | None) -> Recording:
     header = [name.strip() for name in rows[0]]
     if any(name == "" for name in header):
         raise CaptureError(f"{csv_path}:1: header has an empty column name: {rows[0]}")
-    if all(_is_number(name) for name in header):
+    if all(is_number(name) for name in header):
         raise CaptureError(f"{csv_path}:1: missing header row (first row is all numbers)")
     if len(set(header)) != len(header):
         raise CaptureError(f"{csv_path}:1: duplicate column names in header {header}")
@@ -262,7 +262,8 @@ def _read_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledIn
     return tuple(labels)
 
 
-def _is_number(text: str) -> bool:
+def is_number(text: str) -> bool:
+    """Whether ``text`` parses as a float."""
     try:
         float(text)
     except ValueError:

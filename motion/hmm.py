@@ -229,8 +229,9 @@ def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 128) 
         with np.errstate(divide="ignore"):  # log(0) = -inf for impossible starts/transitions
             log_trans = np.log(transmat)
             log_start = np.log(np.stack([m.startprob for m in chunk]))
+        min_log_trans = np.array([lt[np.isfinite(lt)].min() for lt in log_trans])
         total = np.empty((n_models, n_seq))
-        forward_log_likelihoods(log_b, log_start, transmat, log_trans, total)
+        forward_log_likelihoods(log_b, log_start, transmat, log_trans, min_log_trans, total)
         total = total.T
         result[:, first : first + len(chunk)] = total
     return result
@@ -252,11 +253,29 @@ def draw_samples(
     n_samples: int,
     seed: int,
 ) -> list[np.ndarray]:
-    """Per model m, ``n_samples`` sequences of length ``lengths[m]``: (n_samples, T_m, D)."""
+    """Per model m, ``n_samples`` sequences of length ``lengths[m]``: (n_samples, T_m, D).
+
+    All models are sampled together, one vectorised step per frame (models with different
+    numbers of states are sampled one by one).
+    """
     rng = np.random.default_rng(seed)
-    return [
-        sample(model, length, n_samples, rng) for model, length in zip(models, lengths, strict=True)
-    ]
+    if len({m.n_states for m in models}) != 1:
+        return [sample(m, t, n_samples, rng) for m, t in zip(models, lengths, strict=True)]
+    n_models, n_states, length = len(models), models[0].n_states, max(lengths)
+    cumulative_start = np.cumsum(np.stack([m.startprob for m in models]), axis=1)  # (M, K)
+    cumulative_trans = np.cumsum(np.stack([m.transmat for m in models]), axis=2)  # (M, K, K)
+    draws = rng.random((n_models, n_samples, length))
+    states = np.empty((n_models, n_samples, length), dtype=int)
+    states[..., 0] = (cumulative_start[:, None, :] <= draws[..., 0, None]).sum(-1)
+    np.minimum(states[..., 0], n_states - 1, out=states[..., 0])
+    which = np.arange(n_models)[:, None]
+    for t in range(1, length):
+        rows = cumulative_trans[which, states[..., t - 1]]  # (M, n_samples, K)
+        states[..., t] = np.minimum((rows <= draws[..., t, None]).sum(-1), n_states - 1)
+    means = np.stack([m.means for m in models])[which[..., None], states]  # (M, n, T, D)
+    scales = np.sqrt(np.stack([m.variances for m in models]))[which[..., None], states]
+    values = means + rng.standard_normal(means.shape) * scales
+    return [values[m, :, : lengths[m]] for m in range(n_models)]
 
 
 def score_samples(models: list[HMM], samples: list[np.ndarray]) -> DistanceSamples:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.capture import CaptureError, LabelledInterval, Recording, write_dataset
+from motion.capture import CaptureError, LabelledInterval, Recording, is_number, write_dataset
 
 NUMBERED_COMMENT = re.compile(r"^#\s*(\d+)\.\s+(.+?)\s*$")
 
@@ -84,7 +84,7 @@ def read_ts(path: Path) -> tuple[list[UEACase], list[str]]:
             try:
                 series = [float(cell) for cell in cells]
             except ValueError:
-                bad = next(c for c in cells if not _is_float(c))
+                bad = next(c for c in cells if not is_number(c))
                 raise CaptureError(
                     f"{path}:{number}: dimension {dim} holds {bad!r}, not a number"
                 ) from None
@@ -154,14 +154,6 @@ def _channel_name(text: str) -> str:
     """'Hand tip left, X coordinate' -> 'hand_tip_left_x' (a CSV-friendly header)."""
     text = text.lower().replace(" coordinate", "")
     return re.sub(r"[^a-z0-9]+", "_", text).strip("_")
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,6 +7,16 @@ import pytest
 PROJECT_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = PROJECT_DIR / "data"
 SHARED_DATA_DIR = PROJECT_DIR.parent / "shared" / "data"
+# the MLflow `algorithm` tags of the DMP branch's clustering assets
+CLUSTERING_ALGORITHMS = {
+    "ap",
+    "hac-single",
+    "hac-complete",
+    "hac-average",
+    "hac-ward",
+    "kmeans",
+    "kmedoids",
+}
 
 
 @pytest.fixture(scope="session")

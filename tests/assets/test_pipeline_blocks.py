@@ -11,16 +11,7 @@ from pipelines.definitions import ASSETS
 from pipelines.messages import APMessageStore
 from pipelines.reporting import true_labels
 from pipelines.resources import MLflowTracking
-
-CLUSTERING_ALGORITHMS = {
-    "ap",
-    "hac-single",
-    "hac-complete",
-    "hac-average",
-    "hac-ward",
-    "kmeans",
-    "kmedoids",
-}
+from tests.conftest import CLUSTERING_ALGORITHMS
 
 
 @pytest.fixture(scope="module")

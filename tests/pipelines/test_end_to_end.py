@@ -8,7 +8,7 @@ import subprocess
 import mlflow
 import pytest
 
-from tests.conftest import PROJECT_DIR
+from tests.conftest import CLUSTERING_ALGORITHMS, PROJECT_DIR
 
 VENV_BIN = PROJECT_DIR / ".venv" / "bin"
 
@@ -75,15 +75,7 @@ def test_make_run_prints_the_comparison_table(isolated_env, tmp_path, blocks_pat
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     table_lines = [line for line in done.stdout.splitlines() if line.startswith("| ")]
     rows = {line.split("|")[1].strip(): line for line in table_lines}
-    for algorithm in (
-        "ap",
-        "hac-single",
-        "hac-complete",
-        "hac-average",
-        "hac-ward",
-        "kmeans",
-        "kmedoids",
-    ):
+    for algorithm in CLUSTERING_ALGORITHMS:
         assert algorithm in rows
     assert "AP at the median preference" in done.stdout
     assert "blocks · DMP models" in done.stdout and "blocks · HMM models" in done.stdout

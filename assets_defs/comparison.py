@@ -57,8 +57,7 @@ def dmp_vs_hmm(
         f"{contingency.to_markdown()}\n"
     )
     mlflow.log_to_parent(
-        dagster_run_id=context.run.run_id,
-        dataset=context.partition_key,
+        context,
         artifacts={"dmp_vs_hmm.md": summary, "dmp_vs_hmm.csv": contingency, "dmp_vs_hmm.png": fig},
     )
     context.add_output_metadata(

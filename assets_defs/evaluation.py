@@ -70,8 +70,7 @@ def evaluation_asset(model: str, has_features: bool = True) -> dg.AssetsDefiniti
             f"{subset['nested'].mean():.0%} the two partitions differ only by merged clusters.\n"
         )
         mlflow.log_to_parent(
-            dagster_run_id=context.run.run_id,
-            dataset=context.partition_key,
+            context,
             artifacts={f"evaluation_{model}.csv": table, f"evaluation_{model}.md": summary},
         )
         context.add_output_metadata(

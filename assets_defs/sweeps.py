@@ -93,8 +93,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             + _default_mark(capture, model),
         )
         run_id = mlflow.log_run(
-            dagster_run_id=context.run.run_id,
-            dataset=context.partition_key,
+            context,
             run_name=f"ap-sweep · {model}",
             tags={"model": model, "algorithm": "ap-sweep", "features": "paper"},
             params={
@@ -167,8 +166,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         )
         survived = float(table["survived"].mean())
         run_id = mlflow.log_run(
-            dagster_run_id=context.run.run_id,
-            dataset=context.partition_key,
+            context,
             run_name=f"ap-subset · {model}",
             tags={"model": model, "algorithm": "ap-subset", "features": "paper"},
             params={

@@ -123,8 +123,7 @@ def report_clustering(
         **(extra_metrics or {}),
     }
     run_id = mlflow.log_run(
-        dagster_run_id=context.run.run_id,
-        dataset=dataset,
+        context,
         run_name=f"{algorithm} · {model}",
         tags={"model": model, "algorithm": algorithm, "features": features},
         params=params,

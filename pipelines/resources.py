@@ -81,16 +81,16 @@ class MLflowTracking(dg.ConfigurableResource):
 
     def log_run(
         self,
+        context,
         *,
-        dagster_run_id: str,
-        dataset: str,
         run_name: str,
         tags: dict[str, str],
         params: dict,
         metrics: dict[str, float],
         artifacts: dict[str, object] | None = None,
     ) -> str:
-        """Log one nested run under the parent of (dagster_run_id, dataset); returns its id.
+        """Log one nested run under the parent of (the Dagster run, the data set = the asset's
+        partition) of ``context``; returns the MLflow run id.
 
         ``artifacts`` maps file names to DataFrames (CSV), matplotlib figures (PNG), bytes
         (written as they are) or text.
@@ -98,6 +98,7 @@ class MLflowTracking(dg.ConfigurableResource):
         """
         from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
 
+        dagster_run_id, dataset = context.run.run_id, context.partition_key
         with _exclusive():
             client = self._client()
             experiment_id = self._experiment_id(client)
@@ -120,10 +121,10 @@ class MLflowTracking(dg.ConfigurableResource):
             client.set_terminated(parent_id, status="FINISHED")
             return run_id
 
-    def log_to_parent(
-        self, *, dagster_run_id: str, dataset: str, artifacts: dict[str, object]
-    ) -> str:
-        """Attach artifacts (e.g. the evaluation table) to the parent run; returns its id."""
+    def log_to_parent(self, context, *, artifacts: dict[str, object]) -> str:
+        """Attach artifacts (e.g. the evaluation table) to the parent run of ``context``'s
+        Dagster run and data set; returns its id."""
+        dagster_run_id, dataset = context.run.run_id, context.partition_key
         with _exclusive():
             client = self._client()
             experiment_id = self._experiment_id(client)

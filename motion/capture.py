@@ -113,7 +113,7 @@ def load_dataset(path: Path) -> Dataset:
     recording_files = sorted((path / "recordings").glob("*.csv"))
     if not recording_files:
         raise CaptureError(f"{path / 'recordings'}: no <recording_id>.csv files found")
-    recordings = tuple(_read_recording(f, fps) for f in recording_files)
+    recordings = tuple(read_recording_csv(f, fps) for f in recording_files)
 
     first = recordings[0]
     for recording in recordings[1:]:
@@ -159,12 +159,31 @@ def _read_settings(toml_path: Path) -> dict:
     return settings
 
 
-def _read_recording(csv_path: Path, fps: float | None) -> Recording:
+def read_recording_csv(
+    csv_path: Path,
+    fps: float | None,
+    *,
+    delimiter: str = ",",
+    time_column: str = TIME_COLUMN,
+) -> Recording:
+    """One recording from a CSV file: a header of channel names, one row per frame.
+
+    The ``time_column`` (seconds), when present, gives the frame times; otherwise ``fps`` does.
+    The capture format itself is ``delimiter=","``, ``time_column="t"``; importers pass others.
+    """
+    csv_path = Path(csv_path)
     with open(csv_path, newline="") as handle:
-        rows = list(csv.reader(handle))
+        rows = list(csv.reader(handle, delimiter=delimiter))
     if not rows:
         raise CaptureError(f"{csv_path}: file is empty (expected a header row of channel names)")
     header = [name.strip() for name in rows[0]]
+    if len(header) == 1:
+        other = next((d for d in (";", "\t", ",", "|") if d != delimiter and d in header[0]), None)
+        if other is not None:
+            raise CaptureError(
+                f"{csv_path}:1: header {header[0]!r} is one column; the file looks "
+                f"{other!r}-separated, expected {delimiter!r}"
+            )
     if any(name == "" for name in header):
         raise CaptureError(f"{csv_path}:1: header has an empty column name: {rows[0]}")
     if all(is_number(name) for name in header):
@@ -185,7 +204,8 @@ def _read_recording(csv_path: Path, fps: float | None) -> Recording:
             try:
                 number = float(cell)
             except ValueError:
-                hint = " (cells are separated by ',')" if (";" in cell or "\t" in cell) else ""
+                others = {";", "\t", ",", "|"} - {delimiter}
+                hint = f" (cells are separated by {delimiter!r})" if set(cell) & others else ""
                 raise CaptureError(
                     f"{csv_path}:{line}: column {header[column]!r} holds {cell!r}, "
                     f"not a number{hint}"
@@ -197,11 +217,11 @@ def _read_recording(csv_path: Path, fps: float | None) -> Recording:
                 )
             values[index, column] = number
 
-    if TIME_COLUMN in header:
-        time_index = header.index(TIME_COLUMN)
+    if time_column in header:
+        time_index = header.index(time_column)
         times = values[:, time_index].copy()
         values = np.delete(values, time_index, axis=1)
-        channels = tuple(name for name in header if name != TIME_COLUMN)
+        channels = tuple(name for name in header if name != time_column)
         steps = np.diff(times)
         if np.any(steps <= 0):
             bad = int(np.argmax(steps <= 0))
@@ -212,13 +232,13 @@ def _read_recording(csv_path: Path, fps: float | None) -> Recording:
     else:
         if fps is None:
             raise CaptureError(
-                f"{csv_path}: no '{TIME_COLUMN}' column and no fps in dataset.toml: "
+                f"{csv_path}: no '{time_column}' column and no fps given: "
                 "cannot tell the time of the frames"
             )
         channels = tuple(header)
         times = np.arange(values.shape[0]) / fps
     if not channels:
-        raise CaptureError(f"{csv_path}:1: no channel columns besides '{TIME_COLUMN}'")
+        raise CaptureError(f"{csv_path}:1: no channel columns besides '{time_column}'")
     if values.shape[0] < 2:
         raise CaptureError(f"{csv_path}: only one frame; a motion needs at least two")
     return Recording(csv_path.stem, channels, times, values)
@@ -227,6 +247,12 @@ def _read_recording(csv_path: Path, fps: float | None) -> Recording:
 def _read_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledInterval, ...]:
     if not labels_path.exists():
         return ()
+    return check_labels(labels_path, recording_ids)
+
+
+def check_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledInterval, ...]:
+    """The labels in ``labels_path``, checked against the known ``recording_ids``."""
+    labels_path = Path(labels_path)
     with open(labels_path, newline="") as handle:
         rows = list(csv.reader(handle))
     if not rows:

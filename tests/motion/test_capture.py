@@ -58,7 +58,7 @@ def test_list_datasets_finds_only_capture_folders(tmp_path):
         ("x,y\n1,2\n3,inf\n", "a.csv:3", "NaN/Inf"),
         ("x,y\n1,2\n3,abc\n4,5\n", "a.csv:3", "'abc', not a number"),
         ("x,y\n1,2\n3\n4,5\n", "a.csv:3", "1 cells, but the header has 2"),
-        ("x;y\n1;2\n3;4\n", "a.csv:2", "not a number"),  # wrong delimiter: one column "x;y"
+        ("x;y\n1;2\n3;4\n", "a.csv:1", "looks ';'-separated"),  # wrong delimiter: one column "x;y"
         ("x,x\n1,2\n3,4\n", "a.csv:1", "duplicate"),
         ("t,x\n0,1\n1,2\n1,3\n", "a.csv:4", "strictly increase"),
         ("t,x\n0,1\n2,2\n1,3\n", "a.csv:4", "strictly increase"),

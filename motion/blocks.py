@@ -32,7 +32,7 @@ SEED = 1  # the parameter ranges above were tuned on several seeds; see the READ
 NOISE = 0.001  # tracking noise, m (standard deviation)
 # The default preference recorded in dataset.toml: the geometric middle of the 4-cluster range
 # that preference_sweep_dmp reports for this data (tests check that it still lies inside).
-DEFAULT_PREFERENCE = -1.2
+DEFAULT_PREFERENCE = -0.73
 
 DATASET_TOML = f"""\
 description = "Two blocks moved to the middle and stacked, tracked in (y, z); see motion/blocks.py"

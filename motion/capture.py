@@ -70,6 +70,7 @@ class Dataset:
     units: str | None = None
     presegmented: bool = False
     defaults: dict = field(default_factory=dict)
+    description: str = ""
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -133,6 +134,7 @@ def load_dataset(path: Path) -> Dataset:
         units=settings.get("units"),
         presegmented=bool(settings.get("presegmented", False)),
         defaults=dict(settings.get("defaults", {})),
+        description=str(settings.get("description", "")),
     )
 
 

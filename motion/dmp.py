@@ -45,7 +45,7 @@ ALPHA_Z = 25.0
 BETA_Z = ALPHA_Z / 4.0
 PHASE_AT_END = 0.99
 SUBSTEPS = 10  # Euler sub-steps per sample interval, in fitting and rollout alike
-RIDGE = 1e-2  # default relative ridge penalty; see fit_dmp
+RIDGE = 0.1  # default relative ridge penalty; see fit_dmp
 
 # omega * T at which x(T) = PHASE_AT_END: solves 1 - (1 + u) exp(-u) = PHASE_AT_END.
 _U_END = brentq(lambda u: 1.0 - (1.0 + u) * np.exp(-u) - PHASE_AT_END, 0.1, 50.0)
@@ -134,8 +134,11 @@ def fit_dmp(
     regression's Gram matrix. Near the start and end of a motion the canonical velocity v, which
     gates f, is almost 0, so the weights of the first and last basis functions are barely
     determined by the data and would otherwise chase tracking noise (tens of times its size).
-    The default 1e-2 keeps them tame at the price of about 2-3 % of the motion's range in
-    reproduction error; 0 gives the plain least-squares fit.
+    The default 0.1 keeps them tame and smooths the weights; it was chosen on the clustering
+    results of docs/results.md, where it beat 1e-2 on LASA, LASA multi-models and NATOPS and
+    tied on blocks. The price is reproduction error: median 4 % (blocks) and 10 % (LASA) of a
+    motion's range, against 2 % and 6 % with 1e-2 (use ``ridge=1e-2`` or less for generation
+    where that matters); 0 gives the plain least-squares fit.
     """
     if ridge < 0:
         raise ValueError(f"ridge must be >= 0, got {ridge}")

@@ -122,3 +122,41 @@ def markdown_image(image, alt: str) -> str:
 def close(*figures) -> None:
     for fig in figures:
         plt.close(fig)
+
+
+def variant_bars(rows: pd.DataFrame, title: str, algorithms=("ap-median", "ap-true-k")):
+    """ARI of the ``algorithms`` (grouped bars) for every feature variant of the DMP rows."""
+    dmp = rows[rows["model"] == "dmp"]
+    table = dmp[dmp["algorithm"].isin(algorithms)].pivot(
+        index="features", columns="algorithm", values="ari"
+    )
+    table = table.reindex(dmp["features"].unique())
+    fig, ax = plt.subplots(figsize=(1.6 + 0.9 * len(table), 3.0))
+    width = 0.8 / max(len(table.columns), 1)
+    for number, algorithm in enumerate(table.columns):
+        ax.bar(np.arange(len(table)) + number * width, table[algorithm], width, label=algorithm)
+    ax.set_xticks(np.arange(len(table)) + width * (len(table.columns) - 1) / 2, table.index)
+    ax.tick_params(axis="x", labelsize=7, rotation=20)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("ARI")
+    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=9)
+    return fig
+
+
+def restart_curves(restarts: pd.DataFrame, title: str):
+    """Share of best-of-r trials reaching the best objective, over r, per method."""
+    columns = [c for c in restarts.columns if c.startswith("hit_rate_at_")]
+    r = [int(c.rsplit("_", 1)[1]) for c in columns]
+    fig, ax = plt.subplots(figsize=(4.8, 3.0))
+    for _, row in restarts.iterrows():
+        label = f"{row['model']} {row['algorithm']} ({row['init']})"
+        ax.plot(r, row[columns].to_numpy(dtype=float), marker="o", label=label)
+    ax.set_xscale("log")
+    ax.axhline(0.95, ls="--", lw=0.8, color="grey")
+    ax.set_xlabel("restarts r")
+    ax.set_ylabel("trials reaching the best")
+    ax.set_ylim(0, 1.02)
+    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=9)
+    return fig

@@ -9,12 +9,9 @@ handles concurrency itself.
 
 from __future__ import annotations
 
-import fcntl
 import json
 import tempfile
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -22,20 +19,10 @@ import dagster as dg
 import pandas as pd
 from pydantic import Field
 
+from pipelines.locks import exclusive
 from pipelines.settings import EXPERIMENT_NAME, default_tracking_uri
 
 PARENT_TAG = "motion.run_level"  # "parent" on the per-run-and-data-set parent runs
-LOCK_FILE = Path(tempfile.gettempdir()) / "motion-prototypes-mlflow.lock"
-
-
-@contextmanager
-def _exclusive() -> Iterator[None]:
-    with open(LOCK_FILE, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 class MLflowTracking(dg.ConfigurableResource):
@@ -99,7 +86,7 @@ class MLflowTracking(dg.ConfigurableResource):
         from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
 
         dagster_run_id, dataset = context.run.run_id, context.partition_key
-        with _exclusive():
+        with exclusive("mlflow"):
             client = self._client()
             experiment_id = self._experiment_id(client)
             parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)
@@ -125,7 +112,7 @@ class MLflowTracking(dg.ConfigurableResource):
         """Attach artifacts (e.g. the evaluation table) to the parent run of ``context``'s
         Dagster run and data set; returns its id."""
         dagster_run_id, dataset = context.run.run_id, context.partition_key
-        with _exclusive():
+        with exclusive("mlflow"):
             client = self._client()
             experiment_id = self._experiment_id(client)
             parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)

@@ -27,3 +27,8 @@ def storage_dir() -> Path:
 def default_tracking_uri() -> str:
     """``$MLFLOW_TRACKING_URI`` when set, else the SQLite file ``mlflow.db`` in the project."""
     return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{PROJECT_DIR / 'mlflow.db'}"
+
+
+def docs_dir() -> Path:
+    """Where the results asset writes ``results.md``: ``$MOTION_DOCS_DIR`` or ``docs/``."""
+    return Path(os.environ.get("MOTION_DOCS_DIR", PROJECT_DIR / "docs")).resolve()

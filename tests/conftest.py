@@ -1,8 +1,14 @@
 """Shared fixtures: the embedded data sets and a throw-away MLflow store."""
 
+import os
+import tempfile
 from pathlib import Path
 
 import pytest
+
+# The results asset writes docs/results.md; tests (and the processes they start) write theirs
+# to a throw-away folder instead of the project's committed report.
+os.environ["MOTION_DOCS_DIR"] = tempfile.mkdtemp(prefix="motion-docs-")
 
 PROJECT_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = PROJECT_DIR / "data"

@@ -10,6 +10,7 @@ from motion.dmp import (
     ALPHA_Z,
     BETA_Z,
     PHASE_AT_END,
+    RIDGE,
     basis_functions,
     canonical_state,
     feature_matrix,
@@ -65,7 +66,7 @@ def test_rollout_matches_an_independent_integration_of_the_equations():
 
 
 @pytest.mark.parametrize(
-    "n_basis, ridge, bound", [(10, 0.0, 2e-3), (20, 0.0, 1e-3), (10, 1e-2, 1.5e-2)]
+    "n_basis, ridge, bound", [(10, 0.0, 2e-3), (20, 0.0, 1e-3), (10, 1e-2, 1.5e-2), (10, 0.1, 3e-2)]
 )
 def test_rollout_reproduces_the_demonstration(n_basis, ridge, bound):
     t, demo = minimum_jerk_move()
@@ -75,16 +76,18 @@ def test_rollout_reproduces_the_demonstration(n_basis, ridge, bound):
     assert np.max(np.abs(positions - demo)) < bound  # metres, on a 0.3 m move
 
 
-def test_blocks_segments_are_reproduced(blocks):
+@pytest.mark.parametrize("ridge, share", [(1e-2, 0.04), (RIDGE, 0.07)])
+def test_blocks_segments_are_reproduced(blocks, ridge, share):
+    """Within ``share`` of the motion's extent: the ridge trades reproduction for smoothness."""
     from motion.segmentation import SegmentationSettings, segment_dataset
 
     d = blocks.defaults
     settings = SegmentationSettings(d["threshold"], d["window"], d["min_length"], d["pad"])
     for segment in segment_dataset(blocks, settings):
-        dmp = fit_dmp(segment.times, segment.values, n_basis=10)
+        dmp = fit_dmp(segment.times, segment.values, n_basis=10, ridge=ridge)
         _, positions = rollout(dmp)
         extent = np.ptp(segment.values, axis=0).max()
-        assert np.max(np.abs(positions - segment.values)) < 0.04 * extent
+        assert np.max(np.abs(positions - segment.values)) < share * extent
 
 
 def test_channel_that_returns_to_its_start_has_tame_weights():
@@ -95,21 +98,24 @@ def test_channel_that_returns_to_its_start_has_tame_weights():
     assert np.all(np.isfinite(dmp.weights))
     assert np.max(np.abs(dmp.weights[1])) < 5.0  # metres; an amplitude division gives inf
     _, positions = rollout(dmp)
-    assert np.max(np.abs(positions[:, 1] - demo[:, 1])) < 0.01
+    # 12 cm lift: the default ridge's smoothing costs about 1.6 cm of reproduction here
+    assert np.max(np.abs(positions[:, 1] - demo[:, 1])) < 0.02
     # and a twice as high lift gives (about) twice the weights: linear in the motion
     double = fit_dmp(t, np.column_stack([demo[:, 0], 2 * demo[:, 1]]), n_basis=10)
     assert np.allclose(double.weights[1], 2 * dmp.weights[1], rtol=1e-6, atol=1e-9)
 
 
-def test_rollout_to_new_goal_and_time_constant():
+@pytest.mark.parametrize("ridge, at_goal", [(1e-2, 0.01), (RIDGE, 0.02)])
+def test_rollout_to_new_goal_and_time_constant(ridge, at_goal):
     t, demo = minimum_jerk_move()
-    dmp = fit_dmp(t, demo, n_basis=10)
+    dmp = fit_dmp(t, demo, n_basis=10, ridge=ridge)
     new_goal = np.array([0.2, 0.05])
     _, moved = rollout(dmp, y0=np.array([-0.1, 0.0]), goal=new_goal)
     assert moved[0].tolist() == [-0.1, 0.0]
-    # Within 1 cm at t = T: the forcing term (absolute units, no amplitude scaling) still acts
-    # while the phase approaches 1, and the spring has covered 99 % of the way.
-    assert np.allclose(moved[-1], new_goal, atol=0.01)
+    # Within 1-2 cm at t = T: the forcing term (absolute units, no amplitude scaling) still
+    # acts while the phase approaches 1, and the spring has covered 99 % of the way; the
+    # stronger ridge's smoother weights cancel less of the residual forcing.
+    assert np.allclose(moved[-1], new_goal, atol=at_goal)
     slow_times, slow = rollout(dmp, tau=2 * dmp.tau)
     assert slow_times[-1] == pytest.approx(2 * t[-1], rel=1e-6)
     # the same path, twice as slow: compare at matching phases

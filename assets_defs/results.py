@@ -1,0 +1,248 @@
+"""experiments and results: the paper's experiments and the feature variants on one data set,
+and the report ``docs/results.md`` built from them (see motion/experiments.py and
+pipelines/results_report.py)."""
+
+import time
+from pathlib import Path
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+from pydantic import Field
+
+from motion.capture import Dataset, list_datasets
+from motion.experiments import (
+    FEATURE_VARIANTS,
+    VARIANTS_BY_NAME,
+    clustering_rows,
+    dmp_variant_rows,
+    restart_rows,
+    variant_features,
+)
+from motion.segmentation import Segmentation
+from motion.similarity import negative_euclidean
+from pipelines import plots
+from pipelines.config import resolve
+from pipelines.partitions import datasets
+from pipelines.reporting import true_labels
+from pipelines.resources import MLflowTracking
+from pipelines.results_report import rebuild_report, section
+from pipelines.settings import data_root, docs_dir
+
+
+class ExperimentsConfig(dg.Config):
+    variants: list[str] = Field(
+        default=[v.name for v in FEATURE_VARIANTS],
+        description=f"DMP feature variants to run, from {[v.name for v in FEATURE_VARIANTS]}",
+    )
+    restart_pool: int = Field(
+        default=200, description="single-start K-means/K-medoids runs behind the restart counts"
+    )
+    n_runs: int = Field(default=50, description="restarts of K-means/K-medoids at the true K")
+    damping: float = 0.9
+    max_iter: int = 1000
+    convergence_iter: int = 100
+
+
+@dg.asset(partitions_def=datasets, group_name="report")
+def experiments(
+    context: dg.AssetExecutionContext,
+    config: ExperimentsConfig,
+    mlflow: MLflowTracking,
+    capture: Dataset,
+    segments: Segmentation,
+    hmm_similarity: np.ndarray,
+) -> dict:
+    """Every algorithm at the median, minimum and true-K settings, for every DMP feature
+    variant and for the HMM distances; restart counts for K-means/K-medoids.
+
+    Value: {"rows": DataFrame (one row per model, features and algorithm), "restarts":
+    DataFrame}; both empty when the data set has no labels.
+    """
+    truth = true_labels(segments)
+    if truth is None:
+        context.log.info(f"{capture.name}: no labels.csv, so no experiments (they need labels)")
+        return {"rows": pd.DataFrame(), "restarts": pd.DataFrame()}
+    unknown = sorted(set(config.variants) - set(VARIANTS_BY_NAME))
+    if unknown:
+        raise ValueError(f"unknown feature variant(s) {unknown}; known: {list(VARIANTS_BY_NAME)}")
+    variants = [VARIANTS_BY_NAME[name] for name in config.variants]
+    ap_options = {
+        "damping": config.damping,
+        "max_iter": config.max_iter,
+        "convergence_iter": config.convergence_iter,
+    }
+    n_basis = int(resolve(None, capture, "n_basis", 10, "dmp"))
+    k = len(set(truth))
+    start = time.perf_counter()
+    rows = dmp_variant_rows(
+        list(segments),
+        truth,
+        variants=variants,
+        default_n_basis=n_basis,
+        ap_options=ap_options,
+        progress=context.log.info,
+    )
+    context.log.info("HMM distances: AP and baselines")
+    for row in clustering_rows(hmm_similarity, truth, ap_options=ap_options, n_runs=config.n_runs):
+        rows.append({"model": "hmm", "features": "hmm", "feature_seconds": 0.0, **row})
+    table = pd.DataFrame(rows)
+    table["n_true_classes"], table["n_segments"] = k, len(truth)
+
+    paper = variant_features(list(segments), variants[0], n_basis)
+    restarts = [
+        {"model": "dmp", **row}
+        for row in restart_rows(
+            -negative_euclidean(paper),
+            k,
+            features=paper,
+            pool=config.restart_pool,
+            progress=context.log.info,
+        )
+    ]
+    hmm_distances = -hmm_similarity.copy()
+    np.fill_diagonal(hmm_distances, 0.0)
+    restarts += [
+        {"model": "hmm", **row} for row in restart_rows(hmm_distances, k, pool=config.restart_pool)
+    ]
+    restarts = pd.DataFrame(restarts)
+    seconds = time.perf_counter() - start
+    context.log.info(f"{len(table)} experiment rows and the restart counts in {seconds:.0f} s")
+
+    for record in table.to_dict("records"):
+        mlflow.log_run(
+            context,
+            run_name=f"{record['algorithm']} · {record['model']} · {record['features']}",
+            tags={
+                "model": record["model"],
+                "algorithm": record["algorithm"],
+                "features": record["features"],
+                "experiment": "results",
+            },
+            params={
+                "target_n_clusters": k,
+                "preference": record["preference"],
+                "n_basis": record.get("n_basis"),
+                "ridge": record.get("ridge"),
+                **ap_options,
+            },
+            metrics={
+                "n_clusters": record["n_clusters"],
+                "ari": record["ari"],
+                "nmi": record["nmi"],
+                "purity": record["purity"],
+                "iterations": record["iterations"],
+                "converged": None if record["converged"] is None else float(record["converged"]),
+                "seconds": record["seconds"] + record["feature_seconds"],
+            },
+        )
+    context.add_output_metadata(
+        {
+            "rows": len(table),
+            "seconds": round(seconds, 1),
+            "table": dg.MetadataValue.md(
+                table[["model", "features", "algorithm", "n_clusters", "ari"]]
+                .round(3)
+                .to_markdown(index=False)
+            ),
+            "restarts": dg.MetadataValue.md(restarts.round(3).to_markdown(index=False)),
+        }
+    )
+    return {"rows": table, "restarts": restarts}
+
+
+class ResultsConfig(dg.Config):
+    docs_dir: str = Field(
+        default="", description="folder of results.md; empty = $MOTION_DOCS_DIR or docs/"
+    )
+
+
+@dg.asset(
+    partitions_def=datasets,
+    group_name="report",
+    ins={
+        "sweep_dmp": dg.AssetIn("preference_sweep_dmp"),
+        "sweep_hmm": dg.AssetIn("preference_sweep_hmm"),
+        "subset_dmp": dg.AssetIn("subset_then_full_dmp"),
+        "subset_hmm": dg.AssetIn("subset_then_full_hmm"),
+    },
+)
+def results(
+    context: dg.AssetExecutionContext,
+    config: ResultsConfig,
+    mlflow: MLflowTracking,
+    capture: Dataset,
+    experiments: dict,
+    sweep_dmp: dict,
+    sweep_hmm: dict,
+    subset_dmp: pd.DataFrame,
+    subset_hmm: pd.DataFrame,
+) -> str:
+    """This data set's section of docs/results.md (tables and plots), and the report rebuilt
+    from the sections of all data sets. Value: the section's Markdown."""
+    docs = Path(config.docs_dir) if config.docs_dir else docs_dir()
+    name = context.partition_key
+    rows, restarts = experiments["rows"], experiments["restarts"]
+    if rows.empty:
+        context.log.info(f"{name}: no experiments (no labels); not in docs/results.md")
+        return ""
+    folder = docs / "results"
+    folder.mkdir(parents=True, exist_ok=True)
+    figures = {
+        f"preference sweep, DMP, {name}": (
+            f"{name}_sweep_dmp.png",
+            _sweep_figure(sweep_dmp, name, "dmp"),
+        ),
+        f"preference sweep, HMM, {name}": (
+            f"{name}_sweep_hmm.png",
+            _sweep_figure(sweep_hmm, name, "hmm"),
+        ),
+        f"feature variants, {name}": (
+            f"{name}_variants.png",
+            plots.variant_bars(rows, f"AP with each DMP feature variant · {name}"),
+        ),
+        f"restarts, {name}": (
+            f"{name}_restarts.png",
+            plots.restart_curves(restarts, f"best-of-r K-means / K-medoids · {name}"),
+        ),
+    }
+    for file_name, fig in figures.values():
+        fig.savefig(folder / file_name, dpi=90, bbox_inches="tight")
+    text = section(
+        name,
+        rows,
+        restarts,
+        {"dmp": sweep_dmp, "hmm": sweep_hmm},
+        {"dmp": subset_dmp, "hmm": subset_hmm},
+        {caption: file_name for caption, (file_name, _) in figures.items()},
+        description=capture.description,
+    )
+    rows.to_csv(folder / f"{name}.csv", index=False)
+    restarts.to_csv(folder / f"{name}_restarts.csv", index=False)
+    (folder / f"{name}.md").write_text(text)
+    report = rebuild_report(docs, list_datasets(data_root()))
+    mlflow.log_to_parent(
+        context,
+        artifacts={
+            "results.md": report.read_text(),
+            f"results_{name}.md": text,
+            f"results_{name}.csv": rows,
+            f"results_{name}_restarts.csv": restarts,
+            **{file_name: fig for file_name, fig in figures.values()},
+        },
+    )
+    plots.close(*(fig for _, fig in figures.values()))
+    context.add_output_metadata(
+        {"report": str(report), "section": dg.MetadataValue.md(text.split("![")[0])}
+    )
+    return text
+
+
+def _sweep_figure(sweep: dict, name: str, model: str):
+    table = sweep["sweep"]
+    return plots.sweep_curve(
+        table["preference"].to_numpy(),
+        table["n_clusters"].to_numpy(),
+        f"preference sweep · {model} · {name}",
+        marks=[(key, sweep[key]["preference"]) for key in ("median", "min")],
+    )

@@ -1,0 +1,258 @@
+"""The paper's experiments on one data set, and the feature variants that go beyond it.
+
+For a similarity matrix (and, for DMPs, the feature vectors) and the true labels:
+
+- AP at the median and at the minimum preference (the paper's two settings);
+- AP at the true number of clusters K (bisection over the preference, as R's apclusterK);
+- every baseline at K (HAC single/complete/average/ward, K-means, K-medoids);
+- for K-means and K-medoids, how many random restarts reach the best solution consistently.
+
+Feature variants (:data:`FEATURE_VARIANTS`) change how a segment becomes a DMP feature vector:
+the paper's weights, weights plus start and goal, channels standardised over the data set
+before fitting, other numbers of basis functions, the previous ridge. Everything returns plain
+rows (dicts) for a table.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion.affinity import affinity_propagation, preference_for_k
+from motion.baselines import HAC_METHODS, hac, kmeans, kmedoids
+from motion.dmp import RIDGE, feature_matrix, fit_dmp
+from motion.evaluation import scores
+from motion.segmentation import Segment
+from motion.similarity import negative_euclidean
+
+
+@dataclass(frozen=True)
+class FeatureVariant:
+    """How segments become DMP feature vectors. ``n_basis`` None = the data set's."""
+
+    name: str
+    description: str
+    n_basis: int | None = None
+    ridge: float = RIDGE
+    start_goal: bool = False
+    standardise: bool = False
+
+
+FEATURE_VARIANTS = (
+    FeatureVariant("paper", "DMP weights only (the paper)"),
+    FeatureVariant("start-goal", "weights plus start y0 and goal g per channel", start_goal=True),
+    FeatureVariant(
+        "standardised", "channels standardised over the data set, then weights", standardise=True
+    ),
+    FeatureVariant("n_basis=5", "weights, 5 basis functions per channel", n_basis=5),
+    FeatureVariant("n_basis=20", "weights, 20 basis functions per channel", n_basis=20),
+    FeatureVariant("ridge=0.01", "weights fitted with the previous ridge 1e-2", ridge=1e-2),
+)
+VARIANTS_BY_NAME = {variant.name: variant for variant in FEATURE_VARIANTS}
+
+
+def channel_scaling(segments: Sequence[Segment]) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard deviation (C,) of every channel over all frames of all segments.
+
+    A channel that never changes gets deviation 1 (it is only shifted).
+    """
+    frames = np.vstack([segment.values for segment in segments])
+    mean, std = frames.mean(axis=0), frames.std(axis=0)
+    return mean, np.where(std > 0, std, 1.0)
+
+
+def variant_features(
+    segments: Sequence[Segment], variant: FeatureVariant, default_n_basis: int = 10
+) -> np.ndarray:
+    """The feature matrix (n_segments, d) of ``variant``: C * n_basis weights (+ 2 C)."""
+    n_basis = variant.n_basis or default_n_basis
+    mean, std = channel_scaling(segments) if variant.standardise else (0.0, 1.0)
+    models = [
+        fit_dmp(s.times, (s.values - mean) / std, n_basis=n_basis, ridge=variant.ridge)
+        for s in segments
+    ]
+    features = feature_matrix(models)
+    if variant.start_goal:
+        ends = np.array([np.concatenate([m.y0, m.goal]) for m in models])
+        features = np.hstack([features, ends])
+    return features
+
+
+def clustering_rows(
+    S: np.ndarray,
+    labels_true: Sequence,
+    *,
+    features: np.ndarray | None = None,
+    ap_options: dict | None = None,
+    n_runs: int = 50,
+) -> list[dict]:
+    """AP at the median, minimum and true-K preference, and every baseline at the true K.
+
+    ``S`` (n, n) is the similarity (negative distance); ``features`` (n, d), when given, are
+    the Euclidean vectors behind it (needed by HAC-ward and K-means, which are left out
+    otherwise). Each row: algorithm, preference, n_clusters, ari, nmi, purity, iterations,
+    converged, seconds.
+    """
+    ap_options = dict(ap_options or {})
+    k = len(set(labels_true))
+    distances = -np.asarray(S, dtype=float)
+    np.fill_diagonal(distances, 0.0)
+    rows = []
+
+    def row(algorithm, run: Callable[[], tuple]) -> None:
+        """Time ``run`` () -> (labels, n_iter, converged, preference) and add its row."""
+        start = time.perf_counter()
+        labels, n_iter, converged, preference_used = run()
+        seconds = time.perf_counter() - start
+        rows.append(
+            {
+                "algorithm": algorithm,
+                "preference": preference_used,
+                "n_clusters": int(len(np.unique(labels[labels >= 0]))),
+                **scores(labels, labels_true),
+                "iterations": n_iter,
+                "converged": converged,
+                "seconds": seconds,
+            }
+        )
+
+    off_diagonal = S[~np.eye(len(S), dtype=bool)]
+    for name, value in (("median", np.median(off_diagonal)), ("min", off_diagonal.min())):
+
+        def ap(value=float(value)):
+            result = affinity_propagation(S, preference=value, **ap_options)
+            return result.labels, result.n_iter, result.converged, value
+
+        row(f"ap-{name}", ap)
+
+    def ap_at_k():
+        preference, result = preference_for_k(S, k, **ap_options)
+        return result.labels, result.n_iter, result.converged, preference
+
+    row("ap-true-k", ap_at_k)
+    for method in HAC_METHODS:
+        if method == "ward" and features is None:
+            continue
+        inputs = {"features": features} if method == "ward" else {"distances": distances}
+        row(
+            f"hac-{method}-true-k",
+            lambda m=method, i=inputs: (hac(m, k, **i).labels, None, None, None),
+        )
+    if features is not None:
+
+        def run_kmeans():
+            c = kmeans(features, k, n_runs=n_runs)
+            return c.labels, c.n_iter, c.converged, None
+
+        row("kmeans-true-k", run_kmeans)
+
+    def run_kmedoids():
+        c = kmedoids(distances, k, n_runs=n_runs)
+        return c.labels, c.n_iter, c.converged, None
+
+    row("kmedoids-true-k", run_kmedoids)
+    return rows
+
+
+RESTART_LADDER = (1, 2, 5, 10, 20, 50, 100)
+
+
+def restarts_needed(
+    objectives: Sequence[float],
+    *,
+    target: float = 0.95,
+    n_trials: int = 200,
+    ladder: Sequence[int] = RESTART_LADDER,
+    seed: int = 0,
+    rel_tol: float = 1e-9,
+) -> dict:
+    """How many restarts a best-of-r method needs to reach its best solution consistently.
+
+    ``objectives`` are the final objectives (lower is better) of independent single-start runs
+    (different seeds). The best is the lowest of them; ``p_best`` the share of single runs that
+    reach it (within ``rel_tol``). ``restarts_for_target`` is the smallest r with
+    1 - (1 - p_best)^r >= ``target``. ``hit_rate_at_<r>`` checks it empirically: the share of
+    ``n_trials`` repeated best-of-r trials (r runs drawn from the pool without replacement) that
+    reach the best.
+    """
+    values = np.asarray(objectives, dtype=float)
+    best = float(values.min())
+    hits = values <= best + rel_tol * max(abs(best), 1.0)
+    p_best = float(hits.mean())
+    needed = 1 if p_best >= 1 else math.ceil(math.log(1 - target) / math.log(1 - p_best))
+    rng = np.random.default_rng(seed)
+    result = {
+        "pool": len(values),
+        "best_objective": best,
+        "p_best": p_best,
+        "restarts_for_target": needed,
+    }
+    for r in ladder:
+        if r > len(values):
+            break
+        trials = [
+            hits[rng.choice(len(values), size=r, replace=False)].any() for _ in range(n_trials)
+        ]
+        result[f"hit_rate_at_{r}"] = float(np.mean(trials))
+    return result
+
+
+def restart_rows(
+    distances: np.ndarray,
+    k: int,
+    *,
+    features: np.ndarray | None = None,
+    pool: int = 200,
+    progress: Callable[[str], None] = lambda message: None,
+) -> list[dict]:
+    """:func:`restarts_needed` for K-means (k-means++ and random starts; needs ``features``)
+    and K-medoids (k-medoids++ starts, PAM), each from ``pool`` single-start runs."""
+    rows = []
+    if features is not None:
+        for init in ("k-means++", "random"):
+            progress(f"restarts: {pool} single K-means runs ({init})")
+            objectives = [
+                kmeans(features, k, n_runs=1, init=init, seed=s).details["inertia"]
+                for s in range(pool)
+            ]
+            rows.append({"algorithm": "kmeans", "init": init, **restarts_needed(objectives)})
+    progress(f"restarts: {pool} single K-medoids runs")
+    objectives = [kmedoids(distances, k, n_runs=1, seed=s).details["inertia"] for s in range(pool)]
+    rows.append({"algorithm": "kmedoids", "init": "k-medoids++", **restarts_needed(objectives)})
+    return rows
+
+
+def dmp_variant_rows(
+    segments: Sequence[Segment],
+    labels_true: Sequence,
+    *,
+    variants: Sequence[FeatureVariant] = FEATURE_VARIANTS,
+    default_n_basis: int = 10,
+    ap_options: dict | None = None,
+    progress: Callable[[str], None] = lambda message: None,
+) -> list[dict]:
+    """:func:`clustering_rows` for every feature variant, with the variant's settings and the
+    seconds spent on features added to each row."""
+    rows = []
+    for number, variant in enumerate(variants, start=1):
+        progress(f"feature variant {number}/{len(variants)}: {variant.name}")
+        start = time.perf_counter()
+        features = variant_features(segments, variant, default_n_basis)
+        S = negative_euclidean(features)
+        feature_seconds = time.perf_counter() - start
+        for row in clustering_rows(S, labels_true, features=features, ap_options=ap_options):
+            rows.append(
+                {
+                    "model": "dmp",
+                    "features": variant.name,
+                    "n_basis": variant.n_basis or default_n_basis,
+                    "ridge": variant.ridge,
+                    "feature_seconds": feature_seconds,
+                    **row,
+                }
+            )
+    return rows

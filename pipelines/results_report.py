@@ -1,0 +1,196 @@
+"""docs/results.md: the experiments of every data set as one Markdown report.
+
+The ``results`` asset of each data set writes ``docs/results/<dataset>.md`` (its section),
+``<dataset>.csv`` (every experiment row) and its plots, then :func:`rebuild_report` joins the
+sections of all data sets present into ``docs/results.md`` under a lock, with a summary and the
+feature-variant verdict computed from the CSVs (so nothing in the report is typed by hand).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pandas as pd
+
+from motion.dmp import RIDGE
+from pipelines.locks import exclusive
+
+# The ARIs a feature variant is judged on, against the paper's features on the same data set.
+VERDICT_ALGORITHMS = ("ap-median", "ap-true-k")
+# An ARI difference smaller than this is a tie.
+TIE = 0.005
+COLUMNS = ["features", "algorithm", "n_clusters", "ari", "nmi", "purity", "seconds"]
+
+
+def section(
+    dataset: str,
+    rows: pd.DataFrame,
+    restarts: pd.DataFrame,
+    sweeps: dict[str, dict],
+    subsets: dict[str, pd.DataFrame],
+    images: dict[str, str],
+    description: str = "",
+) -> str:
+    """The Markdown section of one data set. ``rows``: the experiment rows (model, features,
+    algorithm, n_clusters, ari, ...); ``sweeps``/``subsets`` per model as the sweep and
+    subset assets return them; ``images`` maps a caption to a file name beside the report."""
+    k = int(rows["n_true_classes"].iloc[0])
+    lines = [f"## {dataset}", ""]
+    if description:
+        lines += [f"{description}.", ""]
+    lines += [f"{int(rows['n_segments'].iloc[0])} segments, {k} true classes.", ""]
+    for model, table in rows.groupby("model", sort=False):
+        lines += [f"### {model.upper()}", ""]
+        shown = table[COLUMNS].copy()
+        shown["seconds"] = shown["seconds"] + table["feature_seconds"].fillna(0)
+        lines += [shown.round(3).to_markdown(index=False), ""]
+        paper = table[table["features"] == table["features"].iloc[0]]
+        lines += _headline(paper) + [""]
+        sweep = sweeps.get(model)
+        if sweep is not None:
+            ranges = sweep["ranges"]
+            stable = ranges[ranges["n_points"] >= 2]
+            lines += [
+                f"Preference sweep ({len(sweep['sweep'])} preferences): median "
+                f"{sweep['median']['preference']:.4g} gives {sweep['median']['n_clusters']} "
+                f"clusters, minimum {sweep['min']['preference']:.4g} gives "
+                f"{sweep['min']['n_clusters']}. Stable ranges (2 or more grid points):",
+                "",
+                stable.round(4).to_markdown(index=False) if len(stable) else "(none)",
+                "",
+            ]
+        subset = subsets.get(model)
+        if subset is not None and len(subset):
+            lines += [
+                f"Subset then full: {subset['survived'].mean():.0%} of {len(subset)} random "
+                f"{subset['subset_size'].iloc[0]}-segment subsets kept their clusters on the "
+                f"full set; {subset['nested'].mean():.0%} differ from it only by merged "
+                "clusters.",
+                "",
+            ]
+    if len(restarts):
+        lines += [
+            "### Restarts K-means and K-medoids need",
+            "",
+            "From a pool of single-start runs (different seeds) at the true K: `p_best` is the "
+            "share of single runs that reach the lowest objective found, `restarts_for_target` "
+            "the restarts after which 95 % of best-of-r runs would reach it, and `hit_rate_at_r`"
+            " the share of 200 repeated best-of-r trials that did. With `hits` = 1 the best may"
+            " not be the optimum and the count is a lower bound.",
+            "",
+            restarts.round(3).to_markdown(index=False),
+            "",
+        ]
+    for caption, name in images.items():
+        lines += [f"![{caption}](results/{name})", ""]
+    return "\n".join(lines)
+
+
+def _headline(paper: pd.DataFrame) -> list[str]:
+    by_algorithm = paper.set_index("algorithm")
+    ap_k = by_algorithm.loc["ap-true-k", "ari"]
+    baselines = paper[
+        paper["algorithm"].str.endswith("-true-k") & (paper["algorithm"] != "ap-true-k")
+    ]
+    best = baselines.loc[baselines["ari"].idxmax()]
+    return [
+        f"With the {paper['features'].iloc[0]} features: AP at the median preference "
+        f"ARI {by_algorithm.loc['ap-median', 'ari']:.3f} "
+        f"({int(by_algorithm.loc['ap-median', 'n_clusters'])} clusters); AP at the true K "
+        f"ARI {ap_k:.3f}, best baseline at K {best['algorithm']} {best['ari']:.3f} "
+        f"(AP {'+' if ap_k >= best['ari'] else ''}{ap_k - best['ari']:.3f})."
+    ]
+
+
+def variant_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """Each DMP feature variant against the paper's features, data set by data set.
+
+    Returns a table (variant x data set: the mean ARI difference over
+    :data:`VERDICT_ALGORITHMS`) and the variants that win (difference > :data:`TIE`) on more
+    than one data set and lose on none: the ones that deserve to be defaults.
+    """
+    dmp = all_rows[(all_rows["model"] == "dmp") & all_rows["algorithm"].isin(VERDICT_ALGORITHMS)]
+    mean_ari = dmp.groupby(["dataset", "features"])["ari"].mean().unstack("dataset")
+    if "paper" not in mean_ari.index:
+        return pd.DataFrame(), []
+    difference = mean_ari.drop(index="paper") - mean_ari.loc["paper"]
+    wins = (difference > TIE).sum(axis=1)
+    losses = (difference < -TIE).sum(axis=1)
+    table = difference.round(3)
+    table["wins"], table["losses"] = wins, losses
+    recommended = [v for v in table.index if wins[v] > 1 and losses[v] == 0]
+    return table.reset_index(), recommended
+
+
+def rebuild_report(docs: Path, datasets: list[str]) -> Path:
+    """Join the sections of ``datasets`` found in ``docs/results/`` into ``docs/results.md``."""
+    folder = docs / "results"
+    with exclusive("results-report"):
+        present = [d for d in datasets if (folder / f"{d}.md").exists()]
+        frames = [pd.read_csv(folder / f"{d}.csv").assign(dataset=d) for d in present]
+        all_rows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+        lines = [
+            "# Results",
+            "",
+            "Generated by the `results` asset from the last run of every data set "
+            "(`make run`, or `make results` for the report alone); do not edit by hand. Every "
+            "row is also an MLflow run (experiment `motion-prototypes`, tag "
+            "`experiment=results`). ARI, NMI and purity compare the clusters with the data "
+            "set's labels; `seconds` include fitting the features.",
+            "",
+        ]
+        if len(all_rows):
+            lines += _summary(all_rows)
+        lines += [(folder / f"{d}.md").read_text() for d in present]
+        target = docs / "results.md"
+        partial = target.with_suffix(".md.partial")
+        partial.write_text("\n".join(lines))
+        os.replace(partial, target)  # readers never see a half-written report
+    return target
+
+
+def _summary(all_rows: pd.DataFrame) -> list[str]:
+    rows = []
+    for (dataset, model), table in all_rows.groupby(["dataset", "model"], sort=False):
+        paper = table[table["features"] == table["features"].iloc[0]].set_index("algorithm")
+        baselines = paper.drop(index=["ap-median", "ap-min", "ap-true-k"])
+        rows.append(
+            {
+                "dataset": dataset,
+                "model": model,
+                "true K": int(table["n_true_classes"].iloc[0]),
+                "AP median: clusters": int(paper.loc["ap-median", "n_clusters"]),
+                "AP median: ARI": paper.loc["ap-median", "ari"],
+                "AP min: clusters": int(paper.loc["ap-min", "n_clusters"]),
+                "AP min: ARI": paper.loc["ap-min", "ari"],
+                "AP at K: ARI": paper.loc["ap-true-k", "ari"],
+                "best baseline at K": baselines["ari"].idxmax(),
+                "its ARI": baselines["ari"].max(),
+            }
+        )
+    verdict, recommended = variant_verdict(all_rows)
+    lines = [
+        "## Summary",
+        "",
+        f"DMP rows use the default features (`paper`: weights only, ridge {RIDGE:g}, the data "
+        "set's n_basis); HMM rows the eq. (4) distance.",
+        "",
+        pd.DataFrame(rows).round(3).to_markdown(index=False),
+        "",
+        "## Feature variants",
+        "",
+        "Mean ARI of AP at the median preference and at the true K, minus the same for the "
+        f"paper's features (ties within {TIE}). A variant becomes a default only when it wins on"
+        " more than one data set and loses on none.",
+        "",
+    ]
+    if len(verdict):
+        lines += [verdict.to_markdown(index=False), ""]
+        lines += [
+            "Variants that qualify: "
+            + (", ".join(f"`{v}`" for v in recommended) if recommended else "none")
+            + ".",
+            "",
+        ]
+    return lines

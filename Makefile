@@ -10,7 +10,7 @@ DATA_DIR := $(or $(MOTION_DATA_DIR),$(CURDIR)/data)
 # `make run NATOPS=` skips it.
 NATOPS ?= $(CURDIR)/../shared/data/natops
 
-.PHONY: install run test lint format ui mlflow-ui blocks natops lasa lock clean
+.PHONY: install run results test lint format ui mlflow-ui blocks natops lasa lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
@@ -24,6 +24,10 @@ install: $(STAMP)
 run: $(STAMP) natops
 	mkdir -p $(DAGSTER_HOME)
 	$(BIN)/python -m pipelines.run_all
+
+# docs/results.md again from the stored values of the last `make run` (experiments + results).
+results: $(STAMP)
+	$(BIN)/python -m pipelines.run_all --select experiments --select results
 
 natops: $(STAMP)
 	@if [ -n "$(NATOPS)" ] && [ -d "$(NATOPS)" ] && [ ! -d "$(DATA_DIR)/natops" ]; then \
@@ -68,7 +72,7 @@ lasa: $(STAMP)
 # Re-resolve the newest versions allowed by pyproject.toml into requirements.lock.
 lock:
 	rm -rf /tmp/motion-lock-venv && $(PYTHON) -m venv /tmp/motion-lock-venv
-	/tmp/motion-lock-venv/bin/pip install --quiet ".[dev]"
+	/tmp/motion-lock-venv/bin/pip install --quiet ".[dev,dask]"
 	(echo "# Pinned dependency set for Python 3.11 (runtime + dev tools). Regenerate with 'make lock'."; \
 	 /tmp/motion-lock-venv/bin/pip freeze --exclude-editable | grep -v '^motion-prototypes') > requirements.lock
 

@@ -2,3 +2,4 @@ load_from:
   - python_module:
       module_name: pipelines.definitions
       working_directory: .
+      location_name: motion_prototypes

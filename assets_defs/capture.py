@@ -3,14 +3,17 @@
 import dagster as dg
 
 from motion.capture import Dataset, load_dataset
-from pipelines.partitions import datasets
+from pipelines.partitions import HASH_KEY, dataset_fingerprint, datasets
 from pipelines.settings import data_root
 
 
 @dg.asset(partitions_def=datasets, group_name="stages")
 def capture(context: dg.AssetExecutionContext) -> Dataset:
     """The recordings of data set ``<data root>/<partition>/`` in the capture format."""
-    dataset = load_dataset(data_root() / context.partition_key)
+    folder = data_root() / context.partition_key
+    # hashed before loading: if the files change while we read them, the next tick re-runs
+    content_hash = dataset_fingerprint(folder) if folder.is_dir() else ""
+    dataset = load_dataset(folder)
     frames = [r.n_frames for r in dataset.recordings]
     context.add_output_metadata(
         {
@@ -22,6 +25,7 @@ def capture(context: dg.AssetExecutionContext) -> Dataset:
             "labelled": dataset.has_labels,
             "presegmented": dataset.presegmented,
             "defaults": dg.MetadataValue.json(dataset.defaults),
+            HASH_KEY: content_hash,
         }
     )
     return dataset

@@ -52,7 +52,7 @@ def hmm_models(
                 seed=config.seed,
             )
         )
-        if (number + 1) % 50 == 0:
+        if (number + 1) % 50 == 0 or number + 1 == len(segments):
             context.log.info(f"fitted {number + 1} of {len(segments)} HMMs")
     seconds = time.perf_counter() - start
     not_converged = [s.segment_id for s, m in zip(segments, models, strict=True) if not m.converged]
@@ -86,7 +86,8 @@ def hmm_similarity(
     lengths = [config.sample_length or s.n_frames for s in segments]
     start = time.perf_counter()
     samples = draw_samples(hmm_models, lengths, config.n_samples, config.seed)
-    material = score_samples(hmm_models, samples)
+    context.log.info(f"sampled {config.n_samples} sequence(s) per model; scoring them")
+    material = score_samples(hmm_models, samples, progress=context.log.info)
     distances = distance_matrix(material, len(hmm_models))
     seconds = time.perf_counter() - start
     context.log.info(f"{len(hmm_models)}^2 HMM distances in {seconds:.1f} s")

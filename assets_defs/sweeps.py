@@ -61,7 +61,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         }
         grid = preference_grid(similarity, config.n_points)
         start = time.perf_counter()
-        results = preference_sweep(similarity, grid, **options)
+        results = preference_sweep(similarity, grid, progress=context.log.info, **options)
         seconds = time.perf_counter() - start
         context.log.info(f"swept {len(grid)} preferences in {seconds:.1f} s")
         truth = true_labels(segments)

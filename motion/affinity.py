@@ -382,14 +382,21 @@ def preference_grid(S: np.ndarray, n_points: int = 80) -> np.ndarray:
 
 
 def preference_sweep(
-    S: np.ndarray, preferences: np.ndarray, **ap_options
+    S: np.ndarray, preferences: np.ndarray, progress=None, **ap_options
 ) -> list[tuple[float, APResult]]:
-    """AP at each preference; returns ``[(preference, result), ...]`` in the given order."""
+    """AP at each preference; returns ``[(preference, result), ...]`` in the given order.
+
+    ``progress`` (optional callable) gets a message after every tenth of the preferences.
+    """
+    results = []
+    step = max(1, len(preferences) // 10)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)  # reported per result
-        return [
-            (float(p), affinity_propagation(S, preference=p, **ap_options)) for p in preferences
-        ]
+        for number, p in enumerate(preferences, start=1):
+            results.append((float(p), affinity_propagation(S, preference=p, **ap_options)))
+            if progress is not None and (number % step == 0 or number == len(preferences)):
+                progress(f"preference sweep: {number} of {len(preferences)} preferences")
+    return results
 
 
 def stable_ranges(preferences: np.ndarray, n_clusters: np.ndarray) -> list[dict]:

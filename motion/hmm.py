@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import warnings
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -278,15 +279,24 @@ def draw_samples(
     return [values[m, :, : lengths[m]] for m in range(n_models)]
 
 
-def score_samples(models: list[HMM], samples: list[np.ndarray]) -> DistanceSamples:
-    """Score every sampled sequence under every model, grouping sequences by length."""
+def score_samples(
+    models: list[HMM], samples: list[np.ndarray], progress: Callable[[str], None] | None = None
+) -> DistanceSamples:
+    """Score every sampled sequence under every model, grouping sequences by length.
+
+    ``progress`` (optional) gets a message after each group of equal-length sequences.
+    """
     owners = np.repeat(np.arange(len(models)), [len(s) for s in samples])
     sequences = [sequence for group in samples for sequence in group]
     lengths = np.array([len(sequence) for sequence in sequences])
     log_lik = np.empty((len(sequences), len(models)))
+    done = 0
     for length in np.unique(lengths):
         rows = np.flatnonzero(lengths == length)
         log_lik[rows] = log_likelihoods(models, np.stack([sequences[r] for r in rows]))
+        done += len(rows)
+        if progress is not None:
+            progress(f"scored {done} of {len(sequences)} sampled sequences under every model")
     return DistanceSamples(owners, log_lik, lengths)
 
 

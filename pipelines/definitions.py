@@ -3,15 +3,20 @@
 import dagster as dg
 
 from assets_defs.capture import capture
+from assets_defs.checks import CHECKS
 from assets_defs.clustering import clustering_assets
 from assets_defs.comparison import dmp_vs_hmm
 from assets_defs.dmp import dmp_models, dmp_similarity
 from assets_defs.evaluation import evaluation_asset
 from assets_defs.hmm import hmm_models, hmm_similarity
+from assets_defs.results import experiments, results
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
 from motion.dmp import feature_matrix
+from pipelines.automation import sensor_and_schedule
+from pipelines.executors import executor_from_environment
 from pipelines.messages import APMessageStore
+from pipelines.partitions import register_at_load
 from pipelines.resources import MLflowTracking
 from pipelines.settings import storage_dir
 
@@ -31,6 +36,8 @@ ASSETS = [
     subset_then_full_asset("hmm"),
     evaluation_asset("hmm", has_features=False),
     dmp_vs_hmm,
+    experiments,
+    results,
 ]
 
 RESOURCES = {
@@ -40,11 +47,17 @@ RESOURCES = {
 }
 
 everything_job = dg.define_asset_job("everything", selection=dg.AssetSelection.all())
+dataset_sensor, nightly_reprocessing = sensor_and_schedule(everything_job)
 
 defs = dg.Definitions(
     assets=ASSETS,
+    asset_checks=CHECKS,
     resources=RESOURCES,
     jobs=[everything_job],
-    # Two cores: two steps at a time.
-    executor=dg.multiprocess_executor.configured({"max_concurrent": 2}),
+    sensors=[dataset_sensor],
+    schedules=[nightly_reprocessing],
+    # multiprocess, two steps at a time (two cores); $MOTION_EXECUTOR=dask for a Dask cluster
+    executor=executor_from_environment(),
 )
+
+register_at_load()

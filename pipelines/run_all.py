@@ -2,7 +2,10 @@
 comparison tables. Runs are recorded in the Dagster instance at $DAGSTER_HOME (so they show in
 the UI) and logged to MLflow.
 
-    python -m pipelines.run_all [--dataset NAME ...]
+    python -m pipelines.run_all [--dataset NAME ...] [--select ASSET ...]
+
+With ``--select`` only those assets are materialized, their inputs read from the last run's
+stored values (e.g. ``--select experiments --select results`` regenerates docs/results.md).
 """
 
 from __future__ import annotations
@@ -14,17 +17,21 @@ from pathlib import Path
 
 import dagster as dg
 
-from pipelines.definitions import ASSETS, RESOURCES
-from pipelines.partitions import datasets
-from pipelines.settings import PROJECT_DIR, data_root, default_tracking_uri
+from motion.capture import list_datasets
+from pipelines.definitions import ASSETS, CHECKS, RESOURCES
+from pipelines.partitions import register_datasets
+from pipelines.settings import PROJECT_DIR, data_root, default_tracking_uri, docs_dir
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", action="append", help="only this data set (repeatable)")
     parser.add_argument("--log-level", default="INFO", help="Dagster console log level")
+    parser.add_argument(
+        "--select", action="append", help="only this asset (repeatable); inputs from storage"
+    )
     args = parser.parse_args(argv)
-    known = datasets.get_partition_keys()
+    known = list_datasets(data_root())
     names = args.dataset or known
     unknown = sorted(set(names) - set(known))
     if unknown:
@@ -33,16 +40,24 @@ def main(argv: list[str] | None = None) -> int:
     if not names:
         print(f"no data sets under {data_root()} (folders with recordings/*.csv)")
         return 2
+    asset_names = {asset.key.to_user_string() for asset in ASSETS}
+    unknown_assets = sorted(set(args.select or []) - asset_names)
+    if unknown_assets:
+        print(f"unknown asset(s) {unknown_assets}; the assets are {sorted(asset_names)}")
+        return 2
 
     # The same instance as `make ui` and the CLI, so the runs show in the UI.
     os.environ.setdefault("DAGSTER_HOME", str(PROJECT_DIR / ".dagster"))
     Path(os.environ["DAGSTER_HOME"]).mkdir(parents=True, exist_ok=True)
     instance = dg.DagsterInstance.get()
+    register_datasets(instance, names)
     failed = []
     for name in names:
-        print(f"\n=== {name}: materializing {len(ASSETS)} assets ===", flush=True)
+        count = len(args.select) if args.select else len(ASSETS)
+        print(f"\n=== {name}: materializing {count} assets ===", flush=True)
         result = dg.materialize(
-            ASSETS,
+            [*ASSETS, *CHECKS],
+            selection=args.select,
             partition_key=name,
             resources=RESOURCES,
             instance=instance,
@@ -54,6 +69,9 @@ def main(argv: list[str] | None = None) -> int:
             for event in result.all_events:
                 if event.is_step_failure:
                     print(f"FAILED {event.step_key}: {event.event_specific_data.error.message}")
+            continue
+        if args.select:
+            print(f"Dagster run {result.run_id}")
             continue
         for model in ("dmp", "hmm"):
             print(f"\n{name} · {model.upper()} models")
@@ -70,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             print(ranges[ranges["n_points"] >= 2].round(4).to_markdown(index=False))
         print(f"Dagster run {result.run_id}")
     print(f"\nMLflow store: {default_tracking_uri()} (experiment motion-prototypes)")
+    print(f"Report: {docs_dir() / 'results.md'}")
     if failed:
         print(f"data sets that failed: {failed}")
         return 1

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from motion.evaluation import scores
-from pipelines.definitions import ASSETS
+from pipelines.definitions import ASSETS, CHECKS
 from pipelines.messages import APMessageStore
 from pipelines.reporting import true_labels
 from pipelines.resources import MLflowTracking
@@ -24,14 +24,23 @@ def store(tmp_path_factory):
             "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
             "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
         },
-        "instance": dg.DagsterInstance.ephemeral(),
+        "instance": _instance_with("blocks"),
     }
+
+
+def _instance_with(*datasets):
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", list(datasets))
+    return instance
 
 
 @pytest.fixture(scope="module")
 def full_run(store):
     result = dg.materialize(
-        ASSETS, partition_key="blocks", resources=store["resources"], instance=store["instance"]
+        [*ASSETS, *CHECKS],
+        partition_key="blocks",
+        resources=store["resources"],
+        instance=store["instance"],
     )
     assert result.success
     return result
@@ -106,6 +115,7 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
     assert len(parents) == 1
     parent_id = parents["run_id"].iloc[0]
     children = runs[(runs["tags.mlflow.parentRunId"] == parent_id) & (runs["tags.model"] == "dmp")]
+    children = children[children["tags.experiment"] != "results"]  # the experiments asset's
     assert set(children["tags.algorithm"]) == CLUSTERING_ALGORITHMS | {"ap-sweep", "ap-subset"}
     clusterings = children[children["tags.algorithm"].isin(CLUSTERING_ALGORITHMS)]
     assert len(clusterings) == len(CLUSTERING_ALGORITHMS)
@@ -117,7 +127,7 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
     ap = clusterings[clusterings["tags.algorithm"] == "ap"].iloc[0]
     assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
     assert ap["metrics.converged"] == 1.0 and ap["metrics.iterations"] > 0
-    assert ap["params.preference"] == "-1.2" and ap["params.damping"] == "0.9"
+    assert ap["params.preference"] == "-0.73" and ap["params.damping"] == "0.9"
     assert ap["params.n_basis"] == "10"
     assert ap["params.threshold"] == "0.01" and ap["params.n_segments"] == "24"
     kmeans = clusterings[clusterings["tags.algorithm"] == "kmeans"].iloc[0]
@@ -183,6 +193,7 @@ def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
         experiment_names=["motion-prototypes"],
         filter_string=f"tags.dagster_run_id = '{full_run.run_id}' and tags.model = 'hmm'",
     )
+    runs = runs[runs["tags.experiment"] != "results"]  # the experiments asset's rows
     assert set(runs["tags.algorithm"]) == {
         "ap",
         "hac-single",
@@ -224,3 +235,54 @@ def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store)
     assert np.array_equal(warm.exemplars, cold.exemplars)
     # started at the converged messages: only the convergence_iter confirmation iterations
     assert warm.n_iter == 100 < cold.n_iter
+
+
+def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
+    value = full_run.output_for_node("experiments")
+    rows, restarts = value["rows"], value["restarts"]
+    paper = rows[(rows["model"] == "dmp") & (rows["features"] == "paper")].set_index("algorithm")
+    assert (paper.loc[paper.index.str.endswith("true-k"), "n_clusters"] == 4).all()
+    assert paper.loc["ap-true-k", "ari"] == 1.0
+    # the median preference gives the direction split, as ap-median in the sweep
+    sweep = full_run.output_for_node("preference_sweep_dmp")
+    assert paper.loc["ap-median", "n_clusters"] == sweep["median"]["n_clusters"] == 2
+    assert set(rows["features"]) == {
+        "paper",
+        "start-goal",
+        "standardised",
+        "n_basis=5",
+        "n_basis=20",
+        "ridge=0.01",
+        "hmm",
+    }
+    assert set(restarts["algorithm"]) == {"kmeans", "kmedoids"}
+    assert restarts["p_best"].between(0, 1).all()
+
+
+def test_results_report_is_written_and_logged(full_run, store):
+    import os
+    from pathlib import Path
+
+    report = Path(os.environ["MOTION_DOCS_DIR"]) / "results.md"
+    text = report.read_text()
+    assert "## Summary" in text and "## blocks" in text and "## Feature variants" in text
+    assert (report.parent / "results" / "blocks_sweep_dmp.png").stat().st_size > 1000
+    assert full_run.output_for_node("results") in text
+    client = mlflow.tracking.MlflowClient(tracking_uri=store["uri"])
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    runs = client.search_runs([experiment.experiment_id], "tags.experiment = 'results'")
+    rows = full_run.output_for_node("experiments")["rows"]
+    assert len(runs) == len(rows)
+    ap_k = [
+        r
+        for r in runs
+        if r.data.tags["algorithm"] == "ap-true-k" and r.data.tags["features"] == "paper"
+    ]
+    assert len(ap_k) == 1 and ap_k[0].data.metrics["n_clusters"] == 4
+    parents = client.search_runs(
+        [experiment.experiment_id],
+        f"tags.`motion.run_level` = 'parent' and tags.dagster_run_id = '{full_run.run_id}'",
+    )
+    assert len(parents) == 1
+    artifacts = {a.path for a in client.list_artifacts(parents[0].info.run_id)}
+    assert "results.md" in artifacts and "results_blocks.csv" in artifacts

@@ -36,15 +36,20 @@ HMM_ASSETS = {  # no Ward, no K-means: they need Euclidean vectors, not a distan
     "subset_then_full_hmm",
     "evaluation_hmm",
 }
-CONTRACT_ASSETS = {"capture", "segments", "dmp_vs_hmm"} | DMP_ASSETS | HMM_ASSETS
+REPORT_ASSETS = {"experiments", "results"}
+CONTRACT_ASSETS = {"capture", "segments", "dmp_vs_hmm"} | DMP_ASSETS | HMM_ASSETS | REPORT_ASSETS
 
 
 def test_definitions_load_with_the_contract_asset_names():
     keys = {key.to_user_string() for key in defs.resolve_asset_graph().get_all_asset_keys()}
     assert keys == CONTRACT_ASSETS
     job = defs.resolve_job_def("everything")
-    assert job.partitions_def is not None
-    assert "blocks" in job.partitions_def.get_partition_keys()
+    assert isinstance(job.partitions_def, dg.DynamicPartitionsDefinition)
+    assert job.partitions_def.name == "datasets"
+    assert defs.resolve_sensor_def("dataset_sensor") is not None
+    assert defs.resolve_schedule_def("nightly_reprocessing").cron_schedule == "0 2 * * *"
+    checks = {key.name for key in defs.resolve_asset_graph().asset_check_keys}
+    assert {"capture_values_are_finite", "dmp_similarity_is_symmetric_and_finite"} <= checks
 
 
 def test_baselines_run_beside_each_other_not_after_one_another():
@@ -62,17 +67,26 @@ def test_baselines_run_beside_each_other_not_after_one_another():
             }
 
 
-def test_a_new_folder_under_the_data_root_is_a_new_partition(tmp_path):
-    (tmp_path / "mine" / "recordings").mkdir(parents=True)
-    (tmp_path / "mine" / "recordings" / "r1.csv").write_text("t,x\n0,0\n0.1,1\n0.2,2\n")
-    (tmp_path / "empty_folder").mkdir()
+def test_loading_the_code_location_registers_the_data_set_folders(tmp_path):
+    """With a persistent instance ($DAGSTER_HOME), the folders under the data root are
+    partitions as soon as the code location loads (CLI, UI, daemon)."""
+    (tmp_path / "data" / "mine" / "recordings").mkdir(parents=True)
+    (tmp_path / "data" / "mine" / "recordings" / "r1.csv").write_text("t,x\n0,0\n0.1,1\n0.2,2\n")
+    (tmp_path / "data" / "empty_folder").mkdir()
+    (tmp_path / "home").mkdir()
     code = textwrap.dedent(
         """
-        from pipelines.partitions import datasets
-        print(",".join(datasets.get_partition_keys()))
+        import dagster as dg
+        import pipelines.definitions
+        with dg.DagsterInstance.get() as instance:
+            print(",".join(instance.get_dynamic_partitions("datasets")))
         """
     )
-    env = {**os.environ, "MOTION_DATA_DIR": str(tmp_path)}
+    env = {
+        **os.environ,
+        "MOTION_DATA_DIR": str(tmp_path / "data"),
+        "DAGSTER_HOME": str(tmp_path / "home"),
+    }
     out = subprocess.run(
         [sys.executable, "-c", code],
         env=env,
@@ -81,4 +95,4 @@ def test_a_new_folder_under_the_data_root_is_a_new_partition(tmp_path):
         text=True,
         check=True,
     )
-    assert out.stdout.strip() == "mine"
+    assert out.stdout.strip().splitlines()[-1] == "mine"

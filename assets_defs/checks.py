@@ -1,0 +1,104 @@
+"""Asset checks on the data: visible in the UI beside each asset, and blocking downstream
+assets where a failure makes their results meaningless (blocking=True: the downstream steps of
+the same run are skipped)."""
+
+import dagster as dg
+import numpy as np
+
+from motion.capture import Dataset
+from motion.segmentation import Segmentation
+from pipelines.reporting import ClusteringRun
+
+# A DMP of fewer frames is fitted but barely determined (10 basis functions per channel).
+MIN_FRAMES = 10
+
+
+@dg.asset_check(asset="capture", blocking=True, description="no NaN or Inf in any recording")
+def capture_values_are_finite(capture: Dataset) -> dg.AssetCheckResult:
+    bad = [r.recording_id for r in capture.recordings if not np.isfinite(r.values).all()]
+    return dg.AssetCheckResult(
+        passed=not bad, metadata={"recordings_with_nan_or_inf": ", ".join(bad) or "none"}
+    )
+
+
+@dg.asset_check(
+    asset="capture",
+    blocking=True,
+    description=f"every recording has at least {MIN_FRAMES} frames",
+)
+def recordings_have_enough_frames(capture: Dataset) -> dg.AssetCheckResult:
+    short = {r.recording_id: r.n_frames for r in capture.recordings if r.n_frames < MIN_FRAMES}
+    return dg.AssetCheckResult(
+        passed=not short,
+        metadata={
+            "shortest": min(r.n_frames for r in capture.recordings),
+            "too_short": ", ".join(f"{k} ({v})" for k, v in short.items()) or "none",
+        },
+    )
+
+
+@dg.asset_check(
+    asset="segments",
+    additional_ins={"capture": dg.AssetIn("capture")},
+    description="at least one segment in every recording (warning: such recordings are skipped)",
+)
+def segments_found_per_recording(segments: Segmentation, capture: Dataset) -> dg.AssetCheckResult:
+    found = {s.recording_id for s in segments}
+    without = [r.recording_id for r in capture.recordings if r.recording_id not in found]
+    return dg.AssetCheckResult(
+        passed=not without,
+        severity=dg.AssetCheckSeverity.WARN,
+        metadata={
+            "segments": len(segments),
+            "recordings_without_segments": ", ".join(without) or "none",
+        },
+    )
+
+
+def similarity_check(model: str) -> dg.AssetChecksDefinition:
+    @dg.asset_check(
+        asset=f"{model}_similarity",
+        name=f"{model}_similarity_is_symmetric_and_finite",
+        blocking=True,
+        description="S is square, symmetric and finite (off the diagonal)",
+    )
+    def check(similarity: np.ndarray) -> dg.AssetCheckResult:
+        S = similarity
+        off = S[~np.eye(len(S), dtype=bool)]
+        finite = bool(np.isfinite(off).all())
+        symmetric = bool(S.shape[0] == S.shape[1] and np.allclose(S, S.T, equal_nan=True))
+        return dg.AssetCheckResult(
+            passed=finite and symmetric,
+            metadata={
+                "finite": finite,
+                "symmetric": symmetric,
+                "max_asymmetry": float(np.nanmax(np.abs(S - S.T))) if S.size else 0.0,
+            },
+        )
+
+    return check
+
+
+def ap_converged_check(model: str) -> dg.AssetChecksDefinition:
+    @dg.asset_check(
+        asset=f"ap_{model}",
+        name=f"ap_{model}_converged",
+        description="AP stopped because its exemplars were stable, not at max_iter (warning)",
+    )
+    def check(run: ClusteringRun) -> dg.AssetCheckResult:
+        return dg.AssetCheckResult(
+            passed=bool(run.converged),
+            severity=dg.AssetCheckSeverity.WARN,
+            metadata={"iterations": run.n_iter or 0, "n_clusters": run.n_clusters},
+        )
+
+    return check
+
+
+CHECKS = [
+    capture_values_are_finite,
+    recordings_have_enough_frames,
+    segments_found_per_recording,
+    *(similarity_check(model) for model in ("dmp", "hmm")),
+    *(ap_converged_check(model) for model in ("dmp", "hmm")),
+]

@@ -1,0 +1,90 @@
+"""Reprocessing without anyone clicking: a nightly schedule and a sensor on the data root.
+
+Both start switched off (turn them on in the UI under Automation, or with
+``dagster schedule start`` / ``dagster sensor start``) and need the daemon (``make ui`` runs
+one; ``dagster-daemon run`` alone does too).
+
+- ``nightly_reprocessing``: every data set once a night; cron from ``$MOTION_SCHEDULE_CRON``
+  (default ``0 2 * * *``, UTC).
+- ``dataset_sensor``: every ``$MOTION_SENSOR_INTERVAL`` seconds (default 30) it registers new
+  data-set folders as partitions and requests a run for each data set whose content hash
+  differs from the one recorded at its last ``capture`` materialization. The run key is the
+  data set and hash, so one version is requested once, even if its run fails (a broken file
+  is not retried until it changes).
+"""
+
+from __future__ import annotations
+
+import os
+
+import dagster as dg
+
+from motion.capture import list_datasets
+from pipelines.partitions import HASH_KEY, PARTITIONS_NAME, dataset_fingerprint, datasets
+from pipelines.settings import data_root
+
+SCHEDULE_CRON = os.environ.get("MOTION_SCHEDULE_CRON", "0 2 * * *")
+SENSOR_INTERVAL = int(os.environ.get("MOTION_SENSOR_INTERVAL", "30"))
+
+
+def recorded_fingerprint(instance: dg.DagsterInstance, name: str) -> str | None:
+    """The content hash recorded by the last ``capture`` materialization of data set ``name``."""
+    records = instance.fetch_materializations(
+        dg.AssetRecordsFilter(asset_key=dg.AssetKey("capture"), asset_partitions=[name]), limit=1
+    ).records
+    if not records:
+        return None
+    metadata = records[0].asset_materialization.metadata
+    entry = metadata.get(HASH_KEY)
+    return None if entry is None else str(entry.value)
+
+
+def sensor_and_schedule(job: dg.JobDefinition):
+    @dg.sensor(
+        name="dataset_sensor",
+        job=job,
+        minimum_interval_seconds=SENSOR_INTERVAL,
+        default_status=dg.DefaultSensorStatus.STOPPED,
+        description="Registers new data-set folders and re-runs data sets whose content changed",
+    )
+    def dataset_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
+        names = list_datasets(data_root())
+        known = set(context.instance.get_dynamic_partitions(PARTITIONS_NAME))
+        new = [name for name in names if name not in known]
+        requests = []
+        for name in names:
+            digest = dataset_fingerprint(data_root() / name)
+            if recorded_fingerprint(context.instance, name) == digest:
+                continue
+            reason = "new data set" if name in new else "content changed"
+            context.log.info(f"{name}: {reason} ({digest[:12]}), requesting a run")
+            requests.append(
+                dg.RunRequest(
+                    partition_key=name,
+                    run_key=f"{name}:{digest}",
+                    tags={"motion.reason": reason, "motion.content_hash": digest},
+                )
+            )
+        return dg.SensorResult(
+            run_requests=requests,
+            dynamic_partitions_requests=[datasets.build_add_request(new)] if new else [],
+        )
+
+    @dg.schedule(
+        name="nightly_reprocessing",
+        job=job,
+        cron_schedule=SCHEDULE_CRON,
+        execution_timezone="UTC",
+        default_status=dg.DefaultScheduleStatus.STOPPED,
+        description="Re-materializes every registered data set",
+    )
+    def nightly_reprocessing(context: dg.ScheduleEvaluationContext):
+        registered = set(context.instance.get_dynamic_partitions(PARTITIONS_NAME))
+        when = context.scheduled_execution_time.isoformat()
+        return [
+            dg.RunRequest(partition_key=name, run_key=f"{name}:{when}")
+            for name in list_datasets(data_root())
+            if name in registered
+        ]
+
+    return dataset_sensor, nightly_reprocessing

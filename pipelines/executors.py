@@ -1,0 +1,34 @@
+"""Which executor runs the steps, chosen by environment (read when the code location loads).
+
+- ``MOTION_EXECUTOR`` unset or ``multiprocess``: Dagster's multiprocess executor, at most
+  ``MOTION_MAX_CONCURRENT`` (default 2, one per core of the reference machine) steps at once.
+- ``MOTION_EXECUTOR=dask``: dagster-dask's executor (``pip install -e '.[dask]'``) against the
+  ``distributed`` scheduler at ``MOTION_DASK_ADDRESS`` (e.g. ``tcp://10.0.0.5:8786``); without
+  an address it starts a local cluster. Every worker must see the same data root, Dagster
+  storage and MLflow store (a shared file system, or an MLflow server).
+"""
+
+from __future__ import annotations
+
+import os
+
+import dagster as dg
+
+
+def executor_from_environment() -> dg.ExecutorDefinition:
+    choice = os.environ.get("MOTION_EXECUTOR", "multiprocess").strip().lower()
+    if choice == "multiprocess":
+        max_concurrent = int(os.environ.get("MOTION_MAX_CONCURRENT", "2"))
+        return dg.multiprocess_executor.configured({"max_concurrent": max_concurrent})
+    if choice == "dask":
+        try:
+            from dagster_dask import dask_executor
+        except ImportError as error:
+            raise ImportError(
+                "MOTION_EXECUTOR=dask needs the dask extra: pip install -e '.[dask]' "
+                f"(or make install-dask) ({error})"
+            ) from None
+        address = os.environ.get("MOTION_DASK_ADDRESS", "").strip()
+        cluster = {"existing": {"address": address}} if address else {"local": {}}
+        return dask_executor.configured({"cluster": cluster})
+    raise ValueError(f"MOTION_EXECUTOR must be 'multiprocess' or 'dask', got {choice!r}")

@@ -1,0 +1,211 @@
+"""One test per class of bad input, through the pipeline: a clear error naming the file and the
+problem (or a documented, logged skip), and the previous good materialization and the MLflow
+history left as they were."""
+
+import os
+import shutil
+
+import dagster as dg
+import mlflow
+import pytest
+
+from pipelines.definitions import ASSETS, CHECKS
+from pipelines.messages import APMessageStore
+from pipelines.resources import MLflowTracking
+
+SELECTION = ["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
+NAME = "mine"
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory, blocks_path):
+    """A data root holding a copy of blocks as data set `mine`, materialized once (good)."""
+    folder = tmp_path_factory.mktemp("bad_input")
+    root = folder / "data"
+    shutil.copytree(blocks_path, root / NAME)
+    pristine = folder / "pristine"
+    shutil.copytree(blocks_path, pristine)
+    previous = os.environ.get("MOTION_DATA_DIR")
+    os.environ["MOTION_DATA_DIR"] = str(root)
+    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", [NAME])
+    resources = {
+        "mlflow": MLflowTracking(tracking_uri=uri),
+        "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
+        "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
+    }
+    world = {
+        "root": root,
+        "pristine": pristine,
+        "uri": uri,
+        "instance": instance,
+        "resources": resources,
+        "storage": folder / "storage",
+    }
+    good = run(world)
+    assert good.success
+    yield world
+    if previous is None:
+        os.environ.pop("MOTION_DATA_DIR")
+    else:
+        os.environ["MOTION_DATA_DIR"] = previous
+
+
+def run(world):
+    return dg.materialize(
+        [*ASSETS, *CHECKS],
+        selection=SELECTION,
+        partition_key=NAME,
+        resources=world["resources"],
+        instance=world["instance"],
+        raise_on_error=False,
+    )
+
+
+def stored(world) -> dict[str, bytes]:
+    """The pickled asset values of `mine`, by asset."""
+    return {a: (world["storage"] / a / NAME).read_bytes() for a in SELECTION}
+
+
+def mlflow_history(world) -> list[tuple[str, str]]:
+    client = mlflow.tracking.MlflowClient(tracking_uri=world["uri"])
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    runs = client.search_runs([experiment.experiment_id])
+    return sorted((r.info.run_id, r.info.status) for r in runs)
+
+
+def failure_message(result) -> str:
+    """The messages of the failed steps' errors and of their causes."""
+    messages = []
+    for event in result.all_events:
+        if event.is_step_failure:
+            error = event.event_specific_data.error
+            while error is not None:
+                messages.append(error.message)
+                error = error.cause
+    return "\n".join(messages)
+
+
+@pytest.fixture
+def mine(world):
+    """The data set folder to spoil; restored from the pristine copy afterwards."""
+    yield world["root"] / NAME
+    shutil.rmtree(world["root"] / NAME)
+    shutil.copytree(world["pristine"], world["root"] / NAME)
+
+
+def _write(path, text):
+    path.write_text(text)
+
+
+def _with_times(rows):
+    return "t,y,z\n" + "".join(f"{t},{y},{z}\n" for t, y, z in rows)
+
+
+CASES = {
+    "empty file": (lambda d: _write(d / "recordings/rec05.csv", ""), "rec05.csv", "file is empty"),
+    "header only": (
+        lambda d: _write(d / "recordings/rec05.csv", "y,z\n"),
+        "rec05.csv",
+        "header only",
+    ),
+    "one frame": (
+        lambda d: _write(d / "recordings/rec05.csv", "y,z\n0.1,0.2\n"),
+        "rec05.csv",
+        "only one frame",
+    ),
+    "NaN": (
+        lambda d: _write(d / "recordings/rec05.csv", "y,z\n0.1,0.2\nnan,0.3\n0.2,0.2\n"),
+        "rec05.csv:3",
+        "NaN/Inf not allowed",
+    ),
+    "Inf": (
+        lambda d: _write(d / "recordings/rec05.csv", "y,z\n0.1,0.2\n0.1,inf\n0.2,0.2\n"),
+        "rec05.csv:3",
+        "NaN/Inf not allowed",
+    ),
+    "non-numeric cell": (
+        lambda d: _write(d / "recordings/rec05.csv", "y,z\n0.1,0.2\n0.1,high\n0.2,0.2\n"),
+        "rec05.csv:3",
+        "'high', not a number",
+    ),
+    "ragged rows": (
+        lambda d: _write(d / "recordings/rec05.csv", "y,z\n0.1,0.2\n0.1\n0.2,0.2\n"),
+        "rec05.csv:3",
+        "1 cells, but the header has 2 columns",
+    ),
+    "different channels": (
+        lambda d: _write(d / "recordings/rec05.csv", "y,x\n0.1,0.2\n0.1,0.3\n0.2,0.2\n"),
+        "rec05.csv",
+        "channels ['y', 'x'] differ from ['y', 'z']",
+    ),
+    "time going back": (
+        lambda d: _write(
+            d / "recordings/rec05.csv", _with_times([(0, 0, 0), (0.2, 1, 1), (0.1, 2, 2)])
+        ),
+        "rec05.csv:4",
+        "timestamps must strictly increase",
+    ),
+    "duplicate time": (
+        lambda d: _write(
+            d / "recordings/rec05.csv", _with_times([(0, 0, 0), (0.1, 1, 1), (0.1, 2, 2)])
+        ),
+        "rec05.csv:4",
+        "timestamps must strictly increase",
+    ),
+    "labels name unknown recordings": (
+        lambda d: _write(d / "labels.csv", (d / "labels.csv").read_text() + "rec99,LR\n"),
+        "labels.csv:26",
+        "unknown recording 'rec99'",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_input_fails_clearly_and_keeps_the_previous_results(world, mine, case):
+    spoil, where, what = CASES[case]
+    before_values, before_runs = stored(world), mlflow_history(world)
+    spoil(mine)
+    result = run(world)
+    assert not result.success
+    message = failure_message(result)
+    assert where in message and what in message, message
+    # nothing downstream ran, nothing was overwritten, nothing was logged
+    assert stored(world) == before_values
+    assert mlflow_history(world) == before_runs
+
+
+def test_a_data_set_with_a_single_motion_is_refused(world, mine):
+    before_values, before_runs = stored(world), mlflow_history(world)
+    for path in sorted((mine / "recordings").glob("*.csv"))[1:]:
+        path.unlink()
+    (mine / "labels.csv").unlink()
+    result = run(world)
+    assert not result.success
+    assert f"data set {NAME!r}: 1 segment(s) found" in failure_message(result)
+    assert "clustering needs at least two" in failure_message(result)
+    # one recording is valid capture data (it may hold many motions), so capture is updated;
+    # everything from segments on keeps the previous good values
+    after = stored(world)
+    assert after["capture"] != before_values["capture"]
+    assert {a: after[a] for a in SELECTION[1:]} == {a: before_values[a] for a in SELECTION[1:]}
+    assert mlflow_history(world) == before_runs
+
+
+def test_a_recording_that_never_moves_is_skipped_with_a_warning(world, mine):
+    still = "y,z\n" + "0.25,0.02\n" * 60
+    (mine / "recordings" / "rec05.csv").write_text(still)
+    result = run(world)
+    assert result.success  # the documented skip: the other 23 recordings are clustered
+    segments = result.output_for_node("segments")
+    assert "rec05" not in {s.recording_id for s in segments}
+    logs = world["instance"].all_logs(result.run_id)
+    assert any("no motion found in 1 recording(s): ['rec05']" in r.message for r in logs)
+    check = [
+        e.asset_check_evaluation_data
+        for e in result.all_events
+        if e.event_type_value == "ASSET_CHECK_EVALUATION"
+        and e.asset_check_evaluation_data.check_name == "segments_found_per_recording"
+    ][0]
+    assert not check.passed and check.severity == dg.AssetCheckSeverity.WARN

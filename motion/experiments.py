@@ -188,6 +188,7 @@ def restarts_needed(
     result = {
         "pool": len(values),
         "best_objective": best,
+        "hits": int(hits.sum()),
         "p_best": p_best,
         "restarts_for_target": needed,
     }

@@ -54,9 +54,10 @@ def sensor_and_schedule(job: dg.JobDefinition):
         requests = []
         for name in names:
             digest = dataset_fingerprint(data_root() / name)
-            if recorded_fingerprint(context.instance, name) == digest:
+            recorded = recorded_fingerprint(context.instance, name)
+            if recorded == digest:
                 continue
-            reason = "new data set" if name in new else "content changed"
+            reason = "new data set" if recorded is None else "content changed"
             context.log.info(f"{name}: {reason} ({digest[:12]}), requesting a run")
             requests.append(
                 dg.RunRequest(

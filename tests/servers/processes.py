@@ -32,8 +32,8 @@ def environment(**extra: str) -> dict[str, str]:
 
 
 @contextmanager
-def server(command: list[str], log: Path, env: dict[str, str], ready_url: str, timeout=120):
-    """Run ``command`` until the block ends; wait until ``ready_url`` answers 200 first."""
+def server(command: list[str], log: Path, env: dict[str, str], ready_url: str | None, timeout=120):
+    """Run ``command`` until the block ends; wait until ``ready_url`` (if any) answers 200."""
     with open(log, "w") as out:
         process = subprocess.Popen(
             ["env", "--default-signal=INT,TERM", *command],
@@ -44,7 +44,8 @@ def server(command: list[str], log: Path, env: dict[str, str], ready_url: str, t
             start_new_session=True,
         )
     try:
-        wait_for(ready_url, timeout, process, log)
+        if ready_url is not None:
+            wait_for(ready_url, timeout, process, log)
         yield process
     finally:
         stop(process)

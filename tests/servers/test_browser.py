@@ -19,7 +19,14 @@ ARTIFACTS = PROJECT_DIR / "tests" / "artifacts"
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]
 STAGE_ASSETS = ["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
-BASELINE_ASSETS = ["hac_single_dmp", "hac_ward_dmp", "kmeans_dmp", "kmedoids_dmp"]
+BASELINE_ASSETS = [
+    "hac_single_dmp",
+    "hac_complete_dmp",
+    "hac_average_dmp",
+    "hac_ward_dmp",
+    "kmeans_dmp",
+    "kmedoids_dmp",
+]
 
 LAUNCH = """
 mutation Launch($params: ExecutionParams!) {
@@ -105,14 +112,28 @@ def browser():
 
 
 def test_asset_graph_shows_the_stages_and_the_baselines(stack, launched_run, browser):
-    page = browser.new_page(viewport={"width": 2400, "height": 1400})
-    page.goto(f"{stack['dagster']}/asset-groups", wait_until="networkidle")
+    width, height = 2000, 2400
+    page = browser.new_page(viewport={"width": width, "height": height})
+    # the DMP group's lineage: its stages and baselines, with capture and segments upstream
+    page.goto(
+        f"{stack['dagster']}/locations/motion_prototypes/asset-groups/dmp",
+        wait_until="networkidle",
+    )
+    skip = page.get_by_role("button", name="Skip")  # the first-visit newsletter dialog
+    if skip.count():
+        skip.first.click()
+    page.get_by_text("ap_dmp", exact=True).first.wait_for(timeout=60_000)
+    zoom_out = page.locator('button:has([aria-label="zoom_out"])')
+    for _ in range(8):  # the graph opens at 100 %; zoom out until every node is on screen
+        zoom_out.click()
+        page.wait_for_timeout(250)
+    page.wait_for_timeout(1500)
+    page.screenshot(path=str(ARTIFACTS / "dagster-asset-graph.png"))
     for name in STAGE_ASSETS + BASELINE_ASSETS:
-        page.get_by_text(name, exact=True).first.wait_for(timeout=60_000)
-    page.screenshot(path=str(ARTIFACTS / "dagster-asset-graph.png"), full_page=True)
-    text = page.inner_text("body")
-    assert all(name in text for name in STAGE_ASSETS + BASELINE_ASSETS)
-    page.goto(f"{stack['dagster']}/runs/{launched_run}", wait_until="networkidle")
+        box = page.get_by_text(name, exact=True).first.bounding_box()
+        assert box is not None, f"{name} is not drawn"
+        assert 0 <= box["x"] < width and 0 <= box["y"] < height, f"{name} is off screen: {box}"
+    page.goto(f"{stack['dagster']}/runs/{launched_run}", wait_until="load")
     page.get_by_text("Success", exact=False).first.wait_for(timeout=60_000)
     page.screenshot(path=str(ARTIFACTS / "dagster-run.png"))
 
@@ -138,8 +159,10 @@ def test_mlflow_compares_the_blocks_runs(stack, launched_run, browser):
         f"&experiments={json.dumps([experiment.experiment_id])}"
     )
     page = browser.new_page(viewport={"width": 1800, "height": 1200})
-    page.goto(url, wait_until="networkidle")
-    page.get_by_text("ari", exact=True).first.wait_for(timeout=60_000)
+    page.goto(url, wait_until="load")  # the MLflow UI keeps polling: no network idle
+    page.get_by_text("Comparing 3 Runs", exact=False).first.wait_for(timeout=60_000)
+    page.get_by_text("ap · dmp", exact=True).first.wait_for(timeout=60_000)
+    page.wait_for_timeout(2000)  # the parallel-coordinates plot draws after the table
     page.screenshot(path=str(ARTIFACTS / "mlflow-compare-runs.png"), full_page=True)
     text = page.inner_text("body")
     for run in clusterings:

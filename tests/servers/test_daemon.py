@@ -1,0 +1,56 @@
+"""The sensor with a real daemon: `dagster-daemon run` on an empty data root, the sensor
+switched on with the CLI, then a data-set folder appears; the daemon's sensor registers it as a
+partition and its run succeeds."""
+
+import shutil
+import subprocess
+import time
+
+import pytest
+from dagster import DagsterInstance, DagsterRunStatus, RunsFilter
+
+from tests.conftest import PROJECT_DIR
+from tests.servers.processes import environment, server
+
+
+@pytest.fixture(scope="module")
+def daemon_run(tmp_path_factory, blocks_path):
+    folder = tmp_path_factory.mktemp("daemon")
+    (folder / "data").mkdir()
+    (folder / "home").mkdir()
+    env = environment(
+        DAGSTER_HOME=str(folder / "home"),
+        MOTION_DATA_DIR=str(folder / "data"),
+        MLFLOW_TRACKING_URI=f"sqlite:///{folder / 'mlflow.db'}",
+        MOTION_SENSOR_INTERVAL="5",
+    )
+    started = subprocess.run(
+        ["dagster", "sensor", "start", "dataset_sensor", "-w", "workspace.yaml"],
+        cwd=PROJECT_DIR, env=env, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert started.returncode == 0, started.stderr[-3000:]
+    command = ["dagster-daemon", "run", "-w", "workspace.yaml"]
+    with server(command, folder / "daemon.log", env, None):
+        time.sleep(10)  # the daemon is up and has ticked on the empty root
+        shutil.copytree(blocks_path, folder / "data" / "blocks")
+        with DagsterInstance.from_config(str(folder / "home")) as instance:
+            deadline = time.monotonic() + 900
+            runs = []
+            while time.monotonic() < deadline:
+                runs = instance.get_runs(RunsFilter(tags={"dagster/partition": "blocks"}))
+                if runs and runs[0].is_finished:
+                    break
+                time.sleep(3)
+            partitions = instance.get_dynamic_partitions("datasets")
+            yield runs, partitions, folder
+
+
+def test_the_sensor_registers_the_new_folder_and_its_run_succeeds(daemon_run):
+    runs, partitions, folder = daemon_run
+    assert partitions == ["blocks"]
+    assert len(runs) == 1, (folder / "daemon.log").read_text()[-3000:]
+    run = runs[0]
+    assert run.status == DagsterRunStatus.SUCCESS, (folder / "daemon.log").read_text()[-3000:]
+    assert run.tags["motion.reason"] == "new data set"
+    assert run.tags["dagster/sensor_name"] == "dataset_sensor"
+    assert run.job_name == "everything"

@@ -1,19 +1,26 @@
 """Asset checks on the data: visible in the UI beside each asset, and blocking downstream
 assets where a failure makes their results meaningless (blocking=True: the downstream steps of
-the same run are skipped)."""
+the same run are skipped). Each check is partitioned like its asset: it checks the data set of
+the run (without ``partitions_def`` a check loads every partition of its asset)."""
 
 import dagster as dg
 import numpy as np
 
 from motion.capture import Dataset
 from motion.segmentation import Segmentation
+from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun
 
 # A DMP of fewer frames is fitted but barely determined (10 basis functions per channel).
 MIN_FRAMES = 10
 
 
-@dg.asset_check(asset="capture", blocking=True, description="no NaN or Inf in any recording")
+@dg.asset_check(
+    asset="capture",
+    blocking=True,
+    partitions_def=datasets,
+    description="no NaN or Inf in any recording",
+)
 def capture_values_are_finite(capture: Dataset) -> dg.AssetCheckResult:
     bad = [r.recording_id for r in capture.recordings if not np.isfinite(r.values).all()]
     return dg.AssetCheckResult(
@@ -24,6 +31,7 @@ def capture_values_are_finite(capture: Dataset) -> dg.AssetCheckResult:
 @dg.asset_check(
     asset="capture",
     blocking=True,
+    partitions_def=datasets,
     description=f"every recording has at least {MIN_FRAMES} frames",
 )
 def recordings_have_enough_frames(capture: Dataset) -> dg.AssetCheckResult:
@@ -40,6 +48,7 @@ def recordings_have_enough_frames(capture: Dataset) -> dg.AssetCheckResult:
 @dg.asset_check(
     asset="segments",
     additional_ins={"capture": dg.AssetIn("capture")},
+    partitions_def=datasets,
     description="at least one segment in every recording (warning: such recordings are skipped)",
 )
 def segments_found_per_recording(segments: Segmentation, capture: Dataset) -> dg.AssetCheckResult:
@@ -60,6 +69,7 @@ def similarity_check(model: str) -> dg.AssetChecksDefinition:
         asset=f"{model}_similarity",
         name=f"{model}_similarity_is_symmetric_and_finite",
         blocking=True,
+        partitions_def=datasets,
         description="S is square, symmetric and finite (off the diagonal)",
     )
     def check(similarity: np.ndarray) -> dg.AssetCheckResult:
@@ -83,6 +93,7 @@ def ap_converged_check(model: str) -> dg.AssetChecksDefinition:
     @dg.asset_check(
         asset=f"ap_{model}",
         name=f"ap_{model}_converged",
+        partitions_def=datasets,
         description="AP stopped because its exemplars were stable, not at max_iter (warning)",
     )
     def check(run: ClusteringRun) -> dg.AssetCheckResult:

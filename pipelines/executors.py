@@ -2,7 +2,8 @@
 
 - ``MOTION_EXECUTOR`` unset or ``multiprocess``: Dagster's multiprocess executor, at most
   ``MOTION_MAX_CONCURRENT`` (default 2, one per core of the reference machine) steps at once.
-- ``MOTION_EXECUTOR=dask``: dagster-dask's executor (``pip install -e '.[dask]'``) against the
+- ``MOTION_EXECUTOR=dask``: dagster-dask's executor (``pip install -e '.[dask]'``; wrapped in
+  pipelines/dask_executor.py so that it runs with current Dask) against the
   ``distributed`` scheduler at ``MOTION_DASK_ADDRESS`` (e.g. ``tcp://10.0.0.5:8786``); without
   an address it starts a local cluster. Every worker must see the same data root, Dagster
   storage and MLflow store (a shared file system, or an MLflow server).
@@ -22,7 +23,7 @@ def executor_from_environment() -> dg.ExecutorDefinition:
         return dg.multiprocess_executor.configured({"max_concurrent": max_concurrent})
     if choice == "dask":
         try:
-            from dagster_dask import dask_executor
+            from pipelines.dask_executor import dask_executor
         except ImportError as error:
             raise ImportError(
                 "MOTION_EXECUTOR=dask needs the dask extra: pip install -e '.[dask]' "

@@ -24,7 +24,8 @@ def store(tmp_path_factory):
             "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
             "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
         },
-        "instance": _instance_with("blocks"),
+        # a second data set registered: the run must still touch only the blocks partition
+        "instance": _instance_with("blocks", "lasa"),
     }
 
 

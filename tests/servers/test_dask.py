@@ -3,6 +3,7 @@ and the documented CLI materialization of every asset for `blocks` with
 MOTION_EXECUTOR=dask pointing at that scheduler. The workers, not the CLI process, ran the
 steps."""
 
+import shutil
 import subprocess
 from contextlib import ExitStack
 
@@ -15,14 +16,18 @@ from tests.servers.processes import environment, free_port, server
 
 
 @pytest.fixture(scope="module")
-def dask_run(tmp_path_factory):
+def dask_run(tmp_path_factory, blocks_path):
     folder = tmp_path_factory.mktemp("dask")
     (folder / "home").mkdir()
+    # two data sets: the run must touch only its own partition's values
+    for name in ("blocks", "twin"):
+        shutil.copytree(blocks_path, folder / "data" / name)
     port, dashboard = free_port(), free_port()
     address = f"tcp://127.0.0.1:{port}"
     env = environment(
         DAGSTER_HOME=str(folder / "home"),
         MLFLOW_TRACKING_URI=f"sqlite:///{folder / 'mlflow.db'}",
+        MOTION_DATA_DIR=str(folder / "data"),
         MOTION_EXECUTOR="dask",
         MOTION_DASK_ADDRESS=address,
     )

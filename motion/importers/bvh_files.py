@@ -27,6 +27,7 @@ import numpy as np
 from bvh import Bvh
 
 from motion.capture import CaptureError, Recording, check_labels, is_number, write_dataset
+from motion.importers import run_import
 
 ROTATION = re.compile(r"^[XYZ]rotation$")
 
@@ -160,13 +161,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--labels", type=Path, help="labels CSV: recording_id,label")
     parser.add_argument("--positions", action="store_true", help="keep translation channels")
     args = parser.parse_args(argv)
-    try:
-        count = import_bvh(args.files, args.out, labels=args.labels, positions=args.positions)
-    except CaptureError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 1
-    print(f"wrote {count} recordings to {args.out}")
-    return 0
+    return run_import(
+        lambda: import_bvh(args.files, args.out, labels=args.labels, positions=args.positions),
+        args.out,
+    )
 
 
 if __name__ == "__main__":

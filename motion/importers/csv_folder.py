@@ -27,6 +27,7 @@ from motion.capture import (
     read_recording_csv,
     write_dataset,
 )
+from motion.importers import run_import
 
 LABELS_FILE = "labels.csv"
 
@@ -104,8 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--units", help="units of the channels, e.g. m or deg")
     args = parser.parse_args(argv)
     delimiter = "\t" if args.delimiter in ("\\t", "tab") else args.delimiter
-    try:
-        count = import_csv_folder(
+    return run_import(
+        lambda: import_csv_folder(
             args.folder,
             args.out,
             fps=args.fps,
@@ -114,12 +115,9 @@ def main(argv: list[str] | None = None) -> int:
             labels=args.labels,
             presegmented=args.presegmented,
             units=args.units,
-        )
-    except CaptureError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 1
-    print(f"wrote {count} recordings to {args.out}")
-    return 0
+        ),
+        args.out,
+    )
 
 
 if __name__ == "__main__":

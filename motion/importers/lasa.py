@@ -30,6 +30,7 @@ import scipy.io
 from scipy.cluster.hierarchy import fcluster, linkage
 
 from motion.capture import CaptureError, LabelledInterval, Recording, write_dataset
+from motion.importers import run_import
 
 CHANNELS = ("x", "y")
 MULTI_MODELS_PREFIX = "Multi_Models_"
@@ -199,13 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         help="also write the Multi_Models_* files as a data set in this folder",
     )
     args = parser.parse_args(argv)
-    try:
-        count = import_lasa(args.mat_folder, args.out, args.multi_models)
-    except CaptureError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 1
-    print(f"wrote {count} recordings to {args.out}")
-    return 0
+    return run_import(lambda: import_lasa(args.mat_folder, args.out, args.multi_models), args.out)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from motion.capture import CaptureError, LabelledInterval, Recording, is_number, write_dataset
+from motion.importers import run_import
 
 NUMBERED_COMMENT = re.compile(r"^#\s*(\d+)\.\s+(.+?)\s*$")
 
@@ -164,19 +165,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--channels", help="comma-separated channel names")
     parser.add_argument("--description", default="")
     args = parser.parse_args(argv)
-    try:
-        count = import_ts(
+    return run_import(
+        lambda: import_ts(
             args.files,
             args.out,
             fps=args.fps,
             channels=args.channels.split(",") if args.channels else None,
             description=args.description,
-        )
-    except CaptureError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 1
-    print(f"wrote {count} recordings to {args.out}")
-    return 0
+        ),
+        args.out,
+    )
 
 
 if __name__ == "__main__":

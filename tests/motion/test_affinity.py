@@ -133,6 +133,28 @@ def test_matches_scikit_learn(seed, damping):
     assert abs(ours.n_iter - theirs.n_iter_) <= 1  # scikit-learn counts the stopping check
 
 
+def refinement_has_a_tie(S, result) -> bool:
+    """Whether the exemplar refinement met an exact tie: a cluster (as first assigned to the
+    message-passing exemplars) with two members of equal summed similarity. Frey & Dueck's
+    refinement, like ours, then takes the first in index order, so a permutation may pick the
+    other one (e.g. either member of a two-point cluster)."""
+    R, A = result.messages
+    pref = result.preference
+    initial = np.flatnonzero(np.diag(R) + np.diag(A) > 0)
+    columns = S[:, initial].copy()
+    columns[initial, np.arange(len(initial))] = pref[initial]
+    labels = np.argmax(columns, axis=1)
+    labels[initial] = np.arange(len(initial))
+    for k in range(len(initial)):
+        members = np.flatnonzero(labels == k)
+        block = S[np.ix_(members, members)].copy()
+        np.fill_diagonal(block, pref[members])
+        sums = block.sum(axis=0)
+        if np.sum(sums == sums.max()) > 1:
+            return True
+    return False
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), data=st.data())
 def test_permuting_points_permutes_labels(seed, data):
@@ -140,19 +162,42 @@ def test_permuting_points_permutes_labels(seed, data):
     n = len(S)
     order = np.array(data.draw(st.permutations(range(n))))
     pref = data.draw(st.sampled_from(["median", "min"]))
+    options = {"preference": pref, "damping": 0.8, "convergence_iter": 30, "return_messages": True}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)
-        plain = affinity_propagation(S, preference=pref, damping=0.8, convergence_iter=30)
-        permuted = affinity_propagation(
-            S[np.ix_(order, order)], preference=pref, damping=0.8, convergence_iter=30
-        )
+        plain = affinity_propagation(S, **options)
+        permuted = affinity_propagation(S[np.ix_(order, order)], **options)
+    # the message passing itself is order-free: the same exemplar candidates, iterations
+    R, A = plain.messages
+    R_p, A_p = permuted.messages
+    assert np.allclose((np.diag(R) + np.diag(A))[order], np.diag(R_p) + np.diag(A_p))
+    assert permuted.n_iter == plain.n_iter
+    if refinement_has_a_tie(S, plain):
+        return  # a true tie, broken by index order: either choice is right
     # permuted point j is original point order[j]: same partition, same exemplar points
     assert np.array_equal(relabel(permuted.labels), relabel(plain.labels[order]))
-    # A two-member cluster has two equally good exemplars (a true tie, broken by order).
-    if plain.n_clusters and np.bincount(plain.labels).min() > 2:
-        assert sorted(order[permuted.exemplars].tolist()) == plain.exemplars.tolist()
-    assert permuted.n_iter == plain.n_iter
+    assert sorted(order[permuted.exemplars].tolist()) == plain.exemplars.tolist()
     assert permuted.net_similarity == pytest.approx(plain.net_similarity, rel=1e-9)
+
+
+def test_the_failing_tie_case_hypothesis_found_is_a_tie():
+    """seed 685, 2 points per blob: a two-member cluster {2, 3} in the refinement; the plain
+    and the permuted run pick different members, and the test above must see the tie."""
+    S = blobs(685, n_per=2)
+    result = affinity_propagation(
+        S, preference="median", damping=0.8, convergence_iter=30, return_messages=True
+    )
+    assert refinement_has_a_tie(S, result)
+    assert not refinement_has_a_tie(
+        blobs(685, n_per=5),
+        affinity_propagation(
+            blobs(685, n_per=5),
+            preference="median",
+            damping=0.8,
+            convergence_iter=30,
+            return_messages=True,
+        ),
+    )
 
 
 def test_preference_forms():

@@ -7,6 +7,7 @@ import subprocess
 
 import mlflow
 import pytest
+from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
 from tests.conftest import PROJECT_DIR
@@ -22,6 +23,10 @@ def two_concurrent_runs(tmp_path_factory, blocks_path):
     for name in ("blocks", "twin"):
         shutil.copytree(blocks_path, folder / "data" / name)
     (folder / "home").mkdir()
+    # Create the Dagster instance's SQLite schema once: two processes creating it at the same
+    # moment race ("table secondary_indexes already exists"), a Dagster limitation that has
+    # nothing to do with MLflow (a team's instance exists long before its runs).
+    DagsterInstance.from_config(str(folder / "home")).dispose()
     with mlflow_server(folder) as url:
         env = environment(
             MLFLOW_TRACKING_URI=url,

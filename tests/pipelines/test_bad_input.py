@@ -209,3 +209,29 @@ def test_a_recording_that_never_moves_is_skipped_with_a_warning(world, mine):
         and e.asset_check_evaluation_data.check_name == "segments_found_per_recording"
     ][0]
     assert not check.passed and check.severity == dg.AssetCheckSeverity.WARN
+
+
+def test_a_failing_blocking_check_stops_the_downstream_assets(world, mine):
+    """A 5-frame recording is valid capture data, but too short to fit a DMP to: the blocking
+    check `recordings_have_enough_frames` fails and nothing downstream of capture runs."""
+    before_values, before_runs = stored(world), mlflow_history(world)
+    (mine / "recordings" / "rec05.csv").write_text("y,z\n" + "0.1,0.2\n0.2,0.3\n" * 2 + "0.3,0.3\n")
+    result = run(world)
+    assert not result.success
+    evaluations = {
+        e.asset_check_evaluation_data.check_name: e.asset_check_evaluation_data
+        for e in result.all_events
+        if e.event_type_value == "ASSET_CHECK_EVALUATION"
+    }
+    failed = evaluations["recordings_have_enough_frames"]
+    assert not failed.passed and failed.severity == dg.AssetCheckSeverity.ERROR
+    assert "rec05 (5)" in failed.metadata["too_short"].value
+    materialized = {
+        e.asset_key.to_user_string()
+        for e in result.all_events
+        if e.event_type_value == "ASSET_MATERIALIZATION"
+    }
+    assert materialized == {"capture"}  # segments, models, similarity, AP: skipped
+    after = stored(world)
+    assert {a: after[a] for a in SELECTION[1:]} == {a: before_values[a] for a in SELECTION[1:]}
+    assert mlflow_history(world) == before_runs

@@ -17,7 +17,6 @@ from motion.experiments import (
     clustering_rows,
     dmp_variant_rows,
     restart_rows,
-    variant_features,
 )
 from motion.segmentation import Segmentation
 from motion.similarity import negative_euclidean
@@ -75,7 +74,7 @@ def experiments(
     n_basis = int(resolve(None, capture, "n_basis", 10, "dmp"))
     k = len(set(truth))
     start = time.perf_counter()
-    rows = dmp_variant_rows(
+    rows, feature_matrices = dmp_variant_rows(
         list(segments),
         truth,
         variants=variants,
@@ -89,7 +88,7 @@ def experiments(
     table = pd.DataFrame(rows)
     table["n_true_classes"], table["n_segments"] = k, len(truth)
 
-    paper = variant_features(list(segments), variants[0], n_basis)
+    paper = feature_matrices[variants[0].name]  # restart counts on the first variant's
     restarts = [
         {"model": "dmp", **row}
         for row in restart_rows(

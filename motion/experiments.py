@@ -235,14 +235,16 @@ def dmp_variant_rows(
     default_n_basis: int = 10,
     ap_options: dict | None = None,
     progress: Callable[[str], None] = lambda message: None,
-) -> list[dict]:
+) -> tuple[list[dict], dict[str, np.ndarray]]:
     """:func:`clustering_rows` for every feature variant, with the variant's settings and the
-    seconds spent on features added to each row."""
-    rows = []
+    seconds spent on features added to each row; and each variant's feature matrix by name
+    (so that callers need not fit the DMPs again)."""
+    rows, matrices = [], {}
     for number, variant in enumerate(variants, start=1):
         progress(f"feature variant {number}/{len(variants)}: {variant.name}")
         start = time.perf_counter()
         features = variant_features(segments, variant, default_n_basis)
+        matrices[variant.name] = features
         S = negative_euclidean(features)
         feature_seconds = time.perf_counter() - start
         for row in clustering_rows(S, labels_true, features=features, ap_options=ap_options):
@@ -256,4 +258,4 @@ def dmp_variant_rows(
                     **row,
                 }
             )
-    return rows
+    return rows, matrices

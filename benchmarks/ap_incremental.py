@@ -8,6 +8,7 @@ Writes benchmarks/results/ap_incremental.md.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -25,6 +26,7 @@ CASES = [(1000, 50), (1000, 200), (2000, 100), (2000, 500)]
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     rows = [
         "| first n | new m | iterations first run | cold iterations | warm iterations "
         "| saved | cold s | warm s | same partition (ARI) |",

@@ -19,6 +19,7 @@ Regenerate the committed files with ``python -m motion.blocks data/blocks``.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -133,11 +134,25 @@ def generate(seed: int = SEED) -> tuple[list[Recording], list[LabelledInterval]]
 def write_blocks(path: Path, seed: int = SEED) -> None:
     """Write the data set in the capture format to folder ``path``."""
     recordings, labels = generate(seed)
-    write_dataset(Path(path), recordings, labels, DATASET_TOML)
+    settings = DATASET_TOML
+    if seed != SEED:
+        settings = settings.replace(f"(seed {SEED}); python -m motion.blocks data/blocks",
+                                    f"(seed {seed}); python -m motion.blocks --seed {seed}")
+    write_dataset(Path(path), recordings, labels, settings)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m motion.blocks",
+        description="Write the simulated block-stacking data set in the capture format.",
+    )
+    parser.add_argument("out", type=Path, help="data-set folder to write, e.g. data/blocks")
+    parser.add_argument("--seed", type=int, default=SEED, help=f"random seed (default {SEED})")
+    args = parser.parse_args(argv)
+    write_blocks(args.out, seed=args.seed)
+    print(f"wrote 24 recordings to {args.out}")
+    return 0
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        sys.exit("usage: python -m motion.blocks <output folder, e.g. data/blocks>")
-    write_blocks(Path(sys.argv[1]))
-    print(f"wrote 24 recordings to {sys.argv[1]}")
+    sys.exit(main())

@@ -3,13 +3,21 @@
 import dagster as dg
 
 from motion.capture import Dataset, load_dataset
+from pipelines.config import check_run_config
 from pipelines.partitions import HASH_KEY, dataset_fingerprint, datasets
 from pipelines.settings import data_root
 
 
 @dg.asset(partitions_def=datasets, group_name="stages")
 def capture(context: dg.AssetExecutionContext) -> Dataset:
-    """The recordings of data set ``<data root>/<partition>/`` in the capture format."""
+    """The recordings of data set ``<data root>/<partition>/`` in the capture format.
+
+    As the first step of a run it also validates the whole run's config (see
+    :func:`pipelines.config.check_run_config`), so a bad setting fails before any work.
+    """
+    from pipelines.definitions import ASSETS  # at run time: definitions imports this module
+
+    check_run_config(context.run.run_config, ASSETS)
     folder = data_root() / context.partition_key
     # hashed before loading: if the files change while we read them, the next tick re-runs
     content_hash = dataset_fingerprint(folder) if folder.is_dir() else ""

@@ -10,6 +10,7 @@ clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import dagster as dg
 import numpy as np
@@ -28,16 +29,18 @@ from pipelines.resources import MLflowTracking
 
 
 class BaselineConfig(dg.Config):
-    n_clusters: int = Field(default=0, description="clusters to cut at; 0 = as many as AP found")
+    n_clusters: int = Field(
+        default=0, ge=0, description="clusters to cut at; 0 = as many as AP found"
+    )
 
 
 class RestartsConfig(BaselineConfig):
-    n_runs: int = Field(default=50, description="random restarts; the best one is kept")
+    n_runs: int = Field(default=50, ge=1, description="random restarts; the best one is kept")
     seed: int = Field(default=0)
 
 
 class KMeansConfig(RestartsConfig):
-    init: str = Field(default="k-means++", description="'k-means++' or 'random'")
+    init: Literal["k-means++", "random"] = Field(default="k-means++", description="K-means start")
 
 
 @dataclass
@@ -146,8 +149,6 @@ def hac_runner(method: str) -> Callable:
 
 def run_kmeans(context, config: KMeansConfig, inputs: Inputs) -> Outcome:
     """K-means with the configured initialisation; the other one is run too and reported."""
-    if config.init not in ("k-means++", "random"):
-        raise ValueError(f"init must be 'k-means++' or 'random', got {config.init!r}")
     n_clusters = cut_at(config, inputs)
     runs = {
         init: baselines.kmeans(

@@ -15,16 +15,20 @@ from pipelines.partitions import datasets
 
 
 class HMMConfig(dg.Config):
-    n_states: int | None = Field(default=None, description="hidden states; None = default, 5")
-    n_iter: int = Field(default=100, description="Baum-Welch iterations at most")
-    tol: float = Field(default=1e-2, description="log-likelihood gain that counts as converged")
-    min_covar: float = Field(default=1e-3, description="variance floor (standardised units)")
+    n_states: int | None = Field(default=None, ge=1, description="hidden states; None = default, 5")
+    n_iter: int = Field(default=100, ge=1, description="Baum-Welch iterations at most")
+    tol: float = Field(
+        default=1e-2, gt=0, description="log-likelihood gain that counts as converged"
+    )
+    min_covar: float = Field(default=1e-3, gt=0, description="variance floor (standardised units)")
     seed: int = 0
 
 
 class HMMDistanceConfig(dg.Config):
-    n_samples: int = Field(default=1, description="sequences sampled per model")
-    sample_length: int = Field(default=0, description="frames per sequence; 0 = the segment's")
+    n_samples: int = Field(default=1, ge=1, description="sequences sampled per model")
+    sample_length: int = Field(
+        default=0, ge=0, description="frames per sequence; 0 = the segment's"
+    )
     seed: int = 0
 
 

@@ -21,7 +21,7 @@ from motion.experiments import (
 from motion.segmentation import Segmentation
 from motion.similarity import negative_euclidean
 from pipelines import plots
-from pipelines.config import resolve
+from pipelines.config import APOptionsConfig, resolve
 from pipelines.partitions import datasets
 from pipelines.reporting import true_labels
 from pipelines.resources import MLflowTracking
@@ -29,18 +29,17 @@ from pipelines.results_report import rebuild_report, section
 from pipelines.settings import data_root, docs_dir
 
 
-class ExperimentsConfig(dg.Config):
+class ExperimentsConfig(APOptionsConfig):
     variants: list[str] = Field(
         default=[v.name for v in FEATURE_VARIANTS],
         description=f"DMP feature variants to run, from {[v.name for v in FEATURE_VARIANTS]}",
     )
     restart_pool: int = Field(
-        default=200, description="single-start K-means/K-medoids runs behind the restart counts"
+        default=200,
+        ge=1,
+        description="single-start K-means/K-medoids runs behind the restart counts",
     )
-    n_runs: int = Field(default=50, description="restarts of K-means/K-medoids at the true K")
-    damping: float = 0.9
-    max_iter: int = 1000
-    convergence_iter: int = 100
+    n_runs: int = Field(default=50, ge=1, description="restarts of K-means/K-medoids at the true K")
 
 
 @dg.asset(partitions_def=datasets, group_name="report")
@@ -66,11 +65,7 @@ def experiments(
     if unknown:
         raise ValueError(f"unknown feature variant(s) {unknown}; known: {list(VARIANTS_BY_NAME)}")
     variants = [VARIANTS_BY_NAME[name] for name in config.variants]
-    ap_options = {
-        "damping": config.damping,
-        "max_iter": config.max_iter,
-        "convergence_iter": config.convergence_iter,
-    }
+    ap_options = config.ap_options()
     n_basis = int(resolve(None, capture, "n_basis", 10, "dmp"))
     k = len(set(truth))
     start = time.perf_counter()

@@ -15,22 +15,21 @@ from motion.evaluation import scores
 from motion.robustness import subset_then_full
 from motion.segmentation import Segmentation
 from pipelines import plots
-from pipelines.config import APConfig, resolve
+from pipelines.config import APConfig, APOptionsConfig, resolve
 from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun, true_labels
 from pipelines.resources import MLflowTracking
 
 
-class SweepConfig(dg.Config):
-    n_points: int = Field(default=80, description="preferences in the log-spaced grid")
-    damping: float = 0.9
-    max_iter: int = 1000
-    convergence_iter: int = 100
+class SweepConfig(APOptionsConfig):
+    n_points: int = Field(default=80, ge=2, description="preferences in the log-spaced grid")
 
 
 class SubsetConfig(APConfig):
-    fraction: float = Field(default=0.7, description="share of the segments in each subset")
-    n_trials: int = Field(default=10, description="random subsets")
+    fraction: float = Field(
+        default=0.7, gt=0.0, lt=1.0, description="share of the segments in each subset"
+    )
+    n_trials: int = Field(default=10, ge=1, description="random subsets")
     seed: int = 0
 
 
@@ -54,11 +53,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         Value: {"sweep": DataFrame(preference, n_clusters, converged, iterations[, ari]),
         "ranges": DataFrame (see motion.affinity.stable_ranges), "median": {...}, "min": {...}}.
         """
-        options = {
-            "damping": config.damping,
-            "max_iter": config.max_iter,
-            "convergence_iter": config.convergence_iter,
-        }
+        options = config.ap_options()
         grid = preference_grid(similarity, config.n_points)
         start = time.perf_counter()
         results = preference_sweep(similarity, grid, progress=context.log.info, **options)

@@ -136,8 +136,10 @@ def write_blocks(path: Path, seed: int = SEED) -> None:
     recordings, labels = generate(seed)
     settings = DATASET_TOML
     if seed != SEED:
-        settings = settings.replace(f"(seed {SEED}); python -m motion.blocks data/blocks",
-                                    f"(seed {seed}); python -m motion.blocks --seed {seed}")
+        settings = settings.replace(
+            f"(seed {SEED}); python -m motion.blocks data/blocks",
+            f"(seed {seed}); python -m motion.blocks --seed {seed}",
+        )
     write_dataset(Path(path), recordings, labels, settings)
 
 

@@ -17,6 +17,7 @@ setting) and what is wrong.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -25,6 +26,10 @@ from pathlib import Path
 import numpy as np
 
 TIME_COLUMN = "t"
+# Bounds that keep every later step finite: DMP fitting differentiates (values / time step), and
+# distances square sums of weights. No motion recording comes near them.
+MAX_FPS = 100_000.0  # frames per second; also 1 / the smallest time step between frames
+MAX_ABS_VALUE = 1e12  # channel values in the data's own units
 
 
 class CaptureError(ValueError):
@@ -142,7 +147,7 @@ def _read_settings(toml_path: Path) -> dict:
     if not toml_path.exists():
         return {}
     try:
-        settings = tomllib.loads(toml_path.read_text())
+        settings = tomllib.loads(read_text(toml_path))
     except tomllib.TOMLDecodeError as error:
         raise CaptureError(f"{toml_path}: not valid TOML: {error}") from error
     known = {"fps", "units", "presegmented", "defaults", "description", "source"}
@@ -153,6 +158,11 @@ def _read_settings(toml_path: Path) -> dict:
         fps = settings["fps"]
         if not isinstance(fps, int | float) or isinstance(fps, bool) or not fps > 0:
             raise CaptureError(f"{toml_path}: fps must be a positive number, got {fps!r}")
+        if not fps <= MAX_FPS:
+            raise CaptureError(
+                f"{toml_path}: fps = {fps!r} is above {MAX_FPS:g} frames per second; "
+                "is it a frame period or a sample count? (fps is frames per second)"
+            )
         settings["fps"] = float(fps)
     if "presegmented" in settings and not isinstance(settings["presegmented"], bool):
         raise CaptureError(f"{toml_path}: presegmented must be true or false")
@@ -174,8 +184,7 @@ def read_recording_csv(
     The capture format itself is ``delimiter=","``, ``time_column="t"``; importers pass others.
     """
     csv_path = Path(csv_path)
-    with open(csv_path, newline="") as handle:
-        rows = list(csv.reader(handle, delimiter=delimiter))
+    rows = list(csv.reader(io.StringIO(read_text(csv_path), newline=""), delimiter=delimiter))
     if not rows:
         raise CaptureError(f"{csv_path}: file is empty (expected a header row of channel names)")
     header = [name.strip() for name in rows[0]]
@@ -217,6 +226,12 @@ def read_recording_csv(
                     f"{csv_path}:{line}: column {header[column]!r} is {cell!r} "
                     "(NaN/Inf not allowed)"
                 )
+            if abs(number) > MAX_ABS_VALUE:
+                raise CaptureError(
+                    f"{csv_path}:{line}: column {header[column]!r} is {cell!r}, above "
+                    f"{MAX_ABS_VALUE:g} in magnitude: the models' distances would overflow; "
+                    "record it in other units"
+                )
             values[index, column] = number
 
     if time_column in header:
@@ -230,6 +245,13 @@ def read_recording_csv(
             raise CaptureError(
                 f"{csv_path}:{bad + 3}: time {times[bad + 1]} is not after the previous frame's "
                 f"{times[bad]} (timestamps must strictly increase)"
+            )
+        if np.any(steps < 1.0 / MAX_FPS):
+            bad = int(np.argmax(steps < 1.0 / MAX_FPS))
+            raise CaptureError(
+                f"{csv_path}:{bad + 3}: time {times[bad + 1]} is only {steps[bad]:.3g} s after "
+                f"the previous frame's; steps under {1.0 / MAX_FPS:g} s (more than {MAX_FPS:g} "
+                "frames per second) are not motion data: is the time column in seconds?"
             )
     else:
         if fps is None:
@@ -255,8 +277,7 @@ def _read_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledIn
 def check_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledInterval, ...]:
     """The labels in ``labels_path``, checked against the known ``recording_ids``."""
     labels_path = Path(labels_path)
-    with open(labels_path, newline="") as handle:
-        rows = list(csv.reader(handle))
+    rows = list(csv.reader(io.StringIO(read_text(labels_path), newline="")))
     if not rows:
         raise CaptureError(f"{labels_path}: file is empty (expected a header row)")
     header = [name.strip() for name in rows[0]]
@@ -266,6 +287,7 @@ def check_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledIn
             f"'recording_id,start,end,label', got {','.join(header)!r}"
         )
     labels = []
+    first_line: dict[str, tuple[int, str]] = {}  # recording-level labels: line and label
     for index, row in enumerate(rows[1:]):
         line = index + 2
         if len(row) != len(header):
@@ -286,8 +308,36 @@ def check_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledIn
                 raise CaptureError(f"{labels_path}:{line}: start/end must be seconds") from None
             if not end > start:
                 raise CaptureError(f"{labels_path}:{line}: end {end} is not after start {start}")
+        else:
+            earlier = first_line.setdefault(record["recording_id"], (line, record["label"]))
+            if earlier[1] != record["label"]:
+                raise CaptureError(
+                    f"{labels_path}:{line}: recording {record['recording_id']!r} is labelled "
+                    f"{record['label']!r} here and {earlier[1]!r} on line {earlier[0]}; "
+                    "a recording has one label (use start,end columns for several motions)"
+                )
         labels.append(LabelledInterval(record["recording_id"], record["label"], start, end))
     return tuple(labels)
+
+
+def read_text(path: Path) -> str:
+    """The text of ``path``, UTF-8 with or without a byte-order mark (as Excel saves it).
+
+    Any other encoding is a :class:`CaptureError` naming the file and what it looks like.
+    """
+    data = Path(path).read_bytes()
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise CaptureError(
+            f"{path}: the file is UTF-16 text; save it as UTF-8 (e.g. 'CSV UTF-8' in Excel)"
+        )
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        line = data[: error.start].count(b"\n") + 1
+        raise CaptureError(
+            f"{path}:{line}: byte {data[error.start]:#04x} at offset {error.start} is not UTF-8 "
+            "(the file looks Latin-1 or another legacy encoding); save it as UTF-8"
+        ) from None
 
 
 def is_number(text: str) -> bool:

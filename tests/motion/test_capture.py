@@ -62,6 +62,8 @@ def test_list_datasets_finds_only_capture_folders(tmp_path):
         ("x,x\n1,2\n3,4\n", "a.csv:1", "duplicate"),
         ("t,x\n0,1\n1,2\n1,3\n", "a.csv:4", "strictly increase"),
         ("t,x\n0,1\n2,2\n1,3\n", "a.csv:4", "strictly increase"),
+        ("t,x\n0,1\n1e-300,2\n1,3\n", "a.csv:3", "is the time column in seconds"),
+        ("x,y\n1,2\n3,1e300\n", "a.csv:3", "distances would overflow"),
     ],
 )
 def test_bad_recording_is_named_with_line(tmp_path, text, where, what):
@@ -91,6 +93,7 @@ def test_frame_times_need_t_or_fps(tmp_path):
         ("fps = -3\n", "fps must be a positive number"),
         ("fps = [\n", "not valid TOML"),
         ("fsp = 30\n", "unknown setting"),
+        ("fps = 1e300\n", "above 100000 frames per second"),
     ],
 )
 def test_bad_settings(tmp_path, toml, what):
@@ -107,6 +110,7 @@ def test_bad_settings(tmp_path, toml, what):
         ("id,label\na,A\n", "labels.csv:1", "header must be"),
         ("recording_id,label\na,\n", "labels.csv:2", "empty label"),
         ("recording_id,start,end,label\na,1,0.5,A\n", "labels.csv:2", "not after start"),
+        ("recording_id,label\na,A\na,B\n", "labels.csv:3", "'B' here and 'A' on line 2"),
     ],
 )
 def test_bad_labels(tmp_path, labels, where, what):
@@ -114,3 +118,28 @@ def test_bad_labels(tmp_path, labels, where, what):
     with pytest.raises(CaptureError) as error:
         load_dataset(folder)
     assert where in str(error.value) and what in str(error.value)
+
+
+def test_utf8_with_byte_order_mark_loads_like_plain_utf8(tmp_path):
+    """Excel's "CSV UTF-8" starts every file with a byte-order mark."""
+    folder = make_dataset(tmp_path, {"a.csv": GOOD, "b.csv": GOOD})
+    bom = b"\xef\xbb\xbf"
+    (folder / "recordings" / "b.csv").write_bytes(bom + GOOD.encode())
+    (folder / "labels.csv").write_bytes(bom + b"recording_id,label\na,A\nb,B\n")
+    dataset = load_dataset(folder)
+    assert [r.channels for r in dataset.recordings] == [("x", "y"), ("x", "y")]
+    assert [label.label for label in dataset.labels] == ["A", "B"]
+
+
+@pytest.mark.parametrize(
+    "data, what",
+    [
+        ("x,y\n0,0\n1,1\n".encode("utf-16"), "a.csv: the file is UTF-16 text"),
+        ("x,y\n0,0\n1,1\n2,caf\u00e9\n".encode("latin-1"), "a.csv:4: byte 0xe9"),
+    ],
+)
+def test_other_encodings_are_named(tmp_path, data, what):
+    folder = make_dataset(tmp_path, {"a.csv": GOOD})
+    (folder / "recordings" / "a.csv").write_bytes(data)
+    with pytest.raises(CaptureError, match=what):
+        load_dataset(folder)

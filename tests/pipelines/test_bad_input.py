@@ -52,7 +52,7 @@ def world(tmp_path_factory, blocks_path):
         os.environ["MOTION_DATA_DIR"] = previous
 
 
-def run(world):
+def run(world, run_config=None):
     return dg.materialize(
         [*ASSETS, *CHECKS],
         selection=SELECTION,
@@ -60,6 +60,7 @@ def run(world):
         resources=world["resources"],
         instance=world["instance"],
         raise_on_error=False,
+        run_config=run_config,
     )
 
 
@@ -154,6 +155,30 @@ CASES = {
         "rec05.csv:4",
         "timestamps must strictly increase",
     ),
+    "one recording with two labels": (
+        lambda d: _write(d / "labels.csv", (d / "labels.csv").read_text() + "rec05,RLt\n"),
+        "labels.csv:26",
+        "'RLt' here and",
+    ),
+    "UTF-16 file": (
+        lambda d: (d / "recordings/rec05.csv").write_bytes(
+            (d / "recordings/rec05.csv").read_text().encode("utf-16")
+        ),
+        "rec05.csv",
+        "UTF-16 text; save it as UTF-8",
+    ),
+    "huge fps": (
+        lambda d: _write(
+            d / "dataset.toml", (d / "dataset.toml").read_text().replace("fps = 30", "fps = 1e300")
+        ),
+        "dataset.toml",
+        "above 100000 frames per second",
+    ),
+    "values that overflow distances": (
+        lambda d: _write(d / "recordings/rec05.csv", "y,z\n0.1,0.2\n1e300,0.3\n0.2,0.2\n"),
+        "rec05.csv:3",
+        "distances would overflow",
+    ),
     "labels name unknown recordings": (
         lambda d: _write(d / "labels.csv", (d / "labels.csv").read_text() + "rec99,LR\n"),
         "labels.csv:26",
@@ -234,4 +259,35 @@ def test_a_failing_blocking_check_stops_the_downstream_assets(world, mine):
     assert materialized == {"capture"}  # segments, models, similarity, AP: skipped
     after = stored(world)
     assert {a: after[a] for a in SELECTION[1:]} == {a: before_values[a] for a in SELECTION[1:]}
+    assert mlflow_history(world) == before_runs
+
+
+def test_a_byte_order_mark_is_read_as_utf8(world, mine):
+    """What Excel writes by default ("CSV UTF-8") loads like any other file."""
+    path = mine / "recordings" / "rec05.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    result = run(world)
+    assert result.success
+    assert result.output_for_node("capture").recording("rec05").channels == ("y", "z")
+
+
+@pytest.mark.parametrize(
+    "ops, where",
+    [
+        ({"ap_dmp": {"config": {"preference": "banana"}}}, "ap_dmp.preference = 'banana'"),
+        ({"ap_dmp": {"config": {"damping": 1.5}}}, "ap_dmp.damping = 1.5"),
+        ({"dmp_similarity": {"config": {}}, "ap_dmp": {"config": {"max_iter": 0}}}, "max_iter"),
+    ],
+)
+def test_a_setting_that_cannot_work_fails_before_any_step(world, ops, where):
+    before_values, before_runs = stored(world), mlflow_history(world)
+    result = run(world, run_config={"ops": ops})
+    assert not result.success
+    message = failure_message(result)
+    assert "run config: " in message and where in message, message
+    failed = [e.step_key for e in result.all_events if e.is_step_failure]
+    assert failed == ["capture"]  # the first step, before segments, models and similarity
+    materialized = [e for e in result.all_events if e.event_type_value == "ASSET_MATERIALIZATION"]
+    assert materialized == []
+    assert stored(world) == before_values
     assert mlflow_history(world) == before_runs

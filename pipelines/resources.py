@@ -2,13 +2,15 @@
 clustering (see DESIGN.md, "MLflow").
 
 Assets of one Dagster run execute in separate processes, so the parent run is found-or-created
-under an exclusive file lock (keyed by nothing but this machine). The same lock serialises
-writes to a local SQLite store, which does not like concurrent writers; an ``mlflow server``
-handles concurrency itself.
+under an exclusive file lock, one per store (keyed by the tracking URI, so that unrelated
+checkouts and stores on one machine never wait on each other). The same lock serialises writes
+to a local SQLite store, which does not like concurrent writers; an ``mlflow server`` handles
+concurrency itself.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import tempfile
 import time
@@ -34,6 +36,10 @@ class MLflowTracking(dg.ConfigurableResource):
 
     def resolved_uri(self) -> str:
         return self.tracking_uri or default_tracking_uri()
+
+    def lock_name(self) -> str:
+        """The name of this store's write lock (see :func:`pipelines.locks.exclusive`)."""
+        return "mlflow-" + hashlib.sha1(self.resolved_uri().encode()).hexdigest()[:16]
 
     def _client(self):
         from mlflow.tracking import MlflowClient
@@ -86,7 +92,7 @@ class MLflowTracking(dg.ConfigurableResource):
         from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
 
         dagster_run_id, dataset = context.run.run_id, context.partition_key
-        with exclusive("mlflow"):
+        with exclusive(self.lock_name()):
             client = self._client()
             experiment_id = self._experiment_id(client)
             parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)
@@ -112,7 +118,7 @@ class MLflowTracking(dg.ConfigurableResource):
         """Attach artifacts (e.g. the evaluation table) to the parent run of ``context``'s
         Dagster run and data set; returns its id."""
         dagster_run_id, dataset = context.run.run_id, context.partition_key
-        with exclusive("mlflow"):
+        with exclusive(self.lock_name()):
             client = self._client()
             experiment_id = self._experiment_id(client)
             parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)

@@ -8,6 +8,7 @@ feature-variant verdict computed from the CSVs (so nothing in the report is type
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -126,7 +127,8 @@ def variant_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
 def rebuild_report(docs: Path, datasets: list[str]) -> Path:
     """Join the sections of ``datasets`` found in ``docs/results/`` into ``docs/results.md``."""
     folder = docs / "results"
-    with exclusive("results-report"):
+    key = hashlib.sha1(str(docs.resolve()).encode()).hexdigest()[:16]
+    with exclusive(f"results-report-{key}"):  # one lock per report folder
         present = [d for d in datasets if (folder / f"{d}.md").exists()]
         frames = [pd.read_csv(folder / f"{d}.csv").assign(dataset=d) for d in present]
         all_rows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     Path(os.environ["DAGSTER_HOME"]).mkdir(parents=True, exist_ok=True)
     instance = dg.DagsterInstance.get()
     register_datasets(instance, names)
-    failed = []
+    failures = []
     for name in names:
         count = len(args.select) if args.select else len(ASSETS)
         print(f"\n=== {name}: materializing {count} assets ===", flush=True)
@@ -64,35 +64,66 @@ def main(argv: list[str] | None = None) -> int:
             run_config={"loggers": {"console": {"config": {"log_level": args.log_level}}}},
             raise_on_error=False,
         )
-        if not result.success:
-            failed.append(name)
-            for event in result.all_events:
-                if event.is_step_failure:
-                    print(f"FAILED {event.step_key}: {event.event_specific_data.error.message}")
-            continue
+        failures += [(name, step, message) for step, message in step_failures(result)]
+        if not result.success and not any(failure[0] == name for failure in failures):
+            failures.append((name, "run", f"failed without a step error; see run {result.run_id}"))
         if args.select:
             print(f"Dagster run {result.run_id}")
-            continue
-        for model in ("dmp", "hmm"):
-            print(f"\n{name} · {model.upper()} models")
-            table = result.output_for_node(f"evaluation_{model}")
-            print(table.round(3).to_markdown(index=False))
-            sweep = result.output_for_node(f"preference_sweep_{model}")
-            print(
-                f"AP at the median preference ({sweep['median']['preference']:.4g}): "
-                f"{sweep['median']['n_clusters']} clusters; at the minimum "
-                f"({sweep['min']['preference']:.4g}): {sweep['min']['n_clusters']} clusters."
-            )
-            ranges = sweep["ranges"]
-            print("Stable preference ranges (2 or more grid points):")
-            print(ranges[ranges["n_points"] >= 2].round(4).to_markdown(index=False))
-        print(f"Dagster run {result.run_id}")
+        else:
+            print_tables(result, name)
     print(f"\nMLflow store: {default_tracking_uri()} (experiment motion-prototypes)")
     print(f"Report: {docs_dir() / 'results.md'}")
-    if failed:
-        print(f"data sets that failed: {failed}")
+    if failures:
+        # last, so that the cause is what a user sees at the end of a long log
+        print(f"\n{len(failures)} step(s) failed; the other branches' results are above:")
+        for name, step, message in failures:
+            print(f"FAILED {name} · {step}: {message}")
         return 1
     return 0
+
+
+def step_failures(result) -> list[tuple[str, str]]:
+    """(step, the error's own message) for every failed step of ``result``.
+
+    Dagster wraps an asset's exception in "Error occurred while executing op ..."; the cause
+    at the bottom of the chain is what the asset said (file, line, problem).
+    """
+    failures = []
+    for event in result.all_events:
+        if event.is_step_failure:
+            error = event.event_specific_data.error
+            while error.cause is not None:
+                error = error.cause
+            failures.append((event.step_key, error.message.strip()))
+    return failures
+
+
+def print_tables(result, name: str) -> None:
+    """The evaluation table and sweep summary of every model whose branch materialized."""
+    done = {
+        event.asset_key.to_user_string()
+        for event in result.all_events
+        if event.event_type_value == "ASSET_MATERIALIZATION"
+    }
+    for model in ("dmp", "hmm"):
+        if f"evaluation_{model}" not in done:
+            print(f"\n{name} · {model.upper()} models: not materialized (see FAILED below)")
+            continue
+        print(f"\n{name} · {model.upper()} models")
+        table = result.output_for_node(f"evaluation_{model}")
+        print(table.round(3).to_markdown(index=False))
+        if f"preference_sweep_{model}" not in done:
+            continue
+        sweep = result.output_for_node(f"preference_sweep_{model}")
+        print(
+            f"AP at the median preference ({sweep['median']['preference']:.4g}): "
+            f"{sweep['median']['n_clusters']} clusters; at the minimum "
+            f"({sweep['min']['preference']:.4g}): {sweep['min']['n_clusters']} clusters."
+        )
+        ranges = sweep["ranges"]
+        print("Stable preference ranges (2 or more grid points):")
+        print(ranges[ranges["n_points"] >= 2].round(4).to_markdown(index=False))
+    print(f"Dagster run {result.run_id}")
 
 
 if __name__ == "__main__":

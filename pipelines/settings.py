@@ -30,5 +30,14 @@ def default_tracking_uri() -> str:
 
 
 def docs_dir() -> Path:
-    """Where the results asset writes ``results.md``: ``$MOTION_DOCS_DIR`` or ``docs/``."""
-    return Path(os.environ.get("MOTION_DOCS_DIR", PROJECT_DIR / "docs")).resolve()
+    """Where the results asset writes ``results.md`` and its tables and plots.
+
+    ``$MOTION_DOCS_DIR`` when set; else the project's committed ``docs/`` for the embedded data
+    root ``data/``; else ``<data root>/report/``, beside the data it reports on, so that a run on
+    another root never rewrites the committed report with only that root's data sets.
+    """
+    if os.environ.get("MOTION_DOCS_DIR"):
+        return Path(os.environ["MOTION_DOCS_DIR"]).resolve()
+    if data_root() == (PROJECT_DIR / "data").resolve():
+        return (PROJECT_DIR / "docs").resolve()
+    return data_root() / "report"

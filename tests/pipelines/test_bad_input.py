@@ -291,3 +291,17 @@ def test_a_setting_that_cannot_work_fails_before_any_step(world, ops, where):
     assert materialized == []
     assert stored(world) == before_values
     assert mlflow_history(world) == before_runs
+
+
+def test_make_run_ends_with_the_failed_steps_own_message(world, mine, capsys):
+    from pipelines.run_all import print_tables, step_failures
+
+    _write(mine / "recordings/rec05.csv", "y,z\n0.1,0.2\nnan,0.3\n0.2,0.2\n")
+    result = run(world)
+    failures = step_failures(result)
+    assert [step for step, _ in failures] == ["capture"]
+    message = failures[0][1]
+    assert f"{mine / 'recordings' / 'rec05.csv'}:3: column 'y' is 'nan'" in message
+    assert "Error occurred while executing" not in message
+    print_tables(result, NAME)
+    assert "DMP models: not materialized" in capsys.readouterr().out

@@ -82,10 +82,13 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     options = config.options(inputs.capture, inputs.model)
     ids = [s.segment_id for s in inputs.segments]
     asset = f"ap_{inputs.model}"
-    # Messages belong to one similarity: same models, same AP options.
+    # Messages belong to one similarity (the store compares its content) and one set of AP
+    # options; the model settings are in the key so that a change never reuses a file.
     settings = {**options, **inputs.models[0].fit_settings(), **inputs.segments.fit_settings()}
     store = inputs.message_store
-    warm = store.warm_start(asset, context.partition_key, settings, ids) if store else None
+    warm = None
+    if store is not None:
+        warm = store.warm_start(asset, context.partition_key, settings, ids, inputs.similarity)
     result = affinity_propagation(
         inputs.similarity,
         **options,
@@ -93,16 +96,34 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         return_messages=store is not None,
     )
     if store is not None:
-        store.save(asset, context.partition_key, settings, ids, result.messages)
+        store.save(
+            asset,
+            context.partition_key,
+            settings,
+            ids,
+            inputs.similarity,
+            result.messages,
+            result.converged,
+        )
     if warm:
         context.log.info(
             f"warm start from the last run's messages ({warm[1]} of {len(ids)} "
             f"segments carried over): {result.n_iter} iterations"
         )
+    if result.retried:
+        context.log.warning(
+            f"AP did not converge at damping {config.damping}; repeated with adaptive damping: "
+            + (
+                f"converged at damping {result.damping:g} in {result.n_iter} iterations"
+                if result.converged
+                else "did not converge either"
+            )
+        )
     if not result.converged:
         context.log.warning(
             f"AP did not converge in {result.n_iter} iterations ({result.n_clusters} "
-            "exemplars at the last one); raise damping or max_iter"
+            "exemplars at the last one): the result is marked non-converged everywhere it is "
+            "used; raise max_iter or damping"
         )
     return Outcome(
         labels=result.labels,
@@ -110,6 +131,8 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             **options,
             "preference_value": float(result.preference[0]),
             "warm_start": bool(warm),
+            "retried_adaptive": result.retried,
+            "final_damping": result.damping,
         },
         exemplars=result.exemplars,
         n_iter=result.n_iter,
@@ -118,6 +141,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             "net_similarity": result.net_similarity,
             "warm_start": bool(warm),
             "oscillation_period": result.oscillation_period,
+            "retried_adaptive": result.retried,
         },
         metrics={
             "net_similarity": result.net_similarity,
@@ -247,6 +271,11 @@ def clustering_asset(
         start = time.perf_counter()
         outcome = run(context, config, inputs)
         seconds = time.perf_counter() - start
+        notes = ["not converged"] if outcome.converged is False else []
+        ap = inputs.ap_run
+        if ap is not None and not ap.converged and getattr(config, "n_clusters", 1) == 0:
+            notes.append("K from a non-converged AP")
+            context.log.warning(f"cut at the {ap.n_clusters} clusters of a non-converged AP")
         params = {
             **outcome.params,
             **segments.fit_settings(),
@@ -269,6 +298,7 @@ def clustering_asset(
             similarity=similarity,
             details=outcome.details,
             extra_metrics=outcome.metrics,
+            note="; ".join(notes),
         )
 
     return clustering

@@ -15,8 +15,9 @@ NEEDS_FEATURES = {"hac_ward", "kmeans"}  # Euclidean vectors, not a precomputed 
 
 
 def comparison_table(runs: dict[str, ClusteringRun], not_applicable=()) -> pd.DataFrame:
-    """One row per clustering: clusters, ARI, NMI, purity, iterations, converged, seconds and
-    whether a HAC hierarchy holds the true classes at some level; a row saying so for each
+    """One row per clustering: clusters, ARI, NMI, purity, iterations, converged, seconds,
+    whether a HAC hierarchy holds the true classes at some level and a note (e.g. "not
+    converged", "K from a non-converged AP"); a row saying so for each
     algorithm in ``not_applicable`` (names such as "hac-ward")."""
     rows = []
     for name, run in runs.items():
@@ -33,6 +34,7 @@ def comparison_table(runs: dict[str, ClusteringRun], not_applicable=()) -> pd.Da
                 "converged": run.converged,
                 "seconds": run.seconds,
                 "exact_levels": "" if levels is None else (",".join(map(str, levels)) or "none"),
+                "note": run.details.get("note", ""),
             }
         )
     for algorithm in not_applicable:

@@ -112,6 +112,7 @@ def experiments(
                 "algorithm": record["algorithm"],
                 "features": record["features"],
                 "experiment": "results",
+                **({"note": record["note"]} if record.get("note") else {}),
             },
             params={
                 "target_n_clusters": k,
@@ -127,6 +128,9 @@ def experiments(
                 "purity": record["purity"],
                 "iterations": record["iterations"],
                 "converged": None if record["converged"] is None else float(record["converged"]),
+                "reached_target_k": float(record["n_clusters"] == k)
+                if record["algorithm"].endswith("true-k")
+                else None,
                 "seconds": record["seconds"] + record["feature_seconds"],
             },
         )

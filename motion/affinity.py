@@ -19,7 +19,7 @@ compiled kernels (:mod:`motion._ap_kernels`) that stream over them row by row.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,6 +53,7 @@ class APResult:
     oscillation_period: int | None = None
     damping: float | None = None
     messages: tuple[np.ndarray, np.ndarray] | None = None
+    retried: bool = False
 
     @property
     def n_clusters(self) -> int:
@@ -116,6 +117,7 @@ def affinity_propagation(
     adaptive_damping: bool = False,
     init_messages: tuple[np.ndarray, np.ndarray] | None = None,
     return_messages: bool = False,
+    retry_adaptive: bool = False,
 ) -> APResult:
     """Cluster n points given their pairwise similarities ``S`` (n, n), larger = more similar.
 
@@ -132,10 +134,41 @@ def affinity_propagation(
     - ``init_messages``: (R, A) to start from instead of zeros, e.g. a previous run's
       ``messages`` extended by :func:`extend_messages` (incremental AP).
     - ``return_messages``: keep the final (R, A) in the result.
+    - ``retry_adaptive``: when the run does not converge (and ``adaptive_damping`` is off), run
+      again from the same start with adaptive damping; the repeat's result is returned if it
+      converged (``retried`` is set either way). Costs at most one more run.
 
     Memory: R and A, n x n each, beside S itself (not copied when it is already of ``dtype``
     and C-ordered).
     """
+    if retry_adaptive and not adaptive_damping:
+        options = {
+            "preference": preference,
+            "damping": damping,
+            "max_iter": max_iter,
+            "convergence_iter": convergence_iter,
+            "noise_seed": noise_seed,
+            "dtype": dtype,
+            "init_messages": init_messages,
+            "return_messages": return_messages,
+        }
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", AffinityPropagationWarning)
+            first = affinity_propagation(S, **options)
+            if first.converged:
+                return first
+            again = affinity_propagation(S, adaptive_damping=True, **options)
+        if again.converged:
+            return replace(again, retried=True)
+        cycling = f" (exemplar sets cycling with period {first.oscillation_period})"
+        warnings.warn(
+            f"Affinity propagation did not converge in {max_iter} iterations"
+            f"{cycling if first.oscillated else ''}, nor with adaptive damping (up to "
+            f"{again.damping:g}); the result is the first run's last exemplar set",
+            AffinityPropagationWarning,
+            stacklevel=2,
+        )
+        return replace(first, retried=True)
     dtype = np.dtype(dtype)
     if dtype not in (np.float32, np.float64):
         raise ValueError(f"dtype must be float32 or float64, got {dtype}")
@@ -490,42 +523,130 @@ def sparse_affinity_propagation(
     )
 
 
-def preference_for_k(
-    S: np.ndarray, k: int, *, max_steps: int = 40, **ap_options
-) -> tuple[float, APResult]:
-    """A preference at which AP finds exactly ``k`` clusters, by bisection within the exact
-    preference range (the bounds that give 1 and n clusters), as R's ``apclusterK``.
+@dataclass(frozen=True)
+class ClustersForK:
+    """What :func:`preference_for_k` found: the ``preference`` and AP's ``result`` there, and
+    ``method``, how exactly K was reached: ``"bisection"``, ``"grid"`` (a finer search where
+    bisection jumped over K, also at a higher damping), ``"merged"`` (the closest AP result
+    above K, its clusters merged down to K as R's ``aggExCluster`` does) or ``"closest"`` (no
+    way to K: the result nearest to it; ``reached_k`` says how many). ``merged_from``: the
+    number of AP clusters that were merged."""
 
-    Bisects the preference's magnitude geometrically when the range is all negative (as for
-    negated distances), else linearly. Returns the preference and its result; when no
-    preference within ``max_steps`` gives exactly k, returns the closest one found and warns.
+    preference: float
+    result: APResult
+    method: str
+    merged_from: int | None = None
+
+    @property
+    def reached_k(self) -> int:
+        return self.result.n_clusters
+
+
+def preference_for_k(
+    S: np.ndarray, k: int, *, max_steps: int = 40, grid_points: int = 16, **ap_options
+) -> ClustersForK:
+    """A preference at which AP finds exactly ``k`` clusters.
+
+    1. Bisection within the exact preference range (the bounds that give 1 and n clusters), as
+       R's ``apclusterK``: geometric in the preference's magnitude when the range is negative.
+    2. AP's cluster count is not monotone in the preference, so where bisection jumps over k,
+       ``grid_points`` preferences log-spaced across the last bracket (widened 2x each way),
+       at the given damping and then at damping 0.95.
+    3. Else the closest result with more than k clusters, merged down to k
+       (:func:`merge_clusters`).
+    Warns unless bisection or the grid found k.
     """
     n = S.shape[0]
     if not 1 <= k <= n:
         raise ValueError(f"k must be between 1 and {n}, got {k}")
     p_min, p_max = preference_range(S)
     low, high = p_min, p_max  # clusters(low) ~ 1, clusters(high) ~ n
-    best = None
+    tried: list[tuple[float, APResult]] = []
+
+    def run(preference: float, **extra) -> APResult:
+        result = affinity_propagation(S, preference=preference, **{**ap_options, **extra})
+        tried.append((preference, result))
+        return result
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)
         for _ in range(max_steps):
-            if low < 0 and high < 0:
-                middle = -float(np.sqrt(low * high))
-            else:
-                middle = (low + high) / 2.0
-            result = affinity_propagation(S, preference=middle, **ap_options)
-            if best is None or abs(result.n_clusters - k) < abs(best[1].n_clusters - k):
-                best = (middle, result)
+            middle = -float(np.sqrt(low * high)) if low < 0 and high < 0 else (low + high) / 2.0
+            result = run(middle)
             if result.n_clusters == k:
-                return middle, result
+                return ClustersForK(middle, result, "bisection")
             if result.n_clusters < k:
                 low = middle
             else:
                 high = middle
+        if low < 0 and high < 0:
+            grid = -np.geomspace(2.0 * abs(low), abs(high) / 2.0, grid_points)
+        else:
+            grid = np.linspace(low - (high - low), high + (high - low), grid_points)
+        for extra in ({}, {"damping": max(0.95, ap_options.get("damping", 0.9))}):
+            for preference in grid:
+                if run(float(preference), **extra).n_clusters == k:
+                    return ClustersForK(float(preference), tried[-1][1], "grid")
+    above = [(p, r) for p, r in tried if r.n_clusters > k]
+    if above:
+        preference, result = min(above, key=lambda pair: pair[1].n_clusters)
+        labels, exemplars = merge_clusters(S, result.labels, result.exemplars, k)
+        merged = replace(
+            result,
+            labels=labels,
+            exemplars=exemplars,
+            net_similarity=net_similarity(S, result.preference, labels, exemplars),
+        )
+        warnings.warn(
+            f"no preference gives exactly {k} clusters (bisection, then {2 * grid_points} grid "
+            f"points); merged the {result.n_clusters} clusters at {preference:.6g} down to {k}",
+            AffinityPropagationWarning,
+            stacklevel=2,
+        )
+        return ClustersForK(preference, merged, "merged", merged_from=result.n_clusters)
+    preference, result = min(tried, key=lambda pair: abs(pair[1].n_clusters - k))
     warnings.warn(
-        f"no preference in {max_steps} bisection steps gives exactly {k} clusters; "
-        f"returning {best[0]:.6g} with {best[1].n_clusters}",
+        f"no preference gives exactly {k} clusters and none gives more; returning "
+        f"{preference:.6g} with {result.n_clusters}",
         AffinityPropagationWarning,
         stacklevel=2,
     )
-    return best
+    return ClustersForK(preference, result, "closest")
+
+
+def merge_clusters(
+    S: np.ndarray, labels: np.ndarray, exemplars: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Merge exemplar-based clusters down to ``k``, as R apcluster's ``aggExCluster``.
+
+    At each step the two clusters whose union has the highest mean similarity of its members
+    to the union's best exemplar are joined; that exemplar (the member with the largest sum of
+    similarities to the others) becomes the joint cluster's. ``labels`` (n,) index
+    ``exemplars`` (K,); returns the same for k clusters, in exemplar index order.
+    """
+    S = np.asarray(S, dtype=float)
+    members = [np.flatnonzero(labels == c) for c in range(len(exemplars))]
+
+    def best_exemplar(points: np.ndarray) -> tuple[float, int]:
+        block = S[np.ix_(points, points)].copy()
+        np.fill_diagonal(block, 0.0)  # a point's similarity to itself is not counted
+        sums = block.sum(axis=0)
+        best = int(np.argmax(sums))
+        return float(sums[best]) / max(len(points) - 1, 1), int(points[best])
+
+    while len(members) > k:
+        score, pair = -np.inf, (0, 1)
+        for a in range(len(members)):
+            for b in range(a + 1, len(members)):
+                value = best_exemplar(np.concatenate([members[a], members[b]]))[0]
+                if value > score:
+                    score, pair = value, (a, b)
+        a, b = pair
+        members[a] = np.sort(np.concatenate([members[a], members[b]]))
+        del members[b]
+    chosen = [best_exemplar(points)[1] if len(points) > 1 else int(points[0]) for points in members]
+    order = np.argsort(chosen)
+    new_labels = np.empty(len(labels), dtype=int)
+    for new, old in enumerate(order):
+        new_labels[members[old]] = new
+    return new_labels, np.array(chosen)[order]

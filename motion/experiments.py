@@ -95,19 +95,24 @@ def clustering_rows(
     ``S`` (n, n) is the similarity (negative distance); ``features`` (n, d), when given, are
     the Euclidean vectors behind it (needed by HAC-ward and K-means, which are left out
     otherwise). Each row: algorithm, preference, n_clusters, ari, nmi, purity, iterations,
-    converged, seconds.
+    converged, seconds, note ("not converged"; for ap-true-k how K was reached when bisection
+    and the grid search did not reach it, see :func:`motion.affinity.preference_for_k`).
     """
     ap_options = dict(ap_options or {})
     k = len(set(labels_true))
     distances = -np.asarray(S, dtype=float)
     np.fill_diagonal(distances, 0.0)
     rows = []
+    notes: dict[str, str] = {}  # algorithm -> what a reader must know about its row
 
     def row(algorithm, run: Callable[[], tuple]) -> None:
         """Time ``run`` () -> (labels, n_iter, converged, preference) and add its row."""
         start = time.perf_counter()
         labels, n_iter, converged, preference_used = run()
         seconds = time.perf_counter() - start
+        note = [notes.pop(algorithm)] if algorithm in notes else []
+        if converged is False and algorithm.startswith("ap-"):
+            note.append("not converged")
         rows.append(
             {
                 "algorithm": algorithm,
@@ -117,6 +122,7 @@ def clustering_rows(
                 "iterations": n_iter,
                 "converged": converged,
                 "seconds": seconds,
+                "note": "; ".join(note),
             }
         )
 
@@ -130,8 +136,12 @@ def clustering_rows(
         row(f"ap-{name}", ap)
 
     def ap_at_k():
-        preference, result = preference_for_k(S, k, **ap_options)
-        return result.labels, result.n_iter, result.converged, preference
+        found = preference_for_k(S, k, **ap_options)
+        if found.method == "merged":
+            notes["ap-true-k"] = f"K by merging {found.merged_from} AP clusters"
+        elif found.method == "closest":
+            notes["ap-true-k"] = f"reached K = {found.reached_k}, not {k}"
+        return found.result.labels, found.result.n_iter, found.result.converged, found.preference
 
     row("ap-true-k", ap_at_k)
     for method in HAC_METHODS:

@@ -37,13 +37,18 @@ class APOptionsConfig(dg.Config):
     convergence_iter: int = Field(
         default=100, ge=1, description="stop after this many iterations with unchanged exemplars"
     )
+    retry_adaptive: bool = Field(
+        default=True,
+        description="repeat a run that did not converge with adaptive damping (at most once)",
+    )
 
     def ap_options(self) -> dict:
-        """damping, max_iter and convergence_iter as keyword arguments."""
+        """damping, max_iter, convergence_iter and retry_adaptive as keyword arguments."""
         return {
             "damping": self.damping,
             "max_iter": self.max_iter,
             "convergence_iter": self.convergence_iter,
+            "retry_adaptive": self.retry_adaptive,
         }
 
 

@@ -1,9 +1,17 @@
 """Where the ap_* assets keep AP's final messages (R, A) between materializations, so that the
 next run on the same data set and settings starts from them (incremental AP) instead of zeros.
 
-One ``.npz`` per asset, partition and settings (a hash of them names the file): R, A, the
-segment ids they belong to and the settings themselves. Segments that stayed keep their
-messages; new ones start at 0; removed ones are dropped.
+One ``.npz`` per asset, partition and AP/model settings (a hash of them names the file): R, A,
+the segment ids they belong to, the settings, and the similarity matrix they were computed on.
+A warm start must never change the answer, so messages are carried over only
+
+- from a run that converged (a non-converged run deletes the saved messages: its last state
+  depends on where it started, and so would the next run's answer);
+- between segments whose similarities are bit for bit the same as then: the matrix is compared
+  by content, so a change of the similarity's own settings (HMM samples, seed, ...) or of the
+  data behind a segment means a cold start for it.
+
+Segments that stayed keep their messages; new ones start at 0; removed ones are dropped.
 """
 
 from __future__ import annotations
@@ -30,10 +38,19 @@ class APMessageStore(dg.ConfigurableResource):
         return root / asset / partition / f"{key}.npz"
 
     def warm_start(
-        self, asset: str, partition: str, settings: dict, segment_ids: list[str]
+        self,
+        asset: str,
+        partition: str,
+        settings: dict,
+        segment_ids: list[str],
+        similarity: np.ndarray,
     ) -> tuple[tuple[np.ndarray, np.ndarray], int] | None:
-        """Initial (R, A) for ``segment_ids`` from the last run with the same settings, and how
-        many segments they carried over; None when there is nothing usable."""
+        """Initial (R, A) for ``segment_ids`` (n) from the last converged run with the same
+        settings, and how many segments they carried over; None when there is nothing usable.
+
+        ``similarity`` (n, n) is this run's matrix: a saved segment is carried over only if its
+        similarities to every other carried-over segment are exactly those of the saved run.
+        """
         path = self._path(asset, partition, settings)
         if not path.exists():
             return None
@@ -41,12 +58,18 @@ class APMessageStore(dg.ConfigurableResource):
             if json.loads(str(saved["settings"])) != _jsonable(settings):
                 return None
             old_ids = [str(i) for i in saved["segment_ids"]]
-            R_old, A_old = saved["R"], saved["A"]
+            R_old, A_old, S_old = saved["R"], saved["A"], saved["S"]
         position = {segment: index for index, segment in enumerate(old_ids)}
         new_index = [i for i, segment in enumerate(segment_ids) if segment in position]
         if not new_index:
             return None
         old_index = [position[segment_ids[i]] for i in new_index]
+        same = np.array_equal(
+            np.asarray(similarity)[np.ix_(new_index, new_index)],
+            S_old[np.ix_(old_index, old_index)],
+        )
+        if not same:  # another matrix (data or similarity settings changed): start cold
+            return None
         n = len(segment_ids)
         R, A = np.zeros((n, n), R_old.dtype), np.zeros((n, n), A_old.dtype)
         R[np.ix_(new_index, new_index)] = R_old[np.ix_(old_index, old_index)]
@@ -59,15 +82,22 @@ class APMessageStore(dg.ConfigurableResource):
         partition: str,
         settings: dict,
         segment_ids: list[str],
+        similarity: np.ndarray,
         messages: tuple[np.ndarray, np.ndarray],
+        converged: bool,
     ) -> None:
+        """Keep the messages of a converged run; forget any for these settings otherwise."""
         path = self._path(asset, partition, settings)
+        if not converged:
+            path.unlink(missing_ok=True)
+            return
         path.parent.mkdir(parents=True, exist_ok=True)
         temporary = path.with_suffix(".tmp.npz")
         np.savez(
             temporary,
             R=messages[0],
             A=messages[1],
+            S=np.asarray(similarity),
             segment_ids=np.array(segment_ids),
             settings=json.dumps(_jsonable(settings)),
         )

@@ -80,8 +80,13 @@ def report_clustering(
     features: str = "paper",
     details: dict | None = None,
     extra_metrics: dict | None = None,
+    note: str = "",
 ) -> ClusteringRun:
-    """Score, plot and log one clustering; attach the Dagster metadata; return its value."""
+    """Score, plot and log one clustering; attach the Dagster metadata; return its value.
+
+    ``note`` is what a reader of any table must know about the result (e.g. "not
+    converged"): an MLflow tag, a metadata entry and ``details["note"]``.
+    """
     dataset = context.partition_key
     truth = true_labels(segments)
     valid = labels >= 0
@@ -125,7 +130,12 @@ def report_clustering(
     run_id = mlflow.log_run(
         context,
         run_name=f"{algorithm} · {model}",
-        tags={"model": model, "algorithm": algorithm, "features": features},
+        tags={
+            "model": model,
+            "algorithm": algorithm,
+            "features": features,
+            **({"note": note} if note else {}),
+        },
         params=params,
         metrics=metrics,
         artifacts={**artifacts, **images},
@@ -141,6 +151,8 @@ def report_clustering(
         metadata["iterations"] = n_iter
     if converged is not None:
         metadata["converged"] = bool(converged)
+    if note:
+        metadata["note"] = note
     if confusion is not None:
         metadata["confusion"] = dg.MetadataValue.md(confusion.round(2).to_markdown())
     if "confusion.png" in images:
@@ -163,5 +175,5 @@ def report_clustering(
         seconds=seconds,
         scores=run_scores,
         mlflow_run_id=run_id,
-        details=details or {},
+        details={**(details or {}), "note": note},
     )

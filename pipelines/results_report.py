@@ -21,7 +21,7 @@ from pipelines.locks import exclusive
 VERDICT_ALGORITHMS = ("ap-median", "ap-true-k")
 # An ARI difference smaller than this is a tie.
 TIE = 0.005
-COLUMNS = ["features", "algorithm", "n_clusters", "ari", "nmi", "purity", "seconds"]
+COLUMNS = ["features", "algorithm", "n_clusters", "ari", "nmi", "purity", "seconds", "note"]
 
 
 def section(
@@ -43,7 +43,8 @@ def section(
     lines += [f"{int(rows['n_segments'].iloc[0])} segments, {k} true classes.", ""]
     for model, table in rows.groupby("model", sort=False):
         lines += [f"### {model.upper()}", ""]
-        shown = table[COLUMNS].copy()
+        shown = table.reindex(columns=COLUMNS).copy()
+        shown["note"] = shown["note"].fillna("")  # "not converged", how K was reached
         shown["seconds"] = shown["seconds"] + table["feature_seconds"].fillna(0)
         lines += [shown.round(3).to_markdown(index=False), ""]
         paper = table[table["features"] == table["features"].iloc[0]]
@@ -95,11 +96,18 @@ def _headline(paper: pd.DataFrame) -> list[str]:
         paper["algorithm"].str.endswith("-true-k") & (paper["algorithm"] != "ap-true-k")
     ]
     best = baselines.loc[baselines["ari"].idxmax()]
+
+    def marked(algorithm: str) -> str:
+        """ " (note)" after a figure whose row carries a note, e.g. not converged."""
+        note = by_algorithm["note"].get(algorithm) if "note" in by_algorithm else None
+        return f" ({note})" if isinstance(note, str) and note else ""
+
     return [
         f"With the {paper['features'].iloc[0]} features: AP at the median preference "
         f"ARI {by_algorithm.loc['ap-median', 'ari']:.3f} "
-        f"({int(by_algorithm.loc['ap-median', 'n_clusters'])} clusters); AP at the true K "
-        f"ARI {ap_k:.3f}, best baseline at K {best['algorithm']} {best['ari']:.3f} "
+        f"({int(by_algorithm.loc['ap-median', 'n_clusters'])} clusters{marked('ap-median')}); "
+        f"AP at the true K ARI {ap_k:.3f}{marked('ap-true-k')}, best baseline at K "
+        f"{best['algorithm']} {best['ari']:.3f} "
         f"(AP {'+' if ap_k >= best['ari'] else ''}{ap_k - best['ari']:.3f})."
     ]
 

@@ -289,3 +289,38 @@ def test_stable_ranges_groups_consecutive_counts():
     assert [(r["n_clusters"], r["n_points"]) for r in ranges] == [(1, 2), (2, 2), (5, 1)]
     assert ranges[1]["preference_low"] == -2.0 and ranges[1]["preference_high"] == -1.0
     assert ranges[1]["preference_mid"] == pytest.approx(-np.sqrt(2.0))
+
+
+def lattice_similarity(seed: int) -> np.ndarray:
+    """30 points on a half-unit lattice: exact ties make plain AP cycle at damping 0.5."""
+    points = np.round(np.random.default_rng(seed).normal(size=(30, 2)) * 2) / 2
+    return -np.sqrt(((points[:, None, :] - points[None, :, :]) ** 2).sum(-1))
+
+
+def test_a_run_that_does_not_converge_is_retried_with_adaptive_damping():
+    S, options = lattice_similarity(5), {"damping": 0.5, "max_iter": 300, "convergence_iter": 30}
+    with pytest.warns(AffinityPropagationWarning, match="did not converge"):
+        plain = affinity_propagation(S, **options)
+    assert not plain.converged and plain.oscillated and not plain.retried
+    retried = affinity_propagation(S, retry_adaptive=True, **options)
+    adaptive = affinity_propagation(S, adaptive_damping=True, **options)
+    assert retried.converged and retried.retried and retried.damping > 0.5
+    assert np.array_equal(retried.labels, adaptive.labels)
+    assert retried.n_iter == adaptive.n_iter
+
+
+def test_a_converged_run_is_not_retried():
+    S = blobs(3)
+    once = affinity_propagation(S, retry_adaptive=True)
+    assert once.converged and not once.retried
+    assert np.array_equal(once.labels, affinity_propagation(S).labels)
+
+
+def test_when_the_retry_fails_too_the_first_run_is_kept_and_reported():
+    S, options = lattice_similarity(5), {"damping": 0.5, "max_iter": 40, "convergence_iter": 30}
+    with pytest.warns(AffinityPropagationWarning, match="nor with adaptive damping"):
+        result = affinity_propagation(S, retry_adaptive=True, **options)
+    with pytest.warns(AffinityPropagationWarning):
+        plain = affinity_propagation(S, **options)
+    assert result.retried and not result.converged
+    assert np.array_equal(result.labels, plain.labels) and result.n_iter == plain.n_iter

@@ -8,12 +8,14 @@ import pytest
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 from sklearn.base import clone
+from sklearn.metrics import adjusted_rand_score
 from sklearn.neighbors import NearestNeighbors
 
 from motion.affinity import (
     AffinityPropagationWarning,
     affinity_propagation,
     extend_messages,
+    merge_clusters,
     preference_for_k,
     preference_range,
     sparse_affinity_propagation,
@@ -152,8 +154,9 @@ def test_well_separated_data_does_not_oscillate():
 def test_preference_for_k_gives_exactly_k_clusters(k):
     X, _ = blobs(2, n_per=12, n_centres=4)
     S = negative_euclidean(X, squared=True)
-    preference, result = preference_for_k(S, k)
-    assert result.n_clusters == k
+    found = preference_for_k(S, k)
+    preference, result = found.preference, found.result
+    assert result.n_clusters == k and found.method in ("bisection", "grid")
     p_min, p_max = preference_range(S)
     assert p_min <= preference <= p_max
     again = affinity_propagation(S, preference=preference)
@@ -186,3 +189,44 @@ def test_estimator_follows_scikit_learn_conventions():
     assert np.array_equal(precomputed.labels_, model.labels_)
     with pytest.raises(ValueError, match="predict needs feature vectors"):
         precomputed.predict(X)
+
+
+def lattice(seed: int) -> np.ndarray:
+    """Negative distances of 30 points on a half-unit lattice: exact ties make AP's cluster
+    count jump over some K as the preference changes."""
+    points = np.round(np.random.default_rng(seed).normal(size=(30, 2)) * 2) / 2
+    return -np.sqrt(((points[:, None, :] - points[None, :, :]) ** 2).sum(-1))
+
+
+def test_where_bisection_jumps_over_k_a_finer_grid_finds_it():
+    S, k = lattice(24), 9
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        found = preference_for_k(S, k)
+        bisection_only = preference_for_k(S, k, grid_points=0)
+    assert found.method == "grid" and found.reached_k == k and found.result.n_clusters == k
+    assert bisection_only.method != "bisection"  # bisection alone does not get there
+
+
+def test_where_no_preference_gives_k_clusters_are_merged_down_to_k():
+    S, k = lattice(24), 5
+    with pytest.warns(AffinityPropagationWarning, match="merged the 6 clusters"):
+        found = preference_for_k(S, k)
+    assert found.method == "merged" and found.merged_from == 6 and found.reached_k == k
+    labels, exemplars = found.result.labels, found.result.exemplars
+    assert sorted(set(labels)) == list(range(k)) and len(exemplars) == k
+    assert all(labels[e] == c for c, e in enumerate(exemplars))
+    # every AP cluster at that preference lies inside one merged cluster
+    ap = affinity_propagation(S, preference=found.preference)
+    for cluster in range(ap.n_clusters):
+        assert len(set(labels[ap.labels == cluster])) == 1
+
+
+def test_merging_sub_clusters_recovers_the_blobs():
+    X, truth = blobs(3, n_per=10, n_centres=2)
+    S = negative_euclidean(X, squared=True)
+    halves = np.arange(len(X)) // 5  # four sub-clusters, two inside each blob
+    exemplars = np.array([np.flatnonzero(halves == c)[0] for c in range(4)])
+    labels, merged_exemplars = merge_clusters(S, halves, exemplars, 2)
+    assert adjusted_rand_score(labels, truth) == 1.0
+    assert all(labels[e] == c for c, e in enumerate(merged_exemplars))

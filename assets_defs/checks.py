@@ -7,6 +7,7 @@ import dagster as dg
 import numpy as np
 
 from motion.capture import Dataset
+from motion.hmm import HMM
 from motion.segmentation import Segmentation
 from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun
@@ -64,6 +65,31 @@ def segments_found_per_recording(segments: Segmentation, capture: Dataset) -> dg
     )
 
 
+@dg.asset_check(
+    asset="hmm_models",
+    additional_ins={"segments": dg.AssetIn("segments")},
+    partitions_def=datasets,
+    description="every HMM has the configured number of states (warning: a fit that collapsed "
+    "was replaced by one with fewer states)",
+)
+def hmm_fits_have_the_configured_states(
+    hmm_models: list[HMM], segments: Segmentation
+) -> dg.AssetCheckResult:
+    fallbacks = {
+        s.segment_id: m.n_states
+        for s, m in zip(segments, hmm_models, strict=True)
+        if m.collapsed_states
+    }
+    return dg.AssetCheckResult(
+        passed=not fallbacks,
+        severity=dg.AssetCheckSeverity.WARN,
+        metadata={
+            "fallback_fits": len(fallbacks),
+            "segments_and_states": ", ".join(f"{k} ({v})" for k, v in fallbacks.items()) or "none",
+        },
+    )
+
+
 def similarity_check(model: str) -> dg.AssetChecksDefinition:
     @dg.asset_check(
         asset=f"{model}_similarity",
@@ -110,6 +136,7 @@ CHECKS = [
     capture_values_are_finite,
     recordings_have_enough_frames,
     segments_found_per_recording,
+    hmm_fits_have_the_configured_states,
     *(similarity_check(model) for model in ("dmp", "hmm")),
     *(ap_converged_check(model) for model in ("dmp", "hmm")),
 ]

@@ -40,14 +40,16 @@ def hmm_models(
     segments: Segmentation,
 ) -> list[HMM]:
     """A diagonal Gaussian HMM per segment, on values standardised per channel over the data
-    set. Non-converged and degenerate fits are kept and listed in the metadata."""
+    set. Non-converged and degenerate fits are kept and listed in the metadata; a segment whose
+    Baum-Welch fit collapses with ``n_states`` gets a fallback fit with fewer states (named in
+    the metadata, the check ``hmm_fits_have_the_configured_states`` and the report)."""
     n_states = int(resolve(config.n_states, capture, "n_states", 5, "hmm"))
     standardise = Standardiser.fit([s.values for s in segments])
     models = []
     start = time.perf_counter()
     for number, segment in enumerate(segments):
-        models.append(
-            fit_hmm(
+        try:
+            model = fit_hmm(
                 standardise(segment.values),
                 n_states=n_states,
                 n_iter=config.n_iter,
@@ -55,7 +57,9 @@ def hmm_models(
                 min_covar=config.min_covar,
                 seed=config.seed,
             )
-        )
+        except ValueError as error:
+            raise ValueError(f"segment {segment.segment_id}: {error}") from error
+        models.append(model)
         if (number + 1) % 50 == 0 or number + 1 == len(segments):
             context.log.info(f"fitted {number + 1} of {len(segments)} HMMs")
     seconds = time.perf_counter() - start
@@ -63,6 +67,16 @@ def hmm_models(
     flagged = {
         s.segment_id: list(m.warnings) for s, m in zip(segments, models, strict=True) if m.warnings
     }
+    fallbacks = {
+        s.segment_id: f"{m.n_states} states (collapsed with {list(m.collapsed_states)})"
+        for s, m in zip(segments, models, strict=True)
+        if m.collapsed_states
+    }
+    if fallbacks:
+        context.log.warning(
+            f"{len(fallbacks)} segment(s) fitted with fewer than {n_states} states because "
+            f"Baum-Welch collapsed: {dict(list(fallbacks.items())[:10])}"
+        )
     if flagged:
         context.log.warning(f"{len(flagged)} HMM fit(s) with warnings; see the metadata")
     context.add_output_metadata(
@@ -74,6 +88,7 @@ def hmm_models(
             "not_converged": dg.MetadataValue.json(not_converged),
             "iterations_median": float(np.median([m.iterations for m in models])),
             "warnings": dg.MetadataValue.json(flagged),
+            "fallback_fits": dg.MetadataValue.json(fallbacks),
         }
     )
     return models

@@ -1,5 +1,5 @@
-"""experiments and results: the paper's experiments and the feature variants on one data set,
-and the report ``docs/results.md`` built from them (see motion/experiments.py and
+"""experiments_<model> and results: the paper's experiments and the feature variants on one
+data set, and the report ``docs/results.md`` built from them (see motion/experiments.py and
 pipelines/results_report.py)."""
 
 import time
@@ -18,6 +18,7 @@ from motion.experiments import (
     dmp_variant_rows,
     restart_rows,
 )
+from motion.hmm import HMM
 from motion.segmentation import Segmentation
 from motion.similarity import negative_euclidean
 from pipelines import plots
@@ -30,10 +31,6 @@ from pipelines.settings import data_root, docs_dir
 
 
 class ExperimentsConfig(APOptionsConfig):
-    variants: list[str] = Field(
-        default=[v.name for v in FEATURE_VARIANTS],
-        description=f"DMP feature variants to run, from {[v.name for v in FEATURE_VARIANTS]}",
-    )
     restart_pool: int = Field(
         default=200,
         ge=1,
@@ -42,25 +39,35 @@ class ExperimentsConfig(APOptionsConfig):
     n_runs: int = Field(default=50, ge=1, description="restarts of K-means/K-medoids at the true K")
 
 
+class DMPExperimentsConfig(ExperimentsConfig):
+    variants: list[str] = Field(
+        default=[v.name for v in FEATURE_VARIANTS],
+        description=f"DMP feature variants to run, from {[v.name for v in FEATURE_VARIANTS]}",
+    )
+
+
+NO_EXPERIMENTS = {"rows": pd.DataFrame(), "restarts": pd.DataFrame(), "notes": []}
+
+
 @dg.asset(partitions_def=datasets, group_name="report")
-def experiments(
+def experiments_dmp(
     context: dg.AssetExecutionContext,
-    config: ExperimentsConfig,
+    config: DMPExperimentsConfig,
     mlflow: MLflowTracking,
     capture: Dataset,
     segments: Segmentation,
-    hmm_similarity: np.ndarray,
 ) -> dict:
-    """Every algorithm at the median, minimum and true-K settings, for every DMP feature
-    variant and for the HMM distances; restart counts for K-means/K-medoids.
+    """Every algorithm at the median, minimum and true-K settings for every DMP feature
+    variant; restart counts for K-means/K-medoids on the first variant's features. Needs
+    nothing of the HMM branch, so a failure there never holds these rows back.
 
-    Value: {"rows": DataFrame (one row per model, features and algorithm), "restarts":
-    DataFrame}; both empty when the data set has no labels.
+    Value: {"rows": DataFrame (one row per features and algorithm), "restarts": DataFrame,
+    "notes": list of str}; empty when the data set has no labels.
     """
     truth = true_labels(segments)
     if truth is None:
         context.log.info(f"{capture.name}: no labels.csv, so no experiments (they need labels)")
-        return {"rows": pd.DataFrame(), "restarts": pd.DataFrame()}
+        return NO_EXPERIMENTS
     unknown = sorted(set(config.variants) - set(VARIANTS_BY_NAME))
     if unknown:
         raise ValueError(f"unknown feature variant(s) {unknown}; known: {list(VARIANTS_BY_NAME)}")
@@ -77,32 +84,70 @@ def experiments(
         ap_options=ap_options,
         progress=context.log.info,
     )
-    context.log.info("HMM distances: AP and baselines")
-    for row in clustering_rows(hmm_similarity, truth, ap_options=ap_options, n_runs=config.n_runs):
-        rows.append({"model": "hmm", "features": "hmm", "feature_seconds": 0.0, **row})
-    table = pd.DataFrame(rows)
-    table["n_true_classes"], table["n_segments"] = k, len(truth)
-
     paper = feature_matrices[variants[0].name]  # restart counts on the first variant's
-    restarts = [
-        {"model": "dmp", **row}
-        for row in restart_rows(
-            -negative_euclidean(paper),
-            k,
-            features=paper,
-            pool=config.restart_pool,
-            progress=context.log.info,
+    restarts = restart_rows(
+        -negative_euclidean(paper),
+        k,
+        features=paper,
+        pool=config.restart_pool,
+        progress=context.log.info,
+    )
+    return _finish_experiments(
+        context, mlflow, "dmp", rows, restarts, truth, ap_options, start, notes=[]
+    )
+
+
+@dg.asset(partitions_def=datasets, group_name="report")
+def experiments_hmm(
+    context: dg.AssetExecutionContext,
+    config: ExperimentsConfig,
+    mlflow: MLflowTracking,
+    segments: Segmentation,
+    hmm_models: list[HMM],
+    hmm_similarity: np.ndarray,
+) -> dict:
+    """AP and the baselines at the median, minimum and true-K settings on the HMM distances,
+    and the K-medoids restart count. Value as ``experiments_dmp``'s; ``notes`` name the
+    segments whose HMM is a fallback fit with fewer states."""
+    truth = true_labels(segments)
+    if truth is None:
+        return NO_EXPERIMENTS
+    ap_options = config.ap_options()
+    start = time.perf_counter()
+    context.log.info("HMM distances: AP and baselines")
+    rows = [
+        {"model": "hmm", "features": "hmm", "feature_seconds": 0.0, **row}
+        for row in clustering_rows(
+            hmm_similarity, truth, ap_options=ap_options, n_runs=config.n_runs
         )
     ]
-    hmm_distances = -hmm_similarity.copy()
-    np.fill_diagonal(hmm_distances, 0.0)
-    restarts += [
-        {"model": "hmm", **row} for row in restart_rows(hmm_distances, k, pool=config.restart_pool)
+    distances = -hmm_similarity.copy()
+    np.fill_diagonal(distances, 0.0)
+    restarts = restart_rows(distances, len(set(truth)), pool=config.restart_pool)
+    fallbacks = [
+        s.segment_id for s, m in zip(segments, hmm_models, strict=True) if m.collapsed_states
     ]
-    restarts = pd.DataFrame(restarts)
-    seconds = time.perf_counter() - start
-    context.log.info(f"{len(table)} experiment rows and the restart counts in {seconds:.0f} s")
+    notes = []
+    if fallbacks:
+        notes.append(
+            f"{len(fallbacks)} of {len(segments)} HMMs are fallback fits with fewer states "
+            f"(Baum-Welch collapsed with the configured number): {', '.join(fallbacks[:10])}"
+            + (" ..." if len(fallbacks) > 10 else "")
+        )
+    return _finish_experiments(
+        context, mlflow, "hmm", rows, restarts, truth, ap_options, start, notes=notes
+    )
 
+
+def _finish_experiments(context, mlflow, model, rows, restarts, truth, ap_options, start, notes):
+    """Table the rows, log each as an MLflow run (tag experiment=results), describe them in
+    the metadata; returns the asset value."""
+    k = len(set(truth))
+    table = pd.DataFrame(rows)
+    table["n_true_classes"], table["n_segments"] = k, len(truth)
+    restarts = pd.DataFrame([{"model": model, **row} for row in restarts])
+    seconds = time.perf_counter() - start
+    context.log.info(f"{len(table)} {model} experiment rows and restart counts in {seconds:.0f} s")
     for record in table.to_dict("records"):
         mlflow.log_run(
             context,
@@ -139,14 +184,15 @@ def experiments(
             "rows": len(table),
             "seconds": round(seconds, 1),
             "table": dg.MetadataValue.md(
-                table[["model", "features", "algorithm", "n_clusters", "ari"]]
+                table[["features", "algorithm", "n_clusters", "ari", "note"]]
                 .round(3)
                 .to_markdown(index=False)
             ),
             "restarts": dg.MetadataValue.md(restarts.round(3).to_markdown(index=False)),
+            "notes": dg.MetadataValue.json(notes),
         }
     )
-    return {"rows": table, "restarts": restarts}
+    return {"rows": table, "restarts": restarts, "notes": notes}
 
 
 class ResultsConfig(dg.Config):
@@ -159,6 +205,8 @@ class ResultsConfig(dg.Config):
     partitions_def=datasets,
     group_name="report",
     ins={
+        "experiments_dmp": dg.AssetIn("experiments_dmp"),
+        "experiments_hmm": dg.AssetIn("experiments_hmm"),
         "sweep_dmp": dg.AssetIn("preference_sweep_dmp"),
         "sweep_hmm": dg.AssetIn("preference_sweep_hmm"),
         "subset_dmp": dg.AssetIn("subset_then_full_dmp"),
@@ -170,7 +218,8 @@ def results(
     config: ResultsConfig,
     mlflow: MLflowTracking,
     capture: Dataset,
-    experiments: dict,
+    experiments_dmp: dict,
+    experiments_hmm: dict,
     sweep_dmp: dict,
     sweep_hmm: dict,
     subset_dmp: pd.DataFrame,
@@ -180,7 +229,10 @@ def results(
     from the sections of all data sets. Value: the section's Markdown."""
     docs = Path(config.docs_dir) if config.docs_dir else docs_dir()
     name = context.partition_key
-    rows, restarts = experiments["rows"], experiments["restarts"]
+    both = (experiments_dmp, experiments_hmm)
+    rows = pd.concat([e["rows"] for e in both], ignore_index=True)
+    restarts = pd.concat([e["restarts"] for e in both], ignore_index=True)
+    notes = [note for e in both for note in e.get("notes", [])]
     if rows.empty:
         context.log.info(f"{name}: no experiments (no labels); not in docs/results.md")
         return ""
@@ -214,6 +266,7 @@ def results(
         {"dmp": subset_dmp, "hmm": subset_hmm},
         {caption: file_name for caption, (file_name, _) in figures.items()},
         description=capture.description,
+        notes=notes,
     )
     rows.to_csv(folder / f"{name}.csv", index=False)
     restarts.to_csv(folder / f"{name}_restarts.csv", index=False)

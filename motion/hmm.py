@@ -41,7 +41,9 @@ class HMM:
     ``startprob`` (K,), ``transmat`` (K, K), ``means`` (K, D), ``variances`` (K, D);
     ``iterations`` Baum-Welch iterations run; ``converged`` True only when the log-likelihood
     gain fell below ``tol`` before ``n_iter`` (hmmlearn's own flag is also True when iterations run
-    out); ``n_frames`` of the segment; ``warnings`` what hmmlearn or the degeneracy check said.
+    out); ``n_frames`` of the segment; ``warnings`` what hmmlearn or the degeneracy check said;
+    ``collapsed_states`` the state counts whose fits all collapsed to NaN before this one (a
+    fallback fit with fewer states; empty for a fit with the asked-for ``settings["n_states"]``).
     """
 
     startprob: np.ndarray
@@ -54,6 +56,7 @@ class HMM:
     log_likelihood: float
     settings: dict
     warnings: tuple[str, ...] = ()
+    collapsed_states: tuple[int, ...] = ()
 
     @property
     def n_states(self) -> int:
@@ -83,43 +86,39 @@ def fit_hmm(
 
     A fit with fewer observed numbers (T * D) than free parameters, or fewer frames than
     states, is kept but flagged in ``warnings`` (it memorises rather than models the motion).
+
+    Baum-Welch can collapse to NaN parameters: a state left with no frames, e.g. in a segment
+    whose pose is held (few distinct frames; more states than distinct poses). Each state count
+    gets ``RETRIES`` seeds; when all collapse, the next smaller count is fitted, down to one
+    state (a single Gaussian, which cannot collapse). Which counts collapsed is kept in
+    ``collapsed_states`` and ``warnings``.
     """
     values = np.asarray(values, dtype=float)
     n_frames, n_channels = values.shape
     if n_frames < 2:
         raise ValueError(f"an HMM needs at least 2 frames, got {n_frames}")
-    notes = []
-    if n_frames < n_states:
-        notes.append(f"{n_frames} frames for {n_states} states")
-    n_free = free_parameters(n_states, n_channels)
+    notes, collapsed = [], []
+    for states in range(n_states, 0, -1):
+        fitted = _fit_states(values, states, n_iter, tol, min_covar, seed, notes)
+        if fitted is not None:
+            break
+        collapsed.append(states)
+    else:  # pragma: no cover - one Gaussian state has no transitions to collapse
+        raise ValueError(
+            f"Baum-Welch gave NaN parameters for every state count from {n_states} to 1 "
+            f"({n_frames} frames, {n_channels} channels)"
+        )
+    model, iterations = fitted
+    if collapsed:
+        notes.append(
+            f"Baum-Welch collapsed with {', '.join(map(str, collapsed))} states "
+            f"({RETRIES} seeds each); fitted with {model.n_components}"
+        )
+    if n_frames < model.n_components:
+        notes.append(f"{n_frames} frames for {model.n_components} states")
+    n_free = free_parameters(model.n_components, n_channels)
     if n_frames * n_channels < n_free:
         notes.append(f"{n_frames * n_channels} observed values for {n_free} free parameters")
-    model, iterations = None, 0
-    for attempt in range(RETRIES):
-        candidate = GaussianHMM(
-            n_components=n_states,
-            covariance_type="diag",
-            min_covar=min_covar,
-            n_iter=n_iter,
-            tol=tol,
-            random_state=seed + attempt,
-        )
-        with warnings.catch_warnings(record=True) as caught, _captured_log("hmmlearn") as logged:
-            warnings.simplefilter("always")
-            candidate.fit(values)
-        notes.extend(str(w.message).splitlines()[0] for w in caught)
-        notes.extend(logged)
-        if _finite(candidate):
-            model, iterations = candidate, int(candidate.monitor_.iter)
-            break
-        # Baum-Welch can collapse (a state left with one frame, probabilities underflowing to
-        # NaN); a different initial clustering usually avoids it.
-        notes.append(f"fit with seed {seed + attempt} gave NaN parameters; retried")
-    if model is None:
-        raise ValueError(
-            f"Baum-Welch gave NaN parameters {RETRIES} times ({n_frames} frames, "
-            f"{n_channels} channels, {n_states} states): try fewer states or a larger min_covar"
-        )
     unused = np.flatnonzero(model.transmat_.sum(axis=1) == 0)
     if unused.size:  # a state Baum-Welch never visits: make it absorbing so rows sum to 1
         transmat = model.transmat_.copy()
@@ -143,7 +142,35 @@ def fit_hmm(
             "seed": seed,
         },
         warnings=tuple(notes),
+        collapsed_states=tuple(collapsed),
     )
+
+
+def _fit_states(values, n_states, n_iter, tol, min_covar, seed, notes):
+    """Baum-Welch with ``n_states`` from ``RETRIES`` seeds in turn: the first finite fit and its
+    iterations, or None when every seed collapsed. What hmmlearn said goes into ``notes``."""
+    for attempt in range(RETRIES):
+        candidate = GaussianHMM(
+            n_components=n_states,
+            covariance_type="diag",
+            min_covar=min_covar,
+            n_iter=n_iter,
+            tol=tol,
+            random_state=seed + attempt,
+        )
+        with warnings.catch_warnings(record=True) as caught, _captured_log("hmmlearn") as logged:
+            warnings.simplefilter("always")
+            candidate.fit(values)
+        if _finite(candidate):
+            if attempt:
+                notes.append(
+                    f"{n_states} states: seed(s) {seed}..{seed + attempt - 1} gave NaN "
+                    f"parameters; seed {seed + attempt} did not"
+                )
+            notes.extend(str(w.message).splitlines()[0] for w in caught)
+            notes.extend(logged)
+            return candidate, int(candidate.monitor_.iter)
+    return None
 
 
 def _finite(model: GaussianHMM) -> bool:
@@ -202,8 +229,16 @@ def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 128) 
     """L (S, M): log P(sequences[s] | models[m]) for S sequences (S, T, D) of equal length T.
 
     Forward algorithm in log space, vectorised over all (sequence, model) pairs; models are
-    taken ``block`` at a time so that the emission array (S, T, block, K) stays small.
+    taken ``block`` at a time so that the emission array (S, T, block, K) stays small. Models
+    with different numbers of states (fallback fits) are scored group by group.
     """
+    state_counts = sorted({m.n_states for m in models})
+    if len(state_counts) > 1:
+        result = np.empty((len(sequences), len(models)))
+        for count in state_counts:
+            group = [i for i, m in enumerate(models) if m.n_states == count]
+            result[:, group] = log_likelihoods([models[i] for i in group], sequences, block)
+        return result
     sequences = np.asarray(sequences, dtype=float)
     n_seq, length, _ = sequences.shape
     flat = sequences.reshape(n_seq * length, -1)

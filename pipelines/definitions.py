@@ -9,7 +9,7 @@ from assets_defs.comparison import dmp_vs_hmm
 from assets_defs.dmp import dmp_models, dmp_similarity
 from assets_defs.evaluation import evaluation_asset
 from assets_defs.hmm import hmm_models, hmm_similarity
-from assets_defs.results import experiments, results
+from assets_defs.results import experiments_dmp, experiments_hmm, results
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
 from motion.dmp import feature_matrix
@@ -36,7 +36,8 @@ ASSETS = [
     subset_then_full_asset("hmm"),
     evaluation_asset("hmm", has_features=False),
     dmp_vs_hmm,
-    experiments,
+    experiments_dmp,
+    experiments_hmm,
     results,
 ]
 

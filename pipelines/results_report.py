@@ -32,15 +32,18 @@ def section(
     subsets: dict[str, pd.DataFrame],
     images: dict[str, str],
     description: str = "",
+    notes: list[str] = (),
 ) -> str:
     """The Markdown section of one data set. ``rows``: the experiment rows (model, features,
     algorithm, n_clusters, ari, ...); ``sweeps``/``subsets`` per model as the sweep and
-    subset assets return them; ``images`` maps a caption to a file name beside the report."""
+    subset assets return them; ``images`` maps a caption to a file name beside the report;
+    ``notes`` what a reader must know about the data set's run (e.g. fallback HMM fits)."""
     k = int(rows["n_true_classes"].iloc[0])
     lines = [f"## {dataset}", ""]
     if description:
         lines += [f"{description}.", ""]
     lines += [f"{int(rows['n_segments'].iloc[0])} segments, {k} true classes.", ""]
+    lines += [line for note in notes for line in (f"**Note:** {note}.", "")]
     for model, table in rows.groupby("model", sort=False):
         lines += [f"### {model.upper()}", ""]
         shown = table.reindex(columns=COLUMNS).copy()

@@ -4,6 +4,7 @@ store and MLflow SQLite store; the results are read back from Dagster and from M
 import dagster as dg
 import mlflow
 import numpy as np
+import pandas as pd
 import pytest
 
 from motion.evaluation import scores
@@ -239,8 +240,9 @@ def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store)
 
 
 def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
-    value = full_run.output_for_node("experiments")
-    rows, restarts = value["rows"], value["restarts"]
+    dmp, hmm = (full_run.output_for_node(f"experiments_{m}") for m in ("dmp", "hmm"))
+    rows = pd.concat([dmp["rows"], hmm["rows"]])
+    restarts = pd.concat([dmp["restarts"], hmm["restarts"]])
     paper = rows[(rows["model"] == "dmp") & (rows["features"] == "paper")].set_index("algorithm")
     assert (paper.loc[paper.index.str.endswith("true-k"), "n_clusters"] == 4).all()
     assert paper.loc["ap-true-k", "ari"] == 1.0
@@ -272,8 +274,8 @@ def test_results_report_is_written_and_logged(full_run, store):
     client = mlflow.tracking.MlflowClient(tracking_uri=store["uri"])
     experiment = client.get_experiment_by_name("motion-prototypes")
     runs = client.search_runs([experiment.experiment_id], "tags.experiment = 'results'")
-    rows = full_run.output_for_node("experiments")["rows"]
-    assert len(runs) == len(rows)
+    rows = [full_run.output_for_node(f"experiments_{m}")["rows"] for m in ("dmp", "hmm")]
+    assert len(runs) == sum(len(r) for r in rows)
     ap_k = [
         r
         for r in runs

@@ -1,6 +1,8 @@
 """HMMs and the eq. (4) distance: properties of the distance, the batched forward algorithm
 against hmmlearn, sampling against the model's own statistics."""
 
+import warnings
+
 import numpy as np
 import pytest
 from hmmlearn.hmm import GaussianHMM
@@ -92,3 +94,42 @@ def test_degenerate_fit_is_flagged_not_fatal():
     assert any("free parameters" in note for note in model.warnings)
     assert np.allclose(model.transmat.sum(axis=1), 1.0)
     assert np.all(np.isfinite(model.means))
+
+
+def held_pose(seed: int, n_poses: int = 2, n_frames: int = 30, n_channels: int = 55):
+    """A segment whose pose is held between a few jumps (as mocap holds the last frame when
+    tracking drops out): fewer distinct frames than HMM states."""
+    rng = np.random.default_rng(seed)
+    poses = rng.normal(size=(n_poses, n_channels))
+    return poses[np.sort(rng.integers(0, n_poses, n_frames))]
+
+
+def test_a_collapsing_fit_falls_back_to_fewer_states():
+    values = held_pose(27)
+    finite_fits = 0  # hmmlearn itself, with 5 states and each of the seeds fit_hmm tries
+    for seed in range(5):
+        model = GaussianHMM(5, covariance_type="diag", min_covar=1e-3, random_state=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model.fit(values)
+        finite_fits += bool(np.isfinite(model.transmat_).all() and np.isfinite(model.means_).all())
+    assert finite_fits == 0
+    fitted = fit_hmm(values, n_states=5)
+    assert fitted.n_states < 5 and fitted.collapsed_states == tuple(range(5, fitted.n_states, -1))
+    assert any("collapsed" in note for note in fitted.warnings)
+    for part in (fitted.startprob, fitted.transmat, fitted.means, fitted.variances):
+        assert np.isfinite(part).all()
+    assert fitted.log_likelihood == pytest.approx(to_hmmlearn(fitted).score(values))
+
+
+def test_models_with_different_state_counts_score_like_hmmlearn(blocks_models):
+    segments, models = blocks_models
+    values = Standardiser.fit([s.values for s in segments])(segments[0].values)
+    held = held_pose(27, n_channels=values.shape[1])
+    mixed = [*models[:3], fit_hmm(values, n_states=3), fit_hmm(values, n_states=1)]
+    mixed.append(fit_hmm(held, n_states=5))  # whatever it falls back to, or not
+    assert {5, 3, 1} <= {m.n_states for m in mixed}
+    sequences = np.stack([sample(m, 20, 1, np.random.default_rng(1))[0] for m in mixed])
+    ours = log_likelihoods(mixed, sequences, block=2)
+    reference = np.array([[to_hmmlearn(m).score(x) for m in mixed] for x in sequences])
+    np.testing.assert_allclose(ours, reference, rtol=1e-9, atol=1e-6)

@@ -36,7 +36,7 @@ HMM_ASSETS = {  # no Ward, no K-means: they need Euclidean vectors, not a distan
     "subset_then_full_hmm",
     "evaluation_hmm",
 }
-REPORT_ASSETS = {"experiments", "results"}
+REPORT_ASSETS = {"experiments_dmp", "experiments_hmm", "results"}
 CONTRACT_ASSETS = {"capture", "segments", "dmp_vs_hmm"} | DMP_ASSETS | HMM_ASSETS | REPORT_ASSETS
 
 
@@ -96,3 +96,21 @@ def test_loading_the_code_location_registers_the_data_set_folders(tmp_path):
         check=True,
     )
     assert out.stdout.strip().splitlines()[-1] == "mine"
+
+
+def test_the_dmp_branch_never_waits_on_the_hmm_one():
+    """A failing HMM step skips only what is downstream of it: nothing of the DMP branch."""
+    graph = defs.resolve_asset_graph()
+
+    def ancestors(name: str) -> set[str]:
+        seen, todo = set(), [dg.AssetKey(name)]
+        while todo:
+            for parent in graph.get(todo.pop()).parent_keys:
+                if parent.to_user_string() not in seen:
+                    seen.add(parent.to_user_string())
+                    todo.append(parent)
+        return seen
+
+    for name in [*DMP_ASSETS, "experiments_dmp"]:
+        assert not ancestors(name) & HMM_ASSETS, name
+    assert "hmm_models" in ancestors("experiments_hmm")

@@ -1,0 +1,113 @@
+"""Real data is messy: one bad segment must not break a data set. Each test builds a small
+data set of its own and runs the pipeline in-process on it."""
+
+import os
+
+import dagster as dg
+import numpy as np
+import pytest
+
+from motion.capture import LabelledInterval, Recording, write_dataset
+from pipelines.definitions import ASSETS, CHECKS
+from pipelines.messages import APMessageStore
+from pipelines.resources import MLflowTracking
+
+N_CHANNELS = 55  # joint angles of a mocap skeleton
+N_FRAMES = 30
+
+
+def gesture(kind: int, rng: np.random.Generator) -> np.ndarray:
+    """A 30-frame, 55-channel motion of one of three kinds with person-to-person variation."""
+    t = np.linspace(0, 1, N_FRAMES)[:, None]
+    phase = np.arange(N_CHANNELS)[None, :] / N_CHANNELS
+    shape = np.sin(2 * np.pi * (kind + 1) * t + 2 * np.pi * phase)
+    return shape * (1 + 0.05 * rng.normal()) + 0.02 * rng.normal(size=shape.shape)
+
+
+def held_pose(kind: int, rng: np.random.Generator) -> np.ndarray:
+    """The same kind of motion as the tracker reported it after losing the markers: two poses,
+    each held for many frames (fewer distinct frames than the HMM has states)."""
+    motion = gesture(kind, rng)
+    return np.where(np.arange(N_FRAMES)[:, None] < N_FRAMES // 2, motion[0], motion[-1])
+
+
+def run_on(tmp_path, recordings, labels, selection, run_config=None):
+    root = tmp_path / "data"
+    write_dataset(root / "mocap", recordings, labels, "fps = 30\npresegmented = true\n")
+    previous = os.environ.get("MOTION_DATA_DIR")
+    os.environ["MOTION_DATA_DIR"] = str(root)
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["mocap"])
+    try:
+        return dg.materialize(
+            [*ASSETS, *CHECKS],
+            selection=selection,
+            partition_key="mocap",
+            resources={
+                "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}"),
+                "ap_messages": APMessageStore(base_dir=str(tmp_path / "messages")),
+                "io_manager": dg.FilesystemIOManager(base_dir=str(tmp_path / "storage")),
+            },
+            instance=instance,
+            raise_on_error=False,
+            run_config=run_config,
+        ), instance
+    finally:
+        if previous is None:
+            os.environ.pop("MOTION_DATA_DIR")
+        else:
+            os.environ["MOTION_DATA_DIR"] = previous
+
+
+def check_result(result, name):
+    return next(
+        e.asset_check_evaluation_data
+        for e in result.all_events
+        if e.event_type_value == "ASSET_CHECK_EVALUATION"
+        and e.asset_check_evaluation_data.check_name == name
+    )
+
+
+@pytest.fixture(scope="module")
+def mocap_with_held_poses(tmp_path_factory):
+    rng = np.random.default_rng(0)
+    recordings, labels = [], []
+    for number in range(18):
+        kind = number % 3
+        held = number in (4, 11)
+        values = held_pose(kind, rng) if held else gesture(kind, rng)
+        recording_id = f"rec{number:02d}"
+        times = np.arange(N_FRAMES) / 30.0
+        channels = tuple(f"joint{c:02d}" for c in range(N_CHANNELS))
+        recordings.append(Recording(recording_id, channels, times, values))
+        labels.append(LabelledInterval(recording_id, f"kind{kind}"))
+    selection = ["capture", "segments", "hmm_models", "hmm_similarity", "ap_hmm", "experiments_hmm"]
+    return run_on(tmp_path_factory.mktemp("held"), recordings, labels, selection)
+
+
+def test_a_collapsing_hmm_fit_does_not_stop_the_hmm_branch(mocap_with_held_poses):
+    result, _ = mocap_with_held_poses
+    assert result.success
+    models = result.output_for_node("hmm_models")
+    fallback = [i for i, m in enumerate(models) if m.collapsed_states]
+    assert fallback == [4, 11]  # the held poses, and only they
+    assert all(m.n_states < 5 for i, m in enumerate(models) if i in fallback)
+    assert result.output_for_node("ap_hmm").labels.shape == (18,)  # every segment clustered
+
+
+def test_fallback_fits_are_named_in_metadata_and_check(mocap_with_held_poses):
+    result, _ = mocap_with_held_poses
+    materialization = next(
+        e.materialization
+        for e in result.all_events
+        if e.event_type_value == "ASSET_MATERIALIZATION"
+        and e.asset_key.to_user_string() == "hmm_models"
+    )
+    named = materialization.metadata["fallback_fits"].value
+    assert set(named) == {"rec04", "rec11"}
+    check = check_result(result, "hmm_fits_have_the_configured_states")
+    assert not check.passed and check.severity == dg.AssetCheckSeverity.WARN
+    assert "rec04" in check.metadata["segments_and_states"].value
+    notes = result.output_for_node("experiments_hmm")["notes"]  # what the report says
+    assert len(notes) == 1 and "2 of 18 HMMs are fallback fits" in notes[0]
+    assert "rec04, rec11" in notes[0]

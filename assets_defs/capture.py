@@ -2,7 +2,7 @@
 
 import dagster as dg
 
-from motion.capture import Dataset, load_dataset
+from motion.capture import Dataset, duplicate_recordings, load_dataset
 from pipelines.config import check_run_config
 from pipelines.partitions import HASH_KEY, dataset_fingerprint, datasets
 from pipelines.settings import data_root
@@ -23,6 +23,12 @@ def capture(context: dg.AssetExecutionContext) -> Dataset:
     content_hash = dataset_fingerprint(folder) if folder.is_dir() else ""
     dataset = load_dataset(folder)
     frames = [r.n_frames for r in dataset.recordings]
+    duplicates = duplicate_recordings(dataset)
+    if duplicates:
+        context.log.warning(
+            f"{sum(len(g) - 1 for g in duplicates)} recording(s) repeat another one exactly: "
+            f"{duplicates[:10]}; their segments tie AP's exemplar choice (see the README)"
+        )
     context.add_output_metadata(
         {
             "path": dg.MetadataValue.path(str(dataset.path)),
@@ -33,6 +39,7 @@ def capture(context: dg.AssetExecutionContext) -> Dataset:
             "labelled": dataset.has_labels,
             "presegmented": dataset.presegmented,
             "defaults": dg.MetadataValue.json(dataset.defaults),
+            "duplicate_recordings": dg.MetadataValue.json(duplicates),
             HASH_KEY: content_hash,
         }
     )

@@ -6,9 +6,10 @@ the run (without ``partitions_def`` a check loads every partition of its asset).
 import dagster as dg
 import numpy as np
 
-from motion.capture import Dataset
+from motion.capture import Dataset, duplicate_recordings
 from motion.hmm import HMM
 from motion.segmentation import Segmentation
+from motion.similarity import identical_pairs
 from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun
 
@@ -18,14 +19,19 @@ MIN_FRAMES = 10
 
 @dg.asset_check(
     asset="capture",
-    blocking=True,
     partitions_def=datasets,
-    description="no NaN or Inf in any recording",
+    description="no recording repeats another one frame for frame (warning: duplicates tie "
+    "AP's exemplar choice and weigh twice in every clustering)",
 )
-def capture_values_are_finite(capture: Dataset) -> dg.AssetCheckResult:
-    bad = [r.recording_id for r in capture.recordings if not np.isfinite(r.values).all()]
+def recordings_are_distinct(capture: Dataset) -> dg.AssetCheckResult:
+    groups = duplicate_recordings(capture)
     return dg.AssetCheckResult(
-        passed=not bad, metadata={"recordings_with_nan_or_inf": ", ".join(bad) or "none"}
+        passed=not groups,
+        severity=dg.AssetCheckSeverity.WARN,
+        metadata={
+            "duplicates": sum(len(group) - 1 for group in groups),
+            "identical_groups": "; ".join(", ".join(group) for group in groups) or "none",
+        },
     )
 
 
@@ -115,6 +121,30 @@ def similarity_check(model: str) -> dg.AssetChecksDefinition:
     return check
 
 
+def identical_segments_check(model: str) -> dg.AssetChecksDefinition:
+    @dg.asset_check(
+        asset=f"{model}_similarity",
+        name=f"{model}_similarity_has_no_identical_segments",
+        additional_ins={"segments": dg.AssetIn("segments")},
+        partitions_def=datasets,
+        description="no two segments at distance 0 (warning: AP gives such twins identical "
+        "messages; the exemplar refinement keeps the first in segment order)",
+    )
+    def check(similarity: np.ndarray, segments: Segmentation) -> dg.AssetCheckResult:
+        pairs = identical_pairs(similarity)
+        ids = [s.segment_id for s in segments]
+        return dg.AssetCheckResult(
+            passed=not pairs,
+            severity=dg.AssetCheckSeverity.WARN,
+            metadata={
+                "identical_pairs": len(pairs),
+                "first_pairs": ", ".join(f"{ids[i]}={ids[j]}" for i, j in pairs[:20]) or "none",
+            },
+        )
+
+    return check
+
+
 def ap_converged_check(model: str) -> dg.AssetChecksDefinition:
     @dg.asset_check(
         asset=f"ap_{model}",
@@ -133,10 +163,11 @@ def ap_converged_check(model: str) -> dg.AssetChecksDefinition:
 
 
 CHECKS = [
-    capture_values_are_finite,
+    recordings_are_distinct,
     recordings_have_enough_frames,
     segments_found_per_recording,
     hmm_fits_have_the_configured_states,
     *(similarity_check(model) for model in ("dmp", "hmm")),
+    *(identical_segments_check(model) for model in ("dmp", "hmm")),
     *(ap_converged_check(model) for model in ("dmp", "hmm")),
 ]

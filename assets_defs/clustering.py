@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import Field
 
 from motion import baselines
-from motion.affinity import affinity_propagation
+from motion.affinity import affinity_propagation, all_alike
 from motion.capture import Dataset
 from motion.evaluation import scores
 from motion.segmentation import Segmentation
@@ -81,6 +81,12 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     segments that are new start from zero: incremental AP)."""
     options = config.options(inputs.capture, inputs.model)
     ids = [s.segment_id for s in inputs.segments]
+    if all_alike(inputs.similarity) is not None:
+        context.log.warning(
+            f"all {len(ids)} segments are alike (every distance is "
+            f"{-all_alike(inputs.similarity):g}): one group at any preference up to "
+            f"{all_alike(inputs.similarity):g}"
+        )
     asset = f"ap_{inputs.model}"
     # Messages belong to one similarity (the store compares its content) and one set of AP
     # options; the model settings are in the key so that a change never reuses a file.

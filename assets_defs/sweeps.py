@@ -9,7 +9,13 @@ import numpy as np
 import pandas as pd
 from pydantic import Field
 
-from motion.affinity import preference_grid, preference_sweep, resolve_preference, stable_ranges
+from motion.affinity import (
+    all_alike,
+    preference_grid,
+    preference_sweep,
+    resolve_preference,
+    stable_ranges,
+)
 from motion.capture import Dataset
 from motion.evaluation import scores
 from motion.robustness import subset_then_full
@@ -54,6 +60,12 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         "ranges": DataFrame (see motion.affinity.stable_ranges), "median": {...}, "min": {...}}.
         """
         options = config.ap_options()
+        if all_alike(similarity) is not None:
+            context.log.warning(
+                f"all {len(similarity)} segments are alike (every {model} distance is "
+                f"{-all_alike(similarity):g}): they form one group, and there is no preference "
+                "to sweep"
+            )
         grid = preference_grid(similarity, config.n_points)
         start = time.perf_counter()
         results = preference_sweep(similarity, grid, progress=context.log.info, **options)

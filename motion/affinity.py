@@ -178,6 +178,15 @@ def affinity_propagation(
     if n == 1:
         one = np.zeros(1, dtype=int)
         return APResult(one, one, 0, True, float(pref[0]), pref, None, damping)
+    alike = all_alike(S)
+    if alike is not None and np.all(pref <= alike):
+        # Every point is as similar to every other (e.g. identical segments): one exemplar
+        # beats any other choice (with the median preference, = the similarity, it ties with
+        # every partition). Message passing would only cycle between equivalent answers.
+        labels, exemplars = np.zeros(n, dtype=int), np.zeros(1, dtype=int)
+        net = net_similarity(S, pref, labels, exemplars)
+        messages = (np.zeros((n, n), dtype), np.zeros((n, n), dtype)) if return_messages else None
+        return APResult(labels, exemplars, 0, True, net, pref, None, damping, messages)
     if noise_seed is not None:
         rng = np.random.default_rng(noise_seed)
         scale = np.finfo(dtype).eps * np.abs(S) + np.finfo(dtype).tiny * 100
@@ -217,6 +226,18 @@ def affinity_propagation(
         run.damping,
         messages,
     )
+
+
+def all_alike(S: np.ndarray) -> float | None:
+    """The one off-diagonal similarity of ``S`` (n, n) when all are equal, else None.
+
+    That is the degenerate data set whose points are all the same (all distances 0): there is
+    nothing to cluster, and the answer is one group.
+    """
+    off_diagonal = S[~np.eye(S.shape[0], dtype=bool)]
+    if off_diagonal.size and off_diagonal.min() == off_diagonal.max():
+        return float(off_diagonal[0])
+    return None
 
 
 OSCILLATION_WINDOW = 50  # iterations within which a repeated exemplar set counts as a cycle
@@ -403,7 +424,12 @@ def preference_grid(S: np.ndarray, n_points: int = 80) -> np.ndarray:
 
     Spans from three times below ``p_min`` to just under ``p_max`` (see
     :func:`preference_range`), for similarities that are all negative (distances negated).
+    When all similarities are equal (:func:`all_alike`: identical points) there is nothing to
+    vary: the grid is that one similarity, where AP gives one cluster.
     """
+    alike = all_alike(np.asarray(S))
+    if alike is not None:
+        return np.array([alike])
     p_min, p_max = preference_range(S)
     if p_min >= 0:
         raise ValueError("preference_grid expects negative similarities (negated distances)")

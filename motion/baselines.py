@@ -53,8 +53,18 @@ def hac_linkage(method: str, *, features=None, distances=None) -> np.ndarray:
         return linkage(np.asarray(features, dtype=float), method=method, metric="euclidean")
     if method == "ward":
         raise ValueError("ward linkage needs Euclidean feature vectors, not a distance matrix")
-    condensed = squareform(np.asarray(distances, dtype=float), checks=False)
+    condensed = squareform(non_negative(distances), checks=False)
     return linkage(condensed, method=method)
+
+
+def non_negative(distances) -> np.ndarray:
+    """``distances`` as floats with values below 0 set to 0.
+
+    The paper's Monte-Carlo HMM distance (eq. 4) is >= 0 only on average: for two nearly
+    identical models the sampled estimate can come out slightly negative. HAC and K-medoids
+    refuse negative distances; a distance below 0 says no more than "identical".
+    """
+    return np.maximum(np.asarray(distances, dtype=float), 0.0)
 
 
 def hac(method: str, n_clusters: int, *, features=None, distances=None) -> Clustering:
@@ -97,7 +107,7 @@ def kmedoids(distances, n_clusters: int, *, n_runs: int = 50, seed: int = 0) -> 
 
     Returns the exemplars (medoids) ordered so that ``labels[exemplars[k]] == k``.
     """
-    distances = np.asarray(distances, dtype=float)
+    distances = non_negative(distances)
     best = None
     for run in range(n_runs):
         with warnings.catch_warnings():
@@ -119,7 +129,8 @@ def kmedoids(distances, n_clusters: int, *, n_runs: int = 50, seed: int = 0) -> 
     return Clustering(
         labels,
         exemplars=medoids,
-        n_iter=int(best.n_iter_),
-        converged=bool(best.n_iter_ < 300),
+        # scikit-learn-extra sets no n_iter_ when it need not iterate (e.g. all distances 0)
+        n_iter=int(getattr(best, "n_iter_", 0)),
+        converged=bool(getattr(best, "n_iter_", 0) < 300),
         details={"inertia": float(best.inertia_)},
     )

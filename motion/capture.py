@@ -17,6 +17,7 @@ setting) and what is wrong.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import math
 import tomllib
@@ -318,6 +319,19 @@ def check_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledIn
                 )
         labels.append(LabelledInterval(record["recording_id"], record["label"], start, end))
     return tuple(labels)
+
+
+def duplicate_recordings(dataset: Dataset) -> list[list[str]]:
+    """Groups (two or more ids each) of recordings with identical frame times and values.
+
+    Identical recordings give identical segments and zero distances, which tie the exemplar
+    choice; a data set exported twice or concatenated by accident shows up here.
+    """
+    groups: dict[bytes, list[str]] = {}
+    for recording in dataset.recordings:
+        key = hashlib.sha1(recording.times.tobytes() + recording.values.tobytes()).digest()
+        groups.setdefault(key, []).append(recording.recording_id)
+    return [ids for ids in groups.values() if len(ids) > 1]
 
 
 def read_text(path: Path) -> str:

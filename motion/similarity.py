@@ -18,3 +18,15 @@ def negative_euclidean(features: np.ndarray, squared: bool = False) -> np.ndarra
     distances = cdist(features, features, metric="sqeuclidean" if squared else "euclidean")
     np.fill_diagonal(distances, 0.0)
     return -distances
+
+
+def identical_pairs(S: np.ndarray) -> list[tuple[int, int]]:
+    """Index pairs (i, j), i < j, whose similarity is exactly 0: distance 0, identical models.
+
+    Such points get identical AP messages, so AP makes both or neither an exemplar; the
+    exemplar refinement then keeps the first in index order (as Frey & Dueck's code does), and
+    HAC joins them first. Deterministic, but worth knowing: one of them is redundant.
+    """
+    S = np.asarray(S)
+    rows, cols = np.nonzero(np.triu(S == 0, k=1))
+    return list(zip(rows.tolist(), cols.tolist(), strict=True))

@@ -324,3 +324,12 @@ def test_when_the_retry_fails_too_the_first_run_is_kept_and_reported():
         plain = affinity_propagation(S, **options)
     assert result.retried and not result.converged
     assert np.array_equal(result.labels, plain.labels) and result.n_iter == plain.n_iter
+
+
+def test_identical_points_are_one_group():
+    S = np.full((6, 6), -0.0)
+    result = affinity_propagation(S)  # the median preference ties every partition
+    assert result.n_clusters == 1 and result.converged and result.labels.tolist() == [0] * 6
+    assert affinity_propagation(S - 2.0, preference=-3.0).n_clusters == 1
+    assert affinity_propagation(S - 2.0, preference=-1.0).n_clusters == 6  # above: all alone
+    assert preference_grid(S - 2.0).tolist() == [-2.0]  # nothing to sweep

@@ -49,7 +49,7 @@ def test_definitions_load_with_the_contract_asset_names():
     assert defs.resolve_sensor_def("dataset_sensor") is not None
     assert defs.resolve_schedule_def("nightly_reprocessing").cron_schedule == "0 2 * * *"
     checks = {key.name for key in defs.resolve_asset_graph().asset_check_keys}
-    assert {"capture_values_are_finite", "dmp_similarity_is_symmetric_and_finite"} <= checks
+    assert {"recordings_are_distinct", "dmp_similarity_is_symmetric_and_finite"} <= checks
 
 
 def test_baselines_run_beside_each_other_not_after_one_another():

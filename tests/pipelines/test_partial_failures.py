@@ -111,3 +111,50 @@ def test_fallback_fits_are_named_in_metadata_and_check(mocap_with_held_poses):
     notes = result.output_for_node("experiments_hmm")["notes"]  # what the report says
     assert len(notes) == 1 and "2 of 18 HMMs are fallback fits" in notes[0]
     assert "rec04, rec11" in notes[0]
+
+
+def recordings_of(values_by_id: dict[str, np.ndarray]) -> list[Recording]:
+    channels = tuple(f"joint{c:02d}" for c in range(N_CHANNELS))
+    times = np.arange(N_FRAMES) / 30.0
+    return [Recording(rid, channels, times, values) for rid, values in values_by_id.items()]
+
+
+def test_identical_recordings_are_named_and_how_ties_break_is_said(tmp_path):
+    rng = np.random.default_rng(1)
+    values = {f"rec{n:02d}": gesture(n % 3, rng) for n in range(9)}
+    values["rec09"] = values["rec01"].copy()  # exported twice
+    values["rec10"] = values["rec05"].copy()
+    labels = [LabelledInterval(rid, f"kind{int(rid[3:]) % 3}") for rid in values]
+    labels[9], labels[10] = LabelledInterval("rec09", "kind1"), LabelledInterval("rec10", "kind2")
+    result, _ = run_on(
+        tmp_path,
+        recordings_of(values),
+        labels,
+        ["capture", "segments", "dmp_models", "dmp_similarity"],
+    )
+    assert result.success
+    duplicates = check_result(result, "recordings_are_distinct")
+    assert not duplicates.passed and duplicates.severity == dg.AssetCheckSeverity.WARN
+    assert duplicates.metadata["identical_groups"].value == "rec01, rec09; rec05, rec10"
+    twins = check_result(result, "dmp_similarity_has_no_identical_segments")
+    assert not twins.passed and twins.metadata["identical_pairs"].value == 2
+    assert twins.metadata["first_pairs"].value == "rec01=rec09, rec05=rec10"
+
+
+def test_a_data_set_of_identical_segments_is_one_group(tmp_path):
+    """Degenerate but valid: nothing to cluster. Every step runs and says so."""
+    one = gesture(0, np.random.default_rng(2))
+    values = {f"rec{n:02d}": one.copy() for n in range(8)}
+    labels = [LabelledInterval(rid, "a" if n < 4 else "b") for n, rid in enumerate(values)]
+    result, instance = run_on(tmp_path, recordings_of(values), labels, None)
+    assert result.success, [e.step_key for e in result.all_events if e.is_step_failure]
+    ap = result.output_for_node("ap_dmp")
+    assert ap.n_clusters == 1 and ap.converged and ap.labels.tolist() == [0] * 8
+    sweep = result.output_for_node("preference_sweep_dmp")
+    assert sweep["sweep"]["n_clusters"].tolist() == [1]
+    assert sweep["median"]["n_clusters"] == sweep["min"]["n_clusters"] == 1
+    messages = [record.message for record in instance.all_logs(result.run_id)]
+    assert any("all 8 segments are alike (every dmp distance is 0)" in m for m in messages)
+    rows = result.output_for_node("experiments_dmp")["rows"]
+    paper = rows[rows["features"] == "paper"].set_index("algorithm")
+    assert paper.loc["ap-true-k", "note"] == "reached K = 1, not 2"

@@ -3,12 +3,12 @@ every asset for `blocks`, and `make run`; both against throw-away Dagster and ML
 
 import os
 import shutil
-import subprocess
 
 import mlflow
 import pytest
 
 from tests.conftest import CLUSTERING_ALGORITHMS, PROJECT_DIR
+from tests.servers.processes import run_command
 
 VENV_BIN = PROJECT_DIR / ".venv" / "bin"
 
@@ -46,9 +46,7 @@ def test_cli_materializes_every_asset_for_blocks(isolated_env):
         "--partition",
         "blocks",
     ]
-    done = subprocess.run(
-        command, cwd=PROJECT_DIR, env=env, capture_output=True, text=True, timeout=600
-    )
+    done = run_command(command, env)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "RUN_SUCCESS" in done.stderr + done.stdout
     runs = nested_runs(uri)
@@ -68,14 +66,7 @@ def test_make_run_prints_the_comparison_table(isolated_env, tmp_path, blocks_pat
     data_root = tmp_path / "data"  # blocks only (a developer's data/ may hold more)
     shutil.copytree(blocks_path, data_root / "blocks")
     env = {**env, "MOTION_DATA_DIR": str(data_root)}
-    done = subprocess.run(
-        ["make", "run", "NATOPS="],
-        cwd=PROJECT_DIR,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    done = run_command(["make", "run", "NATOPS="], env)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     table_lines = [line for line in done.stdout.splitlines() if line.startswith("| ")]
     rows = {line.split("|")[1].strip(): line for line in table_lines}

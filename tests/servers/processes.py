@@ -20,6 +20,50 @@ from tests.conftest import PROJECT_DIR
 
 VENV_BIN = PROJECT_DIR / ".venv" / "bin"
 
+# Deadlines are sized to the work, for a busy machine, and only stop a test that hangs: a full
+# blocks run took 4 min on a quiet 2-core machine and 18 min on a loaded one. Tests never sleep
+# for a fixed time; they poll for the condition they need until its deadline.
+RUN_DEADLINE = 45 * 60  # seconds: one Dagster run of every asset for one small data set
+SERVER_DEADLINE = 5 * 60  # seconds: a server (dagster dev, mlflow, dask) answering
+
+
+def wait_until(condition, deadline: float, what: str, interval: float = 0.5):
+    """Poll ``condition()`` until it returns something truthy (returned) or ``deadline``
+    seconds pass (AssertionError naming ``what``)."""
+    end = time.monotonic() + deadline
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > end:
+            raise AssertionError(f"{what}: not within {deadline:.0f} s")
+        time.sleep(interval)
+
+
+def run_command(
+    command: list[str], env: dict[str, str], deadline: float = RUN_DEADLINE
+) -> subprocess.CompletedProcess:
+    """Run ``command`` to its end in its own process group, output captured (stdout and stderr
+    apart). Past ``deadline`` seconds the group is killed and the test fails with the output."""
+    process = subprocess.Popen(
+        command,
+        cwd=PROJECT_DIR,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        stdout, stderr = process.communicate(timeout=deadline)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        stdout, stderr = process.communicate()
+        raise AssertionError(
+            f"{' '.join(command)} still running after {deadline:.0f} s:\n{stderr[-3000:]}"
+        ) from None
+    return subprocess.CompletedProcess(command, process.returncode, stdout, stderr)
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -32,7 +76,13 @@ def environment(**extra: str) -> dict[str, str]:
 
 
 @contextmanager
-def server(command: list[str], log: Path, env: dict[str, str], ready_url: str | None, timeout=120):
+def server(
+    command: list[str],
+    log: Path,
+    env: dict[str, str],
+    ready_url: str | None,
+    timeout: float = SERVER_DEADLINE,
+):
     """Run ``command`` until the block ends; wait until ``ready_url`` (if any) answers 200."""
     with open(log, "w") as out:
         process = subprocess.Popen(

@@ -5,7 +5,6 @@ tests/artifacts/ (git-ignored) so that CI keeps them."""
 
 import json
 import shutil
-import time
 import urllib.request
 
 import pytest
@@ -13,7 +12,14 @@ from mlflow.tracking import MlflowClient
 from playwright.sync_api import sync_playwright
 
 from tests.conftest import PROJECT_DIR
-from tests.servers.processes import environment, free_port, mlflow_server, server
+from tests.servers.processes import (
+    RUN_DEADLINE,
+    environment,
+    free_port,
+    mlflow_server,
+    server,
+    wait_until,
+)
 
 ARTIFACTS = PROJECT_DIR / "tests" / "artifacts"
 CHROMIUM = "/usr/bin/chromium"
@@ -46,6 +52,9 @@ query Status($runId: ID!) {
 """
 
 
+UI_DEADLINE_MS = 3 * 60 * 1000  # a page element showing up (the machine may be busy)
+
+
 def graphql(url: str, query: str, variables: dict) -> dict:
     request = urllib.request.Request(
         f"{url}/graphql",
@@ -74,7 +83,7 @@ def stack(tmp_path_factory, blocks_path):
         )
         command = ["dagster", "dev", "-w", "workspace.yaml", "-h", "127.0.0.1", "-p", str(port)]
         url = f"http://127.0.0.1:{port}"
-        with server(command, folder / "dagster-dev.log", env, f"{url}/server_info", timeout=180):
+        with server(command, folder / "dagster-dev.log", env, f"{url}/server_info"):
             yield {"dagster": url, "mlflow": mlflow_url, "log": folder / "dagster-dev.log"}
 
 
@@ -92,13 +101,12 @@ def launched_run(stack):
     answer = graphql(stack["dagster"], LAUNCH, {"params": params})["launchRun"]
     assert answer["__typename"] == "LaunchRunSuccess", answer
     run_id = answer["run"]["runId"]
-    deadline = time.monotonic() + 900
-    status = None
-    while time.monotonic() < deadline:
+
+    def finished_status():
         status = graphql(stack["dagster"], STATUS, {"runId": run_id})["runOrError"]["status"]
-        if status in ("SUCCESS", "FAILURE", "CANCELED"):
-            break
-        time.sleep(3)
+        return status if status in ("SUCCESS", "FAILURE", "CANCELED") else None
+
+    status = wait_until(finished_status, RUN_DEADLINE, f"run {run_id} to finish", 3)
     assert status == "SUCCESS", stack["log"].read_text()[-5000:]
     return run_id
 
@@ -122,19 +130,40 @@ def test_asset_graph_shows_the_stages_and_the_baselines(stack, launched_run, bro
     skip = page.get_by_role("button", name="Skip")  # the first-visit newsletter dialog
     if skip.count():
         skip.first.click()
-    page.get_by_text("ap_dmp", exact=True).first.wait_for(timeout=60_000)
+    page.get_by_text("ap_dmp", exact=True).first.wait_for(timeout=UI_DEADLINE_MS)
     zoom_out = page.locator('button:has([aria-label="zoom_out"])')
-    for _ in range(8):  # the graph opens at 100 %; zoom out until every node is on screen
+
+    def off_screen() -> list[str]:
+        """The stage and baseline nodes not drawn inside the viewport (yet)."""
+        missing = []
+        for name in STAGE_ASSETS + BASELINE_ASSETS:
+            box = page.get_by_text(name, exact=True).first.bounding_box()
+            if box is None or not (0 <= box["x"] < width and 0 <= box["y"] < height):
+                missing.append(name)
+        return missing
+
+    def settled_box(name: str) -> dict:
+        """The node's bounding box once it stops moving (zooming animates)."""
+        last = [None]
+
+        def same_as_last_poll():
+            box = page.get_by_text(name, exact=True).first.bounding_box()
+            steady, last[0] = box is not None and box == last[0], box
+            return box if steady else None
+
+        return wait_until(same_as_last_poll, 30, f"{name} to stop moving", 0.1)
+
+    # the graph opens at 100 %: zoom out, step by step, until every node is on screen
+    for _ in range(12):
+        before = settled_box("ap_dmp")
+        if not off_screen():
+            break
         zoom_out.click()
-        page.wait_for_timeout(250)
-    page.wait_for_timeout(1500)
+        wait_until(lambda b=before: settled_box("ap_dmp") != b, 30, "the zoom to take effect")
+    assert not off_screen(), f"nodes outside the viewport: {off_screen()}"
     page.screenshot(path=str(ARTIFACTS / "dagster-asset-graph.png"))
-    for name in STAGE_ASSETS + BASELINE_ASSETS:
-        box = page.get_by_text(name, exact=True).first.bounding_box()
-        assert box is not None, f"{name} is not drawn"
-        assert 0 <= box["x"] < width and 0 <= box["y"] < height, f"{name} is off screen: {box}"
     page.goto(f"{stack['dagster']}/runs/{launched_run}", wait_until="load")
-    page.get_by_text("Success", exact=False).first.wait_for(timeout=60_000)
+    page.get_by_text("Success", exact=False).first.wait_for(timeout=UI_DEADLINE_MS)
     page.screenshot(path=str(ARTIFACTS / "dagster-run.png"))
 
 
@@ -160,9 +189,10 @@ def test_mlflow_compares_the_blocks_runs(stack, launched_run, browser):
     )
     page = browser.new_page(viewport={"width": 1800, "height": 1200})
     page.goto(url, wait_until="load")  # the MLflow UI keeps polling: no network idle
-    page.get_by_text("Comparing 3 Runs", exact=False).first.wait_for(timeout=60_000)
-    page.get_by_text("ap · dmp", exact=True).first.wait_for(timeout=60_000)
-    page.wait_for_timeout(2000)  # the parallel-coordinates plot draws after the table
+    page.get_by_text("Comparing 3 Runs", exact=False).first.wait_for(timeout=UI_DEADLINE_MS)
+    page.get_by_text("ap · dmp", exact=True).first.wait_for(timeout=UI_DEADLINE_MS)
+    # the parallel-coordinates plot draws after the table
+    page.locator(".js-plotly-plot, canvas, svg.main-svg").first.wait_for(timeout=UI_DEADLINE_MS)
     page.screenshot(path=str(ARTIFACTS / "mlflow-compare-runs.png"), full_page=True)
     text = page.inner_text("body")
     for run in clusterings:

@@ -3,14 +3,18 @@ switched on with the CLI, then a data-set folder appears; the daemon's sensor re
 partition and its run succeeds."""
 
 import shutil
-import subprocess
-import time
 
 import pytest
 from dagster import DagsterInstance, DagsterRunStatus, RunsFilter
 
-from tests.conftest import PROJECT_DIR
-from tests.servers.processes import environment, server
+from tests.servers.processes import (
+    RUN_DEADLINE,
+    SERVER_DEADLINE,
+    environment,
+    run_command,
+    server,
+    wait_until,
+)
 
 
 @pytest.fixture(scope="module")
@@ -24,23 +28,28 @@ def daemon_run(tmp_path_factory, blocks_path):
         MLFLOW_TRACKING_URI=f"sqlite:///{folder / 'mlflow.db'}",
         MOTION_SENSOR_INTERVAL="5",
     )
-    started = subprocess.run(
-        ["dagster", "sensor", "start", "dataset_sensor", "-w", "workspace.yaml"],
-        cwd=PROJECT_DIR, env=env, capture_output=True, text=True, timeout=120,
+    started = run_command(
+        ["dagster", "sensor", "start", "dataset_sensor", "-w", "workspace.yaml"], env,
+        deadline=SERVER_DEADLINE,
     )  # fmt: skip
     assert started.returncode == 0, started.stderr[-3000:]
     command = ["dagster-daemon", "run", "-w", "workspace.yaml"]
-    with server(command, folder / "daemon.log", env, None):
-        time.sleep(10)  # the daemon is up and has ticked on the empty root
+    log = folder / "daemon.log"
+    with server(command, log, env, None):
+        # the daemon is up and its sensor has ticked on the empty root
+        wait_until(
+            lambda: "No run requests returned for dataset_sensor" in log.read_text(),
+            SERVER_DEADLINE,
+            "a first tick of dataset_sensor in the daemon's log",
+        )
         shutil.copytree(blocks_path, folder / "data" / "blocks")
         with DagsterInstance.from_config(str(folder / "home")) as instance:
-            deadline = time.monotonic() + 900
-            runs = []
-            while time.monotonic() < deadline:
+
+            def finished_runs():
                 runs = instance.get_runs(RunsFilter(tags={"dagster/partition": "blocks"}))
-                if runs and runs[0].is_finished:
-                    break
-                time.sleep(3)
+                return runs if runs and runs[0].is_finished else None
+
+            runs = wait_until(finished_runs, RUN_DEADLINE, "the sensor's run for blocks", 3)
             partitions = instance.get_dynamic_partitions("datasets")
             yield runs, partitions, folder
 

@@ -4,15 +4,13 @@ MOTION_EXECUTOR=dask pointing at that scheduler. The workers, not the CLI proces
 steps."""
 
 import shutil
-import subprocess
 from contextlib import ExitStack
 
 import mlflow
 import pytest
 from distributed import Client
 
-from tests.conftest import PROJECT_DIR
-from tests.servers.processes import environment, free_port, server
+from tests.servers.processes import environment, free_port, run_command, server
 
 
 @pytest.fixture(scope="module")
@@ -71,10 +69,10 @@ def dask_run(tmp_path_factory, blocks_path):
                     f"http://127.0.0.1:{worker_port}/health",
                 )  # fmt: skip
             )
-        done = subprocess.run(
+        done = run_command(
             ["dagster", "asset", "materialize", "-m", "pipelines.definitions",
              "--select", "*", "--partition", "blocks"],
-            cwd=PROJECT_DIR, env=env, capture_output=True, text=True, timeout=1200,
+            env,
         )  # fmt: skip
         with Client(address, timeout=30) as client:
             # which step keys each worker ran, from the workers' own transition logs

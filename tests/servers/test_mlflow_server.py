@@ -11,7 +11,7 @@ from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
 from tests.conftest import PROJECT_DIR
-from tests.servers.processes import environment, mlflow_server
+from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server
 
 # per data set: 16 clustering/sweep/subset runs + 61 experiment rows (6 variants x 9 + 7 HMM)
 NESTED_RUNS_PER_DATASET = 16 + 61
@@ -54,7 +54,7 @@ def two_concurrent_runs(tmp_path_factory, blocks_path):
             )  # fmt: skip
             for name in ("blocks", "twin")
         }
-        outputs = {name: p.communicate(timeout=900)[0] for name, p in processes.items()}
+        outputs = {name: p.communicate(timeout=RUN_DEADLINE)[0] for name, p in processes.items()}
         codes = {name: p.returncode for name, p in processes.items()}
         yield url, outputs, codes, folder
 

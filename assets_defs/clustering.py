@@ -24,7 +24,7 @@ from motion.segmentation import Segmentation
 from pipelines.config import APConfig
 from pipelines.messages import APMessageStore
 from pipelines.partitions import datasets
-from pipelines.reporting import ClusteringRun, report_clustering, true_labels
+from pipelines.reporting import MODEL_FEATURES, ClusteringRun, report_clustering, true_labels
 from pipelines.resources import MLflowTracking
 
 
@@ -274,38 +274,43 @@ def clustering_asset(
             ap_run.get("ap_run"),
             ap_messages if name == "ap" else None,
         )
-        start = time.perf_counter()
-        outcome = run(context, config, inputs)
-        seconds = time.perf_counter() - start
-        notes = ["not converged"] if outcome.converged is False else []
-        ap = inputs.ap_run
-        if ap is not None and not ap.converged and getattr(config, "n_clusters", 1) == 0:
-            notes.append("K from a non-converged AP")
-            context.log.warning(f"cut at the {ap.n_clusters} clusters of a non-converged AP")
-        params = {
-            **outcome.params,
-            **segments.fit_settings(),
-            **models[0].fit_settings(),
-            "n_segments": len(segments),
-        }
-        return report_clustering(
-            context,
-            mlflow,
-            model=model,
-            algorithm=algorithm,
-            params=params,
-            labels=outcome.labels,
-            exemplars=outcome.exemplars,
-            n_iter=outcome.n_iter,
-            converged=outcome.converged,
-            seconds=seconds,
-            segments=segments,
-            channels=capture.channels,
-            similarity=similarity,
-            details=outcome.details,
-            extra_metrics=outcome.metrics,
-            note="; ".join(notes),
-        )
+        tags = {"model": model, "algorithm": algorithm, "features": MODEL_FEATURES[model]}
+        # the MLflow run is open while the clustering runs: RUNNING, then FINISHED, FAILED or
+        # KILLED as the step ends
+        with mlflow.nested_run(context, run_name=f"{algorithm} · {model}", tags=tags) as run_id:
+            start = time.perf_counter()
+            outcome = run(context, config, inputs)
+            seconds = time.perf_counter() - start
+            notes = ["not converged"] if outcome.converged is False else []
+            ap = inputs.ap_run
+            if ap is not None and not ap.converged and getattr(config, "n_clusters", 1) == 0:
+                notes.append("K from a non-converged AP")
+                context.log.warning(f"cut at the {ap.n_clusters} clusters of a non-converged AP")
+            params = {
+                **outcome.params,
+                **segments.fit_settings(),
+                **models[0].fit_settings(),
+                "n_segments": len(segments),
+            }
+            return report_clustering(
+                context,
+                mlflow,
+                run_id=run_id,
+                model=model,
+                algorithm=algorithm,
+                params=params,
+                labels=outcome.labels,
+                exemplars=outcome.exemplars,
+                n_iter=outcome.n_iter,
+                converged=outcome.converged,
+                seconds=seconds,
+                segments=segments,
+                channels=capture.channels,
+                similarity=similarity,
+                details=outcome.details,
+                extra_metrics=outcome.metrics,
+                note="; ".join(notes),
+            )
 
     return clustering
 

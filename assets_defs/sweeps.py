@@ -23,7 +23,7 @@ from motion.segmentation import Segmentation
 from pipelines import plots
 from pipelines.config import APConfig, APOptionsConfig, resolve
 from pipelines.partitions import datasets
-from pipelines.reporting import ClusteringRun, true_labels
+from pipelines.reporting import MODEL_FEATURES, ClusteringRun, true_labels
 from pipelines.resources import MLflowTracking
 
 
@@ -66,68 +66,71 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                 f"{-all_alike(similarity):g}): they form one group, and there is no preference "
                 "to sweep"
             )
-        grid = preference_grid(similarity, config.n_points)
-        start = time.perf_counter()
-        results = preference_sweep(similarity, grid, progress=context.log.info, **options)
-        seconds = time.perf_counter() - start
-        context.log.info(f"swept {len(grid)} preferences in {seconds:.1f} s")
-        truth = true_labels(segments)
-        table = pd.DataFrame(
-            {
-                "preference": [p for p, _ in results],
-                "n_clusters": [r.n_clusters for _, r in results],
-                "converged": [r.converged for _, r in results],
-                "iterations": [r.n_iter for _, r in results],
-            }
-        )
-        if truth is not None:
-            table["ari"] = [
-                scores(r.labels, truth)["ari"] if r.n_clusters else np.nan for _, r in results
-            ]
-        ranges = pd.DataFrame(
-            stable_ranges(table["preference"].to_numpy(), table["n_clusters"].to_numpy())
-        )
-        named = {}
-        for name in ("median", "min"):
-            value = float(resolve_preference(similarity, name)[0])
-            result = preference_sweep(similarity, [value], **options)[0][1]
-            named[name] = {"preference": value, "n_clusters": result.n_clusters}
-        fig = plots.sweep_curve(
-            table["preference"].to_numpy(),
-            table["n_clusters"].to_numpy(),
-            f"preference sweep · {model} · {context.partition_key}",
-            marks=[(name, info["preference"]) for name, info in named.items()]
-            + _default_mark(capture, model),
-        )
-        run_id = mlflow.log_run(
+        with mlflow.nested_run(
             context,
             run_name=f"ap-sweep · {model}",
-            tags={"model": model, "algorithm": "ap-sweep", "features": "paper"},
-            params={
-                **options,
-                "n_points": config.n_points,
-                "grid_low": float(grid[0]),
-                "grid_high": float(grid[-1]),
-            },
-            metrics={
-                "seconds": seconds,
-                "n_ranges": len(ranges),
-                "median_n_clusters": named["median"]["n_clusters"],
-                "min_n_clusters": named["min"]["n_clusters"],
-            },
-            artifacts={"sweep.csv": table, "ranges.csv": ranges, "sweep.png": fig},
-        )
-        context.add_output_metadata(
-            {
-                "stable_ranges": dg.MetadataValue.md(ranges.to_markdown(index=False)),
-                "median_preference": dg.MetadataValue.json(named["median"]),
-                "min_preference": dg.MetadataValue.json(named["min"]),
-                "plot": dg.MetadataValue.md(plots.markdown_image(fig, "preference sweep")),
-                "seconds": round(seconds, 3),
-                "mlflow_run_id": run_id,
-            }
-        )
-        plots.close(fig)
+            tags={"model": model, "algorithm": "ap-sweep", "features": MODEL_FEATURES[model]},
+        ) as run_id:
+            grid = preference_grid(similarity, config.n_points)
+            start = time.perf_counter()
+            results = preference_sweep(similarity, grid, progress=context.log.info, **options)
+            seconds = time.perf_counter() - start
+            context.log.info(f"swept {len(grid)} preferences in {seconds:.1f} s")
+            truth = true_labels(segments)
+            table = pd.DataFrame(
+                {
+                    "preference": [p for p, _ in results],
+                    "n_clusters": [r.n_clusters for _, r in results],
+                    "converged": [r.converged for _, r in results],
+                    "iterations": [r.n_iter for _, r in results],
+                }
+            )
+            if truth is not None:
+                table["ari"] = [
+                    scores(r.labels, truth)["ari"] if r.n_clusters else np.nan for _, r in results
+                ]
+            ranges = pd.DataFrame(
+                stable_ranges(table["preference"].to_numpy(), table["n_clusters"].to_numpy())
+            )
+            named = {}
+            for name in ("median", "min"):
+                value = float(resolve_preference(similarity, name)[0])
+                result = preference_sweep(similarity, [value], **options)[0][1]
+                named[name] = {"preference": value, "n_clusters": result.n_clusters}
+            fig = plots.sweep_curve(
+                table["preference"].to_numpy(),
+                table["n_clusters"].to_numpy(),
+                f"preference sweep · {model} · {context.partition_key}",
+                marks=[(name, info["preference"]) for name, info in named.items()]
+                + _default_mark(capture, model),
+            )
+            mlflow.log_values(
+                run_id,
+                params={
+                    **options,
+                    "n_points": config.n_points,
+                    "grid_low": float(grid[0]),
+                    "grid_high": float(grid[-1]),
+                },
+                metrics={
+                    "seconds": seconds,
+                    "n_ranges": len(ranges),
+                    "median_n_clusters": named["median"]["n_clusters"],
+                    "min_n_clusters": named["min"]["n_clusters"],
+                },
+                artifacts={"sweep.csv": table, "ranges.csv": ranges, "sweep.png": fig},
+            )
+            context.add_output_metadata(
+                {
+                    "stable_ranges": dg.MetadataValue.md(ranges.to_markdown(index=False)),
+                    "median_preference": dg.MetadataValue.json(named["median"]),
+                    "min_preference": dg.MetadataValue.json(named["min"]),
+                    "plot": dg.MetadataValue.md(plots.markdown_image(fig, "preference sweep")),
+                    "seconds": round(seconds, 3),
+                    "mlflow_run_id": run_id,
+                }
+            )
+            plots.close(fig)
         return {"sweep": table, "ranges": ranges, **named}
 
     return sweep
@@ -152,42 +155,45 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         options = config.options(capture, model)
         # Same numeric preference as the full run, so that subset and full set are comparable.
         options["preference"] = ap_run.params["preference_value"]
-        trials = subset_then_full(
-            similarity,
-            ap_run.labels,
-            fraction=config.fraction,
-            n_trials=config.n_trials,
-            seed=config.seed,
-            **options,
-        )
-        table = pd.DataFrame(
-            {
-                "trial": range(len(trials)),
-                "subset_size": [len(t.subset) for t in trials],
-                "subset_clusters": [t.subset_result.n_clusters for t in trials],
-                "full_clusters": ap_run.n_clusters,
-                "ari_with_full": [t.ari_with_full for t in trials],
-                "survived": [t.survived for t in trials],
-                "nested": [t.nested for t in trials],
-            }
-        )
-        survived = float(table["survived"].mean())
-        run_id = mlflow.log_run(
+        with mlflow.nested_run(
             context,
             run_name=f"ap-subset · {model}",
-            tags={"model": model, "algorithm": "ap-subset", "features": "paper"},
-            params={
+            tags={"model": model, "algorithm": "ap-subset", "features": MODEL_FEATURES[model]},
+        ) as run_id:
+            trials = subset_then_full(
+                similarity,
+                ap_run.labels,
+                fraction=config.fraction,
+                n_trials=config.n_trials,
+                seed=config.seed,
                 **options,
-                "fraction": config.fraction,
-                "n_trials": config.n_trials,
-                "seed": config.seed,
-            },
-            metrics={
-                "survived_fraction": survived,
-                "ari_with_full_mean": float(table["ari_with_full"].mean()),
-            },
-            artifacts={"subset_trials.csv": table},
-        )
+            )
+            table = pd.DataFrame(
+                {
+                    "trial": range(len(trials)),
+                    "subset_size": [len(t.subset) for t in trials],
+                    "subset_clusters": [t.subset_result.n_clusters for t in trials],
+                    "full_clusters": ap_run.n_clusters,
+                    "ari_with_full": [t.ari_with_full for t in trials],
+                    "survived": [t.survived for t in trials],
+                    "nested": [t.nested for t in trials],
+                }
+            )
+            survived = float(table["survived"].mean())
+            mlflow.log_values(
+                run_id,
+                params={
+                    **options,
+                    "fraction": config.fraction,
+                    "n_trials": config.n_trials,
+                    "seed": config.seed,
+                },
+                metrics={
+                    "survived_fraction": survived,
+                    "ari_with_full_mean": float(table["ari_with_full"].mean()),
+                },
+                artifacts={"subset_trials.csv": table},
+            )
         context.add_output_metadata(
             {
                 "survived_fraction": survived,

@@ -15,6 +15,9 @@ from motion.segmentation import Segmentation
 from pipelines import plots
 from pipelines.resources import MLflowTracking
 
+# the MLflow `features` tag of each model's clusterings: the paper's DMP weights, or the HMMs
+MODEL_FEATURES = {"dmp": "paper", "hmm": "hmm"}
+
 
 @dataclass(frozen=True)
 class ClusteringRun:
@@ -66,6 +69,7 @@ def report_clustering(
     context: dg.AssetExecutionContext,
     mlflow: MLflowTracking,
     *,
+    run_id: str,
     model: str,
     algorithm: str,
     params: dict,
@@ -77,12 +81,12 @@ def report_clustering(
     segments: Segmentation,
     channels: tuple[str, ...],
     similarity: np.ndarray,
-    features: str = "paper",
     details: dict | None = None,
     extra_metrics: dict | None = None,
     note: str = "",
 ) -> ClusteringRun:
-    """Score, plot and log one clustering; attach the Dagster metadata; return its value.
+    """Score, plot and log one clustering to the open MLflow run ``run_id`` (see
+    :meth:`MLflowTracking.nested_run`); attach the Dagster metadata; return its value.
 
     ``note`` is what a reader of any table must know about the result (e.g. "not
     converged"): an MLflow tag, a metadata entry and ``details["note"]``.
@@ -127,18 +131,12 @@ def report_clustering(
         "seconds": seconds,
         **(extra_metrics or {}),
     }
-    run_id = mlflow.log_run(
-        context,
-        run_name=f"{algorithm} · {model}",
-        tags={
-            "model": model,
-            "algorithm": algorithm,
-            "features": features,
-            **({"note": note} if note else {}),
-        },
+    mlflow.log_values(
+        run_id,
         params=params,
         metrics=metrics,
         artifacts={**artifacts, **images},
+        tags={"note": note} if note else {},
     )
 
     metadata = {

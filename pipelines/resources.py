@@ -12,8 +12,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import socket
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -25,6 +29,9 @@ from pipelines.locks import exclusive
 from pipelines.settings import EXPERIMENT_NAME, default_tracking_uri
 
 PARENT_TAG = "motion.run_level"  # "parent" on the per-run-and-data-set parent runs
+HOST_TAG, PID_TAG = "motion.host", "motion.pid"  # the process that opened a nested run
+ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
+_RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here
 
 
 class MLflowTracking(dg.ConfigurableResource):
@@ -72,6 +79,69 @@ class MLflowTracking(dg.ConfigurableResource):
         )
         return run.info.run_id
 
+    @contextmanager
+    def nested_run(self, context, *, run_name: str, tags: dict[str, str]) -> Iterator[str]:
+        """An MLflow run under the parent of (``context``'s Dagster run, its partition), open
+        while the block runs; yields its id.
+
+        The run is RUNNING during the block, FINISHED when the block ends, FAILED when it
+        raises and KILLED when it is interrupted (Ctrl-C, a Dagster run termination): MLflow
+        then tells the same story as Dagster. The run records its host and process id, so that
+        a later run can end one whose process was killed outright (see :meth:`_reconcile`).
+        """
+        from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
+
+        dagster_run_id, dataset = context.run.run_id, context.partition_key
+        with exclusive(self.lock_name()):
+            client = self._client()
+            experiment_id = self._experiment_id(client)
+            self._reconcile(client, experiment_id, context)
+            parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)
+            run = client.create_run(
+                experiment_id,
+                run_name=run_name,
+                tags={
+                    MLFLOW_PARENT_RUN_ID: parent_id,
+                    "dataset": dataset,
+                    "dagster_run_id": dagster_run_id,
+                    HOST_TAG: socket.gethostname(),
+                    PID_TAG: str(os.getpid()),
+                    **tags,
+                },
+            )
+            client.set_terminated(parent_id, status="FINISHED")
+        run_id = run.info.run_id
+        try:
+            yield run_id
+        except Exception:
+            self._end(run_id, "FAILED")
+            raise
+        except BaseException:  # KeyboardInterrupt, DagsterExecutionInterruptedError
+            self._end(run_id, "KILLED", parent_id)
+            raise
+        self._end(run_id, "FINISHED")
+
+    def log_values(
+        self,
+        run_id: str,
+        *,
+        params: dict,
+        metrics: dict[str, float],
+        artifacts: dict[str, object] | None = None,
+        tags: dict[str, str] | None = None,
+    ) -> None:
+        """Log params, metrics, artifacts (and tags known only now) to run ``run_id``.
+
+        ``artifacts`` maps file names to DataFrames (CSV), matplotlib figures (PNG), bytes
+        (written as they are) or text. Metric values that are None or NaN are left out (e.g.
+        ARI without labels).
+        """
+        with exclusive(self.lock_name()):
+            client = self._client()
+            self._log_values(client, run_id, params, metrics, tags or {})
+            if artifacts:
+                self._log_artifacts(client, run_id, artifacts)
+
     def log_run(
         self,
         context,
@@ -82,37 +152,11 @@ class MLflowTracking(dg.ConfigurableResource):
         metrics: dict[str, float],
         artifacts: dict[str, object] | None = None,
     ) -> str:
-        """Log one nested run under the parent of (the Dagster run, the data set = the asset's
-        partition) of ``context``; returns the MLflow run id.
-
-        ``artifacts`` maps file names to DataFrames (CSV), matplotlib figures (PNG), bytes
-        (written as they are) or text.
-        Metric values that are None or NaN are left out (e.g. ARI without labels).
-        """
-        from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
-
-        dagster_run_id, dataset = context.run.run_id, context.partition_key
-        with exclusive(self.lock_name()):
-            client = self._client()
-            experiment_id = self._experiment_id(client)
-            parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)
-            all_tags = {"dataset": dataset, "dagster_run_id": dagster_run_id, **tags}
-            run = client.create_run(
-                experiment_id,
-                run_name=run_name,
-                tags={MLFLOW_PARENT_RUN_ID: parent_id, **all_tags},
-            )
-            run_id = run.info.run_id
-            try:
-                self._log_values(client, run_id, params, metrics)
-                if artifacts:
-                    self._log_artifacts(client, run_id, artifacts)
-            except Exception:
-                client.set_terminated(run_id, status="FAILED")
-                raise
-            client.set_terminated(run_id, status="FINISHED")
-            client.set_terminated(parent_id, status="FINISHED")
-            return run_id
+        """One finished nested run (:meth:`nested_run` + :meth:`log_values`) for a result that
+        is already computed; returns the MLflow run id."""
+        with self.nested_run(context, run_name=run_name, tags=tags) as run_id:
+            self.log_values(run_id, params=params, metrics=metrics, artifacts=artifacts)
+        return run_id
 
     def log_to_parent(self, context, *, artifacts: dict[str, object]) -> str:
         """Attach artifacts (e.g. the evaluation table) to the parent run of ``context``'s
@@ -126,9 +170,39 @@ class MLflowTracking(dg.ConfigurableResource):
             client.set_terminated(parent_id, status="FINISHED")
             return parent_id
 
+    def _end(self, run_id: str, status: str, parent_id: str | None = None) -> None:
+        with exclusive(self.lock_name()):
+            client = self._client()
+            client.set_terminated(run_id, status=status)
+            if parent_id is not None:
+                client.set_terminated(parent_id, status=status)
+
+    def _reconcile(self, client, experiment_id: str, context) -> None:
+        """End the RUNNING runs that nothing will ever end: those of a Dagster run that has
+        finished, or opened by a process of this host that no longer exists (a run killed with
+        SIGKILL, a machine that lost power). They become KILLED, tagged ``motion.ended_by``.
+        Once per process and Dagster run."""
+        key = (self.resolved_uri(), context.run.run_id)
+        if key in _RECONCILED:
+            return
+        _RECONCILED.add(key)
+        running = client.search_runs(
+            [experiment_id], "attributes.status = 'RUNNING'", max_results=1000
+        )
+        for run in running:
+            tags = run.data.tags
+            if tags.get("dagster_run_id") == context.run.run_id:
+                continue
+            reason = _why_abandoned(tags, context.instance)
+            if reason:
+                client.set_tag(run.info.run_id, ENDED_BY_TAG, reason)
+                client.set_terminated(run.info.run_id, status="KILLED")
+
     @staticmethod
-    def _log_values(client, run_id: str, params: dict, metrics: dict[str, float]) -> None:
-        from mlflow.entities import Metric, Param
+    def _log_values(
+        client, run_id: str, params: dict, metrics: dict[str, float], tags: dict[str, str]
+    ) -> None:
+        from mlflow.entities import Metric, Param, RunTag
 
         now = int(time.time() * 1000)
         clean_metrics = [
@@ -137,7 +211,8 @@ class MLflowTracking(dg.ConfigurableResource):
             if value is not None and value == value  # drops None and NaN
         ]
         clean_params = [Param(key, _param_text(value)) for key, value in params.items()]
-        client.log_batch(run_id, metrics=clean_metrics, params=clean_params)
+        run_tags = [RunTag(key, str(value)) for key, value in tags.items()]
+        client.log_batch(run_id, metrics=clean_metrics, params=clean_params, tags=run_tags)
 
     @staticmethod
     def _log_artifacts(client, run_id: str, artifacts: dict[str, object]) -> None:
@@ -153,6 +228,23 @@ class MLflowTracking(dg.ConfigurableResource):
                 else:
                     path.write_text(str(value))
             client.log_artifacts(run_id, folder)
+
+
+def _why_abandoned(tags: dict[str, str], instance) -> str | None:
+    """Why a RUNNING MLflow run with these tags will never end by itself, or None."""
+    dagster_run = (
+        instance.get_run_by_id(tags["dagster_run_id"]) if "dagster_run_id" in tags else None
+    )
+    if dagster_run is not None and dagster_run.is_finished:
+        return f"its Dagster run ended ({dagster_run.status.value})"
+    if tags.get(HOST_TAG) == socket.gethostname() and PID_TAG in tags:
+        try:
+            os.kill(int(tags[PID_TAG]), 0)
+        except ProcessLookupError:
+            return f"its process {tags[PID_TAG]} on {tags[HOST_TAG]} is gone"
+        except (PermissionError, ValueError):
+            return None
+    return None
 
 
 def _param_text(value) -> str:

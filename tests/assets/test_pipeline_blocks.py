@@ -124,6 +124,9 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
     assert (clusterings["tags.dataset"] == "blocks").all()
     assert (clusterings["tags.model"] == "dmp").all()
     assert (clusterings["tags.features"] == "paper").all()
+    hmm = runs[(runs["tags.model"] == "hmm") & (runs["tags.experiment"] != "results")]
+    assert len(hmm) and (hmm["tags.features"] == "hmm").all()  # not the DMP's "paper"
+    assert (runs["status"] == "FINISHED").all()  # every run opened by a step was closed
     for metric in ("n_clusters", "ari", "nmi", "purity", "seconds"):
         assert clusterings[f"metrics.{metric}"].notna().all(), metric
     ap = clusterings[clusterings["tags.algorithm"] == "ap"].iloc[0]

@@ -1,0 +1,103 @@
+"""An interrupted run must not leave MLflow saying RUNNING forever: a real CLI run stopped with
+Ctrl-C (SIGINT to its process group) ends its open MLflow run as KILLED; one killed outright
+(SIGKILL, nothing can run) is ended by the next run."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+
+import pytest
+from dagster import DagsterInstance
+from mlflow.tracking import MlflowClient
+
+from tests.conftest import PROJECT_DIR
+from tests.servers.processes import RUN_DEADLINE, environment, run_command, wait_until
+
+UPSTREAM = "capture,segments,dmp_models,dmp_similarity"
+
+
+@pytest.fixture
+def world(tmp_path, blocks_path):
+    shutil.copytree(blocks_path, tmp_path / "data" / "blocks")
+    (tmp_path / "home").mkdir()
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    env = environment(
+        DAGSTER_HOME=str(tmp_path / "home"),
+        MOTION_DATA_DIR=str(tmp_path / "data"),
+        MLFLOW_TRACKING_URI=uri,
+    )
+    return {"env": env, "uri": uri, "home": tmp_path / "home", "log": tmp_path / "cli.log"}
+
+
+def materialize(world, select: str, n_points: int) -> list[str]:
+    config = {"ops": {"preference_sweep_dmp": {"config": {"n_points": n_points}}}}
+    return [
+        "dagster", "asset", "materialize", "-m", "pipelines.definitions",
+        "--select", select, "--partition", "blocks", "--config-json", json.dumps(config),
+    ]  # fmt: skip
+
+
+def sweep_runs(world):
+    client = MlflowClient(tracking_uri=world["uri"])
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    if experiment is None:
+        return []
+    return client.search_runs([experiment.experiment_id], "tags.algorithm = 'ap-sweep'")
+
+
+def start_a_long_sweep(world) -> subprocess.Popen:
+    """A CLI run whose preference sweep (2000 preferences) keeps its MLflow run open for a
+    while; returns once that run is RUNNING."""
+    with open(world["log"], "w") as log:
+        process = subprocess.Popen(
+            materialize(world, f"{UPSTREAM},preference_sweep_dmp", n_points=2000),
+            cwd=PROJECT_DIR,
+            env=world["env"],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    wait_until(
+        lambda: (
+            process.poll() is not None or any(r.info.status == "RUNNING" for r in sweep_runs(world))
+        ),
+        RUN_DEADLINE,
+        "the sweep's MLflow run to open",
+        0.2,
+    )
+    assert process.poll() is None, world["log"].read_text()[-3000:]
+    return process
+
+
+def dagster_run_status(world):
+    with DagsterInstance.from_config(str(world["home"])) as instance:
+        return [run.status.value for run in instance.get_runs()]
+
+
+def test_ctrl_c_ends_the_open_mlflow_run_as_killed(world):
+    process = start_a_long_sweep(world)
+    os.killpg(process.pid, signal.SIGINT)
+    process.wait(timeout=RUN_DEADLINE)
+    [run] = sweep_runs(world)
+    assert run.info.status == "KILLED", world["log"].read_text()[-3000:]
+    assert dagster_run_status(world) in (["FAILURE"], ["CANCELED"])
+
+
+def test_a_killed_run_is_ended_by_the_next_one(world):
+    process = start_a_long_sweep(world)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait(timeout=60)
+    [left] = sweep_runs(world)
+    assert left.info.status == "RUNNING"  # nothing could end it
+    assert dagster_run_status(world) == ["STARTED"]  # Dagster does not know either
+    again = run_command(materialize(world, "preference_sweep_dmp", n_points=5), world["env"])
+    assert again.returncode == 0, again.stderr[-3000:]
+    runs = {r.info.run_id: r for r in sweep_runs(world)}
+    ended = runs[left.info.run_id]
+    assert ended.info.status == "KILLED"
+    assert ended.data.tags["motion.ended_by"] == (
+        f"its process {left.data.tags['motion.pid']} on {left.data.tags['motion.host']} is gone"
+    )
+    assert sorted(r.info.status for r in runs.values()) == ["FINISHED", "KILLED"]

@@ -153,6 +153,14 @@ def rebuild_report(docs: Path, datasets: list[str]) -> Path:
             "set's labels; `seconds` include fitting the features.",
             "",
         ]
+        missing = [d for d in datasets if d not in present]
+        if missing:
+            lines += [
+                f"Not in this report: {', '.join(missing)} (no labels, or no run of theirs "
+                "has reached the `results` asset yet: see the Dagster run and its failed "
+                "steps).",
+                "",
+            ]
         if len(all_rows):
             lines += _summary(all_rows)
         lines += [(folder / f"{d}.md").read_text() for d in present]

@@ -49,3 +49,15 @@ def test_report_joins_the_sections_of_the_data_sets_present(tmp_path):
     assert "## one" in report and "## two" in report and "## gone" not in report
     assert "## Summary" in report
     assert not list(tmp_path.glob("*.partial"))
+
+
+def test_report_says_which_data_sets_it_leaves_out(tmp_path):
+    folder = tmp_path / "results"
+    folder.mkdir()
+    (folder / "one.md").write_text("## one\n")
+    frame = pd.DataFrame(_rows("one", {"paper": 0.5})).drop(columns="dataset")
+    frame["n_true_classes"] = 3
+    frame.to_csv(folder / "one.csv", index=False)
+    report = rebuild_report(tmp_path, ["one", "broken"]).read_text()
+    assert "Not in this report: broken (no labels, or no run" in report
+    assert "Not in this report" not in rebuild_report(tmp_path, ["one"]).read_text()

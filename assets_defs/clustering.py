@@ -94,7 +94,9 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     store = inputs.message_store
     warm = None
     if store is not None:
-        warm = store.warm_start(asset, context.partition_key, settings, ids, inputs.similarity)
+        warm = store.warm_start(
+            asset, context.partition_key, settings, ids, inputs.similarity, config.incremental
+        )
     result = affinity_propagation(
         inputs.similarity,
         **options,
@@ -137,6 +139,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             **options,
             "preference_value": float(result.preference[0]),
             "warm_start": bool(warm),
+            "incremental": config.incremental,
             "retried_adaptive": result.retried,
             "final_damping": result.damping,
         },

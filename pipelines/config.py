@@ -61,6 +61,12 @@ class APConfig(APOptionsConfig):
         "preference for this model from dataset.toml, else 'median'",
     )
 
+    incremental: bool = Field(
+        default=False,
+        description="ap_* assets: warm-start from the last run's messages also when segments "
+        "were added or removed (fewer iterations, but the answer can differ from a cold run's)",
+    )
+
     @field_validator("preference")
     @classmethod
     def _preference_is_a_mode_or_a_number(cls, value: str | None) -> str | None:

@@ -26,8 +26,8 @@ def executor_from_environment() -> dg.ExecutorDefinition:
             from pipelines.dask_executor import dask_executor
         except ImportError as error:
             raise ImportError(
-                "MOTION_EXECUTOR=dask needs the dask extra: pip install -e '.[dask]' "
-                f"(or make install-dask) ({error})"
+                "MOTION_EXECUTOR=dask needs the dask extra: `make install` installs it from "
+                f"the lock, or pip install -e '.[dask]' ({error})"
             ) from None
         address = os.environ.get("MOTION_DASK_ADDRESS", "").strip()
         cluster = {"existing": {"address": address}} if address else {"local": {}}

@@ -9,9 +9,14 @@ A warm start must never change the answer, so messages are carried over only
   depends on where it started, and so would the next run's answer);
 - between segments whose similarities are bit for bit the same as then: the matrix is compared
   by content, so a change of the similarity's own settings (HMM samples, seed, ...) or of the
-  data behind a segment means a cold start for it.
+  data behind a segment means a cold start;
+- for the same set of segments, unless ``partial`` is asked for (APConfig ``incremental``):
+  starting from a converged run's messages for the same matrix gives that run's answer again,
+  but messages carried over to a grown or shrunk set can lead elsewhere (NATOPS, 10 % of the
+  segments added: 45 clusters instead of a cold run's 44, ARI 0.92 between the two).
 
-Segments that stayed keep their messages; new ones start at 0; removed ones are dropped.
+With ``partial``, segments that stayed keep their messages; new ones start at 0; removed ones
+are dropped (incremental AP).
 """
 
 from __future__ import annotations
@@ -44,12 +49,14 @@ class APMessageStore(dg.ConfigurableResource):
         settings: dict,
         segment_ids: list[str],
         similarity: np.ndarray,
+        partial: bool = False,
     ) -> tuple[tuple[np.ndarray, np.ndarray], int] | None:
         """Initial (R, A) for ``segment_ids`` (n) from the last converged run with the same
         settings, and how many segments they carried over; None when there is nothing usable.
 
         ``similarity`` (n, n) is this run's matrix: a saved segment is carried over only if its
         similarities to every other carried-over segment are exactly those of the saved run.
+        Without ``partial`` the saved and the current segments must be the same set.
         """
         path = self._path(asset, partition, settings)
         if not path.exists():
@@ -59,6 +66,8 @@ class APMessageStore(dg.ConfigurableResource):
                 return None
             old_ids = [str(i) for i in saved["segment_ids"]]
             R_old, A_old, S_old = saved["R"], saved["A"], saved["S"]
+        if not partial and set(old_ids) != set(segment_ids):
+            return None
         position = {segment: index for index, segment in enumerate(old_ids)}
         new_index = [i for i, segment in enumerate(segment_ids) if segment in position]
         if not new_index:

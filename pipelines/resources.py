@@ -1,5 +1,5 @@
 """MLflow as a Dagster resource: one parent run per Dagster run and data set, one nested run per
-clustering (see DESIGN.md, "MLflow").
+clustering (the MLflow contract: the README's section "MLflow").
 
 Assets of one Dagster run execute in separate processes, so the parent run is found-or-created
 under an exclusive file lock, one per store (keyed by the tracking URI, so that unrelated

@@ -9,6 +9,9 @@ import pytest
 # The results asset writes docs/results.md; tests (and the processes they start) write theirs
 # to a throw-away folder instead of the project's committed report.
 os.environ["MOTION_DOCS_DIR"] = tempfile.mkdtemp(prefix="motion-docs-")
+# Importing the definitions registers the data-set partitions in $DAGSTER_HOME's instance, which
+# the Makefile points at the developer's own .dagster: tests use a throw-away one.
+os.environ["DAGSTER_HOME"] = tempfile.mkdtemp(prefix="motion-dagster-home-")
 
 PROJECT_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = PROJECT_DIR / "data"

@@ -6,6 +6,7 @@ import mlflow
 import numpy as np
 import pandas as pd
 import pytest
+from sklearn.metrics import adjusted_rand_score
 
 from motion.evaluation import scores
 from pipelines.definitions import ASSETS, CHECKS
@@ -219,9 +220,14 @@ def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
 def test_dmp_vs_hmm(full_run):
     comparison = full_run.output_for_node("dmp_vs_hmm")
     dmp, hmm = full_run.output_for_node("ap_dmp"), full_run.output_for_node("ap_hmm")
-    assert comparison["contingency"].to_numpy().sum() == 24
-    assert comparison["contingency"].shape == (dmp.n_clusters, hmm.n_clusters)
-    assert 0 < comparison["ari"] <= 1
+    counts = np.zeros((dmp.n_clusters, hmm.n_clusters), dtype=int)  # counted independently
+    np.add.at(counts, (dmp.labels, hmm.labels), 1)
+    assert np.array_equal(comparison["contingency"].to_numpy(), counts)
+    assert comparison["ari"] == pytest.approx(adjusted_rand_score(dmp.labels, hmm.labels))
+    # a segment is grouped differently when its HMM cluster is not its DMP cluster's usual one
+    ids = np.array([s.segment_id for s in full_run.output_for_node("segments")])
+    usual = counts.argmax(axis=1)[dmp.labels]
+    assert set(ids[hmm.labels != usual]) <= set(comparison["grouped_differently"])
 
 
 def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store):

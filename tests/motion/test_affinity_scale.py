@@ -74,6 +74,10 @@ def test_sparse_on_a_knn_graph_splits_but_never_mixes_the_blobs():
     # every member is the exemplar's neighbour, or reaches it through members
     for k, exemplar in enumerate(result.exemplars):
         assert result.labels[exemplar] == k
+        members = np.flatnonzero(result.labels == k)
+        _, within = connected_components(graph[members][:, members], directed=False)
+        exemplar_piece = within[np.flatnonzero(members == exemplar)[0]]
+        assert (within == exemplar_piece).all(), f"cluster {k} is not connected to its exemplar"
 
 
 def test_float32_agrees_with_float64_on_separated_data():

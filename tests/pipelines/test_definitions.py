@@ -1,4 +1,5 @@
-"""The code location loads, names its assets as DESIGN.md's contract says, and finds data sets."""
+"""The code location loads, names its assets as the design contract says (the asset names
+listed in the README), and finds data sets."""
 
 import os
 import subprocess

@@ -53,6 +53,9 @@ query Status($runId: ID!) {
 
 
 UI_DEADLINE_MS = 3 * 60 * 1000  # a page element showing up (the machine may be busy)
+# the lineage canvas starts right of the navigation and below the header and search bar: a node
+# above or left of these is drawn but hidden behind them
+GRAPH_LEFT, GRAPH_TOP = 250, 170
 
 
 def graphql(url: str, query: str, variables: dict) -> dict:
@@ -137,8 +140,12 @@ def test_asset_graph_shows_the_stages_and_the_baselines(stack, launched_run, bro
         """The stage and baseline nodes not drawn inside the viewport (yet)."""
         missing = []
         for name in STAGE_ASSETS + BASELINE_ASSETS:
-            box = page.get_by_text(name, exact=True).first.bounding_box()
-            if box is None or not (0 <= box["x"] < width and 0 <= box["y"] < height):
+            node = page.get_by_text(name, exact=True)
+            box = node.first.bounding_box() if node.count() else None  # not drawn: no element
+            if box is None or not (
+                GRAPH_LEFT <= box["x"] < width - box["width"]
+                and GRAPH_TOP <= box["y"] < height - box["height"]
+            ):
                 missing.append(name)
         return missing
 

@@ -10,7 +10,7 @@ DATA_DIR := $(or $(MOTION_DATA_DIR),$(CURDIR)/data)
 # `make run NATOPS=` skips it.
 NATOPS ?= $(CURDIR)/../shared/data/natops
 
-.PHONY: install run results test lint format ui mlflow-ui blocks natops lasa lock clean
+.PHONY: install run results test test-fast lint format ui mlflow-ui blocks natops lasa lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
@@ -37,6 +37,10 @@ natops: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# The development loop: the library and the in-process pipeline, no launched processes/servers.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not launcher"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

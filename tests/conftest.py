@@ -38,3 +38,13 @@ def blocks(blocks_path):
     from motion.capture import load_dataset
 
     return load_dataset(blocks_path)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests that start processes or servers (the Dagster CLI, `make run`, dagster dev,
+    the daemon, Dask, an MLflow server, a browser) as `launcher`: `make test-fast` leaves them
+    out, `make test` and CI run everything."""
+    for item in items:
+        path = Path(str(item.fspath))
+        if "servers" in path.parts or path.name == "test_end_to_end.py":
+            item.add_marker(pytest.mark.launcher)

@@ -37,8 +37,9 @@ def daemon_run(tmp_path_factory, blocks_path):
     log = folder / "daemon.log"
     with server(command, log, env, None):
         # the daemon is up and its sensor has ticked on the empty root
+        # (a second "Checking" line: the first evaluation has finished)
         wait_until(
-            lambda: "No run requests returned for dataset_sensor" in log.read_text(),
+            lambda: log.read_text().count("Checking for new runs for sensor: dataset_sensor") >= 2,
             SERVER_DEADLINE,
             "a first tick of dataset_sensor in the daemon's log",
         )

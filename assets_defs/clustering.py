@@ -1,5 +1,6 @@
-"""The clustering assets: Affinity Propagation and the paper's baselines, in parallel on the same
-similarity (and, for Ward and K-means, the same feature vectors).
+"""The clustering assets: Affinity Propagation and the baselines of the registry
+(:mod:`motion.algorithms`), in parallel on the same similarity (and, for Ward and K-means, the
+same feature vectors).
 
 One factory builds every clustering asset ``<name>_<model>`` for a motion model (``dmp``, and the
 ``hmm`` branch): it loads the common inputs, times the clustering function, and hands the
@@ -10,14 +11,15 @@ clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 import dagster as dg
 import numpy as np
 from pydantic import Field
 
-from motion import baselines
+from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
+from motion.algorithms import Baseline
 from motion.capture import Dataset
 from motion.evaluation import scores
 from motion.segmentation import Segmentation
@@ -159,73 +161,61 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     )
 
 
-def hac_runner(method: str) -> Callable:
-    def run_hac(context, config: BaselineConfig, inputs: Inputs) -> Outcome:
+KMEANS_INITS = get_args(KMeansConfig.model_fields["init"].annotation)  # ("k-means++", "random")
+# the Dagster config of a baseline, by the settings it takes (see motion.algorithms)
+CONFIG_FOR_SETTINGS = {
+    (): BaselineConfig,
+    ("n_runs", "seed"): RestartsConfig,
+    ("n_runs", "init", "seed"): KMeansConfig,
+}
+
+
+def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
+    """Run a registry baseline cut at AP's number of clusters (or ``n_clusters``), with what
+    each kind of result has to say: a HAC hierarchy whether it holds the true classes at some
+    level, K-means both initialisations side by side, the objective where there is one."""
+
+    def run(context, config: BaselineConfig, inputs: Inputs) -> Outcome:
         n_clusters = cut_at(config, inputs)
-        if method == "ward":  # Ward needs Euclidean vectors: the features themselves
-            clustering = baselines.hac(method, n_clusters, features=inputs.features)
-        else:
-            clustering = baselines.hac(method, n_clusters, distances=-inputs.similarity)
+        settings = {name: getattr(config, name) for name in baseline.settings}
+        given = algorithms.Inputs.from_similarity(inputs.similarity, inputs.features)
+        clustering = baseline.cluster(given, n_clusters, **settings)
         truth = true_labels(inputs.segments)
-        levels = None
-        if truth is not None:
-            levels = baselines.levels_matching(clustering.details["linkage"], truth)
+        params, details, metrics = {"n_clusters": n_clusters, **settings}, {}, {}
+        if "inertia" in clustering.details:
+            details["inertia"] = metrics["inertia"] = clustering.details["inertia"]
+        if "sigma" in clustering.details:
+            params["sigma"] = clustering.details["sigma"]
+        if "linkage" in clustering.details:
+            levels = None
+            if truth is not None:
+                levels = baselines.levels_matching(clustering.details["linkage"], truth)
+            params["exact_levels"] = levels or []
+            details["exact_levels"] = levels
+            metrics["exact_level"] = None if levels is None else float(bool(levels))
+        if "init" in settings:  # K-means: the other initialisation is run and reported too
+            for init in KMEANS_INITS:
+                same = init == settings["init"]
+                other = (
+                    clustering
+                    if same
+                    else baseline.cluster(given, n_clusters, **{**settings, "init": init})
+                )
+                name = init.replace("-", "").replace("+", "p")  # kmeanspp, random
+                metrics[f"inertia_{name}"] = other.details["inertia"]
+                if truth is not None:
+                    metrics[f"ari_{name}"] = scores(other.labels, truth)["ari"]
         return Outcome(
             labels=clustering.labels,
-            params={"method": method, "n_clusters": n_clusters, "exact_levels": levels or []},
-            details={"exact_levels": levels},
-            metrics={"exact_level": None if levels is None else float(bool(levels))},
+            params=params,
+            exemplars=clustering.exemplars,
+            n_iter=clustering.n_iter,
+            converged=clustering.converged,
+            details=details,
+            metrics=metrics,
         )
 
-    return run_hac
-
-
-def run_kmeans(context, config: KMeansConfig, inputs: Inputs) -> Outcome:
-    """K-means with the configured initialisation; the other one is run too and reported."""
-    n_clusters = cut_at(config, inputs)
-    runs = {
-        init: baselines.kmeans(
-            inputs.features, n_clusters, n_runs=config.n_runs, init=init, seed=config.seed
-        )
-        for init in ("k-means++", "random")
-    }
-    chosen = runs[config.init]
-    truth = true_labels(inputs.segments)
-    metrics = {"inertia": chosen.details["inertia"]}
-    for init, run in runs.items():
-        name = init.replace("-", "").replace("+", "p")  # kmeanspp, random
-        metrics[f"inertia_{name}"] = run.details["inertia"]
-        if truth is not None:
-            metrics[f"ari_{name}"] = scores(run.labels, truth)["ari"]
-    return Outcome(
-        labels=chosen.labels,
-        params={
-            "n_clusters": n_clusters,
-            "n_runs": config.n_runs,
-            "init": config.init,
-            "seed": config.seed,
-        },
-        n_iter=chosen.n_iter,
-        converged=chosen.converged,
-        details={"inertia": chosen.details["inertia"]},
-        metrics=metrics,
-    )
-
-
-def run_kmedoids(context, config: RestartsConfig, inputs: Inputs) -> Outcome:
-    n_clusters = cut_at(config, inputs)
-    clustering = baselines.kmedoids(
-        -inputs.similarity, n_clusters, n_runs=config.n_runs, seed=config.seed
-    )
-    return Outcome(
-        labels=clustering.labels,
-        params={"n_clusters": n_clusters, "n_runs": config.n_runs, "seed": config.seed},
-        exemplars=clustering.exemplars,
-        n_iter=clustering.n_iter,
-        converged=clustering.converged,
-        details=clustering.details,
-        metrics={"inertia": clustering.details["inertia"]},
-    )
+    return run
 
 
 def clustering_asset(
@@ -321,10 +311,9 @@ def clustering_asset(
 def clustering_assets(
     model: str, features: Callable[[list], np.ndarray] | None
 ) -> list[dg.AssetsDefinition]:
-    """AP and every baseline that applies to one motion model.
-
-    Ward and K-means need Euclidean feature vectors; a model without them (``features=None``)
-    gets AP, HAC single/complete/average and K-medoids on its precomputed distances.
+    """AP and every baseline of :data:`motion.algorithms.BASELINES` that applies to one motion
+    model: Ward and K-means need Euclidean feature vectors, so a model without them
+    (``features=None``) gets the others, on its precomputed distances.
     """
     specs = [
         (
@@ -335,37 +324,16 @@ def clustering_assets(
             "Affinity Propagation (the project's engine) on the similarity matrix.",
         )
     ]
-    for method in baselines.HAC_METHODS:
-        if method == "ward" and features is None:
-            continue
+    for baseline in algorithms.baselines_for(features is not None):
         specs.append(
             (
-                f"hac_{method}",
-                f"hac-{method}",
-                BaselineConfig,
-                hac_runner(method),
-                f"HAC ({method} linkage), cut at AP's number of clusters.",
+                baseline.stem,
+                baseline.id,
+                CONFIG_FOR_SETTINGS[baseline.settings],
+                baseline_runner(baseline),
+                f"{baseline.description}, cut at AP's number of clusters.",
             )
         )
-    if features is not None:
-        specs.append(
-            (
-                "kmeans",
-                "kmeans",
-                KMeansConfig,
-                run_kmeans,
-                "K-means on the feature vectors, best of n_runs restarts.",
-            )
-        )
-    specs.append(
-        (
-            "kmedoids",
-            "kmedoids",
-            RestartsConfig,
-            run_kmedoids,
-            "K-medoids (PAM) on the distances -S, best of n_runs restarts.",
-        )
-    )
     return [
         clustering_asset(model, name, algorithm, config_type, run, features, description)
         for name, algorithm, config_type, run, description in specs

@@ -4,14 +4,14 @@ import dagster as dg
 import numpy as np
 import pandas as pd
 
-from motion.baselines import HAC_METHODS
+from motion.algorithms import BASELINES, FEATURES
 from motion.evaluation import same_exemplars
 from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun
 from pipelines.resources import MLflowTracking
 
-CLUSTERINGS = ["ap", *(f"hac_{m}" for m in HAC_METHODS), "kmeans", "kmedoids"]
-NEEDS_FEATURES = {"hac_ward", "kmeans"}  # Euclidean vectors, not a precomputed distance
+CLUSTERINGS = ["ap", *(baseline.stem for baseline in BASELINES)]  # asset stems
+NEEDS_FEATURES = {b.stem for b in BASELINES if b.needs == FEATURES}  # not a precomputed distance
 
 
 def comparison_table(runs: dict[str, ClusteringRun], not_applicable=()) -> pd.DataFrame:

@@ -4,6 +4,7 @@
 - K-means on feature vectors, ``n_runs`` restarts, random or k-means++ initialisation:
   scikit-learn.
 - K-medoids (PAM) on a precomputed distance matrix, ``n_runs`` restarts: scikit-learn-extra.
+- Spectral clustering on a Gaussian kernel of the distances: scikit-learn.
 
 Each returns a :class:`Clustering`; like the paper, all are cut at a given number of clusters.
 """
@@ -16,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.cluster.hierarchy import cut_tree, fcluster, linkage
 from scipy.spatial.distance import squareform
-from sklearn.cluster import KMeans
+from sklearn.cluster import KMeans, SpectralClustering
 from sklearn_extra.cluster import KMedoids
 
 from motion.evaluation import relabel
@@ -134,3 +135,22 @@ def kmedoids(distances, n_clusters: int, *, n_runs: int = 50, seed: int = 0) -> 
         converged=bool(getattr(best, "n_iter_", 0) < 300),
         details={"inertia": float(best.inertia_)},
     )
+
+
+def spectral(distances, n_clusters: int) -> Clustering:
+    """Spectral clustering (scikit-learn) of a distance matrix (n, n).
+
+    The affinity is the Gaussian kernel exp(-d^2 / (2 sigma^2)) with sigma the median of the
+    off-diagonal distances (a scale every data set has, whatever its units); labels come from
+    the spectral embedding by scikit-learn's deterministic ``cluster_qr``, so there are no
+    restarts to choose between. ``details['sigma']`` is the kernel width used.
+    """
+    distances = non_negative(distances)
+    off_diagonal = distances[~np.eye(len(distances), dtype=bool)]
+    sigma = float(np.median(off_diagonal)) if off_diagonal.size else 1.0
+    sigma = sigma if sigma > 0 else 1.0  # all points identical: any width will do
+    affinity = np.exp(-((distances / sigma) ** 2) / 2.0)
+    model = SpectralClustering(
+        n_clusters=n_clusters, affinity="precomputed", assign_labels="cluster_qr"
+    ).fit(affinity)
+    return Clustering(relabel(model.labels_), details={"sigma": sigma})

@@ -4,7 +4,8 @@ For a similarity matrix (and, for DMPs, the feature vectors) and the true labels
 
 - AP at the median and at the minimum preference (the paper's two settings);
 - AP at the true number of clusters K (bisection over the preference, as R's apclusterK);
-- every baseline at K (HAC single/complete/average/ward, K-means, K-medoids);
+- every baseline of :data:`motion.algorithms.BASELINES` at K (HAC, K-means, K-medoids,
+  spectral);
 - for K-means and K-medoids, how many random restarts reach the best solution consistently.
 
 Feature variants (:data:`FEATURE_VARIANTS`) change how a segment becomes a DMP feature vector:
@@ -23,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.affinity import affinity_propagation, preference_for_k
-from motion.baselines import HAC_METHODS, hac, kmeans, kmedoids
+from motion.algorithms import Inputs, baselines_for
+from motion.baselines import kmeans, kmedoids
 from motion.dmp import RIDGE, feature_matrix, fit_dmp
 from motion.evaluation import scores
 from motion.segmentation import Segment
@@ -94,14 +96,14 @@ def clustering_rows(
 
     ``S`` (n, n) is the similarity (negative distance); ``features`` (n, d), when given, are
     the Euclidean vectors behind it (needed by HAC-ward and K-means, which are left out
-    otherwise). Each row: algorithm, preference, n_clusters, ari, nmi, purity, iterations,
-    converged, seconds, note ("not converged"; for ap-true-k how K was reached when bisection
-    and the grid search did not reach it, see :func:`motion.affinity.preference_for_k`).
+    otherwise; see :func:`motion.algorithms.baselines_for`). Each row: algorithm, preference,
+    n_clusters, ari, nmi, purity, iterations, converged, seconds, note ("not converged"; for
+    ap-true-k how K was reached when bisection and the grid search did not reach it, see
+    :func:`motion.affinity.preference_for_k`).
     """
     ap_options = dict(ap_options or {})
     k = len(set(labels_true))
-    distances = -np.asarray(S, dtype=float)
-    np.fill_diagonal(distances, 0.0)
+    inputs = Inputs.from_similarity(S, features)
     rows = []
     notes: dict[str, str] = {}  # algorithm -> what a reader must know about its row
 
@@ -144,27 +146,14 @@ def clustering_rows(
         return found.result.labels, found.result.n_iter, found.result.converged, found.preference
 
     row("ap-true-k", ap_at_k)
-    for method in HAC_METHODS:
-        if method == "ward" and features is None:
-            continue
-        inputs = {"features": features} if method == "ward" else {"distances": distances}
-        row(
-            f"hac-{method}-true-k",
-            lambda m=method, i=inputs: (hac(m, k, **i).labels, None, None, None),
-        )
-    if features is not None:
+    for baseline in baselines_for(features is not None):
+        settings = {"n_runs": n_runs} if "n_runs" in baseline.settings else {}
 
-        def run_kmeans():
-            c = kmeans(features, k, n_runs=n_runs)
+        def run_baseline(baseline=baseline, settings=settings):
+            c = baseline.cluster(inputs, k, **settings)
             return c.labels, c.n_iter, c.converged, None
 
-        row("kmeans-true-k", run_kmeans)
-
-    def run_kmedoids():
-        c = kmedoids(distances, k, n_runs=n_runs)
-        return c.labels, c.n_iter, c.converged, None
-
-    row("kmedoids-true-k", run_kmedoids)
+        row(f"{baseline.id}-true-k", run_baseline)
     return rows
 
 

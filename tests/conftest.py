@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from motion.algorithms import ALGORITHM_IDS
+
 # The results asset writes docs/results.md; tests (and the processes they start) write theirs
 # to a throw-away folder instead of the project's committed report.
 os.environ["MOTION_DOCS_DIR"] = tempfile.mkdtemp(prefix="motion-docs-")
@@ -16,16 +18,8 @@ os.environ["DAGSTER_HOME"] = tempfile.mkdtemp(prefix="motion-dagster-home-")
 PROJECT_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = PROJECT_DIR / "data"
 SHARED_DATA_DIR = PROJECT_DIR.parent / "shared" / "data"
-# the MLflow `algorithm` tags of the DMP branch's clustering assets
-CLUSTERING_ALGORITHMS = {
-    "ap",
-    "hac-single",
-    "hac-complete",
-    "hac-average",
-    "hac-ward",
-    "kmeans",
-    "kmedoids",
-}
+# the MLflow `algorithm` tags of the DMP branch's clustering assets: AP and the registry's
+CLUSTERING_ALGORITHMS = set(ALGORITHM_IDS)
 
 
 @pytest.fixture(scope="session")

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
+from motion.algorithms import baselines_for
 from motion.evaluation import scores
 from pipelines.definitions import ASSETS, CHECKS
 from pipelines.messages import APMessageStore
@@ -181,13 +182,8 @@ def test_hmm_branch_on_blocks(full_run):
     assert ap.scores["ari"] > 0.6
     table = full_run.output_for_node("evaluation_hmm")
     applicable = table[table["asset"].str.endswith("_hmm")]
-    assert set(applicable["algorithm"]) == {
-        "ap",
-        "hac-single",
-        "hac-complete",
-        "hac-average",
-        "kmedoids",
-    }
+    assert set(applicable["algorithm"]) == {"ap", *(b.id for b in baselines_for(False))}
+    assert "spectral" in set(applicable["algorithm"])  # a baseline added through the registry
     not_applicable = table[~table["asset"].str.endswith("_hmm")]
     assert set(not_applicable["algorithm"]) == {"hac-ward", "kmeans"}
     assert (not_applicable["asset"].str.contains("not applicable")).all()
@@ -202,10 +198,7 @@ def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
     runs = runs[runs["tags.experiment"] != "results"]  # the experiments asset's rows
     assert set(runs["tags.algorithm"]) == {
         "ap",
-        "hac-single",
-        "hac-complete",
-        "hac-average",
-        "kmedoids",
+        *(baseline.id for baseline in baselines_for(has_features=False)),
         "ap-sweep",
         "ap-subset",
     }

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial.distance import cdist
-from sklearn.cluster import KMeans
+from sklearn.cluster import KMeans, SpectralClustering
+from sklearn.metrics import adjusted_rand_score
 
 from motion import baselines
 from motion.evaluation import relabel
@@ -71,3 +72,19 @@ def test_kmeans_restarts_are_never_worse_than_one_run(init):
     assert best.n_clusters == 3
     with pytest.raises(ValueError, match="init"):
         baselines.kmeans(X, 3, init="forgy")
+
+
+def test_spectral_recovers_separated_groups_like_scikit_learn_on_the_same_kernel():
+    rng = np.random.default_rng(4)
+    centres = np.array([[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]])
+    X = np.concatenate([rng.normal(c, 0.5, (15, 2)) for c in centres])
+    truth = np.repeat(np.arange(3), 15)
+    D = cdist(X, X)
+    ours = baselines.spectral(D, 3)
+    assert adjusted_rand_score(ours.labels, truth) == 1.0
+    sigma = np.median(D[~np.eye(len(D), dtype=bool)])
+    assert ours.details["sigma"] == pytest.approx(sigma)
+    reference = SpectralClustering(3, affinity="precomputed", assign_labels="cluster_qr").fit(
+        np.exp(-(D**2) / (2 * sigma**2))
+    )
+    assert adjusted_rand_score(ours.labels, reference.labels_) == 1.0

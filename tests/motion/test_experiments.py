@@ -108,6 +108,7 @@ def test_clustering_rows_against_scipy_and_scikit_learn():
         "hac-ward-true-k",
         "kmeans-true-k",
         "kmedoids-true-k",
+        "spectral-true-k",
     }
     assert rows["ap-true-k"]["n_clusters"] == 3
     assert rows["ap-median"]["preference"] == pytest.approx(np.median(S[~np.eye(45, dtype=bool)]))
@@ -119,4 +120,4 @@ def test_clustering_rows_against_scipy_and_scikit_learn():
     # a precomputed distance alone: no Ward, no K-means
     without = {row["algorithm"] for row in clustering_rows(S, truth)}
     assert "hac-ward-true-k" not in without and "kmeans-true-k" not in without
-    assert "kmedoids-true-k" in without
+    assert "kmedoids-true-k" in without and "spectral-true-k" in without

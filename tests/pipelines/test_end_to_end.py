@@ -52,11 +52,11 @@ def test_cli_materializes_every_asset_for_blocks(isolated_env):
     runs = nested_runs(uri)
     assert runs["tags.mlflow.parentRunId"].nunique() == 1  # from separate processes
     experiment_rows = runs[runs["tags.experiment"] == "results"]
-    # 6 DMP feature variants x 9 algorithms, and 7 for the HMM distances
-    assert len(experiment_rows) == 6 * 9 + 7
+    # 6 DMP feature variants x 10 algorithms, and 8 for the HMM distances
+    assert len(experiment_rows) == 6 * 10 + 8
     runs = runs[runs["tags.experiment"] != "results"]
-    # DMP: 7 clusterings + sweep + subset check; HMM: 5 + 2
-    assert len(runs) == 16
+    # DMP: 8 clusterings + sweep + subset check; HMM: 6 + 2
+    assert len(runs) == 18
     ap = runs[(runs["tags.algorithm"] == "ap") & (runs["tags.model"] == "dmp")].iloc[0]
     assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
 

@@ -13,8 +13,8 @@ from mlflow.tracking import MlflowClient
 from tests.conftest import PROJECT_DIR
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server
 
-# per data set: 16 clustering/sweep/subset runs + 61 experiment rows (6 variants x 9 + 7 HMM)
-NESTED_RUNS_PER_DATASET = 16 + 61
+# per data set: 18 clustering/sweep/subset runs + 68 experiment rows (6 variants x 10 + 8 HMM)
+NESTED_RUNS_PER_DATASET = 18 + 68
 
 
 @pytest.fixture(scope="module")

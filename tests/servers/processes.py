@@ -40,20 +40,28 @@ def wait_until(condition, deadline: float, what: str, interval: float = 0.5):
         time.sleep(interval)
 
 
+def start_command(
+    command: list[str], env: dict[str, str], stderr=subprocess.STDOUT
+) -> subprocess.Popen:
+    """Start ``command`` in the project folder, in its own process group, its output piped
+    (stderr into stdout unless given)."""
+    return subprocess.Popen(
+        command,
+        cwd=PROJECT_DIR,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=stderr,
+        text=True,
+        start_new_session=True,
+    )
+
+
 def run_command(
     command: list[str], env: dict[str, str], deadline: float = RUN_DEADLINE
 ) -> subprocess.CompletedProcess:
     """Run ``command`` to its end in its own process group, output captured (stdout and stderr
     apart). Past ``deadline`` seconds the group is killed and the test fails with the output."""
-    process = subprocess.Popen(
-        command,
-        cwd=PROJECT_DIR,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+    process = start_command(command, env, stderr=subprocess.PIPE)
     try:
         stdout, stderr = process.communicate(timeout=deadline)
     except subprocess.TimeoutExpired:

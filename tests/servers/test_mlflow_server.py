@@ -3,15 +3,13 @@
 completely (every run, every artifact), nothing lost, no "database is locked"."""
 
 import shutil
-import subprocess
 
 import mlflow
 import pytest
 from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
-from tests.conftest import PROJECT_DIR
-from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server
+from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
 # per data set: 18 clustering/sweep/subset runs + 68 experiment rows (6 variants x 10 + 8 HMM)
 NESTED_RUNS_PER_DATASET = 18 + 68
@@ -34,7 +32,7 @@ def two_concurrent_runs(tmp_path_factory, blocks_path):
             DAGSTER_HOME=str(folder / "home"),
         )
         processes = {
-            name: subprocess.Popen(
+            name: start_command(
                 [
                     "dagster",
                     "asset",
@@ -46,11 +44,7 @@ def two_concurrent_runs(tmp_path_factory, blocks_path):
                     "--partition",
                     name,
                 ],
-                cwd=PROJECT_DIR,
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
+                env,
             )  # fmt: skip
             for name in ("blocks", "twin")
         }

@@ -83,11 +83,11 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     segments that are new start from zero: incremental AP)."""
     options = config.options(inputs.capture, inputs.model)
     ids = [s.segment_id for s in inputs.segments]
-    if all_alike(inputs.similarity) is not None:
+    alike = all_alike(inputs.similarity)
+    if alike is not None:
         context.log.warning(
-            f"all {len(ids)} segments are alike (every distance is "
-            f"{-all_alike(inputs.similarity):g}): one group at any preference up to "
-            f"{all_alike(inputs.similarity):g}"
+            f"all {len(ids)} segments are alike (every distance is {-alike:g}): one group at "
+            f"any preference up to {alike:g}"
         )
     asset = f"ap_{inputs.model}"
     # Messages belong to one similarity (the store compares its content) and one set of AP

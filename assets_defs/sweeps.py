@@ -60,11 +60,11 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         "ranges": DataFrame (see motion.affinity.stable_ranges), "median": {...}, "min": {...}}.
         """
         options = config.ap_options()
-        if all_alike(similarity) is not None:
+        alike = all_alike(similarity)
+        if alike is not None:
             context.log.warning(
                 f"all {len(similarity)} segments are alike (every {model} distance is "
-                f"{-all_alike(similarity):g}): they form one group, and there is no preference "
-                "to sweep"
+                f"{-alike:g}): they form one group, and there is no preference to sweep"
             )
         with mlflow.nested_run(
             context,

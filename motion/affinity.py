@@ -234,10 +234,15 @@ def all_alike(S: np.ndarray) -> float | None:
     That is the degenerate data set whose points are all the same (all distances 0): there is
     nothing to cluster, and the answer is one group.
     """
-    off_diagonal = S[~np.eye(S.shape[0], dtype=bool)]
-    if off_diagonal.size and off_diagonal.min() == off_diagonal.max():
-        return float(off_diagonal[0])
-    return None
+    n = S.shape[0]
+    if n < 2:
+        return None
+    value = S[0, 1]
+    for i in range(n):  # row by row (no n x n temporary); real data stops at the first row
+        row = S[i]
+        if (row[:i] != value).any() or (row[i + 1 :] != value).any():
+            return None
+    return float(value)
 
 
 OSCILLATION_WINDOW = 50  # iterations within which a repeated exemplar set counts as a cycle

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 from pydantic import Field
 
+from motion.algorithms import Inputs
 from motion.capture import Dataset, list_datasets
 from motion.experiments import (
     FEATURE_VARIANTS,
@@ -46,7 +47,9 @@ class DMPExperimentsConfig(ExperimentsConfig):
     )
 
 
-NO_EXPERIMENTS = {"rows": pd.DataFrame(), "restarts": pd.DataFrame(), "notes": []}
+def no_experiments() -> dict:
+    """The value of an experiments asset for a data set without labels (a fresh one each time)."""
+    return {"rows": pd.DataFrame(), "restarts": pd.DataFrame(), "notes": []}
 
 
 @dg.asset(partitions_def=datasets, group_name="report")
@@ -67,7 +70,7 @@ def experiments_dmp(
     truth = true_labels(segments)
     if truth is None:
         context.log.info(f"{capture.name}: no labels.csv, so no experiments (they need labels)")
-        return NO_EXPERIMENTS
+        return no_experiments()
     unknown = sorted(set(config.variants) - set(VARIANTS_BY_NAME))
     if unknown:
         raise ValueError(f"unknown feature variant(s) {unknown}; known: {list(VARIANTS_BY_NAME)}")
@@ -111,7 +114,7 @@ def experiments_hmm(
     segments whose HMM is a fallback fit with fewer states."""
     truth = true_labels(segments)
     if truth is None:
-        return NO_EXPERIMENTS
+        return no_experiments()
     ap_options = config.ap_options()
     start = time.perf_counter()
     context.log.info("HMM distances: AP and baselines")
@@ -121,8 +124,7 @@ def experiments_hmm(
             hmm_similarity, truth, ap_options=ap_options, n_runs=config.n_runs
         )
     ]
-    distances = -hmm_similarity.copy()
-    np.fill_diagonal(distances, 0.0)
+    distances = Inputs.from_similarity(hmm_similarity).distances
     restarts = restart_rows(distances, len(set(truth)), pool=config.restart_pool)
     fallbacks = [
         s.segment_id for s, m in zip(segments, hmm_models, strict=True) if m.collapsed_states

@@ -8,10 +8,10 @@ the library default. Field names are the library's parameter names.
 from __future__ import annotations
 
 import inspect
+import math
 from typing import Any
 
 import dagster as dg
-import numpy as np
 import pydantic
 from pydantic import Field, field_validator
 
@@ -87,7 +87,7 @@ def check_preference(value: Any) -> str:
         number = float(text)
     except ValueError:
         raise ValueError(f"{text!r} is not 'median', 'min' or a number such as '-2.5'") from None
-    if not np.isfinite(number):
+    if not math.isfinite(number):
         raise ValueError(f"{text!r} is not a finite number")
     return text
 

@@ -41,6 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from motion._dmp_kernels import integrate_rollout, integrate_z_along
+
 ALPHA_Z = 25.0
 BETA_Z = ALPHA_Z / 4.0
 PHASE_AT_END = 0.99
@@ -168,16 +170,17 @@ def fit_dmp(
 def _integrate_z_along(
     times: np.ndarray, positions: np.ndarray, goal: np.ndarray, tau: float
 ) -> np.ndarray:
-    """z at each frame (T, C), integrating its equation with y = the demonstration, z(0) = 0."""
-    z = np.zeros_like(positions)
-    state = np.zeros(positions.shape[1])
-    for k in range(len(times) - 1):
-        h = (times[k + 1] - times[k]) / SUBSTEPS
-        for s in range(SUBSTEPS):
-            y = positions[k] + (positions[k + 1] - positions[k]) * (s / SUBSTEPS)
-            state = state + h / tau * ALPHA_Z * (BETA_Z * (goal - y) - state)
-        z[k + 1] = state
-    return z
+    """z at each frame (T, C), integrating its equation with y = the demonstration, z(0) = 0
+    (``SUBSTEPS`` Euler steps per frame interval, y linearly interpolated between frames)."""
+    return integrate_z_along(
+        np.ascontiguousarray(times, dtype=float),
+        np.ascontiguousarray(positions, dtype=float),
+        np.ascontiguousarray(goal, dtype=float),
+        float(tau),
+        ALPHA_Z,
+        BETA_Z,
+        SUBSTEPS,
+    )
 
 
 def rollout(
@@ -203,19 +206,21 @@ def rollout(
     n_frames = int(round(duration / dt)) + 1
     times = np.linspace(0.0, duration, n_frames)
 
-    positions = np.empty((n_frames, len(y0)))
-    y, z = y0.astype(float).copy(), np.zeros(len(y0))
-    positions[0] = y
     h = (times[1] - times[0]) / SUBSTEPS if n_frames > 1 else 0.0
-    for k in range(n_frames - 1):
-        for s in range(SUBSTEPS):
-            t = times[k] + s * h
-            x, v = canonical_state(np.array([t]), tau)
-            f = (_forcing_design(x, v, dmp.n_basis) @ dmp.weights.T)[0]
-            z_next = z + h / tau * ALPHA_Z * (BETA_Z * (goal - y) - z)
-            y = y + h / tau * (z + f)
-            z = z_next
-        positions[k + 1] = y
+    # f depends on the phase only: evaluate it at every Euler sub-step at once
+    step_times = (times[:-1, None] + h * np.arange(SUBSTEPS)[None, :]).ravel()
+    x, v = canonical_state(step_times, tau)
+    forcing = _forcing_design(x, v, dmp.n_basis) @ dmp.weights.T  # ((T - 1) * SUBSTEPS, C)
+    positions = integrate_rollout(
+        np.ascontiguousarray(forcing).reshape(-1, len(y0)),
+        y0.astype(float).copy(),
+        goal.astype(float),
+        tau,
+        h,
+        ALPHA_Z,
+        BETA_Z,
+        SUBSTEPS,
+    )
     return times, positions
 
 

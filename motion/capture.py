@@ -86,6 +86,14 @@ class Dataset:
     def has_labels(self) -> bool:
         return len(self.labels) > 0
 
+    def default(self, key: str, fallback=None, model: str | None = None):
+        """The data set's default for ``key`` from ``dataset.toml``: the ``[defaults.<model>]``
+        table first, then ``[defaults]``, else ``fallback``."""
+        model_defaults = self.defaults.get(model, {}) if model else {}
+        if isinstance(model_defaults, dict) and key in model_defaults:
+            return model_defaults[key]
+        return self.defaults.get(key, fallback)
+
     def recording(self, recording_id: str) -> Recording:
         for recording in self.recordings:
             if recording.recording_id == recording_id:

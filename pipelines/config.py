@@ -20,13 +20,8 @@ from motion.capture import Dataset
 
 def resolve(value: Any, dataset: Dataset, key: str, fallback: Any, model: str | None = None):
     """``value`` if set, else the data set's default for ``key`` (the ``model``'s own table
-    first), else ``fallback``."""
-    if value is not None:
-        return value
-    model_defaults = dataset.defaults.get(model, {}) if model else {}
-    if isinstance(model_defaults, dict) and key in model_defaults:
-        return model_defaults[key]
-    return dataset.defaults.get(key, fallback)
+    first), else ``fallback`` (see :meth:`motion.capture.Dataset.default`)."""
+    return value if value is not None else dataset.default(key, fallback, model)
 
 
 class APOptionsConfig(dg.Config):

@@ -9,6 +9,7 @@ from assets_defs.comparison import dmp_vs_hmm
 from assets_defs.dmp import dmp_models, dmp_similarity
 from assets_defs.evaluation import evaluation_asset
 from assets_defs.hmm import hmm_models, hmm_similarity
+from assets_defs.library import generated_dmp, motion_library_asset
 from assets_defs.results import experiments_dmp, experiments_hmm, results
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
@@ -29,12 +30,15 @@ ASSETS = [
     preference_sweep_asset("dmp"),
     subset_then_full_asset("dmp"),
     evaluation_asset("dmp"),
+    generated_dmp,
+    motion_library_asset("dmp"),
     hmm_models,
     hmm_similarity,
     *clustering_assets("hmm", features=None),
     preference_sweep_asset("hmm"),
     subset_then_full_asset("hmm"),
     evaluation_asset("hmm", has_features=False),
+    motion_library_asset("hmm"),
     dmp_vs_hmm,
     experiments_dmp,
     experiments_hmm,

@@ -160,3 +160,52 @@ def restart_curves(restarts: pd.DataFrame, title: str):
     ax.legend(fontsize=7)
     ax.set_title(title, fontsize=9)
     return fig
+
+
+def regenerated_overlays(segments, labels: np.ndarray, exemplars, regenerate, channels, title: str):
+    """Each cluster's members (grey) and its exemplar regenerated towards each member's own
+    start, goal and duration (colour): one panel per cluster (the MAX_CLUSTERS_SHOWN largest).
+    Planar data (two channels) are drawn as paths in the plane; other data as one row per
+    channel (at most 3) over normalised time. ``regenerate(cluster, segment)`` gives the
+    regenerated positions (T, C) at the segment's frames."""
+    sizes = np.bincount(labels)
+    clusters = sorted(np.argsort(-sizes, kind="stable")[:MAX_CLUSTERS_SHOWN].tolist())
+    planar = len(channels) == 2
+    rows = 1 if planar else min(len(channels), 3)
+    fig, axes = plt.subplots(
+        rows,
+        len(clusters),
+        squeeze=False,
+        figsize=(2.4 * len(clusters) + 0.6, (2.4 if planar else 1.7) * rows + 0.6),
+    )
+    for column, k in enumerate(clusters):
+        for i in np.flatnonzero(labels == k):
+            segment = segments[int(i)]
+            generated = regenerate(k, segment)
+            time = np.linspace(0, 1, segment.n_frames)
+            for row in range(rows):
+                ax = axes[row, column]
+                if planar:
+                    ax.plot(segment.values[:, 0], segment.values[:, 1], color="0.6", lw=1.4)
+                    ax.plot(generated[:, 0], generated[:, 1], color="C0", lw=0.8, ls="--")
+                else:
+                    ax.plot(time, segment.values[:, row], color="0.6", lw=1.4)
+                    ax.plot(time, generated[:, row], color="C0", lw=0.8, ls="--")
+        for row in range(rows):
+            ax = axes[row, column]
+            ax.tick_params(labelsize=7)
+            if planar:
+                ax.set_xlabel(channels[0], fontsize=7)
+                if column == 0:
+                    ax.set_ylabel(channels[1], fontsize=7)
+            elif column == 0:
+                ax.set_ylabel(channels[row], fontsize=7)
+        name = segments[int(exemplars[k])].segment_id
+        axes[0, column].set_title(f"cluster {k} · {name}", fontsize=8)
+    if len(clusters) < len(sizes):
+        title += f" (the {len(clusters)} largest of {len(sizes)} clusters)"
+    fig.suptitle(
+        title + "\ngrey: members · dashed: exemplar regenerated to each member", fontsize=9
+    )
+    fig.tight_layout()
+    return fig

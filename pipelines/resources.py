@@ -28,6 +28,7 @@ from pydantic import Field
 from pipelines.locks import exclusive
 from pipelines.settings import EXPERIMENT_NAME, default_tracking_uri
 
+MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with library models
 PARENT_TAG = "motion.run_level"  # "parent" on the per-run-and-data-set parent runs
 HOST_TAG, PID_TAG = "motion.host", "motion.pid"  # the process that opened a nested run
 ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
@@ -158,6 +159,51 @@ class MLflowTracking(dg.ConfigurableResource):
             self.log_values(run_id, params=params, metrics=metrics, artifacts=artifacts)
         return run_id
 
+    def log_library_model(
+        self,
+        run_id: str,
+        *,
+        library_file: Path,
+        registered_model_name: str,
+        input_example: pd.DataFrame,
+        dagster_run_id: str,
+    ) -> str:
+        """Log a motion library to run ``run_id`` as a pyfunc model (MLflow's loader_module
+        protocol: :mod:`motion.serving`, with a copy of the ``motion`` package, so loading it
+        needs nothing else of the project), with a signature inferred from ``input_example``;
+        register it as a new version of ``registered_model_name``, tagged with the Dagster
+        run id. Returns the version."""
+        import mlflow
+        from mlflow.models import infer_signature
+
+        from motion.library import load_library
+        from motion.serving import LibraryPredictor
+
+        output = LibraryPredictor(load_library(library_file)).predict(input_example)
+        signature = infer_signature(input_example, output)
+        with exclusive(self.lock_name()):
+            mlflow.set_tracking_uri(self.resolved_uri())
+            mlflow.set_registry_uri(self.resolved_uri())
+            with mlflow.start_run(run_id=run_id):
+                info = mlflow.pyfunc.log_model(
+                    name="library",
+                    loader_module="motion.serving",
+                    data_path=str(library_file),
+                    code_paths=[str(MOTION_PACKAGE)],
+                    signature=signature,
+                    input_example=input_example,
+                    pip_requirements=_pip_requirements(),
+                    registered_model_name=registered_model_name,
+                )
+            version = str(info.registered_model_version)
+            client = self._client()
+            client.set_model_version_tag(
+                registered_model_name, version, "dagster_run_id", dagster_run_id
+            )
+            client.set_model_version_tag(registered_model_name, version, "mlflow_run_id", run_id)
+            client.update_run(run_id, status="RUNNING")  # start_run's exit ended it early
+        return version
+
     def log_to_parent(self, context, *, artifacts: dict[str, object]) -> str:
         """Attach artifacts (e.g. the evaluation table) to the parent run of ``context``'s
         Dagster run and data set; returns its id."""
@@ -245,6 +291,14 @@ def _why_abandoned(tags: dict[str, str], instance) -> str | None:
         except (PermissionError, ValueError):
             return None
     return None
+
+
+def _pip_requirements() -> list[str]:
+    """What a served library needs, at the versions installed here (no inference run)."""
+    from importlib.metadata import version
+
+    packages = ("mlflow", "numpy", "scipy", "pandas", "scikit-learn", "hmmlearn", "numba")
+    return [f"{name}=={version(name)}" for name in packages]
 
 
 def _param_text(value) -> str:

@@ -41,3 +41,14 @@ def docs_dir() -> Path:
     if data_root() == (PROJECT_DIR / "data").resolve():
         return (PROJECT_DIR / "docs").resolve()
     return data_root() / "report"
+
+
+def library_dir() -> Path:
+    """Where the motion_library assets write ``<dataset>-<model>.json``: ``$MOTION_LIBRARY_DIR``
+    when set; else ``libraries/`` in the project for the embedded data root; else
+    ``<data root>/libraries/``."""
+    if os.environ.get("MOTION_LIBRARY_DIR"):
+        return Path(os.environ["MOTION_LIBRARY_DIR"]).resolve()
+    if data_root() == (PROJECT_DIR / "data").resolve():
+        return (PROJECT_DIR / "libraries").resolve()
+    return data_root() / "libraries"

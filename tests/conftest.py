@@ -14,6 +14,7 @@ os.environ["MOTION_DOCS_DIR"] = tempfile.mkdtemp(prefix="motion-docs-")
 # Importing the definitions registers the data-set partitions in $DAGSTER_HOME's instance, which
 # the Makefile points at the developer's own .dagster: tests use a throw-away one.
 os.environ["DAGSTER_HOME"] = tempfile.mkdtemp(prefix="motion-dagster-home-")
+os.environ["MOTION_LIBRARY_DIR"] = tempfile.mkdtemp(prefix="motion-libraries-")
 
 PROJECT_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = PROJECT_DIR / "data"

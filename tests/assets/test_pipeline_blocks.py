@@ -120,7 +120,12 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
     parent_id = parents["run_id"].iloc[0]
     children = runs[(runs["tags.mlflow.parentRunId"] == parent_id) & (runs["tags.model"] == "dmp")]
     children = children[children["tags.experiment"] != "results"]  # the experiments asset's
-    assert set(children["tags.algorithm"]) == CLUSTERING_ALGORITHMS | {"ap-sweep", "ap-subset"}
+    assert set(children["tags.algorithm"]) == CLUSTERING_ALGORITHMS | {
+        "ap-sweep",
+        "ap-subset",
+        "generation",
+        "library",
+    }
     clusterings = children[children["tags.algorithm"].isin(CLUSTERING_ALGORITHMS)]
     assert len(clusterings) == len(CLUSTERING_ALGORITHMS)
     assert (clusterings["tags.dataset"] == "blocks").all()
@@ -201,6 +206,7 @@ def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
         *(baseline.id for baseline in baselines_for(has_features=False)),
         "ap-sweep",
         "ap-subset",
+        "library",
     }
     ap = runs[runs["tags.algorithm"] == "ap"].iloc[0]
     assert ap["params.n_states"] == "5" and ap["metrics.ari"] > 0.6
@@ -291,3 +297,41 @@ def test_results_report_is_written_and_logged(full_run, store):
     assert len(parents) == 1
     artifacts = {a.path for a in client.list_artifacts(parents[0].info.run_id)}
     assert "results.md" in artifacts and "results_blocks.csv" in artifacts
+
+
+def test_generated_dmp_measures_the_exemplars_against_their_members(full_run, store):
+    generation = full_run.output_for_node("generated_dmp")
+    exemplar = generation.table[generation.table["generator"] == "exemplar"]
+    assert len(exemplar) == 24  # every segment, regenerated from its cluster's exemplar
+    assert generation.summary["exemplar_nrmse_max"] < 0.10
+    client = mlflow.MlflowClient(tracking_uri=store["uri"])
+    run = client.search_runs(
+        [client.get_experiment_by_name("motion-prototypes").experiment_id],
+        f"tags.dagster_run_id = '{full_run.run_id}' and tags.algorithm = 'generation'",
+    )[0]
+    assert run.data.metrics["exemplar_nrmse_median"] == pytest.approx(
+        generation.summary["exemplar_nrmse_median"]
+    )
+    assert {a.path for a in client.list_artifacts(run.info.run_id)} >= {
+        "regeneration.csv",
+        "regenerated.png",
+    }
+
+
+def test_the_library_is_registered_and_recognises_new_recordings(full_run, store):
+    from motion import blocks as blocks_generator
+    from motion.serving import frame_table
+
+    library = full_run.output_for_node("motion_library_dmp")
+    assert len(library.entries) == 4
+    client = mlflow.MlflowClient(tracking_uri=store["uri"])
+    versions = client.search_model_versions("name = 'motion-blocks-dmp'")
+    assert [v.tags["dagster_run_id"] for v in versions] == [full_run.run_id]
+    mlflow.set_tracking_uri(store["uri"])
+    model = mlflow.pyfunc.load_model("models:/motion-blocks-dmp/latest")
+    recordings, labels = blocks_generator.generate(9)
+    table = model.predict(frame_table(recordings))
+    truth = {label.recording_id: label.label for label in labels}
+    assert list(table["label"]) == [truth[r] for r in table["recording_id"]]
+    assert not table["novel"].any()
+    assert client.search_model_versions("name = 'motion-blocks-hmm'")

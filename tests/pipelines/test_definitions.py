@@ -25,6 +25,8 @@ DMP_ASSETS = {
     "preference_sweep_dmp",
     "subset_then_full_dmp",
     "evaluation_dmp",
+    "generated_dmp",
+    "motion_library_dmp",
 }
 HMM_ASSETS = {  # no Ward, no K-means: they need Euclidean vectors, not a distance matrix
     "hmm_models",
@@ -38,6 +40,7 @@ HMM_ASSETS = {  # no Ward, no K-means: they need Euclidean vectors, not a distan
     "preference_sweep_hmm",
     "subset_then_full_hmm",
     "evaluation_hmm",
+    "motion_library_hmm",
 }
 REPORT_ASSETS = {"experiments_dmp", "experiments_hmm", "results"}
 CONTRACT_ASSETS = {"capture", "segments", "dmp_vs_hmm"} | DMP_ASSETS | HMM_ASSETS | REPORT_ASSETS

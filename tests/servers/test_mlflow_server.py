@@ -11,8 +11,9 @@ from mlflow.tracking import MlflowClient
 
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
-# per data set: 18 clustering/sweep/subset runs + 68 experiment rows (6 variants x 10 + 8 HMM)
-NESTED_RUNS_PER_DATASET = 18 + 68
+# per data set: 18 clustering/sweep/subset runs, generated_dmp, 2 libraries + 68 experiment rows
+# (6 variants x 10 + 8 HMM)
+NESTED_RUNS_PER_DATASET = 18 + 3 + 68
 
 
 @pytest.fixture(scope="module")

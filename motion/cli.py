@@ -1,0 +1,174 @@
+"""The ``motion`` command: recognise recordings with an exemplar library, generate motions
+from it, show what it holds.
+
+    motion recognize --library LIB --output out.csv REC.csv [REC.csv ...]
+    motion generate  --library LIB --cluster K [--start y,z] [--goal y,z] [--duration S]
+                     --output motion.csv
+    motion show      --library LIB
+
+LIB is a library file (``libraries/<dataset>-<model>.json``, written by the
+``motion_library_<model>`` assets) or an MLflow model URI (``models:/motion-blocks-dmp/latest``,
+``runs:/<id>/library``); URIs are resolved with MLflow (imported only then) against
+``$MLFLOW_TRACKING_URI``. Recordings are CSV files in the capture format (a header of channel
+names, optional ``t`` column in seconds, else ``--fps``).
+
+Problems (a recording with other channels than the library, NaN, too few frames, a file that
+is no library or of another format version) end the command with exit status 2 and one line
+naming the file and the problem, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from motion.capture import CaptureError, read_recording_csv
+from motion.library import LibraryError, MotionLibrary, load_library, recognize
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="motion", description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    rec = commands.add_parser("recognize", help="nearest exemplar and novelty per segment")
+    rec.add_argument("recordings", nargs="+", type=Path, help="capture-format CSV files")
+    rec.add_argument("--library", required=True, help="library file or models:/ URI")
+    rec.add_argument("--output", type=Path, help="CSV to write (default: standard output)")
+    rec.add_argument(
+        "--fps",
+        type=float,
+        help="frame rate of recordings without a 't' column (default: the library's data)",
+    )
+
+    gen = commands.add_parser("generate", help="a motion from a cluster's exemplar")
+    gen.add_argument("--library", required=True, help="library file or models:/ URI")
+    gen.add_argument("--cluster", type=int, required=True, help="the cluster (see `show`)")
+    gen.add_argument("--start", help="start position, one comma-separated value per channel")
+    gen.add_argument("--goal", help="goal position, one comma-separated value per channel")
+    gen.add_argument("--duration", type=float, help="seconds (default: the exemplar's)")
+    gen.add_argument("--dt", type=float, help="sample interval, seconds (default: exemplar's)")
+    gen.add_argument("--output", type=Path, help="CSV to write (default: standard output)")
+
+    show = commands.add_parser("show", help="the library's clusters and settings")
+    show.add_argument("--library", required=True, help="library file or models:/ URI")
+
+    args = parser.parse_args(argv)
+    try:
+        library = open_library(args.library)
+        if args.command == "recognize":
+            return _recognize(library, args)
+        if args.command == "generate":
+            return _generate(library, args)
+        return _show(library)
+    except BrokenPipeError:  # the reader (e.g. `head`) stopped reading: not an error
+        return 0
+    except (LibraryError, CaptureError, OSError) as error:
+        print(f"motion {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+def open_library(location: str) -> MotionLibrary:
+    """A library from a file path or an MLflow model URI (``models:/...``, ``runs:/...``)."""
+    if "://" not in location and not location.startswith(("models:/", "runs:/")):
+        return load_library(Path(location))
+    import mlflow  # only for URIs: the library itself never needs MLflow
+    import yaml
+    from mlflow.exceptions import MlflowException
+
+    try:
+        folder = Path(mlflow.artifacts.download_artifacts(artifact_uri=location))
+    except MlflowException as error:
+        raise LibraryError(f"{location}: {error.message.splitlines()[0]}") from None
+    try:
+        flavor = yaml.safe_load((folder / "MLmodel").read_text())["flavors"]["python_function"]
+    except (OSError, KeyError, TypeError) as error:
+        raise LibraryError(f"{location}: not an MLflow model ({error})") from None
+    if flavor.get("loader_module") != "motion.serving":
+        raise LibraryError(f"{location}: an MLflow model, but not a motion library")
+    return load_library(folder / flavor["data"])
+
+
+def _recognize(library: MotionLibrary, args) -> int:
+    recordings = []
+    for path in args.recordings:
+        recording = read_recording_csv(path, args.fps or library.settings.fps)
+        recordings.append(recording)
+    rows = []
+    for path, recording in zip(args.recordings, recordings, strict=True):
+        try:
+            table = recognize(library, [recording])
+        except LibraryError as error:
+            raise LibraryError(f"{path}: {error}") from None
+        if table.empty:
+            print(f"motion recognize: {path}: no motion found (no segment)", file=sys.stderr)
+        rows.append(table)
+    result = pd.concat(rows, ignore_index=True)
+    if args.output:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        result.to_csv(args.output, index=False)
+        novel = int(result["novel"].sum())
+        print(
+            f"{len(result)} segment(s) from {len(recordings)} recording(s), {novel} novel "
+            f"-> {args.output}",
+            file=sys.stderr,
+        )
+    else:
+        result.to_csv(sys.stdout, index=False)
+    return 0 if len(result) else 1
+
+
+def _position(text: str | None, name: str, library: MotionLibrary) -> np.ndarray | None:
+    if text is None:
+        return None
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise LibraryError(f"--{name} {text!r}: not comma-separated numbers") from None
+    if values.size != len(library.channels) or not np.all(np.isfinite(values)):
+        raise LibraryError(
+            f"--{name} {text!r}: needs {len(library.channels)} finite value(s), one per "
+            f"channel {list(library.channels)}"
+        )
+    return values
+
+
+def _generate(library: MotionLibrary, args) -> int:
+    start = _position(args.start, "start", library)
+    goal = _position(args.goal, "goal", library)
+    try:
+        times, positions = library.generate(args.cluster, start, goal, args.duration, args.dt)
+    except ValueError as error:
+        raise LibraryError(str(error)) from None
+    output = open(args.output, "w", newline="") if args.output else sys.stdout
+    try:
+        writer = csv.writer(output)
+        writer.writerow(["t", *library.channels])
+        for t, row in zip(times, positions, strict=True):
+            writer.writerow([f"{t:.6f}", *(f"{v:.6f}" for v in row)])
+    finally:
+        if args.output:
+            output.close()
+    return 0
+
+
+def _show(library: MotionLibrary) -> int:
+    s = library.settings
+    print(f"library of {library.dataset!r} ({s.model}), channels {list(s.channels)}")
+    print(f"segmentation: {s.segmentation or 'pre-segmented (one motion per recording)'}")
+    print(f"n_basis {s.n_basis}, novelty factor {s.novelty_factor}")
+    print("cluster  exemplar                 label         members  threshold")
+    for e in library.entries:
+        print(
+            f"{e.cluster:7d}  {e.exemplar:24s} {str(e.label or ''):12s} {len(e.members):8d}  "
+            f"{e.threshold:9.4g}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""Motion generation from exemplars: an exemplar's DMP rolled out to a new start, goal and
+duration (the paper's "only the exemplar motion model needs to be stored").
+
+Integration: the DMP's own equations (:mod:`motion.dmp`), explicit Euler with
+``motion.dmp.SUBSTEPS`` (10) sub-steps per output sample, from ``y = start``, ``z = 0``; the
+canonical phase is the closed form. A new duration T' sets ``tau' = tau * T' / T``, which
+stretches the motion in time without changing its shape.
+
+A DMP for generation is fitted with its own, small ridge (``GENERATION_RIDGE``): the
+clustering features keep the larger ridge (0.1, see :func:`motion.dmp.fit_dmp`), which tames
+the weights but costs reproduction accuracy. How well an exemplar stands for its cluster is
+measured by regenerating it towards every member's own start, goal and duration and comparing
+with the member (:func:`regeneration_table`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from motion.dmp import DMP, fit_dmp, rollout
+from motion.segmentation import Segment
+
+# Chosen on the shared data sets (see the README, "Generating motions"): the own-segment
+# reproduction error no longer improves below it, and every weight stays finite.
+GENERATION_RIDGE = 1e-3
+
+
+def fit_for_generation(
+    segment: Segment,
+    n_basis: int,
+    channels: tuple[str, ...] = (),
+    ridge: float = GENERATION_RIDGE,
+) -> DMP:
+    """The DMP of ``segment`` fitted for reproduction (the small generation ridge)."""
+    return fit_dmp(segment.times, segment.values, n_basis=n_basis, channels=channels, ridge=ridge)
+
+
+def generate(
+    dmp: DMP,
+    start: np.ndarray | None = None,
+    goal: np.ndarray | None = None,
+    duration: float | None = None,
+    dt: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The DMP rolled out from ``start`` (C,) to ``goal`` (C,) in ``duration`` seconds,
+    sampled every ``dt`` seconds. Defaults: the demonstration's own start, goal, duration and
+    sample interval. Returns times (T,) from 0 and positions (T, C) in the data's units."""
+    duration = dmp.duration if duration is None else float(duration)
+    if not duration > 0:
+        raise ValueError(f"duration must be > 0 seconds, got {duration}")
+    for name, value in (("start", start), ("goal", goal)):
+        if value is not None and np.shape(value) != dmp.y0.shape:
+            raise ValueError(
+                f"{name} has {np.size(value)} value(s); the DMP has {dmp.y0.size} channel(s) "
+                f"{list(dmp.channels) or ''}".rstrip()
+            )
+    tau = dmp.tau * duration / dmp.duration
+    return rollout(dmp, y0=start, goal=goal, tau=tau, dt=dt)
+
+
+def generate_like(dmp: DMP, segment: Segment) -> np.ndarray:
+    """The DMP regenerated towards ``segment``'s own start, goal and duration, at the
+    segment's frame times: positions (T, C) comparable frame by frame with ``segment.values``."""
+    times = segment.times - segment.times[0]
+    dt = float(np.median(np.diff(times)))
+    generated_times, positions = generate(
+        dmp, segment.values[0], segment.values[-1], segment.duration, dt
+    )
+    return np.column_stack(
+        [np.interp(times, generated_times, positions[:, c]) for c in range(positions.shape[1])]
+    )
+
+
+def rmse_per_channel(generated: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Root-mean-square difference (C,) between two (T, C) arrays, in the data's units."""
+    return np.sqrt(np.mean((np.asarray(generated) - np.asarray(target)) ** 2, axis=0))
+
+
+def channel_ranges(segments: Sequence[Segment]) -> np.ndarray:
+    """Each channel's range (max - min) over all segments (C,); 1 where a channel never moves."""
+    stacked = np.concatenate([s.values for s in segments])
+    ranges = stacked.max(axis=0) - stacked.min(axis=0)
+    return np.where(ranges > 0, ranges, 1.0)
+
+
+def regeneration_table(
+    segments: Sequence[Segment],
+    labels: np.ndarray,
+    exemplars: np.ndarray,
+    n_basis: int,
+    channels: tuple[str, ...],
+    ridge: float = GENERATION_RIDGE,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """Every cluster's exemplar regenerated towards each member's start, goal and duration.
+
+    ``labels`` (n,) cluster of each segment, ``exemplars`` (K,) the exemplar's segment index
+    per cluster. For comparison, the same for one non-exemplar member per cluster chosen at
+    random (``seed``; clusters of one segment have none). One row per (generator, member):
+    ``cluster``, ``generator`` ("exemplar" | "random member"), ``source`` and ``member``
+    (segment ids), ``rmse_<channel>`` in the data's units, ``nrmse_<channel>`` divided by the
+    channel's range over the data set, and ``nrmse`` the worst channel's.
+    """
+    labels, exemplars = np.asarray(labels), np.asarray(exemplars, dtype=int)
+    ranges = channel_ranges(segments)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for cluster, exemplar in enumerate(exemplars):
+        members = np.flatnonzero(labels == cluster)
+        generators = [("exemplar", int(exemplar))]
+        others = members[members != exemplar]
+        if others.size:
+            generators.append(("random member", int(rng.choice(others))))
+        for role, source in generators:
+            dmp = fit_for_generation(segments[source], n_basis, channels, ridge)
+            for member in members:
+                segment = segments[int(member)]
+                error = rmse_per_channel(generate_like(dmp, segment), segment.values)
+                row = {
+                    "cluster": cluster,
+                    "generator": role,
+                    "source": segments[source].segment_id,
+                    "member": segment.segment_id,
+                }
+                row.update({f"rmse_{c}": float(e) for c, e in zip(channels, error, strict=True)})
+                normalised = error / ranges
+                row.update(
+                    {f"nrmse_{c}": float(e) for c, e in zip(channels, normalised, strict=True)}
+                )
+                row["nrmse"] = float(normalised.max())
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def regeneration_summary(table: pd.DataFrame) -> dict[str, float]:
+    """Median and worst ``nrmse`` per generator: keys ``exemplar_nrmse_median``,
+    ``exemplar_nrmse_max``, ``random_member_nrmse_median``, ``random_member_nrmse_max``."""
+    summary = {}
+    for role, prefix in (("exemplar", "exemplar"), ("random member", "random_member")):
+        errors = table.loc[table["generator"] == role, "nrmse"]
+        summary[f"{prefix}_nrmse_median"] = float(errors.median()) if len(errors) else np.nan
+        summary[f"{prefix}_nrmse_max"] = float(errors.max()) if len(errors) else np.nan
+    return summary

@@ -1,0 +1,598 @@
+"""The exemplar library: one entry per motion group, enough to regenerate the group's motion
+and to recognise new recordings, in a portable file.
+
+An entry holds the cluster's exemplar (its segment id, its DMP for generation, its clustering
+feature vector, its Gaussian HMM), the member ids and the cluster's spread: the distance of
+each member to the exemplar. The library also keeps every setting needed to treat new data
+the same way (segmentation, DMP basis and ridge, the HMM settings and the per-channel
+standardisation of the HMMs).
+
+**Distance** (the library's ``model`` decides which):
+
+- ``dmp``: the paper's, Euclidean distance between clustering DMP weight vectors (the channel's
+  units).
+- ``hmm``: eq. (4) one-sided on the observed sequence O instead of a sample,
+  ``(1/T) [log P(O | own HMM) - log P(O | exemplar HMM)]`` in nats per frame, with the own HMM
+  fitted to O with the library's settings.
+
+**Novelty**: a segment is ``novel`` when its distance to the nearest exemplar exceeds that
+cluster's ``threshold = NOVELTY_FACTOR x reach``, ``reach`` the largest distance of a member to
+its exemplar (for a cluster of one segment: the median reach of the other clusters). Recognition
+computes distances exactly as the spread was computed, so the threshold is in the same units.
+
+**File format** (``FORMAT``, version ``FORMAT_VERSION``): one UTF-8 JSON object, arrays as
+nested lists of numbers (floats round-trip exactly), no pickles; documented field by field in
+:func:`to_json_dict`. A file of another format version is refused with a clear message.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from motion.capture import Dataset, Recording
+from motion.dmp import DMP, RIDGE, fit_dmp
+from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
+from motion.hmm import HMM, Standardiser, fit_hmm, log_likelihoods
+from motion.segmentation import Segment, SegmentationSettings, segment_recording
+
+FORMAT = "motion-library"
+FORMAT_VERSION = 1
+MODELS = ("dmp", "hmm")
+NOVELTY_FACTOR = 2.0
+HMM_DEFAULTS = {"n_states": 5, "n_iter": 100, "tol": 1e-2, "min_covar": 1e-3, "seed": 0}
+
+
+class LibraryError(ValueError):
+    """A library file or a recording given to a library is unusable; the message says why."""
+
+
+@dataclass(frozen=True)
+class LibraryEntry:
+    """One motion group. ``features`` (C * n_basis,) the exemplar's clustering DMP weights;
+    ``dmp`` its DMP fitted for generation; ``hmm`` its HMM (standardised channels);
+    ``members`` the segment ids of the group (the exemplar among them); ``spread`` (members,)
+    each member's distance to the exemplar; ``threshold`` the novelty threshold; ``label`` the
+    most common ground-truth label of the members when the data set has labels, else None."""
+
+    cluster: int
+    exemplar: str
+    members: tuple[str, ...]
+    features: np.ndarray
+    dmp: DMP
+    hmm: HMM
+    spread: np.ndarray
+    threshold: float
+    label: str | None = None
+
+
+@dataclass(frozen=True)
+class LibrarySettings:
+    """How new data is treated: ``segmentation`` None for pre-segmented data (a recording is
+    one motion); DMP features with ``n_basis`` and ``feature_ridge``; generation DMPs with
+    ``generation_ridge``; HMMs with ``hmm`` settings on values standardised by
+    ``standardiser``; ``fps`` the frame rate of the training recordings (None: they had
+    times), used for new recordings without a ``t`` column."""
+
+    model: str
+    channels: tuple[str, ...]
+    segmentation: SegmentationSettings | None
+    n_basis: int = 10
+    feature_ridge: float = RIDGE
+    generation_ridge: float = GENERATION_RIDGE
+    hmm: dict = field(default_factory=lambda: dict(HMM_DEFAULTS))
+    standardiser: Standardiser | None = None
+    novelty_factor: float = NOVELTY_FACTOR
+    fps: float | None = None  # the training data's frame rate, for recordings without times
+
+    def __post_init__(self):
+        if self.model not in MODELS:
+            raise LibraryError(f"model must be one of {MODELS}, got {self.model!r}")
+
+
+@dataclass(frozen=True)
+class MotionLibrary:
+    """A data set's motion groups (``entries``, one per cluster) and the ``settings`` to use
+    on new data. ``provenance``: where it came from (data set, Dagster run, ...)."""
+
+    dataset: str
+    settings: LibrarySettings
+    entries: tuple[LibraryEntry, ...]
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def model(self) -> str:
+        return self.settings.model
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return self.settings.channels
+
+    def entry(self, cluster: int) -> LibraryEntry:
+        for entry in self.entries:
+            if entry.cluster == cluster:
+                return entry
+        raise LibraryError(
+            f"no cluster {cluster} in the library (clusters 0..{len(self.entries) - 1})"
+        )
+
+    def generate(self, cluster: int, start=None, goal=None, duration=None, dt=None):
+        """Cluster ``cluster``'s exemplar regenerated from ``start`` to ``goal`` (C,) in
+        ``duration`` seconds: times (T,) and positions (T, C) (see
+        :func:`motion.generation.generate`; defaults are the exemplar's own)."""
+        return generate(self.entry(cluster).dmp, start, goal, duration, dt)
+
+
+# ---------------------------------------------------------------------------------------------
+# Building
+
+
+def build_library(
+    dataset: str,
+    segments: Sequence[Segment],
+    labels: np.ndarray,
+    exemplars: np.ndarray,
+    settings: LibrarySettings,
+    *,
+    features: np.ndarray | None = None,
+    hmms: Sequence[HMM] | None = None,
+    provenance: dict | None = None,
+) -> MotionLibrary:
+    """The library of a clustering: ``labels`` (n,) cluster per segment, ``exemplars`` (K,)
+    the exemplar's segment index per cluster.
+
+    ``features`` (n, d), the segments' clustering DMP weights, and ``hmms`` (n,), their HMMs,
+    are used when given (the pipeline has them) and fitted with ``settings`` otherwise.
+    ``settings.standardiser`` None: fitted over ``segments``.
+    """
+    labels, exemplars = np.asarray(labels), np.asarray(exemplars, dtype=int)
+    if len(labels) != len(segments):
+        raise LibraryError(f"{len(labels)} labels for {len(segments)} segments")
+    if settings.standardiser is None:
+        settings = replace(settings, standardiser=Standardiser.fit([s.values for s in segments]))
+    if features is None:
+        features = np.stack([_features(settings, s.times, s.values) for s in segments])
+    needed = {int(e) for e in exemplars}
+    if settings.model == "hmm":
+        needed = set(range(len(segments)))
+    own_hmms = dict(enumerate(hmms)) if hmms is not None else {}
+    for index in needed - set(own_hmms):
+        own_hmms[index] = _fit_hmm(settings, segments[index].values)
+
+    spreads, members_of = [], []
+    for cluster, exemplar in enumerate(exemplars):
+        members = np.flatnonzero(labels == cluster)
+        members_of.append(members)
+        if settings.model == "dmp":
+            spread = np.linalg.norm(features[members] - features[exemplar], axis=1)
+        else:
+            spread = np.array(
+                [
+                    _hmm_distances(settings, segments[m].values, own_hmms[m], [own_hmms[exemplar]])[
+                        0
+                    ]
+                    for m in members
+                ]
+            )
+        spreads.append(spread)
+    thresholds = novelty_thresholds(spreads, settings.novelty_factor)
+    true = [s.label for s in segments]
+    entries = []
+    for cluster, exemplar in enumerate(exemplars):
+        segment = segments[int(exemplar)]
+        member_labels = [true[m] for m in members_of[cluster] if true[m] is not None]
+        entries.append(
+            LibraryEntry(
+                cluster=cluster,
+                exemplar=segment.segment_id,
+                members=tuple(segments[m].segment_id for m in members_of[cluster]),
+                features=np.asarray(features[exemplar], dtype=float),
+                dmp=fit_for_generation(
+                    segment, settings.n_basis, settings.channels, settings.generation_ridge
+                ),
+                hmm=own_hmms[int(exemplar)],
+                spread=spreads[cluster],
+                threshold=thresholds[cluster],
+                label=pd.Series(member_labels).mode().iloc[0] if member_labels else None,
+            )
+        )
+    return MotionLibrary(dataset, settings, tuple(entries), dict(provenance or {}))
+
+
+def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[float]:
+    """Per cluster ``factor x reach``: reach the largest member distance to the exemplar; for
+    a cluster without other members the median reach of those that have some. When no cluster
+    has two members there is no spread to learn from: infinity (nothing is novel)."""
+    reaches = [float(np.max(s)) if len(s) > 1 else None for s in spreads]
+    known = [r for r in reaches if r is not None and r > 0]
+    fallback = float(np.median(known)) if known else np.inf
+    return [factor * (r if r is not None and r > 0 else fallback) for r in reaches]
+
+
+def _features(settings: LibrarySettings, times: np.ndarray, values: np.ndarray) -> np.ndarray:
+    return fit_dmp(
+        times, values, n_basis=settings.n_basis, ridge=settings.feature_ridge
+    ).feature_vector
+
+
+def _fit_hmm(settings: LibrarySettings, values: np.ndarray) -> HMM:
+    return fit_hmm(settings.standardiser(values), **settings.hmm)
+
+
+def _hmm_distances(
+    settings: LibrarySettings, values: np.ndarray, own: HMM, exemplar_hmms: Sequence[HMM]
+) -> np.ndarray:
+    """(K,) one-sided eq. (4) on the observed sequence: per-frame log-likelihood under the
+    sequence's own HMM minus that under each exemplar HMM."""
+    sequence = settings.standardiser(values)[None]
+    scores = log_likelihoods([own, *exemplar_hmms], sequence)[0] / len(values)
+    return scores[0] - scores[1:]
+
+
+# ---------------------------------------------------------------------------------------------
+# Recognition
+
+RECOGNITION_COLUMNS = (
+    "recording_id",
+    "segment",
+    "start_frame",
+    "stop_frame",
+    "cluster",
+    "exemplar",
+    "label",
+    "distance",
+    "threshold",
+    "novel",
+    "hmm_cluster",
+)
+
+
+def recognize(library: MotionLibrary, recordings: Sequence[Recording]) -> pd.DataFrame:
+    """One row per segment of ``recordings``, segmented and modelled as the library says.
+
+    Columns: ``RECOGNITION_COLUMNS`` (``cluster``/``exemplar`` the nearest exemplar by the
+    library's distance, ``label`` that cluster's label if known, ``novel`` distance >
+    threshold, ``hmm_cluster`` the exemplar HMM under which the segment is most likely), then
+    ``log_likelihood_<k>``: log P(segment | cluster k's exemplar HMM) per frame (nats). A
+    recording in which the segmentation finds no motion gives no row.
+    """
+    rows = []
+    for recording in recordings:
+        check_recording(library, recording)
+        presegmented = library.settings.segmentation is None
+        settings = library.settings.segmentation or SegmentationSettings()
+        for segment in segment_recording(recording, settings, presegmented):
+            rows.append(recognize_segment(library, segment))
+    columns = list(RECOGNITION_COLUMNS) + [f"log_likelihood_{e.cluster}" for e in library.entries]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def recognize_segment(library: MotionLibrary, segment: Segment) -> dict:
+    """The row of :func:`recognize` for one segment."""
+    settings = library.settings
+    if segment.n_frames < 3:
+        raise LibraryError(
+            f"recording {segment.recording_id}: segment of {segment.n_frames} frame(s); "
+            "a motion model needs at least 3"
+        )
+    exemplar_hmms = [e.hmm for e in library.entries]
+    sequence = settings.standardiser(segment.values)[None]
+    per_frame = log_likelihoods(exemplar_hmms, sequence)[0] / segment.n_frames
+    if settings.model == "dmp":
+        features = _features(settings, segment.times, segment.values)
+        distances = np.linalg.norm(
+            np.stack([e.features for e in library.entries]) - features, axis=1
+        )
+    else:
+        own = _fit_hmm(settings, segment.values)
+        distances = _hmm_distances(settings, segment.values, own, exemplar_hmms)
+    nearest = int(np.argmin(distances))
+    entry = library.entries[nearest]
+    row = {
+        "recording_id": segment.recording_id,
+        "segment": segment.segment_id,
+        "start_frame": segment.start,
+        "stop_frame": segment.stop,
+        "cluster": entry.cluster,
+        "exemplar": entry.exemplar,
+        "label": entry.label,
+        "distance": float(distances[nearest]),
+        "threshold": entry.threshold,
+        "novel": bool(distances[nearest] > entry.threshold),
+        "hmm_cluster": library.entries[int(np.argmax(per_frame))].cluster,
+    }
+    row.update(
+        {
+            f"log_likelihood_{e.cluster}": float(v)
+            for e, v in zip(library.entries, per_frame, strict=True)
+        }
+    )
+    return row
+
+
+def check_recording(library: MotionLibrary, recording: Recording) -> None:
+    """Refuse a recording the library cannot treat (other channels, non-finite values)."""
+    if tuple(recording.channels) != tuple(library.channels):
+        raise LibraryError(
+            f"recording {recording.recording_id}: channels {list(recording.channels)} differ "
+            f"from the library's {list(library.channels)} (same names, same order)"
+        )
+    if not np.all(np.isfinite(recording.values)):
+        frame = int(np.flatnonzero(~np.all(np.isfinite(recording.values), axis=1))[0])
+        raise LibraryError(f"recording {recording.recording_id}: frame {frame} is not finite")
+
+
+def recordings_from_frames(frames: pd.DataFrame, channels: Sequence[str]) -> list[Recording]:
+    """Recordings from a frame table: one row per frame, the library's ``channels`` as columns,
+    ``t`` (seconds) and optionally ``recording_id`` (several recordings in one table)."""
+    missing = [c for c in ("t", *channels) if c not in frames.columns]
+    if missing:
+        raise LibraryError(
+            f"the frame table lacks column(s) {missing}; it needs 't' (seconds) and the "
+            f"library's channels {list(channels)} (and optionally 'recording_id')"
+        )
+    groups = (
+        frames.groupby("recording_id", sort=False)
+        if "recording_id" in frames
+        else [("recording", frames)]
+    )
+    recordings = []
+    for recording_id, table in groups:
+        values = table[list(channels)].to_numpy(dtype=float)
+        times = table["t"].to_numpy(dtype=float)
+        if len(times) > 1 and not np.all(np.diff(times) > 0):
+            raise LibraryError(f"recording {recording_id}: times 't' must increase frame by frame")
+        recordings.append(Recording(str(recording_id), tuple(channels), times, values))
+    return recordings
+
+
+# ---------------------------------------------------------------------------------------------
+# The file format
+
+
+def save_library(library: MotionLibrary, path: Path) -> Path:
+    """Write the library as JSON (see the module docstring); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_suffix(path.suffix + ".tmp")
+    temporary.write_text(json.dumps(to_json_dict(library), indent=1))
+    temporary.replace(path)  # a reader never sees half a file
+    return path
+
+
+def load_library(path: Path) -> MotionLibrary:
+    """Read a library file written by :func:`save_library`; :class:`LibraryError` if it is not
+    one, or of another format version."""
+    path = Path(path)
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise LibraryError(f"{path}: no such library file") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise LibraryError(f"{path}: not a motion library (not JSON: {error})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise LibraryError(f'{path}: not a motion library (no "format": "{FORMAT}")')
+    if data.get("format_version") != FORMAT_VERSION:
+        raise LibraryError(
+            f"{path}: library format version {data.get('format_version')}; this motion package "
+            f"reads version {FORMAT_VERSION} (rebuild the library with this version)"
+        )
+    try:
+        return from_json_dict(data)
+    except (KeyError, TypeError, ValueError) as error:
+        raise LibraryError(
+            f"{path}: damaged library file ({type(error).__name__}: {error})"
+        ) from None
+
+
+def to_json_dict(library: MotionLibrary) -> dict:
+    """The file's content. Top level: ``format``, ``format_version``, ``dataset``,
+    ``provenance`` (free-form), ``settings`` {model, channels, segmentation (null =
+    pre-segmented, else threshold/window/min_length/pad), n_basis, feature_ridge,
+    generation_ridge, hmm {n_states, n_iter, tol, min_covar, seed}, standardiser {mean,
+    scale} (per channel), novelty_factor, fps}, ``entries`` [{cluster, exemplar, members, label,
+    features, spread, threshold, dmp {weights (C x n_basis), y0, goal, tau, duration, dt,
+    ridge}, hmm {startprob, transmat, means, variances, ...}}]. Units: the data's (DMP),
+    standardised channels (HMM), seconds."""
+    s = library.settings
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "dataset": library.dataset,
+        "provenance": library.provenance,
+        "settings": {
+            "model": s.model,
+            "channels": list(s.channels),
+            "segmentation": None if s.segmentation is None else dict(s.segmentation.__dict__),
+            "n_basis": s.n_basis,
+            "feature_ridge": s.feature_ridge,
+            "generation_ridge": s.generation_ridge,
+            "hmm": dict(s.hmm),
+            "standardiser": {
+                "mean": s.standardiser.mean.tolist(),
+                "scale": s.standardiser.scale.tolist(),
+            },
+            "novelty_factor": s.novelty_factor,
+            "fps": s.fps,
+        },
+        "entries": [_entry_dict(e) for e in library.entries],
+    }
+
+
+def _entry_dict(entry: LibraryEntry) -> dict:
+    dmp, hmm = entry.dmp, entry.hmm
+    return {
+        "cluster": entry.cluster,
+        "exemplar": entry.exemplar,
+        "members": list(entry.members),
+        "label": entry.label,
+        "features": entry.features.tolist(),
+        "spread": entry.spread.tolist(),
+        "threshold": entry.threshold if np.isfinite(entry.threshold) else None,
+        "dmp": {
+            "weights": dmp.weights.tolist(),
+            "y0": dmp.y0.tolist(),
+            "goal": dmp.goal.tolist(),
+            "tau": dmp.tau,
+            "duration": dmp.duration,
+            "dt": dmp.dt,
+            "ridge": dmp.ridge,
+        },
+        "hmm": {
+            "startprob": hmm.startprob.tolist(),
+            "transmat": hmm.transmat.tolist(),
+            "means": hmm.means.tolist(),
+            "variances": hmm.variances.tolist(),
+            "iterations": hmm.iterations,
+            "converged": hmm.converged,
+            "n_frames": hmm.n_frames,
+            "log_likelihood": hmm.log_likelihood,
+            "settings": hmm.settings,
+            "warnings": list(hmm.warnings),
+            "collapsed_states": list(hmm.collapsed_states),
+        },
+    }
+
+
+def from_json_dict(data: dict) -> MotionLibrary:
+    """The inverse of :func:`to_json_dict`."""
+    s = data["settings"]
+    channels = tuple(s["channels"])
+    settings = LibrarySettings(
+        model=s["model"],
+        channels=channels,
+        segmentation=None
+        if s["segmentation"] is None
+        else SegmentationSettings(**s["segmentation"]),
+        n_basis=int(s["n_basis"]),
+        feature_ridge=float(s["feature_ridge"]),
+        generation_ridge=float(s["generation_ridge"]),
+        hmm=dict(s["hmm"]),
+        standardiser=Standardiser(
+            np.asarray(s["standardiser"]["mean"], dtype=float),
+            np.asarray(s["standardiser"]["scale"], dtype=float),
+        ),
+        novelty_factor=float(s["novelty_factor"]),
+        fps=None if s["fps"] is None else float(s["fps"]),
+    )
+    entries = []
+    for e in data["entries"]:
+        d, h = e["dmp"], e["hmm"]
+        entries.append(
+            LibraryEntry(
+                cluster=int(e["cluster"]),
+                exemplar=str(e["exemplar"]),
+                members=tuple(e["members"]),
+                features=np.asarray(e["features"], dtype=float),
+                dmp=DMP(
+                    weights=np.asarray(d["weights"], dtype=float),
+                    y0=np.asarray(d["y0"], dtype=float),
+                    goal=np.asarray(d["goal"], dtype=float),
+                    tau=float(d["tau"]),
+                    duration=float(d["duration"]),
+                    dt=float(d["dt"]),
+                    channels=channels,
+                    ridge=float(d["ridge"]),
+                ),
+                hmm=HMM(
+                    startprob=np.asarray(h["startprob"], dtype=float),
+                    transmat=np.asarray(h["transmat"], dtype=float),
+                    means=np.asarray(h["means"], dtype=float),
+                    variances=np.asarray(h["variances"], dtype=float),
+                    iterations=int(h["iterations"]),
+                    converged=bool(h["converged"]),
+                    n_frames=int(h["n_frames"]),
+                    log_likelihood=float(h["log_likelihood"]),
+                    settings=dict(h["settings"]),
+                    warnings=tuple(h["warnings"]),
+                    collapsed_states=tuple(h["collapsed_states"]),
+                ),
+                spread=np.asarray(e["spread"], dtype=float),
+                threshold=np.inf if e["threshold"] is None else float(e["threshold"]),
+                label=e["label"],
+            )
+        )
+    return MotionLibrary(str(data["dataset"]), settings, tuple(entries), dict(data["provenance"]))
+
+
+# ---------------------------------------------------------------------------------------------
+# A library straight from a data set (without the pipeline)
+
+
+def segmentation_for(dataset: Dataset) -> SegmentationSettings | None:
+    """The data set's segmentation settings (its ``dataset.toml`` defaults), None if it is
+    pre-segmented."""
+    if dataset.presegmented:
+        return None
+    library = SegmentationSettings()
+    return SegmentationSettings(
+        **{key: type(value)(dataset.default(key, value)) for key, value in library.__dict__.items()}
+    )
+
+
+def library_from_dataset(
+    dataset: Dataset,
+    model: str = "dmp",
+    *,
+    recording_ids: Sequence[str] | None = None,
+    preference: str | float | None = None,
+) -> MotionLibrary:
+    """Cluster ``dataset`` (only ``recording_ids`` if given) as the pipeline's ``ap_<model>``
+    does with the data set's defaults (segmentation, ``n_basis``, ``n_states``, preference,
+    Frey & Dueck's AP options) and build its library.
+
+    For experiments and robots without Dagster; the pipeline's ``motion_library_<model>``
+    assets build theirs from the stored assets instead (same steps, any config).
+    """
+    from motion.affinity import affinity_propagation
+    from motion.hmm import hmm_distances
+    from motion.segmentation import segment_dataset
+    from motion.similarity import negative_euclidean
+
+    if recording_ids is not None:
+        keep = set(recording_ids)
+        dataset = replace(
+            dataset, recordings=tuple(r for r in dataset.recordings if r.recording_id in keep)
+        )
+    segmentation = segmentation_for(dataset)
+    segments = segment_dataset(dataset, segmentation or SegmentationSettings())
+    hmm_settings = {**HMM_DEFAULTS, "n_states": int(dataset.default("n_states", 5, "hmm"))}
+    settings = LibrarySettings(
+        model=model,
+        channels=dataset.channels,
+        segmentation=segmentation,
+        n_basis=int(dataset.default("n_basis", 10, "dmp")),
+        hmm=hmm_settings,
+        standardiser=Standardiser.fit([s.values for s in segments]),
+        fps=dataset.fps,
+    )
+    features = np.stack([_features(settings, s.times, s.values) for s in segments])
+    hmms = None
+    if model == "dmp":
+        S = negative_euclidean(features)
+    else:
+        hmms = [_fit_hmm(settings, s.values) for s in segments]
+        S = -hmm_distances(hmms, [s.n_frames for s in segments])
+    if preference is None:
+        preference = dataset.default("preference", "median", model)
+    if isinstance(preference, str) and preference not in ("median", "min"):
+        preference = float(preference)
+    result = affinity_propagation(S, preference=preference, retry_adaptive=True)
+    return build_library(
+        dataset.name,
+        segments,
+        result.labels,
+        result.exemplars,
+        settings,
+        features=features,
+        hmms=hmms,
+        provenance={
+            "built_by": "motion.library.library_from_dataset",
+            "ap_converged": result.converged,
+        },
+    )

@@ -1,0 +1,89 @@
+"""Generation from exemplars: rollouts to new starts, goals and durations, and how well an
+exemplar regenerates its cluster's members."""
+
+import numpy as np
+import pytest
+
+from motion.affinity import affinity_propagation
+from motion.dmp import feature_matrix, fit_dmp
+from motion.generation import (
+    channel_ranges,
+    fit_for_generation,
+    generate,
+    generate_like,
+    regeneration_summary,
+    regeneration_table,
+    rmse_per_channel,
+)
+from motion.segmentation import SegmentationSettings, segment_dataset
+from motion.similarity import negative_euclidean
+
+
+@pytest.fixture(scope="module")
+def blocks_clusters(blocks):
+    segments = segment_dataset(blocks, SegmentationSettings())
+    S = negative_euclidean(feature_matrix([fit_dmp(s.times, s.values) for s in segments]))
+    result = affinity_propagation(S, preference=-0.73)
+    return segments, result
+
+
+def test_a_segment_regenerated_towards_itself_is_close(blocks_clusters):
+    segments, _ = blocks_clusters
+    ranges = channel_ranges(segments)
+    for segment in segments:
+        dmp = fit_for_generation(segment, 10)
+        error = rmse_per_channel(generate_like(dmp, segment), segment.values) / ranges
+        assert error.max() < 0.01  # measured at most 0.0082 with the generation ridge 1e-3
+
+
+def test_the_generation_ridge_reproduces_better_than_the_clustering_one(blocks_clusters):
+    segments, _ = blocks_clusters
+    ranges = channel_ranges(segments)
+
+    def error(dmp, segment):
+        return (rmse_per_channel(generate_like(dmp, segment), segment.values) / ranges).max()
+
+    small = [error(fit_for_generation(s, 10), s) for s in segments]
+    clustering = [error(fit_dmp(s.times, s.values, 10), s) for s in segments]
+    assert np.median(small) < 0.5 * np.median(clustering)
+
+
+def test_generate_reaches_a_new_goal_and_stretches_in_time(blocks_clusters):
+    segments, _ = blocks_clusters
+    dmp = fit_for_generation(segments[0], 10)
+    goal = dmp.goal + np.array([0.1, 0.05])
+    times, positions = generate(dmp, goal=goal, duration=2 * dmp.duration)
+    assert times[-1] == pytest.approx(2 * dmp.duration, rel=0.02)
+    assert np.abs(positions[-1] - goal).max() < 0.01  # the phase ends at 0.99: near the goal
+    # twice the duration at the same goal: the same path at half the speed
+    _, normal = generate(dmp)
+    _, slow = generate(dmp, duration=2 * dmp.duration)
+    assert np.abs(slow[::2][: len(normal)] - normal).max() < 0.005
+
+
+def test_generate_refuses_a_start_of_the_wrong_size(blocks_clusters):
+    segments, _ = blocks_clusters
+    dmp = fit_for_generation(segments[0], 10, channels=("y", "z"))
+    with pytest.raises(ValueError, match="1 value.*2 channel"):
+        generate(dmp, start=np.array([0.0]))
+    with pytest.raises(ValueError, match="duration"):
+        generate(dmp, duration=0)
+
+
+def test_blocks_exemplars_regenerate_their_members_within_a_few_per_cent(blocks_clusters):
+    segments, result = blocks_clusters
+    table = regeneration_table(segments, result.labels, result.exemplars, 10, ("y", "z"))
+    summary = regeneration_summary(table)
+    exemplar_rows = table[table["generator"] == "exemplar"]
+    assert len(exemplar_rows) == len(segments)  # every member once per generator
+    assert set(table["generator"]) == {"exemplar", "random member"}
+    assert summary["exemplar_nrmse_median"] < 0.03  # measured 0.020
+    assert summary["exemplar_nrmse_max"] < 0.10  # measured 0.080 (a z lift 1.5 cm lower)
+    # the RMSE is the direct formula on the regenerated motion
+    row = exemplar_rows.iloc[3]
+    member = next(s for s in segments if s.segment_id == row["member"])
+    source = next(s for s in segments if s.segment_id == row["source"])
+    generated = generate_like(fit_for_generation(source, 10), member)
+    assert row["rmse_y"] == pytest.approx(
+        np.sqrt(np.mean((generated[:, 0] - member.values[:, 0]) ** 2))
+    )

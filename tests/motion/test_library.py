@@ -1,0 +1,161 @@
+"""The exemplar library: building, the file format, recognition of new recordings, novelty,
+and the errors a robotics user meets."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from motion import blocks as blocks_generator
+from motion.dmp import feature_matrix, fit_dmp
+from motion.library import (
+    FORMAT_VERSION,
+    LibraryError,
+    library_from_dataset,
+    load_library,
+    recognize,
+    recordings_from_frames,
+    save_library,
+)
+from motion.segmentation import SegmentationSettings, segment_dataset
+from motion.serving import LibraryPredictor, frame_table
+from motion.similarity import negative_euclidean
+
+
+@pytest.fixture(scope="module")
+def dmp_library(blocks):
+    return library_from_dataset(blocks, "dmp")
+
+
+@pytest.fixture(scope="module")
+def hmm_library(blocks):
+    return library_from_dataset(blocks, "hmm")
+
+
+def _truth(labels):
+    return {label.recording_id: label.label for label in labels}
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_new_blocks_recordings_come_back_in_their_motion_types_cluster(dmp_library, seed):
+    recordings, labels = blocks_generator.generate(seed)
+    table = recognize(dmp_library, recordings)
+    assert len(table) == len(recordings)  # one move per recording, found by the segmentation
+    truth = _truth(labels)
+    assert list(table["label"]) == [truth[r] for r in table["recording_id"]]
+    assert not table["novel"].any()
+    assert (table["hmm_cluster"] == table["cluster"]).all()  # the exemplar HMMs agree
+
+
+def test_the_library_holds_the_ap_clusters_of_the_blocks(dmp_library, blocks):
+    assert [e.label for e in dmp_library.entries] and len(dmp_library.entries) == 4
+    assert sorted(e.label for e in dmp_library.entries) == ["LR", "LRt", "RL", "RLt"]
+    for entry in dmp_library.entries:
+        assert entry.exemplar in entry.members and len(entry.members) == 6
+
+
+def test_dmp_distances_are_the_papers_similarity(dmp_library, blocks):
+    """The spread and the recognition distance equal -S of the clustering (independent: the
+    similarity computed from scratch), and an exemplar is recognised as itself at distance 0."""
+    segments = segment_dataset(blocks, SegmentationSettings())
+    S = negative_euclidean(feature_matrix([fit_dmp(s.times, s.values) for s in segments]))
+    index = {s.segment_id: i for i, s in enumerate(segments)}
+    for entry in dmp_library.entries:
+        e = index[entry.exemplar]
+        expected = [-S[index[m], e] if m != entry.exemplar else 0.0 for m in entry.members]
+        np.testing.assert_allclose(entry.spread, expected, atol=1e-12)
+        recording = blocks.recording(entry.exemplar.split("#")[0])
+        row = recognize(dmp_library, [recording]).iloc[0]
+        assert row["cluster"] == entry.cluster and row["distance"] == pytest.approx(0, abs=1e-9)
+
+
+def test_an_hmm_library_recognises_each_exemplar_as_itself(hmm_library, blocks):
+    for entry in hmm_library.entries:
+        row = recognize(hmm_library, [blocks.recording(entry.exemplar.split("#")[0])]).iloc[0]
+        assert row["cluster"] == entry.cluster
+        assert row["distance"] == pytest.approx(0, abs=1e-9)  # same fit, same seed
+        assert not row["novel"]
+
+
+@pytest.mark.parametrize("held_out", ["LRt", "RLt"])
+def test_a_motion_type_the_library_never_saw_comes_back_novel(blocks, held_out):
+    truth = _truth(blocks.labels)
+    library = library_from_dataset(
+        blocks, "dmp", recording_ids=[r for r, label in truth.items() if label != held_out]
+    )
+    unseen = [r for r in blocks.recordings if truth[r.recording_id] == held_out]
+    table = recognize(library, unseen)
+    # measured: 5 of 6 for both (the sixth 1.94 and 1.86 x the reach, the threshold is 2x)
+    assert table["novel"].sum() >= 4
+
+
+def test_the_file_round_trips_exactly(dmp_library, hmm_library, tmp_path, blocks):
+    recordings, _ = blocks_generator.generate(4)
+    for library in (dmp_library, hmm_library):
+        path = save_library(library, tmp_path / f"{library.model}.json")
+        loaded = load_library(path)
+        pd.testing.assert_frame_equal(recognize(loaded, recordings), recognize(library, recordings))
+        assert json.loads(path.read_text())["format_version"] == FORMAT_VERSION
+
+
+def test_a_file_of_another_version_or_no_library_is_refused(dmp_library, tmp_path):
+    data = json.loads(save_library(dmp_library, tmp_path / "lib.json").read_text())
+    data["format_version"] = FORMAT_VERSION + 1
+    (tmp_path / "future.json").write_text(json.dumps(data))
+    with pytest.raises(
+        LibraryError, match=r"future.json: library format version 2.*reads version 1"
+    ):
+        load_library(tmp_path / "future.json")
+    (tmp_path / "other.json").write_text('{"weights": [1, 2]}')
+    with pytest.raises(LibraryError, match="other.json: not a motion library"):
+        load_library(tmp_path / "other.json")
+    (tmp_path / "broken.json").write_text('{"format": "motion-li')
+    with pytest.raises(LibraryError, match="broken.json: not a motion library"):
+        load_library(tmp_path / "broken.json")
+    del data["entries"]
+    data["format_version"] = FORMAT_VERSION
+    (tmp_path / "damaged.json").write_text(json.dumps(data))
+    with pytest.raises(LibraryError, match="damaged.json: damaged library file"):
+        load_library(tmp_path / "damaged.json")
+
+
+def test_recordings_the_library_cannot_treat_are_refused_by_name(dmp_library, blocks):
+    recording = blocks.recordings[0]
+    swapped = replace(recording, channels=("z", "y"), recording_id="swapped")
+    with pytest.raises(LibraryError, match=r"swapped: channels \['z', 'y'\] differ.*\['y', 'z'\]"):
+        recognize(dmp_library, [swapped])
+    values = recording.values.copy()
+    values[7, 1] = np.nan
+    with pytest.raises(LibraryError, match="withnan: frame 7 is not finite"):
+        recognize(dmp_library, [replace(recording, values=values, recording_id="withnan")])
+    frames = frame_table([recording]).drop(columns=["z"])
+    with pytest.raises(LibraryError, match=r"lacks column\(s\) \['z'\]"):
+        recordings_from_frames(frames, dmp_library.channels)
+
+
+def test_a_recording_without_motion_gives_no_row(dmp_library, blocks):
+    still = replace(blocks.recordings[0], values=np.zeros_like(blocks.recordings[0].values))
+    assert recognize(dmp_library, [still]).empty
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.permutations(range(6)))
+def test_permuting_the_recordings_permutes_the_rows(dmp_library, order):
+    recordings, _ = blocks_generator.generate(5)
+    recordings = recordings[:6]
+    straight = recognize(dmp_library, recordings).set_index("segment")
+    permuted = recognize(dmp_library, [recordings[i] for i in order]).set_index("segment")
+    assert list(permuted.index) == [recordings[i].recording_id + "#0" for i in order]
+    pd.testing.assert_frame_equal(permuted.loc[straight.index], straight)
+
+
+def test_the_pyfunc_predictor_takes_a_frame_table(dmp_library):
+    recordings, labels = blocks_generator.generate(6)
+    predicted = LibraryPredictor(dmp_library).predict(frame_table(recordings))
+    truth = _truth(labels)
+    assert list(predicted["label"]) == [truth[r] for r in predicted["recording_id"]]
+    assert predicted["label"].map(type).eq(str).all()

@@ -1,0 +1,119 @@
+"""The registered library behind `mlflow models serve` on 127.0.0.1 and `motion recognize
+--library models:/...`: a pipeline run registers motion-blocks-dmp, the test serves it and POSTs
+new recordings (blocks from the generator with another seed)."""
+
+import json
+import time
+import urllib.request
+
+import dagster as dg
+import pandas as pd
+import pytest
+
+from motion import blocks as blocks_generator
+from motion.capture import write_dataset
+from motion.serving import frame_table
+from pipelines.definitions import ASSETS
+from pipelines.messages import APMessageStore
+from pipelines.resources import MLflowTracking
+from tests.servers.processes import environment, free_port, run_command, server
+
+LIBRARY_STEPS = [
+    "capture",
+    "segments",
+    "dmp_models",
+    "dmp_similarity",
+    "ap_dmp",
+    "motion_library_dmp",
+]
+
+
+@pytest.fixture(scope="module")
+def registered(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("serving")
+    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    result = dg.materialize(
+        ASSETS,
+        selection=LIBRARY_STEPS,
+        partition_key="blocks",
+        instance=instance,
+        resources={
+            "mlflow": MLflowTracking(tracking_uri=uri),
+            "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
+            "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
+        },
+    )
+    assert result.success
+    return folder, uri
+
+
+def _truth(labels):
+    return {label.recording_id: label.label for label in labels}
+
+
+def test_motion_recognize_takes_a_models_uri(registered, tmp_path):
+    folder, uri = registered
+    recordings, labels = blocks_generator.generate(11)
+    write_dataset(tmp_path / "new", recordings[:6], labels[:6])
+    out = tmp_path / "out.csv"
+    paths = sorted(str(p) for p in (tmp_path / "new" / "recordings").glob("*.csv"))
+    done = run_command(
+        [
+            "motion",
+            "recognize",
+            "--library",
+            "models:/motion-blocks-dmp/latest",
+            "--output",
+            str(out),
+            *paths,
+        ],
+        environment(MLFLOW_TRACKING_URI=uri),
+    )
+    assert done.returncode == 0, done.stderr
+    table = pd.read_csv(out)
+    truth = _truth(labels)
+    assert list(table["label"]) == [truth[r] for r in table["recording_id"]]
+    assert not table["novel"].any()
+
+
+def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path):
+    folder, uri = registered
+    port = free_port()
+    recordings, labels = blocks_generator.generate(12)
+    body = json.dumps({"dataframe_split": frame_table(recordings).to_dict(orient="split")})
+    command = [
+        "mlflow",
+        "models",
+        "serve",
+        "-m",
+        "models:/motion-blocks-dmp/latest",
+        "--env-manager",
+        "local",
+        "-h",
+        "127.0.0.1",
+        "-p",
+        str(port),
+    ]
+    with server(
+        command,
+        tmp_path / "serve.log",
+        environment(MLFLOW_TRACKING_URI=uri),
+        f"http://127.0.0.1:{port}/ping",
+    ):
+        request = urllib.request.Request(
+            f"http://127.0.0.1:{port}/invocations",
+            data=body.encode(),
+            headers={"Content-Type": "application/json"},
+        )
+        start = time.perf_counter()
+        with urllib.request.urlopen(request, timeout=60) as response:
+            answer = json.loads(response.read())
+        seconds = time.perf_counter() - start
+    table = pd.DataFrame(answer["predictions"])
+    truth = _truth(labels)
+    assert len(table) == len(recordings)
+    assert list(table["label"]) == [truth[r] for r in table["recording_id"]]
+    assert not table["novel"].any()
+    print(f"{len(recordings)} recordings recognised through mlflow models serve in {seconds:.2f} s")

@@ -1,0 +1,111 @@
+"""The `motion` command (console script of motion/cli.py): recognize, generate, show, and the
+one-line errors it gives instead of tracebacks."""
+
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from motion import blocks as blocks_generator
+from motion.capture import write_dataset
+from motion.cli import main
+from motion.library import library_from_dataset, save_library
+
+
+@pytest.fixture(scope="module")
+def library_file(blocks, tmp_path_factory):
+    return save_library(
+        library_from_dataset(blocks, "dmp"), tmp_path_factory.mktemp("lib") / "b.json"
+    )
+
+
+@pytest.fixture(scope="module")
+def new_recordings(tmp_path_factory):
+    recordings, labels = blocks_generator.generate(8)
+    folder = tmp_path_factory.mktemp("new")
+    write_dataset(folder, recordings[:8], labels[:8])  # no 't' column: the library's fps
+    truth = {label.recording_id: label.label for label in labels}
+    return sorted((folder / "recordings").glob("*.csv")), truth
+
+
+def test_recognize_writes_one_row_per_segment(library_file, new_recordings, tmp_path):
+    paths, truth = new_recordings
+    out = tmp_path / "out.csv"
+    # the console script as a user runs it, in its own process
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "motion.cli",
+            "recognize",
+            "--library",
+            str(library_file),
+            "--output",
+            str(out),
+            *map(str, paths),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    table = pd.read_csv(out)
+    assert {"recording_id", "segment", "cluster", "exemplar", "distance", "novel"} <= set(table)
+    assert len(table) == len(paths)
+    assert list(table["label"]) == [truth[r] for r in table["recording_id"]]
+    assert not table["novel"].any()
+    assert "8 segment(s) from 8 recording(s), 0 novel" in done.stderr
+
+
+def test_generate_and_show(library_file, tmp_path, capsys):
+    out = tmp_path / "motion.csv"
+    assert (
+        main(
+            [
+                "generate",
+                "--library",
+                str(library_file),
+                "--cluster",
+                "1",
+                "--goal",
+                "0.05,0.1",
+                "--duration",
+                "2",
+                "--output",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    motion = pd.read_csv(out)
+    assert list(motion.columns) == ["t", "y", "z"]
+    assert motion["t"].iloc[-1] == pytest.approx(2.0, abs=0.05)
+    assert abs(motion["y"].iloc[-1] - 0.05) < 0.01 and abs(motion["z"].iloc[-1] - 0.1) < 0.01
+    assert main(["show", "--library", str(library_file)]) == 0
+    assert "library of 'blocks' (dmp)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (["show", "--library", "nowhere.json"], "nowhere.json: no such library file"),
+        (["generate", "--cluster", "9"], "no cluster 9 in the library"),
+        (["generate", "--cluster", "0", "--goal", "1"], "--goal '1': needs 2 finite value"),
+        (["generate", "--cluster", "0", "--start", "a,b"], "not comma-separated numbers"),
+        (["recognize", "missing.csv"], "missing.csv"),
+    ],
+)
+def test_errors_are_one_line_naming_the_problem(library_file, arguments, message, capsys):
+    if arguments[0] != "show":
+        arguments = [arguments[0], "--library", str(library_file), *arguments[1:]]
+    assert main(arguments) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_recording_with_other_channels_is_named(library_file, tmp_path, capsys):
+    other = tmp_path / "other.csv"
+    other.write_text("t,x,y\n" + "".join(f"{k / 30},{k},0\n" for k in range(40)))
+    assert main(["recognize", "--library", str(library_file), str(other)]) == 2
+    assert "other.csv: recording other: channels ['x', 'y'] differ" in capsys.readouterr().err

@@ -144,6 +144,77 @@ def latency(library_path: Path, recording, repeats: int = 30) -> float:
     return statistics.median(times) * 1000
 
 
+def served_latency(library_path: Path, recording, repeats: int = 20) -> float:
+    """Median ms of one POST /invocations (one recording) to ``mlflow models serve`` on
+    127.0.0.1, the library registered in a throw-away SQLite store as the pipeline does."""
+    import json
+    import os
+    import signal
+    import socket
+    import subprocess
+    import tempfile
+    import urllib.request
+
+    from mlflow.tracking import MlflowClient
+
+    sys.path.insert(0, str(PROJECT))
+    from motion.serving import frame_table
+    from pipelines.resources import MLflowTracking
+
+    with tempfile.TemporaryDirectory() as folder:
+        uri = f"sqlite:///{folder}/mlflow.db"
+        client = MlflowClient(uri)
+        experiment = client.create_experiment("benchmark", Path(folder, "art").as_uri())
+        run_id = client.create_run(experiment).info.run_id
+        MLflowTracking(tracking_uri=uri).log_library_model(
+            run_id,
+            library_file=library_path,
+            registered_model_name="motion-benchmark",
+            input_example=frame_table([recording]),
+            dagster_run_id="benchmark",
+        )
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        bin_dir = Path(sys.executable).parent  # mlflow serve starts uvicorn from PATH
+        command = [str(bin_dir / "mlflow"), "models", "serve", "-m",
+                   "models:/motion-benchmark/latest", "--env-manager", "local",
+                   "-h", "127.0.0.1", "-p", str(port)]  # fmt: skip
+        log = open(Path(folder, "serve.log"), "w")
+        env = {**os.environ, "MLFLOW_TRACKING_URI": uri, "PATH": f"{bin_dir}:{os.environ['PATH']}"}
+        server = subprocess.Popen(
+            command, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        try:
+            deadline = time.monotonic() + 300
+            while True:
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{port}/ping", timeout=2):
+                        break
+                except OSError:
+                    if time.monotonic() > deadline or server.poll() is not None:
+                        raise RuntimeError(Path(folder, "serve.log").read_text()[-2000:]) from None
+                    time.sleep(0.5)
+            body = json.dumps({"dataframe_split": frame_table([recording]).to_dict("split")})
+            request = urllib.request.Request(
+                f"http://127.0.0.1:{port}/invocations",
+                data=body.encode(),
+                headers={"Content-Type": "application/json"},
+            )
+            times = []
+            for _ in range(repeats + 1):
+                start = time.perf_counter()
+                with urllib.request.urlopen(request, timeout=60) as response:
+                    response.read()
+                times.append(time.perf_counter() - start)
+        finally:
+            if server.poll() is None:
+                os.killpg(server.pid, signal.SIGTERM)
+                server.wait(30)
+            log.close()
+    return statistics.median(times[1:]) * 1000  # the first request loads the kernels
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer seeds and LASA folds")
@@ -188,8 +259,13 @@ def main(argv=None) -> int:
             f"- latency, one LASA recording ({recording.n_frames} frames) with the LASA {model} "
             f"library loaded: median {latency(path, recording):.1f} ms"
         )
+        if model == "dmp":
+            latencies.append(
+                f"- the same through `mlflow models serve` (one HTTP POST, JSON of 1000 frames, "
+                f"on 127.0.0.1): median {served_latency(path, recording):.1f} ms"
+            )
         path.unlink()
-        print(latencies[-1], flush=True)
+        print(*latencies[-2 if model == "dmp" else -1 :], sep="\n", flush=True)
     write_results(
         RESULTS,
         "Recognition with exemplar libraries",

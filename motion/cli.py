@@ -12,6 +12,7 @@ LIB is a library file (``libraries/<dataset>-<model>.json``, written by the
 ``$MLFLOW_TRACKING_URI``. Recordings are CSV files in the capture format (a header of channel
 names, optional ``t`` column in seconds, else ``--fps``).
 
+``recognize`` exits with status 1 when no recording held a motion (a header-only table).
 Problems (a recording with other channels than the library, NaN, too few frames, a file that
 is no library or of another format version) end the command with exit status 2 and one line
 naming the file and the problem, never a traceback.

@@ -34,11 +34,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 from motion.capture import Dataset, Recording
 from motion.dmp import DMP, RIDGE, fit_dmp
 from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
 from motion.hmm import HMM, Standardiser, fit_hmm, log_likelihoods
+from motion.hmm import sample as sample_hmm
 from motion.segmentation import Segment, SegmentationSettings, segment_recording
 
 FORMAT = "motion-library"
@@ -126,6 +128,19 @@ class MotionLibrary:
         ``duration`` seconds: times (T,) and positions (T, C) (see
         :func:`motion.generation.generate`; defaults are the exemplar's own)."""
         return generate(self.entry(cluster).dmp, start, goal, duration, dt)
+
+    def sample(self, cluster: int, n_frames: int | None = None, seed: int = 0) -> np.ndarray:
+        """A motion (n_frames, C) drawn from cluster ``cluster``'s exemplar HMM, in the data's
+        units (default length: the exemplar's). An HMM sample is a sequence of state visits
+        with independent Gaussian frames, not a smooth path: use :meth:`generate` to drive a
+        robot, this to see what the HMM learnt."""
+        entry = self.entry(cluster)
+        length = entry.hmm.n_frames if n_frames is None else int(n_frames)
+        if length < 1:
+            raise LibraryError(f"n_frames must be >= 1, got {length}")
+        standardised = sample_hmm(entry.hmm, length, 1, np.random.default_rng(seed))[0]
+        standardiser = self.settings.standardiser
+        return standardised * standardiser.scale + standardiser.mean
 
 
 # ---------------------------------------------------------------------------------------------
@@ -262,12 +277,16 @@ def recognize(library: MotionLibrary, recordings: Sequence[Recording]) -> pd.Dat
     recording in which the segmentation finds no motion gives no row.
     """
     rows = []
-    for recording in recordings:
-        check_recording(library, recording)
-        presegmented = library.settings.segmentation is None
-        settings = library.settings.segmentation or SegmentationSettings()
-        for segment in segment_recording(recording, settings, presegmented):
-            rows.append(recognize_segment(library, segment))
+    # One segment's algebra is tiny (a 10 x 10 solve, K small forward passes): BLAS threads
+    # only wait for each other, and on a busy 2-core machine that made one LASA recording
+    # take 25-30 ms instead of 8 (measured).
+    with threadpool_limits(limits=1, user_api="blas"):
+        for recording in recordings:
+            check_recording(library, recording)
+            presegmented = library.settings.segmentation is None
+            settings = library.settings.segmentation or SegmentationSettings()
+            for segment in segment_recording(recording, settings, presegmented):
+                rows.append(recognize_segment(library, segment))
     columns = list(RECOGNITION_COLUMNS) + [f"log_likelihood_{e.cluster}" for e in library.entries]
     return pd.DataFrame(rows, columns=columns)
 

@@ -159,3 +159,15 @@ def test_the_pyfunc_predictor_takes_a_frame_table(dmp_library):
     truth = _truth(labels)
     assert list(predicted["label"]) == [truth[r] for r in predicted["recording_id"]]
     assert predicted["label"].map(type).eq(str).all()
+
+
+def test_hmm_samples_are_most_likely_under_their_own_exemplar(hmm_library):
+    from motion.hmm import log_likelihoods
+
+    hmms = [e.hmm for e in hmm_library.entries]
+    standardise = hmm_library.settings.standardiser
+    for entry in hmm_library.entries:
+        motion = hmm_library.sample(entry.cluster, n_frames=60, seed=1)
+        assert motion.shape == (60, 2) and np.all(np.isfinite(motion))
+        scores = log_likelihoods(hmms, standardise(motion)[None])[0]
+        assert int(np.argmax(scores)) == entry.cluster

@@ -17,6 +17,7 @@ setting) and what is wrong.
 from __future__ import annotations
 
 import csv
+import difflib
 import hashlib
 import io
 import math
@@ -177,7 +178,43 @@ def _read_settings(toml_path: Path) -> dict:
         raise CaptureError(f"{toml_path}: presegmented must be true or false")
     if not isinstance(settings.get("defaults", {}), dict):
         raise CaptureError(f"{toml_path}: [defaults] must be a table")
+    _check_defaults(toml_path, settings.get("defaults", {}))
     return settings
+
+
+# The settings a data set can give in dataset.toml, per table: what the pipeline reads from
+# there (segments: the segmentation; dmp_models: n_basis; hmm_models: n_states; every AP asset:
+# preference). Every other setting goes in the run config (README, "The CLI").
+DEFAULT_KEYS = {
+    "defaults": {"threshold", "window", "min_length", "pad", "preference", "n_basis", "n_states"},
+    "defaults.dmp": {"preference", "n_basis"},
+    "defaults.hmm": {"preference", "n_states"},
+}
+
+
+def _check_defaults(toml_path: Path, defaults: dict) -> None:
+    """Refuse a key the pipeline would silently ignore (a misspelling, or a setting that only
+    a run config can give), naming the file, the table and the key."""
+    tables = {"defaults": {k: v for k, v in defaults.items() if k not in ("dmp", "hmm")}}
+    for model in ("dmp", "hmm"):
+        if model in defaults:
+            if not isinstance(defaults[model], dict):
+                raise CaptureError(f"{toml_path}: [defaults.{model}] must be a table")
+            tables[f"defaults.{model}"] = defaults[model]
+    for table, values in tables.items():
+        for key, value in values.items():
+            if key not in DEFAULT_KEYS[table]:
+                close = difflib.get_close_matches(key, sorted(DEFAULT_KEYS[table]), n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise CaptureError(
+                    f"{toml_path}: [{table}] {key} = {value!r} is not a setting a data set can "
+                    f"give{hint}; [{table}] takes {sorted(DEFAULT_KEYS[table])}, every other "
+                    "setting goes in the run config"
+                )
+            if key != "preference" and (
+                isinstance(value, bool) or not isinstance(value, int | float)
+            ):
+                raise CaptureError(f"{toml_path}: [{table}] {key} must be a number, got {value!r}")
 
 
 def read_recording_csv(

@@ -94,6 +94,12 @@ def test_frame_times_need_t_or_fps(tmp_path):
         ("fps = [\n", "not valid TOML"),
         ("fsp = 30\n", "unknown setting"),
         ("fps = 1e300\n", "above 100000 frames per second"),
+        # a default the pipeline would silently ignore: a misspelling, a run-config setting
+        ("[defaults]\nn_bais = 8\n", r"\[defaults\] n_bais = 8 is not .*did you mean 'n_basis'"),
+        ("[defaults]\nridge = 0.01\n", r"\[defaults\] ridge = 0.01 is not a setting a data set"),
+        ("[defaults.hmm]\nn_basis = 8\n", r"\[defaults.hmm\] n_basis = 8 is not"),
+        ("[defaults]\nthreshold = 'big'\n", r"\[defaults\] threshold must be a number"),
+        ("[defaults]\ndmp = 3\n", r"\[defaults.dmp\] must be a table"),
     ],
 )
 def test_bad_settings(tmp_path, toml, what):

@@ -9,7 +9,7 @@ import numpy as np
 from motion.capture import Dataset, duplicate_recordings
 from motion.hmm import HMM
 from motion.segmentation import Segmentation
-from motion.similarity import identical_pairs
+from motion.similarity import Similarity, identical_pairs
 from pipelines.partitions import datasets
 from pipelines.reporting import ClusteringRun
 
@@ -104,8 +104,8 @@ def similarity_check(model: str) -> dg.AssetChecksDefinition:
         partitions_def=datasets,
         description="S is square, symmetric and finite (off the diagonal)",
     )
-    def check(similarity: np.ndarray) -> dg.AssetCheckResult:
-        S = similarity
+    def check(similarity: Similarity) -> dg.AssetCheckResult:
+        S = similarity.matrix
         off = S[~np.eye(len(S), dtype=bool)]
         finite = bool(np.isfinite(off).all())
         symmetric = bool(S.shape[0] == S.shape[1] and np.allclose(S, S.T, equal_nan=True))
@@ -125,14 +125,13 @@ def identical_segments_check(model: str) -> dg.AssetChecksDefinition:
     @dg.asset_check(
         asset=f"{model}_similarity",
         name=f"{model}_similarity_has_no_identical_segments",
-        additional_ins={"segments": dg.AssetIn("segments")},
         partitions_def=datasets,
         description="no two segments at distance 0 (warning: AP gives such twins identical "
         "messages; the exemplar refinement keeps the first in segment order)",
     )
-    def check(similarity: np.ndarray, segments: Segmentation) -> dg.AssetCheckResult:
-        pairs = identical_pairs(similarity)
-        ids = [s.segment_id for s in segments]
+    def check(similarity: Similarity) -> dg.AssetCheckResult:
+        pairs = identical_pairs(similarity.matrix)
+        ids = similarity.segment_ids
         return dg.AssetCheckResult(
             passed=not pairs,
             severity=dg.AssetCheckSeverity.WARN,

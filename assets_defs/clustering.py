@@ -20,13 +20,12 @@ from pydantic import Field
 from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
-from motion.capture import Dataset
 from motion.evaluation import scores
-from motion.segmentation import Segmentation
+from motion.similarity import Similarity
 from pipelines.config import APConfig
 from pipelines.messages import APMessageStore
 from pipelines.partitions import datasets
-from pipelines.reporting import MODEL_FEATURES, ClusteringRun, report_clustering, true_labels
+from pipelines.reporting import MODEL_FEATURES, ClusteringRun, report_clustering
 from pipelines.resources import MLflowTracking
 
 
@@ -47,18 +46,17 @@ class KMeansConfig(RestartsConfig):
 
 @dataclass
 class Inputs:
-    """What a clustering function gets: the data set, its segments, the motion models, the
-    similarity matrix S (n, n), the feature matrix (n, d) when the model has one, and AP's run
-    (for the number of clusters to cut at)."""
+    """What a clustering function gets: the model's similarity (S, the segments, the feature
+    vectors where the model has them, the settings behind S) and AP's run (for the number of
+    clusters to cut at)."""
 
-    model: str
-    capture: Dataset
-    segments: Segmentation
-    models: list
-    similarity: np.ndarray
-    features: np.ndarray | None
+    similarity: Similarity
     ap_run: ClusteringRun | None
     message_store: APMessageStore | None = None
+
+    @property
+    def model(self) -> str:
+        return self.similarity.model
 
 
 @dataclass
@@ -81,9 +79,11 @@ def cut_at(config: BaselineConfig, inputs: Inputs) -> int:
 def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     """AP, warm-started from the last run's messages when the settings are the same (only
     segments that are new start from zero: incremental AP)."""
-    options = config.options(inputs.capture, inputs.model)
-    ids = [s.segment_id for s in inputs.segments]
-    alike = all_alike(inputs.similarity)
+    similarity = inputs.similarity
+    options = config.options(similarity, inputs.model)
+    ids = similarity.segment_ids
+    S = similarity.matrix
+    alike = all_alike(S)
     if alike is not None:
         context.log.warning(
             f"all {len(ids)} segments are alike (every distance is {-alike:g}): one group at "
@@ -91,16 +91,14 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         )
     asset = f"ap_{inputs.model}"
     # Messages belong to one similarity (the store compares its content) and one set of AP
-    # options; the model settings are in the key so that a change never reuses a file.
-    settings = {**options, **inputs.models[0].fit_settings(), **inputs.segments.fit_settings()}
+    # options; the settings behind S are in the key so that a change never reuses a file.
+    settings = {**options, **similarity.settings}
     store = inputs.message_store
     warm = None
     if store is not None:
-        warm = store.warm_start(
-            asset, context.partition_key, settings, ids, inputs.similarity, config.incremental
-        )
+        warm = store.warm_start(asset, context.partition_key, settings, ids, S, config.incremental)
     result = affinity_propagation(
-        inputs.similarity,
+        S,
         **options,
         init_messages=warm[0] if warm else None,
         return_messages=store is not None,
@@ -111,7 +109,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             context.partition_key,
             settings,
             ids,
-            inputs.similarity,
+            S,
             result.messages,
             result.converged,
         )
@@ -178,9 +176,11 @@ def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
     def run(context, config: BaselineConfig, inputs: Inputs) -> Outcome:
         n_clusters = cut_at(config, inputs)
         settings = {name: getattr(config, name) for name in baseline.settings}
-        given = algorithms.Inputs.from_similarity(inputs.similarity, inputs.features)
+        given = algorithms.Inputs.from_similarity(
+            inputs.similarity.matrix, inputs.similarity.features
+        )
         clustering = baseline.cluster(given, n_clusters, **settings)
-        truth = true_labels(inputs.segments)
+        truth = inputs.similarity.true_labels
         params, details, metrics = {"n_clusters": n_clusters, **settings}, {}, {}
         if "inertia" in clustering.details:
             details["inertia"] = metrics["inertia"] = clustering.details["inertia"]
@@ -224,18 +224,12 @@ def clustering_asset(
     algorithm: str,
     config_type: type[dg.Config],
     run: Callable[..., Outcome],
-    features: Callable[[list], np.ndarray] | None,
     description: str,
 ) -> dg.AssetsDefinition:
-    """Asset ``<name>_<model>`` running ``run(context, config, inputs)`` and reporting it.
-
-    ``features(models)`` gives the feature matrix for methods that need vectors (None for
-    models without one). Every clustering but AP also reads ``ap_<model>`` for its cluster count.
-    """
-    ins = {
-        "similarity": dg.AssetIn(f"{model}_similarity"),
-        "models": dg.AssetIn(f"{model}_models"),
-    }
+    """Asset ``<name>_<model>`` running ``run(context, config, inputs)`` on the model's
+    similarity and reporting it. Every clustering but AP also reads ``ap_<model>`` for its
+    cluster count."""
+    ins = {"similarity": dg.AssetIn(f"{model}_similarity")}
     if name != "ap":
         ins["ap_run"] = dg.AssetIn(f"ap_{model}")
 
@@ -251,22 +245,10 @@ def clustering_asset(
         config: config_type,
         mlflow: MLflowTracking,
         ap_messages: APMessageStore,
-        capture: Dataset,
-        segments: Segmentation,
-        models: list,
-        similarity: np.ndarray,
+        similarity: Similarity,
         **ap_run,
     ) -> ClusteringRun:
-        inputs = Inputs(
-            model,
-            capture,
-            segments,
-            models,
-            similarity,
-            features(models) if features is not None else None,
-            ap_run.get("ap_run"),
-            ap_messages if name == "ap" else None,
-        )
+        inputs = Inputs(similarity, ap_run.get("ap_run"), ap_messages if name == "ap" else None)
         tags = {"model": model, "algorithm": algorithm, "features": MODEL_FEATURES[model]}
         # the MLflow run is open while the clustering runs: RUNNING, then FINISHED, FAILED or
         # KILLED as the step ends
@@ -281,9 +263,8 @@ def clustering_asset(
                 context.log.warning(f"cut at the {ap.n_clusters} clusters of a non-converged AP")
             params = {
                 **outcome.params,
-                **segments.fit_settings(),
-                **models[0].fit_settings(),
-                "n_segments": len(segments),
+                **similarity.settings,
+                "n_segments": len(similarity),
             }
             return report_clustering(
                 context,
@@ -297,9 +278,9 @@ def clustering_asset(
                 n_iter=outcome.n_iter,
                 converged=outcome.converged,
                 seconds=seconds,
-                segments=segments,
-                channels=capture.channels,
-                similarity=similarity,
+                segments=similarity.segments,
+                channels=similarity.channels,
+                similarity=similarity.matrix,
                 details=outcome.details,
                 extra_metrics=outcome.metrics,
                 note="; ".join(notes),
@@ -308,12 +289,10 @@ def clustering_asset(
     return clustering
 
 
-def clustering_assets(
-    model: str, features: Callable[[list], np.ndarray] | None
-) -> list[dg.AssetsDefinition]:
+def clustering_assets(model: str, has_features: bool) -> list[dg.AssetsDefinition]:
     """AP and every baseline of :data:`motion.algorithms.BASELINES` that applies to one motion
     model: Ward and K-means need Euclidean feature vectors, so a model without them
-    (``features=None``) gets the others, on its precomputed distances.
+    (``has_features`` False) gets the others, on its precomputed distances.
     """
     specs = [
         (
@@ -324,7 +303,7 @@ def clustering_assets(
             "Affinity Propagation (the project's engine) on the similarity matrix.",
         )
     ]
-    for baseline in algorithms.baselines_for(features is not None):
+    for baseline in algorithms.baselines_for(has_features):
         specs.append(
             (
                 baseline.stem,
@@ -335,6 +314,6 @@ def clustering_assets(
             )
         )
     return [
-        clustering_asset(model, name, algorithm, config_type, run, features, description)
+        clustering_asset(model, name, algorithm, config_type, run, description)
         for name, algorithm, config_type, run, description in specs
     ]

@@ -7,7 +7,7 @@ from pydantic import Field
 from motion.capture import Dataset
 from motion.dmp import DMP, RIDGE, feature_matrix, fit_dmp, rollout
 from motion.segmentation import Segmentation
-from motion.similarity import negative_euclidean
+from motion.similarity import Similarity, negative_euclidean
 from pipelines.config import resolve
 from pipelines.partitions import datasets
 
@@ -55,10 +55,17 @@ def dmp_models(
 
 @dg.asset(partitions_def=datasets, group_name="dmp")
 def dmp_similarity(
-    context: dg.AssetExecutionContext, config: SimilarityConfig, dmp_models: list[DMP]
-) -> np.ndarray:
-    """S (n, n): negative Euclidean distance between the DMP weight vectors (the paper's)."""
-    S = negative_euclidean(feature_matrix(dmp_models), squared=config.squared)
+    context: dg.AssetExecutionContext,
+    config: SimilarityConfig,
+    capture: Dataset,
+    segments: Segmentation,
+    dmp_models: list[DMP],
+) -> Similarity:
+    """S (n, n): negative Euclidean distance between the DMP weight vectors (the paper's), with
+    the weight vectors, the segments and every setting that shaped S (what the clusterings
+    need)."""
+    features = feature_matrix(dmp_models)
+    S = negative_euclidean(features, squared=config.squared)
     off_diagonal = S[~np.eye(len(S), dtype=bool)]
     context.add_output_metadata(
         {
@@ -68,4 +75,16 @@ def dmp_similarity(
             "squared": config.squared,
         }
     )
-    return S
+    return Similarity(
+        model="dmp",
+        matrix=S,
+        segments=segments,
+        features=features,
+        channels=capture.channels,
+        settings={
+            **segments.fit_settings(),
+            **dmp_models[0].fit_settings(),
+            "squared": config.squared,
+        },
+        defaults=capture.defaults,
+    )

@@ -10,6 +10,7 @@ from pydantic import Field
 from motion.capture import Dataset
 from motion.hmm import HMM, Standardiser, distance_matrix, draw_samples, fit_hmm, score_samples
 from motion.segmentation import Segmentation
+from motion.similarity import Similarity
 from pipelines.config import resolve
 from pipelines.partitions import datasets
 
@@ -98,10 +99,13 @@ def hmm_models(
 def hmm_similarity(
     context: dg.AssetExecutionContext,
     config: HMMDistanceConfig,
+    capture: Dataset,
     segments: Segmentation,
     hmm_models: list[HMM],
-) -> np.ndarray:
-    """S (n, n) = -D, D the symmetrised Monte-Carlo HMM distance (batched forward algorithm)."""
+) -> Similarity:
+    """S (n, n) = -D, D the symmetrised Monte-Carlo HMM distance (batched forward algorithm),
+    with the segments and every setting that shaped S (no feature vectors: Ward and K-means do
+    not apply)."""
     lengths = [config.sample_length or s.n_frames for s in segments]
     start = time.perf_counter()
     samples = draw_samples(hmm_models, lengths, config.n_samples, config.seed)
@@ -121,4 +125,22 @@ def hmm_similarity(
             "n_samples": config.n_samples,
         }
     )
-    return -distances
+    return Similarity(
+        model="hmm",
+        matrix=-distances,
+        segments=segments,
+        features=None,
+        channels=capture.channels,
+        settings={
+            **segments.fit_settings(),
+            # "seed" alone would collide with the seed of K-medoids and the subset check
+            **{
+                ("hmm_seed" if k == "seed" else k): v
+                for k, v in hmm_models[0].fit_settings().items()
+            },
+            "n_samples": config.n_samples,
+            "sample_length": config.sample_length,
+            "distance_seed": config.seed,
+        },
+        defaults=capture.defaults,
+    )

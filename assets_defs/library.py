@@ -33,8 +33,8 @@ from motion.library import (
     build_library,
     save_library,
 )
-from motion.segmentation import Segmentation
 from motion.serving import frame_table
+from motion.similarity import Similarity
 from pipelines import plots
 from pipelines.config import resolve
 from pipelines.partitions import datasets
@@ -84,15 +84,15 @@ def generated_dmp(
     context: dg.AssetExecutionContext,
     config: GenerationConfig,
     mlflow: MLflowTracking,
-    segments: Segmentation,
-    dmp_models: list,
+    dmp_similarity: Similarity,
     ap_dmp: ClusteringRun,
 ) -> Generation:
     """Every cluster's exemplar DMP (refitted with the generation ridge) rolled out towards
     each member's start, goal and duration: RMSE per channel, normalised by the channel's range
     (``nrmse``), for the exemplar and for a random non-exemplar member."""
     exemplars = _exemplars_of(ap_dmp, "generate from")
-    n_basis, channels = dmp_models[0].n_basis, dmp_models[0].channels
+    segments, channels = dmp_similarity.segments, dmp_similarity.channels
+    n_basis = int(dmp_similarity.settings["n_basis"])
     with mlflow.nested_run(
         context,
         run_name="generated · dmp",
@@ -138,30 +138,27 @@ def generated_dmp(
 def motion_library_asset(model: str) -> dg.AssetsDefinition:
     """The asset ``motion_library_<model>`` built from ``ap_<model>`` and the model's fits."""
 
-    @dg.asset(
-        name=f"motion_library_{model}",
-        partitions_def=datasets,
-        group_name=model,
-        ins={
-            "models": dg.AssetIn(f"{model}_models"),
-            "ap_run": dg.AssetIn(f"ap_{model}"),
-        },
-    )
+    ins = {"similarity": dg.AssetIn(f"{model}_similarity"), "ap_run": dg.AssetIn(f"ap_{model}")}
+    if model == "hmm":  # the members' own HMMs: the spread of an HMM cluster needs them
+        ins["models"] = dg.AssetIn("hmm_models")
+
+    @dg.asset(name=f"motion_library_{model}", partitions_def=datasets, group_name=model, ins=ins)
     def motion_library(
         context: dg.AssetExecutionContext,
         config: LibraryConfig,
         mlflow: MLflowTracking,
         capture: Dataset,
-        segments: Segmentation,
-        models: list,
+        similarity: Similarity,
         ap_run: ClusteringRun,
+        **models,
     ) -> MotionLibrary:
         """The exemplar library (one entry per AP cluster: exemplar DMP and HMM, members,
         spread, novelty threshold) with the settings to treat new recordings the same way;
         written as JSON under the library folder and registered in MLflow as
         ``motion-<dataset>-<model>`` (a new version per run)."""
         exemplars = _exemplars_of(ap_run, "store")
-        settings = _library_settings(model, capture, segments, models, config)
+        hmms = models.get("models")
+        settings = _library_settings(model, capture, similarity, hmms, config)
         dataset = context.partition_key
         with mlflow.nested_run(
             context,
@@ -170,12 +167,12 @@ def motion_library_asset(model: str) -> dg.AssetsDefinition:
         ) as run_id:
             library = build_library(
                 dataset,
-                list(segments),
+                list(similarity.segments),
                 ap_run.labels,
                 exemplars,
                 settings,
-                features=np.stack([m.feature_vector for m in models]) if model == "dmp" else None,
-                hmms=models if model == "hmm" else None,
+                features=similarity.features,
+                hmms=hmms,
                 provenance={
                     "dagster_run_id": context.run.run_id,
                     "mlflow_run_id": run_id,
@@ -218,18 +215,20 @@ def motion_library_asset(model: str) -> dg.AssetsDefinition:
     return motion_library
 
 
-def _library_settings(model, capture, segments, models, config) -> LibrarySettings:
-    """The library's settings: those the model's fits were made with, the data set's defaults
+def _library_settings(model, capture, similarity, hmms, config) -> LibrarySettings:
+    """The library's settings: those behind the model's similarity, the data set's defaults
     for the other model (a DMP library also stores exemplar HMMs, and the reverse)."""
+    settings = similarity.settings
     if model == "dmp":
-        n_basis, feature_ridge = models[0].n_basis, models[0].ridge
+        n_basis, feature_ridge = int(settings["n_basis"]), float(settings["ridge"])
         hmm = {**HMM_DEFAULTS, "n_states": int(resolve(None, capture, "n_states", 5, "hmm"))}
     else:
         n_basis, feature_ridge = int(resolve(None, capture, "n_basis", 10, "dmp")), RIDGE
-        hmm = dict(models[0].settings)
+        hmm = dict(hmms[0].settings)
+    segments = similarity.segments
     return LibrarySettings(
         model=model,
-        channels=capture.channels,
+        channels=similarity.channels,
         segmentation=segments.settings,
         n_basis=n_basis,
         feature_ridge=feature_ridge,

@@ -6,7 +6,6 @@ import time
 from pathlib import Path
 
 import dagster as dg
-import numpy as np
 import pandas as pd
 from pydantic import Field
 
@@ -20,12 +19,11 @@ from motion.experiments import (
     restart_rows,
 )
 from motion.hmm import HMM
-from motion.segmentation import Segmentation
-from motion.similarity import negative_euclidean
+from motion.segmentation import Segmentation, true_labels
+from motion.similarity import Similarity, negative_euclidean
 from pipelines import plots
 from pipelines.config import APOptionsConfig, resolve
 from pipelines.partitions import datasets
-from pipelines.reporting import true_labels
 from pipelines.resources import MLflowTracking
 from pipelines.results_report import rebuild_report, section
 from pipelines.settings import data_root, docs_dir
@@ -105,13 +103,13 @@ def experiments_hmm(
     context: dg.AssetExecutionContext,
     config: ExperimentsConfig,
     mlflow: MLflowTracking,
-    segments: Segmentation,
     hmm_models: list[HMM],
-    hmm_similarity: np.ndarray,
+    hmm_similarity: Similarity,
 ) -> dict:
     """AP and the baselines at the median, minimum and true-K settings on the HMM distances,
     and the K-medoids restart count. Value as ``experiments_dmp``'s; ``notes`` name the
     segments whose HMM is a fallback fit with fewer states."""
+    segments = hmm_similarity.segments
     truth = true_labels(segments)
     if truth is None:
         return no_experiments()
@@ -121,10 +119,10 @@ def experiments_hmm(
     rows = [
         {"model": "hmm", "features": "hmm", "feature_seconds": 0.0, **row}
         for row in clustering_rows(
-            hmm_similarity, truth, ap_options=ap_options, n_runs=config.n_runs
+            hmm_similarity.matrix, truth, ap_options=ap_options, n_runs=config.n_runs
         )
     ]
-    distances = Inputs.from_similarity(hmm_similarity).distances
+    distances = Inputs.from_similarity(hmm_similarity.matrix).distances
     restarts = restart_rows(distances, len(set(truth)), pool=config.restart_pool)
     fallbacks = [
         s.segment_id for s, m in zip(segments, hmm_models, strict=True) if m.collapsed_states

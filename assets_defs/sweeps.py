@@ -16,14 +16,13 @@ from motion.affinity import (
     resolve_preference,
     stable_ranges,
 )
-from motion.capture import Dataset
 from motion.evaluation import scores
 from motion.robustness import subset_then_full
-from motion.segmentation import Segmentation
+from motion.similarity import Similarity
 from pipelines import plots
-from pipelines.config import APConfig, APOptionsConfig, resolve
+from pipelines.config import APConfig, APOptionsConfig
 from pipelines.partitions import datasets
-from pipelines.reporting import MODEL_FEATURES, ClusteringRun, true_labels
+from pipelines.reporting import MODEL_FEATURES, ClusteringRun
 from pipelines.resources import MLflowTracking
 
 
@@ -50,9 +49,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         context: dg.AssetExecutionContext,
         config: SweepConfig,
         mlflow: MLflowTracking,
-        capture: Dataset,
-        segments: Segmentation,
-        similarity: np.ndarray,
+        similarity: Similarity,
     ) -> dict:
         """Number of clusters over a grid of preferences, and the stable ranges of that number.
 
@@ -60,10 +57,11 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         "ranges": DataFrame (see motion.affinity.stable_ranges), "median": {...}, "min": {...}}.
         """
         options = config.ap_options()
-        alike = all_alike(similarity)
+        S = similarity.matrix
+        alike = all_alike(S)
         if alike is not None:
             context.log.warning(
-                f"all {len(similarity)} segments are alike (every {model} distance is "
+                f"all {len(S)} segments are alike (every {model} distance is "
                 f"{-alike:g}): they form one group, and there is no preference to sweep"
             )
         with mlflow.nested_run(
@@ -71,12 +69,12 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             run_name=f"ap-sweep · {model}",
             tags={"model": model, "algorithm": "ap-sweep", "features": MODEL_FEATURES[model]},
         ) as run_id:
-            grid = preference_grid(similarity, config.n_points)
+            grid = preference_grid(S, config.n_points)
             start = time.perf_counter()
-            results = preference_sweep(similarity, grid, progress=context.log.info, **options)
+            results = preference_sweep(S, grid, progress=context.log.info, **options)
             seconds = time.perf_counter() - start
             context.log.info(f"swept {len(grid)} preferences in {seconds:.1f} s")
-            truth = true_labels(segments)
+            truth = similarity.true_labels
             table = pd.DataFrame(
                 {
                     "preference": [p for p, _ in results],
@@ -94,20 +92,21 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             )
             named = {}
             for name in ("median", "min"):
-                value = float(resolve_preference(similarity, name)[0])
-                result = preference_sweep(similarity, [value], **options)[0][1]
+                value = float(resolve_preference(S, name)[0])
+                result = preference_sweep(S, [value], **options)[0][1]
                 named[name] = {"preference": value, "n_clusters": result.n_clusters}
             fig = plots.sweep_curve(
                 table["preference"].to_numpy(),
                 table["n_clusters"].to_numpy(),
                 f"preference sweep · {model} · {context.partition_key}",
                 marks=[(name, info["preference"]) for name, info in named.items()]
-                + _default_mark(capture, model),
+                + _default_mark(similarity, model),
             )
             mlflow.log_values(
                 run_id,
                 params={
                     **options,
+                    **similarity.settings,
                     "n_points": config.n_points,
                     "grid_low": float(grid[0]),
                     "grid_high": float(grid[-1]),
@@ -147,12 +146,11 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         context: dg.AssetExecutionContext,
         config: SubsetConfig,
         mlflow: MLflowTracking,
-        capture: Dataset,
-        similarity: np.ndarray,
+        similarity: Similarity,
         ap_run: ClusteringRun,
     ) -> pd.DataFrame:
         """AP on random subsets vs. AP on all segments (``ap_<model>``): one row per trial."""
-        options = config.options(capture, model)
+        options = config.options(similarity, model)
         # Same numeric preference as the full run, so that subset and full set are comparable.
         options["preference"] = ap_run.params["preference_value"]
         with mlflow.nested_run(
@@ -161,7 +159,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
             tags={"model": model, "algorithm": "ap-subset", "features": MODEL_FEATURES[model]},
         ) as run_id:
             trials = subset_then_full(
-                similarity,
+                similarity.matrix,
                 ap_run.labels,
                 fraction=config.fraction,
                 n_trials=config.n_trials,
@@ -183,6 +181,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
             mlflow.log_values(
                 run_id,
                 params={
+                    **similarity.settings,
                     **options,
                     "fraction": config.fraction,
                     "n_trials": config.n_trials,
@@ -207,9 +206,9 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
     return subset_check
 
 
-def _default_mark(capture: Dataset, model: str) -> list[tuple[str, float]]:
+def _default_mark(similarity: Similarity, model: str) -> list[tuple[str, float]]:
     """The data set's default preference as a plot mark, when it is a number."""
     try:
-        return [("default", float(resolve(None, capture, "preference", None, model)))]
+        return [("default", float(similarity.default("preference", None, model)))]
     except (TypeError, ValueError):
         return []

@@ -90,16 +90,22 @@ class Dataset:
     def default(self, key: str, fallback=None, model: str | None = None):
         """The data set's default for ``key`` from ``dataset.toml``: the ``[defaults.<model>]``
         table first, then ``[defaults]``, else ``fallback``."""
-        model_defaults = self.defaults.get(model, {}) if model else {}
-        if isinstance(model_defaults, dict) and key in model_defaults:
-            return model_defaults[key]
-        return self.defaults.get(key, fallback)
+        return lookup_default(self.defaults, key, fallback, model)
 
     def recording(self, recording_id: str) -> Recording:
         for recording in self.recordings:
             if recording.recording_id == recording_id:
                 return recording
         raise KeyError(recording_id)
+
+
+def lookup_default(defaults: dict, key: str, fallback=None, model: str | None = None):
+    """``key`` in a ``[defaults]`` table: its ``model`` sub-table first, then the table itself,
+    else ``fallback``."""
+    model_defaults = defaults.get(model, {}) if model else {}
+    if isinstance(model_defaults, dict) and key in model_defaults:
+        return model_defaults[key]
+    return defaults.get(key, fallback)
 
 
 def is_dataset_folder(path: Path) -> bool:

@@ -75,11 +75,22 @@ class Segmentation:
     def __getitem__(self, index: int) -> Segment:
         return self.segments[index]
 
+    @property
+    def true_labels(self) -> np.ndarray | None:
+        """The segments' ground-truth labels (n,), or None unless every segment has one."""
+        return true_labels(self.segments)
+
     def fit_settings(self) -> dict:
         """The settings that shaped every model and clustering downstream (for logging)."""
         if self.settings is None:
             return {"presegmented": True}
         return {"presegmented": False, **self.settings.__dict__}
+
+
+def true_labels(segments) -> np.ndarray | None:
+    """The ground-truth labels (n,) of ``segments``, or None unless every segment has one."""
+    labels = [segment.label for segment in segments]
+    return None if any(label is None for label in labels) else np.asarray(labels)
 
 
 def moving_intervals(values: np.ndarray, settings: SegmentationSettings) -> list[tuple[int, int]]:

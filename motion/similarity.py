@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 from scipy.spatial.distance import cdist
+
+from motion.capture import lookup_default
+from motion.segmentation import Segmentation, true_labels
 
 
 def negative_euclidean(features: np.ndarray, squared: bool = False) -> np.ndarray:
@@ -30,3 +35,40 @@ def identical_pairs(S: np.ndarray) -> list[tuple[int, int]]:
     S = np.asarray(S)
     rows, cols = np.nonzero(np.triu(S == 0, k=1))
     return list(zip(rows.tolist(), cols.tolist(), strict=True))
+
+
+@dataclass(frozen=True)
+class Similarity:
+    """A motion model's similarity matrix with what clustering and evaluation need beside it.
+
+    ``model`` "dmp" | "hmm"; ``matrix`` S (n, n), larger = more alike, diagonal 0;
+    ``segments`` the n segments in S's order (ids, true labels, values for plots);
+    ``features`` (n, d) the Euclidean feature vectors where the model has them (DMP weights),
+    else None; ``channels`` the data's channel names; ``settings`` every setting that shaped S
+    (segmentation, model fit, the similarity's own), as MLflow params; ``defaults`` the data
+    set's ``[defaults]`` table of ``dataset.toml``.
+    """
+
+    model: str
+    matrix: np.ndarray
+    segments: Segmentation
+    features: np.ndarray | None
+    channels: tuple[str, ...]
+    settings: dict = field(default_factory=dict)
+    defaults: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.matrix.shape[0])
+
+    @property
+    def segment_ids(self) -> list[str]:
+        return [s.segment_id for s in self.segments]
+
+    @property
+    def true_labels(self) -> np.ndarray | None:
+        """The segments' ground-truth labels (n,), or None unless every segment has one."""
+        return true_labels(self.segments)
+
+    def default(self, key: str, fallback=None, model: str | None = None):
+        """The data set's default for ``key`` (see :meth:`motion.capture.Dataset.default`)."""
+        return lookup_default(self.defaults, key, fallback, model)

@@ -13,7 +13,6 @@ from assets_defs.library import generated_dmp, motion_library_asset
 from assets_defs.results import experiments_dmp, experiments_hmm, results
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
-from motion.dmp import feature_matrix
 from pipelines.automation import sensor_and_schedule
 from pipelines.executors import executor_from_environment
 from pipelines.messages import APMessageStore
@@ -26,7 +25,7 @@ ASSETS = [
     segments,
     dmp_models,
     dmp_similarity,
-    *clustering_assets("dmp", features=feature_matrix),
+    *clustering_assets("dmp", has_features=True),
     preference_sweep_asset("dmp"),
     subset_then_full_asset("dmp"),
     evaluation_asset("dmp"),
@@ -34,7 +33,7 @@ ASSETS = [
     motion_library_asset("dmp"),
     hmm_models,
     hmm_similarity,
-    *clustering_assets("hmm", features=None),
+    *clustering_assets("hmm", has_features=False),
     preference_sweep_asset("hmm"),
     subset_then_full_asset("hmm"),
     evaluation_asset("hmm", has_features=False),

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from motion.evaluation import confusion_table, scores
-from motion.segmentation import Segmentation
+from motion.segmentation import Segmentation, true_labels
 from pipelines import plots
 from pipelines.resources import MLflowTracking
 
@@ -39,12 +39,6 @@ class ClusteringRun:
     @property
     def n_clusters(self) -> int:
         return int(len(np.unique(self.labels[self.labels >= 0])))
-
-
-def true_labels(segments: Segmentation) -> np.ndarray | None:
-    """The segments' ground-truth labels (n,), or None unless every segment has one."""
-    labels = [segment.label for segment in segments]
-    return None if any(label is None for label in labels) else np.asarray(labels)
 
 
 def segment_table(segments: Segmentation, labels: np.ndarray, exemplars) -> pd.DataFrame:

@@ -10,9 +10,9 @@ from sklearn.metrics import adjusted_rand_score
 
 from motion.algorithms import baselines_for
 from motion.evaluation import scores
+from motion.segmentation import true_labels
 from pipelines.definitions import ASSETS, CHECKS
 from pipelines.messages import APMessageStore
-from pipelines.reporting import true_labels
 from pipelines.resources import MLflowTracking
 from tests.conftest import CLUSTERING_ALGORITHMS
 

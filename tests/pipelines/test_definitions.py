@@ -8,6 +8,7 @@ import textwrap
 
 import dagster as dg
 
+from motion.algorithms import baselines_for
 from pipelines.definitions import defs
 from tests.conftest import PROJECT_DIR
 
@@ -58,19 +59,20 @@ def test_definitions_load_with_the_contract_asset_names():
     assert {"recordings_are_distinct", "dmp_similarity_is_symmetric_and_finite"} <= checks
 
 
-def test_baselines_run_beside_each_other_not_after_one_another():
+def test_clusterings_read_the_similarity_and_baselines_run_beside_each_other():
+    """The lineage reads like the data flow: AP depends on its model's similarity alone (which
+    carries segments, features and settings), each baseline on it and on AP (for K), never on
+    another baseline."""
     graph = defs.resolve_asset_graph()
+
+    def parents(name):
+        return {p.to_user_string() for p in graph.get(dg.AssetKey(name)).parent_keys}
+
     for model in ("dmp", "hmm"):
-        for name in ("hac_single", "hac_average", "kmedoids"):
-            key = dg.AssetKey(f"{name}_{model}")
-            parents = {p.to_user_string() for p in graph.get(key).parent_keys}
-            assert parents == {
-                "capture",
-                "segments",
-                f"{model}_models",
-                f"{model}_similarity",
-                f"ap_{model}",
-            }
+        assert parents(f"ap_{model}") == {f"{model}_similarity"}
+        for baseline in baselines_for(has_features=model == "dmp"):
+            assert parents(f"{baseline.stem}_{model}") == {f"{model}_similarity", f"ap_{model}"}
+        assert parents(f"preference_sweep_{model}") == {f"{model}_similarity"}
 
 
 def test_loading_the_code_location_registers_the_data_set_folders(tmp_path):

@@ -1,6 +1,6 @@
-"""experiments_<model> and results: the paper's experiments and the feature variants on one
-data set, and the report ``docs/results.md`` built from them (see motion/experiments.py and
-pipelines/results_report.py)."""
+"""experiments_<model>, results and results_report: the paper's experiments and the feature
+variants on one data set, its part of the report, and the report ``docs/results.md`` joining
+every data set's (see motion/experiments.py and pipelines/results_report.py)."""
 
 import time
 from pathlib import Path
@@ -25,7 +25,7 @@ from pipelines import plots
 from pipelines.config import APOptionsConfig, resolve
 from pipelines.partitions import datasets
 from pipelines.resources import MLflowTracking
-from pipelines.results_report import rebuild_report, section
+from pipelines.results_report import ResultsSection, section, write_report
 from pipelines.settings import data_root, docs_dir
 
 
@@ -195,12 +195,6 @@ def _finish_experiments(context, mlflow, model, rows, restarts, truth, ap_option
     return {"rows": table, "restarts": restarts, "notes": notes}
 
 
-class ResultsConfig(dg.Config):
-    docs_dir: str = Field(
-        default="", description="folder of results.md; empty = $MOTION_DOCS_DIR or docs/"
-    )
-
-
 @dg.asset(
     partitions_def=datasets,
     group_name="report",
@@ -215,7 +209,6 @@ class ResultsConfig(dg.Config):
 )
 def results(
     context: dg.AssetExecutionContext,
-    config: ResultsConfig,
     mlflow: MLflowTracking,
     capture: Dataset,
     experiments_dmp: dict,
@@ -224,10 +217,9 @@ def results(
     sweep_hmm: dict,
     subset_dmp: pd.DataFrame,
     subset_hmm: pd.DataFrame,
-) -> str:
-    """This data set's section of docs/results.md (tables and plots), and the report rebuilt
-    from the sections of all data sets. Value: the section's Markdown."""
-    docs = Path(config.docs_dir) if config.docs_dir else docs_dir()
+) -> ResultsSection:
+    """This data set's section of docs/results.md: its tables and plots (written by the
+    ``results_report`` asset), also logged to the data set's MLflow parent run."""
     name = context.partition_key
     both = (experiments_dmp, experiments_hmm)
     rows = pd.concat([e["rows"] for e in both], ignore_index=True)
@@ -235,9 +227,7 @@ def results(
     notes = [note for e in both for note in e.get("notes", [])]
     if rows.empty:
         context.log.info(f"{name}: no experiments (no labels); not in docs/results.md")
-        return ""
-    folder = docs / "results"
-    folder.mkdir(parents=True, exist_ok=True)
+        return ResultsSection(name, "")
     figures = {
         f"preference sweep, DMP, {name}": (
             f"{name}_sweep_dmp.png",
@@ -256,8 +246,8 @@ def results(
             plots.restart_curves(restarts, f"best-of-r K-means / K-medoids · {name}"),
         ),
     }
-    for file_name, fig in figures.values():
-        fig.savefig(folder / file_name, dpi=90, bbox_inches="tight")
+    images = {file_name: plots.png_bytes(fig) for file_name, fig in figures.values()}
+    plots.close(*(fig for _, fig in figures.values()))
     text = section(
         name,
         rows,
@@ -268,23 +258,51 @@ def results(
         description=capture.description,
         notes=notes,
     )
-    rows.to_csv(folder / f"{name}.csv", index=False)
-    restarts.to_csv(folder / f"{name}_restarts.csv", index=False)
-    (folder / f"{name}.md").write_text(text)
-    report = rebuild_report(docs, list_datasets(data_root()))
     mlflow.log_to_parent(
         context,
         artifacts={
-            "results.md": report.read_text(),
             f"results_{name}.md": text,
             f"results_{name}.csv": rows,
             f"results_{name}_restarts.csv": restarts,
-            **{file_name: fig for file_name, fig in figures.values()},
+            **images,
         },
     )
-    plots.close(*(fig for _, fig in figures.values()))
+    context.add_output_metadata({"section": dg.MetadataValue.md(text.split("![")[0])})
+    return ResultsSection(name, text, rows, restarts, images)
+
+
+class ResultsConfig(dg.Config):
+    docs_dir: str = Field(
+        default="", description="folder of results.md; empty = $MOTION_DOCS_DIR or docs/"
+    )
+
+
+@dg.asset(
+    group_name="report",
+    ins={
+        "sections": dg.AssetIn(
+            "results",
+            partition_mapping=dg.AllPartitionMapping(),
+            # a data set whose run has not reached its section yet is left out (and named)
+            metadata={"allow_missing_partitions": True},
+        )
+    },
+)
+def results_report(context: dg.AssetExecutionContext, config: ResultsConfig, sections) -> str:
+    """docs/results.md (and docs/results/): the sections of every data set under the data
+    root, from Dagster's stored ``results`` values, with the summary and the
+    feature-variant verdict. Value: the report's Markdown."""
+    if isinstance(sections, ResultsSection):  # Dagster passes one partition's value unwrapped
+        sections = {sections.dataset: sections}
+    docs = Path(config.docs_dir) if config.docs_dir else docs_dir()
+    report = write_report(docs, sections, list_datasets(data_root()))
+    text = report.read_text()
     context.add_output_metadata(
-        {"report": str(report), "section": dg.MetadataValue.md(text.split("![")[0])}
+        {
+            "report": dg.MetadataValue.path(str(report)),
+            "data_sets": dg.MetadataValue.json(sorted(n for n, s in sections.items() if s.text)),
+            "summary": dg.MetadataValue.md(text.split("\n## ", 2)[1] if "\n## " in text else ""),
+        }
     )
     return text
 

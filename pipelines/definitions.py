@@ -10,7 +10,7 @@ from assets_defs.dmp import dmp_models, dmp_similarity
 from assets_defs.evaluation import evaluation_asset
 from assets_defs.hmm import hmm_models, hmm_similarity
 from assets_defs.library import generated_dmp, motion_library_asset
-from assets_defs.results import experiments_dmp, experiments_hmm, results
+from assets_defs.results import experiments_dmp, experiments_hmm, results, results_report
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
 from pipelines.automation import sensor_and_schedule
@@ -42,6 +42,7 @@ ASSETS = [
     experiments_dmp,
     experiments_hmm,
     results,
+    results_report,
 ]
 
 RESOURCES = {

@@ -5,8 +5,8 @@ the UI) and logged to MLflow.
     python -m pipelines.run_all [--dataset NAME ...] [--select ASSET ...]
 
 With ``--select`` only those assets are materialized, their inputs read from the last run's
-stored values (``--select experiments_dmp --select experiments_hmm --select results``
-regenerates docs/results.md: ``make results``).
+stored values (``--select experiments_dmp --select experiments_hmm --select results
+--select results_report`` regenerates docs/results.md: ``make results``).
 """
 
 from __future__ import annotations

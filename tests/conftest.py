@@ -8,7 +8,7 @@ import pytest
 
 from motion.algorithms import ALGORITHM_IDS
 
-# The results asset writes docs/results.md; tests (and the processes they start) write theirs
+# The results_report asset writes docs/results.md; tests (and the processes they start) write theirs
 # to a throw-away folder instead of the project's committed report.
 os.environ["MOTION_DOCS_DIR"] = tempfile.mkdtemp(prefix="motion-docs-")
 # Importing the definitions registers the data-set partitions in $DAGSTER_HOME's instance, which

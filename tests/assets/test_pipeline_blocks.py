@@ -278,7 +278,9 @@ def test_results_report_is_written_and_logged(full_run, store):
     text = report.read_text()
     assert "## Summary" in text and "## blocks" in text and "## Feature variants" in text
     assert (report.parent / "results" / "blocks_sweep_dmp.png").stat().st_size > 1000
-    assert full_run.output_for_node("results") in text
+    section = full_run.output_for_node("results")
+    assert section.text and section.text in text
+    assert full_run.output_for_node("results_report") == text  # the report is its value
     client = mlflow.tracking.MlflowClient(tracking_uri=store["uri"])
     experiment = client.get_experiment_by_name("motion-prototypes")
     runs = client.search_runs([experiment.experiment_id], "tags.experiment = 'results'")
@@ -296,7 +298,7 @@ def test_results_report_is_written_and_logged(full_run, store):
     )
     assert len(parents) == 1
     artifacts = {a.path for a in client.list_artifacts(parents[0].info.run_id)}
-    assert "results.md" in artifacts and "results_blocks.csv" in artifacts
+    assert "results_blocks.md" in artifacts and "results_blocks.csv" in artifacts
 
 
 def test_generated_dmp_measures_the_exemplars_against_their_members(full_run, store):

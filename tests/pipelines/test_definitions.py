@@ -43,7 +43,7 @@ HMM_ASSETS = {  # no Ward, no K-means: they need Euclidean vectors, not a distan
     "evaluation_hmm",
     "motion_library_hmm",
 }
-REPORT_ASSETS = {"experiments_dmp", "experiments_hmm", "results"}
+REPORT_ASSETS = {"experiments_dmp", "experiments_hmm", "results", "results_report"}
 CONTRACT_ASSETS = {"capture", "segments", "dmp_vs_hmm"} | DMP_ASSETS | HMM_ASSETS | REPORT_ASSETS
 
 

@@ -55,8 +55,9 @@ def test_cli_materializes_every_asset_for_blocks(isolated_env):
     # 6 DMP feature variants x 10 algorithms, and 8 for the HMM distances
     assert len(experiment_rows) == 6 * 10 + 8
     runs = runs[runs["tags.experiment"] != "results"]
-    # DMP: 8 clusterings + sweep + subset check; HMM: 6 + 2
-    assert len(runs) == 18
+    # DMP: 8 clusterings + sweep + subset check + generation + library; HMM: 6 + 2 + library
+    assert len(runs) == 21
+    assert set(runs["tags.algorithm"]) >= {"generation", "library"}
     ap = runs[(runs["tags.algorithm"] == "ap") & (runs["tags.model"] == "dmp")].iloc[0]
     assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
 

@@ -2,7 +2,7 @@
 
 import pandas as pd
 
-from pipelines.results_report import rebuild_report, variant_verdict
+from pipelines.results_report import ResultsSection, variant_verdict, write_report
 
 
 def _rows(dataset, aris):
@@ -37,27 +37,26 @@ def test_a_variant_qualifies_only_when_it_wins_twice_and_never_loses():
     assert by_variant.loc["tie", "wins"] == 0  # within the tie margin
 
 
+def _section(name):
+    rows = pd.DataFrame(_rows(name, {"paper": 0.5})).drop(columns="dataset")
+    rows["n_true_classes"] = 3
+    return ResultsSection(name, f"## {name}\n", rows, rows.iloc[:0], {f"{name}.png": b"png"})
+
+
 def test_report_joins_the_sections_of_the_data_sets_present(tmp_path):
-    folder = tmp_path / "results"
-    folder.mkdir()
-    for name in ("one", "two", "gone"):
-        (folder / f"{name}.md").write_text(f"## {name}\n")
-        frame = pd.DataFrame(_rows(name, {"paper": 0.5})).drop(columns="dataset")
-        frame["n_true_classes"] = 3
-        frame.to_csv(folder / f"{name}.csv", index=False)
-    report = rebuild_report(tmp_path, ["one", "two"]).read_text()
+    sections = {name: _section(name) for name in ("one", "two", "gone")}
+    report = write_report(tmp_path, sections, ["one", "two"]).read_text()
     assert "## one" in report and "## two" in report and "## gone" not in report
     assert "## Summary" in report
     assert not list(tmp_path.glob("*.partial"))
+    folder = tmp_path / "results"
+    assert (folder / "one.png").read_bytes() == b"png" and (folder / "two.md").exists()
+    assert pd.read_csv(folder / "one.csv")["ari"].tolist() == [0.5] * 4
+    assert not (folder / "gone.md").exists()  # only the expected data sets are written
 
 
 def test_report_says_which_data_sets_it_leaves_out(tmp_path):
-    folder = tmp_path / "results"
-    folder.mkdir()
-    (folder / "one.md").write_text("## one\n")
-    frame = pd.DataFrame(_rows("one", {"paper": 0.5})).drop(columns="dataset")
-    frame["n_true_classes"] = 3
-    frame.to_csv(folder / "one.csv", index=False)
-    report = rebuild_report(tmp_path, ["one", "broken"]).read_text()
-    assert "Not in this report: broken (no labels, or no run" in report
-    assert "Not in this report" not in rebuild_report(tmp_path, ["one"]).read_text()
+    sections = {"one": _section("one"), "nolabels": ResultsSection("nolabels", "")}
+    report = write_report(tmp_path, sections, ["one", "broken", "nolabels"]).read_text()
+    assert "Not in this report: broken, nolabels (no labels, or no run" in report
+    assert "Not in this report" not in write_report(tmp_path, sections, ["one"]).read_text()

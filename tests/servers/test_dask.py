@@ -91,7 +91,15 @@ def test_the_cli_materializes_everything_on_the_dask_workers(dask_run):
     assert "dask" in (done.stderr + done.stdout).lower()
     assert len(ran) == 2  # both workers are connected
     steps = {key.split(".", 1)[1] for keys in ran.values() for key in keys}
-    assert {"capture", "segments", "dmp_models", "ap_dmp", "kmeans_dmp", "results"} <= steps
+    assert {
+        "capture",
+        "segments",
+        "dmp_models",
+        "ap_dmp",
+        "kmeans_dmp",
+        "results",
+        "results_report",
+    } <= steps
     assert all(keys for keys in ran.values()), ran  # and both did some of the work
 
 

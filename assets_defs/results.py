@@ -294,6 +294,12 @@ def results_report(context: dg.AssetExecutionContext, config: ResultsConfig, sec
     feature-variant verdict. Value: the report's Markdown."""
     if isinstance(sections, ResultsSection):  # Dagster passes one partition's value unwrapped
         sections = {sections.dataset: sections}
+    stale = sorted(
+        name for name, value in sections.items() if not isinstance(value, ResultsSection)
+    )
+    if stale:  # stored by an older version of the pipeline: left out until their next run
+        context.log.warning(f"results of {stale} are from an older version; rerun them")
+        sections = {n: v for n, v in sections.items() if isinstance(v, ResultsSection)}
     docs = Path(config.docs_dir) if config.docs_dir else docs_dir()
     report = write_report(docs, sections, list_datasets(data_root()))
     text = report.read_text()

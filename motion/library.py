@@ -179,22 +179,11 @@ def build_library(
     for index in needed - set(own_hmms):
         own_hmms[index] = _fit_hmm(settings, segments[index].values)
 
-    spreads, members_of = [], []
-    for cluster, exemplar in enumerate(exemplars):
-        members = np.flatnonzero(labels == cluster)
-        members_of.append(members)
-        if settings.model == "dmp":
-            spread = np.linalg.norm(features[members] - features[exemplar], axis=1)
-        else:
-            spread = np.array(
-                [
-                    _hmm_distances(settings, segments[m].values, own_hmms[m], [own_hmms[exemplar]])[
-                        0
-                    ]
-                    for m in members
-                ]
-            )
-        spreads.append(spread)
+    members_of = [np.flatnonzero(labels == cluster) for cluster in range(len(exemplars))]
+    spreads = [
+        _spread(settings, segments, members, int(exemplar), features, own_hmms)
+        for members, exemplar in zip(members_of, exemplars, strict=True)
+    ]
     thresholds = novelty_thresholds(spreads, settings.novelty_factor)
     true = [s.label for s in segments]
     entries = []
@@ -217,6 +206,17 @@ def build_library(
             )
         )
     return MotionLibrary(dataset, settings, tuple(entries), dict(provenance or {}))
+
+
+def _spread(settings, segments, members, exemplar, features, hmms) -> np.ndarray:
+    """The distance of each member (segment indices ``members``) to the exemplar, as
+    recognition measures it (see the module docstring)."""
+    if settings.model == "dmp":
+        return np.linalg.norm(features[members] - features[exemplar], axis=1)
+    exemplar_hmm = [hmms[exemplar]]
+    return np.array(
+        [_hmm_distances(settings, segments[m].values, hmms[m], exemplar_hmm)[0] for m in members]
+    )
 
 
 def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[float]:

@@ -11,9 +11,14 @@ standardisation of the HMMs).
 
 - ``dmp``: the paper's, Euclidean distance between clustering DMP weight vectors (the channel's
   units).
-- ``hmm``: eq. (4) one-sided on the observed sequence O instead of a sample,
-  ``(1/T) [log P(O | own HMM) - log P(O | exemplar HMM)]`` in nats per frame, with the own HMM
-  fitted to O with the library's settings.
+- ``hmm``: the paper's symmetrised eq. (4), in nats per frame, between the HMM fitted to the
+  new segment O (the library's settings) and the exemplar's: the mean of
+  ``(1/T) [log P(O | own) - log P(O | exemplar)]`` (O itself in place of a sample of the own
+  HMM) and ``(1/T') [log P(O' | exemplar) - log P(O' | own)]`` for O' a sample of the exemplar
+  HMM (its own length, seeded by the cluster number, so the same every time). The second half
+  is what stops a broad exemplar HMM, which explains any O fairly well, from attracting
+  everything (measured on NATOPS: the one-sided form put 59 of 180 test segments in one
+  cluster).
 
 **Novelty**: a segment is ``novel`` when its distance to the nearest exemplar exceeds that
 cluster's ``threshold = NOVELTY_FACTOR x reach``, ``reach`` the largest distance of a member to
@@ -30,6 +35,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +53,7 @@ FORMAT = "motion-library"
 FORMAT_VERSION = 1
 MODELS = ("dmp", "hmm")
 NOVELTY_FACTOR = 2.0
+EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of the HMM distance
 HMM_DEFAULTS = {"n_states": 5, "n_iter": 100, "tol": 1e-2, "min_covar": 1e-3, "seed": 0}
 
 
@@ -115,6 +122,11 @@ class MotionLibrary:
     def channels(self) -> tuple[str, ...]:
         return self.settings.channels
 
+    @cached_property
+    def exemplar_samples(self) -> list[np.ndarray]:
+        """Per entry, the exemplar HMM's sample for the symmetrised HMM distance."""
+        return [exemplar_sample(e.hmm, e.cluster) for e in self.entries]
+
     def entry(self, cluster: int) -> LibraryEntry:
         for entry in self.entries:
             if entry.cluster == cluster:
@@ -181,8 +193,8 @@ def build_library(
 
     members_of = [np.flatnonzero(labels == cluster) for cluster in range(len(exemplars))]
     spreads = [
-        _spread(settings, segments, members, int(exemplar), features, own_hmms)
-        for members, exemplar in zip(members_of, exemplars, strict=True)
+        _spread(settings, segments, members, cluster, int(exemplar), features, own_hmms)
+        for cluster, (members, exemplar) in enumerate(zip(members_of, exemplars, strict=True))
     ]
     thresholds = novelty_thresholds(spreads, settings.novelty_factor)
     true = [s.label for s in segments]
@@ -208,14 +220,18 @@ def build_library(
     return MotionLibrary(dataset, settings, tuple(entries), dict(provenance or {}))
 
 
-def _spread(settings, segments, members, exemplar, features, hmms) -> np.ndarray:
-    """The distance of each member (segment indices ``members``) to the exemplar, as
-    recognition measures it (see the module docstring)."""
+def _spread(settings, segments, members, cluster, exemplar, features, hmms) -> np.ndarray:
+    """The distance of each member (segment indices ``members``) to the exemplar of
+    ``cluster``, as recognition measures it (see the module docstring)."""
     if settings.model == "dmp":
         return np.linalg.norm(features[members] - features[exemplar], axis=1)
     exemplar_hmm = [hmms[exemplar]]
+    drawn = [exemplar_sample(hmms[exemplar], cluster)]
     return np.array(
-        [_hmm_distances(settings, segments[m].values, hmms[m], exemplar_hmm)[0] for m in members]
+        [
+            _hmm_distances(settings, segments[m].values, hmms[m], exemplar_hmm, drawn)[0]
+            for m in members
+        ]
     )
 
 
@@ -239,14 +255,31 @@ def _fit_hmm(settings: LibrarySettings, values: np.ndarray) -> HMM:
     return fit_hmm(settings.standardiser(values), **settings.hmm)
 
 
+def exemplar_sample(hmm: HMM, cluster: int) -> np.ndarray:
+    """The sequence (T, D) drawn from cluster ``cluster``'s exemplar HMM for the symmetrised
+    distance: ``hmm.n_frames`` frames, seeded by the cluster number (standardised units)."""
+    return sample_hmm(hmm, hmm.n_frames, 1, np.random.default_rng(EXEMPLAR_SAMPLE_SEED + cluster))[
+        0
+    ]
+
+
 def _hmm_distances(
-    settings: LibrarySettings, values: np.ndarray, own: HMM, exemplar_hmms: Sequence[HMM]
+    settings: LibrarySettings,
+    values: np.ndarray,
+    own: HMM,
+    exemplar_hmms: Sequence[HMM],
+    exemplar_samples: Sequence[np.ndarray],
 ) -> np.ndarray:
-    """(K,) one-sided eq. (4) on the observed sequence: per-frame log-likelihood under the
-    sequence's own HMM minus that under each exemplar HMM."""
+    """(K,) the symmetrised eq. (4) between the sequence's own HMM and each exemplar HMM (see
+    the module docstring)."""
     sequence = settings.standardiser(values)[None]
     scores = log_likelihoods([own, *exemplar_hmms], sequence)[0] / len(values)
-    return scores[0] - scores[1:]
+    forward = scores[0] - scores[1:]
+    backward = np.empty(len(exemplar_hmms))
+    for k, (hmm, drawn) in enumerate(zip(exemplar_hmms, exemplar_samples, strict=True)):
+        on_drawn = log_likelihoods([hmm, own], drawn[None])[0] / len(drawn)
+        backward[k] = on_drawn[0] - on_drawn[1]
+    return 0.5 * (forward + backward)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -309,7 +342,9 @@ def recognize_segment(library: MotionLibrary, segment: Segment) -> dict:
         )
     else:
         own = _fit_hmm(settings, segment.values)
-        distances = _hmm_distances(settings, segment.values, own, exemplar_hmms)
+        distances = _hmm_distances(
+            settings, segment.values, own, exemplar_hmms, library.exemplar_samples
+        )
     nearest = int(np.argmin(distances))
     entry = library.entries[nearest]
     row = {

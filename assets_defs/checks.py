@@ -8,6 +8,7 @@ import numpy as np
 
 from motion.capture import Dataset, duplicate_recordings
 from motion.hmm import HMM
+from motion.models import MODEL_IDS
 from motion.segmentation import Segmentation
 from motion.similarity import Similarity, identical_pairs
 from pipelines.partitions import datasets
@@ -166,7 +167,7 @@ CHECKS = [
     recordings_have_enough_frames,
     segments_found_per_recording,
     hmm_fits_have_the_configured_states,
-    *(similarity_check(model) for model in ("dmp", "hmm")),
-    *(identical_segments_check(model) for model in ("dmp", "hmm")),
-    *(ap_converged_check(model) for model in ("dmp", "hmm")),
+    *(similarity_check(model) for model in MODEL_IDS),
+    *(identical_segments_check(model) for model in MODEL_IDS),
+    *(ap_converged_check(model) for model in MODEL_IDS),
 ]

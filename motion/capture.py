@@ -191,6 +191,7 @@ def _read_settings(toml_path: Path) -> dict:
 # The settings a data set can give in dataset.toml, per table: what the pipeline reads from
 # there (segments: the segmentation; dmp_models: n_basis; hmm_models: n_states; every AP asset:
 # preference). Every other setting goes in the run config (README, "The CLI").
+MODEL_TABLES = ("dmp", "hmm")  # = motion.models.MODEL_IDS (capture cannot import it: a cycle)
 DEFAULT_KEYS = {
     "defaults": {"threshold", "window", "min_length", "pad", "preference", "n_basis", "n_states"},
     "defaults.dmp": {"preference", "n_basis"},
@@ -201,8 +202,8 @@ DEFAULT_KEYS = {
 def _check_defaults(toml_path: Path, defaults: dict) -> None:
     """Refuse a key the pipeline would silently ignore (a misspelling, or a setting that only
     a run config can give), naming the file, the table and the key."""
-    tables = {"defaults": {k: v for k, v in defaults.items() if k not in ("dmp", "hmm")}}
-    for model in ("dmp", "hmm"):
+    tables = {"defaults": {k: v for k, v in defaults.items() if k not in MODEL_TABLES}}
+    for model in MODEL_TABLES:
         if model in defaults:
             if not isinstance(defaults[model], dict):
                 raise CaptureError(f"{toml_path}: [defaults.{model}] must be a table")

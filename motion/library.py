@@ -47,11 +47,11 @@ from motion.dmp import DMP, RIDGE, fit_dmp
 from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
 from motion.hmm import HMM, Standardiser, fit_hmm, log_likelihoods
 from motion.hmm import sample as sample_hmm
+from motion.models import MODEL_IDS
 from motion.segmentation import Segment, SegmentationSettings, segment_recording
 
 FORMAT = "motion-library"
 FORMAT_VERSION = 1
-MODELS = ("dmp", "hmm")
 NOVELTY_FACTOR = 2.0
 EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of the HMM distance
 HMM_DEFAULTS = {"n_states": 5, "n_iter": 100, "tol": 1e-2, "min_covar": 1e-3, "seed": 0}
@@ -100,8 +100,8 @@ class LibrarySettings:
     fps: float | None = None  # the training data's frame rate, for recordings without times
 
     def __post_init__(self):
-        if self.model not in MODELS:
-            raise LibraryError(f"model must be one of {MODELS}, got {self.model!r}")
+        if self.model not in MODEL_IDS:
+            raise LibraryError(f"model must be one of {MODEL_IDS}, got {self.model!r}")
 
 
 @dataclass(frozen=True)

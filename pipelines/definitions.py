@@ -13,6 +13,7 @@ from assets_defs.library import generated_dmp, motion_library_asset
 from assets_defs.results import experiments_dmp, experiments_hmm, results, results_report
 from assets_defs.segments import segments
 from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
+from motion.models import MOTION_MODELS, MotionModel
 from pipelines.automation import sensor_and_schedule
 from pipelines.executors import executor_from_environment
 from pipelines.messages import APMessageStore
@@ -20,24 +21,28 @@ from pipelines.partitions import register_at_load
 from pipelines.resources import MLflowTracking
 from pipelines.settings import storage_dir
 
+
+def model_assets(model: MotionModel) -> list[dg.AssetsDefinition]:
+    """What every motion model gets after its similarity: AP and the baselines that apply, the
+    preference sweep, the subset check, the evaluation table and the exemplar library."""
+    return [
+        *clustering_assets(model.id, has_features=model.has_features),
+        preference_sweep_asset(model.id),
+        subset_then_full_asset(model.id),
+        evaluation_asset(model.id, has_features=model.has_features),
+        motion_library_asset(model.id),
+    ]
+
+
 ASSETS = [
     capture,
     segments,
     dmp_models,
     dmp_similarity,
-    *clustering_assets("dmp", has_features=True),
-    preference_sweep_asset("dmp"),
-    subset_then_full_asset("dmp"),
-    evaluation_asset("dmp"),
-    generated_dmp,
-    motion_library_asset("dmp"),
     hmm_models,
     hmm_similarity,
-    *clustering_assets("hmm", has_features=False),
-    preference_sweep_asset("hmm"),
-    subset_then_full_asset("hmm"),
-    evaluation_asset("hmm", has_features=False),
-    motion_library_asset("hmm"),
+    *(asset for model in MOTION_MODELS for asset in model_assets(model)),
+    generated_dmp,  # DMPs generate by rollout (an HMM only by sampling: MotionLibrary.sample)
     dmp_vs_hmm,
     experiments_dmp,
     experiments_hmm,

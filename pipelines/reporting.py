@@ -11,12 +11,13 @@ import numpy as np
 import pandas as pd
 
 from motion.evaluation import confusion_table, scores
+from motion.models import MOTION_MODELS
 from motion.segmentation import Segmentation, true_labels
 from pipelines import plots
 from pipelines.resources import MLflowTracking
 
 # the MLflow `features` tag of each model's clusterings: the paper's DMP weights, or the HMMs
-MODEL_FEATURES = {"dmp": "paper", "hmm": "hmm"}
+MODEL_FEATURES = {m.id: m.features_tag for m in MOTION_MODELS}
 
 
 @dataclass(frozen=True)

@@ -119,7 +119,11 @@ def generated_dmp(
         worst = table[table["generator"] == "exemplar"].sort_values("nrmse").iloc[-1]
         mlflow.log_values(
             run_id,
-            params={"ridge": config.ridge, "n_basis": n_basis, "seed": config.seed},
+            params={
+                **dmp_similarity.settings,  # its "ridge" is the clustering features' ridge
+                "generation_ridge": config.ridge,
+                "seed": config.seed,
+            },
             metrics={**summary, "n_clusters": len(exemplars)},
             artifacts={"regeneration.csv": table, "regenerated.png": image},
             tags={"worst_member": str(worst["member"])},

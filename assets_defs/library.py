@@ -44,7 +44,7 @@ from pipelines.settings import library_dir
 
 
 class GenerationConfig(dg.Config):
-    ridge: float = Field(
+    generation_ridge: float = Field(
         default=GENERATION_RIDGE, ge=0, description="relative ridge of the generation DMPs"
     )
     seed: int = Field(default=0, description="picks the random non-exemplar member per cluster")
@@ -99,11 +99,17 @@ def generated_dmp(
         tags={"model": "dmp", "algorithm": "generation", "features": MODEL_FEATURES["dmp"]},
     ) as run_id:
         table = regeneration_table(
-            segments, ap_dmp.labels, exemplars, n_basis, channels, config.ridge, config.seed
+            segments,
+            ap_dmp.labels,
+            exemplars,
+            n_basis,
+            channels,
+            config.generation_ridge,
+            config.seed,
         )
         summary = regeneration_summary(table)
         dmps = {
-            k: fit_for_generation(segments[int(e)], n_basis, channels, config.ridge)
+            k: fit_for_generation(segments[int(e)], n_basis, channels, config.generation_ridge)
             for k, e in enumerate(exemplars)
         }
         fig = plots.regenerated_overlays(
@@ -121,7 +127,7 @@ def generated_dmp(
             run_id,
             params={
                 **dmp_similarity.settings,  # its "ridge" is the clustering features' ridge
-                "generation_ridge": config.ridge,
+                "generation_ridge": config.generation_ridge,
                 "seed": config.seed,
             },
             metrics={**summary, "n_clusters": len(exemplars)},

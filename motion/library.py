@@ -17,8 +17,7 @@ standardisation of the HMMs).
   HMM) and ``(1/T') [log P(O' | exemplar) - log P(O' | own)]`` for O' a sample of the exemplar
   HMM (its own length, seeded by the cluster number, so the same every time). The second half
   is what stops a broad exemplar HMM, which explains any O fairly well, from attracting
-  everything (measured on NATOPS: the one-sided form put 59 of 180 test segments in one
-  cluster).
+  everything (measured on NATOPS: HMM library accuracy 0.16 one-sided, 0.37 symmetrised).
 
 **Novelty**: a segment is ``novel`` when its distance to the nearest exemplar exceeds that
 cluster's ``threshold = NOVELTY_FACTOR x reach``, ``reach`` the largest distance of a member to

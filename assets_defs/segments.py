@@ -4,8 +4,7 @@ import dagster as dg
 from pydantic import Field
 
 from motion.capture import Dataset
-from motion.segmentation import Segmentation, SegmentationSettings, segment_dataset
-from pipelines.config import resolve
+from motion.segmentation import Segmentation, segment_dataset, settings_for
 from pipelines.partitions import datasets
 
 
@@ -25,12 +24,12 @@ def segments(
     context: dg.AssetExecutionContext, config: SegmentsConfig, capture: Dataset
 ) -> Segmentation:
     """One segment per motion (pre-segmented data sets: one per recording)."""
-    library = SegmentationSettings()
-    settings = SegmentationSettings(
-        threshold=float(resolve(config.threshold, capture, "threshold", library.threshold)),
-        window=int(resolve(config.window, capture, "window", library.window)),
-        min_length=int(resolve(config.min_length, capture, "min_length", library.min_length)),
-        pad=int(resolve(config.pad, capture, "pad", library.pad)),
+    settings = settings_for(
+        capture,
+        threshold=config.threshold,
+        window=config.window,
+        min_length=config.min_length,
+        pad=config.pad,
     )
     found = segment_dataset(capture, settings)
     per_recording = {r.recording_id: 0 for r in capture.recordings}

@@ -47,7 +47,7 @@ from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
 from motion.hmm import HMM, Standardiser, fit_hmm, log_likelihoods
 from motion.hmm import sample as sample_hmm
 from motion.models import MODEL_IDS
-from motion.segmentation import Segment, SegmentationSettings, segment_recording
+from motion.segmentation import Segment, SegmentationSettings, segment_recording, settings_for
 
 FORMAT = "motion-library"
 FORMAT_VERSION = 1
@@ -580,12 +580,7 @@ def from_json_dict(data: dict) -> MotionLibrary:
 def segmentation_for(dataset: Dataset) -> SegmentationSettings | None:
     """The data set's segmentation settings (its ``dataset.toml`` defaults), None if it is
     pre-segmented."""
-    if dataset.presegmented:
-        return None
-    library = SegmentationSettings()
-    return SegmentationSettings(
-        **{key: type(value)(dataset.default(key, value)) for key, value in library.__dict__.items()}
-    )
+    return None if dataset.presegmented else settings_for(dataset)
 
 
 def library_from_dataset(
@@ -633,8 +628,6 @@ def library_from_dataset(
         S = -hmm_distances(hmms, [s.n_frames for s in segments])
     if preference is None:
         preference = dataset.default("preference", "median", model)
-    if isinstance(preference, str) and preference not in ("median", "min"):
-        preference = float(preference)
     result = affinity_propagation(S, preference=preference, retry_adaptive=True)
     return build_library(
         dataset.name,

@@ -31,6 +31,18 @@ class SegmentationSettings:
             raise ValueError("window must be >= 1, min_length >= 2 and pad >= 0")
 
 
+def settings_for(dataset: Dataset, **given) -> SegmentationSettings:
+    """A data set's segmentation settings: each field from ``given`` when not None, else the
+    data set's ``[defaults]`` (``dataset.toml``), else the library default."""
+    values = {}
+    for key, library_value in SegmentationSettings().__dict__.items():
+        value = given.get(key)
+        values[key] = type(library_value)(
+            value if value is not None else dataset.default(key, library_value)
+        )
+    return SegmentationSettings(**values)
+
+
 @dataclass(frozen=True)
 class Segment:
     """One motion: frames ``start:stop`` of recording ``recording_id``.

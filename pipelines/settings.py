@@ -29,26 +29,26 @@ def default_tracking_uri() -> str:
     return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{PROJECT_DIR / 'mlflow.db'}"
 
 
-def docs_dir() -> Path:
-    """Where the results asset writes ``results.md`` and its tables and plots.
-
-    ``$MOTION_DOCS_DIR`` when set; else the project's committed ``docs/`` for the embedded data
-    root ``data/``; else ``<data root>/report/``, beside the data it reports on, so that a run on
-    another root never rewrites the committed report with only that root's data sets.
-    """
-    if os.environ.get("MOTION_DOCS_DIR"):
-        return Path(os.environ["MOTION_DOCS_DIR"]).resolve()
+def _output_dir(variable: str, in_project: str, beside_data: str) -> Path:
+    """``$variable`` when set; else ``<project>/<in_project>`` for the embedded data root
+    ``data/``; else ``<data root>/<beside_data>``, so that a run on another root never writes
+    into the project's committed folders."""
+    if os.environ.get(variable):
+        return Path(os.environ[variable]).resolve()
     if data_root() == (PROJECT_DIR / "data").resolve():
-        return (PROJECT_DIR / "docs").resolve()
-    return data_root() / "report"
+        return (PROJECT_DIR / in_project).resolve()
+    return data_root() / beside_data
+
+
+def docs_dir() -> Path:
+    """Where results_report writes ``results.md`` and its tables and plots:
+    ``$MOTION_DOCS_DIR``, the committed ``docs/`` for the embedded data, else
+    ``<data root>/report/``."""
+    return _output_dir("MOTION_DOCS_DIR", "docs", "report")
 
 
 def library_dir() -> Path:
-    """Where the motion_library assets write ``<dataset>-<model>.json``: ``$MOTION_LIBRARY_DIR``
-    when set; else ``libraries/`` in the project for the embedded data root; else
+    """Where the motion_library assets write ``<dataset>-<model>.json``:
+    ``$MOTION_LIBRARY_DIR``, ``libraries/`` in the project for the embedded data, else
     ``<data root>/libraries/``."""
-    if os.environ.get("MOTION_LIBRARY_DIR"):
-        return Path(os.environ["MOTION_LIBRARY_DIR"]).resolve()
-    if data_root() == (PROJECT_DIR / "data").resolve():
-        return (PROJECT_DIR / "libraries").resolve()
-    return data_root() / "libraries"
+    return _output_dir("MOTION_LIBRARY_DIR", "libraries", "libraries")

@@ -2,8 +2,8 @@
 
 import dagster as dg
 
+from assets_defs.config import check_run_config
 from motion.capture import Dataset, duplicate_recordings, load_dataset
-from pipelines.config import check_run_config
 from pipelines.partitions import HASH_KEY, dataset_fingerprint, datasets
 from pipelines.settings import data_root
 
@@ -13,7 +13,7 @@ def capture(context: dg.AssetExecutionContext) -> Dataset:
     """The recordings of data set ``<data root>/<partition>/`` in the capture format.
 
     As the first step of a run it also validates the whole run's config (see
-    :func:`pipelines.config.check_run_config`), so a bad setting fails before any work.
+    :func:`assets_defs.config.check_run_config`), so a bad setting fails before any work.
     """
     from pipelines.definitions import ASSETS  # at run time: definitions imports this module
 

@@ -10,38 +10,22 @@ clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Literal, get_args
+from dataclasses import dataclass, field, replace
 
 import dagster as dg
 import numpy as np
-from pydantic import Field
 
+from assets_defs.config import BASELINE_CONFIGS, APConfig, BaselineConfig
 from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
 from motion.evaluation import scores
+from motion.settings import APSettings, KMeansSettings
 from motion.similarity import Similarity
-from pipelines.config import APConfig
 from pipelines.messages import APMessageStore
 from pipelines.partitions import datasets
 from pipelines.reporting import MODEL_FEATURES, ClusteringRun, report_clustering
 from pipelines.resources import MLflowTracking
-
-
-class BaselineConfig(dg.Config):
-    n_clusters: int = Field(
-        default=0, ge=0, description="clusters to cut at; 0 = as many as AP found"
-    )
-
-
-class RestartsConfig(BaselineConfig):
-    n_runs: int = Field(default=50, ge=1, description="random restarts; the best one is kept")
-    seed: int = Field(default=0)
-
-
-class KMeansConfig(RestartsConfig):
-    init: Literal["k-means++", "random"] = Field(default="k-means++", description="K-means start")
 
 
 @dataclass
@@ -80,7 +64,8 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     """AP, warm-started from the last run's messages when the settings are the same (only
     segments that are new start from zero: incremental AP)."""
     similarity = inputs.similarity
-    options = config.options(similarity, inputs.model)
+    ap = config.settings(APSettings, similarity, inputs.model)
+    options = ap.params()
     ids = similarity.segment_ids
     S = similarity.matrix
     alike = all_alike(S)
@@ -120,7 +105,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         )
     if result.retried:
         context.log.warning(
-            f"AP did not converge at damping {config.damping}; repeated with adaptive damping: "
+            f"AP did not converge at damping {ap.damping}; repeated with adaptive damping: "
             + (
                 f"converged at damping {result.damping:g} in {result.n_iter} iterations"
                 if result.converged
@@ -159,13 +144,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     )
 
 
-KMEANS_INITS = get_args(KMeansConfig.model_fields["init"].annotation)  # ("k-means++", "random")
-# the Dagster config of a baseline, by the settings it takes (see motion.algorithms)
-CONFIG_FOR_SETTINGS = {
-    (): BaselineConfig,
-    ("n_runs", "seed"): RestartsConfig,
-    ("n_runs", "init", "seed"): KMeansConfig,
-}
+KMEANS_INITS = KMeansSettings.field_info("init").metadata["choices"]
 
 
 def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
@@ -175,11 +154,12 @@ def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
 
     def run(context, config: BaselineConfig, inputs: Inputs) -> Outcome:
         n_clusters = cut_at(config, inputs)
-        settings = {name: getattr(config, name) for name in baseline.settings}
+        chosen = config.settings(baseline.settings, inputs.similarity, inputs.model)
+        settings = chosen.params()
         given = algorithms.Inputs.from_similarity(
             inputs.similarity.matrix, inputs.similarity.features
         )
-        clustering = baseline.cluster(given, n_clusters, **settings)
+        clustering = baseline.cluster(given, n_clusters, chosen)
         truth = inputs.similarity.true_labels
         params, details, metrics = {"n_clusters": n_clusters, **settings}, {}, {}
         if "inertia" in clustering.details:
@@ -199,7 +179,7 @@ def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
                 other = (
                     clustering
                     if same
-                    else baseline.cluster(given, n_clusters, **{**settings, "init": init})
+                    else baseline.cluster(given, n_clusters, replace(chosen, init=init))
                 )
                 name = init.replace("-", "").replace("+", "p")  # kmeanspp, random
                 metrics[f"inertia_{name}"] = other.details["inertia"]
@@ -308,7 +288,7 @@ def clustering_assets(model: str, has_features: bool) -> list[dg.AssetsDefinitio
             (
                 baseline.stem,
                 baseline.id,
-                CONFIG_FOR_SETTINGS[baseline.settings],
+                BASELINE_CONFIGS[baseline.settings],
                 baseline_runner(baseline),
                 f"{baseline.description}, cut at AP's number of clusters.",
             )

@@ -2,25 +2,14 @@
 
 import dagster as dg
 import numpy as np
-from pydantic import Field
 
+from assets_defs.config import DMPConfig, DMPSimilarityConfig
 from motion.capture import Dataset
-from motion.dmp import DMP, RIDGE, feature_matrix, fit_dmp, rollout
+from motion.dmp import DMP, feature_matrix, fit_dmp, rollout
 from motion.segmentation import Segmentation
+from motion.settings import DMPSettings, DMPSimilaritySettings
 from motion.similarity import Similarity, negative_euclidean
-from pipelines.config import resolve
 from pipelines.partitions import datasets
-
-
-class DMPConfig(dg.Config):
-    n_basis: int | None = Field(
-        default=None, description="basis functions per channel; None = data set default, else 10"
-    )
-    ridge: float = Field(default=RIDGE, description="relative ridge penalty of the weight fit")
-
-
-class SimilarityConfig(dg.Config):
-    squared: bool = Field(default=False, description="negative squared Euclidean distance")
 
 
 @dg.asset(partitions_def=datasets, group_name="dmp")
@@ -31,10 +20,9 @@ def dmp_models(
     segments: Segmentation,
 ) -> list[DMP]:
     """A DMP (eqs. 1-3) per segment; its stacked weights are the segment's feature vector."""
-    n_basis = int(resolve(config.n_basis, capture, "n_basis", 10, "dmp"))
+    settings = config.settings(DMPSettings, capture, "dmp")
     models = [
-        fit_dmp(s.times, s.values, n_basis=n_basis, channels=capture.channels, ridge=config.ridge)
-        for s in segments
+        fit_dmp(s.times, s.values, channels=capture.channels, **settings.params()) for s in segments
     ]
     errors = []
     for model, segment in zip(models, segments, strict=True):
@@ -44,7 +32,7 @@ def dmp_models(
     context.add_output_metadata(
         {
             "models": len(models),
-            "n_basis": n_basis,
+            **settings.params(),
             "features_per_model": int(models[0].feature_vector.size),
             "reproduction_error_max": round(max(errors), 5),
             "reproduction_error_median": round(float(np.median(errors)), 5),
@@ -56,7 +44,7 @@ def dmp_models(
 @dg.asset(partitions_def=datasets, group_name="dmp")
 def dmp_similarity(
     context: dg.AssetExecutionContext,
-    config: SimilarityConfig,
+    config: DMPSimilarityConfig,
     capture: Dataset,
     segments: Segmentation,
     dmp_models: list[DMP],
@@ -64,15 +52,16 @@ def dmp_similarity(
     """S (n, n): negative Euclidean distance between the DMP weight vectors (the paper's), with
     the weight vectors, the segments and every setting that shaped S (what the clusterings
     need)."""
+    settings = config.settings(DMPSimilaritySettings, capture, "dmp")
     features = feature_matrix(dmp_models)
-    S = negative_euclidean(features, squared=config.squared)
+    S = negative_euclidean(features, squared=settings.squared)
     off_diagonal = S[~np.eye(len(S), dtype=bool)]
     context.add_output_metadata(
         {
             "n": len(S),
             "median": round(float(np.median(off_diagonal)), 5),
             "min": round(float(off_diagonal.min()), 5),
-            "squared": config.squared,
+            **settings.params(),
         }
     )
     return Similarity(
@@ -84,7 +73,7 @@ def dmp_similarity(
         settings={
             **segments.fit_settings(),
             **dmp_models[0].fit_settings(),
-            "squared": config.squared,
+            **settings.params(),
         },
         defaults=capture.defaults,
     )

@@ -5,32 +5,14 @@ import time
 
 import dagster as dg
 import numpy as np
-from pydantic import Field
 
+from assets_defs.config import HMMConfig, HMMDistanceConfig
 from motion.capture import Dataset
-from motion.hmm import HMM, Standardiser, distance_matrix, draw_samples, fit_hmm, score_samples
+from motion.hmm import HMM, Standardiser, fit_hmm, hmm_distances
 from motion.segmentation import Segmentation
+from motion.settings import HMMDistanceSettings, HMMSettings
 from motion.similarity import Similarity
-from pipelines.config import resolve
 from pipelines.partitions import datasets
-
-
-class HMMConfig(dg.Config):
-    n_states: int | None = Field(default=None, ge=1, description="hidden states; None = default, 5")
-    n_iter: int = Field(default=100, ge=1, description="Baum-Welch iterations at most")
-    tol: float = Field(
-        default=1e-2, gt=0, description="log-likelihood gain that counts as converged"
-    )
-    min_covar: float = Field(default=1e-3, gt=0, description="variance floor (standardised units)")
-    seed: int = 0
-
-
-class HMMDistanceConfig(dg.Config):
-    n_samples: int = Field(default=1, ge=1, description="sequences sampled per model")
-    sample_length: int = Field(
-        default=0, ge=0, description="frames per sequence; 0 = the segment's"
-    )
-    seed: int = 0
 
 
 @dg.asset(partitions_def=datasets, group_name="hmm")
@@ -44,20 +26,14 @@ def hmm_models(
     set. Non-converged and degenerate fits are kept and listed in the metadata; a segment whose
     Baum-Welch fit collapses with ``n_states`` gets a fallback fit with fewer states (named in
     the metadata, the check ``hmm_fits_have_the_configured_states`` and the report)."""
-    n_states = int(resolve(config.n_states, capture, "n_states", 5, "hmm"))
+    settings = config.settings(HMMSettings, capture, "hmm")
+    n_states = settings.n_states
     standardise = Standardiser.fit([s.values for s in segments])
     models = []
     start = time.perf_counter()
     for number, segment in enumerate(segments):
         try:
-            model = fit_hmm(
-                standardise(segment.values),
-                n_states=n_states,
-                n_iter=config.n_iter,
-                tol=config.tol,
-                min_covar=config.min_covar,
-                seed=config.seed,
-            )
+            model = fit_hmm(standardise(segment.values), **settings.fit_options())
         except ValueError as error:
             raise ValueError(f"segment {segment.segment_id}: {error}") from error
         models.append(model)
@@ -106,12 +82,16 @@ def hmm_similarity(
     """S (n, n) = -D, D the symmetrised Monte-Carlo HMM distance (batched forward algorithm),
     with the segments and every setting that shaped S (no feature vectors: Ward and K-means do
     not apply)."""
-    lengths = [config.sample_length or s.n_frames for s in segments]
+    settings = config.settings(HMMDistanceSettings, capture, "hmm")
     start = time.perf_counter()
-    samples = draw_samples(hmm_models, lengths, config.n_samples, config.seed)
-    context.log.info(f"sampled {config.n_samples} sequence(s) per model; scoring them")
-    material = score_samples(hmm_models, samples, progress=context.log.info)
-    distances = distance_matrix(material, len(hmm_models))
+    distances = hmm_distances(
+        hmm_models,
+        [s.n_frames for s in segments],
+        settings.n_samples,
+        settings.distance_seed,
+        sample_length=settings.sample_length,
+        progress=context.log.info,
+    )
     seconds = time.perf_counter() - start
     context.log.info(f"{len(hmm_models)}^2 HMM distances in {seconds:.1f} s")
     off_diagonal = distances[~np.eye(len(distances), dtype=bool)]
@@ -122,7 +102,7 @@ def hmm_similarity(
             "distance_median": round(float(np.median(off_diagonal)), 4),
             "distance_mean": round(float(off_diagonal.mean()), 4),
             "negative_distances": int((off_diagonal < 0).sum()),
-            "n_samples": config.n_samples,
+            **settings.params(),
         }
     )
     return Similarity(
@@ -133,14 +113,8 @@ def hmm_similarity(
         channels=capture.channels,
         settings={
             **segments.fit_settings(),
-            # "seed" alone would collide with the seed of K-medoids and the subset check
-            **{
-                ("hmm_seed" if k == "seed" else k): v
-                for k, v in hmm_models[0].fit_settings().items()
-            },
-            "n_samples": config.n_samples,
-            "sample_length": config.sample_length,
-            "distance_seed": config.seed,
+            **hmm_models[0].fit_settings(),
+            **settings.params(),
         },
         defaults=capture.defaults,
     )

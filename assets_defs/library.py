@@ -16,7 +16,6 @@ import pandas as pd
 from pydantic import Field
 
 from motion.capture import Dataset
-from motion.dmp import RIDGE
 from motion.generation import (
     GENERATION_RIDGE,
     fit_for_generation,
@@ -26,7 +25,6 @@ from motion.generation import (
 )
 from motion.hmm import Standardiser
 from motion.library import (
-    HMM_DEFAULTS,
     NOVELTY_FACTOR,
     LibrarySettings,
     MotionLibrary,
@@ -34,9 +32,9 @@ from motion.library import (
     save_library,
 )
 from motion.serving import frame_table
+from motion.settings import DMPSettings, HMMSettings
 from motion.similarity import Similarity
 from pipelines import plots
-from pipelines.config import resolve
 from pipelines.partitions import datasets
 from pipelines.reporting import MODEL_FEATURES, ClusteringRun
 from pipelines.resources import MLflowTracking
@@ -231,9 +229,10 @@ def _library_settings(model, capture, similarity, hmms, config) -> LibrarySettin
     settings = similarity.settings
     if model == "dmp":
         n_basis, feature_ridge = int(settings["n_basis"]), float(settings["ridge"])
-        hmm = {**HMM_DEFAULTS, "n_states": int(resolve(None, capture, "n_states", 5, "hmm"))}
+        hmm = HMMSettings.resolve(capture.defaults, "hmm").fit_options()
     else:
-        n_basis, feature_ridge = int(resolve(None, capture, "n_basis", 10, "dmp")), RIDGE
+        dmp = DMPSettings.resolve(capture.defaults, "dmp")
+        n_basis, feature_ridge = dmp.n_basis, dmp.ridge
         hmm = dict(hmms[0].settings)
     segments = similarity.segments
     return LibrarySettings(

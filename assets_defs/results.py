@@ -9,6 +9,7 @@ import dagster as dg
 import pandas as pd
 from pydantic import Field
 
+from assets_defs.config import ap_options, settings_config
 from motion.algorithms import Inputs
 from motion.capture import Dataset, list_datasets
 from motion.experiments import (
@@ -20,29 +21,49 @@ from motion.experiments import (
 )
 from motion.hmm import HMM
 from motion.segmentation import Segmentation, true_labels
+from motion.settings import APSettings, DMPSettings, KMedoidsSettings
 from motion.similarity import Similarity, negative_euclidean
 from pipelines import plots
-from pipelines.config import APOptionsConfig, resolve
 from pipelines.partitions import datasets
 from pipelines.resources import MLflowTracking
 from pipelines.results_report import ResultsSection, section, write_report
 from pipelines.settings import data_root, docs_dir
 
 
-class ExperimentsConfig(APOptionsConfig):
+class _ExperimentsFields(dg.Config):
+    """The experiments: every algorithm at the median, minimum and true-K settings."""
+
     restart_pool: int = Field(
         default=200,
         ge=1,
         description="single-start K-means/K-medoids runs behind the restart counts",
     )
-    n_runs: int = Field(default=50, ge=1, description="restarts of K-means/K-medoids at the true K")
 
 
-class DMPExperimentsConfig(ExperimentsConfig):
+class _DMPExperimentsFields(_ExperimentsFields):
+    """The experiments on every DMP feature variant."""
+
     variants: list[str] = Field(
         default=[v.name for v in FEATURE_VARIANTS],
         description=f"DMP feature variants to run, from {[v.name for v in FEATURE_VARIANTS]}",
     )
+
+
+# AP's options and the restarts of K-means/K-medoids at the true K (n_runs)
+ExperimentsConfig = settings_config(
+    "ExperimentsConfig",
+    APSettings,
+    KMedoidsSettings,
+    base=_ExperimentsFields,
+    exclude=("preference", "seed"),
+)
+DMPExperimentsConfig = settings_config(
+    "DMPExperimentsConfig",
+    APSettings,
+    KMedoidsSettings,
+    base=_DMPExperimentsFields,
+    exclude=("preference", "seed"),
+)
 
 
 def no_experiments() -> dict:
@@ -73,8 +94,8 @@ def experiments_dmp(
     if unknown:
         raise ValueError(f"unknown feature variant(s) {unknown}; known: {list(VARIANTS_BY_NAME)}")
     variants = [VARIANTS_BY_NAME[name] for name in config.variants]
-    ap_options = config.ap_options()
-    n_basis = int(resolve(None, capture, "n_basis", 10, "dmp"))
+    options = ap_options(config, capture, "dmp")
+    n_basis = DMPSettings.resolve(capture.defaults, "dmp").n_basis
     k = len(set(truth))
     start = time.perf_counter()
     rows, feature_matrices = dmp_variant_rows(
@@ -82,7 +103,8 @@ def experiments_dmp(
         truth,
         variants=variants,
         default_n_basis=n_basis,
-        ap_options=ap_options,
+        ap_options=options,
+        n_runs=config.settings(KMedoidsSettings, capture, "dmp").n_runs,
         progress=context.log.info,
     )
     paper = feature_matrices[variants[0].name]  # restart counts on the first variant's
@@ -94,7 +116,7 @@ def experiments_dmp(
         progress=context.log.info,
     )
     return _finish_experiments(
-        context, mlflow, "dmp", rows, restarts, truth, ap_options, start, notes=[]
+        context, mlflow, "dmp", rows, restarts, truth, options, start, notes=[]
     )
 
 
@@ -113,13 +135,16 @@ def experiments_hmm(
     truth = true_labels(segments)
     if truth is None:
         return no_experiments()
-    ap_options = config.ap_options()
+    options = ap_options(config, hmm_similarity, "hmm")
     start = time.perf_counter()
     context.log.info("HMM distances: AP and baselines")
     rows = [
         {"model": "hmm", "features": "hmm", "feature_seconds": 0.0, **row}
         for row in clustering_rows(
-            hmm_similarity.matrix, truth, ap_options=ap_options, n_runs=config.n_runs
+            hmm_similarity.matrix,
+            truth,
+            ap_options=options,
+            n_runs=config.settings(KMedoidsSettings, hmm_similarity, "hmm").n_runs,
         )
     ]
     distances = Inputs.from_similarity(hmm_similarity.matrix).distances
@@ -135,7 +160,7 @@ def experiments_hmm(
             + (" ..." if len(fallbacks) > 10 else "")
         )
     return _finish_experiments(
-        context, mlflow, "hmm", rows, restarts, truth, ap_options, start, notes=notes
+        context, mlflow, "hmm", rows, restarts, truth, options, start, notes=notes
     )
 
 

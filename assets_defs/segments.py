@@ -1,22 +1,12 @@
 """segments: the recordings split at switches between rest and movement."""
 
 import dagster as dg
-from pydantic import Field
 
+from assets_defs.config import SegmentsConfig
 from motion.capture import Dataset
-from motion.segmentation import Segmentation, segment_dataset, settings_for
+from motion.segmentation import Segmentation, segment_dataset
+from motion.settings import SegmentationSettings
 from pipelines.partitions import datasets
-
-
-class SegmentsConfig(dg.Config):
-    """Segmentation settings; None = the data set's default, else the library's."""
-
-    threshold: float | None = Field(
-        default=None, description="displacement (channel units) across `window` frames"
-    )
-    window: int | None = Field(default=None, description="frames")
-    min_length: int | None = Field(default=None, description="shortest segment, frames")
-    pad: int | None = Field(default=None, description="frames added before and after a run")
 
 
 @dg.asset(partitions_def=datasets, group_name="stages")
@@ -24,13 +14,7 @@ def segments(
     context: dg.AssetExecutionContext, config: SegmentsConfig, capture: Dataset
 ) -> Segmentation:
     """One segment per motion (pre-segmented data sets: one per recording)."""
-    settings = settings_for(
-        capture,
-        threshold=config.threshold,
-        window=config.window,
-        min_length=config.min_length,
-        pad=config.pad,
-    )
+    settings = config.settings(SegmentationSettings, capture)
     found = segment_dataset(capture, settings)
     per_recording = {r.recording_id: 0 for r in capture.recordings}
     for segment in found:

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 from pydantic import Field
 
+from assets_defs.config import ap_options, settings_config
 from motion.affinity import (
     all_alike,
     preference_grid,
@@ -18,24 +19,32 @@ from motion.affinity import (
 )
 from motion.evaluation import scores
 from motion.robustness import subset_then_full
+from motion.settings import APSettings
 from motion.similarity import Similarity
 from pipelines import plots
-from pipelines.config import APConfig, APOptionsConfig
 from pipelines.partitions import datasets
 from pipelines.reporting import MODEL_FEATURES, ClusteringRun
 from pipelines.resources import MLflowTracking
 
 
-class SweepConfig(APOptionsConfig):
+class _SweepFields(dg.Config):
+    """The preference sweep: AP over a log-spaced grid of preferences."""
+
     n_points: int = Field(default=80, ge=2, description="preferences in the log-spaced grid")
 
 
-class SubsetConfig(APConfig):
+class _SubsetFields(dg.Config):
+    """The subset-then-full check: AP on random subsets vs. on all segments."""
+
     fraction: float = Field(
         default=0.7, gt=0.0, lt=1.0, description="share of the segments in each subset"
     )
     n_trials: int = Field(default=10, ge=1, description="random subsets")
     seed: int = 0
+
+
+SweepConfig = settings_config("SweepConfig", APSettings, base=_SweepFields, exclude=("preference",))
+SubsetConfig = settings_config("SubsetConfig", APSettings, base=_SubsetFields)
 
 
 def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
@@ -56,7 +65,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         Value: {"sweep": DataFrame(preference, n_clusters, converged, iterations[, ari]),
         "ranges": DataFrame (see motion.affinity.stable_ranges), "median": {...}, "min": {...}}.
         """
-        options = config.ap_options()
+        options = ap_options(config, similarity, model)
         S = similarity.matrix
         alike = all_alike(S)
         if alike is not None:
@@ -150,7 +159,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         ap_run: ClusteringRun,
     ) -> pd.DataFrame:
         """AP on random subsets vs. AP on all segments (``ap_<model>``): one row per trial."""
-        options = config.options(similarity, model)
+        options = config.settings(APSettings, similarity, model).params()
         # Same numeric preference as the full run, so that subset and full set are comparable.
         options["preference"] = ap_run.params["preference_value"]
         with mlflow.nested_run(

@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from motion import _ap_kernels as kernels
+from motion.settings import APSettings
 
 
 class AffinityPropagationWarning(UserWarning):
@@ -108,10 +109,10 @@ def preference_vector(preference, n: int, off_diagonal) -> np.ndarray:
 def affinity_propagation(
     S: np.ndarray,
     *,
-    preference: str | float | np.ndarray = "median",
-    damping: float = 0.9,
-    max_iter: int = 1000,
-    convergence_iter: int = 100,
+    preference: str | float | np.ndarray = APSettings.preference,
+    damping: float = APSettings.damping,
+    max_iter: int = APSettings.max_iter,
+    convergence_iter: int = APSettings.convergence_iter,
     noise_seed: int | None = None,
     dtype: type = np.float64,
     adaptive_damping: bool = False,
@@ -493,10 +494,10 @@ def stable_ranges(preferences: np.ndarray, n_clusters: np.ndarray) -> list[dict]
 def sparse_affinity_propagation(
     S,
     *,
-    preference: str | float | np.ndarray = "median",
-    damping: float = 0.9,
-    max_iter: int = 1000,
-    convergence_iter: int = 100,
+    preference: str | float | np.ndarray = APSettings.preference,
+    damping: float = APSettings.damping,
+    max_iter: int = APSettings.max_iter,
+    convergence_iter: int = APSettings.convergence_iter,
     adaptive_damping: bool = False,
 ) -> APResult:
     """AP on a sparse similarity graph (scipy.sparse, n x n): one message pair per stored edge,
@@ -614,7 +615,7 @@ def preference_for_k(
             grid = -np.geomspace(2.0 * abs(low), abs(high) / 2.0, grid_points)
         else:
             grid = np.linspace(low - (high - low), high + (high - low), grid_points)
-        for extra in ({}, {"damping": max(0.95, ap_options.get("damping", 0.9))}):
+        for extra in ({}, {"damping": max(0.95, ap_options.get("damping", APSettings.damping))}):
             for preference in grid:
                 if run(float(preference), **extra).n_clusters == k:
                     return ClustersForK(float(preference), tried[-1][1], "grid")

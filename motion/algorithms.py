@@ -18,6 +18,7 @@ import numpy as np
 
 from motion import baselines
 from motion.baselines import Clustering
+from motion.settings import KMeansSettings, KMedoidsSettings, NoSettings, Settings
 
 FEATURES = "features"  # Euclidean vectors (n, d): Ward, K-means
 DISTANCES = "distances"  # any precomputed distance matrix (n, n)
@@ -41,13 +42,13 @@ class Inputs:
 
 @dataclass(frozen=True)
 class Baseline:
-    """A comparison algorithm: ``cluster(inputs, n_clusters, **settings)`` -> Clustering, with
-    ``settings`` the names of the keyword settings it takes (e.g. ``n_runs``, ``seed``)."""
+    """A comparison algorithm: ``cluster(inputs, n_clusters, settings)`` -> Clustering, with
+    ``settings`` an instance of its settings class (:mod:`motion.settings`)."""
 
     id: str
     needs: str
-    settings: tuple[str, ...]
-    cluster: Callable[..., Clustering]
+    settings: type[Settings]
+    cluster: Callable[[Inputs, int, Settings], Clustering]
     description: str
 
     @property
@@ -57,7 +58,7 @@ class Baseline:
 
 
 def _hac(method: str) -> Callable[..., Clustering]:
-    def cluster(inputs: Inputs, n_clusters: int) -> Clustering:
+    def cluster(inputs: Inputs, n_clusters: int, settings: NoSettings) -> Clustering:
         if method == "ward":  # Ward needs Euclidean vectors: the features themselves
             return baselines.hac(method, n_clusters, features=inputs.features)
         return baselines.hac(method, n_clusters, distances=inputs.distances)
@@ -65,15 +66,15 @@ def _hac(method: str) -> Callable[..., Clustering]:
     return cluster
 
 
-def _kmeans(inputs: Inputs, n_clusters: int, *, n_runs=50, init="k-means++", seed=0):
-    return baselines.kmeans(inputs.features, n_clusters, n_runs=n_runs, init=init, seed=seed)
+def _kmeans(inputs: Inputs, n_clusters: int, settings: KMeansSettings) -> Clustering:
+    return baselines.kmeans(inputs.features, n_clusters, **settings.params())
 
 
-def _kmedoids(inputs: Inputs, n_clusters: int, *, n_runs=50, seed=0):
-    return baselines.kmedoids(inputs.distances, n_clusters, n_runs=n_runs, seed=seed)
+def _kmedoids(inputs: Inputs, n_clusters: int, settings: KMedoidsSettings) -> Clustering:
+    return baselines.kmedoids(inputs.distances, n_clusters, **settings.params())
 
 
-def _spectral(inputs: Inputs, n_clusters: int):
+def _spectral(inputs: Inputs, n_clusters: int, settings: NoSettings) -> Clustering:
     return baselines.spectral(inputs.distances, n_clusters)
 
 
@@ -82,7 +83,7 @@ BASELINES: tuple[Baseline, ...] = (
         Baseline(
             f"hac-{method}",
             FEATURES if method == "ward" else DISTANCES,
-            (),
+            NoSettings,
             _hac(method),
             f"HAC ({method} linkage)",
         )
@@ -91,21 +92,21 @@ BASELINES: tuple[Baseline, ...] = (
     Baseline(
         "kmeans",
         FEATURES,
-        ("n_runs", "init", "seed"),
+        KMeansSettings,
         _kmeans,
         "K-means on the feature vectors, best of n_runs restarts",
     ),
     Baseline(
         "kmedoids",
         DISTANCES,
-        ("n_runs", "seed"),
+        KMedoidsSettings,
         _kmedoids,
         "K-medoids (PAM) on the distances, best of n_runs restarts",
     ),
     Baseline(
         "spectral",
         DISTANCES,
-        (),
+        NoSettings,
         _spectral,
         "Spectral clustering on a Gaussian kernel of the distances (scikit-learn)",
     ),

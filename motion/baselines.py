@@ -21,6 +21,7 @@ from sklearn.cluster import KMeans, SpectralClustering
 from sklearn_extra.cluster import KMedoids
 
 from motion.evaluation import relabel
+from motion.settings import KMeansSettings, KMedoidsSettings
 
 HAC_METHODS = ("single", "complete", "average", "ward")
 
@@ -88,11 +89,15 @@ def levels_matching(tree: np.ndarray, true_labels) -> list[int]:
 
 
 def kmeans(
-    features, n_clusters: int, *, n_runs: int = 50, init: str = "k-means++", seed: int = 0
+    features,
+    n_clusters: int,
+    *,
+    n_runs: int = KMeansSettings.n_runs,
+    init: str = KMeansSettings.init,
+    seed: int = KMeansSettings.seed,
 ) -> Clustering:
     """Best of ``n_runs`` K-means runs (lowest inertia); ``init`` 'k-means++' or 'random'."""
-    if init not in ("k-means++", "random"):
-        raise ValueError(f"init must be 'k-means++' or 'random', got {init!r}")
+    KMeansSettings(n_runs=n_runs, init=init, seed=seed)  # refuses what cannot work
     model = KMeans(n_clusters=n_clusters, init=init, n_init=n_runs, random_state=seed)
     model.fit(np.asarray(features, dtype=float))
     return Clustering(
@@ -103,7 +108,13 @@ def kmeans(
     )
 
 
-def kmedoids(distances, n_clusters: int, *, n_runs: int = 50, seed: int = 0) -> Clustering:
+def kmedoids(
+    distances,
+    n_clusters: int,
+    *,
+    n_runs: int = KMedoidsSettings.n_runs,
+    seed: int = KMedoidsSettings.seed,
+) -> Clustering:
     """Best of ``n_runs`` PAM runs on ``distances`` (n, n), each from a k-medoids++ start.
 
     Returns the exemplars (medoids) ordered so that ``labels[exemplars[k]] == k``.

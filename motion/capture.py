@@ -17,7 +17,6 @@ setting) and what is wrong.
 from __future__ import annotations
 
 import csv
-import difflib
 import hashlib
 import io
 import math
@@ -26,6 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from motion.settings import check_dataset_defaults, lookup_default
 
 TIME_COLUMN = "t"
 # Bounds that keep every later step finite: DMP fitting differentiates (values / time step), and
@@ -97,15 +98,6 @@ class Dataset:
             if recording.recording_id == recording_id:
                 return recording
         raise KeyError(recording_id)
-
-
-def lookup_default(defaults: dict, key: str, fallback=None, model: str | None = None):
-    """``key`` in a ``[defaults]`` table: its ``model`` sub-table first, then the table itself,
-    else ``fallback``."""
-    model_defaults = defaults.get(model, {}) if model else {}
-    if isinstance(model_defaults, dict) and key in model_defaults:
-        return model_defaults[key]
-    return defaults.get(key, fallback)
 
 
 def is_dataset_folder(path: Path) -> bool:
@@ -188,40 +180,12 @@ def _read_settings(toml_path: Path) -> dict:
     return settings
 
 
-# The settings a data set can give in dataset.toml, per table: what the pipeline reads from
-# there (segments: the segmentation; dmp_models: n_basis; hmm_models: n_states; every AP asset:
-# preference). Every other setting goes in the run config (README, "The CLI").
-MODEL_TABLES = ("dmp", "hmm")  # = motion.models.MODEL_IDS (capture cannot import it: a cycle)
-DEFAULT_KEYS = {
-    "defaults": {"threshold", "window", "min_length", "pad", "preference", "n_basis", "n_states"},
-    "defaults.dmp": {"preference", "n_basis"},
-    "defaults.hmm": {"preference", "n_states"},
-}
-
-
 def _check_defaults(toml_path: Path, defaults: dict) -> None:
-    """Refuse a key the pipeline would silently ignore (a misspelling, or a setting that only
-    a run config can give), naming the file, the table and the key."""
-    tables = {"defaults": {k: v for k, v in defaults.items() if k not in MODEL_TABLES}}
-    for model in MODEL_TABLES:
-        if model in defaults:
-            if not isinstance(defaults[model], dict):
-                raise CaptureError(f"{toml_path}: [defaults.{model}] must be a table")
-            tables[f"defaults.{model}"] = defaults[model]
-    for table, values in tables.items():
-        for key, value in values.items():
-            if key not in DEFAULT_KEYS[table]:
-                close = difflib.get_close_matches(key, sorted(DEFAULT_KEYS[table]), n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise CaptureError(
-                    f"{toml_path}: [{table}] {key} = {value!r} is not a setting a data set can "
-                    f"give{hint}; [{table}] takes {sorted(DEFAULT_KEYS[table])}, every other "
-                    "setting goes in the run config"
-                )
-            if key != "preference" and (
-                isinstance(value, bool) or not isinstance(value, int | float)
-            ):
-                raise CaptureError(f"{toml_path}: [{table}] {key} must be a number, got {value!r}")
+    """Refuse a ``[defaults]`` key no setting has (a misspelling) or a value its setting
+    refuses, naming the file, the table and the key (see :mod:`motion.settings`)."""
+    problems = check_dataset_defaults(defaults)
+    if problems:
+        raise CaptureError(f"{toml_path}: " + "; ".join(problems))
 
 
 def read_recording_csv(

@@ -42,12 +42,13 @@ import numpy as np
 from scipy.optimize import brentq
 
 from motion._dmp_kernels import integrate_rollout, integrate_z_along
+from motion.settings import DMPSettings
 
 ALPHA_Z = 25.0
 BETA_Z = ALPHA_Z / 4.0
 PHASE_AT_END = 0.99
 SUBSTEPS = 10  # Euler sub-steps per sample interval, in fitting and rollout alike
-RIDGE = 0.1  # default relative ridge penalty; see fit_dmp
+RIDGE = DMPSettings.ridge  # default relative ridge penalty; see fit_dmp
 
 # omega * T at which x(T) = PHASE_AT_END: solves 1 - (1 + u) exp(-u) = PHASE_AT_END.
 _U_END = brentq(lambda u: 1.0 - (1.0 + u) * np.exp(-u) - PHASE_AT_END, 0.1, 50.0)
@@ -126,7 +127,7 @@ def _forcing_design(x: np.ndarray, v: np.ndarray, n_basis: int) -> np.ndarray:
 def fit_dmp(
     times: np.ndarray,
     positions: np.ndarray,
-    n_basis: int = 10,
+    n_basis: int = DMPSettings.n_basis,
     channels: tuple[str, ...] = (),
     ridge: float = RIDGE,
 ) -> DMP:

@@ -16,6 +16,7 @@ from sklearn.base import BaseEstimator, ClusterMixin
 from sklearn.utils.validation import check_is_fitted
 
 from motion.affinity import affinity_propagation
+from motion.settings import APSettings
 from motion.similarity import negative_euclidean
 
 
@@ -28,10 +29,10 @@ class AffinityPropagation(ClusterMixin, BaseEstimator):
     def __init__(
         self,
         *,
-        preference="median",
-        damping: float = 0.9,
-        max_iter: int = 1000,
-        convergence_iter: int = 100,
+        preference=APSettings.preference,
+        damping: float = APSettings.damping,
+        max_iter: int = APSettings.max_iter,
+        convergence_iter: int = APSettings.convergence_iter,
         affinity: str = "euclidean",
         adaptive_damping: bool = False,
         noise_seed: int | None = None,

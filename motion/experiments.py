@@ -29,6 +29,7 @@ from motion.baselines import kmeans, kmedoids
 from motion.dmp import RIDGE, feature_matrix, fit_dmp
 from motion.evaluation import scores
 from motion.segmentation import Segment
+from motion.settings import DMPSettings, KMeansSettings
 from motion.similarity import negative_euclidean
 
 
@@ -68,7 +69,7 @@ def channel_scaling(segments: Sequence[Segment]) -> tuple[np.ndarray, np.ndarray
 
 
 def variant_features(
-    segments: Sequence[Segment], variant: FeatureVariant, default_n_basis: int = 10
+    segments: Sequence[Segment], variant: FeatureVariant, default_n_basis: int = DMPSettings.n_basis
 ) -> np.ndarray:
     """The feature matrix (n_segments, d) of ``variant``: C * n_basis weights (+ 2 C)."""
     n_basis = variant.n_basis or default_n_basis
@@ -90,7 +91,7 @@ def clustering_rows(
     *,
     features: np.ndarray | None = None,
     ap_options: dict | None = None,
-    n_runs: int = 50,
+    n_runs: int = KMeansSettings.n_runs,
 ) -> list[dict]:
     """AP at the median, minimum and true-K preference, and every baseline at the true K.
 
@@ -147,10 +148,11 @@ def clustering_rows(
 
     row("ap-true-k", ap_at_k)
     for baseline in baselines_for(features is not None):
-        settings = {"n_runs": n_runs} if "n_runs" in baseline.settings else {}
+        given = {"n_runs": n_runs} if "n_runs" in baseline.settings.names() else {}
+        settings = baseline.settings(**given)
 
         def run_baseline(baseline=baseline, settings=settings):
-            c = baseline.cluster(inputs, k, **settings)
+            c = baseline.cluster(inputs, k, settings)
             return c.labels, c.n_iter, c.converged, None
 
         row(f"{baseline.id}-true-k", run_baseline)
@@ -231,8 +233,9 @@ def dmp_variant_rows(
     labels_true: Sequence,
     *,
     variants: Sequence[FeatureVariant] = FEATURE_VARIANTS,
-    default_n_basis: int = 10,
+    default_n_basis: int = DMPSettings.n_basis,
     ap_options: dict | None = None,
+    n_runs: int = KMeansSettings.n_runs,
     progress: Callable[[str], None] = lambda message: None,
 ) -> tuple[list[dict], dict[str, np.ndarray]]:
     """:func:`clustering_rows` for every feature variant, with the variant's settings and the
@@ -246,7 +249,9 @@ def dmp_variant_rows(
         matrices[variant.name] = features
         S = negative_euclidean(features)
         feature_seconds = time.perf_counter() - start
-        for row in clustering_rows(S, labels_true, features=features, ap_options=ap_options):
+        for row in clustering_rows(
+            S, labels_true, features=features, ap_options=ap_options, n_runs=n_runs
+        ):
             rows.append(
                 {
                     "model": "dmp",

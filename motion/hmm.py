@@ -29,6 +29,7 @@ import numpy as np
 from hmmlearn.hmm import GaussianHMM
 
 from motion._hmm_kernels import forward_log_likelihoods
+from motion.settings import HMMDistanceSettings, HMMSettings
 
 LOG_2PI = np.log(2.0 * np.pi)
 RETRIES = 5  # Baum-Welch restarts (next seeds) when a fit collapses to NaN parameters
@@ -63,8 +64,11 @@ class HMM:
         return int(self.means.shape[0])
 
     def fit_settings(self) -> dict:
-        """The settings the HMM was fitted with (for logging)."""
-        return dict(self.settings)
+        """The settings the HMM was fitted with, named as in :class:`HMMSettings` (for
+        logging)."""
+        settings = dict(self.settings)
+        settings["hmm_seed"] = settings.pop("seed")
+        return settings
 
 
 def free_parameters(n_states: int, n_channels: int) -> int:
@@ -76,11 +80,11 @@ def free_parameters(n_states: int, n_channels: int) -> int:
 def fit_hmm(
     values: np.ndarray,
     *,
-    n_states: int = 5,
-    n_iter: int = 100,
-    tol: float = 1e-2,
-    min_covar: float = 1e-3,
-    seed: int = 0,
+    n_states: int = HMMSettings.n_states,
+    n_iter: int = HMMSettings.n_iter,
+    tol: float = HMMSettings.tol,
+    min_covar: float = HMMSettings.min_covar,
+    seed: int = HMMSettings.hmm_seed,
 ) -> HMM:
     """Fit one HMM by Baum-Welch to ``values`` (T, D), already standardised.
 
@@ -352,13 +356,19 @@ def distance_matrix(material: DistanceSamples, n_models: int) -> np.ndarray:
 def hmm_distances(
     models: list[HMM],
     lengths: list[int],
-    n_samples: int = 1,
-    seed: int = 0,
+    n_samples: int = HMMDistanceSettings.n_samples,
+    seed: int = HMMDistanceSettings.distance_seed,
+    *,
+    sample_length: int = HMMDistanceSettings.sample_length,
+    progress: Callable[[str], None] | None = None,
 ) -> np.ndarray:
-    """D (n, n), the symmetrised eq. (4) distance, with ``n_samples`` sequences of length
-    ``lengths[m]`` drawn from each model m (batched scoring)."""
+    """D (n, n), the symmetrised eq. (4) distance, with ``n_samples`` sequences drawn from each
+    model m, of ``sample_length`` frames (0: ``lengths[m]``, its segment's), scored in batches.
+    ``progress`` (optional) gets a message after each batch."""
+    if sample_length:
+        lengths = [sample_length] * len(models)
     samples = draw_samples(models, lengths, n_samples, seed)
-    return distance_matrix(score_samples(models, samples), len(models))
+    return distance_matrix(score_samples(models, samples, progress=progress), len(models))
 
 
 def hmm_distances_naive(models: list[HMM], samples: list[np.ndarray]) -> np.ndarray:

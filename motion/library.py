@@ -42,18 +42,25 @@ import pandas as pd
 from threadpoolctl import threadpool_limits
 
 from motion.capture import Dataset, Recording
-from motion.dmp import DMP, RIDGE, fit_dmp
+from motion.dmp import DMP, fit_dmp
 from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
 from motion.hmm import HMM, Standardiser, fit_hmm, log_likelihoods
 from motion.hmm import sample as sample_hmm
 from motion.models import MODEL_IDS
-from motion.segmentation import Segment, SegmentationSettings, segment_recording, settings_for
+from motion.segmentation import Segment, segment_recording, settings_for
+from motion.settings import (
+    APSettings,
+    DMPSettings,
+    HMMDistanceSettings,
+    HMMSettings,
+    SegmentationSettings,
+)
 
 FORMAT = "motion-library"
 FORMAT_VERSION = 1
 NOVELTY_FACTOR = 2.0
 EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of the HMM distance
-HMM_DEFAULTS = {"n_states": 5, "n_iter": 100, "tol": 1e-2, "min_covar": 1e-3, "seed": 0}
+HMM_DEFAULTS = HMMSettings().fit_options()  # fit_hmm's keyword arguments
 
 
 class LibraryError(ValueError):
@@ -90,8 +97,8 @@ class LibrarySettings:
     model: str
     channels: tuple[str, ...]
     segmentation: SegmentationSettings | None
-    n_basis: int = 10
-    feature_ridge: float = RIDGE
+    n_basis: int = DMPSettings.n_basis
+    feature_ridge: float = DMPSettings.ridge
     generation_ridge: float = GENERATION_RIDGE
     hmm: dict = field(default_factory=lambda: dict(HMM_DEFAULTS))
     standardiser: Standardiser | None = None
@@ -591,8 +598,8 @@ def library_from_dataset(
     preference: str | float | None = None,
 ) -> MotionLibrary:
     """Cluster ``dataset`` (only ``recording_ids`` if given) as the pipeline's ``ap_<model>``
-    does with the data set's defaults (segmentation, ``n_basis``, ``n_states``, preference,
-    Frey & Dueck's AP options) and build its library.
+    does with the data set's defaults (every setting of :mod:`motion.settings` from its
+    ``dataset.toml``, else the library's) and build its library.
 
     For experiments and robots without Dagster; the pipeline's ``motion_library_<model>``
     assets build theirs from the stored assets instead (same steps, any config).
@@ -609,13 +616,14 @@ def library_from_dataset(
         )
     segmentation = segmentation_for(dataset)
     segments = segment_dataset(dataset, segmentation or SegmentationSettings())
-    hmm_settings = {**HMM_DEFAULTS, "n_states": int(dataset.default("n_states", 5, "hmm"))}
+    dmp_settings = DMPSettings.resolve(dataset.defaults, "dmp")
     settings = LibrarySettings(
         model=model,
         channels=dataset.channels,
         segmentation=segmentation,
-        n_basis=int(dataset.default("n_basis", 10, "dmp")),
-        hmm=hmm_settings,
+        n_basis=dmp_settings.n_basis,
+        feature_ridge=dmp_settings.ridge,
+        hmm=HMMSettings.resolve(dataset.defaults, "hmm").fit_options(),
         standardiser=Standardiser.fit([s.values for s in segments]),
         fps=dataset.fps,
     )
@@ -625,10 +633,16 @@ def library_from_dataset(
         S = negative_euclidean(features)
     else:
         hmms = [_fit_hmm(settings, s.values) for s in segments]
-        S = -hmm_distances(hmms, [s.n_frames for s in segments])
-    if preference is None:
-        preference = dataset.default("preference", "median", model)
-    result = affinity_propagation(S, preference=preference, retry_adaptive=True)
+        distance = HMMDistanceSettings.resolve(dataset.defaults, "hmm")
+        S = -hmm_distances(
+            hmms,
+            [s.n_frames for s in segments],
+            distance.n_samples,
+            distance.distance_seed,
+            sample_length=distance.sample_length,
+        )
+    ap = APSettings.resolve(dataset.defaults, model, preference=preference)
+    result = affinity_propagation(S, **ap.params())
     return build_library(
         dataset.name,
         segments,

@@ -13,34 +13,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from motion.capture import Dataset, Recording
-
-
-@dataclass(frozen=True)
-class SegmentationSettings:
-    """Displacement ``threshold`` over ``window`` frames; ``min_length`` and ``pad`` in frames."""
-
-    threshold: float = 0.01
-    window: int = 5
-    min_length: int = 10
-    pad: int = 3
-
-    def __post_init__(self):
-        if not self.threshold > 0:
-            raise ValueError(f"threshold must be > 0, got {self.threshold}")
-        if self.window < 1 or self.min_length < 2 or self.pad < 0:
-            raise ValueError("window must be >= 1, min_length >= 2 and pad >= 0")
+from motion.settings import SegmentationSettings
 
 
 def settings_for(dataset: Dataset, **given) -> SegmentationSettings:
     """A data set's segmentation settings: each field from ``given`` when not None, else the
     data set's ``[defaults]`` (``dataset.toml``), else the library default."""
-    values = {}
-    for key, library_value in SegmentationSettings().__dict__.items():
-        value = given.get(key)
-        values[key] = type(library_value)(
-            value if value is not None else dataset.default(key, library_value)
-        )
-    return SegmentationSettings(**values)
+    return SegmentationSettings.resolve(dataset.defaults, **given)
 
 
 @dataclass(frozen=True)
@@ -96,7 +75,7 @@ class Segmentation:
         """The settings that shaped every model and clustering downstream (for logging)."""
         if self.settings is None:
             return {"presegmented": True}
-        return {"presegmented": False, **self.settings.__dict__}
+        return {"presegmented": False, **self.settings.params()}
 
 
 def true_labels(segments) -> np.ndarray | None:

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from motion.capture import lookup_default
 from motion.segmentation import Segmentation, true_labels
+from motion.settings import lookup_default
 
 
 def negative_euclidean(features: np.ndarray, squared: bool = False) -> np.ndarray:

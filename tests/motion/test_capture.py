@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from motion.capture import CaptureError, list_datasets, load_dataset
+from motion.settings import DATASET_TABLES
 
 
 def make_dataset(root, files: dict[str, str], toml: str | None = "fps = 10\n", labels=None):
@@ -94,11 +95,16 @@ def test_frame_times_need_t_or_fps(tmp_path):
         ("fps = [\n", "not valid TOML"),
         ("fsp = 30\n", "unknown setting"),
         ("fps = 1e300\n", "above 100000 frames per second"),
-        # a default the pipeline would silently ignore: a misspelling, a run-config setting
+        # a default the pipeline would silently ignore: a misspelling, another model's setting
         ("[defaults]\nn_bais = 8\n", r"\[defaults\] n_bais = 8 is not .*did you mean 'n_basis'"),
-        ("[defaults]\nridge = 0.01\n", r"\[defaults\] ridge = 0.01 is not a setting a data set"),
         ("[defaults.hmm]\nn_basis = 8\n", r"\[defaults.hmm\] n_basis = 8 is not"),
         ("[defaults]\nthreshold = 'big'\n", r"\[defaults\] threshold must be a number"),
+        # a value the setting refuses (the bounds of motion.settings)
+        ("[defaults]\ndamping = 1.5\n", r"\[defaults\] damping must be >= 0.5, < 1, got 1.5"),
+        ("[defaults.dmp]\nn_basis = 2.5\n", r"\[defaults.dmp\] n_basis must be a whole number"),
+        ("[defaults.dmp]\ninit = 'best'\n", r"init must be one of 'k-means\+\+', 'random'"),
+        ("[defaults.hmm]\nsquared = 1\n", r"\[defaults.hmm\] squared = 1 is not a setting"),
+        ("[defaults]\npreference = 'high'\n", r"'high' is not 'median', 'min' or a number"),
         ("[defaults]\ndmp = 3\n", r"\[defaults.dmp\] must be a table"),
     ],
 )
@@ -107,6 +113,34 @@ def test_bad_settings(tmp_path, toml, what):
     with pytest.raises(CaptureError, match=what) as error:
         load_dataset(folder)
     assert "dataset.toml" in str(error.value)
+
+
+def test_every_setting_can_be_a_data_set_default(tmp_path):
+    """Each field of every settings class a table covers is accepted there with a value other
+    than the library default, and comes back from the settings' resolution."""
+    for table, classes in DATASET_TABLES.items():
+        model = table.partition(".")[2] or None
+        for cls in classes:
+            for name in cls.names():
+                default = getattr(cls, name)
+                meta = cls.field_info(name).metadata
+                if isinstance(default, bool):
+                    value = not default
+                elif meta["choices"]:
+                    value = next(c for c in meta["choices"] if c != default)
+                elif name == "preference":
+                    value = "-1.5"
+                else:
+                    value = default + 1 if name != "damping" else 0.75
+                key = name if model is None else f"{model}.{name}"
+                text = f"fps = 10\n[{table}]\n{name} = {value!r}\n".replace("'", '"')
+                text = text.replace("True", "true").replace("False", "false")
+                folder = make_dataset(
+                    tmp_path / f"{table}-{cls.__name__}-{name}", {"a.csv": GOOD}, toml=text
+                )
+                dataset = load_dataset(folder)
+                resolved = cls.resolve(dataset.defaults, model)
+                assert getattr(resolved, name) == value, key
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,185 @@
+"""The assets' Dagster configs, built from the settings dataclasses of :mod:`motion.settings`,
+and the up-front check of a run's config.
+
+:func:`settings_config` turns settings classes into a ``dagster.Config`` with one field per
+setting, empty by default. An empty field takes the data set's default from ``dataset.toml``
+(the model's table ``[defaults.<model>]`` first, then ``[defaults]``), else the library
+default, so the three never disagree and every setting can be given in all three places.
+Choices become enums (a drop-down in the launchpad, checked by Dagster before the run starts);
+bounds are checked by the settings class itself, also before the run's first step
+(:func:`check_run_config`).
+"""
+
+import enum
+import inspect
+from collections.abc import Mapping
+from typing import Any, ClassVar, Optional
+
+import dagster as dg
+import pydantic
+from pydantic import Field
+
+from motion.settings import (
+    APSettings,
+    DMPSettings,
+    DMPSimilaritySettings,
+    HMMDistanceSettings,
+    HMMSettings,
+    KMeansSettings,
+    KMedoidsSettings,
+    NoSettings,
+    SegmentationSettings,
+    Settings,
+    bounds_text,
+)
+
+
+class SettingsConfig(dg.Config):
+    """Base of the configs built by :func:`settings_config`."""
+
+    settings_classes: ClassVar[tuple[type[Settings], ...]] = ()
+
+    def settings(self, cls: type[Settings], source, model: str | None = None) -> Settings:
+        """The ``cls`` settings of this run: each field as given, else the data set's default
+        (``source``: a :class:`motion.capture.Dataset` or anything else with its
+        ``defaults``), else the library's."""
+        defaults: Mapping = source.defaults
+        given = {name: getattr(self, name, None) for name in cls.names()}
+        return cls.resolve(defaults, model, **given)
+
+
+def settings_config(
+    name: str,
+    *classes: type[Settings],
+    base: type[dg.Config] = dg.Config,
+    exclude: tuple[str, ...] = (),
+    doc: str = "",
+) -> type[SettingsConfig]:
+    """A Dagster config class ``name`` with the fields of the settings ``classes`` (less
+    ``exclude``) on top of ``base``'s own fields."""
+    fields: dict[str, Any] = {}
+    names = []
+    for cls in classes:
+        for setting in cls.__dataclass_fields__.values():
+            if setting.name in exclude:
+                continue
+            meta = setting.metadata
+            kind: Any = type(setting.default)
+            if meta["choices"]:
+                choices = {choice: choice for choice in meta["choices"]}
+                kind = enum.Enum(f"{name}_{setting.name}", choices, type=str)
+            bounds = bounds_text(meta)
+            description = (
+                f"{meta['description']}{f' ({bounds})' if bounds else ''}; empty: the data "
+                f"set's default, else {setting.default!r}"
+            )
+            # Optional[...] rather than "kind | None": the type is built at run time
+            fields[setting.name] = (Optional[kind], Field(default=None, description=description))  # noqa: UP045
+            names.append((cls, setting.name))
+
+    def check(value, info):
+        if value is None:
+            return None
+        owner = next(cls for cls, field_name in names if field_name == info.field_name)
+        owner.checked(info.field_name, value)
+        return value
+
+    validators = {}
+    if names:
+        validators["_check_settings"] = pydantic.field_validator(*[n for _, n in names])(check)
+    config = pydantic.create_model(
+        name,
+        __base__=(base, SettingsConfig) if base is not dg.Config else SettingsConfig,
+        __doc__=doc or (base.__doc__ if base is not dg.Config else None),
+        __module__=__name__,
+        __validators__=validators,
+        **fields,
+    )
+    config.settings_classes = classes
+    return config
+
+
+SegmentsConfig = settings_config(
+    "SegmentsConfig", SegmentationSettings, doc="Segmentation settings (motion.settings)."
+)
+DMPConfig = settings_config("DMPConfig", DMPSettings, doc="The DMP fit of each segment.")
+DMPSimilarityConfig = settings_config(
+    "DMPSimilarityConfig", DMPSimilaritySettings, doc="DMP weights to similarity."
+)
+HMMConfig = settings_config("HMMConfig", HMMSettings, doc="The HMM fit of each segment.")
+HMMDistanceConfig = settings_config(
+    "HMMDistanceConfig", HMMDistanceSettings, doc="The Monte-Carlo HMM distance (eq. 4)."
+)
+
+
+class _APAssetFields(dg.Config):
+    """Affinity Propagation: the preference and the message-passing options."""
+
+    incremental: bool = Field(
+        default=False,
+        description="ap_* assets: warm-start from the last run's messages also when segments "
+        "were added or removed (fewer iterations, but the answer can differ from a cold run's)",
+    )
+
+
+APConfig = settings_config("APConfig", APSettings, base=_APAssetFields)
+APOptionsConfig = settings_config(
+    "APOptionsConfig",
+    APSettings,
+    exclude=("preference",),
+    doc="AP's message-passing options (the preference is what varies).",
+)
+
+
+def ap_options(config: SettingsConfig, source, model: str) -> dict:
+    """AP's message-passing options (keyword arguments) of a config with AP's fields."""
+    return config.settings(APSettings, source, model).options()
+
+
+class BaselineConfig(dg.Config):
+    """A baseline cut at a number of clusters."""
+
+    n_clusters: int = Field(
+        default=0, ge=0, description="clusters to cut at; 0 = as many as AP found"
+    )
+
+
+# the Dagster config of each baseline, by the settings class it takes (see motion.algorithms)
+BASELINE_CONFIGS: dict[type[Settings], type[dg.Config]] = {
+    NoSettings: settings_config("BaselineConfig", NoSettings, base=BaselineConfig),
+    KMeansSettings: settings_config("KMeansConfig", KMeansSettings, base=BaselineConfig),
+    KMedoidsSettings: settings_config("KMedoidsConfig", KMedoidsSettings, base=BaselineConfig),
+}
+
+
+def config_class(asset: dg.AssetsDefinition) -> type[dg.Config] | None:
+    """The ``dagster.Config`` class of an asset's ``config`` argument, if it has one."""
+    parameter = inspect.signature(asset.op.compute_fn.decorated_fn).parameters.get("config")
+    if parameter is None or not isinstance(parameter.annotation, type):
+        return None
+    return parameter.annotation if issubclass(parameter.annotation, dg.Config) else None
+
+
+def check_run_config(run_config: dict, assets: list[dg.AssetsDefinition]) -> None:
+    """Validate every asset's config in ``run_config`` (the run's ``ops`` section) up front.
+
+    Dagster checks config types when a run is launched, but bounds and value checks (damping
+    in [0.5, 1), a preference that is not a number) only when the asset's own step starts,
+    after every upstream step has run. The first step of a run calls this instead, so that a
+    setting that cannot work fails the run at once, naming the asset and the field.
+    """
+    classes = {asset.key.to_user_string(): config_class(asset) for asset in assets}
+    problems = []
+    for name, section in sorted((run_config.get("ops") or {}).items()):
+        config_type = classes.get(name)
+        if config_type is None or not isinstance(section, dict):
+            continue
+        try:
+            config_type(**(section.get("config") or {}))
+        except pydantic.ValidationError as error:
+            for item in error.errors():
+                field = ".".join(str(part) for part in item["loc"]) or "config"
+                message = item["msg"].removeprefix("Value error, ")
+                problems.append(f"{name}.{field} = {item.get('input')!r}: {message}")
+    if problems:
+        raise ValueError("run config: " + "; ".join(problems))

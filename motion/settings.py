@@ -1,0 +1,284 @@
+"""The settings of every stage: one frozen, validated dataclass per stage, the only place a
+library default is written down.
+
+Each field is declared with :func:`setting`: its default, what it means, and its bounds (``ge``,
+``gt``, ``lt``) or ``choices``. Creating a settings object checks every field and normalises it
+(an int given for a float field becomes a float; a preference given as a number becomes its
+text), so a setting that cannot work fails where it is given. The same declarations serve three
+readers:
+
+- the library's functions (their keyword defaults are these fields, e.g. ``DMPSettings.n_basis``);
+- ``dataset.toml`` ``[defaults]``: every field of the stages a table covers
+  (:data:`DATASET_TABLES`) can be given there, anything else is refused
+  (:func:`check_dataset_defaults`);
+- the Dagster configs, built from the fields by ``assets_defs.config.settings_config``.
+
+Field names are unique across the settings a table covers, except where one name means the same
+thing everywhere it appears (``n_runs`` and ``seed`` of the restart-based baselines), so that a
+key in ``[defaults]`` always says which setting it sets.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+
+def setting(
+    default: Any,
+    description: str,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    lt: float | None = None,
+    choices: tuple[str, ...] | None = None,
+):
+    """A settings field: ``default``, a one-line ``description`` and its bounds or choices."""
+    metadata = {"description": description, "ge": ge, "gt": gt, "lt": lt, "choices": choices}
+    return field(default=default, metadata=metadata)
+
+
+def check_preference(value: Any) -> str:
+    """``value`` as the text AP takes: 'median', 'min' or a finite number; else ValueError."""
+    text = str(value).strip()
+    if text in ("median", "min"):
+        return text
+    try:
+        number = float(text)
+    except ValueError:
+        raise ValueError(f"{text!r} is not 'median', 'min' or a number such as '-2.5'") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{text!r} is not a finite number")
+    return text
+
+
+def bounds_text(metadata: Mapping) -> str:
+    """The bounds or choices of a field as text, e.g. '>= 0.5, < 1' (empty if none)."""
+    if metadata.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in metadata["choices"])
+    bounds = (("ge", ">="), ("gt", ">"), ("lt", "<"))
+    return ", ".join(f"{op} {metadata[key]:g}" for key, op in bounds if metadata[key] is not None)
+
+
+class Settings:
+    """Base of the settings dataclasses: validation, resolution from defaults, logging."""
+
+    def __post_init__(self):
+        for f in fields(self):
+            try:
+                value = type(self).checked(f.name, getattr(self, f.name))
+            except ValueError as error:
+                raise ValueError(f"{f.name} {error}") from None
+            object.__setattr__(self, f.name, value)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def field_info(cls, name: str):
+        return next(f for f in fields(cls) if f.name == name)
+
+    @classmethod
+    def checked(cls, name: str, value: Any) -> Any:
+        """``value`` for field ``name``, normalised; ValueError saying what is wrong."""
+        f = cls.field_info(name)
+        kind, meta = type(f.default), f.metadata
+        if name == "preference":
+            return check_preference(value)
+        value = getattr(value, "value", value)  # an Enum member from a Dagster config
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ValueError(f"must be true or false, got {value!r}")
+        elif kind in (int, float):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"must be a number, got {value!r}")
+            if kind is int and value != int(value):
+                raise ValueError(f"must be a whole number, got {value!r}")
+            value = kind(value)
+            if not math.isfinite(value):
+                raise ValueError(f"must be finite, got {value!r}")
+        elif not isinstance(value, str):
+            raise ValueError(f"must be text, got {value!r}")
+        if meta["choices"] and value not in meta["choices"]:
+            raise ValueError(f"must be {bounds_text(meta)}, got {value!r}")
+        ok = (
+            (meta["ge"] is None or value >= meta["ge"])
+            and (meta["gt"] is None or value > meta["gt"])
+            and (meta["lt"] is None or value < meta["lt"])
+        )
+        if not ok:
+            raise ValueError(f"must be {bounds_text(meta)}, got {value!r}")
+        return value
+
+    @classmethod
+    def resolve(cls, defaults: Mapping, model: str | None = None, **given):
+        """Settings from ``given`` where not None, else a data set's ``defaults`` (its
+        ``[defaults]`` table: the ``model``'s sub-table first), else the library default."""
+        values = {}
+        for f in fields(cls):
+            value = given.get(f.name)
+            values[f.name] = (
+                value if value is not None else lookup_default(defaults, f.name, f.default, model)
+            )
+        return cls(**values)
+
+    def params(self) -> dict:
+        """Every field by name (for logging and for keyword arguments)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class SegmentationSettings(Settings):
+    """Displacement ``threshold`` over ``window`` frames; ``min_length`` and ``pad`` in frames."""
+
+    threshold: float = setting(
+        0.01, "displacement (channel units) across `window` frames that counts as moving", gt=0
+    )
+    window: int = setting(5, "frames the displacement is measured across", ge=1)
+    min_length: int = setting(10, "shortest segment, frames", ge=2)
+    pad: int = setting(3, "frames added before and after each run of moving frames", ge=0)
+
+
+@dataclass(frozen=True)
+class DMPSettings(Settings):
+    """The DMP fit of each segment (eqs. 1-3); see :func:`motion.dmp.fit_dmp`."""
+
+    n_basis: int = setting(10, "Gaussian basis functions per channel", ge=1)
+    ridge: float = setting(0.1, "relative ridge penalty of the weight fit", ge=0)
+
+
+@dataclass(frozen=True)
+class DMPSimilaritySettings(Settings):
+    """How the DMP weight vectors become a similarity."""
+
+    squared: bool = setting(False, "negative squared (not plain) Euclidean distance")
+
+
+@dataclass(frozen=True)
+class HMMSettings(Settings):
+    """The Gaussian HMM fit of each segment; see :func:`motion.hmm.fit_hmm`."""
+
+    n_states: int = setting(5, "hidden states", ge=1)
+    n_iter: int = setting(100, "Baum-Welch iterations at most", ge=1)
+    tol: float = setting(1e-2, "log-likelihood gain that counts as converged", gt=0)
+    min_covar: float = setting(1e-3, "variance floor (standardised units)", gt=0)
+    hmm_seed: int = setting(0, "seed of the Baum-Welch starts", ge=0)
+
+    def fit_options(self) -> dict:
+        """Keyword arguments of :func:`motion.hmm.fit_hmm` (whose seed is ``seed``)."""
+        options = self.params()
+        options["seed"] = options.pop("hmm_seed")
+        return options
+
+
+@dataclass(frozen=True)
+class HMMDistanceSettings(Settings):
+    """The Monte-Carlo HMM distance (eq. 4); see :func:`motion.hmm.distance_matrix`."""
+
+    n_samples: int = setting(1, "sequences sampled per model", ge=1)
+    sample_length: int = setting(0, "frames per sampled sequence; 0 = the segment's", ge=0)
+    distance_seed: int = setting(0, "seed of the sampled sequences", ge=0)
+
+
+@dataclass(frozen=True)
+class APSettings(Settings):
+    """Affinity Propagation (defaults: Frey & Dueck's reference implementation)."""
+
+    preference: str = setting("median", "'median', 'min' or a number such as '-2.5'")
+    damping: float = setting(0.9, "message damping", ge=0.5, lt=1.0)
+    max_iter: int = setting(1000, "iterations at most", ge=1)
+    convergence_iter: int = setting(
+        100, "stop after this many iterations with unchanged exemplars", ge=1
+    )
+    retry_adaptive: bool = setting(
+        True, "repeat a run that did not converge with adaptive damping (at most once)"
+    )
+
+    def options(self) -> dict:
+        """The message-passing options (everything but the preference) as keyword arguments."""
+        return {k: v for k, v in self.params().items() if k != "preference"}
+
+
+@dataclass(frozen=True)
+class KMeansSettings(Settings):
+    """K-means on the feature vectors, best of ``n_runs`` restarts."""
+
+    n_runs: int = setting(50, "random restarts; the best one is kept", ge=1)
+    init: str = setting("k-means++", "how each restart starts", choices=("k-means++", "random"))
+    seed: int = setting(0, "seed of the restarts", ge=0)
+
+
+@dataclass(frozen=True)
+class KMedoidsSettings(Settings):
+    """K-medoids (PAM) on the distances, best of ``n_runs`` k-medoids++ starts."""
+
+    n_runs: int = setting(50, "random restarts; the best one is kept", ge=1)
+    seed: int = setting(0, "seed of the restarts", ge=0)
+
+
+@dataclass(frozen=True)
+class NoSettings(Settings):
+    """For the algorithms that take none (HAC, spectral clustering)."""
+
+
+# What each dataset.toml table can set: [defaults] applies to every branch, [defaults.<model>]
+# to one model's branch only (it wins over [defaults] there).
+_MODEL_BRANCH = (APSettings, KMedoidsSettings)
+DATASET_TABLES: dict[str, tuple[type[Settings], ...]] = {
+    "defaults.dmp": (DMPSettings, DMPSimilaritySettings, KMeansSettings, *_MODEL_BRANCH),
+    "defaults.hmm": (HMMSettings, HMMDistanceSettings, *_MODEL_BRANCH),
+}
+DATASET_TABLES["defaults"] = (
+    SegmentationSettings,
+    *dict.fromkeys(c for table in DATASET_TABLES.values() for c in table),
+)
+MODEL_TABLES = ("dmp", "hmm")
+
+
+def dataset_keys(table: str) -> list[str]:
+    """The keys a ``dataset.toml`` table takes, sorted."""
+    return sorted({name for cls in DATASET_TABLES[table] for name in cls.names()})
+
+
+def lookup_default(defaults: Mapping, key: str, fallback=None, model: str | None = None):
+    """``key`` in a ``[defaults]`` table: its ``model`` sub-table first, then the table itself,
+    else ``fallback``."""
+    model_defaults = defaults.get(model, {}) if model else {}
+    if isinstance(model_defaults, Mapping) and key in model_defaults:
+        return model_defaults[key]
+    return defaults.get(key, fallback)
+
+
+def check_dataset_defaults(defaults: Mapping) -> list[str]:
+    """Problems with a ``dataset.toml`` ``[defaults]`` table (empty if none), each naming the
+    table and the key: a key no setting of that table has (with the closest name), or a value
+    a setting of that name refuses."""
+    tables = {"defaults": {k: v for k, v in defaults.items() if k not in MODEL_TABLES}}
+    problems = []
+    for model in MODEL_TABLES:
+        if model in defaults:
+            if not isinstance(defaults[model], Mapping):
+                problems.append(f"[defaults.{model}] must be a table")
+                continue
+            tables[f"defaults.{model}"] = defaults[model]
+    for table, values in tables.items():
+        keys = dataset_keys(table)
+        for key, value in values.items():
+            owners = [cls for cls in DATASET_TABLES[table] if key in cls.names()]
+            if not owners:
+                close = difflib.get_close_matches(key, keys, n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                problems.append(
+                    f"[{table}] {key} = {value!r} is not a setting{hint}; [{table}] takes {keys}"
+                )
+            for cls in owners:
+                try:
+                    cls.checked(key, value)
+                except ValueError as error:
+                    problems.append(f"[{table}] {key} {error}")
+                    break
+    return problems

@@ -5,7 +5,7 @@ import dagster as dg
 from assets_defs.config import check_run_config
 from motion.capture import Dataset, duplicate_recordings, load_dataset
 from pipelines.partitions import HASH_KEY, dataset_fingerprint, datasets
-from pipelines.settings import data_root
+from resources.paths import data_root
 
 
 @dg.asset(partitions_def=datasets, group_name="stages")

@@ -12,7 +12,7 @@ from motion.models import MODEL_IDS
 from motion.segmentation import Segmentation
 from motion.similarity import Similarity, identical_pairs
 from pipelines.partitions import datasets
-from pipelines.reporting import ClusteringRun
+from reports.clustering_runs import ClusteringRun
 
 # A DMP of fewer frames is fitted but barely determined (10 basis functions per channel).
 MIN_FRAMES = 10

@@ -4,7 +4,7 @@ same feature vectors).
 
 One factory builds every clustering asset ``<name>_<model>`` for a motion model (``dmp``, and the
 ``hmm`` branch): it loads the common inputs, times the clustering function, and hands the
-outcome to :func:`pipelines.reporting.report_clustering`. Baselines are cut at the number of
+outcome to :func:`reports.clustering_runs.report_clustering`. Baselines are cut at the number of
 clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 """
 
@@ -22,10 +22,10 @@ from motion.algorithms import Baseline
 from motion.evaluation import scores
 from motion.settings import APSettings, KMeansSettings
 from motion.similarity import Similarity
-from pipelines.messages import APMessageStore
 from pipelines.partitions import datasets
-from pipelines.reporting import MODEL_FEATURES, ClusteringRun, report_clustering
-from pipelines.resources import MLflowTracking
+from reports.clustering_runs import MODEL_FEATURES, ClusteringRun, report_clustering
+from resources.ap_messages import APMessageStore
+from resources.mlflow_tracking import MLflowTracking
 
 
 @dataclass

@@ -7,10 +7,10 @@ import pandas as pd
 
 from motion.evaluation import scores
 from motion.segmentation import Segmentation
-from pipelines import plots
 from pipelines.partitions import datasets
-from pipelines.reporting import ClusteringRun
-from pipelines.resources import MLflowTracking
+from reports import plots
+from reports.clustering_runs import ClusteringRun
+from resources.mlflow_tracking import MLflowTracking
 
 
 def grouped_differently(labels_a: np.ndarray, labels_b: np.ndarray) -> np.ndarray:

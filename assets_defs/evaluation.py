@@ -7,8 +7,8 @@ import pandas as pd
 from motion.algorithms import BASELINES, FEATURES
 from motion.evaluation import same_exemplars
 from pipelines.partitions import datasets
-from pipelines.reporting import ClusteringRun
-from pipelines.resources import MLflowTracking
+from reports.clustering_runs import ClusteringRun
+from resources.mlflow_tracking import MLflowTracking
 
 CLUSTERINGS = ["ap", *(baseline.stem for baseline in BASELINES)]  # asset stems
 NEEDS_FEATURES = {b.stem for b in BASELINES if b.needs == FEATURES}  # not a precomputed distance

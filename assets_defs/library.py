@@ -34,11 +34,11 @@ from motion.library import (
 from motion.serving import frame_table
 from motion.settings import DMPSettings, HMMSettings
 from motion.similarity import Similarity
-from pipelines import plots
 from pipelines.partitions import datasets
-from pipelines.reporting import MODEL_FEATURES, ClusteringRun
-from pipelines.resources import MLflowTracking
-from pipelines.settings import library_dir
+from reports import plots
+from reports.clustering_runs import MODEL_FEATURES, ClusteringRun
+from resources.mlflow_tracking import MLflowTracking
+from resources.paths import library_dir
 
 
 class GenerationConfig(dg.Config):

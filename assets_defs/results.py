@@ -1,6 +1,6 @@
 """experiments_<model>, results and results_report: the paper's experiments and the feature
 variants on one data set, its part of the report, and the report ``docs/results.md`` joining
-every data set's (see motion/experiments.py and pipelines/results_report.py)."""
+every data set's (see motion/experiments.py and reports/results_document.py)."""
 
 import time
 from pathlib import Path
@@ -23,11 +23,11 @@ from motion.hmm import HMM
 from motion.segmentation import Segmentation, true_labels
 from motion.settings import APSettings, DMPSettings, KMedoidsSettings
 from motion.similarity import Similarity, negative_euclidean
-from pipelines import plots
 from pipelines.partitions import datasets
-from pipelines.resources import MLflowTracking
-from pipelines.results_report import ResultsSection, section, write_report
-from pipelines.settings import data_root, docs_dir
+from reports import plots
+from reports.results_document import ResultsSection, section, write_report
+from resources.mlflow_tracking import MLflowTracking
+from resources.paths import data_root, docs_dir
 
 
 class _ExperimentsFields(dg.Config):

@@ -21,10 +21,10 @@ from motion.evaluation import scores
 from motion.robustness import subset_then_full
 from motion.settings import APSettings
 from motion.similarity import Similarity
-from pipelines import plots
 from pipelines.partitions import datasets
-from pipelines.reporting import MODEL_FEATURES, ClusteringRun
-from pipelines.resources import MLflowTracking
+from reports import plots
+from reports.clustering_runs import MODEL_FEATURES, ClusteringRun
+from resources.mlflow_tracking import MLflowTracking
 
 
 class _SweepFields(dg.Config):

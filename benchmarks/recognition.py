@@ -159,7 +159,7 @@ def served_latency(library_path: Path, recording, repeats: int = 20) -> float:
 
     sys.path.insert(0, str(PROJECT))
     from motion.serving import frame_table
-    from pipelines.resources import MLflowTracking
+    from resources.mlflow_tracking import MLflowTracking
 
     with tempfile.TemporaryDirectory() as folder:
         uri = f"sqlite:///{folder}/mlflow.db"

@@ -21,7 +21,7 @@ import dagster as dg
 
 from motion.capture import list_datasets
 from pipelines.partitions import HASH_KEY, PARTITIONS_NAME, dataset_fingerprint, datasets
-from pipelines.settings import data_root
+from resources.paths import data_root
 
 SCHEDULE_CRON = os.environ.get("MOTION_SCHEDULE_CRON", "0 2 * * *")
 SENSOR_INTERVAL = int(os.environ.get("MOTION_SENSOR_INTERVAL", "30"))

@@ -16,10 +16,10 @@ from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
 from motion.models import MOTION_MODELS, MotionModel
 from pipelines.automation import sensor_and_schedule
 from pipelines.executors import executor_from_environment
-from pipelines.messages import APMessageStore
 from pipelines.partitions import register_at_load
-from pipelines.resources import MLflowTracking
-from pipelines.settings import storage_dir
+from resources.ap_messages import APMessageStore
+from resources.mlflow_tracking import MLflowTracking
+from resources.paths import storage_dir
 
 
 def model_assets(model: MotionModel) -> list[dg.AssetsDefinition]:

@@ -23,7 +23,7 @@ from pathlib import Path
 import dagster as dg
 
 from motion.capture import list_datasets
-from pipelines.settings import data_root
+from resources.paths import data_root
 
 PARTITIONS_NAME = "datasets"
 datasets = dg.DynamicPartitionsDefinition(name=PARTITIONS_NAME)

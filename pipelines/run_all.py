@@ -21,7 +21,7 @@ import dagster as dg
 from motion.capture import list_datasets
 from pipelines.definitions import ASSETS, CHECKS, RESOURCES
 from pipelines.partitions import register_datasets
-from pipelines.settings import PROJECT_DIR, data_root, default_tracking_uri, docs_dir
+from resources.paths import PROJECT_DIR, data_root, default_tracking_uri, docs_dir
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from pipelines.settings import PROJECT_DIR
+from resources.paths import PROJECT_DIR
 
 ENTRY_POINTS = [
     ["-m", "motion.blocks"],

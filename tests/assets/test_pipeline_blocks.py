@@ -12,8 +12,8 @@ from motion.algorithms import baselines_for
 from motion.evaluation import scores
 from motion.segmentation import true_labels
 from pipelines.definitions import ASSETS, CHECKS
-from pipelines.messages import APMessageStore
-from pipelines.resources import MLflowTracking
+from resources.ap_messages import APMessageStore
+from resources.mlflow_tracking import MLflowTracking
 from tests.conftest import CLUSTERING_ALGORITHMS
 
 

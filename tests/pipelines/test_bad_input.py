@@ -10,8 +10,8 @@ import mlflow
 import pytest
 
 from pipelines.definitions import ASSETS, CHECKS
-from pipelines.messages import APMessageStore
-from pipelines.resources import MLflowTracking
+from resources.ap_messages import APMessageStore
+from resources.mlflow_tracking import MLflowTracking
 
 SELECTION = ["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
 NAME = "mine"

@@ -9,7 +9,7 @@ from motion.dmp import feature_matrix, fit_dmp
 from motion.importers.uea import import_ts
 from motion.segmentation import SegmentationSettings, segment_dataset
 from motion.similarity import negative_euclidean
-from pipelines.messages import APMessageStore
+from resources.ap_messages import APMessageStore
 from tests.conftest import SHARED_DATA_DIR
 
 SETTINGS = {"preference": "median", "damping": 0.9}

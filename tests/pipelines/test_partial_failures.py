@@ -9,8 +9,8 @@ import pytest
 
 from motion.capture import LabelledInterval, Recording, write_dataset
 from pipelines.definitions import ASSETS, CHECKS
-from pipelines.messages import APMessageStore
-from pipelines.resources import MLflowTracking
+from resources.ap_messages import APMessageStore
+from resources.mlflow_tracking import MLflowTracking
 
 N_CHANNELS = 55  # joint angles of a mocap skeleton
 N_FRAMES = 30

@@ -2,7 +2,7 @@
 
 import pandas as pd
 
-from pipelines.results_report import ResultsSection, variant_verdict, write_report
+from reports.results_document import ResultsSection, variant_verdict, write_report
 
 
 def _rows(dataset, aris):

@@ -1,6 +1,6 @@
 """Where things are written: a run on another data root never touches the committed report."""
 
-from pipelines.settings import PROJECT_DIR, docs_dir
+from resources.paths import PROJECT_DIR, docs_dir
 
 
 def test_report_goes_beside_another_data_root(tmp_path, monkeypatch):
@@ -24,7 +24,7 @@ def test_motion_docs_dir_wins(tmp_path, monkeypatch):
 
 
 def test_the_mlflow_write_lock_is_one_per_store(tmp_path):
-    from pipelines.resources import MLflowTracking
+    from resources.mlflow_tracking import MLflowTracking
 
     one = MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'a.db'}")
     same = MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'a.db'}")

@@ -14,8 +14,8 @@ from motion import blocks as blocks_generator
 from motion.capture import write_dataset
 from motion.serving import frame_table
 from pipelines.definitions import ASSETS
-from pipelines.messages import APMessageStore
-from pipelines.resources import MLflowTracking
+from resources.ap_messages import APMessageStore
+from resources.mlflow_tracking import MLflowTracking
 from tests.servers.processes import environment, free_port, run_command, server
 
 LIBRARY_STEPS = [

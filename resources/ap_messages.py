@@ -29,7 +29,7 @@ import dagster as dg
 import numpy as np
 from pydantic import Field
 
-from pipelines.settings import storage_dir
+from resources.paths import storage_dir
 
 
 class APMessageStore(dg.ConfigurableResource):

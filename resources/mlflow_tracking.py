@@ -25,8 +25,8 @@ import dagster as dg
 import pandas as pd
 from pydantic import Field
 
-from pipelines.locks import exclusive
-from pipelines.settings import EXPERIMENT_NAME, default_tracking_uri
+from resources.locks import exclusive
+from resources.paths import EXPERIMENT_NAME, default_tracking_uri
 
 MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with library models
 PARENT_TAG = "motion.run_level"  # "parent" on the per-run-and-data-set parent runs
@@ -46,7 +46,7 @@ class MLflowTracking(dg.ConfigurableResource):
         return self.tracking_uri or default_tracking_uri()
 
     def lock_name(self) -> str:
-        """The name of this store's write lock (see :func:`pipelines.locks.exclusive`)."""
+        """The name of this store's write lock (see :func:`resources.locks.exclusive`)."""
         return "mlflow-" + hashlib.sha1(self.resolved_uri().encode()).hexdigest()[:16]
 
     def _client(self):

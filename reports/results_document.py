@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 
 from motion.dmp import RIDGE
-from pipelines.locks import exclusive
+from resources.locks import exclusive
 
 # The ARIs a feature variant is judged on, against the paper's features on the same data set.
 VERDICT_ALGORITHMS = ("ap-median", "ap-true-k")

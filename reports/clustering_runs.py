@@ -13,8 +13,8 @@ import pandas as pd
 from motion.evaluation import confusion_table, scores
 from motion.models import MOTION_MODELS
 from motion.segmentation import Segmentation, true_labels
-from pipelines import plots
-from pipelines.resources import MLflowTracking
+from reports import plots
+from resources.mlflow_tracking import MLflowTracking
 
 # the MLflow `features` tag of each model's clusterings: the paper's DMP weights, or the HMMs
 MODEL_FEATURES = {m.id: m.features_tag for m in MOTION_MODELS}

@@ -56,15 +56,15 @@ def evaluation_asset(model: str, has_features: bool = True) -> dg.AssetsDefiniti
         table = comparison_table(runs, not_applicable=missing)
         ap, kmedoids = inputs["ap"], inputs["kmedoids"]
         same = same_exemplars(ap.exemplars, kmedoids.exemplars)
-        ranges = inputs["sweep"]["ranges"]
+        sweep = inputs["sweep"]
+        ranges = sweep.ranges
         subset = inputs["subset"]
         summary = (
             f"# {model.upper()} clusterings of `{context.partition_key}`\n\n"
             f"{table.round(3).to_markdown(index=False)}\n\n"
             f"AP and K-medoids chose the same exemplars: {'yes' if same else 'no'}.\n\n"
-            f"Median preference {inputs['sweep']['median']['preference']:.4g}: "
-            f"{inputs['sweep']['median']['n_clusters']} clusters; minimum preference "
-            f"{inputs['sweep']['min']['preference']:.4g}: {inputs['sweep']['min']['n_clusters']}"
+            f"Median preference {sweep.median.preference:.4g}: {sweep.median.n_clusters} "
+            f"clusters; minimum preference {sweep.min.preference:.4g}: {sweep.min.n_clusters}"
             " clusters.\n\n"
             f"## Stable preference ranges\n\n{ranges.round(4).to_markdown(index=False)}\n\n"
             f"## Subset then full\n\n{subset['survived'].mean():.0%} of {len(subset)} random "

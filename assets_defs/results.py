@@ -1,223 +1,21 @@
-"""experiments_<model>, results and results_report: the paper's experiments and the feature
-variants on one data set, its part of the report, and the report ``docs/results.md`` joining
-every data set's (see motion/experiments.py and reports/results_document.py)."""
+"""results and results_report: one data set's part of the report (its experiments, sweeps and
+subset checks as tables and plots), and the report ``docs/results.md`` joining every data set's
+(see reports/results_document.py)."""
 
-import time
 from pathlib import Path
 
 import dagster as dg
 import pandas as pd
 from pydantic import Field
 
-from assets_defs.config import ap_options, settings_config
-from motion.algorithms import Inputs
 from motion.capture import Dataset, list_datasets
-from motion.experiments import (
-    FEATURE_VARIANTS,
-    VARIANTS_BY_NAME,
-    clustering_rows,
-    dmp_variant_rows,
-    restart_rows,
-)
-from motion.hmm import HMM
-from motion.segmentation import Segmentation, true_labels
-from motion.settings import APSettings, DMPSettings, KMedoidsSettings
-from motion.similarity import Similarity, negative_euclidean
+from motion.experiments import Experiments
+from motion.sweep import PreferenceSweep
 from pipelines.partitions import datasets
 from reports import plots
 from reports.results_document import ResultsSection, section, write_report
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir
-
-
-class _ExperimentsFields(dg.Config):
-    """The experiments: every algorithm at the median, minimum and true-K settings."""
-
-    restart_pool: int = Field(
-        default=200,
-        ge=1,
-        description="single-start K-means/K-medoids runs behind the restart counts",
-    )
-
-
-class _DMPExperimentsFields(_ExperimentsFields):
-    """The experiments on every DMP feature variant."""
-
-    variants: list[str] = Field(
-        default=[v.name for v in FEATURE_VARIANTS],
-        description=f"DMP feature variants to run, from {[v.name for v in FEATURE_VARIANTS]}",
-    )
-
-
-# AP's options and the restarts of K-means/K-medoids at the true K (n_runs)
-ExperimentsConfig = settings_config(
-    "ExperimentsConfig",
-    APSettings,
-    KMedoidsSettings,
-    base=_ExperimentsFields,
-    exclude=("preference", "seed"),
-)
-DMPExperimentsConfig = settings_config(
-    "DMPExperimentsConfig",
-    APSettings,
-    KMedoidsSettings,
-    base=_DMPExperimentsFields,
-    exclude=("preference", "seed"),
-)
-
-
-def no_experiments() -> dict:
-    """The value of an experiments asset for a data set without labels (a fresh one each time)."""
-    return {"rows": pd.DataFrame(), "restarts": pd.DataFrame(), "notes": []}
-
-
-@dg.asset(partitions_def=datasets, group_name="report")
-def experiments_dmp(
-    context: dg.AssetExecutionContext,
-    config: DMPExperimentsConfig,
-    mlflow: MLflowTracking,
-    capture: Dataset,
-    segments: Segmentation,
-) -> dict:
-    """Every algorithm at the median, minimum and true-K settings for every DMP feature
-    variant; restart counts for K-means/K-medoids on the first variant's features. Needs
-    nothing of the HMM branch, so a failure there never holds these rows back.
-
-    Value: {"rows": DataFrame (one row per features and algorithm), "restarts": DataFrame,
-    "notes": list of str}; empty when the data set has no labels.
-    """
-    truth = true_labels(segments)
-    if truth is None:
-        context.log.info(f"{capture.name}: no labels.csv, so no experiments (they need labels)")
-        return no_experiments()
-    unknown = sorted(set(config.variants) - set(VARIANTS_BY_NAME))
-    if unknown:
-        raise ValueError(f"unknown feature variant(s) {unknown}; known: {list(VARIANTS_BY_NAME)}")
-    variants = [VARIANTS_BY_NAME[name] for name in config.variants]
-    options = ap_options(config, capture, "dmp")
-    n_basis = DMPSettings.resolve(capture.defaults, "dmp").n_basis
-    k = len(set(truth))
-    start = time.perf_counter()
-    rows, feature_matrices = dmp_variant_rows(
-        list(segments),
-        truth,
-        variants=variants,
-        default_n_basis=n_basis,
-        ap_options=options,
-        n_runs=config.settings(KMedoidsSettings, capture, "dmp").n_runs,
-        progress=context.log.info,
-    )
-    paper = feature_matrices[variants[0].name]  # restart counts on the first variant's
-    restarts = restart_rows(
-        -negative_euclidean(paper),
-        k,
-        features=paper,
-        pool=config.restart_pool,
-        progress=context.log.info,
-    )
-    return _finish_experiments(
-        context, mlflow, "dmp", rows, restarts, truth, options, start, notes=[]
-    )
-
-
-@dg.asset(partitions_def=datasets, group_name="report")
-def experiments_hmm(
-    context: dg.AssetExecutionContext,
-    config: ExperimentsConfig,
-    mlflow: MLflowTracking,
-    hmm_models: list[HMM],
-    hmm_similarity: Similarity,
-) -> dict:
-    """AP and the baselines at the median, minimum and true-K settings on the HMM distances,
-    and the K-medoids restart count. Value as ``experiments_dmp``'s; ``notes`` name the
-    segments whose HMM is a fallback fit with fewer states."""
-    segments = hmm_similarity.segments
-    truth = true_labels(segments)
-    if truth is None:
-        return no_experiments()
-    options = ap_options(config, hmm_similarity, "hmm")
-    start = time.perf_counter()
-    context.log.info("HMM distances: AP and baselines")
-    rows = [
-        {"model": "hmm", "features": "hmm", "feature_seconds": 0.0, **row}
-        for row in clustering_rows(
-            hmm_similarity.matrix,
-            truth,
-            ap_options=options,
-            n_runs=config.settings(KMedoidsSettings, hmm_similarity, "hmm").n_runs,
-        )
-    ]
-    distances = Inputs.from_similarity(hmm_similarity.matrix).distances
-    restarts = restart_rows(distances, len(set(truth)), pool=config.restart_pool)
-    fallbacks = [
-        s.segment_id for s, m in zip(segments, hmm_models, strict=True) if m.collapsed_states
-    ]
-    notes = []
-    if fallbacks:
-        notes.append(
-            f"{len(fallbacks)} of {len(segments)} HMMs are fallback fits with fewer states "
-            f"(Baum-Welch collapsed with the configured number): {', '.join(fallbacks[:10])}"
-            + (" ..." if len(fallbacks) > 10 else "")
-        )
-    return _finish_experiments(
-        context, mlflow, "hmm", rows, restarts, truth, options, start, notes=notes
-    )
-
-
-def _finish_experiments(context, mlflow, model, rows, restarts, truth, ap_options, start, notes):
-    """Table the rows, log each as an MLflow run (tag experiment=results), describe them in
-    the metadata; returns the asset value."""
-    k = len(set(truth))
-    table = pd.DataFrame(rows)
-    table["n_true_classes"], table["n_segments"] = k, len(truth)
-    restarts = pd.DataFrame([{"model": model, **row} for row in restarts])
-    seconds = time.perf_counter() - start
-    context.log.info(f"{len(table)} {model} experiment rows and restart counts in {seconds:.0f} s")
-    for record in table.to_dict("records"):
-        mlflow.log_run(
-            context,
-            run_name=f"{record['algorithm']} · {record['model']} · {record['features']}",
-            tags={
-                "model": record["model"],
-                "algorithm": record["algorithm"],
-                "features": record["features"],
-                "experiment": "results",
-                **({"note": record["note"]} if record.get("note") else {}),
-            },
-            params={
-                "target_n_clusters": k,
-                "preference": record["preference"],
-                "n_basis": record.get("n_basis"),
-                "ridge": record.get("ridge"),
-                **ap_options,
-            },
-            metrics={
-                "n_clusters": record["n_clusters"],
-                "ari": record["ari"],
-                "nmi": record["nmi"],
-                "purity": record["purity"],
-                "iterations": record["iterations"],
-                "converged": None if record["converged"] is None else float(record["converged"]),
-                "reached_target_k": float(record["n_clusters"] == k)
-                if record["algorithm"].endswith("true-k")
-                else None,
-                "seconds": record["seconds"] + record["feature_seconds"],
-            },
-        )
-    context.add_output_metadata(
-        {
-            "rows": len(table),
-            "seconds": round(seconds, 1),
-            "table": dg.MetadataValue.md(
-                table[["features", "algorithm", "n_clusters", "ari", "note"]]
-                .round(3)
-                .to_markdown(index=False)
-            ),
-            "restarts": dg.MetadataValue.md(restarts.round(3).to_markdown(index=False)),
-            "notes": dg.MetadataValue.json(notes),
-        }
-    )
-    return {"rows": table, "restarts": restarts, "notes": notes}
 
 
 @dg.asset(
@@ -236,10 +34,10 @@ def results(
     context: dg.AssetExecutionContext,
     mlflow: MLflowTracking,
     capture: Dataset,
-    experiments_dmp: dict,
-    experiments_hmm: dict,
-    sweep_dmp: dict,
-    sweep_hmm: dict,
+    experiments_dmp: Experiments,
+    experiments_hmm: Experiments,
+    sweep_dmp: PreferenceSweep,
+    sweep_hmm: PreferenceSweep,
     subset_dmp: pd.DataFrame,
     subset_hmm: pd.DataFrame,
 ) -> ResultsSection:
@@ -247,9 +45,9 @@ def results(
     ``results_report`` asset), also logged to the data set's MLflow parent run."""
     name = context.partition_key
     both = (experiments_dmp, experiments_hmm)
-    rows = pd.concat([e["rows"] for e in both], ignore_index=True)
-    restarts = pd.concat([e["restarts"] for e in both], ignore_index=True)
-    notes = [note for e in both for note in e.get("notes", [])]
+    rows = pd.concat([e.rows for e in both], ignore_index=True)
+    restarts = pd.concat([e.restarts for e in both], ignore_index=True)
+    notes = [note for e in both for note in e.notes]
     if rows.empty:
         context.log.info(f"{name}: no experiments (no labels); not in docs/results.md")
         return ResultsSection(name, "")
@@ -338,11 +136,11 @@ def results_report(context: dg.AssetExecutionContext, config: ResultsConfig, sec
     return text
 
 
-def _sweep_figure(sweep: dict, name: str, model: str):
-    table = sweep["sweep"]
+def _sweep_figure(sweep: PreferenceSweep, name: str, model: str):
+    table = sweep.table
     return plots.sweep_curve(
         table["preference"].to_numpy(),
         table["n_clusters"].to_numpy(),
         f"preference sweep · {model} · {name}",
-        marks=[(key, sweep[key]["preference"]) for key in ("median", "min")],
+        marks=[(key, named.preference) for key, named in sweep.named.items()],
     )

@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
 from motion.affinity import affinity_propagation, preference_for_k
 from motion.algorithms import Inputs, baselines_for
@@ -157,6 +158,18 @@ def clustering_rows(
 
         row(f"{baseline.id}-true-k", run_baseline)
     return rows
+
+
+@dataclass(frozen=True)
+class Experiments:
+    """One model's experiments on one data set: ``rows`` DataFrame (one row per features and
+    algorithm: :func:`clustering_rows`' columns and the data set's ``n_true_classes``,
+    ``n_segments``), ``restarts`` DataFrame (:func:`restart_rows` per algorithm and start),
+    ``notes`` what a reader of the rows must know. All empty for a data set without labels."""
+
+    rows: pd.DataFrame = field(default_factory=pd.DataFrame)
+    restarts: pd.DataFrame = field(default_factory=pd.DataFrame)
+    notes: tuple[str, ...] = ()
 
 
 RESTART_LADDER = (1, 2, 5, 10, 20, 50, 100)

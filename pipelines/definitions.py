@@ -8,11 +8,13 @@ from assets_defs.clustering import clustering_assets
 from assets_defs.comparison import dmp_vs_hmm
 from assets_defs.dmp import dmp_models, dmp_similarity
 from assets_defs.evaluation import evaluation_asset
+from assets_defs.experiments import experiments_dmp, experiments_hmm
 from assets_defs.hmm import hmm_models, hmm_similarity
 from assets_defs.library import generated_dmp, motion_library_asset
-from assets_defs.results import experiments_dmp, experiments_hmm, results, results_report
+from assets_defs.results import results, results_report
 from assets_defs.segments import segments
-from assets_defs.sweeps import preference_sweep_asset, subset_then_full_asset
+from assets_defs.subset_check import subset_then_full_asset
+from assets_defs.sweeps import preference_sweep_asset
 from motion.models import MOTION_MODELS, MotionModel
 from pipelines.automation import sensor_and_schedule
 from pipelines.executors import executor_from_environment

@@ -117,11 +117,11 @@ def print_tables(result, name: str) -> None:
             continue
         sweep = result.output_for_node(f"preference_sweep_{model}")
         print(
-            f"AP at the median preference ({sweep['median']['preference']:.4g}): "
-            f"{sweep['median']['n_clusters']} clusters; at the minimum "
-            f"({sweep['min']['preference']:.4g}): {sweep['min']['n_clusters']} clusters."
+            f"AP at the median preference ({sweep.median.preference:.4g}): "
+            f"{sweep.median.n_clusters} clusters; at the minimum "
+            f"({sweep.min.preference:.4g}): {sweep.min.n_clusters} clusters."
         )
-        ranges = sweep["ranges"]
+        ranges = sweep.ranges
         print("Stable preference ranges (2 or more grid points):")
         print(ranges[ranges["n_points"] >= 2].round(4).to_markdown(index=False))
     print(f"Dagster run {result.run_id}")

@@ -18,6 +18,7 @@ from pathlib import Path
 import pandas as pd
 
 from motion.dmp import RIDGE
+from motion.sweep import PreferenceSweep
 from resources.locks import exclusive
 
 # The ARIs a feature variant is judged on, against the paper's features on the same data set.
@@ -31,7 +32,7 @@ def section(
     dataset: str,
     rows: pd.DataFrame,
     restarts: pd.DataFrame,
-    sweeps: dict[str, dict],
+    sweeps: dict[str, PreferenceSweep],
     subsets: dict[str, pd.DataFrame],
     images: dict[str, str],
     description: str = "",
@@ -57,13 +58,13 @@ def section(
         lines += _headline(paper) + [""]
         sweep = sweeps.get(model)
         if sweep is not None:
-            ranges = sweep["ranges"]
+            ranges = sweep.ranges
             stable = ranges[ranges["n_points"] >= 2]
             lines += [
-                f"Preference sweep ({len(sweep['sweep'])} preferences): median "
-                f"{sweep['median']['preference']:.4g} gives {sweep['median']['n_clusters']} "
-                f"clusters, minimum {sweep['min']['preference']:.4g} gives "
-                f"{sweep['min']['n_clusters']}. Stable ranges (2 or more grid points):",
+                f"Preference sweep ({len(sweep.table)} preferences): median "
+                f"{sweep.median.preference:.4g} gives {sweep.median.n_clusters} "
+                f"clusters, minimum {sweep.min.preference:.4g} gives "
+                f"{sweep.min.n_clusters}. Stable ranges (2 or more grid points):",
                 "",
                 stable.round(4).to_markdown(index=False) if len(stable) else "(none)",
                 "",

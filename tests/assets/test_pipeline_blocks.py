@@ -65,12 +65,12 @@ def test_default_preference_lies_in_the_stable_four_cluster_range(full_run):
     sweep = full_run.output_for_node("preference_sweep_dmp")
     dataset = full_run.output_for_node("capture")
     default = float(dataset.defaults["dmp"]["preference"])
-    ranges = sweep["ranges"]
+    ranges = sweep.ranges
     four = ranges[ranges["n_clusters"] == 4]
     assert len(four) == 1, ranges
     assert four["preference_low"].iloc[0] <= default <= four["preference_high"].iloc[0]
     assert four["n_points"].iloc[0] >= 5  # a range, not a lucky grid point
-    assert sweep["median"]["n_clusters"] == 2
+    assert sweep.median.n_clusters == 2
 
 
 def test_median_preference_splits_left_to_right_from_right_to_left(full_run, store):
@@ -178,7 +178,7 @@ def test_hmm_branch_on_blocks(full_run):
     sweep = full_run.output_for_node("preference_sweep_hmm")
     # ap_hmm runs at the median preference (blocks sets no HMM preference)
     assert ap.params["preference"] == "median"
-    assert sweep["median"]["n_clusters"] == ap.n_clusters
+    assert sweep.median.n_clusters == ap.n_clusters
     # a clean split: no cluster mixes left-to-right with right-to-left motions
     truth = true_labels(full_run.output_for_node("segments"))
     direction = np.array([label.startswith("LR") for label in truth])
@@ -249,14 +249,14 @@ def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store)
 
 def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
     dmp, hmm = (full_run.output_for_node(f"experiments_{m}") for m in ("dmp", "hmm"))
-    rows = pd.concat([dmp["rows"], hmm["rows"]])
-    restarts = pd.concat([dmp["restarts"], hmm["restarts"]])
+    rows = pd.concat([dmp.rows, hmm.rows])
+    restarts = pd.concat([dmp.restarts, hmm.restarts])
     paper = rows[(rows["model"] == "dmp") & (rows["features"] == "paper")].set_index("algorithm")
     assert (paper.loc[paper.index.str.endswith("true-k"), "n_clusters"] == 4).all()
     assert paper.loc["ap-true-k", "ari"] == 1.0
     # the median preference gives the direction split, as ap-median in the sweep
     sweep = full_run.output_for_node("preference_sweep_dmp")
-    assert paper.loc["ap-median", "n_clusters"] == sweep["median"]["n_clusters"] == 2
+    assert paper.loc["ap-median", "n_clusters"] == sweep.median.n_clusters == 2
     assert set(rows["features"]) == {
         "paper",
         "start-goal",
@@ -284,7 +284,7 @@ def test_results_report_is_written_and_logged(full_run, store):
     client = mlflow.tracking.MlflowClient(tracking_uri=store["uri"])
     experiment = client.get_experiment_by_name("motion-prototypes")
     runs = client.search_runs([experiment.experiment_id], "tags.experiment = 'results'")
-    rows = [full_run.output_for_node(f"experiments_{m}")["rows"] for m in ("dmp", "hmm")]
+    rows = [full_run.output_for_node(f"experiments_{m}").rows for m in ("dmp", "hmm")]
     assert len(runs) == sum(len(r) for r in rows)
     ap_k = [
         r

@@ -108,7 +108,7 @@ def test_fallback_fits_are_named_in_metadata_and_check(mocap_with_held_poses):
     check = check_result(result, "hmm_fits_have_the_configured_states")
     assert not check.passed and check.severity == dg.AssetCheckSeverity.WARN
     assert "rec04" in check.metadata["segments_and_states"].value
-    notes = result.output_for_node("experiments_hmm")["notes"]  # what the report says
+    notes = result.output_for_node("experiments_hmm").notes  # what the report says
     assert len(notes) == 1 and "2 of 18 HMMs are fallback fits" in notes[0]
     assert "rec04, rec11" in notes[0]
 
@@ -151,10 +151,10 @@ def test_a_data_set_of_identical_segments_is_one_group(tmp_path):
     ap = result.output_for_node("ap_dmp")
     assert ap.n_clusters == 1 and ap.converged and ap.labels.tolist() == [0] * 8
     sweep = result.output_for_node("preference_sweep_dmp")
-    assert sweep["sweep"]["n_clusters"].tolist() == [1]
-    assert sweep["median"]["n_clusters"] == sweep["min"]["n_clusters"] == 1
+    assert sweep.table["n_clusters"].tolist() == [1]
+    assert sweep.median.n_clusters == sweep.min.n_clusters == 1
     messages = [record.message for record in instance.all_logs(result.run_id)]
     assert any("all 8 segments are alike (every dmp distance is 0)" in m for m in messages)
-    rows = result.output_for_node("experiments_dmp")["rows"]
+    rows = result.output_for_node("experiments_dmp").rows
     paper = rows[rows["features"] == "paper"].set_index("algorithm")
     assert paper.loc["ap-true-k", "note"] == "reached K = 1, not 2"

@@ -1,0 +1,98 @@
+"""subset_then_full_<model>: whether the clusters AP finds on random subsets of the segments
+survive on the full set (the paper's check)."""
+
+import dagster as dg
+import pandas as pd
+from pydantic import Field
+
+from assets_defs.config import settings_config
+from motion.robustness import subset_then_full
+from motion.settings import APSettings
+from motion.similarity import Similarity
+from pipelines.partitions import datasets
+from reports.clustering_runs import MODEL_FEATURES, ClusteringRun
+from resources.mlflow_tracking import MLflowTracking
+
+
+class _SubsetFields(dg.Config):
+    """The subset-then-full check: AP on random subsets vs. on all segments."""
+
+    fraction: float = Field(
+        default=0.7, gt=0.0, lt=1.0, description="share of the segments in each subset"
+    )
+    n_trials: int = Field(default=10, ge=1, description="random subsets")
+    seed: int = 0
+
+
+SubsetConfig = settings_config("SubsetConfig", APSettings, base=_SubsetFields)
+
+
+def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
+    @dg.asset(
+        name=f"subset_then_full_{model}",
+        partitions_def=datasets,
+        group_name=model,
+        ins={"similarity": dg.AssetIn(f"{model}_similarity"), "ap_run": dg.AssetIn(f"ap_{model}")},
+    )
+    def subset_check(
+        context: dg.AssetExecutionContext,
+        config: SubsetConfig,
+        mlflow: MLflowTracking,
+        similarity: Similarity,
+        ap_run: ClusteringRun,
+    ) -> pd.DataFrame:
+        """AP on random subsets vs. AP on all segments (``ap_<model>``): one row per trial."""
+        options = config.settings(APSettings, similarity, model).params()
+        # Same numeric preference as the full run, so that subset and full set are comparable.
+        options["preference"] = ap_run.params["preference_value"]
+        with mlflow.nested_run(
+            context,
+            run_name=f"ap-subset · {model}",
+            tags={"model": model, "algorithm": "ap-subset", "features": MODEL_FEATURES[model]},
+        ) as run_id:
+            trials = subset_then_full(
+                similarity.matrix,
+                ap_run.labels,
+                fraction=config.fraction,
+                n_trials=config.n_trials,
+                seed=config.seed,
+                **options,
+            )
+            table = pd.DataFrame(
+                {
+                    "trial": range(len(trials)),
+                    "subset_size": [len(t.subset) for t in trials],
+                    "subset_clusters": [t.subset_result.n_clusters for t in trials],
+                    "full_clusters": ap_run.n_clusters,
+                    "ari_with_full": [t.ari_with_full for t in trials],
+                    "survived": [t.survived for t in trials],
+                    "nested": [t.nested for t in trials],
+                }
+            )
+            survived = float(table["survived"].mean())
+            mlflow.log_values(
+                run_id,
+                params={
+                    **similarity.settings,
+                    **options,
+                    "fraction": config.fraction,
+                    "n_trials": config.n_trials,
+                    "seed": config.seed,
+                },
+                metrics={
+                    "survived_fraction": survived,
+                    "ari_with_full_mean": float(table["ari_with_full"].mean()),
+                },
+                artifacts={"subset_trials.csv": table},
+            )
+        context.add_output_metadata(
+            {
+                "survived_fraction": survived,
+                "nested_fraction": float(table["nested"].mean()),
+                "trials": dg.MetadataValue.md(table.round(3).to_markdown(index=False)),
+                "mlflow_run_id": run_id,
+            }
+        )
+        return table
+
+    return subset_check

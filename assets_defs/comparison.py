@@ -2,26 +2,13 @@
 which recordings they group differently, and whether they choose the same exemplars."""
 
 import dagster as dg
-import numpy as np
-import pandas as pd
 
-from motion.evaluation import scores
+from motion.evaluation import PartitionComparison, compare_partitions
 from motion.segmentation import Segmentation
 from pipelines.partitions import datasets
 from reports import plots
 from reports.clustering_runs import ClusteringRun
 from resources.mlflow_tracking import MLflowTracking
-
-
-def grouped_differently(labels_a: np.ndarray, labels_b: np.ndarray) -> np.ndarray:
-    """Indices of points not in the cluster of ``labels_b`` that best matches their
-    ``labels_a`` cluster (the cluster of b sharing most members with it)."""
-    different = []
-    for k in np.unique(labels_a):
-        members = np.flatnonzero(labels_a == k)
-        match = np.bincount(labels_b[members]).argmax()
-        different.extend(members[labels_b[members] != match].tolist())
-    return np.array(sorted(different), dtype=int)
 
 
 @dg.asset(partitions_def=datasets, group_name="comparison")
@@ -31,19 +18,19 @@ def dmp_vs_hmm(
     segments: Segmentation,
     ap_dmp: ClusteringRun,
     ap_hmm: ClusteringRun,
-) -> dict:
+) -> PartitionComparison:
     """Contingency of DMP vs. HMM clusters, the segments grouped differently (both ways), the
     agreement (ARI) and the exemplars the two choose in common."""
-    ids = np.array([s.segment_id for s in segments])
-    contingency = pd.crosstab(
-        pd.Series(ap_dmp.labels, name="DMP cluster"), pd.Series(ap_hmm.labels, name="HMM cluster")
+    comparison = compare_partitions(
+        [s.segment_id for s in segments],
+        ap_dmp.labels,
+        ap_dmp.exemplars,
+        ap_hmm.labels,
+        ap_hmm.exemplars,
+        names=("DMP", "HMM"),
     )
-    differently = sorted(
-        set(ids[grouped_differently(ap_dmp.labels, ap_hmm.labels)])
-        | set(ids[grouped_differently(ap_hmm.labels, ap_dmp.labels)])
-    )
-    shared = sorted(set(ids[ap_dmp.exemplars]) & set(ids[ap_hmm.exemplars]))
-    agreement = scores(ap_dmp.labels, ap_hmm.labels)["ari"]
+    contingency, agreement = comparison.contingency, comparison.ari
+    differently, shared = comparison.grouped_differently, comparison.exemplars_in_common
     fig = plots.confusion_heatmap(
         contingency / contingency.to_numpy().sum(axis=0, keepdims=True),
         f"DMP (rows) vs HMM (columns) clusters · {context.partition_key} · ARI {agreement:.2f}",
@@ -71,9 +58,4 @@ def dmp_vs_hmm(
         }
     )
     plots.close(fig)
-    return {
-        "ari": agreement,
-        "contingency": contingency,
-        "grouped_differently": differently,
-        "exemplars_in_common": shared,
-    }
+    return comparison

@@ -5,7 +5,7 @@ import numpy as np
 
 from assets_defs.config import DMPConfig, DMPSimilarityConfig
 from motion.capture import Dataset
-from motion.dmp import DMP, feature_matrix, fit_dmp, rollout
+from motion.dmp import DMP, feature_matrix, fit_dmp, reproduction_error
 from motion.segmentation import Segmentation
 from motion.settings import DMPSettings, DMPSimilaritySettings
 from motion.similarity import Similarity, negative_euclidean
@@ -24,11 +24,7 @@ def dmp_models(
     models = [
         fit_dmp(s.times, s.values, channels=capture.channels, **settings.params()) for s in segments
     ]
-    errors = []
-    for model, segment in zip(models, segments, strict=True):
-        _, reproduced = rollout(model)
-        n = min(len(reproduced), segment.n_frames)
-        errors.append(float(np.max(np.abs(reproduced[:n] - segment.values[:n]))))
+    errors = [reproduction_error(m, s.values) for m, s in zip(models, segments, strict=True)]
     context.add_output_metadata(
         {
             "models": len(models),

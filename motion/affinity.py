@@ -382,6 +382,36 @@ def extend_messages(
     return grown[0], grown[1]
 
 
+def carry_messages(
+    old_ids: list[str],
+    old_messages: tuple[np.ndarray, np.ndarray],
+    old_S: np.ndarray,
+    new_ids: list[str],
+    new_S: np.ndarray,
+) -> tuple[tuple[np.ndarray, np.ndarray], int] | None:
+    """Messages (R, A) of an earlier run on points ``old_ids`` (similarity ``old_S``) laid out
+    for the points ``new_ids`` (similarity ``new_S``): pairs of points in both keep their
+    messages, new points start from zero. Returns them with the number of points carried over,
+    or None when no point is in both or the similarities of the shared points differ (another
+    matrix: data or similarity settings changed, so nothing can be carried over)."""
+    position = {point: index for index, point in enumerate(old_ids)}
+    new_index = [i for i, point in enumerate(new_ids) if point in position]
+    if not new_index:
+        return None
+    old_index = [position[new_ids[i]] for i in new_index]
+    if not np.array_equal(
+        np.asarray(new_S)[np.ix_(new_index, new_index)], old_S[np.ix_(old_index, old_index)]
+    ):
+        return None
+    n = len(new_ids)
+    carried = []
+    for M in old_messages:
+        laid_out = np.zeros((n, n), M.dtype)
+        laid_out[np.ix_(new_index, new_index)] = M[np.ix_(old_index, old_index)]
+        carried.append(laid_out)
+    return (carried[0], carried[1]), len(new_index)
+
+
 def _validated(S, damping, max_iter, convergence_iter, dtype=np.float64) -> np.ndarray:
     S = np.ascontiguousarray(S, dtype=dtype)
     if S.ndim != 2 or S.shape[0] != S.shape[1] or S.shape[0] == 0:

@@ -228,3 +228,11 @@ def rollout(
 def feature_matrix(dmps: list[DMP]) -> np.ndarray:
     """The paper's features: each DMP's stacked weights, one row per DMP, (n, C * n_basis)."""
     return np.stack([dmp.feature_vector for dmp in dmps])
+
+
+def reproduction_error(model: DMP, positions: np.ndarray) -> float:
+    """Largest absolute difference (channel units) between the rollout of ``model`` and the
+    demonstration ``positions`` (T, C) it was fitted to, over the frames both have."""
+    _, reproduced = rollout(model)
+    n = min(len(reproduced), len(positions))
+    return float(np.max(np.abs(reproduced[:n] - positions[:n])))

@@ -4,9 +4,13 @@
   class (or the majority class when a method has no exemplars), columns = true classes, each
   column normalised to sum to 1 (the share of a class that went to each cluster).
 - :func:`scores`: adjusted Rand index, normalised mutual information, purity.
+- :func:`compare_partitions`: two clusterings of the same segments side by side (the paper's
+  DMP vs. HMM discussion).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -70,3 +74,45 @@ def confusion_table(labels_pred, labels_true, exemplars=None, ids=None) -> pd.Da
 def same_exemplars(exemplars_a, exemplars_b) -> bool:
     """Whether two methods chose exactly the same recordings as exemplars."""
     return set(np.asarray(exemplars_a).tolist()) == set(np.asarray(exemplars_b).tolist())
+
+
+def grouped_differently(labels_a: np.ndarray, labels_b: np.ndarray) -> np.ndarray:
+    """Indices of points not in the cluster of ``labels_b`` that best matches their
+    ``labels_a`` cluster (the cluster of b sharing most members with it)."""
+    different = []
+    for k in np.unique(labels_a):
+        members = np.flatnonzero(labels_a == k)
+        match = np.bincount(labels_b[members]).argmax()
+        different.extend(members[labels_b[members] != match].tolist())
+    return np.array(sorted(different), dtype=int)
+
+
+@dataclass(frozen=True)
+class PartitionComparison:
+    """Two clusterings a and b of the same n segments: ``contingency`` (K_a, K_b) counts,
+    ``ari`` between them, the segment ids ``grouped_differently`` (either way round) and the
+    ``exemplars_in_common``."""
+
+    contingency: pd.DataFrame
+    ari: float
+    grouped_differently: list[str]
+    exemplars_in_common: list[str]
+
+
+def compare_partitions(
+    segment_ids, labels_a, exemplars_a, labels_b, exemplars_b, names=("a", "b")
+) -> PartitionComparison:
+    """Compare labels (n,) and exemplar indices of two clusterings of ``segment_ids`` (n,);
+    ``names`` label the contingency table's axes."""
+    ids = np.asarray(segment_ids)
+    labels_a, labels_b = np.asarray(labels_a), np.asarray(labels_b)
+    contingency = pd.crosstab(
+        pd.Series(labels_a, name=f"{names[0]} cluster"),
+        pd.Series(labels_b, name=f"{names[1]} cluster"),
+    )
+    differently = sorted(
+        set(ids[grouped_differently(labels_a, labels_b)])
+        | set(ids[grouped_differently(labels_b, labels_a)])
+    )
+    shared = sorted(set(ids[exemplars_a]) & set(ids[exemplars_b]))
+    return PartitionComparison(contingency, scores(labels_a, labels_b)["ari"], differently, shared)

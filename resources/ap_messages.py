@@ -29,6 +29,7 @@ import dagster as dg
 import numpy as np
 from pydantic import Field
 
+from motion.affinity import carry_messages
 from resources.paths import storage_dir
 
 
@@ -68,22 +69,7 @@ class APMessageStore(dg.ConfigurableResource):
             R_old, A_old, S_old = saved["R"], saved["A"], saved["S"]
         if not partial and set(old_ids) != set(segment_ids):
             return None
-        position = {segment: index for index, segment in enumerate(old_ids)}
-        new_index = [i for i, segment in enumerate(segment_ids) if segment in position]
-        if not new_index:
-            return None
-        old_index = [position[segment_ids[i]] for i in new_index]
-        same = np.array_equal(
-            np.asarray(similarity)[np.ix_(new_index, new_index)],
-            S_old[np.ix_(old_index, old_index)],
-        )
-        if not same:  # another matrix (data or similarity settings changed): start cold
-            return None
-        n = len(segment_ids)
-        R, A = np.zeros((n, n), R_old.dtype), np.zeros((n, n), A_old.dtype)
-        R[np.ix_(new_index, new_index)] = R_old[np.ix_(old_index, old_index)]
-        A[np.ix_(new_index, new_index)] = A_old[np.ix_(old_index, old_index)]
-        return (R, A), len(new_index)
+        return carry_messages(old_ids, (R_old, A_old), S_old, segment_ids, similarity)
 
     def save(
         self,

@@ -221,12 +221,12 @@ def test_dmp_vs_hmm(full_run):
     dmp, hmm = full_run.output_for_node("ap_dmp"), full_run.output_for_node("ap_hmm")
     counts = np.zeros((dmp.n_clusters, hmm.n_clusters), dtype=int)  # counted independently
     np.add.at(counts, (dmp.labels, hmm.labels), 1)
-    assert np.array_equal(comparison["contingency"].to_numpy(), counts)
-    assert comparison["ari"] == pytest.approx(adjusted_rand_score(dmp.labels, hmm.labels))
+    assert np.array_equal(comparison.contingency.to_numpy(), counts)
+    assert comparison.ari == pytest.approx(adjusted_rand_score(dmp.labels, hmm.labels))
     # a segment is grouped differently when its HMM cluster is not its DMP cluster's usual one
     ids = np.array([s.segment_id for s in full_run.output_for_node("segments")])
     usual = counts.argmax(axis=1)[dmp.labels]
-    assert set(ids[hmm.labels != usual]) <= set(comparison["grouped_differently"])
+    assert set(ids[hmm.labels != usual]) <= set(comparison.grouped_differently)
 
 
 def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store):

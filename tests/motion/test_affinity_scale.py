@@ -14,6 +14,7 @@ from sklearn.neighbors import NearestNeighbors
 from motion.affinity import (
     AffinityPropagationWarning,
     affinity_propagation,
+    carry_messages,
     extend_messages,
     merge_clusters,
     preference_for_k,
@@ -234,3 +235,21 @@ def test_merging_sub_clusters_recovers_the_blobs():
     labels, merged_exemplars = merge_clusters(S, halves, exemplars, 2)
     assert adjusted_rand_score(labels, truth) == 1.0
     assert all(labels[e] == c for c, e in enumerate(merged_exemplars))
+
+
+def test_carried_messages_follow_their_points_and_refuse_another_matrix():
+    rng = np.random.default_rng(3)
+    S = -rng.random((4, 4))
+    R, A = rng.random((4, 4)), rng.random((4, 4))
+    order = [2, 0, 3]  # point "d" (3) kept, "b" (1) dropped, "e" added at the end
+    new_ids = ["c", "a", "d", "e"]
+    new_S = np.zeros((4, 4))
+    new_S[:3, :3] = S[np.ix_(order, order)]
+    (R2, A2), carried = carry_messages(list("abcd"), (R, A), S, new_ids, new_S)
+    assert carried == 3
+    assert np.array_equal(R2[:3, :3], R[np.ix_(order, order)])
+    assert np.array_equal(A2[:3, :3], A[np.ix_(order, order)])
+    assert not R2[3].any() and not A2[:, 3].any()  # the new point starts from zero
+    new_S[0, 1] += 1e-9  # any change to a shared pair is another matrix
+    assert carry_messages(list("abcd"), (R, A), S, new_ids, new_S) is None
+    assert carry_messages(list("abcd"), (R, A), S, ["x", "y"], np.zeros((2, 2))) is None

@@ -135,3 +135,16 @@ def test_fit_rejects_bad_input():
         fit_dmp(np.array([0.0, 0.1]), np.zeros((2, 1)))
     with pytest.raises(ValueError, match="ridge"):
         fit_dmp(np.arange(5.0), np.zeros((5, 1)), ridge=-1)
+
+
+def test_reproduction_error_is_the_largest_deviation_of_the_rollout():
+    from motion.dmp import reproduction_error
+
+    t = np.linspace(0.0, 1.0, 60)
+    positions = np.stack([np.sin(3 * t), t**2], axis=1)
+    model = fit_dmp(t, positions)
+    _, reproduced = rollout(model)
+    expected = np.abs(reproduced[: len(t)] - positions).max()
+    assert reproduction_error(model, positions) == pytest.approx(expected)
+    shifted = positions + np.array([0.0, 0.5])  # a demonstration the model was not fitted to
+    assert reproduction_error(model, shifted) > reproduction_error(model, positions) + 0.4

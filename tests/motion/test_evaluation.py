@@ -5,7 +5,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from motion.evaluation import confusion_table, purity, relabel, same_exemplars, scores
+from motion.evaluation import (
+    compare_partitions,
+    confusion_table,
+    purity,
+    relabel,
+    same_exemplars,
+    scores,
+)
 
 
 def test_confusion_table_is_column_normalised_and_named_by_exemplar():
@@ -37,3 +44,26 @@ def test_scores_do_not_depend_on_cluster_names(labels):
 def test_same_exemplars():
     assert same_exemplars([3, 1], np.array([1, 3]))
     assert not same_exemplars([3, 1], [1, 4])
+
+
+@given(st.lists(st.integers(0, 4), min_size=2, max_size=30), st.permutations(range(5)))
+def test_a_relabelled_partition_compares_as_identical(labels, names):
+    labels = np.array(labels)
+    renamed = np.array(names)[labels]
+    ids = [f"s{i}" for i in range(len(labels))]
+    exemplars = np.array([np.flatnonzero(labels == k)[0] for k in np.unique(labels)])
+    same = compare_partitions(ids, labels, exemplars, renamed, exemplars)
+    assert same.ari == pytest.approx(1.0)
+    assert same.grouped_differently == []
+    assert same.exemplars_in_common == sorted(ids[i] for i in exemplars)
+    assert same.contingency.to_numpy().sum() == len(labels)
+    assert (same.contingency.to_numpy() > 0).sum() == len(np.unique(labels))  # a bijection
+
+
+def test_a_moved_segment_is_grouped_differently():
+    a = np.array([0, 0, 0, 1, 1, 1])
+    b = np.array([0, 0, 1, 1, 1, 1])  # the third segment moved to the other cluster
+    comparison = compare_partitions(list("uvwxyz"), a, [0, 3], b, [0, 4])
+    assert comparison.grouped_differently == ["w"]
+    assert comparison.exemplars_in_common == ["u"]
+    assert comparison.contingency.loc[0, 1] == 1

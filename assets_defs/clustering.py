@@ -74,50 +74,22 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"all {len(ids)} segments are alike (every distance is {-alike:g}): one group at "
             f"any preference up to {alike:g}"
         )
-    asset = f"ap_{inputs.model}"
-    # Messages belong to one similarity (the store compares its content) and one set of AP
-    # options; the settings behind S are in the key so that a change never reuses a file.
-    settings = {**options, **similarity.settings}
-    store = inputs.message_store
-    warm = None
-    if store is not None:
-        warm = store.warm_start(asset, context.partition_key, settings, ids, S, config.incremental)
-    result = affinity_propagation(
+    result, warm = _ap_with_saved_messages(
+        inputs.message_store,
+        f"ap_{inputs.model}",
+        context.partition_key,
+        {**options, **similarity.settings},
+        ids,
         S,
-        **options,
-        init_messages=warm[0] if warm else None,
-        return_messages=store is not None,
+        options,
+        config.incremental,
     )
-    if store is not None:
-        store.save(
-            asset,
-            context.partition_key,
-            settings,
-            ids,
-            S,
-            result.messages,
-            result.converged,
-        )
     if warm:
         context.log.info(
             f"warm start from the last run's messages ({warm[1]} of {len(ids)} "
             f"segments carried over): {result.n_iter} iterations"
         )
-    if result.retried:
-        context.log.warning(
-            f"AP did not converge at damping {ap.damping}; repeated with adaptive damping: "
-            + (
-                f"converged at damping {result.damping:g} in {result.n_iter} iterations"
-                if result.converged
-                else "did not converge either"
-            )
-        )
-    if not result.converged:
-        context.log.warning(
-            f"AP did not converge in {result.n_iter} iterations ({result.n_clusters} "
-            "exemplars at the last one): the result is marked non-converged everywhere it is "
-            "used; raise max_iter or damping"
-        )
+    _warn_about_convergence(context, result, ap.damping)
     return Outcome(
         labels=result.labels,
         params={
@@ -142,6 +114,42 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             "warm_started_segments": warm[1] if warm else 0,
         },
     )
+
+
+def _ap_with_saved_messages(store, asset, partition, settings, ids, S, options, incremental):
+    """AP on ``S``, warm-started from ``store``'s messages of the last run with the same
+    ``settings`` (the settings behind S are among them, so a change never reuses a file; the
+    store also compares S itself), saving this run's. Returns (result, warm start or None)."""
+    warm = None
+    if store is not None:
+        warm = store.warm_start(asset, partition, settings, ids, S, incremental)
+    result = affinity_propagation(
+        S,
+        **options,
+        init_messages=warm[0] if warm else None,
+        return_messages=store is not None,
+    )
+    if store is not None:
+        store.save(asset, partition, settings, ids, S, result.messages, result.converged)
+    return result, warm
+
+
+def _warn_about_convergence(context, result, damping: float) -> None:
+    if result.retried:
+        context.log.warning(
+            f"AP did not converge at damping {damping}; repeated with adaptive damping: "
+            + (
+                f"converged at damping {result.damping:g} in {result.n_iter} iterations"
+                if result.converged
+                else "did not converge either"
+            )
+        )
+    if not result.converged:
+        context.log.warning(
+            f"AP did not converge in {result.n_iter} iterations ({result.n_clusters} "
+            "exemplars at the last one): the result is marked non-converged everywhere it is "
+            "used; raise max_iter or damping"
+        )
 
 
 KMEANS_INITS = KMeansSettings.field_info("init").metadata["choices"]

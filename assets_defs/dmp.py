@@ -5,10 +5,11 @@ import numpy as np
 
 from assets_defs.config import DMPConfig, DMPSimilarityConfig
 from motion.capture import Dataset
-from motion.dmp import DMP, feature_matrix, fit_dmp, reproduction_error
+from motion.dmp import DMP, reproduction_error
+from motion.models import MODEL_BY_ID
 from motion.segmentation import Segmentation
 from motion.settings import DMPSettings, DMPSimilaritySettings
-from motion.similarity import Similarity, negative_euclidean
+from motion.similarity import Similarity
 from pipelines.partitions import datasets
 
 
@@ -21,9 +22,7 @@ def dmp_models(
 ) -> list[DMP]:
     """A DMP (eqs. 1-3) per segment; its stacked weights are the segment's feature vector."""
     settings = config.settings(DMPSettings, capture, "dmp")
-    models = [
-        fit_dmp(s.times, s.values, channels=capture.channels, **settings.params()) for s in segments
-    ]
+    models = MODEL_BY_ID["dmp"].fit(segments, settings, capture.channels)
     errors = [reproduction_error(m, s.values) for m, s in zip(models, segments, strict=True)]
     context.add_output_metadata(
         {
@@ -49,8 +48,7 @@ def dmp_similarity(
     the weight vectors, the segments and every setting that shaped S (what the clusterings
     need)."""
     settings = config.settings(DMPSimilaritySettings, capture, "dmp")
-    features = feature_matrix(dmp_models)
-    S = negative_euclidean(features, squared=settings.squared)
+    S, features = MODEL_BY_ID["dmp"].similarity(dmp_models, segments, settings)
     off_diagonal = S[~np.eye(len(S), dtype=bool)]
     context.add_output_metadata(
         {

@@ -8,7 +8,8 @@ import numpy as np
 
 from assets_defs.config import HMMConfig, HMMDistanceConfig
 from motion.capture import Dataset
-from motion.hmm import HMM, Standardiser, fit_hmm, hmm_distances
+from motion.hmm import HMM
+from motion.models import MODEL_BY_ID
 from motion.segmentation import Segmentation
 from motion.settings import HMMDistanceSettings, HMMSettings
 from motion.similarity import Similarity
@@ -28,17 +29,8 @@ def hmm_models(
     the metadata, the check ``hmm_fits_have_the_configured_states`` and the report)."""
     settings = config.settings(HMMSettings, capture, "hmm")
     n_states = settings.n_states
-    standardise = Standardiser.fit([s.values for s in segments])
-    models = []
     start = time.perf_counter()
-    for number, segment in enumerate(segments):
-        try:
-            model = fit_hmm(standardise(segment.values), **settings.fit_options())
-        except ValueError as error:
-            raise ValueError(f"segment {segment.segment_id}: {error}") from error
-        models.append(model)
-        if (number + 1) % 50 == 0 or number + 1 == len(segments):
-            context.log.info(f"fitted {number + 1} of {len(segments)} HMMs")
+    models = MODEL_BY_ID["hmm"].fit(segments, settings, capture.channels, context.log.info)
     seconds = time.perf_counter() - start
     not_converged = [s.segment_id for s, m in zip(segments, models, strict=True) if not m.converged]
     flagged = {
@@ -84,14 +76,8 @@ def hmm_similarity(
     not apply)."""
     settings = config.settings(HMMDistanceSettings, capture, "hmm")
     start = time.perf_counter()
-    distances = hmm_distances(
-        hmm_models,
-        [s.n_frames for s in segments],
-        settings.n_samples,
-        settings.distance_seed,
-        sample_length=settings.sample_length,
-        progress=context.log.info,
-    )
+    S, _ = MODEL_BY_ID["hmm"].similarity(hmm_models, segments, settings, context.log.info)
+    distances = -S
     seconds = time.perf_counter() - start
     context.log.info(f"{len(hmm_models)}^2 HMM distances in {seconds:.1f} s")
     off_diagonal = distances[~np.eye(len(distances), dtype=bool)]

@@ -46,12 +46,11 @@ from motion.dmp import DMP, fit_dmp
 from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
 from motion.hmm import HMM, Standardiser, fit_hmm, log_likelihoods
 from motion.hmm import sample as sample_hmm
-from motion.models import MODEL_IDS
+from motion.models import MODEL_BY_ID, MODEL_IDS
 from motion.segmentation import Segment, segment_recording, settings_for
 from motion.settings import (
     APSettings,
     DMPSettings,
-    HMMDistanceSettings,
     HMMSettings,
     SegmentationSettings,
 )
@@ -605,7 +604,6 @@ def library_from_dataset(
     assets build theirs from the stored assets instead (same steps, any config).
     """
     from motion.affinity import affinity_propagation
-    from motion.hmm import hmm_distances
     from motion.segmentation import segment_dataset
     from motion.similarity import negative_euclidean
 
@@ -628,19 +626,15 @@ def library_from_dataset(
         fps=dataset.fps,
     )
     features = np.stack([_features(settings, s.times, s.values) for s in segments])
+    motion_model = MODEL_BY_ID[model]
     hmms = None
     if model == "dmp":
         S = negative_euclidean(features)
     else:
-        hmms = [_fit_hmm(settings, s.values) for s in segments]
-        distance = HMMDistanceSettings.resolve(dataset.defaults, "hmm")
-        S = -hmm_distances(
-            hmms,
-            [s.n_frames for s in segments],
-            distance.n_samples,
-            distance.distance_seed,
-            sample_length=distance.sample_length,
-        )
+        fit_settings = motion_model.fit_settings.resolve(dataset.defaults, model)
+        hmms = motion_model.fit(segments, fit_settings, dataset.channels)
+        distance = motion_model.similarity_settings.resolve(dataset.defaults, model)
+        S, _ = motion_model.similarity(hmms, segments, distance)
     ap = APSettings.resolve(dataset.defaults, model, preference=preference)
     result = affinity_propagation(S, **ap.params())
     return build_library(

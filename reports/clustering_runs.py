@@ -93,31 +93,9 @@ def report_clustering(
     n_clusters = int(len(np.unique(labels[valid])))
 
     title = f"{algorithm} on {model} · {dataset} · {n_clusters} clusters"
-    figures, artifacts = {}, {}
-    artifacts["labels.csv"] = segment_table(segments, labels, exemplars)
-    if exemplars is not None:
-        artifacts["exemplars.csv"] = pd.DataFrame(
-            {
-                "cluster": np.arange(len(exemplars)),
-                "segment_id": [segments[int(e)].segment_id for e in exemplars],
-                "index": exemplars,
-            }
-        )
-    confusion = None
-    if run_scores and valid.all():
-        ids = [s.segment_id for s in segments]
-        confusion = confusion_table(labels, truth, exemplars, ids)
-        artifacts["confusion.csv"] = confusion
-        figures["confusion.png"] = plots.confusion_heatmap(confusion, title)
-    if valid.all():
-        figures["similarity_by_cluster.png"] = plots.similarity_by_cluster(
-            similarity, labels, title
-        )
-        figures["clusters.png"] = plots.cluster_overlays(
-            segments, labels, exemplars, channels, title
-        )
-    images = {name: plots.png_bytes(fig) for name, fig in figures.items()}
-    plots.close(*figures.values())
+    artifacts, images, confusion = _artifacts(
+        segments, labels, exemplars, truth if run_scores else None, channels, similarity, title
+    )
     metrics = {
         "n_clusters": n_clusters,
         **run_scores,
@@ -134,28 +112,15 @@ def report_clustering(
         tags={"note": note} if note else {},
     )
 
-    metadata = {
-        "n_clusters": n_clusters,
-        "seconds": round(seconds, 4),
-        "mlflow_run_id": run_id,
-        **{key: round(value, 4) for key, value in run_scores.items()},
-    }
-    if n_iter is not None:
-        metadata["iterations"] = n_iter
-    if converged is not None:
-        metadata["converged"] = bool(converged)
-    if note:
-        metadata["note"] = note
+    metadata = _metadata(run_id, n_clusters, run_scores, n_iter, converged, seconds, note)
     if confusion is not None:
         metadata["confusion"] = dg.MetadataValue.md(confusion.round(2).to_markdown())
-    if "confusion.png" in images:
-        metadata["confusion_plot"] = dg.MetadataValue.md(
-            plots.markdown_image(images["confusion.png"], "confusion matrix")
-        )
-    if "clusters.png" in images:
-        metadata["clusters_plot"] = dg.MetadataValue.md(
-            plots.markdown_image(images["clusters.png"], "segments per cluster")
-        )
+    for image, name, alt in (
+        ("confusion.png", "confusion_plot", "confusion matrix"),
+        ("clusters.png", "clusters_plot", "segments per cluster"),
+    ):
+        if image in images:
+            metadata[name] = dg.MetadataValue.md(plots.markdown_image(images[image], alt))
     context.add_output_metadata(metadata)
     return ClusteringRun(
         model=model,
@@ -170,3 +135,52 @@ def report_clustering(
         mlflow_run_id=run_id,
         details={**(details or {}), "note": note},
     )
+
+
+def _artifacts(segments, labels, exemplars, truth, channels, similarity, title):
+    """The MLflow artifacts of a clustering: tables (labels, exemplars, confusion when
+    ``truth`` is given), and PNG images; and the confusion table (None without truth or when
+    some segment has no cluster)."""
+    valid = labels >= 0
+    figures, artifacts = {}, {"labels.csv": segment_table(segments, labels, exemplars)}
+    if exemplars is not None:
+        artifacts["exemplars.csv"] = pd.DataFrame(
+            {
+                "cluster": np.arange(len(exemplars)),
+                "segment_id": [segments[int(e)].segment_id for e in exemplars],
+                "index": exemplars,
+            }
+        )
+    confusion = None
+    if truth is not None and valid.all():
+        ids = [s.segment_id for s in segments]
+        confusion = confusion_table(labels, truth, exemplars, ids)
+        artifacts["confusion.csv"] = confusion
+        figures["confusion.png"] = plots.confusion_heatmap(confusion, title)
+    if valid.all():
+        figures["similarity_by_cluster.png"] = plots.similarity_by_cluster(
+            similarity, labels, title
+        )
+        figures["clusters.png"] = plots.cluster_overlays(
+            segments, labels, exemplars, channels, title
+        )
+    images = {name: plots.png_bytes(fig) for name, fig in figures.items()}
+    plots.close(*figures.values())
+    return artifacts, images, confusion
+
+
+def _metadata(run_id, n_clusters, run_scores, n_iter, converged, seconds, note) -> dict:
+    """The Dagster metadata of a clustering asset (without its tables and plots)."""
+    metadata = {
+        "n_clusters": n_clusters,
+        "seconds": round(seconds, 4),
+        "mlflow_run_id": run_id,
+        **{key: round(value, 4) for key, value in run_scores.items()},
+    }
+    if n_iter is not None:
+        metadata["iterations"] = n_iter
+    if converged is not None:
+        metadata["converged"] = bool(converged)
+    if note:
+        metadata["note"] = note
+    return metadata

@@ -19,15 +19,13 @@ import dagster as dg
 import pydantic
 from pydantic import Field
 
+from motion.algorithms import BASELINES
 from motion.settings import (
     APSettings,
     DMPSettings,
     DMPSimilaritySettings,
     HMMDistanceSettings,
     HMMSettings,
-    KMeansSettings,
-    KMedoidsSettings,
-    NoSettings,
     SegmentationSettings,
     Settings,
     bounds_text,
@@ -146,9 +144,12 @@ class BaselineConfig(dg.Config):
 
 # the Dagster config of each baseline, by the settings class it takes (see motion.algorithms)
 BASELINE_CONFIGS: dict[type[Settings], type[dg.Config]] = {
-    NoSettings: settings_config("BaselineConfig", NoSettings, base=BaselineConfig),
-    KMeansSettings: settings_config("KMeansConfig", KMeansSettings, base=BaselineConfig),
-    KMedoidsSettings: settings_config("KMedoidsConfig", KMedoidsSettings, base=BaselineConfig),
+    cls: settings_config(
+        f"{cls.__name__.removesuffix('Settings').removeprefix('No')}BaselineConfig",
+        cls,
+        base=BaselineConfig,
+    )
+    for cls in dict.fromkeys(baseline.settings for baseline in BASELINES)
 }
 
 

@@ -107,9 +107,8 @@ def experiments_dmp(
         pool=config.restart_pool,
         progress=context.log.info,
     )
-    return _finish_experiments(
-        context, mlflow, "dmp", rows, restarts, truth, options, start, notes=[]
-    )
+    shaped_by = {**segments.fit_settings(), **options}  # n_basis and ridge are per row
+    return _finish_experiments(context, mlflow, "dmp", rows, restarts, truth, shaped_by, start, [])
 
 
 @dg.asset(partitions_def=datasets, group_name="report")
@@ -151,14 +150,16 @@ def experiments_hmm(
             f"(Baum-Welch collapsed with the configured number): {', '.join(fallbacks[:10])}"
             + (" ..." if len(fallbacks) > 10 else "")
         )
+    shaped_by = {**hmm_similarity.settings, **options}
     return _finish_experiments(
-        context, mlflow, "hmm", rows, restarts, truth, options, start, notes=notes
+        context, mlflow, "hmm", rows, restarts, truth, shaped_by, start, notes
     )
 
 
-def _finish_experiments(context, mlflow, model, rows, restarts, truth, ap_options, start, notes):
-    """Table the rows, log each as an MLflow run (tag experiment=results), describe them in
-    the metadata; returns the asset value."""
+def _finish_experiments(context, mlflow, model, rows, restarts, truth, shaped_by, start, notes):
+    """Table the rows, log each as an MLflow run (tag experiment=results; params: the row's
+    own settings and ``shaped_by``, every setting behind the rows), describe them in the
+    metadata; returns the asset value."""
     k = len(set(truth))
     table = pd.DataFrame(rows)
     table["n_true_classes"], table["n_segments"] = k, len(truth)
@@ -179,9 +180,9 @@ def _finish_experiments(context, mlflow, model, rows, restarts, truth, ap_option
             params={
                 "target_n_clusters": k,
                 "preference": record["preference"],
+                **shaped_by,
                 "n_basis": record.get("n_basis"),
                 "ridge": record.get("ridge"),
-                **ap_options,
             },
             metrics={
                 "n_clusters": record["n_clusters"],

@@ -153,41 +153,16 @@ def affinity_propagation(
             "init_messages": init_messages,
             "return_messages": return_messages,
         }
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", AffinityPropagationWarning)
-            first = affinity_propagation(S, **options)
-            if first.converged:
-                return first
-            again = affinity_propagation(S, adaptive_damping=True, **options)
-        if again.converged:
-            return replace(again, retried=True)
-        cycling = f" (exemplar sets cycling with period {first.oscillation_period})"
-        warnings.warn(
-            f"Affinity propagation did not converge in {max_iter} iterations"
-            f"{cycling if first.oscillated else ''}, nor with adaptive damping (up to "
-            f"{again.damping:g}); the result is the first run's last exemplar set",
-            AffinityPropagationWarning,
-            stacklevel=2,
-        )
-        return replace(first, retried=True)
+        return _with_one_adaptive_retry(S, options)
     dtype = np.dtype(dtype)
     if dtype not in (np.float32, np.float64):
         raise ValueError(f"dtype must be float32 or float64, got {dtype}")
     S = _validated(S, damping, max_iter, convergence_iter, dtype)
     n = S.shape[0]
     pref = resolve_preference(S, preference)
-    if n == 1:
-        one = np.zeros(1, dtype=int)
-        return APResult(one, one, 0, True, float(pref[0]), pref, None, damping)
-    alike = all_alike(S)
-    if alike is not None and np.all(pref <= alike):
-        # Every point is as similar to every other (e.g. identical segments): one exemplar
-        # beats any other choice (with the median preference, = the similarity, it ties with
-        # every partition). Message passing would only cycle between equivalent answers.
-        labels, exemplars = np.zeros(n, dtype=int), np.zeros(1, dtype=int)
-        net = net_similarity(S, pref, labels, exemplars)
-        messages = (np.zeros((n, n), dtype), np.zeros((n, n), dtype)) if return_messages else None
-        return APResult(labels, exemplars, 0, True, net, pref, None, damping, messages)
+    trivial = _one_group(S, pref, damping, return_messages)
+    if trivial is not None:
+        return trivial
     if noise_seed is not None:
         rng = np.random.default_rng(noise_seed)
         scale = np.finfo(dtype).eps * np.abs(S) + np.finfo(dtype).tiny * 100
@@ -227,6 +202,47 @@ def affinity_propagation(
         run.damping,
         messages,
     )
+
+
+def _one_group(S: np.ndarray, pref: np.ndarray, damping: float, return_messages: bool):
+    """The answer without message passing when there is one group: a single point, or points
+    all as similar to each other as ``pref`` allows (e.g. identical segments: one exemplar
+    beats any other choice; with the median preference, = the similarity, it ties with every
+    partition, and message passing would only cycle between equivalent answers). Else None."""
+    n = S.shape[0]
+    if n == 1:
+        one = np.zeros(1, dtype=int)
+        return APResult(one, one, 0, True, float(pref[0]), pref, None, damping)
+    alike = all_alike(S)
+    if alike is None or not np.all(pref <= alike):
+        return None
+    labels, exemplars = np.zeros(n, dtype=int), np.zeros(1, dtype=int)
+    net = net_similarity(S, pref, labels, exemplars)
+    zeros = (np.zeros((n, n), S.dtype), np.zeros((n, n), S.dtype)) if return_messages else None
+    return APResult(labels, exemplars, 0, True, net, pref, None, damping, zeros)
+
+
+def _with_one_adaptive_retry(S: np.ndarray, options: dict) -> APResult:
+    """AP with ``options``; when it does not converge, once more from the same start with
+    adaptive damping. The repeat's result if it converged, else the first run's (with a
+    warning); ``retried`` says whether a repeat was run."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        first = affinity_propagation(S, **options)
+        if first.converged:
+            return first
+        again = affinity_propagation(S, adaptive_damping=True, **options)
+    if again.converged:
+        return replace(again, retried=True)
+    cycling = f" (exemplar sets cycling with period {first.oscillation_period})"
+    warnings.warn(
+        f"Affinity propagation did not converge in {options['max_iter']} iterations"
+        f"{cycling if first.oscillated else ''}, nor with adaptive damping (up to "
+        f"{again.damping:g}); the result is the first run's last exemplar set",
+        AffinityPropagationWarning,
+        stacklevel=3,  # the caller of affinity_propagation
+    )
+    return replace(first, retried=True)
 
 
 def all_alike(S: np.ndarray) -> float | None:

@@ -204,7 +204,15 @@ def read_recording_csv(
     rows = list(csv.reader(io.StringIO(read_text(csv_path), newline=""), delimiter=delimiter))
     if not rows:
         raise CaptureError(f"{csv_path}: file is empty (expected a header row of channel names)")
-    header = [name.strip() for name in rows[0]]
+    header = _checked_header(csv_path, rows[0], delimiter)
+    values = _frame_values(csv_path, header, rows[1:], delimiter)
+    channels, times, values = _split_times(csv_path, header, values, fps, time_column)
+    return Recording(csv_path.stem, channels, times, values)
+
+
+def _checked_header(csv_path: Path, first_row: list[str], delimiter: str) -> list[str]:
+    """The channel names of a recording's header row; CaptureError naming what is wrong."""
+    header = [name.strip() for name in first_row]
     if len(header) == 1:
         other = next((d for d in (";", "\t", ",", "|") if d != delimiter and d in header[0]), None)
         if other is not None:
@@ -213,12 +221,16 @@ def read_recording_csv(
                 f"{other!r}-separated, expected {delimiter!r}"
             )
     if any(name == "" for name in header):
-        raise CaptureError(f"{csv_path}:1: header has an empty column name: {rows[0]}")
+        raise CaptureError(f"{csv_path}:1: header has an empty column name: {first_row}")
     if all(is_number(name) for name in header):
         raise CaptureError(f"{csv_path}:1: missing header row (first row is all numbers)")
     if len(set(header)) != len(header):
         raise CaptureError(f"{csv_path}:1: duplicate column names in header {header}")
-    data_rows = rows[1:]
+    return header
+
+
+def _frame_values(csv_path: Path, header: list[str], data_rows, delimiter: str) -> np.ndarray:
+    """The frames (T, len(header)) as numbers; CaptureError naming the line and the column."""
     if not data_rows:
         raise CaptureError(f"{csv_path}: header only, no frames")
     values = np.empty((len(data_rows), len(header)))
@@ -251,6 +263,12 @@ def read_recording_csv(
                 )
             values[index, column] = number
 
+    return values
+
+
+def _split_times(csv_path: Path, header, values, fps, time_column):
+    """(channels, times (T,) in seconds, values (T, C)): the time column taken out, or times
+    from ``fps``; CaptureError when the times cannot be right."""
     if time_column in header:
         time_index = header.index(time_column)
         times = values[:, time_index].copy()
@@ -282,7 +300,7 @@ def read_recording_csv(
         raise CaptureError(f"{csv_path}:1: no channel columns besides '{time_column}'")
     if values.shape[0] < 2:
         raise CaptureError(f"{csv_path}: only one frame; a motion needs at least two")
-    return Recording(csv_path.stem, channels, times, values)
+    return channels, times, values
 
 
 def _read_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledInterval, ...]:

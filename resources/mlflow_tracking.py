@@ -28,6 +28,8 @@ from pydantic import Field
 from resources.locks import exclusive
 from resources.paths import EXPERIMENT_NAME, default_tracking_uri
 
+# MLflow 3's experiment type, as its UI sets it ("Model training" vs "GenAI apps & agents")
+EXPERIMENT_KIND_TAG, MODEL_TRAINING_KIND = "mlflow.experimentKind", "custom_model_development"
 MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with library models
 PARENT_TAG = "motion.run_level"  # "parent" on the per-run-and-data-set parent runs
 HOST_TAG, PID_TAG = "motion.host", "motion.pid"  # the process that opened a nested run
@@ -55,11 +57,20 @@ class MLflowTracking(dg.ConfigurableResource):
         return MlflowClient(tracking_uri=self.resolved_uri())
 
     def _experiment_id(self, client) -> str:
+        """The experiment's id, created as a model-training experiment when it is new (MLflow
+        3 otherwise opens an experiment without that tag in its GenAI view, "Send your first
+        trace", hiding the runs); an existing experiment without the tag gets it."""
         experiment = client.get_experiment_by_name(self.experiment_name)
         if experiment is not None:
+            if experiment.tags.get(EXPERIMENT_KIND_TAG) is None:
+                client.set_experiment_tag(
+                    experiment.experiment_id, EXPERIMENT_KIND_TAG, MODEL_TRAINING_KIND
+                )
             return experiment.experiment_id
         return client.create_experiment(
-            self.experiment_name, artifact_location=_artifact_location(self.resolved_uri())
+            self.experiment_name,
+            artifact_location=_artifact_location(self.resolved_uri()),
+            tags={EXPERIMENT_KIND_TAG: MODEL_TRAINING_KIND},
         )
 
     def _parent_run_id(self, client, experiment_id: str, dagster_run_id: str, dataset: str) -> str:

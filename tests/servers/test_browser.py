@@ -204,3 +204,20 @@ def test_mlflow_compares_the_blocks_runs(stack, launched_run, browser):
     text = page.inner_text("body")
     for run in clusterings:
         assert run.info.run_name in text
+
+
+def test_mlflow_opens_the_experiment_on_its_runs(stack, launched_run, browser):
+    """The experiment is a model-training one: its page lists the runs, not MLflow 3's GenAI
+    start page ("Send your first trace")."""
+    client = MlflowClient(tracking_uri=stack["mlflow"])
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    assert experiment.tags.get("mlflow.experimentKind") == "custom_model_development"
+    parents = client.search_runs(
+        [experiment.experiment_id], "tags.`motion.run_level` = 'parent'", max_results=10
+    )
+    assert parents
+    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    page.goto(f"{stack['mlflow']}/#/experiments/{experiment.experiment_id}", wait_until="load")
+    page.get_by_text(parents[0].info.run_name, exact=False).first.wait_for(timeout=UI_DEADLINE_MS)
+    page.screenshot(path=str(ARTIFACTS / "mlflow-experiment.png"))
+    assert "Send your first trace" not in page.inner_text("body")

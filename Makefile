@@ -21,8 +21,12 @@ $(STAMP): requirements.lock pyproject.toml
 
 install: $(STAMP)
 
-run: $(STAMP) natops
+# the project's Dagster instance: SQLite in $(DAGSTER_HOME), configured by deploy/dagster.yaml
+$(DAGSTER_HOME)/dagster.yaml:
 	mkdir -p $(DAGSTER_HOME)
+	cp deploy/dagster.yaml $@
+
+run: $(STAMP) natops $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m pipelines.run_all
 
 # docs/results.md again from the stored values of the last `make run` (experiments + results).
@@ -50,8 +54,7 @@ format: $(STAMP)
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-ui: $(STAMP)
-	mkdir -p $(DAGSTER_HOME)
+ui: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/dagster dev -w workspace.yaml
 
 mlflow-ui: $(STAMP)

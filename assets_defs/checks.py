@@ -3,6 +3,8 @@ assets where a failure makes their results meaningless (blocking=True: the downs
 the same run are skipped). Each check is partitioned like its asset: it checks the data set of
 the run (without ``partitions_def`` a check loads every partition of its asset)."""
 
+import warnings
+
 import dagster as dg
 import numpy as np
 
@@ -13,6 +15,12 @@ from motion.segmentation import Segmentation
 from motion.similarity import Similarity, identical_pairs
 from pipelines.partitions import datasets
 from reports.clustering_runs import ClusteringRun
+
+# Partitioned checks are a Dagster preview feature; they are what makes a check load only its
+# run's data set, so the preview notice is silenced here (once per import) and nowhere else.
+warnings.filterwarnings(
+    "ignore", message="Specifying a partitions_def on an AssetCheckSpec", category=dg.PreviewWarning
+)
 
 # A DMP of fewer frames is fitted but barely determined (10 basis functions per channel).
 MIN_FRAMES = 10

@@ -82,6 +82,11 @@ def evaluation_asset(model: str, has_features: bool = True) -> dg.AssetsDefiniti
                 "summary": dg.MetadataValue.md(summary),
             }
         )
+        # the run's summary in its log (and on the console of `dagster asset materialize`)
+        context.log.info(
+            f"{model.upper()} clusterings of {context.partition_key}:\n"
+            + table.round(3).to_markdown(index=False)
+        )
         return table
 
     return evaluation

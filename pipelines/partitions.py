@@ -64,6 +64,11 @@ def register_at_load() -> None:
     registers the folders later then).
     """
     if not os.environ.get("DAGSTER_HOME"):
+        logging.getLogger(__name__).warning(
+            "DAGSTER_HOME is not set: this instance is temporary and knows no data-set "
+            "partitions; set it to the project's instance first (export "
+            "DAGSTER_HOME=$PWD/.dagster, as make run and make ui do)"
+        )
         return
     try:
         with dg.DagsterInstance.get() as instance:

@@ -12,16 +12,14 @@ stored values (``--select experiments_dmp --select experiments_hmm --select resu
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from pathlib import Path
 
 import dagster as dg
 
 from motion.capture import list_datasets
-from pipelines.definitions import ASSETS, CHECKS, RESOURCES
+from pipelines.definitions import ASSETS, defs, everything_job
 from pipelines.partitions import register_datasets
-from resources.paths import PROJECT_DIR, data_root, default_tracking_uri, docs_dir
+from resources.paths import dagster_home, data_root, default_tracking_uri, docs_dir
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,20 +46,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     # The same instance as `make ui` and the CLI, so the runs show in the UI.
-    os.environ.setdefault("DAGSTER_HOME", str(PROJECT_DIR / ".dagster"))
-    Path(os.environ["DAGSTER_HOME"]).mkdir(parents=True, exist_ok=True)
+    dagster_home()
     instance = dg.DagsterInstance.get()
     register_datasets(instance, names)
     failures = []
     for name in names:
         count = len(args.select) if args.select else len(ASSETS)
         print(f"\n=== {name}: materializing {count} assets ===", flush=True)
-        result = dg.materialize(
-            [*ASSETS, *CHECKS],
-            selection=args.select,
+        # the named job (not an ephemeral one), so that the run shows as "everything" on the
+        # UI's Overview timeline; in-process, one step at a time
+        result = defs.get_job_def(everything_job.name).execute_in_process(
             partition_key=name,
-            resources=RESOURCES,
             instance=instance,
+            asset_selection=[dg.AssetKey(key) for key in args.select] if args.select else None,
             run_config={"loggers": {"console": {"config": {"log_level": args.log_level}}}},
             raise_on_error=False,
         )
@@ -72,8 +69,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"Dagster run {result.run_id}")
         else:
             print_tables(result, name)
-    print(f"\nMLflow store: {default_tracking_uri()} (experiment motion-prototypes)")
-    print(f"Report: {docs_dir() / 'results.md'}")
+    print(
+        "\nNext:\n"
+        f"  {docs_dir() / 'results.md'}: the report\n"
+        "  make ui: the runs and assets in the Dagster UI (http://127.0.0.1:3000)\n"
+        f"  make mlflow-ui: every clustering in MLflow (http://127.0.0.1:5000; store "
+        f"{default_tracking_uri()}, experiment motion-prototypes)"
+    )
     if failures:
         # last, so that the cause is what a user sees at the end of a long log
         print(f"\n{len(failures)} step(s) failed; the other branches' results are above:")

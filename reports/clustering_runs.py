@@ -122,6 +122,7 @@ def report_clustering(
         if image in images:
             metadata[name] = dg.MetadataValue.md(plots.markdown_image(images[image], alt))
     context.add_output_metadata(metadata)
+    context.log.info(summary_line(algorithm, model, dataset, n_clusters, run_scores, converged))
     return ClusteringRun(
         model=model,
         algorithm=algorithm,
@@ -135,6 +136,17 @@ def report_clustering(
         mlflow_run_id=run_id,
         details={**(details or {}), "note": note},
     )
+
+
+def summary_line(algorithm, model, dataset, n_clusters, run_scores, converged) -> str:
+    """One line saying what a clustering found, e.g. 'ap on dmp · blocks: 4 clusters,
+    ARI 1.000, converged'."""
+    parts = [f"{n_clusters} clusters"]
+    if "ari" in run_scores:
+        parts.append(f"ARI {run_scores['ari']:.3f}")
+    if converged is not None:
+        parts.append("converged" if converged else "NOT converged")
+    return f"{algorithm} on {model} · {dataset}: " + ", ".join(parts)
 
 
 def _artifacts(segments, labels, exemplars, truth, channels, similarity, title):

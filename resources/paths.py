@@ -18,6 +18,19 @@ def data_root() -> Path:
     return Path(os.environ.get("MOTION_DATA_DIR", PROJECT_DIR / "data")).resolve()
 
 
+def dagster_home() -> Path:
+    """The Dagster instance folder: ``$DAGSTER_HOME``, else ``.dagster`` in the project (which
+    then becomes ``$DAGSTER_HOME``); created with ``deploy/dagster.yaml`` when it has no
+    ``dagster.yaml``, so that Dagster does not warn about a missing instance configuration."""
+    os.environ.setdefault("DAGSTER_HOME", str(PROJECT_DIR / ".dagster"))
+    home = Path(os.environ["DAGSTER_HOME"])
+    home.mkdir(parents=True, exist_ok=True)
+    config = home / "dagster.yaml"
+    if not config.exists():
+        config.write_text((PROJECT_DIR / "deploy" / "dagster.yaml").read_text())
+    return home
+
+
 def storage_dir() -> Path:
     """Where asset values are pickled: ``$DAGSTER_HOME/storage`` or ``.dagster/storage``."""
     home = os.environ.get("DAGSTER_HOME")

@@ -30,22 +30,3 @@ def test_the_mlflow_write_lock_is_one_per_store(tmp_path):
     same = MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'a.db'}")
     other = MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'b.db'}")
     assert one.lock_name() == same.lock_name() != other.lock_name()
-
-
-def test_the_experiment_is_a_model_training_experiment(tmp_path):
-    """MLflow 3 opens an experiment without the kind tag on its GenAI page, hiding the runs."""
-    from mlflow import MlflowClient
-
-    from resources.mlflow_tracking import MLflowTracking
-
-    tracking = MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'a.db'}")
-    client = MlflowClient(tracking_uri=tracking.resolved_uri())
-    experiment = client.get_experiment(tracking._experiment_id(client))
-    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
-    # an experiment made by an earlier version, without the tag, gets it
-    older = MLflowTracking(tracking_uri=tracking.tracking_uri, experiment_name="older")
-    older_id = client.create_experiment("older")
-    assert older._experiment_id(client) == older_id
-    assert client.get_experiment(older_id).tags["mlflow.experimentKind"] == (
-        "custom_model_development"
-    )

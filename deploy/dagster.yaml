@@ -1,0 +1,6 @@
+# The project's Dagster instance ($DAGSTER_HOME, `.dagster/` in the project by default): run,
+# event and schedule storage in SQLite files in that folder (Dagster's default). `make` and
+# `python -m pipelines.run_all` copy this file there when the folder has no dagster.yaml; for a
+# shared instance use dagster.postgres.yaml instead.
+telemetry:
+  enabled: false  # the machines this runs on may have no internet; no first-run banner either

@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n=== {name}: materializing {count} assets ===", flush=True)
         # the named job (not an ephemeral one), so that the run shows as "everything" on the
         # UI's Overview timeline; in-process, one step at a time
-        result = defs.get_job_def(everything_job.name).execute_in_process(
+        result = defs.resolve_job_def(everything_job.name).execute_in_process(
             partition_key=name,
             instance=instance,
             asset_selection=[dg.AssetKey(key) for key in args.select] if args.select else None,

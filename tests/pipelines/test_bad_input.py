@@ -4,6 +4,7 @@ history left as they were."""
 
 import os
 import shutil
+from pathlib import Path
 
 import dagster as dg
 import mlflow
@@ -305,3 +306,18 @@ def test_make_run_ends_with_the_failed_steps_own_message(world, mine, capsys):
     assert "Error occurred while executing" not in message
     print_tables(result, NAME)
     assert "DMP models: not materialized" in capsys.readouterr().out
+
+
+def test_make_run_launches_the_named_job_and_says_where_to_look(world, monkeypatch, capsys):
+    from pipelines.run_all import main
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", world["uri"])
+    assert main(["--dataset", NAME, "--select", "capture", "--log-level", "WARNING"]) == 0
+    out = capsys.readouterr().out
+    assert "Next:" in out and "make ui" in out and "make mlflow-ui" in out
+    home = Path(os.environ["DAGSTER_HOME"])
+    assert "telemetry" in (home / "dagster.yaml").read_text()  # the project's instance config
+    with dg.DagsterInstance.get() as instance:
+        (latest,) = instance.get_runs(limit=1)
+    assert latest.job_name == "everything"  # on the Overview timeline under its name
+    assert latest.tags.get("dagster/partition") == NAME

@@ -25,7 +25,7 @@ from motion.similarity import Similarity
 from pipelines.partitions import datasets
 from reports.clustering_runs import MODEL_FEATURES, ClusteringRun, report_clustering
 from resources.ap_messages import APMessageStore
-from resources.mlflow_tracking import MLflowTracking
+from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
 
 
 @dataclass
@@ -237,7 +237,12 @@ def clustering_asset(
         **ap_run,
     ) -> ClusteringRun:
         inputs = Inputs(similarity, ap_run.get("ap_run"), ap_messages if name == "ap" else None)
-        tags = {"model": model, "algorithm": algorithm, "features": MODEL_FEATURES[model]}
+        tags = {
+            "model": model,
+            "algorithm": algorithm,
+            "features": MODEL_FEATURES[model],
+            PARENT_TAG: "clustering",
+        }
         # the MLflow run is open while the clustering runs: RUNNING, then FINISHED, FAILED or
         # KILLED as the step ends
         with mlflow.nested_run(context, run_name=f"{algorithm} · {model}", tags=tags) as run_id:

@@ -7,6 +7,7 @@ import pandas as pd
 from motion.algorithms import BASELINES, FEATURES
 from motion.evaluation import same_exemplars
 from pipelines.partitions import datasets
+from reports import plots
 from reports.clustering_runs import ClusteringRun
 from resources.mlflow_tracking import MLflowTracking
 
@@ -71,17 +72,24 @@ def evaluation_asset(model: str, has_features: bool = True) -> dg.AssetsDefiniti
             f"subsets kept their clusters on the full set; in "
             f"{subset['nested'].mean():.0%} the two partitions differ only by merged clusters.\n"
         )
+        fig = plots.algorithm_bars(table, f"{model.upper()} clusterings · {context.partition_key}")
         mlflow.log_to_parent(
             context,
-            artifacts={f"evaluation_{model}.csv": table, f"evaluation_{model}.md": summary},
+            artifacts={
+                f"evaluation_{model}.csv": table,
+                f"evaluation_{model}.md": summary,
+                f"evaluation_{model}.png": fig,
+            },
         )
         context.add_output_metadata(
             {
                 "table": dg.MetadataValue.md(table.round(3).to_markdown(index=False)),
                 "ap_kmedoids_same_exemplars": same,
                 "summary": dg.MetadataValue.md(summary),
+                "plot": dg.MetadataValue.md(plots.markdown_image(fig, "ARI and NMI")),
             }
         )
+        plots.close(fig)
         # the run's summary in its log (and on the console of `dagster asset materialize`)
         context.log.info(
             f"{model.upper()} clusterings of {context.partition_key}:\n"

@@ -24,7 +24,7 @@ from motion.segmentation import Segmentation, true_labels
 from motion.settings import APSettings, DMPSettings, KMedoidsSettings
 from motion.similarity import Similarity, negative_euclidean
 from pipelines.partitions import datasets
-from resources.mlflow_tracking import MLflowTracking
+from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
 
 
 class _ExperimentsFields(dg.Config):
@@ -175,6 +175,7 @@ def _finish_experiments(context, mlflow, model, rows, restarts, truth, shaped_by
                 "algorithm": record["algorithm"],
                 "features": record["features"],
                 "experiment": "results",
+                PARENT_TAG: "experiment",
                 **({"note": record["note"]} if record.get("note") else {}),
             },
             params={

@@ -144,6 +144,28 @@ def variant_bars(rows: pd.DataFrame, title: str, algorithms=("ap-median", "ap-tr
     return fig
 
 
+def algorithm_bars(table: pd.DataFrame, title: str):
+    """Bars of ARI and NMI per algorithm (rows of an evaluation table), each labelled with its
+    number of clusters; algorithms without scores (no labels) show their cluster counts."""
+    shown = table.dropna(subset=["n_clusters"]) if "n_clusters" in table else table
+    fig, ax = plt.subplots(figsize=(1.6 + 0.75 * len(shown), 3.2))
+    x = np.arange(len(shown))
+    if shown["ari"].notna().any():
+        ax.bar(x - 0.2, shown["ari"], width=0.4, label="ARI")
+        ax.bar(x + 0.2, shown["nmi"], width=0.4, label="NMI")
+        ax.set_ylim(min(0.0, float(shown["ari"].min()) - 0.05), 1.12)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+        for position, k in zip(x, shown["n_clusters"], strict=True):
+            ax.text(position, 1.02, f"K={int(k)}", ha="center", fontsize=7)
+    else:
+        ax.bar(x, shown["n_clusters"])
+        ax.set_ylabel("clusters")
+    ax.set_xticks(x, shown["algorithm"], rotation=45, ha="right", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 def restart_curves(restarts: pd.DataFrame, title: str):
     """Share of best-of-r trials reaching the best objective, over r, per method."""
     columns = [c for c in restarts.columns if c.startswith("hit_rate_at_")]

@@ -31,7 +31,10 @@ from resources.paths import EXPERIMENT_NAME, default_tracking_uri
 # MLflow 3's experiment type, as its UI sets it ("Model training" vs "GenAI apps & agents")
 EXPERIMENT_KIND_TAG, MODEL_TRAINING_KIND = "mlflow.experimentKind", "custom_model_development"
 MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with library models
-PARENT_TAG = "motion.run_level"  # "parent" on the per-run-and-data-set parent runs
+# "parent" on the per-run-and-data-set parent runs, "clustering" on the clustering assets' runs,
+# "experiment" on the experiment rows: `tags.`motion.run_level` = 'clustering'` finds exactly
+# the clusterings (the sweeps, subset checks, generation and libraries have none)
+PARENT_TAG = "motion.run_level"
 HOST_TAG, PID_TAG = "motion.host", "motion.pid"  # the process that opened a nested run
 ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
 _RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here

@@ -128,6 +128,17 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
     }
     clusterings = children[children["tags.algorithm"].isin(CLUSTERING_ALGORITHMS)]
     assert len(clusterings) == len(CLUSTERING_ALGORITHMS)
+    # the README's search for "the clusterings of one run": exactly those, both models
+    documented = mlflow.search_runs(
+        experiment_names=["motion-prototypes"],
+        filter_string=f"tags.dataset = 'blocks' and tags.dagster_run_id = '{full_run.run_id}' "
+        "and tags.`motion.run_level` = 'clustering'",
+    )
+    every_clustering = runs[
+        runs["tags.algorithm"].isin(CLUSTERING_ALGORITHMS) & (runs["tags.experiment"] != "results")
+    ]
+    assert set(documented["run_id"]) == set(every_clustering["run_id"])
+    assert set(documented["tags.model"]) == {"dmp", "hmm"}
     assert (clusterings["tags.dataset"] == "blocks").all()
     assert (clusterings["tags.model"] == "dmp").all()
     assert (clusterings["tags.features"] == "paper").all()
@@ -214,6 +225,7 @@ def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
     client = mlflow.MlflowClient(tracking_uri=store["uri"])
     names = {a.path for a in client.list_artifacts(parent_id)}
     assert {"evaluation_dmp.md", "evaluation_hmm.md", "dmp_vs_hmm.md", "dmp_vs_hmm.png"} <= names
+    assert {"evaluation_dmp.png", "evaluation_hmm.png"} <= names  # ARI/NMI per algorithm
 
 
 def test_dmp_vs_hmm(full_run):

@@ -21,10 +21,14 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, replace
 
+import numba
 import numpy as np
 
 from motion import _ap_kernels as kernels
 from motion.settings import APSettings
+
+# below this many points AP's message passing runs on one thread (benchmarks/ap_threads.py)
+THREADS_MIN_N = 100
 
 
 class AffinityPropagationWarning(UserWarning):
@@ -119,6 +123,7 @@ def affinity_propagation(
     init_messages: tuple[np.ndarray, np.ndarray] | None = None,
     return_messages: bool = False,
     retry_adaptive: bool = False,
+    threads: int | None = None,
 ) -> APResult:
     """Cluster n points given their pairwise similarities ``S`` (n, n), larger = more similar.
 
@@ -138,6 +143,10 @@ def affinity_propagation(
     - ``retry_adaptive``: when the run does not converge (and ``adaptive_damping`` is off), run
       again from the same start with adaptive damping; the repeat's result is returned if it
       converged (``retried`` is set either way). Costs at most one more run.
+    - ``threads``: numba threads for the message passing; None: :func:`ap_threads` (one
+      below ``THREADS_MIN_N`` points, where parallel overhead dominates, else every thread
+      numba has: ``NUMBA_NUM_THREADS``, which the pipeline's executor sets to cores per
+      concurrent step).
 
     Memory: R and A, n x n each, beside S itself (not copied when it is already of ``dtype``
     and C-ordered).
@@ -152,6 +161,7 @@ def affinity_propagation(
             "dtype": dtype,
             "init_messages": init_messages,
             "return_messages": return_messages,
+            "threads": threads,
         }
         return _with_one_adaptive_retry(S, options)
     dtype = np.dtype(dtype)
@@ -185,7 +195,14 @@ def affinity_propagation(
     def exemplar_mask() -> np.ndarray:
         return (np.diagonal(A) + np.diagonal(R)) > 0
 
-    run = _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping)
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads or ap_threads(n), numba.config.NUMBA_NUM_THREADS))
+    try:
+        run = _pass_messages(
+            step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping
+        )
+    finally:
+        numba.set_num_threads(previous)
     messages = (R, A) if return_messages else None
     exemplars = np.flatnonzero(run.mask)
     if _report(run, max_iter):
@@ -202,6 +219,13 @@ def affinity_propagation(
         run.damping,
         messages,
     )
+
+
+def ap_threads(n: int) -> int:
+    """The numba threads AP uses for n points: one below :data:`THREADS_MIN_N` (there the
+    threads' start-up per kernel call costs more than they save, measured in
+    benchmarks/ap_threads.py), else every thread numba has (``NUMBA_NUM_THREADS``)."""
+    return 1 if n < THREADS_MIN_N else numba.config.NUMBA_NUM_THREADS
 
 
 def _one_group(S: np.ndarray, pref: np.ndarray, damping: float, return_messages: bool):

@@ -2,6 +2,9 @@
 
 - ``MOTION_EXECUTOR`` unset or ``multiprocess``: Dagster's multiprocess executor, at most
   ``MOTION_MAX_CONCURRENT`` (default 2, one per core of the reference machine) steps at once.
+  Each step process gets ``NUMBA_NUM_THREADS`` = cores // concurrent steps (unless it is set
+  already): two steps with two numba threads each on two cores run AP up to 1.9x slower per
+  iteration than with one each (benchmarks/results/ap_threads.md).
 - ``MOTION_EXECUTOR=dask``: dagster-dask's executor (``pip install -e '.[dask]'``; wrapped in
   pipelines/dask_executor.py so that it runs with current Dask) against the
   ``distributed`` scheduler at ``MOTION_DASK_ADDRESS`` (e.g. ``tcp://10.0.0.5:8786``); without
@@ -16,10 +19,18 @@ import os
 import dagster as dg
 
 
+def step_threads(max_concurrent: int, cores: int | None = None) -> int:
+    """Threads per step so that ``max_concurrent`` steps together use the cores once."""
+    cores = cores or os.cpu_count() or 1
+    return max(1, cores // max(1, max_concurrent))
+
+
 def executor_from_environment() -> dg.ExecutorDefinition:
     choice = os.environ.get("MOTION_EXECUTOR", "multiprocess").strip().lower()
     if choice == "multiprocess":
         max_concurrent = int(os.environ.get("MOTION_MAX_CONCURRENT", "2"))
+        # inherited by the step processes, which import numba after they start
+        os.environ.setdefault("NUMBA_NUM_THREADS", str(step_threads(max_concurrent)))
         return dg.multiprocess_executor.configured({"max_concurrent": max_concurrent})
     if choice == "dask":
         try:

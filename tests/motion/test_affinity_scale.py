@@ -253,3 +253,20 @@ def test_carried_messages_follow_their_points_and_refuse_another_matrix():
     new_S[0, 1] += 1e-9  # any change to a shared pair is another matrix
     assert carry_messages(list("abcd"), (R, A), S, new_ids, new_S) is None
     assert carry_messages(list("abcd"), (R, A), S, ["x", "y"], np.zeros((2, 2))) is None
+
+
+def test_the_thread_count_changes_nothing_but_the_speed():
+    import numba
+
+    from motion.affinity import THREADS_MIN_N, ap_threads
+
+    rng = np.random.default_rng(5)
+    points = rng.normal(size=(150, 4))
+    S = -((points[:, None] - points[None]) ** 2).sum(-1)
+    one = affinity_propagation(S, threads=1, return_messages=True)
+    every = affinity_propagation(S, threads=numba.config.NUMBA_NUM_THREADS, return_messages=True)
+    assert np.array_equal(one.labels, every.labels) and one.n_iter == every.n_iter
+    assert np.array_equal(one.messages[0], every.messages[0])  # bit for bit
+    assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS  # restored afterwards
+    assert ap_threads(THREADS_MIN_N - 1) == 1
+    assert ap_threads(THREADS_MIN_N) == numba.config.NUMBA_NUM_THREADS

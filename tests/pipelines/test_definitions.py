@@ -122,3 +122,19 @@ def test_the_dmp_branch_never_waits_on_the_hmm_one():
     for name in [*DMP_ASSETS, "experiments_dmp"]:
         assert not ancestors(name) & HMM_ASSETS, name
     assert "hmm_models" in ancestors("experiments_hmm")
+
+
+def test_concurrent_steps_share_the_cores(monkeypatch):
+    from pipelines.executors import executor_from_environment, step_threads
+
+    assert step_threads(2, cores=2) == 1
+    assert step_threads(1, cores=2) == 2
+    assert step_threads(3, cores=8) == 2
+    assert step_threads(4, cores=2) == 1  # never zero
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    monkeypatch.setenv("MOTION_MAX_CONCURRENT", "2")
+    executor_from_environment()
+    assert os.environ["NUMBA_NUM_THREADS"] == str(step_threads(2))  # for the step processes
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "7")  # a user's own setting wins
+    executor_from_environment()
+    assert os.environ["NUMBA_NUM_THREADS"] == "7"

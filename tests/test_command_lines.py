@@ -19,6 +19,7 @@ ENTRY_POINTS = [
     ["benchmarks/ap_sparse.py"],
     ["benchmarks/ap_incremental.py"],
     ["benchmarks/hmm_distance.py"],
+    ["benchmarks/ap_threads.py"],
 ]
 
 

@@ -96,11 +96,11 @@ class Settings:
         elif kind in (int, float):
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ValueError(f"must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"must be finite, got {value!r}")
             if kind is int and value != int(value):
                 raise ValueError(f"must be a whole number, got {value!r}")
             value = kind(value)
-            if not math.isfinite(value):
-                raise ValueError(f"must be finite, got {value!r}")
         elif not isinstance(value, str):
             raise ValueError(f"must be text, got {value!r}")
         if meta["choices"] and value not in meta["choices"]:

@@ -27,6 +27,8 @@ def step_threads(max_concurrent: int, cores: int | None = None) -> int:
 
 def executor_from_environment() -> dg.ExecutorDefinition:
     choice = os.environ.get("MOTION_EXECUTOR", "multiprocess").strip().lower()
+    if choice == "in_process":
+        return dg.in_process_executor
     if choice == "multiprocess":
         max_concurrent = int(os.environ.get("MOTION_MAX_CONCURRENT", "2"))
         # inherited by the step processes, which import numba after they start
@@ -43,4 +45,6 @@ def executor_from_environment() -> dg.ExecutorDefinition:
         address = os.environ.get("MOTION_DASK_ADDRESS", "").strip()
         cluster = {"existing": {"address": address}} if address else {"local": {}}
         return dask_executor.configured({"cluster": cluster})
-    raise ValueError(f"MOTION_EXECUTOR must be 'multiprocess' or 'dask', got {choice!r}")
+    raise ValueError(
+        f"MOTION_EXECUTOR must be 'in_process', 'multiprocess' or 'dask', got {choice!r}"
+    )

@@ -37,6 +37,8 @@ from motion.settings import (
         (lambda: HMMSettings(n_states=True), "n_states must be a number"),
         (lambda: KMeansSettings(init="best"), "init must be one of 'k-means++', 'random'"),
         (lambda: SegmentationSettings(threshold=float("inf")), "threshold must be finite"),
+        (lambda: DMPSettings(n_basis=float("inf")), "n_basis must be finite"),
+        (lambda: DMPSettings(n_basis=float("nan")), "n_basis must be finite"),
     ],
 )
 def test_a_setting_that_cannot_work_is_refused_by_name(make, what):

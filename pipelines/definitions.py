@@ -68,7 +68,7 @@ defs = dg.Definitions(
     jobs=[everything_job],
     sensors=[dataset_sensor],
     schedules=[nightly_reprocessing],
-    # multiprocess, two steps at a time (two cores); $MOTION_EXECUTOR=dask for a Dask cluster
+    # in-process by default; $MOTION_EXECUTOR=multiprocess or dask (pipelines/executors.py)
     executor=executor_from_environment(),
 )
 

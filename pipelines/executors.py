@@ -1,6 +1,10 @@
 """Which executor runs the steps, chosen by environment (read when the code location loads).
 
-- ``MOTION_EXECUTOR`` unset or ``multiprocess``: Dagster's multiprocess executor, at most
+- ``MOTION_EXECUTOR`` unset or ``in_process``: every step in the run's own process, one after
+  the other, as ``make run`` does. The default, because a step process costs more than most
+  steps do: blocks through the Dagster CLI takes 33 s in-process and 158 s with the
+  multiprocess executor, ``make run`` 31 s (benchmarks/results/pipeline_<dataset>.md).
+- ``MOTION_EXECUTOR=multiprocess``: Dagster's multiprocess executor, at most
   ``MOTION_MAX_CONCURRENT`` (default 2, one per core of the reference machine) steps at once.
   Each step process gets ``NUMBA_NUM_THREADS`` = cores // concurrent steps (unless it is set
   already): two steps with two numba threads each on two cores run AP up to 1.9x slower per
@@ -26,7 +30,7 @@ def step_threads(max_concurrent: int, cores: int | None = None) -> int:
 
 
 def executor_from_environment() -> dg.ExecutorDefinition:
-    choice = os.environ.get("MOTION_EXECUTOR", "multiprocess").strip().lower()
+    choice = os.environ.get("MOTION_EXECUTOR", "in_process").strip().lower()
     if choice == "in_process":
         return dg.in_process_executor
     if choice == "multiprocess":

@@ -20,6 +20,7 @@ ENTRY_POINTS = [
     ["benchmarks/ap_incremental.py"],
     ["benchmarks/hmm_distance.py"],
     ["benchmarks/ap_threads.py"],
+    ["benchmarks/pipeline.py"],
 ]
 
 

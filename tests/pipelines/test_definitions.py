@@ -132,6 +132,7 @@ def test_concurrent_steps_share_the_cores(monkeypatch):
     assert step_threads(3, cores=8) == 2
     assert step_threads(4, cores=2) == 1  # never zero
     monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    monkeypatch.setenv("MOTION_EXECUTOR", "multiprocess")
     monkeypatch.setenv("MOTION_MAX_CONCURRENT", "2")
     executor_from_environment()
     assert os.environ["NUMBA_NUM_THREADS"] == str(step_threads(2))  # for the step processes

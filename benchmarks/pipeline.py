@@ -1,0 +1,131 @@
+"""Benchmark: one data set through the whole pipeline, by `make run`'s path and by the Dagster
+CLI's (what the UI, the sensor and the schedule also run), with each executor; and where the
+time goes, per step, from the Dagster run records.
+
+Each way runs in a fresh temporary Dagster instance, MLflow store and output folders, one after
+the other on the same machine:
+
+- ``make run``: ``python -m pipelines.run_all --dataset NAME`` (the named job, in-process);
+- ``CLI, <executor>``: ``dagster asset materialize -m pipelines.definitions --select '*'
+  --partition NAME`` with ``MOTION_EXECUTOR=<executor>``.
+
+    .venv/bin/python benchmarks/pipeline.py [--dataset blocks] [--executors in_process multiprocess]
+
+Writes benchmarks/results/pipeline_<dataset>.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import write_results  # noqa: E402
+
+PROJECT = Path(__file__).resolve().parents[1]
+RESULTS = Path(__file__).parent / "results" / "pipeline_{dataset}.md"
+PYTHON = str(PROJECT / ".venv" / "bin" / "python")
+DAGSTER = str(PROJECT / ".venv" / "bin" / "dagster")
+
+
+def fresh_environment(folder: Path, executor: str | None) -> dict:
+    env = dict(os.environ)
+    for name in ("DAGSTER_HOME", "MOTION_DOCS_DIR", "MOTION_LIBRARY_DIR"):
+        (folder / name).mkdir(parents=True)
+        env[name] = str(folder / name)
+    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{folder / 'mlflow.db'}"
+    env.pop("NUMBA_NUM_THREADS", None)
+    if executor:
+        env["MOTION_EXECUTOR"] = executor
+    (folder / "DAGSTER_HOME" / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
+    return env
+
+
+def step_seconds(dagster_home: Path) -> tuple[str, dict[str, float]]:
+    """The run's id and each step's seconds (STEP_START to STEP_SUCCESS/FAILURE)."""
+    os.environ["DAGSTER_HOME"] = str(dagster_home)
+    import dagster as dg
+
+    with dg.DagsterInstance.get() as instance:
+        (run,) = instance.get_runs(limit=1)
+        starts, seconds = {}, {}
+        for record in instance.all_logs(run.run_id):
+            event = record.dagster_event
+            if event is None or event.step_key is None:
+                continue
+            if event.event_type_value == "STEP_START":
+                starts[event.step_key] = record.timestamp
+            elif event.event_type_value in ("STEP_SUCCESS", "STEP_FAILURE"):
+                seconds[event.step_key] = record.timestamp - starts.get(event.step_key, 0.0)
+        return run.run_id, seconds
+
+
+def run_once(label: str, command: list[str], executor: str | None) -> tuple[float, dict]:
+    with tempfile.TemporaryDirectory(prefix="motion-bench-") as name:
+        folder = Path(name)
+        env = fresh_environment(folder, executor)
+        start = time.perf_counter()
+        done = subprocess.run(command, cwd=PROJECT, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - start
+        if done.returncode != 0:
+            raise RuntimeError(f"{label} failed:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}")
+        _, seconds = step_seconds(folder / "DAGSTER_HOME")
+    print(f"{label}: {wall:.0f} s, {len(seconds)} steps", flush=True)
+    return wall, seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", default="blocks")
+    parser.add_argument("--executors", nargs="+", default=["in_process", "multiprocess"])
+    args = parser.parse_args()
+    ways = {"make run": ([PYTHON, "-m", "pipelines.run_all", "--dataset", args.dataset], None)}
+    for executor in args.executors:
+        ways[f"CLI, {executor}"] = (
+            [DAGSTER, "asset", "materialize", "-m", "pipelines.definitions", "--select", "*"]
+            + ["--partition", args.dataset],
+            executor,
+        )
+    measured = {label: run_once(label, command, ex) for label, (command, ex) in ways.items()}
+    base = measured["make run"][0]
+    rows = [
+        "| way | wall s | vs make run | steps | sum of step s | slowest steps (s) |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for label, (wall, seconds) in measured.items():
+        slowest = sorted(seconds.items(), key=lambda item: -item[1])[:5]
+        rows.append(
+            f"| {label} | {wall:.0f} | {wall / base:.2f} | {len(seconds)} "
+            f"| {sum(seconds.values()):.0f} | "
+            + ", ".join(f"{step} {value:.1f}" for step, value in slowest)
+            + " |"
+        )
+    per_step = ["", "Seconds per step:", "", "| step | " + " | ".join(measured) + " |"]
+    per_step.append("|---|" + "---:|" * len(measured))
+    steps = sorted(set().union(*(seconds for _, seconds in measured.values())))
+    for step in steps:
+        cells = [
+            f"{seconds[step]:.1f}" if step in seconds else "" for _, seconds in measured.values()
+        ]
+        per_step.append(f"| {step} | " + " | ".join(cells) + " |")
+    write_results(
+        Path(str(RESULTS).format(dataset=args.dataset)),
+        f"The pipeline on {args.dataset}: make run vs. the Dagster CLI",
+        [
+            "Wall time of the whole command (imports and start-up included), one after the "
+            "other in one session, each in a fresh instance and MLflow store; 2 cores. Step "
+            "times from the Dagster event log (a step's own process start-up included for the "
+            "multiprocess executor)."
+        ],
+        rows,
+        footer=per_step,
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -121,12 +121,6 @@ class _APAssetFields(dg.Config):
 
 
 APConfig = settings_config("APConfig", APSettings, base=_APAssetFields)
-APOptionsConfig = settings_config(
-    "APOptionsConfig",
-    APSettings,
-    exclude=("preference",),
-    doc="AP's message-passing options (the preference is what varies).",
-)
 
 
 def ap_options(config: SettingsConfig, source, model: str) -> dict:

@@ -19,6 +19,7 @@ import dagster as dg
 from motion.capture import list_datasets
 from pipelines.definitions import ASSETS, defs, everything_job
 from pipelines.partitions import register_datasets
+from resources.mlflow_tracking import experiment_id_of, runs_page
 from resources.paths import dagster_home, data_root, default_tracking_uri, docs_dir
 
 
@@ -69,12 +70,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"Dagster run {result.run_id}")
         else:
             print_tables(result, name)
+    try:
+        experiment_id = experiment_id_of(default_tracking_uri())
+    except Exception:  # noqa: BLE001 - only for the hint below; the run itself is done
+        experiment_id = None
+    mlflow_page = runs_page("http://127.0.0.1:5000", experiment_id) if experiment_id else ""
     print(
         "\nNext:\n"
         f"  {docs_dir() / 'results.md'}: the report\n"
         "  make ui: the runs and assets in the Dagster UI (http://127.0.0.1:3000)\n"
-        f"  make mlflow-ui: every clustering in MLflow (http://127.0.0.1:5000; store "
-        f"{default_tracking_uri()}, experiment motion-prototypes)"
+        f"  make mlflow-ui: every clustering in MLflow, {mlflow_page or 'http://127.0.0.1:5000'} "
+        f"(store {default_tracking_uri()}, experiment motion-prototypes)"
     )
     if failures:
         # last, so that the cause is what a user sees at the end of a long log

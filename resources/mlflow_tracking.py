@@ -28,7 +28,9 @@ from pydantic import Field
 from resources.locks import exclusive
 from resources.paths import EXPERIMENT_NAME, default_tracking_uri
 
-# MLflow 3's experiment type, as its UI sets it ("Model training" vs "GenAI apps & agents")
+# MLflow 3's experiment type, as its UI sets it ("Model training" vs "GenAI apps & agents").
+# MLflow 3.18's UI still opens every experiment in its GenAI view unless the address says
+# workflowType=machine_learning (or the browser remembers the user's toggle): see runs_page.
 EXPERIMENT_KIND_TAG, MODEL_TRAINING_KIND = "mlflow.experimentKind", "custom_model_development"
 MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with library models
 # "parent" on the per-run-and-data-set parent runs, "clustering" on the clustering assets' runs,
@@ -329,3 +331,16 @@ def _artifact_location(tracking_uri: str) -> str | None:
         return None
     database = Path(tracking_uri[len("sqlite:///") :])
     return (database.parent / "mlartifacts").resolve().as_uri()
+
+
+def runs_page(ui_url: str, experiment_id: str) -> str:
+    """The MLflow UI address of an experiment's runs table in the model-training view."""
+    return f"{ui_url.rstrip('/')}/#/experiments/{experiment_id}/runs?workflowType=machine_learning"
+
+
+def experiment_id_of(tracking_uri: str, name: str = EXPERIMENT_NAME) -> str | None:
+    """The id of experiment ``name`` in the store at ``tracking_uri`` (None if it has none)."""
+    from mlflow import MlflowClient
+
+    experiment = MlflowClient(tracking_uri=tracking_uri).get_experiment_by_name(name)
+    return None if experiment is None else experiment.experiment_id

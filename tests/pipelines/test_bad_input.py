@@ -315,6 +315,7 @@ def test_make_run_launches_the_named_job_and_says_where_to_look(world, monkeypat
     assert main(["--dataset", NAME, "--select", "capture", "--log-level", "WARNING"]) == 0
     out = capsys.readouterr().out
     assert "Next:" in out and "make ui" in out and "make mlflow-ui" in out
+    assert "/runs?workflowType=machine_learning" in out  # MLflow opens on the runs table
     home = Path(os.environ["DAGSTER_HOME"])
     assert "telemetry" in (home / "dagster.yaml").read_text()  # the project's instance config
     with dg.DagsterInstance.get() as instance:

@@ -11,6 +11,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 from playwright.sync_api import sync_playwright
 
+from resources.mlflow_tracking import runs_page
 from tests.conftest import PROJECT_DIR
 from tests.servers.processes import (
     RUN_DEADLINE,
@@ -207,8 +208,9 @@ def test_mlflow_compares_the_blocks_runs(stack, launched_run, browser):
 
 
 def test_mlflow_opens_the_experiment_on_its_runs(stack, launched_run, browser):
-    """The experiment is a model-training one: its page lists the runs, not MLflow 3's GenAI
-    start page ("Send your first trace")."""
+    """The experiment is a model-training one, and the address make run prints opens it on
+    its runs, not on MLflow 3's GenAI start page ("Send your first trace"), where MLflow's UI
+    opens any experiment by default."""
     client = MlflowClient(tracking_uri=stack["mlflow"])
     experiment = client.get_experiment_by_name("motion-prototypes")
     assert experiment.tags.get("mlflow.experimentKind") == "custom_model_development"
@@ -217,7 +219,7 @@ def test_mlflow_opens_the_experiment_on_its_runs(stack, launched_run, browser):
     )
     assert parents
     page = browser.new_page(viewport={"width": 1600, "height": 1000})
-    page.goto(f"{stack['mlflow']}/#/experiments/{experiment.experiment_id}", wait_until="load")
+    page.goto(runs_page(stack["mlflow"], experiment.experiment_id), wait_until="load")
     page.get_by_text(parents[0].info.run_name, exact=False).first.wait_for(timeout=UI_DEADLINE_MS)
     page.screenshot(path=str(ARTIFACTS / "mlflow-experiment.png"))
     assert "Send your first trace" not in page.inner_text("body")

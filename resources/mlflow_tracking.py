@@ -109,32 +109,36 @@ class MLflowTracking(dg.ConfigurableResource):
         from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
 
         dagster_run_id, dataset = context.run.run_id, context.partition_key
-        with exclusive(self.lock_name()):
-            client = self._client()
-            experiment_id = self._experiment_id(client)
-            self._reconcile(client, experiment_id, context)
-            parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)
-            run = client.create_run(
-                experiment_id,
-                run_name=run_name,
-                tags={
-                    MLFLOW_PARENT_RUN_ID: parent_id,
-                    "dataset": dataset,
-                    "dagster_run_id": dagster_run_id,
-                    HOST_TAG: socket.gethostname(),
-                    PID_TAG: str(os.getpid()),
-                    **tags,
-                },
-            )
-            client.set_terminated(parent_id, status="FINISHED")
-        run_id = run.info.run_id
+        run_id = parent_id = None
         try:
+            with exclusive(self.lock_name()):
+                client = self._client()
+                experiment_id = self._experiment_id(client)
+                self._reconcile(client, experiment_id, context)
+                parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)
+                run_id = client.create_run(
+                    experiment_id,
+                    run_name=run_name,
+                    tags={
+                        MLFLOW_PARENT_RUN_ID: parent_id,
+                        "dataset": dataset,
+                        "dagster_run_id": dagster_run_id,
+                        HOST_TAG: socket.gethostname(),
+                        PID_TAG: str(os.getpid()),
+                        **tags,
+                    },
+                ).info.run_id
+                # from here on the run exists: an interruption even before the block starts
+                # (e.g. during this call) must end it
+                client.set_terminated(parent_id, status="FINISHED")
             yield run_id
         except Exception:
-            self._end(run_id, "FAILED")
+            if run_id is not None:
+                self._end(run_id, "FAILED")
             raise
         except BaseException:  # KeyboardInterrupt, DagsterExecutionInterruptedError
-            self._end(run_id, "KILLED", parent_id)
+            if run_id is not None:
+                self._end(run_id, "KILLED", parent_id)
             raise
         self._end(run_id, "FINISHED")
 

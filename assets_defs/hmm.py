@@ -77,13 +77,12 @@ def hmm_similarity(
     settings = config.settings(HMMDistanceSettings, capture, "hmm")
     start = time.perf_counter()
     S, _ = MODEL_BY_ID["hmm"].similarity(hmm_models, segments, settings, context.log.info)
-    distances = -S
     seconds = time.perf_counter() - start
     context.log.info(f"{len(hmm_models)}^2 HMM distances in {seconds:.1f} s")
-    off_diagonal = distances[~np.eye(len(distances), dtype=bool)]
+    off_diagonal = -S[~np.eye(len(S), dtype=bool)]  # the distances
     context.add_output_metadata(
         {
-            "n": len(distances),
+            "n": len(S),
             "seconds": round(seconds, 3),
             "distance_median": round(float(np.median(off_diagonal)), 4),
             "distance_mean": round(float(off_diagonal.mean()), 4),
@@ -93,7 +92,7 @@ def hmm_similarity(
     )
     return Similarity(
         model="hmm",
-        matrix=-distances,
+        matrix=S,
         segments=segments,
         features=None,
         channels=capture.channels,

@@ -8,6 +8,7 @@ from motion.segmentation import Segmentation
 from pipelines.partitions import datasets
 from reports import plots
 from reports.clustering_runs import ClusteringRun
+from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 
 
@@ -43,7 +44,7 @@ def dmp_vs_hmm(
         f"Grouped differently ({len(differently)}): {', '.join(differently) or 'none'}.\n\n"
         f"{contingency.to_markdown()}\n"
     )
-    mlflow.log_to_parent(
+    parent_id = mlflow.log_to_parent(
         context,
         artifacts={"dmp_vs_hmm.md": summary, "dmp_vs_hmm.csv": contingency, "dmp_vs_hmm.png": fig},
     )
@@ -54,7 +55,8 @@ def dmp_vs_hmm(
             "exemplars_in_common": len(shared),
             "grouped_differently": len(differently),
             "summary": dg.MetadataValue.md(summary),
-            "plot": dg.MetadataValue.md(plots.markdown_image(fig, "DMP vs HMM clusters")),
+            **plot_entries(mlflow, parent_id, "plot", "dmp_vs_hmm.png", fig, "DMP vs HMM clusters"),
+            **run_link(mlflow, parent_id),
         }
     )
     plots.close(fig)

@@ -9,6 +9,7 @@ from motion.evaluation import same_exemplars
 from pipelines.partitions import datasets
 from reports import plots
 from reports.clustering_runs import ClusteringRun
+from reports.metadata import plot_entries, run_link, table_entry
 from resources.mlflow_tracking import MLflowTracking
 
 CLUSTERINGS = ["ap", *(baseline.stem for baseline in BASELINES)]  # asset stems
@@ -73,20 +74,24 @@ def evaluation_asset(model: str, has_features: bool = True) -> dg.AssetsDefiniti
             f"{subset['nested'].mean():.0%} the two partitions differ only by merged clusters.\n"
         )
         fig = plots.algorithm_bars(table, f"{model.upper()} clusterings · {context.partition_key}")
-        mlflow.log_to_parent(
+        parent_id = mlflow.log_to_parent(
             context,
             artifacts={
                 f"evaluation_{model}.csv": table,
                 f"evaluation_{model}.md": summary,
                 f"evaluation_{model}.png": fig,
             },
+            tables={f"evaluation_{model}.json": table},
         )
         context.add_output_metadata(
             {
-                "table": dg.MetadataValue.md(table.round(3).to_markdown(index=False)),
+                "table": table_entry(table),
                 "ap_kmedoids_same_exemplars": same,
                 "summary": dg.MetadataValue.md(summary),
-                "plot": dg.MetadataValue.md(plots.markdown_image(fig, "ARI and NMI")),
+                **plot_entries(
+                    mlflow, parent_id, "plot", f"evaluation_{model}.png", fig, "ARI and NMI"
+                ),
+                **run_link(mlflow, parent_id),
             }
         )
         plots.close(fig)

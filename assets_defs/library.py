@@ -37,6 +37,7 @@ from motion.similarity import Similarity
 from pipelines.partitions import datasets
 from reports import plots
 from reports.clustering_runs import MODEL_FEATURES, ClusteringRun
+from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import library_dir
 
@@ -137,7 +138,8 @@ def generated_dmp(
             **{key: round(value, 4) for key, value in summary.items() if value == value},
             "worst_member": f"{worst['member']} (cluster {worst['cluster']})",
             "mlflow_run_id": run_id,
-            "regenerated": dg.MetadataValue.md(plots.markdown_image(image, "regenerated")),
+            **run_link(mlflow, run_id),
+            **plot_entries(mlflow, run_id, "regenerated", "regenerated.png", image, "regenerated"),
         }
     )
     return Generation(table, summary)

@@ -13,7 +13,8 @@ from motion.experiments import Experiments
 from motion.sweep import PreferenceSweep
 from pipelines.partitions import datasets
 from reports import plots
-from reports.results_document import ResultsSection, section, write_report
+from reports.metadata import table_entry
+from reports.results_document import ResultsSection, section, summary_table, write_report
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir
 
@@ -123,16 +124,19 @@ def results_report(context: dg.AssetExecutionContext, config: ResultsConfig, sec
     if stale:  # stored by an older version of the pipeline: left out until their next run
         context.log.warning(f"results of {stale} are from an older version; rerun them")
         sections = {n: v for n, v in sections.items() if isinstance(v, ResultsSection)}
+    reported = [s.rows.assign(dataset=n) for n, s in sorted(sections.items()) if s.text]
+    all_rows = pd.concat(reported, ignore_index=True) if reported else pd.DataFrame()
     docs = Path(config.docs_dir) if config.docs_dir else docs_dir()
     report = write_report(docs, sections, list_datasets(data_root()))
     text = report.read_text()
-    context.add_output_metadata(
-        {
-            "report": dg.MetadataValue.path(str(report)),
-            "data_sets": dg.MetadataValue.json(sorted(n for n, s in sections.items() if s.text)),
-            "summary": dg.MetadataValue.md(text.split("\n## ", 2)[1] if "\n## " in text else ""),
-        }
-    )
+    metadata = {
+        "report": dg.MetadataValue.path(str(report)),
+        "data_sets": dg.MetadataValue.json(sorted(n for n, s in sections.items() if s.text)),
+        "summary": dg.MetadataValue.md(text.split("\n## ", 2)[1] if "\n## " in text else ""),
+    }
+    if len(all_rows):  # every data set side by side, shown inline on the asset page
+        metadata["data_sets_side_by_side"] = table_entry(summary_table(all_rows))
+    context.add_output_metadata(metadata)
     return text
 
 

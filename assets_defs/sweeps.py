@@ -14,6 +14,7 @@ from motion.sweep import PreferenceSweep, sweep_preferences
 from pipelines.partitions import datasets
 from reports import plots
 from reports.clustering_runs import MODEL_FEATURES
+from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 
 
@@ -90,9 +91,10 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                     "stable_ranges": dg.MetadataValue.md(ranges.to_markdown(index=False)),
                     "median_preference": dg.MetadataValue.json(asdict(result.median)),
                     "min_preference": dg.MetadataValue.json(asdict(result.min)),
-                    "plot": dg.MetadataValue.md(plots.markdown_image(fig, "preference sweep")),
                     "seconds": round(seconds, 3),
                     "mlflow_run_id": run_id,
+                    **run_link(mlflow, run_id),
+                    **plot_entries(mlflow, run_id, "plot", "sweep.png", fig, "preference sweep"),
                 }
             )
             plots.close(fig)

@@ -14,6 +14,7 @@ from motion.evaluation import confusion_table, scores
 from motion.models import MOTION_MODELS
 from motion.segmentation import Segmentation, true_labels
 from reports import plots
+from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 
 # the MLflow `features` tag of each model's clusterings: the paper's DMP weights, or the HMMs
@@ -96,9 +97,10 @@ def report_clustering(
     artifacts, images, confusion = _artifacts(
         segments, labels, exemplars, truth if run_scores else None, channels, similarity, title
     )
+    # ari first: MLflow's compare view plots the first metric the runs share
     metrics = {
-        "n_clusters": n_clusters,
         **run_scores,
+        "n_clusters": n_clusters,
         "iterations": n_iter,
         "converged": None if converged is None else float(converged),
         "seconds": seconds,
@@ -113,14 +115,15 @@ def report_clustering(
     )
 
     metadata = _metadata(run_id, n_clusters, run_scores, n_iter, converged, seconds, note)
-    if confusion is not None:
-        metadata["confusion"] = dg.MetadataValue.md(confusion.round(2).to_markdown())
+    metadata.update(run_link(mlflow, run_id))
     for image, name, alt in (
-        ("confusion.png", "confusion_plot", "confusion matrix"),
         ("clusters.png", "clusters_plot", "segments per cluster"),
+        ("confusion.png", "confusion_plot", "confusion matrix"),
     ):
         if image in images:
-            metadata[name] = dg.MetadataValue.md(plots.markdown_image(images[image], alt))
+            metadata.update(plot_entries(mlflow, run_id, name, image, images[image], alt))
+    if confusion is not None:
+        metadata["confusion"] = dg.MetadataValue.md(confusion.round(2).to_markdown())
     context.add_output_metadata(metadata)
     context.log.info(summary_line(algorithm, model, dataset, n_clusters, run_scores, converged))
     return ClusteringRun(

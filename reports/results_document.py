@@ -198,7 +198,10 @@ def write_report(docs: Path, sections: dict[str, ResultsSection], expected: list
     return target
 
 
-def _summary(all_rows: pd.DataFrame) -> list[str]:
+def summary_table(all_rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per data set and model of the experiment rows ``all_rows`` (with a ``dataset``
+    column): true K, AP at the median and minimum preference (clusters, ARI), AP at the true
+    K and the best baseline there, on the default features."""
     rows = []
     for (dataset, model), table in all_rows.groupby(["dataset", "model"], sort=False):
         paper = table[table["features"] == table["features"].iloc[0]].set_index("algorithm")
@@ -217,6 +220,10 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
                 "its ARI": baselines["ari"].max(),
             }
         )
+    return pd.DataFrame(rows)
+
+
+def _summary(all_rows: pd.DataFrame) -> list[str]:
     verdict, recommended = variant_verdict(all_rows)
     lines = [
         "## Summary",
@@ -224,7 +231,7 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         f"DMP rows use the default features (`paper`: weights only, ridge {RIDGE:g}, the data "
         "set's n_basis); HMM rows the eq. (4) distance.",
         "",
-        pd.DataFrame(rows).round(3).to_markdown(index=False),
+        summary_table(all_rows).round(3).to_markdown(index=False),
         "",
         "## Feature variants",
         "",

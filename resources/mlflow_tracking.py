@@ -19,14 +19,14 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from urllib.parse import urlparse
+from urllib.parse import quote, urlparse
 
 import dagster as dg
 import pandas as pd
 from pydantic import Field
 
 from resources.locks import exclusive
-from resources.paths import EXPERIMENT_NAME, default_tracking_uri
+from resources.paths import EXPERIMENT_NAME, default_tracking_uri, mlflow_ui_address
 
 # MLflow 3's experiment type, as its UI sets it ("Model training" vs "GenAI apps & agents").
 # MLflow 3.18's UI still opens every experiment in its GenAI view unless the address says
@@ -51,6 +51,19 @@ class MLflowTracking(dg.ConfigurableResource):
 
     def resolved_uri(self) -> str:
         return self.tracking_uri or default_tracking_uri()
+
+    def ui_address(self) -> str:
+        """The MLflow UI's address for links (see :func:`resources.paths.mlflow_ui_address`)."""
+        return mlflow_ui_address(self.resolved_uri())
+
+    def run_url(self, run_id: str) -> str:
+        """The MLflow UI page of run ``run_id``."""
+        return f"{self.ui_address()}/#/runs/{run_id}"
+
+    def artifact_url(self, run_id: str, path: str) -> str:
+        """The address at which the MLflow UI (or tracking server) serves artifact ``path`` of
+        run ``run_id``: what Dagster's asset page loads to show a plot inline."""
+        return f"{self.ui_address()}/get-artifact?path={quote(path)}&run_uuid={run_id}"
 
     def lock_name(self) -> str:
         """The name of this store's write lock (see :func:`resources.locks.exclusive`)."""
@@ -224,15 +237,27 @@ class MLflowTracking(dg.ConfigurableResource):
             client.update_run(run_id, status="RUNNING")  # start_run's exit ended it early
         return version
 
-    def log_to_parent(self, context, *, artifacts: dict[str, object]) -> str:
+    def log_to_parent(
+        self,
+        context,
+        *,
+        artifacts: dict[str, object],
+        tables: dict[str, pd.DataFrame] | None = None,
+    ) -> str:
         """Attach artifacts (e.g. the evaluation table) to the parent run of ``context``'s
-        Dagster run and data set; returns its id."""
+        Dagster run and data set; returns its id. ``tables`` (artifact name ending in
+        ``.json`` -> table) go through ``log_table``, which MLflow's UI shows as a table
+        (the artifact view, and the experiment's table views)."""
         dagster_run_id, dataset = context.run.run_id, context.partition_key
         with exclusive(self.lock_name()):
             client = self._client()
             experiment_id = self._experiment_id(client)
             parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)
             self._log_artifacts(client, parent_id, artifacts)
+            for name, table in (tables or {}).items():
+                # NaN is not JSON: MLflow's table view would fail to read the file
+                cells = table.astype(object).where(table.notna(), None)
+                client.log_table(parent_id, data=cells, artifact_file=name)
             client.set_terminated(parent_id, status="FINISHED")
             return parent_id
 

@@ -42,6 +42,15 @@ def default_tracking_uri() -> str:
     return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{PROJECT_DIR / 'mlflow.db'}"
 
 
+def mlflow_ui_address(tracking_uri: str) -> str:
+    """Where a browser finds the MLflow UI of the store at ``tracking_uri``: the tracking
+    server itself when it is one (http/https), else ``$MOTION_MLFLOW_UI`` or
+    ``http://127.0.0.1:5000``, where ``make mlflow-ui`` serves a local store."""
+    if tracking_uri.startswith(("http://", "https://")):
+        return tracking_uri.rstrip("/")
+    return os.environ.get("MOTION_MLFLOW_UI", "http://127.0.0.1:5000").rstrip("/")
+
+
 def _output_dir(variable: str, in_project: str, beside_data: str) -> Path:
     """``$variable`` when set; else ``<project>/<in_project>`` for the embedded data root
     ``data/``; else ``<data root>/<beside_data>``, so that a run on another root never writes

@@ -181,7 +181,41 @@ def test_asset_metadata_is_attached(full_run):
     assert metadata["n_clusters"].value == 4
     assert metadata["ari"].value == 1.0
     assert "LRt" in metadata["confusion"].value
-    assert metadata["clusters_plot"].value.startswith("![segments per cluster](data:image/png")
+    # the plot on the asset page: a short link to the MLflow artifact, which Dagster renders
+    # inline (1000 characters or more hide behind "[Show Markdown]"), and the embedded copy
+    run_id = metadata["mlflow_run_id"].value
+    plot = metadata["clusters_plot"].value
+    assert len(plot) < 1000 and f"path=clusters.png&run_uuid={run_id}" in plot
+    assert metadata["clusters_plot_embedded"].value.startswith(
+        "![segments per cluster](data:image/png"
+    )
+    assert metadata["mlflow_run"].value.endswith(f"/#/runs/{run_id}")
+    evaluation = next(iter(full_run.asset_materializations_for_node("evaluation_dmp"))).metadata
+    table = evaluation["table"].value  # a Dagster table: shown inline, whatever its size
+    assert {r.data["algorithm"] for r in table.records} == CLUSTERING_ALGORITHMS
+    assert [c.name for c in table.schema.columns][:4] == ["algorithm", "asset", "n_clusters", "ari"]
+
+
+def test_the_parent_run_holds_the_evaluation_as_an_mlflow_table(full_run, store):
+    client = mlflow.tracking.MlflowClient(tracking_uri=store["uri"])
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    parent = client.search_runs(
+        [experiment.experiment_id],
+        f"tags.`motion.run_level` = 'parent' and tags.dagster_run_id = '{full_run.run_id}'",
+    )[0]
+    logged = client.load_table(
+        experiment.experiment_id, "evaluation_dmp.json", run_ids=[parent.info.run_id]
+    )
+    expected = full_run.output_for_node("evaluation_dmp")
+    assert list(logged["algorithm"]) == list(expected["algorithm"])
+    assert np.allclose(logged["ari"].astype(float), expected["ari"], equal_nan=True)
+    # a clustering's first metric is its ARI: what MLflow's compare view plots first
+    ap = client.search_runs(
+        [experiment.experiment_id],
+        f"tags.dagster_run_id = '{full_run.run_id}' and tags.algorithm = 'ap' "
+        "and tags.model = 'dmp' and tags.`motion.run_level` = 'clustering'",
+    )[0]
+    assert next(iter(client.get_run(ap.info.run_id).data.metrics)) == "ari"
 
 
 def test_hmm_branch_on_blocks(full_run):
@@ -311,6 +345,13 @@ def test_results_report_is_written_and_logged(full_run, store):
     assert len(parents) == 1
     artifacts = {a.path for a in client.list_artifacts(parents[0].info.run_id)}
     assert "results_blocks.md" in artifacts and "results_blocks.csv" in artifacts
+    # the report asset's page shows every data set's summary side by side, inline
+    report_metadata = next(iter(full_run.asset_materializations_for_node("results_report")))
+    side_by_side = report_metadata.metadata["data_sets_side_by_side"].value
+    assert {(r.data["dataset"], r.data["model"]) for r in side_by_side.records} == {
+        ("blocks", "dmp"),
+        ("blocks", "hmm"),
+    }
 
 
 def test_generated_dmp_measures_the_exemplars_against_their_members(full_run, store):

@@ -85,7 +85,8 @@ def stack(tmp_path_factory, blocks_path):
             MOTION_DATA_DIR=str(folder / "data"),
             MLFLOW_TRACKING_URI=mlflow_url,
         )
-        command = ["dagster", "dev", "-w", "workspace.yaml", "-h", "127.0.0.1", "-p", str(port)]
+        # the README's command: `make ui` (its own dagster.yaml in the fresh DAGSTER_HOME)
+        command = ["make", "--no-print-directory", "ui", f"UI_PORT={port}"]
         url = f"http://127.0.0.1:{port}"
         with server(command, folder / "dagster-dev.log", env, f"{url}/server_info"):
             yield {"dagster": url, "mlflow": mlflow_url, "log": folder / "dagster-dev.log"}
@@ -121,6 +122,14 @@ def browser():
         chromium = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         yield chromium
         chromium.close()
+
+
+def test_make_ui_starts_without_notices(stack, launched_run):
+    """No "no dagster.yaml" warning, telemetry banner or `dg dev` notice on `make ui`."""
+    log = stack["log"].read_text()
+    assert "Serving dagster-webserver" in log
+    for notice in ("No dagster instance configuration file", "Telemetry", "Use 'dg dev'"):
+        assert notice not in log, f"{notice!r} in the log of make ui"
 
 
 def test_asset_graph_shows_the_stages_and_the_baselines(stack, launched_run, browser):
@@ -205,6 +214,41 @@ def test_mlflow_compares_the_blocks_runs(stack, launched_run, browser):
     text = page.inner_text("body")
     for run in clusterings:
         assert run.info.run_name in text
+    # the plot opens on ARI: the first metric the runs share is the one MLflow draws
+    axis_titles = page.locator(".js-plotly-plot text.axis-title").all_text_contents()
+    assert "ari" in axis_titles, axis_titles
+
+
+def _loaded_images(page, source_part: str) -> list[int]:
+    """The natural widths of the page's images whose address contains ``source_part`` (0 for
+    one that failed to load)."""
+    return page.eval_on_selector_all(
+        f'img[src*="{source_part}"]', "images => images.map(i => i.complete ? i.naturalWidth : -1)"
+    )
+
+
+def test_the_asset_page_shows_its_plot_and_every_data_set(stack, launched_run, browser):
+    """A clustering's plot on its own asset page (loaded from the MLflow server, not behind
+    "[Show Markdown]"); the report asset shows the data sets side by side."""
+    page = browser.new_page(viewport={"width": 1600, "height": 2400})
+    page.goto(f"{stack['dagster']}/assets/ap_dmp?partition=blocks", wait_until="load")
+    skip = page.get_by_role("button", name="Skip")
+    if skip.count():
+        skip.first.click()
+    page.get_by_text("clusters_plot", exact=True).first.wait_for(timeout=UI_DEADLINE_MS)
+
+    def all_loaded():
+        widths = _loaded_images(page, "get-artifact")
+        return widths if widths and min(widths) > 0 else None
+
+    widths = wait_until(all_loaded, 60, "the plots to load from MLflow", 0.5)
+    assert len(widths) >= 2  # the clusters and the confusion matrix
+    page.screenshot(path=str(ARTIFACTS / "dagster-asset-plot.png"), full_page=True)
+    page.goto(f"{stack['dagster']}/assets/results_report", wait_until="load")
+    page.get_by_text("data_sets_side_by_side", exact=True).first.wait_for(timeout=UI_DEADLINE_MS)
+    table = page.locator("table", has_text="best baseline at K").last
+    assert "blocks" in table.inner_text() and "hmm" in table.inner_text()
+    page.screenshot(path=str(ARTIFACTS / "dagster-results-report.png"), full_page=True)
 
 
 def test_mlflow_opens_the_experiment_on_its_runs(stack, launched_run, browser):

@@ -34,21 +34,28 @@ def nested_runs(uri):
 
 
 def test_cli_materializes_every_asset_for_blocks(isolated_env):
+    """The README's CLI command: the named job, its console at INFO: each clustering's
+    result in one line, none of Dagster's DEBUG events."""
     env, uri = isolated_env
     command = [
         "dagster",
-        "asset",
-        "materialize",
+        "job",
+        "execute",
         "-m",
         "pipelines.definitions",
-        "--select",
-        "*",
-        "--partition",
-        "blocks",
+        "-j",
+        "everything",
+        "--tags",
+        '{"dagster/partition": "blocks"}',
+        "-c",
+        "deploy/console_info.yaml",
     ]
     done = run_command(command, env)
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert "RUN_SUCCESS" in done.stderr + done.stdout
+    output = done.stderr + done.stdout
+    assert done.returncode == 0, output[-3000:]
+    assert "- everything - " in output  # the named job, not __ASSET_JOB
+    assert "ap on dmp · blocks: 4 clusters, ARI 1.000, converged" in output
+    assert " - DEBUG - " not in output
     runs = nested_runs(uri)
     assert runs["tags.mlflow.parentRunId"].nunique() == 1  # from separate processes
     experiment_rows = runs[runs["tags.experiment"] == "results"]

@@ -7,7 +7,11 @@ the other on the same machine:
 
 - ``make run``: ``python -m pipelines.run_all --dataset NAME`` (the named job, in-process);
 - ``CLI, <executor>``: ``dagster asset materialize -m pipelines.definitions --select '*'
-  --partition NAME`` with ``MOTION_EXECUTOR=<executor>``.
+  --partition NAME`` with ``MOTION_EXECUTOR=<executor>``;
+- ``UI launch``: ``make ui`` (``dagster dev``) started first, then the job ``everything`` for
+  the partition launched through the webserver's GraphQL API, as the UI's *Materialize all*
+  does; timed from the launch to the run's end (the UI is already open for a user). The
+  daemon's sensor and schedule launch runs the same way (the instance's run launcher).
 
     .venv/bin/python benchmarks/pipeline.py [--dataset blocks] [--executors in_process multiprocess]
 
@@ -17,11 +21,15 @@ Writes benchmarks/results/pipeline_<dataset>.md.
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import time
+import urllib.request
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -79,10 +87,113 @@ def run_once(label: str, command: list[str], executor: str | None) -> tuple[floa
     return wall, seconds
 
 
+LAUNCH = """
+mutation Launch($params: ExecutionParams!) {
+  launchRun(executionParams: $params) {
+    __typename
+    ... on LaunchRunSuccess { run { runId } }
+    ... on PythonError { message }
+  }
+}
+"""
+STATUS = "query S($id: ID!) { runOrError(runId: $id) { ... on Run { status } } }"
+
+
+def graphql(url: str, query: str, variables: dict) -> dict:
+    request = urllib.request.Request(
+        f"{url}/graphql",
+        data=json.dumps({"query": query, "variables": variables}).encode(),
+        headers={"Content-Type": "application/json"},
+    )
+    with urllib.request.urlopen(request, timeout=60) as response:
+        return json.load(response)["data"]
+
+
+def wait_for(condition, seconds: float, what: str):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            value = condition()
+        except OSError:  # the server is not listening yet
+            value = None
+        if value:
+            return value
+        time.sleep(0.5)
+    raise RuntimeError(f"{what}: not within {seconds:.0f} s")
+
+
+def _group_alive(group: int) -> bool:
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def run_from_ui(dataset: str) -> tuple[float, dict]:
+    """``make ui`` on a free port, then the job launched as the UI does; (seconds from launch to
+    the run's end, step seconds)."""
+    with tempfile.TemporaryDirectory(prefix="motion-bench-") as name:
+        folder = Path(name)
+        env = fresh_environment(folder, None)
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        url = f"http://127.0.0.1:{port}"
+        log = open(folder / "dagster-dev.log", "w")
+        server = subprocess.Popen(
+            ["make", "--no-print-directory", "ui", f"UI_PORT={port}"],
+            cwd=PROJECT,
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        try:
+            wait_for(
+                lambda: urllib.request.urlopen(f"{url}/server_info").status == 200,
+                300,
+                "dagster dev to answer",
+            )
+            params = {
+                "selector": {
+                    "repositoryLocationName": "motion_prototypes",
+                    "repositoryName": "__repository__",
+                    "jobName": "everything",
+                },
+                "executionMetadata": {"tags": [{"key": "dagster/partition", "value": dataset}]},
+            }
+            start = time.perf_counter()
+            answer = graphql(url, LAUNCH, {"params": params})["launchRun"]
+            if answer["__typename"] != "LaunchRunSuccess":
+                raise RuntimeError(f"launch failed: {answer}")
+            run_id = answer["run"]["runId"]
+
+            def finished():
+                status = graphql(url, STATUS, {"id": run_id})["runOrError"]["status"]
+                return status if status in ("SUCCESS", "FAILURE", "CANCELED") else None
+
+            status = wait_for(finished, 3600, f"run {run_id}")
+            wall = time.perf_counter() - start
+            if status != "SUCCESS":
+                raise RuntimeError(f"UI run {run_id} ended {status}; see {folder}")
+        finally:
+            os.killpg(server.pid, signal.SIGTERM)
+            server.wait(60)
+            # dagster dev's webserver and daemon are make's children: wait until the whole
+            # group is gone (they write to the instance while they stop)
+            wait_for(lambda: not _group_alive(server.pid), 120, "dagster dev to stop")
+            log.close()
+        _, seconds = step_seconds(folder / "DAGSTER_HOME")
+    print(f"UI launch: {wall:.0f} s, {len(seconds)} steps", flush=True)
+    return wall, seconds
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", default="blocks")
     parser.add_argument("--executors", nargs="+", default=["in_process", "multiprocess"])
+    parser.add_argument("--no-ui", action="store_true", help="skip the run launched from the UI")
     args = parser.parse_args()
     ways = {"make run": ([PYTHON, "-m", "pipelines.run_all", "--dataset", args.dataset], None)}
     for executor in args.executors:
@@ -92,6 +203,8 @@ def main() -> None:
             executor,
         )
     measured = {label: run_once(label, command, ex) for label, (command, ex) in ways.items()}
+    if not args.no_ui:
+        measured["UI launch"] = run_from_ui(args.dataset)
     base = measured["make run"][0]
     rows = [
         "| way | wall s | vs make run | steps | sum of step s | slowest steps (s) |",
@@ -115,9 +228,10 @@ def main() -> None:
         per_step.append(f"| {step} | " + " | ".join(cells) + " |")
     write_results(
         Path(str(RESULTS).format(dataset=args.dataset)),
-        f"The pipeline on {args.dataset}: make run vs. the Dagster CLI",
+        f"The pipeline on {args.dataset}: make run vs. the Dagster CLI and UI",
         [
-            "Wall time of the whole command (imports and start-up included), one after the "
+            "Wall time of the whole command (imports and start-up included; for the UI launch "
+            "from the launch to the run's end, the webserver already up), one after the "
             "other in one session, each in a fresh instance and MLflow store; 2 cores. Step "
             "times from the Dagster event log (a step's own process start-up included for the "
             "multiprocess executor)."

@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.ticker import FixedLocator, MaxNLocator  # noqa: E402
 
 MAX_CLUSTERS_SHOWN = 12
 
@@ -66,42 +67,76 @@ def sweep_curve(preferences: np.ndarray, n_clusters: np.ndarray, title: str, mar
     return fig
 
 
+PANEL_WIDTH = 0.9  # of the unit of x each cluster's panel takes; the rest is the gap
+
+
 def cluster_overlays(segments, labels: np.ndarray, exemplars, channels, title: str):
-    """Each cluster's segments (thin) overlaid with its exemplar (thick), over normalised time;
-    one column per cluster (the MAX_CLUSTERS_SHOWN largest), one row per channel (at most 6)."""
+    """Each cluster's segments (thin grey) overlaid with its exemplar (thick red), over
+    normalised time: side by side, one panel per cluster (the MAX_CLUSTERS_SHOWN largest), one
+    row per channel (at most 6), the clusters of a row on one y scale.
+
+    One Matplotlib axes per row, the clusters placed along its x axis (cluster j's time runs
+    from j to j + PANEL_WIDTH): one axes per cluster and channel, up to 72 with shared scales,
+    took about 4 s per figure on NATOPS, once per clustering."""
     sizes = np.bincount(labels)
     clusters = sorted(np.argsort(-sizes, kind="stable")[:MAX_CLUSTERS_SHOWN].tolist())
     shown = list(range(min(len(channels), 6)))
+    width, height = 1.9 * len(clusters) + 1.0, 1.4 * len(shown) + 1.0  # inches
     fig, axes = plt.subplots(
         len(shown),
-        len(clusters),
+        1,
         squeeze=False,
-        sharey="row",
-        figsize=(2.2 * len(clusters) + 0.6, 1.7 * len(shown) + 0.6),
+        sharex=True,
+        figsize=(width, height),
+        gridspec_kw={
+            "left": 0.8 / width,
+            "right": 1 - 0.1 / width,
+            "bottom": 0.45 / height,
+            "top": 1 - 0.6 / height,
+            "hspace": 0.1,
+        },
     )
-    for column, k in enumerate(clusters):
-        members = np.flatnonzero(labels == k)
-        for row, c in enumerate(shown):
-            ax = axes[row, column]
-            lines = [
-                np.column_stack([np.linspace(0, 1, segments[i].n_frames), segments[i].values[:, c]])
-                for i in members
-            ]
-            ax.add_collection(LineCollection(lines, colors="0.6", linewidths=0.7))
-            ax.autoscale_view()
+    for row, c in enumerate(shown):
+        ax = axes[row, 0]
+        members, exemplar_lines = [], []
+        for column, k in enumerate(clusters):
+            for i in np.flatnonzero(labels == k):
+                time = column + PANEL_WIDTH * np.linspace(0, 1, segments[i].n_frames)
+                members.append(np.column_stack([time, segments[i].values[:, c]]))
             if exemplars is not None:
                 segment = segments[int(exemplars[k])]
-                ax.plot(np.linspace(0, 1, segment.n_frames), segment.values[:, c], color="C3", lw=2)
-            if row == 0:
-                name = segments[int(exemplars[k])].segment_id if exemplars is not None else ""
-                ax.set_title(f"cluster {k} {name}", fontsize=8)
-            if column == 0:
-                ax.set_ylabel(channels[c])
-            ax.tick_params(labelsize=7)
+                time = column + PANEL_WIDTH * np.linspace(0, 1, segment.n_frames)
+                exemplar_lines.append(np.column_stack([time, segment.values[:, c]]))
+            if column:
+                ax.axvline(column - (1 - PANEL_WIDTH) / 2, color="0.8", lw=0.8)
+        ax.add_collection(LineCollection(members, colors="0.6", linewidths=0.7))
+        ax.add_collection(LineCollection(exemplar_lines, colors="C3", linewidths=2))
+        ax.autoscale_view()
+        ax.set_ylabel(channels[c], fontsize=8)
+        ax.yaxis.set_major_locator(MaxNLocator(3))
+        ax.tick_params(labelsize=7)
+    top, bottom = axes[0, 0], axes[-1, 0]
+    top.set_xlim(-(1 - PANEL_WIDTH) / 2, len(clusters) - (1 - PANEL_WIDTH) / 2)
+    for column, k in enumerate(clusters):
+        name = segments[int(exemplars[k])].segment_id if exemplars is not None else ""
+        top.text(
+            column + PANEL_WIDTH / 2,
+            1.03,
+            f"cluster {k} {name}",
+            fontsize=8,
+            ha="center",
+            transform=top.get_xaxis_transform(),
+        )
+    bottom.xaxis.set_major_locator(
+        FixedLocator([j + PANEL_WIDTH / 2 for j in range(len(clusters))])
+    )
+    bottom.set_xticklabels([f"{sizes[k]} segments" for k in clusters])
+    bottom.set_xlabel("normalised time within each cluster's panel", fontsize=8)
     if len(clusters) < len(sizes):
         title += f" (the {len(clusters)} largest of {len(sizes)} clusters)"
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+    fig.suptitle(
+        title + " · grey: members, red: exemplar", fontsize=9, y=1 - 0.1 / height, va="top"
+    )
     return fig
 
 

@@ -108,31 +108,64 @@ def kmeans(
     )
 
 
+# below this many points a PAM run takes milliseconds and worker processes cost more than they
+# save (measured on NATOPS, n = 360: 50 restarts at K = 44 take 30 s in one process)
+PARALLEL_PAM_MIN_N = 200
+
+
+def pam_runs(distances, n_clusters: int, seeds, workers: int | None = None) -> list:
+    """One PAM run (scikit-learn-extra ``KMedoids``, k-medoids++ start) per seed on
+    ``distances`` (n, n, made non-negative), in seed order.
+
+    ``workers`` processes share the runs (default: the threads this step may use, numba's
+    ``NUMBA_NUM_THREADS``, which the pipeline's executor sets to cores // concurrent steps; one
+    below PARALLEL_PAM_MIN_N points). The runs do not depend on it: PAM holds the GIL, so
+    threads would not help, and each run's seed fixes its result."""
+    distances = non_negative(distances)
+    seeds = list(seeds)
+    if workers is None:
+        import numba
+
+        workers = numba.config.NUMBA_NUM_THREADS if len(distances) >= PARALLEL_PAM_MIN_N else 1
+    workers = max(1, min(workers, len(seeds)))
+    if workers == 1:
+        return [_pam(distances, n_clusters, seed) for seed in seeds]
+    from joblib import Parallel, delayed
+
+    return Parallel(n_jobs=workers)(delayed(_pam)(distances, n_clusters, s) for s in seeds)
+
+
+def _pam(distances: np.ndarray, n_clusters: int, seed: int) -> KMedoids:
+    with warnings.catch_warnings():
+        # scikit-learn-extra 0.3.0 calls a helper that scikit-learn 1.8 deprecated
+        warnings.filterwarnings("ignore", "Function stable_cumsum", FutureWarning)
+        return KMedoids(
+            n_clusters=n_clusters,
+            metric="precomputed",
+            method="pam",
+            init="k-medoids++",
+            max_iter=300,
+            random_state=seed,
+        ).fit(distances)
+
+
 def kmedoids(
     distances,
     n_clusters: int,
     *,
     n_runs: int = KMedoidsSettings.n_runs,
     seed: int = KMedoidsSettings.seed,
+    workers: int | None = None,
 ) -> Clustering:
-    """Best of ``n_runs`` PAM runs on ``distances`` (n, n), each from a k-medoids++ start.
+    """Best of ``n_runs`` PAM runs on ``distances`` (n, n), each from a k-medoids++ start
+    (seeds ``seed`` .. ``seed + n_runs - 1``; the first of equally good runs wins). ``workers``:
+    see :func:`pam_runs` (the result does not depend on it).
 
     Returns the exemplars (medoids) ordered so that ``labels[exemplars[k]] == k``.
     """
     distances = non_negative(distances)
     best = None
-    for run in range(n_runs):
-        with warnings.catch_warnings():
-            # scikit-learn-extra 0.3.0 calls a helper that scikit-learn 1.8 deprecated
-            warnings.filterwarnings("ignore", "Function stable_cumsum", FutureWarning)
-            model = KMedoids(
-                n_clusters=n_clusters,
-                metric="precomputed",
-                method="pam",
-                init="k-medoids++",
-                max_iter=300,
-                random_state=seed + run,
-            ).fit(distances)
+    for model in pam_runs(distances, n_clusters, range(seed, seed + n_runs), workers):
         if best is None or model.inertia_ < best.inertia_ - 1e-12:
             best = model
     medoids = np.sort(best.medoid_indices_)

@@ -26,7 +26,7 @@ import pandas as pd
 
 from motion.affinity import affinity_propagation, preference_for_k
 from motion.algorithms import Inputs, baselines_for
-from motion.baselines import kmeans, kmedoids
+from motion.baselines import kmeans, pam_runs
 from motion.dmp import RIDGE, feature_matrix, fit_dmp
 from motion.evaluation import scores
 from motion.segmentation import Segment
@@ -236,7 +236,7 @@ def restart_rows(
             ]
             rows.append({"algorithm": "kmeans", "init": init, **restarts_needed(objectives)})
     progress(f"restarts: {pool} single K-medoids runs")
-    objectives = [kmedoids(distances, k, n_runs=1, seed=s).details["inertia"] for s in range(pool)]
+    objectives = [run.inertia_ for run in pam_runs(distances, k, range(pool))]
     rows.append({"algorithm": "kmedoids", "init": "k-medoids++", **restarts_needed(objectives)})
     return rows
 

@@ -88,3 +88,20 @@ def test_spectral_recovers_separated_groups_like_scikit_learn_on_the_same_kernel
         np.exp(-(D**2) / (2 * sigma**2))
     )
     assert adjusted_rand_score(ours.labels, reference.labels_) == 1.0
+
+
+def test_kmedoids_in_worker_processes_gives_the_same_best_run():
+    """The restarts may run in several processes (pam_runs); the best run, its labels and
+    inertia do not depend on how many."""
+    from motion.baselines import kmedoids, pam_runs
+
+    rng = np.random.default_rng(3)
+    points = np.concatenate([rng.normal(c, 0.6, size=(15, 2)) for c in (0, 3, 6, 9)])
+    distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    alone = kmedoids(distances, 4, n_runs=6, workers=1)
+    shared = kmedoids(distances, 4, n_runs=6, workers=2)
+    assert np.array_equal(alone.labels, shared.labels)
+    assert np.array_equal(alone.exemplars, shared.exemplars)
+    assert alone.details == shared.details
+    inertias = [run.inertia_ for run in pam_runs(distances, 4, range(6), workers=2)]
+    assert alone.details["inertia"] == min(inertias)

@@ -20,8 +20,9 @@ from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
 from motion.evaluation import scores
-from motion.settings import APSettings, KMeansSettings
+from motion.settings import PREFERENCE_MODES, APSettings, KMeansSettings
 from motion.similarity import Similarity
+from motion.sweep import numeric_preference
 from pipelines.partitions import datasets
 from reports.clustering_runs import MODEL_FEATURES, ClusteringRun, report_clustering
 from resources.ap_messages import APMessageStore
@@ -74,6 +75,13 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"all {len(ids)} segments are alike (every distance is {-alike:g}): one group at "
             f"any preference up to {alike:g}"
         )
+    value, choice = numeric_preference(S, ap.preference, **ap.options())
+    if choice is not None:
+        context.log.info(
+            f"preference 'silhouette': {choice.preference:.4g} ({choice.n_clusters} clusters, "
+            f"silhouette {choice.silhouette:.3f}, the same count over {choice.range_points} of "
+            f"{choice.n_points} sweep points)"
+        )
     result, warm = _ap_with_saved_messages(
         inputs.message_store,
         f"ap_{inputs.model}",
@@ -81,7 +89,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         {**options, **similarity.settings},
         ids,
         S,
-        options,
+        {**options, "preference": value},
         config.incremental,
     )
     if warm:
@@ -95,6 +103,8 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         params={
             **options,
             "preference_value": float(result.preference[0]),
+            # which rule chose the value: the mode ('median', 'silhouette', ...) or 'given'
+            "preference_mode": ap.preference if ap.preference in PREFERENCE_MODES else "given",
             "warm_start": bool(warm),
             "incremental": config.incremental,
             "retried_adaptive": result.retried,
@@ -112,6 +122,11 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         metrics={
             "net_similarity": result.net_similarity,
             "warm_started_segments": warm[1] if warm else 0,
+            **(
+                {"silhouette": choice.silhouette, "silhouette_range_points": choice.range_points}
+                if choice is not None
+                else {}
+            ),
         },
     )
 

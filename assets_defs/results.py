@@ -14,7 +14,13 @@ from motion.sweep import PreferenceSweep
 from pipelines.partitions import datasets
 from reports import plots
 from reports.metadata import table_entry
-from reports.results_document import ResultsSection, section, summary_table, write_report
+from reports.results_document import (
+    ResultsSection,
+    label_free_rows,
+    section,
+    summary_table,
+    write_report,
+)
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir
 
@@ -47,6 +53,9 @@ def results(
     name = context.partition_key
     both = (experiments_dmp, experiments_hmm)
     rows = pd.concat([e.rows for e in both], ignore_index=True)
+    if not rows.empty:  # the label-free preference, scored from the sweeps
+        label_free = label_free_rows(rows, {"dmp": sweep_dmp, "hmm": sweep_hmm})
+        rows = pd.concat([rows, label_free], ignore_index=True) if len(label_free) else rows
     restarts = pd.concat([e.restarts for e in both], ignore_index=True)
     notes = [note for e in both for note in e.notes]
     if rows.empty:

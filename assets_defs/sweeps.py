@@ -83,6 +83,15 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                     "n_ranges": len(ranges),
                     "median_n_clusters": result.median.n_clusters,
                     "min_n_clusters": result.min.n_clusters,
+                    **(
+                        {
+                            "silhouette_n_clusters": result.silhouette.n_clusters,
+                            "silhouette_preference": result.silhouette.preference,
+                            "silhouette": result.silhouette.silhouette,
+                        }
+                        if result.silhouette is not None
+                        else {}
+                    ),
                 },
                 artifacts={"sweep.csv": table, "ranges.csv": ranges, "sweep.png": fig},
             )
@@ -91,6 +100,9 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                     "stable_ranges": dg.MetadataValue.md(ranges.to_markdown(index=False)),
                     "median_preference": dg.MetadataValue.json(asdict(result.median)),
                     "min_preference": dg.MetadataValue.json(asdict(result.min)),
+                    "silhouette_preference": dg.MetadataValue.json(
+                        asdict(result.silhouette) if result.silhouette is not None else None
+                    ),
                     "seconds": round(seconds, 3),
                     "mlflow_run_id": run_id,
                     **run_link(mlflow, run_id),

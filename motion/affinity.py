@@ -94,6 +94,11 @@ def preference_vector(preference, n: int, off_diagonal) -> np.ndarray:
                 return np.zeros(n)
             value = np.median(values) if key == "median" else values.min()
             return np.full(n, float(value))
+        if key == "silhouette":
+            raise ValueError(
+                "preference 'silhouette' is chosen from a preference sweep: resolve it first "
+                "with motion.sweep.numeric_preference"
+            )
         try:
             preference = float(key)
         except ValueError:

@@ -54,6 +54,7 @@ from motion.settings import (
     HMMSettings,
     SegmentationSettings,
 )
+from motion.sweep import numeric_preference
 
 FORMAT = "motion-library"
 FORMAT_VERSION = 1
@@ -636,7 +637,8 @@ def library_from_dataset(
         distance = motion_model.similarity_settings.resolve(dataset.defaults, model)
         S, _ = motion_model.similarity(hmms, segments, distance)
     ap = APSettings.resolve(dataset.defaults, model, preference=preference)
-    result = affinity_propagation(S, **ap.params())
+    value, _ = numeric_preference(S, ap.preference, **ap.options())
+    result = affinity_propagation(S, **{**ap.params(), "preference": value})
     return build_library(
         dataset.name,
         segments,

@@ -41,15 +41,21 @@ def setting(
     return field(default=default, metadata=metadata)
 
 
+PREFERENCE_MODES = ("median", "min", "silhouette")
+
+
 def check_preference(value: Any) -> str:
-    """``value`` as the text AP takes: 'median', 'min' or a finite number; else ValueError."""
+    """``value`` as the text AP takes: 'median', 'min', 'silhouette' (label-free: see
+    :func:`motion.sweep.numeric_preference`) or a finite number; else ValueError."""
     text = str(value).strip()
-    if text in ("median", "min"):
+    if text in PREFERENCE_MODES:
         return text
     try:
         number = float(text)
     except ValueError:
-        raise ValueError(f"{text!r} is not 'median', 'min' or a number such as '-2.5'") from None
+        raise ValueError(
+            f"{text!r} is not 'median', 'min', 'silhouette' or a number such as '-2.5'"
+        ) from None
     if not math.isfinite(number):
         raise ValueError(f"{text!r} is not a finite number")
     return text
@@ -188,7 +194,11 @@ class HMMDistanceSettings(Settings):
 class APSettings(Settings):
     """Affinity Propagation (defaults: Frey & Dueck's reference implementation)."""
 
-    preference: str = setting("median", "'median', 'min' or a number such as '-2.5'")
+    preference: str = setting(
+        "median",
+        "'median', 'min', 'silhouette' (the sweep's partition with the highest silhouette, "
+        "chosen without labels) or a number such as '-2.5'",
+    )
     damping: float = setting(0.9, "message damping", ge=0.5, lt=1.0)
     max_iter: int = setting(1000, "iterations at most", ge=1)
     convergence_iter: int = setting(

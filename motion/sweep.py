@@ -1,5 +1,11 @@
 """The paper's preference sweep as one result: AP over a log-spaced grid of preferences, the
-stable ranges of the number of clusters, and AP at the median and minimum preference."""
+stable ranges of the number of clusters, AP at the median and minimum preference, and the
+label-free choice among the sweep's partitions (the highest silhouette on the similarity).
+
+The silhouette (Rousseeuw 1987) of a partition, computed on the distances behind S, is high when
+segments are close to their own cluster and far from the nearest other one; unlike the sweep's
+widest stable range (which on LASA picks 5 of 26 groups, ARI 0.17 where the median gives 0.94),
+it does not favour the few-cluster end of a log-spaced grid."""
 
 from __future__ import annotations
 
@@ -8,9 +14,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from sklearn.metrics import silhouette_score
 
 from motion.affinity import preference_grid, preference_sweep, resolve_preference, stable_ranges
 from motion.evaluation import scores
+
+# the silhouette choice considers partitions with 2 .. n * this many clusters: one cluster has
+# no silhouette, and near n clusters it rewards singletons
+SILHOUETTE_MAX_CLUSTERS = 0.5
+LABEL_FREE_POINTS = 80  # grid points of the sweep behind ``preference: silhouette``
 
 
 @dataclass(frozen=True)
@@ -22,21 +34,38 @@ class NamedPreference:
 
 
 @dataclass(frozen=True)
+class LabelFreeChoice(NamedPreference):
+    """The sweep's partition with the highest silhouette: its preference and clusters, the
+    silhouette (-1 .. 1) and how stable the choice is: ``range_points`` grid points around it
+    give the same number of clusters (of the sweep's ``n_points``)."""
+
+    silhouette: float = float("nan")
+    range_points: int = 0
+    n_points: int = 0
+
+
+@dataclass(frozen=True)
 class PreferenceSweep:
     """``table``: DataFrame(preference, n_clusters, converged, iterations[, ari]) in increasing
     preference; ``ranges``: the runs of equal cluster counts
     (:func:`motion.affinity.stable_ranges`); ``median`` and ``min``: AP at those preferences;
-    ``grid``: the preferences swept (n_points,)."""
+    ``grid``: the preferences swept (n_points,); ``silhouette``: the label-free choice
+    (None when no partition of the sweep has 2 .. n/2 clusters). The table's ``silhouette``
+    column holds each partition's silhouette (NaN outside that range)."""
 
     table: pd.DataFrame
     ranges: pd.DataFrame
     median: NamedPreference
     min: NamedPreference
     grid: np.ndarray
+    silhouette: LabelFreeChoice | None = None  # None also in sweeps stored before it existed
 
     @property
     def named(self) -> dict[str, NamedPreference]:
-        return {"median": self.median, "min": self.min}
+        named = {"median": self.median, "min": self.min}
+        if self.silhouette is not None:
+            named["silhouette"] = self.silhouette
+        return named
 
 
 def sweep_preferences(
@@ -59,10 +88,13 @@ def sweep_preferences(
             "iterations": [r.n_iter for _, r in results],
         }
     )
+    distances = similarity_distances(S)
+    table["silhouette"] = [partition_silhouette(distances, r.labels) for _, r in results]
     if truth is not None:
-        table["ari"] = [
-            scores(r.labels, truth)["ari"] if r.n_clusters else np.nan for _, r in results
-        ]
+        for key in ("ari", "nmi", "purity"):
+            table[key] = [
+                scores(r.labels, truth)[key] if r.n_clusters else np.nan for _, r in results
+            ]
     ranges = pd.DataFrame(
         stable_ranges(table["preference"].to_numpy(), table["n_clusters"].to_numpy())
     )
@@ -71,4 +103,61 @@ def sweep_preferences(
         value = float(resolve_preference(S, name)[0])
         result = preference_sweep(S, [value], **ap_options)[0][1]
         named[name] = NamedPreference(value, result.n_clusters)
-    return PreferenceSweep(table, ranges, named["median"], named["min"], grid)
+    return PreferenceSweep(
+        table, ranges, named["median"], named["min"], grid, silhouette_choice(table)
+    )
+
+
+def similarity_distances(S: np.ndarray) -> np.ndarray:
+    """The distances (n, n) behind similarity ``S``: -S symmetrised, 0 on the diagonal and
+    never below 0 (the HMM distance's Monte-Carlo estimate can dip below)."""
+    distances = np.maximum(-(S + S.T) / 2, 0.0)
+    np.fill_diagonal(distances, 0.0)
+    return distances
+
+
+def partition_silhouette(distances: np.ndarray, labels: np.ndarray) -> float:
+    """The mean silhouette of ``labels`` (n,) on ``distances`` (n, n); NaN outside 2 .. n *
+    SILHOUETTE_MAX_CLUSTERS clusters or when a segment has no cluster (label -1)."""
+    n = len(labels)
+    k = len(np.unique(labels))
+    if (labels < 0).any() or k < 2 or k > n * SILHOUETTE_MAX_CLUSTERS:
+        return float("nan")
+    return float(silhouette_score(distances, labels, metric="precomputed"))
+
+
+def silhouette_choice(table: pd.DataFrame) -> LabelFreeChoice | None:
+    """The sweep point with the highest silhouette (the first of equal ones), with the number
+    of neighbouring grid points that give the same number of clusters; None if no point has a
+    silhouette."""
+    values = table["silhouette"].to_numpy(dtype=float)
+    if np.isnan(values).all():
+        return None
+    best = int(np.nanargmax(values))
+    counts = table["n_clusters"].to_numpy()
+    low = high = best
+    while low > 0 and counts[low - 1] == counts[best]:
+        low -= 1
+    while high < len(counts) - 1 and counts[high + 1] == counts[best]:
+        high += 1
+    return LabelFreeChoice(
+        preference=float(table["preference"].iloc[best]),
+        n_clusters=int(counts[best]),
+        silhouette=float(values[best]),
+        range_points=high - low + 1,
+        n_points=len(counts),
+    )
+
+
+def numeric_preference(
+    S: np.ndarray, preference: str | float, n_points: int = LABEL_FREE_POINTS, **ap_options
+) -> tuple[str | float, LabelFreeChoice | None]:
+    """``preference`` as :func:`motion.affinity.affinity_propagation` takes it, and the
+    label-free choice behind it: ``"silhouette"`` becomes the preference of the sweep's
+    highest-silhouette partition (:func:`silhouette_choice`, a sweep of ``n_points`` on ``S``
+    with ``ap_options``; the median when no partition qualifies, e.g. n < 4); anything else
+    is passed through (choice None)."""
+    if str(preference).strip().lower() != "silhouette":
+        return preference, None
+    choice = sweep_preferences(S, n_points, **ap_options).silhouette
+    return ("median", None) if choice is None else (choice.preference, choice)

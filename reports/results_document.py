@@ -64,7 +64,17 @@ def section(
                 f"Preference sweep ({len(sweep.table)} preferences): median "
                 f"{sweep.median.preference:.4g} gives {sweep.median.n_clusters} "
                 f"clusters, minimum {sweep.min.preference:.4g} gives "
-                f"{sweep.min.n_clusters}. Stable ranges (2 or more grid points):",
+                f"{sweep.min.n_clusters}."
+                + (
+                    " Highest silhouette (the label-free choice): "
+                    f"{sweep.silhouette.preference:.4g} gives {sweep.silhouette.n_clusters} "
+                    "clusters (silhouette "
+                    f"{sweep.silhouette.silhouette:.3f}; the same count over "
+                    f"{sweep.silhouette.range_points} of {sweep.silhouette.n_points} points)."
+                    if sweep.silhouette is not None
+                    else ""
+                )
+                + " Stable ranges (2 or more grid points):",
                 "",
                 stable.round(4).to_markdown(index=False) if len(stable) else "(none)",
                 "",
@@ -139,6 +149,66 @@ def variant_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     return table.reset_index(), recommended
 
 
+def label_free_rows(rows: pd.DataFrame, sweeps: dict[str, PreferenceSweep]) -> pd.DataFrame:
+    """One ``ap-silhouette`` row per model whose sweep made a label-free choice: AP at the
+    preference of the sweep's highest-silhouette partition, scored from the sweep's own point
+    (the default features), in the experiment rows' columns."""
+    new = []
+    for model, sweep in sweeps.items():
+        choice = sweep.silhouette
+        mine = rows[rows["model"] == model]
+        if choice is None or mine.empty or "ari" not in sweep.table:
+            continue
+        template = mine[mine["features"] == mine["features"].iloc[0]].iloc[0]
+        point = sweep.table[sweep.table["preference"] == choice.preference].iloc[0]
+        new.append(
+            {
+                **template.to_dict(),
+                "algorithm": "ap-silhouette",
+                "preference": choice.preference,
+                "n_clusters": choice.n_clusters,
+                "ari": point["ari"],
+                "nmi": point["nmi"],
+                "purity": point["purity"],
+                "iterations": point["iterations"],
+                "converged": bool(point["converged"]),
+                "seconds": float("nan"),  # part of the sweep's
+                "feature_seconds": float("nan"),
+                "note": f"silhouette {choice.silhouette:.3f}; {choice.n_clusters} clusters over "
+                f"{choice.range_points} of {choice.n_points} sweep points",
+            }
+        )
+    return pd.DataFrame(new, columns=rows.columns)
+
+
+def preference_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, dict]:
+    """The label-free preference (``ap-silhouette``) against the median (``ap-median``), the
+    default, on the default features: the ARI difference per data set and model, and per
+    data set the mean over models. Returns the table and {"wins", "losses"} counted over data
+    sets (difference beyond :data:`TIE`), the rule a default must pass."""
+    paper = all_rows[
+        all_rows["features"] == all_rows.groupby("model")["features"].transform("first")
+    ]
+    chosen = paper[paper["algorithm"].isin(["ap-median", "ap-silhouette"])]
+    ari = chosen.pivot_table(index=["dataset", "model"], columns="algorithm", values="ari")
+    if "ap-silhouette" not in ari:
+        return pd.DataFrame(), {"wins": 0, "losses": 0}
+    k = chosen.pivot_table(index=["dataset", "model"], columns="algorithm", values="n_clusters")
+    table = pd.DataFrame(
+        {
+            "true K": paper.groupby(["dataset", "model"])["n_true_classes"].first(),
+            "median: K": k["ap-median"],
+            "median: ARI": ari["ap-median"],
+            "silhouette: K": k["ap-silhouette"],
+            "silhouette: ARI": ari["ap-silhouette"],
+            "difference": ari["ap-silhouette"] - ari["ap-median"],
+        }
+    ).dropna(subset=["difference"])
+    per_dataset = table.groupby(level="dataset", sort=False)["difference"].mean()
+    counts = {"wins": int((per_dataset > TIE).sum()), "losses": int((per_dataset < -TIE).sum())}
+    return table.reset_index(), counts
+
+
 @dataclass(frozen=True)
 class ResultsSection:
     """One data set's part of the report: ``text`` its Markdown (images linked as
@@ -205,7 +275,10 @@ def summary_table(all_rows: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (dataset, model), table in all_rows.groupby(["dataset", "model"], sort=False):
         paper = table[table["features"] == table["features"].iloc[0]].set_index("algorithm")
-        baselines = paper.drop(index=["ap-median", "ap-min", "ap-true-k"])
+        baselines = paper.drop(
+            index=["ap-median", "ap-min", "ap-true-k", "ap-silhouette"], errors="ignore"
+        )
+        silhouette = paper["n_clusters"].get("ap-silhouette"), paper["ari"].get("ap-silhouette")
         rows.append(
             {
                 "dataset": dataset,
@@ -215,6 +288,8 @@ def summary_table(all_rows: pd.DataFrame) -> pd.DataFrame:
                 "AP median: ARI": paper.loc["ap-median", "ari"],
                 "AP min: clusters": int(paper.loc["ap-min", "n_clusters"]),
                 "AP min: ARI": paper.loc["ap-min", "ari"],
+                "AP silhouette: clusters": silhouette[0],
+                "AP silhouette: ARI": silhouette[1],
                 "AP at K: ARI": paper.loc["ap-true-k", "ari"],
                 "best baseline at K": baselines["ari"].idxmax(),
                 "its ARI": baselines["ari"].max(),
@@ -233,6 +308,7 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "",
         summary_table(all_rows).round(3).to_markdown(index=False),
         "",
+        *_preference_lines(all_rows),
         "## Feature variants",
         "",
         "Mean ARI of AP at the median preference and at the true K, minus the same for the "
@@ -249,3 +325,26 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
             "",
         ]
     return lines
+
+
+def _preference_lines(all_rows: pd.DataFrame) -> list[str]:
+    """The section comparing the label-free preference with the median (the default)."""
+    table, counts = preference_verdict(all_rows)
+    if table.empty:
+        return []
+    qualifies = counts["wins"] > 1 and counts["losses"] == 0
+    return [
+        "## Choosing the preference without labels",
+        "",
+        "`preference: silhouette` runs AP at the preference sweep's partition with the highest "
+        "silhouette on the similarity (2 to n/2 clusters; no labels used). Against the median "
+        f"(the default), per data set and model, on the default features (ties within {TIE}):",
+        "",
+        table.round(3).to_markdown(index=False),
+        "",
+        f"Over data sets (the mean of both models): {counts['wins']} wins, {counts['losses']} "
+        "losses; it "
+        + ("qualifies" if qualifies else "does not qualify")
+        + " as the default by the rule (wins on more than one data set, loses on none).",
+        "",
+    ]

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
+from motion.affinity import affinity_propagation
 from motion.algorithms import baselines_for
 from motion.evaluation import scores
 from motion.segmentation import true_labels
@@ -345,6 +346,19 @@ def test_results_report_is_written_and_logged(full_run, store):
     assert len(parents) == 1
     artifacts = {a.path for a in client.list_artifacts(parents[0].info.run_id)}
     assert "results_blocks.md" in artifacts and "results_blocks.csv" in artifacts
+    # the label-free preference beside the median, scored from the sweep: the same as AP run
+    # directly at the chosen preference
+    assert "## Choosing the preference without labels" in text
+    for model in ("dmp", "hmm"):
+        row = section.rows[
+            (section.rows["model"] == model) & (section.rows["algorithm"] == "ap-silhouette")
+        ]
+        choice = full_run.output_for_node(f"preference_sweep_{model}").silhouette
+        S = full_run.output_for_node(f"{model}_similarity").matrix
+        direct = affinity_propagation(S, preference=choice.preference)
+        segments = full_run.output_for_node("segments")
+        assert len(row) == 1 and row["n_clusters"].iloc[0] == direct.n_clusters
+        assert row["ari"].iloc[0] == adjusted_rand_score(true_labels(segments), direct.labels)
     # the report asset's page shows every data set's summary side by side, inline
     report_metadata = next(iter(full_run.asset_materializations_for_node("results_report")))
     side_by_side = report_metadata.metadata["data_sets_side_by_side"].value
@@ -390,3 +404,32 @@ def test_the_library_is_registered_and_recognises_new_recordings(full_run, store
     assert list(table["label"]) == [truth[r] for r in table["recording_id"]]
     assert not table["novel"].any()
     assert client.search_model_versions("name = 'motion-blocks-hmm'")
+
+
+def test_preference_silhouette_runs_ap_at_the_sweeps_label_free_choice(tmp_path, store):
+    """`preference: silhouette` in the run config: AP at the preference of the sweep's
+    highest-silhouette partition, and its MLflow run says which mode chose it."""
+    resources = {
+        **store["resources"],
+        "io_manager": dg.FilesystemIOManager(base_dir=str(tmp_path / "storage")),
+        "ap_messages": APMessageStore(base_dir=str(tmp_path / "messages")),
+    }
+    result = dg.materialize(
+        ASSETS,
+        partition_key="blocks",
+        resources=resources,
+        instance=store["instance"],
+        selection=["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
+        + ["preference_sweep_dmp"],
+        run_config={"ops": {"ap_dmp": {"config": {"preference": "silhouette"}}}},
+    )
+    ap = result.output_for_node("ap_dmp")
+    choice = result.output_for_node("preference_sweep_dmp").silhouette
+    assert ap.params["preference"] == "silhouette"
+    assert ap.params["preference_mode"] == "silhouette"
+    assert ap.params["preference_value"] == choice.preference
+    assert ap.n_clusters == choice.n_clusters
+    client = mlflow.tracking.MlflowClient(tracking_uri=store["uri"])
+    logged = client.get_run(ap.mlflow_run_id).data
+    assert logged.params["preference_mode"] == "silhouette"
+    assert logged.metrics["silhouette"] == pytest.approx(choice.silhouette)

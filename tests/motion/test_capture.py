@@ -104,7 +104,10 @@ def test_frame_times_need_t_or_fps(tmp_path):
         ("[defaults.dmp]\nn_basis = 2.5\n", r"\[defaults.dmp\] n_basis must be a whole number"),
         ("[defaults.dmp]\ninit = 'best'\n", r"init must be one of 'k-means\+\+', 'random'"),
         ("[defaults.hmm]\nsquared = 1\n", r"\[defaults.hmm\] squared = 1 is not a setting"),
-        ("[defaults]\npreference = 'high'\n", r"'high' is not 'median', 'min' or a number"),
+        (
+            "[defaults]\npreference = 'high'\n",
+            r"'high' is not 'median', 'min', 'silhouette' or a number",
+        ),
         ("[defaults]\ndmp = 3\n", r"\[defaults.dmp\] must be a table"),
     ],
 )

@@ -78,7 +78,9 @@ def test_a_bad_value_names_the_field_and_the_bound():
         pydantic.ValidationError, match=r"(?s)damping.*must be >= 0.5, < 1, got 1.2"
     ):
         configs.APConfig(damping=1.2)
-    with pytest.raises(pydantic.ValidationError, match="is not 'median', 'min' or a number"):
+    with pytest.raises(
+        pydantic.ValidationError, match="is not 'median', 'min', 'silhouette' or a number"
+    ):
         configs.APConfig(preference="banana")
     with pytest.raises(ValueError, match=r"kmeans_dmp.n_runs = 0: must be >= 1, got 0"):
         configs.check_run_config(

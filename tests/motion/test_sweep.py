@@ -1,0 +1,77 @@
+"""The preference sweep's label-free choice: the partition with the highest silhouette on the
+distances behind S, checked against scikit-learn's silhouette and on groups whose number is
+unambiguous."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from sklearn.metrics import adjusted_rand_score, silhouette_score
+
+from motion.affinity import affinity_propagation
+from motion.sweep import (
+    numeric_preference,
+    partition_silhouette,
+    silhouette_choice,
+    similarity_distances,
+    sweep_preferences,
+)
+
+
+def blobs(n_groups: int, per_group: int = 8, seed: int = 0):
+    """Groups around equidistant centres (no level of groups-of-groups), and S = -d^2."""
+    rng = np.random.default_rng(seed)
+    centres = 10 * np.eye(n_groups)
+    points = np.concatenate([c + rng.normal(0, 0.4, size=(per_group, n_groups)) for c in centres])
+    S = -(np.linalg.norm(points[:, None] - points[None], axis=-1) ** 2)
+    return S, np.repeat(np.arange(n_groups), per_group)
+
+
+@pytest.mark.parametrize("n_groups", [3, 5])
+def test_the_label_free_choice_finds_well_separated_groups(n_groups):
+    S, truth = blobs(n_groups)
+    sweep = sweep_preferences(S, 40, truth)
+    choice = sweep.silhouette
+    assert choice.n_clusters == n_groups
+    result = affinity_propagation(S, preference=choice.preference)
+    assert adjusted_rand_score(truth, result.labels) == 1.0
+    assert 1 <= choice.range_points <= choice.n_points == 40
+    assert "silhouette" in sweep.named  # marked on the sweep plot
+
+
+def test_the_silhouette_is_scikit_learns_on_the_distances_behind_s():
+    S, truth = blobs(3)
+    distances = similarity_distances(S)
+    assert np.allclose(distances, -S) and (np.diag(distances) == 0).all()
+    assert partition_silhouette(distances, truth) == pytest.approx(
+        silhouette_score(-S, truth, metric="precomputed")
+    )
+    # outside 2 .. n/2 clusters, or with an unassigned segment, there is no silhouette
+    n = len(truth)
+    assert np.isnan(partition_silhouette(distances, np.zeros(n, dtype=int)))
+    assert np.isnan(partition_silhouette(distances, np.arange(n)))
+    assert np.isnan(partition_silhouette(distances, np.r_[truth[:-1], -1]))
+
+
+def test_the_choice_is_the_highest_silhouette_and_counts_its_stable_neighbours():
+    table = pd.DataFrame(
+        {
+            "preference": [-8.0, -4.0, -2.0, -1.0, -0.5],
+            "n_clusters": [2, 3, 3, 3, 6],
+            "silhouette": [0.2, 0.5, 0.7, 0.6, np.nan],
+        }
+    )
+    choice = silhouette_choice(table)
+    assert (choice.preference, choice.n_clusters, choice.silhouette) == (-2.0, 3, 0.7)
+    assert (choice.range_points, choice.n_points) == (3, 5)
+    table["silhouette"] = np.nan
+    assert silhouette_choice(table) is None
+
+
+def test_preference_silhouette_resolves_to_the_sweeps_choice():
+    S, truth = blobs(4)
+    value, choice = numeric_preference(S, "silhouette", n_points=40)
+    assert value == choice.preference == sweep_preferences(S, 40).silhouette.preference
+    assert numeric_preference(S, "median") == ("median", None)
+    assert numeric_preference(S, -3.0) == (-3.0, None)
+    with pytest.raises(ValueError, match="resolve it first"):
+        affinity_propagation(S, preference="silhouette")

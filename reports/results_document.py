@@ -342,8 +342,8 @@ def _preference_lines(all_rows: pd.DataFrame) -> list[str]:
         "",
         table.round(3).to_markdown(index=False),
         "",
-        f"Over data sets (the mean of both models): {counts['wins']} wins, {counts['losses']} "
-        "losses; it "
+        f"Over data sets (the mean of both models): wins {counts['wins']}, losses "
+        f"{counts['losses']}; it "
         + ("qualifies" if qualifies else "does not qualify")
         + " as the default by the rule (wins on more than one data set, loses on none).",
         "",

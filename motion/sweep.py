@@ -91,10 +91,9 @@ def sweep_preferences(
     distances = similarity_distances(S)
     table["silhouette"] = [partition_silhouette(distances, r.labels) for _, r in results]
     if truth is not None:
+        found = [scores(r.labels, truth) if r.n_clusters else {} for _, r in results]
         for key in ("ari", "nmi", "purity"):
-            table[key] = [
-                scores(r.labels, truth)[key] if r.n_clusters else np.nan for _, r in results
-            ]
+            table[key] = [score.get(key, np.nan) for score in found]
     ranges = pd.DataFrame(
         stable_ranges(table["preference"].to_numpy(), table["n_clusters"].to_numpy())
     )

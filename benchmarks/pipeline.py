@@ -21,19 +21,23 @@ Writes benchmarks/results/pipeline_<dataset>.md.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
+
+from tests.servers.processes import (  # noqa: E402
+    free_port,
+    launch_everything,
+    server,
+    wait_for_run,
+)
 
 PROJECT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).parent / "results" / "pipeline_{dataset}.md"
@@ -87,103 +91,22 @@ def run_once(label: str, command: list[str], executor: str | None) -> tuple[floa
     return wall, seconds
 
 
-LAUNCH = """
-mutation Launch($params: ExecutionParams!) {
-  launchRun(executionParams: $params) {
-    __typename
-    ... on LaunchRunSuccess { run { runId } }
-    ... on PythonError { message }
-  }
-}
-"""
-STATUS = "query S($id: ID!) { runOrError(runId: $id) { ... on Run { status } } }"
-
-
-def graphql(url: str, query: str, variables: dict) -> dict:
-    request = urllib.request.Request(
-        f"{url}/graphql",
-        data=json.dumps({"query": query, "variables": variables}).encode(),
-        headers={"Content-Type": "application/json"},
-    )
-    with urllib.request.urlopen(request, timeout=60) as response:
-        return json.load(response)["data"]
-
-
-def wait_for(condition, seconds: float, what: str):
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        try:
-            value = condition()
-        except OSError:  # the server is not listening yet
-            value = None
-        if value:
-            return value
-        time.sleep(0.5)
-    raise RuntimeError(f"{what}: not within {seconds:.0f} s")
-
-
-def _group_alive(group: int) -> bool:
-    try:
-        os.killpg(group, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def run_from_ui(dataset: str) -> tuple[float, dict]:
     """``make ui`` on a free port, then the job launched as the UI does; (seconds from launch to
     the run's end, step seconds)."""
     with tempfile.TemporaryDirectory(prefix="motion-bench-") as name:
         folder = Path(name)
         env = fresh_environment(folder, None)
-        with socket.socket() as probe:
-            probe.bind(("127.0.0.1", 0))
-            port = probe.getsockname()[1]
+        port = free_port()
         url = f"http://127.0.0.1:{port}"
-        log = open(folder / "dagster-dev.log", "w")
-        server = subprocess.Popen(
-            ["make", "--no-print-directory", "ui", f"UI_PORT={port}"],
-            cwd=PROJECT,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        try:
-            wait_for(
-                lambda: urllib.request.urlopen(f"{url}/server_info").status == 200,
-                300,
-                "dagster dev to answer",
-            )
-            params = {
-                "selector": {
-                    "repositoryLocationName": "motion_prototypes",
-                    "repositoryName": "__repository__",
-                    "jobName": "everything",
-                },
-                "executionMetadata": {"tags": [{"key": "dagster/partition", "value": dataset}]},
-            }
+        command = ["make", "--no-print-directory", "ui", f"UI_PORT={port}"]
+        with server(command, folder / "dagster-dev.log", env, f"{url}/server_info"):
             start = time.perf_counter()
-            answer = graphql(url, LAUNCH, {"params": params})["launchRun"]
-            if answer["__typename"] != "LaunchRunSuccess":
-                raise RuntimeError(f"launch failed: {answer}")
-            run_id = answer["run"]["runId"]
-
-            def finished():
-                status = graphql(url, STATUS, {"id": run_id})["runOrError"]["status"]
-                return status if status in ("SUCCESS", "FAILURE", "CANCELED") else None
-
-            status = wait_for(finished, 3600, f"run {run_id}")
+            run_id = launch_everything(url, dataset)
+            status = wait_for_run(url, run_id, deadline=3600)
             wall = time.perf_counter() - start
-            if status != "SUCCESS":
-                raise RuntimeError(f"UI run {run_id} ended {status}; see {folder}")
-        finally:
-            os.killpg(server.pid, signal.SIGTERM)
-            server.wait(60)
-            # dagster dev's webserver and daemon are make's children: wait until the whole
-            # group is gone (they write to the instance while they stop)
-            wait_for(lambda: not _group_alive(server.pid), 120, "dagster dev to stop")
-            log.close()
+        if status != "SUCCESS":
+            raise RuntimeError(f"UI run {run_id} ended {status}")
         _, seconds = step_seconds(folder / "DAGSTER_HOME")
     print(f"UI launch: {wall:.0f} s, {len(seconds)} steps", flush=True)
     return wall, seconds

@@ -28,6 +28,15 @@ the table). Here f stays in the channel's own units: the weights w_i are in the 
 spring's path in absolute terms, and the weight vectors of all segments live in one unit so that
 the Euclidean distance between them (the paper's similarity) is meaningful.
 
+A named variant, ``canonical="first-order"`` (as in pydmps and movement_primitives), replaces
+the phase by the first-order system ``tau * dx/dt = -alpha_x * x``, x falling from 1 to
+``FIRST_ORDER_PHASE_AT_END`` (0.01) over the motion, and gates the forcing term by x itself::
+
+    f(x) = sum_i psi_i(x) w_i x / sum_i psi_i(x)
+
+its basis centres again at evenly spaced times. The paper's second-order system stays the
+default (the ``paper`` features).
+
 Fitting follows Ijspeert, Nakanishi & Schaal (2002): z is integrated along the demonstration
 (z driven by the demonstrated y), the target is ``f_target = tau * dy/dt - z`` and the weights are
 the ridge-regularised least-squares fit of ``f`` to it, for all channels at once
@@ -50,6 +59,9 @@ PHASE_AT_END = 0.99
 SUBSTEPS = 10  # Euler sub-steps per sample interval, in fitting and rollout alike
 RIDGE = DMPSettings.ridge  # default relative ridge penalty; see fit_dmp
 
+CANONICAL_SYSTEMS = ("second-order", "first-order")
+FIRST_ORDER_PHASE_AT_END = 0.01
+
 # omega * T at which x(T) = PHASE_AT_END: solves 1 - (1 + u) exp(-u) = PHASE_AT_END.
 _U_END = brentq(lambda u: 1.0 - (1.0 + u) * np.exp(-u) - PHASE_AT_END, 0.1, 50.0)
 
@@ -71,6 +83,7 @@ class DMP:
     dt: float
     channels: tuple[str, ...] = ()
     ridge: float = 0.0
+    canonical: str = "second-order"  # the phase system, one of CANONICAL_SYSTEMS
 
     @property
     def n_basis(self) -> int:
@@ -78,7 +91,10 @@ class DMP:
 
     def fit_settings(self) -> dict:
         """The settings the DMP was fitted with (for logging)."""
-        return {"n_basis": self.n_basis, "ridge": self.ridge}
+        settings = {"n_basis": self.n_basis, "ridge": self.ridge}
+        if self.canonical != "second-order":
+            settings["canonical"] = self.canonical
+        return settings
 
     @property
     def feature_vector(self) -> np.ndarray:
@@ -100,7 +116,22 @@ def canonical_state(t: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
     return x, v
 
 
-def basis_functions(n_basis: int) -> tuple[np.ndarray, np.ndarray]:
+def phase_and_gate(
+    t: np.ndarray, tau: float, duration: float, canonical: str = "second-order"
+) -> tuple[np.ndarray, np.ndarray]:
+    """The phase x and the factor that gates the forcing term at times ``t`` (s) of a motion
+    lasting ``duration`` s: (x, v) of :func:`canonical_state` for the paper's second-order
+    system; for the first-order one x = exp(-alpha_x t / tau), with alpha_x such that x falls to
+    FIRST_ORDER_PHASE_AT_END at ``duration``, gated by x itself."""
+    if canonical == "second-order":
+        return canonical_state(t, tau)
+    if canonical == "first-order":
+        x = np.exp(np.log(FIRST_ORDER_PHASE_AT_END) * np.asarray(t) / duration)
+        return x, x
+    raise ValueError(f"canonical must be one of {CANONICAL_SYSTEMS}, got {canonical!r}")
+
+
+def basis_functions(n_basis: int, canonical: str = "second-order") -> tuple[np.ndarray, np.ndarray]:
     """Centres c (n_basis,) and widths h (n_basis,) of the Gaussian basis in phase x.
 
     The centres are the phase at evenly spaced times over the motion, so each basis function
@@ -109,19 +140,21 @@ def basis_functions(n_basis: int) -> tuple[np.ndarray, np.ndarray]:
     if n_basis < 1:
         raise ValueError(f"n_basis must be >= 1, got {n_basis}")
     times = np.linspace(0.0, 1.0, n_basis)
-    centres, _ = canonical_state(times, tau_for_duration(1.0))
+    centres, _ = phase_and_gate(times, tau_for_duration(1.0), 1.0, canonical)
     if n_basis == 1:
         return centres, np.array([1.0])
-    gaps = np.diff(centres)
+    gaps = np.abs(np.diff(centres))  # the first-order phase falls
     gaps = np.append(gaps, gaps[-1])
     return centres, 1.0 / gaps**2
 
 
-def _forcing_design(x: np.ndarray, v: np.ndarray, n_basis: int) -> np.ndarray:
-    """Matrix (T, n_basis) with f = design @ w: psi_i(x) v / sum_j psi_j(x)."""
-    centres, widths = basis_functions(n_basis)
+def _forcing_design(
+    x: np.ndarray, gate: np.ndarray, n_basis: int, canonical: str = "second-order"
+) -> np.ndarray:
+    """Matrix (T, n_basis) with f = design @ w: psi_i(x) gate / sum_j psi_j(x)."""
+    centres, widths = basis_functions(n_basis, canonical)
     psi = np.exp(-widths * (x[:, None] - centres) ** 2)
-    return psi * (v / np.maximum(psi.sum(axis=1), 1e-300))[:, None]
+    return psi * (gate / np.maximum(psi.sum(axis=1), 1e-300))[:, None]
 
 
 def fit_dmp(
@@ -130,8 +163,10 @@ def fit_dmp(
     n_basis: int = DMPSettings.n_basis,
     channels: tuple[str, ...] = (),
     ridge: float = RIDGE,
+    canonical: str = "second-order",
 ) -> DMP:
-    """Fit a DMP to a demonstration: ``positions`` (T, C) at ``times`` (T,) seconds.
+    """Fit a DMP to a demonstration: ``positions`` (T, C) at ``times`` (T,) seconds, with the
+    paper's second-order phase or the ``"first-order"`` one (see the module docstring).
 
     ``ridge`` is the Tikhonov penalty on the weights relative to the mean diagonal of the
     regression's Gram matrix. Near the start and end of a motion the canonical velocity v, which
@@ -159,13 +194,13 @@ def fit_dmp(
     z = _integrate_z_along(times, positions, goal, tau)
     f_target = tau * velocity - z  # (T, C)
 
-    x, v = canonical_state(times, tau)
-    design = _forcing_design(x, v, n_basis)
+    x, gate = phase_and_gate(times, tau, duration, canonical)
+    design = _forcing_design(x, gate, n_basis, canonical)
     gram = design.T @ design
     penalty = ridge * np.trace(gram) / n_basis
     weights = np.linalg.solve(gram + penalty * np.eye(n_basis), design.T @ f_target).T
     dt = float(np.median(np.diff(times)))
-    return DMP(weights, y0, goal, tau, duration, dt, tuple(channels), ridge)
+    return DMP(weights, y0, goal, tau, duration, dt, tuple(channels), ridge, canonical)
 
 
 def _integrate_z_along(
@@ -210,8 +245,8 @@ def rollout(
     h = (times[1] - times[0]) / SUBSTEPS if n_frames > 1 else 0.0
     # f depends on the phase only: evaluate it at every Euler sub-step at once
     step_times = (times[:-1, None] + h * np.arange(SUBSTEPS)[None, :]).ravel()
-    x, v = canonical_state(step_times, tau)
-    forcing = _forcing_design(x, v, dmp.n_basis) @ dmp.weights.T  # ((T - 1) * SUBSTEPS, C)
+    x, gate = phase_and_gate(step_times, tau, duration, dmp.canonical)
+    forcing = _forcing_design(x, gate, dmp.n_basis, dmp.canonical) @ dmp.weights.T
     positions = integrate_rollout(
         np.ascontiguousarray(forcing).reshape(-1, len(y0)),
         y0.astype(float).copy(),

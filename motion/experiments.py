@@ -10,8 +10,8 @@ For a similarity matrix (and, for DMPs, the feature vectors) and the true labels
 
 Feature variants (:data:`FEATURE_VARIANTS`) change how a segment becomes a DMP feature vector:
 the paper's weights, weights plus start and goal, channels standardised over the data set
-before fitting, other numbers of basis functions, the previous ridge. Everything returns plain
-rows (dicts) for a table.
+before fitting, other numbers of basis functions, the previous ridge, a first-order phase.
+Everything returns plain rows (dicts) for a table.
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ class FeatureVariant:
     ridge: float = RIDGE
     start_goal: bool = False
     standardise: bool = False
+    canonical: str = "second-order"  # the DMP's phase system (motion.dmp.CANONICAL_SYSTEMS)
 
 
 FEATURE_VARIANTS = (
@@ -55,6 +56,17 @@ FEATURE_VARIANTS = (
     FeatureVariant("n_basis=5", "weights, 5 basis functions per channel", n_basis=5),
     FeatureVariant("n_basis=20", "weights, 20 basis functions per channel", n_basis=20),
     FeatureVariant("ridge=0.01", "weights fitted with the previous ridge 1e-2", ridge=1e-2),
+    FeatureVariant(
+        "first-order",
+        "weights of a DMP with a first-order exponential phase, f gated by x",
+        canonical="first-order",
+    ),
+    FeatureVariant(
+        "first-order, n_basis=5",
+        "first-order phase, 5 basis functions per channel",
+        n_basis=5,
+        canonical="first-order",
+    ),
 )
 VARIANTS_BY_NAME = {variant.name: variant for variant in FEATURE_VARIANTS}
 
@@ -76,7 +88,13 @@ def variant_features(
     n_basis = variant.n_basis or default_n_basis
     mean, std = channel_scaling(segments) if variant.standardise else (0.0, 1.0)
     models = [
-        fit_dmp(s.times, (s.values - mean) / std, n_basis=n_basis, ridge=variant.ridge)
+        fit_dmp(
+            s.times,
+            (s.values - mean) / std,
+            n_basis=n_basis,
+            ridge=variant.ridge,
+            canonical=variant.canonical,
+        )
         for s in segments
     ]
     features = feature_matrix(models)

@@ -311,6 +311,8 @@ def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
         "n_basis=5",
         "n_basis=20",
         "ridge=0.01",
+        "first-order",
+        "first-order, n_basis=5",
         "hmm",
     }
     assert set(restarts["algorithm"]) == {"kmeans", "kmedoids"}

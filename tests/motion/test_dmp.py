@@ -148,3 +148,47 @@ def test_reproduction_error_is_the_largest_deviation_of_the_rollout():
     assert reproduction_error(model, positions) == pytest.approx(expected)
     shifted = positions + np.array([0.0, 0.5])  # a demonstration the model was not fitted to
     assert reproduction_error(model, shifted) > reproduction_error(model, positions) + 0.4
+
+
+def test_the_first_order_phase_solves_its_system_and_gates_f_by_x():
+    """tau dx/dt = -alpha_x x, from 1 down to FIRST_ORDER_PHASE_AT_END at the motion's end."""
+    from motion.dmp import FIRST_ORDER_PHASE_AT_END, phase_and_gate
+
+    duration = 1.5
+    tau = tau_for_duration(duration)
+    alpha_x = -np.log(FIRST_ORDER_PHASE_AT_END) * tau / duration
+    t = np.linspace(0, duration, 40)
+    numeric = solve_ivp(
+        lambda time, x: -alpha_x * x / tau, (0, duration), [1.0], t_eval=t, rtol=1e-10
+    )
+    x, gate = phase_and_gate(t, tau, duration, "first-order")
+    assert np.allclose(numeric.y[0], x, atol=1e-7)
+    assert np.array_equal(gate, x)
+    assert x[-1] == pytest.approx(FIRST_ORDER_PHASE_AT_END)
+    with pytest.raises(ValueError, match="canonical must be one of"):
+        phase_and_gate(t, tau, duration, "third-order")
+
+
+def test_a_first_order_dmp_rolls_out_as_its_equations_say_and_reproduces_the_move():
+    from motion.dmp import phase_and_gate
+
+    t, demo = minimum_jerk_move()
+    dmp = fit_dmp(t, demo, n_basis=10, ridge=0.0, canonical="first-order")
+    assert dmp.canonical == "first-order" and dmp.fit_settings()["canonical"] == "first-order"
+    centres, widths = basis_functions(10, "first-order")
+    assert np.all(np.diff(centres) < 0)  # the phase falls: centres from 1 towards 0.01
+
+    def system(time, state):  # the transformation system with f = sum psi w x / sum psi
+        y, z = state[:2], state[2:]
+        x, _ = phase_and_gate(np.array([time]), dmp.tau, dmp.duration, "first-order")
+        psi = np.exp(-widths * (x[0] - centres) ** 2)
+        f = dmp.weights @ psi * x[0] / psi.sum()
+        dz = ALPHA_Z * (BETA_Z * (dmp.goal - y) - z) / dmp.tau
+        dy = (z + f) / dmp.tau
+        return np.concatenate([dy, dz])
+
+    times, ours = rollout(dmp)
+    state0 = np.concatenate([dmp.y0, np.zeros(2)])
+    reference = solve_ivp(system, (0, times[-1]), state0, t_eval=times, rtol=1e-9, atol=1e-11)
+    assert np.max(np.abs(reference.y[:2].T - ours)) < 2e-3  # Euler with 10 sub-steps
+    assert np.max(np.abs(ours - demo)) < 5e-3  # metres, on a 0.3 m move

@@ -11,6 +11,7 @@ from scipy.cluster.hierarchy import fcluster, linkage
 from sklearn.cluster import KMeans
 from sklearn.metrics import adjusted_rand_score
 
+from motion.dmp import fit_dmp
 from motion.experiments import (
     VARIANTS_BY_NAME,
     FeatureVariant,
@@ -60,6 +61,11 @@ def test_variant_feature_shapes():
     assert variant_features(segments, VARIANTS_BY_NAME["paper"]).shape == (12, 20)
     assert variant_features(segments, VARIANTS_BY_NAME["n_basis=5"]).shape == (12, 10)
     assert variant_features(segments, VARIANTS_BY_NAME["start-goal"]).shape == (12, 24)
+    # the first-order phase: the weights of fit_dmp(..., canonical="first-order")
+    first_order = variant_features(segments, VARIANTS_BY_NAME["first-order, n_basis=5"])
+    direct = fit_dmp(segments[3].times, segments[3].values, n_basis=5, canonical="first-order")
+    assert first_order.shape == (12, 10) and np.allclose(first_order[3], direct.feature_vector)
+    assert not np.allclose(first_order, variant_features(segments, VARIANTS_BY_NAME["n_basis=5"]))
     with_ends = variant_features(segments, VARIANTS_BY_NAME["start-goal"])
     assert with_ends[0, -4:] == pytest.approx(
         np.concatenate([segments[0].values[0], segments[0].values[-1]])

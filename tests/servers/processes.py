@@ -1,4 +1,5 @@
-"""Start real servers (mlflow, dagster dev, dask) on 127.0.0.1 for the tests, and stop them.
+"""Start real servers (mlflow, dagster dev, dask) on 127.0.0.1 for the tests (and
+benchmarks/pipeline.py), launch runs through the Dagster webserver, and stop them.
 
 Servers are started with ``env --default-signal=INT,TERM`` so that they obey SIGTERM (``dagster
 dev`` ignores it otherwise) and in their own process group, so that stopping kills their
@@ -7,6 +8,7 @@ children too. Their output goes to a log file that failing tests print.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -125,6 +127,9 @@ def wait_for(url: str, timeout: float, process: subprocess.Popen, log: Path) -> 
 
 
 def stop(process: subprocess.Popen) -> None:
+    """SIGTERM to the server's process group; SIGKILL what is left after 30 s. Returns when
+    the whole group is gone (``make ui``'s webserver and daemon write to the instance while
+    they stop, so a temporary folder removed earlier would still be in use)."""
     if process.poll() is None:
         os.killpg(process.pid, signal.SIGTERM)
         try:
@@ -132,6 +137,78 @@ def stop(process: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
+    deadline = time.monotonic() + 30
+    while _group_alive(process.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    if _group_alive(process.pid):
+        os.killpg(process.pid, signal.SIGKILL)
+
+
+def _group_alive(group: int) -> bool:
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # a process of the group exists but belongs to someone else
+        return True
+    return True
+
+
+LAUNCH = """
+mutation Launch($params: ExecutionParams!) {
+  launchRun(executionParams: $params) {
+    __typename
+    ... on LaunchRunSuccess { run { runId } }
+    ... on PythonError { message }
+    ... on InvalidSubsetError { message }
+    ... on RunConfigValidationInvalid { errors { message } }
+  }
+}
+"""
+STATUS = """
+query Status($runId: ID!) {
+  runOrError(runId: $runId) { __typename ... on Run { status } }
+}
+"""
+
+
+def graphql(url: str, query: str, variables: dict) -> dict:
+    """The ``data`` of a GraphQL request to the Dagster webserver at ``url``."""
+    request = urllib.request.Request(
+        f"{url}/graphql",
+        data=json.dumps({"query": query, "variables": variables}).encode(),
+        headers={"Content-Type": "application/json"},
+    )
+    with urllib.request.urlopen(request, timeout=60) as response:
+        answer = json.load(response)
+    assert "errors" not in answer, answer
+    return answer["data"]
+
+
+def launch_everything(url: str, partition: str) -> str:
+    """Launch the job ``everything`` for ``partition`` as the UI's *Materialize all* does;
+    returns the run id."""
+    params = {
+        "selector": {
+            "repositoryLocationName": "motion_prototypes",
+            "repositoryName": "__repository__",
+            "jobName": "everything",
+        },
+        "executionMetadata": {"tags": [{"key": "dagster/partition", "value": partition}]},
+    }
+    answer = graphql(url, LAUNCH, {"params": params})["launchRun"]
+    assert answer["__typename"] == "LaunchRunSuccess", answer
+    return answer["run"]["runId"]
+
+
+def wait_for_run(url: str, run_id: str, deadline: float = RUN_DEADLINE) -> str:
+    """Poll the run until it ends; returns SUCCESS, FAILURE or CANCELED."""
+
+    def finished_status():
+        status = graphql(url, STATUS, {"runId": run_id})["runOrError"]["status"]
+        return status if status in ("SUCCESS", "FAILURE", "CANCELED") else None
+
+    return wait_until(finished_status, deadline, f"run {run_id} to finish", 1)
 
 
 @contextmanager

@@ -5,7 +5,6 @@ tests/artifacts/ (git-ignored) so that CI keeps them."""
 
 import json
 import shutil
-import urllib.request
 
 import pytest
 from mlflow.tracking import MlflowClient
@@ -14,11 +13,12 @@ from playwright.sync_api import sync_playwright
 from resources.mlflow_tracking import runs_page
 from tests.conftest import PROJECT_DIR
 from tests.servers.processes import (
-    RUN_DEADLINE,
     environment,
     free_port,
+    launch_everything,
     mlflow_server,
     server,
+    wait_for_run,
     wait_until,
 )
 
@@ -35,40 +35,10 @@ BASELINE_ASSETS = [
     "kmedoids_dmp",
 ]
 
-LAUNCH = """
-mutation Launch($params: ExecutionParams!) {
-  launchRun(executionParams: $params) {
-    __typename
-    ... on LaunchRunSuccess { run { runId } }
-    ... on PythonError { message }
-    ... on InvalidSubsetError { message }
-    ... on RunConfigValidationInvalid { errors { message } }
-  }
-}
-"""
-STATUS = """
-query Status($runId: ID!) {
-  runOrError(runId: $runId) { __typename ... on Run { status } }
-}
-"""
-
-
 UI_DEADLINE_MS = 3 * 60 * 1000  # a page element showing up (the machine may be busy)
 # the lineage canvas starts right of the navigation and below the header and search bar: a node
 # above or left of these is drawn but hidden behind them
 GRAPH_LEFT, GRAPH_TOP = 250, 170
-
-
-def graphql(url: str, query: str, variables: dict) -> dict:
-    request = urllib.request.Request(
-        f"{url}/graphql",
-        data=json.dumps({"query": query, "variables": variables}).encode(),
-        headers={"Content-Type": "application/json"},
-    )
-    with urllib.request.urlopen(request, timeout=60) as response:
-        answer = json.load(response)
-    assert "errors" not in answer, answer
-    return answer["data"]
 
 
 @pytest.fixture(scope="module")
@@ -95,23 +65,8 @@ def stack(tmp_path_factory, blocks_path):
 @pytest.fixture(scope="module")
 def launched_run(stack):
     """A run of every asset for partition blocks, launched through the webserver."""
-    params = {
-        "selector": {
-            "repositoryLocationName": "motion_prototypes",
-            "repositoryName": "__repository__",
-            "jobName": "everything",
-        },
-        "executionMetadata": {"tags": [{"key": "dagster/partition", "value": "blocks"}]},
-    }
-    answer = graphql(stack["dagster"], LAUNCH, {"params": params})["launchRun"]
-    assert answer["__typename"] == "LaunchRunSuccess", answer
-    run_id = answer["run"]["runId"]
-
-    def finished_status():
-        status = graphql(stack["dagster"], STATUS, {"runId": run_id})["runOrError"]["status"]
-        return status if status in ("SUCCESS", "FAILURE", "CANCELED") else None
-
-    status = wait_until(finished_status, RUN_DEADLINE, f"run {run_id} to finish", 3)
+    run_id = launch_everything(stack["dagster"], "blocks")
+    status = wait_for_run(stack["dagster"], run_id)
     assert status == "SUCCESS", stack["log"].read_text()[-5000:]
     return run_id
 

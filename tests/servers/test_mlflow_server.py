@@ -9,11 +9,12 @@ import pytest
 from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
+from motion.experiments import FEATURE_VARIANTS
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
-# per data set: 18 clustering/sweep/subset runs, generated_dmp, 2 libraries + 68 experiment rows
-# (6 variants x 10 + 8 HMM)
-NESTED_RUNS_PER_DATASET = 18 + 3 + 68
+# per data set: 18 clustering/sweep/subset runs, generated_dmp, 2 libraries + the experiment rows
+# (10 per DMP feature variant, 8 on the HMM distances)
+NESTED_RUNS_PER_DATASET = 18 + 3 + len(FEATURE_VARIANTS) * 10 + 8
 
 
 @pytest.fixture(scope="module")

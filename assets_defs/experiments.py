@@ -3,6 +3,7 @@ true-K preference, every baseline at the true K, restart counts) and, for DMPs, 
 variant; the rows also go to MLflow (tag experiment=results). See motion/experiments.py."""
 
 import time
+from dataclasses import replace
 
 import dagster as dg
 import pandas as pd
@@ -20,8 +21,15 @@ from motion.experiments import (
     restart_rows,
 )
 from motion.hmm import HMM
+from motion.models import MODEL_BY_ID
 from motion.segmentation import Segmentation, true_labels
-from motion.settings import APSettings, DMPSettings, KMedoidsSettings
+from motion.settings import (
+    HMM_SCALINGS,
+    APSettings,
+    DMPSettings,
+    HMMDistanceSettings,
+    KMedoidsSettings,
+)
 from motion.similarity import Similarity, negative_euclidean
 from pipelines.partitions import datasets
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
@@ -128,16 +136,36 @@ def experiments_hmm(
         return Experiments()
     options = ap_options(config, hmm_similarity, "hmm")
     start = time.perf_counter()
-    context.log.info("HMM distances: AP and baselines")
-    rows = [
-        {"model": "hmm", "features": "hmm", "feature_seconds": 0.0, **row}
-        for row in clustering_rows(
-            hmm_similarity.matrix,
-            truth,
-            ap_options=options,
-            n_runs=config.settings(KMedoidsSettings, hmm_similarity, "hmm").n_runs,
-        )
-    ]
+    # the configured scaling of the distance first (the rows the summary reads), then the
+    # others, each on the same sampled distances (the same seeds)
+    used = HMMDistanceSettings(
+        **{k: hmm_similarity.settings[k] for k in HMMDistanceSettings.names()}
+    )
+    rows = []
+    for scaling in sorted(HMM_SCALINGS, key=lambda name: name != used.scaling):
+        context.log.info(f"HMM distances, scaling {scaling}: AP and baselines")
+        variant_start = time.perf_counter()
+        if scaling == used.scaling:
+            S = hmm_similarity.matrix
+        else:
+            S, _ = MODEL_BY_ID["hmm"].similarity(
+                hmm_models, segments, replace(used, scaling=scaling)
+            )
+        feature_seconds = 0.0 if scaling == used.scaling else time.perf_counter() - variant_start
+        rows += [
+            {
+                "model": "hmm",
+                "features": f"hmm, {scaling}",
+                "feature_seconds": feature_seconds,
+                **row,
+            }
+            for row in clustering_rows(
+                S,
+                truth,
+                ap_options=options,
+                n_runs=config.settings(KMedoidsSettings, hmm_similarity, "hmm").n_runs,
+            )
+        ]
     distances = Inputs.from_similarity(hmm_similarity.matrix).distances
     restarts = restart_rows(distances, len(set(truth)), pool=config.restart_pool)
     fallbacks = [

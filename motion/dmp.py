@@ -51,7 +51,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from motion._dmp_kernels import integrate_rollout, integrate_z_along
-from motion.settings import DMPSettings
+from motion.settings import CANONICAL_SYSTEMS, DMPSettings
 
 ALPHA_Z = 25.0
 BETA_Z = ALPHA_Z / 4.0
@@ -59,7 +59,6 @@ PHASE_AT_END = 0.99
 SUBSTEPS = 10  # Euler sub-steps per sample interval, in fitting and rollout alike
 RIDGE = DMPSettings.ridge  # default relative ridge penalty; see fit_dmp
 
-CANONICAL_SYSTEMS = ("second-order", "first-order")
 FIRST_ORDER_PHASE_AT_END = 0.01
 
 # omega * T at which x(T) = PHASE_AT_END: solves 1 - (1 + u) exp(-u) = PHASE_AT_END.
@@ -91,10 +90,7 @@ class DMP:
 
     def fit_settings(self) -> dict:
         """The settings the DMP was fitted with (for logging)."""
-        settings = {"n_basis": self.n_basis, "ridge": self.ridge}
-        if self.canonical != "second-order":
-            settings["canonical"] = self.canonical
-        return settings
+        return {"n_basis": self.n_basis, "ridge": self.ridge, "canonical": self.canonical}
 
     @property
     def feature_vector(self) -> np.ndarray:
@@ -163,7 +159,7 @@ def fit_dmp(
     n_basis: int = DMPSettings.n_basis,
     channels: tuple[str, ...] = (),
     ridge: float = RIDGE,
-    canonical: str = "second-order",
+    canonical: str = DMPSettings.canonical,
 ) -> DMP:
     """Fit a DMP to a demonstration: ``positions`` (T, C) at ``times`` (T,) seconds, with the
     paper's second-order phase or the ``"first-order"`` one (see the module docstring).

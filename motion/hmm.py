@@ -29,7 +29,7 @@ import numpy as np
 from hmmlearn.hmm import GaussianHMM
 
 from motion._hmm_kernels import forward_log_likelihoods
-from motion.settings import HMMDistanceSettings, HMMSettings
+from motion.settings import HMM_SCALINGS, HMMDistanceSettings, HMMSettings
 
 LOG_2PI = np.log(2.0 * np.pi)
 RETRIES = 5  # Baum-Welch restarts (next seeds) when a fit collapses to NaN parameters
@@ -351,6 +351,37 @@ def distance_matrix(material: DistanceSamples, n_models: int) -> np.ndarray:
     distance = 0.5 * (one_sided + one_sided.T)
     np.fill_diagonal(distance, 0.0)
     return distance
+
+
+# Zelnik-Manor & Perona's (2004) local scale: each segment's distance to its 7th nearest one
+SELF_TUNING_NEIGHBOUR = 7
+
+
+def scale_distances(distances: np.ndarray, scaling: str) -> np.ndarray:
+    """``distances`` (n, n) after the HMM distance's ``scaling``: ``"none"`` (the paper's eq.
+    (4) as it is) or ``"self-tuning"``: D_ij / sqrt(s_i s_j), s_i the distance from segment i
+    to its SELF_TUNING_NEIGHBOUR-th nearest other segment (the local scale of self-tuning
+    spectral clustering). The eq. (4) distance grows with how well each model fits its own
+    sample, so a few loose models far from everything dominate AP's messages; dividing by
+    the local scales puts every neighbourhood on one footing. Symmetric; the diagonal stays 0;
+    a segment's neighbours may change order (that is the point: a distance counts relative to
+    the density around both segments)."""
+    if scaling == "none":
+        return distances
+    if scaling not in HMM_SCALINGS:
+        raise ValueError(f"scaling must be one of {HMM_SCALINGS}, got {scaling!r}")
+    n = len(distances)
+    if n < 2:
+        return distances
+    neighbour = min(SELF_TUNING_NEIGHBOUR, n - 1)
+    scales = np.sort(np.maximum(distances, 0.0), axis=1)[:, neighbour]  # column 0 is itself
+    positive = scales[scales > 0]
+    # duplicates (a scale of 0) take the smallest positive scale; all 0: nothing to scale
+    floor = positive.min() if positive.size else 1.0
+    scales = np.where(scales > 0, scales, floor)
+    scaled = distances / np.sqrt(np.outer(scales, scales))
+    np.fill_diagonal(scaled, 0.0)
+    return scaled
 
 
 def hmm_distances(

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.dmp import DMP, feature_matrix, fit_dmp
-from motion.hmm import HMM, Standardiser, fit_hmm, hmm_distances
+from motion.hmm import HMM, Standardiser, fit_hmm, hmm_distances, scale_distances
 from motion.segmentation import Segment
 from motion.settings import (
     DMPSettings,
@@ -66,7 +66,8 @@ def fit_hmms(
 def hmm_similarity(
     models: list[HMM], segments, settings: HMMDistanceSettings, progress: Progress = None
 ) -> tuple[np.ndarray, None]:
-    """S: minus the symmetrised Monte-Carlo distance of eq. (4); no feature vectors."""
+    """S: minus the symmetrised Monte-Carlo distance of eq. (4) after ``settings.scaling``
+    (:func:`motion.hmm.scale_distances`); no feature vectors."""
     distances = hmm_distances(
         models,
         [s.n_frames for s in segments],
@@ -75,7 +76,7 @@ def hmm_similarity(
         sample_length=settings.sample_length,
         progress=progress,
     )
-    return -distances, None
+    return -scale_distances(distances, settings.scaling), None
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,8 @@ def setting(
 
 
 PREFERENCE_MODES = ("median", "min", "silhouette")
+HMM_SCALINGS = ("self-tuning", "none")  # see motion.hmm.scale_distances
+CANONICAL_SYSTEMS = ("second-order", "first-order")  # see motion.dmp
 
 
 def check_preference(value: Any) -> str:
@@ -155,6 +157,12 @@ class DMPSettings(Settings):
 
     n_basis: int = setting(10, "Gaussian basis functions per channel", ge=1)
     ridge: float = setting(0.1, "relative ridge penalty of the weight fit", ge=0)
+    canonical: str = setting(
+        "second-order",
+        "the phase system: the paper's 'second-order', or 'first-order' (x = exp(-a t / tau), "
+        "f gated by x)",
+        choices=CANONICAL_SYSTEMS,
+    )
 
 
 @dataclass(frozen=True)
@@ -188,6 +196,12 @@ class HMMDistanceSettings(Settings):
     n_samples: int = setting(1, "sequences sampled per model", ge=1)
     sample_length: int = setting(0, "frames per sampled sequence; 0 = the segment's", ge=0)
     distance_seed: int = setting(0, "seed of the sampled sequences", ge=0)
+    scaling: str = setting(
+        "self-tuning",
+        "'self-tuning': each distance divided by the two segments' local scales (their "
+        "distance to the 7th nearest segment); 'none': the paper's eq. (4) as it is",
+        choices=HMM_SCALINGS,
+    )
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,8 @@ from resources.locks import exclusive
 
 # The ARIs a feature variant is judged on, against the paper's features on the same data set.
 VERDICT_ALGORITHMS = ("ap-median", "ap-true-k")
+# The HMM rows of the paper's distance (eq. 4, unscaled): what a scaling is judged against.
+HMM_REFERENCE = "hmm, none"
 # An ARI difference smaller than this is a tie.
 TIE = 0.005
 COLUMNS = ["features", "algorithm", "n_clusters", "ari", "nmi", "purity", "seconds", "note"]
@@ -129,18 +131,21 @@ def _headline(paper: pd.DataFrame) -> list[str]:
     ]
 
 
-def variant_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    """Each DMP feature variant against the paper's features, data set by data set.
+def variant_verdict(
+    all_rows: pd.DataFrame, model: str = "dmp", reference: str = "paper"
+) -> tuple[pd.DataFrame, list[str]]:
+    """Each feature variant of ``model`` against its ``reference`` variant (the paper's: DMP
+    weights, or the HMM distance of eq. (4) unscaled, ``"hmm, none"``), data set by data set.
 
     Returns a table (variant x data set: the mean ARI difference over
     :data:`VERDICT_ALGORITHMS`) and the variants that win (difference > :data:`TIE`) on more
     than one data set and lose on none: the ones that deserve to be defaults.
     """
-    dmp = all_rows[(all_rows["model"] == "dmp") & all_rows["algorithm"].isin(VERDICT_ALGORITHMS)]
-    mean_ari = dmp.groupby(["dataset", "features"])["ari"].mean().unstack("dataset")
-    if "paper" not in mean_ari.index:
+    mine = all_rows[(all_rows["model"] == model) & all_rows["algorithm"].isin(VERDICT_ALGORITHMS)]
+    mean_ari = mine.groupby(["dataset", "features"])["ari"].mean().unstack("dataset")
+    if reference not in mean_ari.index or len(mean_ari) < 2:
         return pd.DataFrame(), []
-    difference = mean_ari.drop(index="paper") - mean_ari.loc["paper"]
+    difference = mean_ari.drop(index=reference) - mean_ari.loc[reference]
     wins = (difference > TIE).sum(axis=1)
     losses = (difference < -TIE).sum(axis=1)
     table = difference.round(3)
@@ -305,7 +310,8 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "## Summary",
         "",
         f"DMP rows use the default features (`paper`: weights only, ridge {RIDGE:g}, the data "
-        "set's n_basis); HMM rows the eq. (4) distance.",
+        "set's n_basis); HMM rows the eq. (4) distance with the configured scaling (the "
+        'default `self-tuning`: see "HMM distance scaling").',
         "",
         summary_table(all_rows).round(3).to_markdown(index=False),
         "",
@@ -322,6 +328,22 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         lines += [
             "Variants that qualify: "
             + (", ".join(f"`{v}`" for v in recommended) if recommended else "none")
+            + ".",
+            "",
+        ]
+    scaling, qualified = variant_verdict(all_rows, "hmm", HMM_REFERENCE)
+    if len(scaling):
+        lines += [
+            "## HMM distance scaling",
+            "",
+            "Mean ARI of AP at the median preference and at the true K on the HMM distances "
+            "with each scaling, minus the same for the paper's eq. (4) unscaled "
+            f"(`{HMM_REFERENCE}`; ties within {TIE}), by the same rule:",
+            "",
+            scaling.to_markdown(index=False),
+            "",
+            "Scalings that qualify: "
+            + (", ".join(f"`{v}`" for v in qualified) if qualified else "none")
             + ".",
             "",
         ]

@@ -313,7 +313,8 @@ def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
         "ridge=0.01",
         "first-order",
         "first-order, n_basis=5",
-        "hmm",
+        "hmm, self-tuning",
+        "hmm, none",
     }
     assert set(restarts["algorithm"]) == {"kmeans", "kmedoids"}
     assert restarts["p_best"].between(0, 1).all()

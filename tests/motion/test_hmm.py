@@ -6,6 +6,8 @@ import warnings
 import numpy as np
 import pytest
 from hmmlearn.hmm import GaussianHMM
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from motion.hmm import (
     Standardiser,
@@ -133,3 +135,57 @@ def test_models_with_different_state_counts_score_like_hmmlearn(blocks_models):
     ours = log_likelihoods(mixed, sequences, block=2)
     reference = np.array([[to_hmmlearn(m).score(x) for m in mixed] for x in sequences])
     np.testing.assert_allclose(ours, reference, rtol=1e-9, atol=1e-6)
+
+
+def _self_tuning_reference(distances, neighbour=7):
+    """D_ij / sqrt(s_i s_j), s_i the neighbour-th smallest distance from i to another point,
+    written out loop by loop (Zelnik-Manor & Perona 2004)."""
+    n = len(distances)
+    scales = [sorted(distances[i, j] for j in range(n) if j != i)[neighbour - 1] for i in range(n)]
+    out = np.zeros_like(distances)
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                out[i, j] = distances[i, j] / np.sqrt(scales[i] * scales[j])
+    return out
+
+
+def test_self_tuning_scaling_is_the_local_scale_formula():
+    from motion.hmm import scale_distances
+
+    rng = np.random.default_rng(5)
+    points = np.concatenate([rng.normal(0, 1, (10, 2)), rng.normal(8, 4, (10, 2))])
+    distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    scaled = scale_distances(distances, "self-tuning")
+    assert np.allclose(scaled, _self_tuning_reference(distances))
+    assert np.allclose(scaled, scaled.T) and (np.diag(scaled) == 0).all()
+    # relative to the local scales, the tight group's members are nearer each other than to
+    # the loose group
+    assert scaled[0, 1:10].max() < scaled[0, 10:].min()
+    assert scale_distances(distances, "none") is distances
+    with pytest.raises(ValueError, match="scaling must be one of"):
+        scale_distances(distances, "log")
+
+
+def test_self_tuning_scaling_survives_duplicates_and_tiny_sets():
+    from motion.hmm import scale_distances
+
+    distances = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 2.0], [2.0, 2.0, 0.0]])
+    scaled = scale_distances(distances, "self-tuning")  # scales 0 take the smallest positive
+    assert np.isfinite(scaled).all() and scaled[0, 1] == 0.0
+    assert scale_distances(np.zeros((1, 1)), "self-tuning").shape == (1, 1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(min_value=9, max_value=14), st.randoms(use_true_random=False))
+def test_self_tuning_scaling_commutes_with_reordering_the_segments(n, random):
+    from motion.hmm import scale_distances
+
+    rng = np.random.default_rng(random.randint(0, 2**32 - 1))
+    points = rng.normal(size=(n, 3))
+    distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    order = rng.permutation(n)
+    assert np.allclose(
+        scale_distances(distances[np.ix_(order, order)], "self-tuning"),
+        scale_distances(distances, "self-tuning")[np.ix_(order, order)],
+    )

@@ -1,9 +1,11 @@
 """The motion-model registry: each model's fit and similarity, with its own settings."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from motion.hmm import hmm_distances
+from motion.hmm import hmm_distances, scale_distances
 from motion.models import MODEL_BY_ID, MOTION_MODELS
 from motion.segmentation import segment_dataset, settings_for
 from motion.similarity import negative_euclidean
@@ -36,4 +38,7 @@ def test_the_registry_computes_what_the_direct_calls_compute(some_segments, bloc
     settings = hmm.similarity_settings(n_samples=2, distance_seed=4)
     S, _ = hmm.similarity(hmms, some_segments, settings)
     direct = hmm_distances(hmms, [s.n_frames for s in some_segments], 2, 4)
-    assert np.allclose(S, -direct)
+    assert settings.scaling == "self-tuning"  # the default
+    assert np.allclose(S, -scale_distances(direct, "self-tuning"))
+    unscaled, _ = hmm.similarity(hmms, some_segments, replace(settings, scaling="none"))
+    assert np.allclose(unscaled, -direct)  # the paper's eq. (4)

@@ -47,7 +47,11 @@ def test_a_setting_that_cannot_work_is_refused_by_name(make, what):
 
 
 def test_values_are_normalised():
-    assert DMPSettings(n_basis=8.0, ridge=1).params() == {"n_basis": 8, "ridge": 1.0}
+    assert DMPSettings(n_basis=8.0, ridge=1).params() == {
+        "n_basis": 8,
+        "ridge": 1.0,
+        "canonical": "second-order",
+    }
     assert type(DMPSettings(ridge=1).ridge) is float
     assert APSettings(preference=-0.73).preference == "-0.73"
     assert APSettings(preference=" median ").preference == "median"

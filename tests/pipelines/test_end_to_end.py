@@ -8,6 +8,7 @@ import mlflow
 import pytest
 
 from motion.experiments import FEATURE_VARIANTS
+from motion.settings import HMM_SCALINGS
 from tests.conftest import CLUSTERING_ALGORITHMS, PROJECT_DIR
 from tests.servers.processes import run_command
 
@@ -60,8 +61,8 @@ def test_cli_materializes_every_asset_for_blocks(isolated_env):
     runs = nested_runs(uri)
     assert runs["tags.mlflow.parentRunId"].nunique() == 1  # from separate processes
     experiment_rows = runs[runs["tags.experiment"] == "results"]
-    # 10 algorithms per DMP feature variant, and 8 for the HMM distances
-    assert len(experiment_rows) == len(FEATURE_VARIANTS) * 10 + 8
+    # 10 algorithms per DMP feature variant, and 8 per scaling of the HMM distances
+    assert len(experiment_rows) == len(FEATURE_VARIANTS) * 10 + len(HMM_SCALINGS) * 8
     runs = runs[runs["tags.experiment"] != "results"]
     # DMP: 8 clusterings + sweep + subset check + generation + library; HMM: 6 + 2 + library
     assert len(runs) == 21

@@ -10,11 +10,12 @@ from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
 from motion.experiments import FEATURE_VARIANTS
+from motion.settings import HMM_SCALINGS
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
 # per data set: 18 clustering/sweep/subset runs, generated_dmp, 2 libraries + the experiment rows
-# (10 per DMP feature variant, 8 on the HMM distances)
-NESTED_RUNS_PER_DATASET = 18 + 3 + len(FEATURE_VARIANTS) * 10 + 8
+# (10 per DMP feature variant, 8 per scaling of the HMM distances)
+NESTED_RUNS_PER_DATASET = 18 + 3 + len(FEATURE_VARIANTS) * 10 + len(HMM_SCALINGS) * 8
 
 
 @pytest.fixture(scope="module")

@@ -181,9 +181,49 @@ def label_free_rows(rows: pd.DataFrame, sweeps: dict[str, PreferenceSweep]) -> p
                 "feature_seconds": float("nan"),
                 "note": f"silhouette {choice.silhouette:.3f}; {choice.n_clusters} clusters over "
                 f"{choice.range_points} of {choice.n_points} sweep points",
+                "silhouette": choice.silhouette,
+                "stable_points": choice.range_points,
             }
         )
-    return pd.DataFrame(new, columns=rows.columns)
+    return pd.DataFrame(new, columns=[*rows.columns, "silhouette", "stable_points"])
+
+
+# below this silhouette a partition shows little structure (Kaufman & Rousseeuw's rule of
+# thumb: 0.26-0.50 weak, 0.51-0.70 reasonable, above strong)
+WEAK_SILHOUETTE = 0.25
+
+
+def believe_table(all_rows: pd.DataFrame) -> pd.DataFrame:
+    """What a user without labels gets, per data set and model, beside what the labels say:
+    the pipeline's answer (AP at the default preference, the median), the label-free choice
+    (``ap-silhouette``) with its confidence (silhouette, stable sweep points), the true K and
+    the best algorithm at the true K (AP included) on the default features."""
+    rows = []
+    for (dataset, model), table in all_rows.groupby(["dataset", "model"], sort=False):
+        paper = table[table["features"] == table["features"].iloc[0]].set_index("algorithm")
+        at_k = paper[paper.index.str.endswith("-true-k")]
+        best = at_k["ari"].idxmax()
+        chosen = paper.loc["ap-silhouette"] if "ap-silhouette" in paper.index else None
+        silhouette = None if chosen is None else chosen.get("silhouette")
+        rows.append(
+            {
+                "dataset": dataset,
+                "model": model,
+                "median: K": int(paper.loc["ap-median", "n_clusters"]),
+                "median: ARI": paper.loc["ap-median", "ari"],
+                "silhouette: K": None if chosen is None else int(chosen["n_clusters"]),
+                "silhouette": silhouette,
+                "stable points": None if chosen is None else chosen.get("stable_points"),
+                "structure": ""
+                if silhouette is None or silhouette != silhouette
+                else ("weak" if silhouette < WEAK_SILHOUETTE else "clear"),
+                "silhouette: ARI": None if chosen is None else chosen["ari"],
+                "true K": int(table["n_true_classes"].iloc[0]),
+                "best at true K": best.removesuffix("-true-k"),
+                "its ARI": at_k.loc[best, "ari"],
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def preference_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, dict]:
@@ -314,6 +354,18 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         'default `self-tuning`: see "HMM distance scaling").',
         "",
         summary_table(all_rows).round(3).to_markdown(index=False),
+        "",
+        "## What to believe without labels",
+        "",
+        "What the pipeline answers on its own (AP at the median preference, the default), the "
+        "label-free choice of the number of groups (the sweep's highest silhouette) with how "
+        "sure it is (the silhouette: below "
+        f"{WEAK_SILHOUETTE} the data show little group structure, and no K should be trusted; "
+        "the sweep points over which the same K holds), beside what the labels say: the true "
+        "K and the best algorithm there. The ARI columns need the labels; a user without "
+        "them reads the K, silhouette and structure columns.",
+        "",
+        believe_table(all_rows).round(3).to_markdown(index=False),
         "",
         *_preference_lines(all_rows),
         "## Feature variants",

@@ -60,3 +60,30 @@ def test_report_says_which_data_sets_it_leaves_out(tmp_path):
     report = write_report(tmp_path, sections, ["one", "broken", "nolabels"]).read_text()
     assert "Not in this report: broken, nolabels (no labels, or no run" in report
     assert "Not in this report" not in write_report(tmp_path, sections, ["one"]).read_text()
+
+
+def test_what_to_believe_puts_the_label_free_answer_beside_the_true_k():
+    from reports.results_document import _summary, believe_table, preference_verdict
+
+    rows = pd.DataFrame(_rows("a", {"paper": 0.5}) + _rows("b", {"paper": 0.4}))
+    rows["n_true_classes"] = 3
+    rows.loc[(rows["dataset"] == "a") & (rows["algorithm"] == "kmeans-true-k"), "ari"] = 0.9
+    label_free = pd.DataFrame(
+        [
+            {"dataset": "a", "model": "dmp", "features": "paper", "algorithm": "ap-silhouette",
+             "ari": 0.8, "n_clusters": 3, "n_true_classes": 3, "silhouette": 0.6,
+             "stable_points": 9},
+            {"dataset": "b", "model": "dmp", "features": "paper", "algorithm": "ap-silhouette",
+             "ari": 0.1, "n_clusters": 7, "n_true_classes": 3, "silhouette": 0.1,
+             "stable_points": 1},
+        ]
+    )  # fmt: skip
+    all_rows = pd.concat([rows, label_free], ignore_index=True)
+    table = believe_table(all_rows).set_index("dataset")
+    assert table.loc["a", "silhouette: K"] == 3 and table.loc["a", "structure"] == "clear"
+    assert table.loc["b", "structure"] == "weak" and table.loc["b", "stable points"] == 1
+    assert table.loc["a", "best at true K"] == "kmeans" and table.loc["a", "its ARI"] == 0.9
+    assert table.loc["b", "best at true K"] == "ap"  # AP counts among the algorithms at K
+    verdict, counts = preference_verdict(all_rows)
+    assert counts == {"wins": 1, "losses": 1}  # a: 0.8 vs 0.5; b: 0.1 vs 0.4
+    assert "## What to believe without labels" in "\n".join(_summary(all_rows))

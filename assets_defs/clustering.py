@@ -80,7 +80,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         context.log.info(
             f"preference 'silhouette': {choice.preference:.4g} ({choice.n_clusters} clusters, "
             f"silhouette {choice.silhouette:.3f}, the same count over {choice.range_points} of "
-            f"{choice.n_points} sweep points)"
+            f"{choice.n_points} sweep points, resampled ARI {choice.stability:.3f})"
         )
     result, warm = _ap_with_saved_messages(
         inputs.message_store,
@@ -123,7 +123,11 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             "net_similarity": result.net_similarity,
             "warm_started_segments": warm[1] if warm else 0,
             **(
-                {"silhouette": choice.silhouette, "silhouette_range_points": choice.range_points}
+                {
+                    "silhouette": choice.silhouette,
+                    "silhouette_range_points": choice.range_points,
+                    "silhouette_stability": choice.stability,
+                }
                 if choice is not None
                 else {}
             ),

@@ -88,6 +88,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                             "silhouette_n_clusters": result.silhouette.n_clusters,
                             "silhouette_preference": result.silhouette.preference,
                             "silhouette": result.silhouette.silhouette,
+                            "silhouette_stability": result.silhouette.stability,
                         }
                         if result.silhouette is not None
                         else {}

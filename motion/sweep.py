@@ -9,20 +9,29 @@ it does not favour the few-cluster end of a log-spaced grid."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
-from sklearn.metrics import silhouette_score
+from sklearn.metrics import adjusted_rand_score, silhouette_score
 
-from motion.affinity import preference_grid, preference_sweep, resolve_preference, stable_ranges
+from motion.affinity import (
+    AffinityPropagationWarning,
+    affinity_propagation,
+    preference_grid,
+    preference_sweep,
+    resolve_preference,
+    stable_ranges,
+)
 from motion.evaluation import scores
 
 # the silhouette choice considers partitions with 2 .. n * this many clusters: one cluster has
 # no silhouette, and near n clusters it rewards singletons
 SILHOUETTE_MAX_CLUSTERS = 0.5
 LABEL_FREE_POINTS = 80  # grid points of the sweep behind ``preference: silhouette``
+RESAMPLING_TRIALS, RESAMPLING_FRACTION = 10, 0.8  # the choice's stability check
 
 
 @dataclass(frozen=True)
@@ -42,6 +51,9 @@ class LabelFreeChoice(NamedPreference):
     silhouette: float = float("nan")
     range_points: int = 0
     n_points: int = 0
+    # mean ARI between AP on random subsets of the segments (RESAMPLING_FRACTION of them, at
+    # the same preference) and the full partition on the same segments: 1 = the groups hold
+    stability: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -102,9 +114,40 @@ def sweep_preferences(
         value = float(resolve_preference(S, name)[0])
         result = preference_sweep(S, [value], **ap_options)[0][1]
         named[name] = NamedPreference(value, result.n_clusters)
-    return PreferenceSweep(
-        table, ranges, named["median"], named["min"], grid, silhouette_choice(table)
-    )
+    choice = silhouette_choice(table)
+    if choice is not None:
+        choice = replace(choice, stability=resampling_stability(S, choice.preference, **ap_options))
+    return PreferenceSweep(table, ranges, named["median"], named["min"], grid, choice)
+
+
+def resampling_stability(
+    S: np.ndarray,
+    preference: float,
+    n_trials: int = RESAMPLING_TRIALS,
+    fraction: float = RESAMPLING_FRACTION,
+    seed: int = 0,
+    **ap_options,
+) -> float:
+    """How well AP's partition at ``preference`` survives leaving segments out: the mean, over
+    ``n_trials`` random subsets of ``fraction`` of the segments, of the ARI between AP on the
+    subset (same preference) and the full partition restricted to the subset. NaN below 4
+    segments."""
+    n = len(S)
+    if n < 4:
+        return float("nan")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        full = affinity_propagation(S, preference=preference, **ap_options).labels
+        rng = np.random.default_rng(seed)
+        size = max(2, int(round(fraction * n)))
+        agreements = []
+        for _ in range(n_trials):
+            kept = np.sort(rng.choice(n, size=size, replace=False))
+            part = affinity_propagation(
+                S[np.ix_(kept, kept)], preference=preference, **ap_options
+            ).labels
+            agreements.append(adjusted_rand_score(full[kept], part))
+    return float(np.mean(agreements))
 
 
 def similarity_distances(S: np.ndarray) -> np.ndarray:
@@ -126,23 +169,32 @@ def partition_silhouette(distances: np.ndarray, labels: np.ndarray) -> float:
 
 
 def silhouette_choice(table: pd.DataFrame) -> LabelFreeChoice | None:
-    """The sweep point with the highest silhouette (the first of equal ones), with the number
-    of neighbouring grid points that give the same number of clusters; None if no point has a
-    silhouette."""
+    """The sweep's partition with the highest silhouette, at the middle grid point of the run
+    of neighbouring points that give it (same number of clusters, same silhouette): the first
+    such point lies next to a change of K, where a slightly different set of segments may
+    already give another answer. ``range_points`` counts the neighbouring points with the same
+    number of clusters. None if no point has a silhouette."""
     values = table["silhouette"].to_numpy(dtype=float)
     if np.isnan(values).all():
         return None
     best = int(np.nanargmax(values))
     counts = table["n_clusters"].to_numpy()
-    low = high = best
-    while low > 0 and counts[low - 1] == counts[best]:
-        low -= 1
-    while high < len(counts) - 1 and counts[high + 1] == counts[best]:
-        high += 1
+
+    def run(same) -> tuple[int, int]:
+        low = high = best
+        while low > 0 and same(low - 1):
+            low -= 1
+        while high < len(counts) - 1 and same(high + 1):
+            high += 1
+        return low, high
+
+    low, high = run(lambda i: counts[i] == counts[best])
+    first, last = run(lambda i: counts[i] == counts[best] and abs(values[i] - values[best]) < 1e-12)
+    middle = (first + last) // 2
     return LabelFreeChoice(
-        preference=float(table["preference"].iloc[best]),
-        n_clusters=int(counts[best]),
-        silhouette=float(values[best]),
+        preference=float(table["preference"].iloc[middle]),
+        n_clusters=int(counts[middle]),
+        silhouette=float(values[middle]),
         range_points=high - low + 1,
         n_points=len(counts),
     )

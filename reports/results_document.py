@@ -72,7 +72,8 @@ def section(
                     f"{sweep.silhouette.preference:.4g} gives {sweep.silhouette.n_clusters} "
                     "clusters (silhouette "
                     f"{sweep.silhouette.silhouette:.3f}; the same count over "
-                    f"{sweep.silhouette.range_points} of {sweep.silhouette.n_points} points)."
+                    f"{sweep.silhouette.range_points} of {sweep.silhouette.n_points} points; "
+                    f"resampled ARI {sweep.silhouette.stability:.3f})."
                     if sweep.silhouette is not None
                     else ""
                 )
@@ -180,12 +181,14 @@ def label_free_rows(rows: pd.DataFrame, sweeps: dict[str, PreferenceSweep]) -> p
                 "seconds": float("nan"),  # part of the sweep's
                 "feature_seconds": float("nan"),
                 "note": f"silhouette {choice.silhouette:.3f}; {choice.n_clusters} clusters over "
-                f"{choice.range_points} of {choice.n_points} sweep points",
+                f"{choice.range_points} of {choice.n_points} sweep points; resampled ARI "
+                f"{choice.stability:.3f}",
                 "silhouette": choice.silhouette,
                 "stable_points": choice.range_points,
+                "stability": choice.stability,
             }
         )
-    return pd.DataFrame(new, columns=[*rows.columns, "silhouette", "stable_points"])
+    return pd.DataFrame(new, columns=[*rows.columns, "silhouette", "stable_points", "stability"])
 
 
 # below this silhouette a partition shows little structure (Kaufman & Rousseeuw's rule of
@@ -214,6 +217,7 @@ def believe_table(all_rows: pd.DataFrame) -> pd.DataFrame:
                 "silhouette: K": None if chosen is None else int(chosen["n_clusters"]),
                 "silhouette": silhouette,
                 "stable points": None if chosen is None else chosen.get("stable_points"),
+                "resampled ARI": None if chosen is None else chosen.get("stability"),
                 "structure": ""
                 if silhouette is None or silhouette != silhouette
                 else ("weak" if silhouette < WEAK_SILHOUETTE else "clear"),
@@ -361,7 +365,9 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "label-free choice of the number of groups (the sweep's highest silhouette) with how "
         "sure it is (the silhouette: below "
         f"{WEAK_SILHOUETTE} the data show little group structure, and no K should be trusted; "
-        "the sweep points over which the same K holds), beside what the labels say: the true "
+        "the sweep points over which the same K holds, and the resampled ARI: AP at the same "
+        "preference on 10 random 80 % subsets of the segments against the full partition, 1 = "
+        "the groups hold), beside what the labels say: the true "
         "K and the best algorithm there. The ARI columns need the labels; a user without "
         "them reads the K, silhouette and structure columns.",
         "",

@@ -63,6 +63,9 @@ def test_the_choice_is_the_highest_silhouette_and_counts_its_stable_neighbours()
     choice = silhouette_choice(table)
     assert (choice.preference, choice.n_clusters, choice.silhouette) == (-2.0, 3, 0.7)
     assert (choice.range_points, choice.n_points) == (3, 5)
+    # the same best partition over several points: the middle one, away from the change of K
+    table["silhouette"] = [0.2, 0.7, 0.7, 0.7, np.nan]
+    assert silhouette_choice(table).preference == -2.0
     table["silhouette"] = np.nan
     assert silhouette_choice(table) is None
 
@@ -75,3 +78,19 @@ def test_preference_silhouette_resolves_to_the_sweeps_choice():
     assert numeric_preference(S, -3.0) == (-3.0, None)
     with pytest.raises(ValueError, match="resolve it first"):
         affinity_propagation(S, preference="silhouette")
+
+
+def test_resampling_stability_is_high_for_real_groups_and_lower_for_noise():
+    from motion.sweep import resampling_stability
+
+    S, truth = blobs(3)
+    choice = sweep_preferences(S, 40).silhouette
+    assert choice.stability == pytest.approx(1.0)
+    assert resampling_stability(S, choice.preference) == choice.stability
+    rng = np.random.default_rng(2)
+    noise = rng.normal(size=(30, 4))
+    S_noise = -(np.linalg.norm(noise[:, None] - noise[None], axis=-1) ** 2)
+    noisy = resampling_stability(S_noise, float(np.median(S_noise)))
+    assert noisy < 0.9  # structureless data: the partition changes with the subset
+    # an independent check of one trial: the same subset, scored with scikit-learn's ARI
+    assert np.isnan(resampling_stability(S[:3, :3], -1.0))

@@ -45,24 +45,36 @@ def test_canonical_closed_form_solves_the_second_order_system():
     assert x_end[0] == pytest.approx(PHASE_AT_END)
 
 
+def integrate_reference(dmp, times, phase_and_gate_at, centres, widths) -> np.ndarray:
+    """The transformation system (eqs. 1-2) with f = sum psi_i(x) w_i gate / sum psi,
+    integrated by scipy; ``phase_and_gate_at(time)`` gives (x, gate) at one time."""
+
+    def system(time, state):
+        y, z = state[:2], state[2:]
+        x, gate = phase_and_gate_at(time)
+        psi = np.exp(-widths * (x - centres) ** 2)
+        f = dmp.weights @ psi * gate / psi.sum()
+        dz = ALPHA_Z * (BETA_Z * (dmp.goal - y) - z) / dmp.tau
+        dy = (z + f) / dmp.tau
+        return np.concatenate([dy, dz])
+
+    state0 = np.concatenate([dmp.y0, np.zeros(2)])
+    solved = solve_ivp(system, (0, times[-1]), state0, t_eval=times, rtol=1e-9, atol=1e-11)
+    return solved.y[:2].T
+
+
 def test_rollout_matches_an_independent_integration_of_the_equations():
     t, demo = minimum_jerk_move()
     dmp = fit_dmp(t, demo, n_basis=10)
     centres, widths = basis_functions(10)
 
-    def system(time, state):  # eqs. (1)-(3) as printed, integrated by scipy
-        y, z = state[:2], state[2:]
+    def second_order(time):  # eq. (3), the closed form checked above
         x, v = canonical_state(np.array([time]), dmp.tau)
-        psi = np.exp(-widths * (x[0] - centres) ** 2)
-        f = dmp.weights @ psi * v[0] / psi.sum()
-        dz = ALPHA_Z * (BETA_Z * (dmp.goal - y) - z) / dmp.tau
-        dy = (z + f) / dmp.tau
-        return np.concatenate([dy, dz])
+        return x[0], v[0]
 
     times, ours = rollout(dmp)
-    state0 = np.concatenate([dmp.y0, np.zeros(2)])
-    reference = solve_ivp(system, (0, times[-1]), state0, t_eval=times, rtol=1e-9, atol=1e-11)
-    assert np.max(np.abs(reference.y[:2].T - ours)) < 2e-3  # Euler with 10 sub-steps
+    reference = integrate_reference(dmp, times, second_order, centres, widths)
+    assert np.max(np.abs(reference - ours)) < 2e-3  # Euler with 10 sub-steps
 
 
 @pytest.mark.parametrize(
@@ -178,17 +190,11 @@ def test_a_first_order_dmp_rolls_out_as_its_equations_say_and_reproduces_the_mov
     centres, widths = basis_functions(10, "first-order")
     assert np.all(np.diff(centres) < 0)  # the phase falls: centres from 1 towards 0.01
 
-    def system(time, state):  # the transformation system with f = sum psi w x / sum psi
-        y, z = state[:2], state[2:]
+    def first_order(time):  # checked against its ODE above; f gated by x itself
         x, _ = phase_and_gate(np.array([time]), dmp.tau, dmp.duration, "first-order")
-        psi = np.exp(-widths * (x[0] - centres) ** 2)
-        f = dmp.weights @ psi * x[0] / psi.sum()
-        dz = ALPHA_Z * (BETA_Z * (dmp.goal - y) - z) / dmp.tau
-        dy = (z + f) / dmp.tau
-        return np.concatenate([dy, dz])
+        return x[0], x[0]
 
     times, ours = rollout(dmp)
-    state0 = np.concatenate([dmp.y0, np.zeros(2)])
-    reference = solve_ivp(system, (0, times[-1]), state0, t_eval=times, rtol=1e-9, atol=1e-11)
-    assert np.max(np.abs(reference.y[:2].T - ours)) < 2e-3  # Euler with 10 sub-steps
+    reference = integrate_reference(dmp, times, first_order, centres, widths)
+    assert np.max(np.abs(reference - ours)) < 2e-3  # Euler with 10 sub-steps
     assert np.max(np.abs(ours - demo)) < 5e-3  # metres, on a 0.3 m move

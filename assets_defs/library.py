@@ -231,10 +231,11 @@ def _library_settings(model, capture, similarity, hmms, config) -> LibrarySettin
     settings = similarity.settings
     if model == "dmp":
         n_basis, feature_ridge = int(settings["n_basis"]), float(settings["ridge"])
+        canonical = str(settings.get("canonical", DMPSettings.canonical))
         hmm = HMMSettings.resolve(capture.defaults, "hmm").fit_options()
     else:
         dmp = DMPSettings.resolve(capture.defaults, "dmp")
-        n_basis, feature_ridge = dmp.n_basis, dmp.ridge
+        n_basis, feature_ridge, canonical = dmp.n_basis, dmp.ridge, dmp.canonical
         hmm = dict(hmms[0].settings)
     segments = similarity.segments
     return LibrarySettings(
@@ -243,6 +244,7 @@ def _library_settings(model, capture, similarity, hmms, config) -> LibrarySettin
         segmentation=segments.settings,
         n_basis=n_basis,
         feature_ridge=feature_ridge,
+        canonical=canonical,
         generation_ridge=config.generation_ridge,
         hmm=hmm,
         standardiser=Standardiser.fit([s.values for s in segments]),

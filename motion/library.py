@@ -92,13 +92,15 @@ class LibrarySettings:
     one motion); DMP features with ``n_basis`` and ``feature_ridge``; generation DMPs with
     ``generation_ridge``; HMMs with ``hmm`` settings on values standardised by
     ``standardiser``; ``fps`` the frame rate of the training recordings (None: they had
-    times), used for new recordings without a ``t`` column."""
+    times), used for new recordings without a ``t`` column. The feature DMPs use the phase
+    system ``canonical`` of the clustering's DMPs (generation DMPs the paper's)."""
 
     model: str
     channels: tuple[str, ...]
     segmentation: SegmentationSettings | None
     n_basis: int = DMPSettings.n_basis
     feature_ridge: float = DMPSettings.ridge
+    canonical: str = DMPSettings.canonical  # the feature DMPs' phase system
     generation_ridge: float = GENERATION_RIDGE
     hmm: dict = field(default_factory=lambda: dict(HMM_DEFAULTS))
     standardiser: Standardiser | None = None
@@ -253,7 +255,11 @@ def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[flo
 
 def _features(settings: LibrarySettings, times: np.ndarray, values: np.ndarray) -> np.ndarray:
     return fit_dmp(
-        times, values, n_basis=settings.n_basis, ridge=settings.feature_ridge
+        times,
+        values,
+        n_basis=settings.n_basis,
+        ridge=settings.feature_ridge,
+        canonical=settings.canonical,
     ).feature_vector
 
 
@@ -454,7 +460,7 @@ def to_json_dict(library: MotionLibrary) -> dict:
     """The file's content. Top level: ``format``, ``format_version``, ``dataset``,
     ``provenance`` (free-form), ``settings`` {model, channels, segmentation (null =
     pre-segmented, else threshold/window/min_length/pad), n_basis, feature_ridge,
-    generation_ridge, hmm {n_states, n_iter, tol, min_covar, seed}, standardiser {mean,
+    canonical, generation_ridge, hmm {n_states, n_iter, tol, min_covar, seed}, standardiser {mean,
     scale} (per channel), novelty_factor, fps}, ``entries`` [{cluster, exemplar, members, label,
     features, spread, threshold, dmp {weights (C x n_basis), y0, goal, tau, duration, dt,
     ridge}, hmm {startprob, transmat, means, variances, ...}}]. Units: the data's (DMP),
@@ -471,6 +477,7 @@ def to_json_dict(library: MotionLibrary) -> dict:
             "segmentation": None if s.segmentation is None else dict(s.segmentation.__dict__),
             "n_basis": s.n_basis,
             "feature_ridge": s.feature_ridge,
+            "canonical": s.canonical,
             "generation_ridge": s.generation_ridge,
             "hmm": dict(s.hmm),
             "standardiser": {
@@ -531,6 +538,8 @@ def from_json_dict(data: dict) -> MotionLibrary:
         else SegmentationSettings(**s["segmentation"]),
         n_basis=int(s["n_basis"]),
         feature_ridge=float(s["feature_ridge"]),
+        # files written before the first-order phase existed: the paper's second-order one
+        canonical=str(s.get("canonical", "second-order")),
         generation_ridge=float(s["generation_ridge"]),
         hmm=dict(s["hmm"]),
         standardiser=Standardiser(
@@ -622,6 +631,7 @@ def library_from_dataset(
         segmentation=segmentation,
         n_basis=dmp_settings.n_basis,
         feature_ridge=dmp_settings.ridge,
+        canonical=dmp_settings.canonical,
         hmm=HMMSettings.resolve(dataset.defaults, "hmm").fit_options(),
         standardiser=Standardiser.fit([s.values for s in segments]),
         fps=dataset.fps,

@@ -171,3 +171,32 @@ def test_hmm_samples_are_most_likely_under_their_own_exemplar(hmm_library):
         assert motion.shape == (60, 2) and np.all(np.isfinite(motion))
         scores = log_likelihoods(hmms, standardise(motion)[None])[0]
         assert int(np.argmax(scores)) == entry.cluster
+
+
+def test_a_first_order_library_recognises_with_first_order_features(blocks, tmp_path):
+    """[defaults.dmp] canonical = first-order: the library's features, its file and the
+    features of a new recording all use the first-order phase (an older file without the key
+    reads as the paper's second-order one)."""
+    first = replace(blocks, defaults={**blocks.defaults, "dmp": {"canonical": "first-order"}})
+    library = library_from_dataset(first, "dmp")
+    assert library.settings.canonical == "first-order"
+    segments = segment_dataset(first, SegmentationSettings())
+    direct = feature_matrix(
+        [
+            fit_dmp(s.times, s.values, n_basis=library.settings.n_basis, canonical="first-order")
+            for s in segments
+        ]
+    )
+    exemplar = next(e for e in library.entries)
+    ids = [s.segment_id for s in segments]
+    assert np.allclose(exemplar.features, direct[ids.index(exemplar.exemplar)])
+    path = save_library(library, tmp_path / "first.json")
+    assert load_library(path).settings.canonical == "first-order"
+    recordings, _ = blocks_generator.generate(2)
+    pd.testing.assert_frame_equal(
+        recognize(load_library(path), recordings), recognize(library, recordings)
+    )
+    data = json.loads(path.read_text())
+    del data["settings"]["canonical"]
+    path.write_text(json.dumps(data))
+    assert load_library(path).settings.canonical == "second-order"

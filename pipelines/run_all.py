@@ -20,7 +20,13 @@ from motion.capture import list_datasets
 from pipelines.definitions import ASSETS, defs, everything_job
 from pipelines.partitions import register_datasets
 from resources.mlflow_tracking import experiment_id_of, runs_page
-from resources.paths import dagster_home, data_root, default_tracking_uri, docs_dir
+from resources.paths import (
+    dagster_home,
+    data_root,
+    default_tracking_uri,
+    docs_dir,
+    mlflow_ui_address,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -74,12 +80,13 @@ def main(argv: list[str] | None = None) -> int:
         experiment_id = experiment_id_of(default_tracking_uri())
     except Exception:  # noqa: BLE001 - only for the hint below; the run itself is done
         experiment_id = None
-    mlflow_page = runs_page("http://127.0.0.1:5000", experiment_id) if experiment_id else ""
+    ui = mlflow_ui_address(default_tracking_uri())
+    mlflow_page = runs_page(ui, experiment_id) if experiment_id else ui
     print(
         "\nNext:\n"
         f"  {docs_dir() / 'results.md'}: the report\n"
         "  make ui: the runs and assets in the Dagster UI (http://127.0.0.1:3000)\n"
-        f"  make mlflow-ui: every clustering in MLflow, {mlflow_page or 'http://127.0.0.1:5000'} "
+        f"  make mlflow-ui: every clustering in MLflow, {mlflow_page} "
         f"(store {default_tracking_uri()}, experiment motion-prototypes)"
     )
     if failures:

@@ -17,7 +17,7 @@ from assets_defs.subset_check import subset_then_full_asset
 from assets_defs.sweeps import preference_sweep_asset
 from motion.models import MOTION_MODELS, MotionModel
 from pipelines.automation import sensor_and_schedule
-from pipelines.executors import executor_from_environment
+from pipelines.executors import executor_from_environment, one_library_thread
 from pipelines.partitions import register_at_load
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
@@ -73,3 +73,4 @@ defs = dg.Definitions(
 )
 
 register_at_load()
+one_library_thread()

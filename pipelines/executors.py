@@ -14,6 +14,16 @@
   ``distributed`` scheduler at ``MOTION_DASK_ADDRESS`` (e.g. ``tcp://10.0.0.5:8786``); without
   an address it starts a local cluster. Every worker must see the same data root, Dagster
   storage and MLflow store (a shared file system, or an MLflow server).
+
+Whatever the executor, the pipeline's processes run BLAS (numpy's OpenBLAS) and scikit-learn's
+OpenMP (K-means) on one thread (:func:`one_library_thread`, applied when the code location
+loads); numba's threads, AP's, are set apart (:func:`motion.affinity.ap_threads`). The algebra
+is small (a 10 x 10 solve per DMP fit, K forward passes per HMM, K-means on a few hundred
+segments) and a second thread only waits for the first. Measured on the 2-core reference
+machine: a 10 x 10 ``np.linalg.solve`` takes 4 us on one thread, 11 us on two with the other
+core idle and 12,600 us on two while another process keeps that core busy, which is the case
+whenever two data sets or steps run at once; one K-means run on 360 x 20 features 1.4 ms on
+one thread, 1.8 ms on two, 5.8 ms on two beside a busy process.
 """
 
 from __future__ import annotations
@@ -21,6 +31,15 @@ from __future__ import annotations
 import os
 
 import dagster as dg
+
+
+def one_library_thread() -> None:
+    """BLAS and OpenMP libraries on one thread in this process (threadpoolctl; numba keeps its
+    own count) and BLAS in the processes it starts (``OPENBLAS_NUM_THREADS``)."""
+    from threadpoolctl import threadpool_limits
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    threadpool_limits(limits=1)
 
 
 def step_threads(max_concurrent: int, cores: int | None = None) -> int:

@@ -3,7 +3,8 @@
 - HAC (single, complete, average on any distance; ward on Euclidean features): scipy.
 - K-means on feature vectors, ``n_runs`` restarts, random or k-means++ initialisation:
   scikit-learn.
-- K-medoids (PAM) on a precomputed distance matrix, ``n_runs`` restarts: scikit-learn-extra.
+- K-medoids (PAM) on a precomputed distance matrix, ``n_runs`` restarts: scikit-learn-extra's
+  k-medoids++ start, the ``kmedoids`` package's FastPAM1 swaps (the same swaps as PAM).
 - Spectral clustering on a Gaussian kernel of the distances: scikit-learn.
 
 Each returns a :class:`Clustering`; like the paper, all are cut at a given number of clusters.
@@ -108,45 +109,52 @@ def kmeans(
     )
 
 
-# below this many points a PAM run takes milliseconds and worker processes cost more than they
-# save (measured on NATOPS, n = 360: 50 restarts at K = 44 take 30 s in one process)
-PARALLEL_PAM_MIN_N = 200
+@dataclass(frozen=True)
+class PAMRun:
+    """One PAM run: its medoids (K,) as found, the objective (sum over segments of the
+    distance to the nearest medoid) and the swaps it made (``n_iter``)."""
+
+    medoids: np.ndarray
+    inertia: float
+    n_iter: int
 
 
-def pam_runs(distances, n_clusters: int, seeds, workers: int | None = None) -> list:
-    """One PAM run (scikit-learn-extra ``KMedoids``, k-medoids++ start) per seed on
-    ``distances`` (n, n, made non-negative), in seed order.
+PAM_MAX_ITER = 300  # swaps; scikit-learn-extra's limit as configured before
 
-    ``workers`` processes share the runs (default: the threads this step may use, numba's
-    ``NUMBA_NUM_THREADS``, which the pipeline's executor sets to cores // concurrent steps; one
-    below PARALLEL_PAM_MIN_N points). The runs do not depend on it: PAM holds the GIL, so
-    threads would not help, and each run's seed fixes its result."""
+
+def pam_runs(distances, n_clusters: int, seeds) -> list[PAMRun]:
+    """One PAM run per seed on ``distances`` (n, n, made non-negative), in seed order: the
+    k-medoids++ start of scikit-learn-extra's ``KMedoids(init="k-medoids++",
+    random_state=seed)``, then PAM's swaps by FastPAM1 (the ``kmedoids`` package, Schubert &
+    Rousseeuw 2021), which makes the same swaps as PAM, finding each O(K) times faster.
+
+    Checked against scikit-learn-extra's own PAM (tests/motion/test_baselines.py and on every
+    shared data set: same medoids and objective for each seed, apart from ties, where either
+    medoid gives the same objective to 1e-11): 35x faster on the shared data sets (24 s -> 0.7
+    s for 20 seeds at each of their K), where scikit-learn-extra's swap step was O(K n^2)."""
+    import kmedoids as fast_kmedoids
+
     distances = non_negative(distances)
-    seeds = list(seeds)
-    if workers is None:
-        import numba
-
-        workers = numba.config.NUMBA_NUM_THREADS if len(distances) >= PARALLEL_PAM_MIN_N else 1
-    workers = max(1, min(workers, len(seeds)))
-    if workers == 1:
-        return [_pam(distances, n_clusters, seed) for seed in seeds]
-    from joblib import Parallel, delayed
-
-    return Parallel(n_jobs=workers)(delayed(_pam)(distances, n_clusters, s) for s in seeds)
-
-
-def _pam(distances: np.ndarray, n_clusters: int, seed: int) -> KMedoids:
-    with warnings.catch_warnings():
-        # scikit-learn-extra 0.3.0 calls a helper that scikit-learn 1.8 deprecated
-        warnings.filterwarnings("ignore", "Function stable_cumsum", FutureWarning)
-        return KMedoids(
-            n_clusters=n_clusters,
-            metric="precomputed",
-            method="pam",
-            init="k-medoids++",
-            max_iter=300,
-            random_state=seed,
-        ).fit(distances)
+    if not 1 <= n_clusters <= len(distances):
+        raise ValueError(f"K-medoids needs 1 .. {len(distances)} clusters, got {n_clusters}")
+    runs = []
+    for seed in seeds:
+        start = KMedoids(n_clusters=n_clusters, metric="precomputed", init="k-medoids++")
+        with warnings.catch_warnings():
+            # scikit-learn-extra 0.3.0 calls a helper that scikit-learn 1.8 deprecated
+            warnings.filterwarnings("ignore", "Function stable_cumsum", FutureWarning)
+            medoids = np.asarray(
+                start._initialize_medoids(distances, n_clusters, np.random.RandomState(seed))
+            )
+        if n_clusters > 1:
+            result = fast_kmedoids.fastpam1(distances, medoids, max_iter=PAM_MAX_ITER)
+            medoids, swaps = np.asarray(result.medoids), int(result.n_swap)
+        else:
+            swaps = 0  # one medoid: scikit-learn-extra does not swap either
+        # the objective as scikit-learn-extra computes it (the same sum, in the same order)
+        inertia = float(np.sum(np.min(distances[:, medoids], axis=1)))
+        runs.append(PAMRun(medoids, inertia, swaps))
+    return runs
 
 
 def kmedoids(
@@ -155,29 +163,27 @@ def kmedoids(
     *,
     n_runs: int = KMedoidsSettings.n_runs,
     seed: int = KMedoidsSettings.seed,
-    workers: int | None = None,
 ) -> Clustering:
     """Best of ``n_runs`` PAM runs on ``distances`` (n, n), each from a k-medoids++ start
-    (seeds ``seed`` .. ``seed + n_runs - 1``; the first of equally good runs wins). ``workers``:
-    see :func:`pam_runs` (the result does not depend on it).
+    (seeds ``seed`` .. ``seed + n_runs - 1``; the first of equally good runs wins), see
+    :func:`pam_runs`.
 
     Returns the exemplars (medoids) ordered so that ``labels[exemplars[k]] == k``.
     """
     distances = non_negative(distances)
     best = None
-    for model in pam_runs(distances, n_clusters, range(seed, seed + n_runs), workers):
-        if best is None or model.inertia_ < best.inertia_ - 1e-12:
-            best = model
-    medoids = np.sort(best.medoid_indices_)
+    for run in pam_runs(distances, n_clusters, range(seed, seed + n_runs)):
+        if best is None or run.inertia < best.inertia - 1e-12:
+            best = run
+    medoids = np.sort(best.medoids)
     labels = np.argmin(distances[:, medoids], axis=1)
     labels[medoids] = np.arange(len(medoids))
     return Clustering(
         labels,
         exemplars=medoids,
-        # scikit-learn-extra sets no n_iter_ when it need not iterate (e.g. all distances 0)
-        n_iter=int(getattr(best, "n_iter_", 0)),
-        converged=bool(getattr(best, "n_iter_", 0) < 300),
-        details={"inertia": float(best.inertia_)},
+        n_iter=best.n_iter,
+        converged=best.n_iter < PAM_MAX_ITER,
+        details={"inertia": best.inertia},
     )
 
 

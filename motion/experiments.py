@@ -254,7 +254,7 @@ def restart_rows(
             ]
             rows.append({"algorithm": "kmeans", "init": init, **restarts_needed(objectives)})
     progress(f"restarts: {pool} single K-medoids runs")
-    objectives = [run.inertia_ for run in pam_runs(distances, k, range(pool))]
+    objectives = [run.inertia for run in pam_runs(distances, k, range(pool))]
     rows.append({"algorithm": "kmedoids", "init": "k-medoids++", **restarts_needed(objectives)})
     return rows
 

@@ -90,18 +90,28 @@ def test_spectral_recovers_separated_groups_like_scikit_learn_on_the_same_kernel
     assert adjusted_rand_score(ours.labels, reference.labels_) == 1.0
 
 
-def test_kmedoids_in_worker_processes_gives_the_same_best_run():
-    """The restarts may run in several processes (pam_runs); the best run, its labels and
-    inertia do not depend on how many."""
-    from motion.baselines import kmedoids, pam_runs
+@pytest.mark.parametrize("n_clusters", [2, 4, 7])
+def test_pam_runs_make_scikit_learn_extras_swaps(n_clusters):
+    """FastPAM1 from scikit-learn-extra's k-medoids++ start ends where scikit-learn-extra's
+    own PAM ends, seed by seed: the same medoids, objective and number of swaps."""
+    from sklearn_extra.cluster import KMedoids
 
-    rng = np.random.default_rng(3)
-    points = np.concatenate([rng.normal(c, 0.6, size=(15, 2)) for c in (0, 3, 6, 9)])
+    from motion.baselines import pam_runs
+
+    rng = np.random.default_rng(n_clusters)
+    points = np.concatenate([rng.normal(c, 0.8, size=(12, 3)) for c in range(5)])
     distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
-    alone = kmedoids(distances, 4, n_runs=6, workers=1)
-    shared = kmedoids(distances, 4, n_runs=6, workers=2)
-    assert np.array_equal(alone.labels, shared.labels)
-    assert np.array_equal(alone.exemplars, shared.exemplars)
-    assert alone.details == shared.details
-    inertias = [run.inertia_ for run in pam_runs(distances, 4, range(6), workers=2)]
-    assert alone.details["inertia"] == min(inertias)
+    for run, seed in zip(pam_runs(distances, n_clusters, range(8)), range(8), strict=True):
+        reference = KMedoids(
+            n_clusters,
+            metric="precomputed",
+            method="pam",
+            init="k-medoids++",
+            max_iter=300,
+            random_state=seed,
+        ).fit(distances)
+        assert sorted(run.medoids) == sorted(reference.medoid_indices_)
+        assert run.inertia == pytest.approx(reference.inertia_, rel=1e-12)
+        assert run.n_iter == reference.n_iter_
+    with pytest.raises(ValueError, match="1 .. 60 clusters"):
+        pam_runs(distances, 61, [0])

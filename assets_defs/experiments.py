@@ -20,7 +20,7 @@ from motion.experiments import (
     dmp_variant_rows,
     restart_rows,
 )
-from motion.hmm import HMM
+from motion.hmm import HMM, scale_distances
 from motion.models import MODEL_BY_ID
 from motion.segmentation import Segmentation, true_labels
 from motion.settings import (
@@ -147,7 +147,9 @@ def experiments_hmm(
         variant_start = time.perf_counter()
         if scaling == used.scaling:
             S = hmm_similarity.matrix
-        else:
+        elif hmm_similarity.unscaled_distances is not None:
+            S = -scale_distances(hmm_similarity.unscaled_distances, scaling)
+        else:  # stored before the unscaled distances were kept: sample them again
             S, _ = MODEL_BY_ID["hmm"].similarity(
                 hmm_models, segments, replace(used, scaling=scaling)
             )
@@ -194,38 +196,43 @@ def _finish_experiments(context, mlflow, model, rows, restarts, truth, shaped_by
     restarts = pd.DataFrame([{"model": model, **row} for row in restarts])
     seconds = time.perf_counter() - start
     context.log.info(f"{len(table)} {model} experiment rows and restart counts in {seconds:.0f} s")
+    runs = []
     for record in table.to_dict("records"):
-        mlflow.log_run(
-            context,
-            run_name=f"{record['algorithm']} · {record['model']} · {record['features']}",
-            tags={
-                "model": record["model"],
-                "algorithm": record["algorithm"],
-                "features": record["features"],
-                "experiment": "results",
-                PARENT_TAG: "experiment",
-                **({"note": record["note"]} if record.get("note") else {}),
-            },
-            params={
-                "target_n_clusters": k,
-                "preference": record["preference"],
-                **shaped_by,
-                "n_basis": record.get("n_basis"),
-                "ridge": record.get("ridge"),
-            },
-            metrics={
-                "n_clusters": record["n_clusters"],
-                "ari": record["ari"],
-                "nmi": record["nmi"],
-                "purity": record["purity"],
-                "iterations": record["iterations"],
-                "converged": None if record["converged"] is None else float(record["converged"]),
-                "reached_target_k": float(record["n_clusters"] == k)
-                if record["algorithm"].endswith("true-k")
-                else None,
-                "seconds": record["seconds"] + record["feature_seconds"],
-            },
+        runs.append(
+            dict(
+                run_name=f"{record['algorithm']} · {record['model']} · {record['features']}",
+                tags={
+                    "model": record["model"],
+                    "algorithm": record["algorithm"],
+                    "features": record["features"],
+                    "experiment": "results",
+                    PARENT_TAG: "experiment",
+                    **({"note": record["note"]} if record.get("note") else {}),
+                },
+                params={
+                    "target_n_clusters": k,
+                    "preference": record["preference"],
+                    **shaped_by,
+                    "n_basis": record.get("n_basis"),
+                    "ridge": record.get("ridge"),
+                },
+                metrics={
+                    "n_clusters": record["n_clusters"],
+                    "ari": record["ari"],
+                    "nmi": record["nmi"],
+                    "purity": record["purity"],
+                    "iterations": record["iterations"],
+                    "converged": None
+                    if record["converged"] is None
+                    else float(record["converged"]),
+                    "reached_target_k": float(record["n_clusters"] == k)
+                    if record["algorithm"].endswith("true-k")
+                    else None,
+                    "seconds": record["seconds"] + record["feature_seconds"],
+                },
+            )
         )
+    mlflow.log_runs(context, runs)
     context.add_output_metadata(
         {
             "rows": len(table),

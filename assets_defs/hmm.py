@@ -8,8 +8,8 @@ import numpy as np
 
 from assets_defs.config import HMMConfig, HMMDistanceConfig
 from motion.capture import Dataset
-from motion.hmm import HMM
-from motion.models import MODEL_BY_ID
+from motion.hmm import HMM, scale_distances
+from motion.models import MODEL_BY_ID, hmm_unscaled_distances
 from motion.segmentation import Segmentation
 from motion.settings import HMMDistanceSettings, HMMSettings
 from motion.similarity import Similarity
@@ -76,7 +76,9 @@ def hmm_similarity(
     not apply)."""
     settings = config.settings(HMMDistanceSettings, capture, "hmm")
     start = time.perf_counter()
-    S, _ = MODEL_BY_ID["hmm"].similarity(hmm_models, segments, settings, context.log.info)
+    # the unscaled distances too, kept for experiments_hmm's other scalings (eq. (4) as it is)
+    unscaled = hmm_unscaled_distances(hmm_models, segments, settings, context.log.info)
+    S = -scale_distances(unscaled, settings.scaling)
     seconds = time.perf_counter() - start
     context.log.info(f"{len(hmm_models)}^2 HMM distances in {seconds:.1f} s")
     off_diagonal = -S[~np.eye(len(S), dtype=bool)]  # the distances
@@ -102,4 +104,5 @@ def hmm_similarity(
             **settings.params(),
         },
         defaults=capture.defaults,
+        unscaled_distances=unscaled,
     )

@@ -68,7 +68,16 @@ def hmm_similarity(
 ) -> tuple[np.ndarray, None]:
     """S: minus the symmetrised Monte-Carlo distance of eq. (4) after ``settings.scaling``
     (:func:`motion.hmm.scale_distances`); no feature vectors."""
-    distances = hmm_distances(
+    distances = hmm_unscaled_distances(models, segments, settings, progress)
+    return -scale_distances(distances, settings.scaling), None
+
+
+def hmm_unscaled_distances(
+    models: list[HMM], segments, settings: HMMDistanceSettings, progress: Progress = None
+) -> np.ndarray:
+    """The symmetrised Monte-Carlo distances of eq. (4) (n, n) between ``models`` of
+    ``segments`` (their lengths set the samples'), before any scaling."""
+    return hmm_distances(
         models,
         [s.n_frames for s in segments],
         settings.n_samples,
@@ -76,7 +85,6 @@ def hmm_similarity(
         sample_length=settings.sample_length,
         progress=progress,
     )
-    return -scale_distances(distances, settings.scaling), None
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,9 @@ class Similarity:
     ``features`` (n, d) the Euclidean feature vectors where the model has them (DMP weights),
     else None; ``channels`` the data's channel names; ``settings`` every setting that shaped S
     (segmentation, model fit, the similarity's own), as MLflow params; ``defaults`` the data
-    set's ``[defaults]`` table of ``dataset.toml``.
+    set's ``[defaults]`` table of ``dataset.toml``; ``unscaled_distances`` (n, n) for HMMs the
+    symmetrised eq. (4) distances before the setting's scaling (so that the experiments compare
+    scalings without sampling again), else None.
     """
 
     model: str
@@ -56,6 +58,7 @@ class Similarity:
     channels: tuple[str, ...]
     settings: dict = field(default_factory=dict)
     defaults: dict = field(default_factory=dict)
+    unscaled_distances: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.matrix.shape[0])

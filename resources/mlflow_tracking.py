@@ -119,8 +119,6 @@ class MLflowTracking(dg.ConfigurableResource):
         then tells the same story as Dagster. The run records its host and process id, so that
         a later run can end one whose process was killed outright (see :meth:`_reconcile`).
         """
-        from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
-
         dagster_run_id, dataset = context.run.run_id, context.partition_key
         run_id = parent_id = None
         try:
@@ -132,14 +130,7 @@ class MLflowTracking(dg.ConfigurableResource):
                 run_id = client.create_run(
                     experiment_id,
                     run_name=run_name,
-                    tags={
-                        MLFLOW_PARENT_RUN_ID: parent_id,
-                        "dataset": dataset,
-                        "dagster_run_id": dagster_run_id,
-                        HOST_TAG: socket.gethostname(),
-                        PID_TAG: str(os.getpid()),
-                        **tags,
-                    },
+                    tags=_nested_tags(context, parent_id, tags),
                 ).info.run_id
                 # from here on the run exists: an interruption even before the block starts
                 # (e.g. during this call) must end it
@@ -191,6 +182,45 @@ class MLflowTracking(dg.ConfigurableResource):
         with self.nested_run(context, run_name=run_name, tags=tags) as run_id:
             self.log_values(run_id, params=params, metrics=metrics, artifacts=artifacts)
         return run_id
+
+    def log_runs(self, context, runs: list[dict]) -> list[str]:
+        """Many finished nested runs at once, each a dict with ``run_name``, ``tags``,
+        ``params`` and ``metrics`` (as :meth:`log_run` takes them, without artifacts): one
+        lock and one parent lookup for all, three store calls per run instead of about eight.
+        Returns the MLflow run ids in order. A run being written when an interruption comes
+        ends KILLED (FAILED on an error); the ones before it are complete."""
+        if not runs:
+            return []
+        run_ids, run_id = [], None
+        with exclusive(self.lock_name()):
+            client = self._client()
+            experiment_id = self._experiment_id(client)
+            self._reconcile(client, experiment_id, context)
+            parent_id = self._parent_run_id(
+                client, experiment_id, context.run.run_id, context.partition_key
+            )
+            try:
+                for run in runs:
+                    run_id = client.create_run(
+                        experiment_id,
+                        run_name=run["run_name"],
+                        tags=_nested_tags(context, parent_id, run["tags"]),
+                    ).info.run_id
+                    self._log_values(client, run_id, run["params"], run["metrics"], {})
+                    client.set_terminated(run_id, status="FINISHED")
+                    run_ids.append(run_id)
+                    run_id = None
+            except Exception:
+                if run_id is not None:
+                    client.set_terminated(run_id, status="FAILED")
+                raise
+            except BaseException:
+                if run_id is not None:
+                    client.set_terminated(run_id, status="KILLED")
+                raise
+            finally:
+                client.set_terminated(parent_id, status="FINISHED")
+        return run_ids
 
     def log_library_model(
         self,
@@ -319,6 +349,21 @@ class MLflowTracking(dg.ConfigurableResource):
                 else:
                     path.write_text(str(value))
             client.log_artifacts(run_id, folder)
+
+
+def _nested_tags(context, parent_id: str, tags: dict[str, str]) -> dict[str, str]:
+    """The tags of a nested run of ``context``'s Dagster run: its parent, data set, Dagster run,
+    host and process (for :meth:`MLflowTracking._reconcile`), and ``tags``."""
+    from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
+
+    return {
+        MLFLOW_PARENT_RUN_ID: parent_id,
+        "dataset": context.partition_key,
+        "dagster_run_id": context.run.run_id,
+        HOST_TAG: socket.gethostname(),
+        PID_TAG: str(os.getpid()),
+        **tags,
+    }
 
 
 def _why_abandoned(tags: dict[str, str], instance) -> str | None:

@@ -436,3 +436,31 @@ def test_preference_silhouette_runs_ap_at_the_sweeps_label_free_choice(tmp_path,
     logged = client.get_run(ap.mlflow_run_id).data
     assert logged.params["preference_mode"] == "silhouette"
     assert logged.metrics["silhouette"] == pytest.approx(choice.silhouette)
+
+
+def test_hmm_similarity_keeps_the_unscaled_distances_for_the_other_scaling(full_run):
+    """experiments_hmm's eq. (4) rows come from the distances hmm_similarity kept, which are
+    those a fresh similarity with ``scaling: none`` samples (same seeds), and scaling them
+    gives the matrix the clusterings used."""
+    from dataclasses import replace
+
+    from motion.hmm import scale_distances
+    from motion.models import MODEL_BY_ID
+    from motion.settings import HMMDistanceSettings
+
+    similarity = full_run.output_for_node("hmm_similarity")
+    settings = HMMDistanceSettings(
+        **{k: similarity.settings[k] for k in HMMDistanceSettings.names()}
+    )
+    assert settings.scaling == "self-tuning"
+    fresh, _ = MODEL_BY_ID["hmm"].similarity(
+        full_run.output_for_node("hmm_models"),
+        similarity.segments,
+        replace(settings, scaling="none"),
+    )
+    np.testing.assert_allclose(-similarity.unscaled_distances, fresh)
+    np.testing.assert_allclose(
+        -scale_distances(similarity.unscaled_distances, "self-tuning"), similarity.matrix
+    )
+    rows = full_run.output_for_node("experiments_hmm").rows
+    assert set(rows["features"]) == {"hmm, self-tuning", "hmm, none"}

@@ -23,6 +23,7 @@ from reports.results_document import (
 )
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir
+from resources.stored_values import UnreadableValue
 
 
 @dg.asset(
@@ -127,12 +128,17 @@ def results_report(context: dg.AssetExecutionContext, config: ResultsConfig, sec
     feature-variant verdict. Value: the report's Markdown."""
     if isinstance(sections, ResultsSection):  # Dagster passes one partition's value unwrapped
         sections = {sections.dataset: sections}
-    stale = sorted(
-        name for name, value in sections.items() if not isinstance(value, ResultsSection)
-    )
-    if stale:  # stored by an older version of the pipeline: left out until their next run
-        context.log.warning(f"results of {stale} are from an older version; rerun them")
-        sections = {n: v for n, v in sections.items() if isinstance(v, ResultsSection)}
+    stale = {
+        name: value for name, value in sections.items() if not isinstance(value, ResultsSection)
+    }
+    for name, value in sorted(stale.items()):  # left out until that data set's next run
+        why = value.problem if isinstance(value, UnreadableValue) else type(value).__name__
+        context.log.warning(
+            f"results of {name} left out: stored by an older version of the pipeline or "
+            f"unreadable ({why}); materialize it again "
+            f"(.venv/bin/python -m pipelines.run_all --dataset {name})"
+        )
+    sections = {n: v for n, v in sections.items() if isinstance(v, ResultsSection)}
     reported = [s.rows.assign(dataset=n) for n, s in sorted(sections.items()) if s.text]
     all_rows = pd.concat(reported, ignore_index=True) if reported else pd.DataFrame()
     docs = Path(config.docs_dir) if config.docs_dir else docs_dir()

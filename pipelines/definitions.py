@@ -22,6 +22,7 @@ from pipelines.partitions import register_at_load
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import storage_dir
+from resources.stored_values import StoredValues
 
 
 def model_assets(model: MotionModel) -> list[dg.AssetsDefinition]:
@@ -55,7 +56,7 @@ ASSETS = [
 RESOURCES = {
     "mlflow": MLflowTracking(),
     "ap_messages": APMessageStore(),
-    "io_manager": dg.FilesystemIOManager(base_dir=str(storage_dir())),
+    "io_manager": StoredValues(base_dir=str(storage_dir())),
 }
 
 everything_job = dg.define_asset_job("everything", selection=dg.AssetSelection.all())

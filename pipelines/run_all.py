@@ -2,22 +2,38 @@
 comparison tables. Runs are recorded in the Dagster instance at $DAGSTER_HOME (so they show in
 the UI) and logged to MLflow.
 
-    python -m pipelines.run_all [--dataset NAME ...] [--select ASSET ...]
+    python -m pipelines.run_all [--dataset NAME ...] [--select ASSET ...] [--jobs N]
 
-With ``--select`` only those assets are materialized, their inputs read from the last run's
-stored values (``--select experiments_dmp --select experiments_hmm --select results
---select results_report`` regenerates docs/results.md: ``make results``).
+Several data sets run at once, each in its own process (``--jobs``, default one per core):
+every step of a data set is small, so the cores are best used by whole data sets side by side
+rather than by a multiprocess executor, whose process per step costs more than most steps (see
+pipelines/executors.py). Each process runs one thread per core it has (``NUMBA_NUM_THREADS``);
+its Dagster log goes to ``$DAGSTER_HOME/logs/run_all-<data set>.log`` (the UI shows the runs
+live), its tables to this output when it ends; ``results_report`` (docs/results.md) runs once
+at the end, from every data set's stored section. ``--jobs 1`` runs the data sets one after
+the other in this process with the log on the console, as a single data set always does.
+
+With ``--select`` only those assets are materialized (one data set after the other), their
+inputs read from the last run's stored values (``--select experiments_dmp --select
+experiments_hmm --select results --select results_report`` regenerates docs/results.md: ``make
+results``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
+import subprocess
 import sys
+import tempfile
+import time
 
 import dagster as dg
 
 from motion.capture import list_datasets
 from pipelines.definitions import ASSETS, defs, everything_job
+from pipelines.executors import step_threads
 from pipelines.partitions import register_datasets
 from resources.mlflow_tracking import experiment_id_of, runs_page
 from resources.paths import (
@@ -36,7 +52,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--select", action="append", help="only this asset (repeatable); inputs from storage"
     )
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=0,
+        help="data sets at once, each in its own process (default: one per core); 1 = one "
+        "after the other in this process",
+    )
+    parser.add_argument(
+        "--without-report",
+        action="store_true",
+        help="leave out results_report (a parallel run writes it once at the end)",
+    )
     args = parser.parse_args(argv)
+    if args.jobs < 0:
+        parser.error(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     known = list_datasets(data_root())
     names = args.dataset or known
     unknown = sorted(set(names) - set(known))
@@ -56,26 +86,27 @@ def main(argv: list[str] | None = None) -> int:
     dagster_home()
     instance = dg.DagsterInstance.get()
     register_datasets(instance, names)
-    failures = []
-    for name in names:
-        count = len(args.select) if args.select else len(ASSETS)
-        print(f"\n=== {name}: materializing {count} assets ===", flush=True)
-        # the named job (not an ephemeral one), so that the run shows as "everything" on the
-        # UI's Overview timeline; in-process, one step at a time
-        result = defs.resolve_job_def(everything_job.name).execute_in_process(
-            partition_key=name,
-            instance=instance,
-            asset_selection=[dg.AssetKey(key) for key in args.select] if args.select else None,
-            run_config={"loggers": {"console": {"config": {"log_level": args.log_level}}}},
-            raise_on_error=False,
-        )
-        failures += [(name, step, message) for step, message in step_failures(result)]
-        if not result.success and not any(failure[0] == name for failure in failures):
-            failures.append((name, "run", f"failed without a step error; see run {result.run_id}"))
-        if args.select:
-            print(f"Dagster run {result.run_id}")
-        else:
-            print_tables(result, name)
+    jobs = min(args.jobs or os.cpu_count() or 1, len(names))
+    if jobs > 1 and not args.select:
+        failures = run_side_by_side(names, jobs, args.log_level)
+    if jobs > 1 and not args.select and not args.without_report:
+        print("\n=== results_report: docs/results.md from every data set ===", flush=True)
+        failures += run_assets(instance, names[0], ["results_report"], args.log_level)
+    if jobs == 1 or args.select:
+        failures = []
+        for name in names:
+            selection = args.select or (
+                sorted(asset_names - {"results_report"}) if args.without_report else None
+            )
+            count = len(selection) if selection else len(ASSETS)
+            print(f"\n=== {name}: materializing {count} assets ===", flush=True)
+            failures += run_assets(
+                instance, name, selection, args.log_level, tables=not args.select
+            )
+    if args.without_report:  # a data set of a parallel run: the caller sums up
+        for name, step, message in failures:
+            print(f"FAILED {name} · {step}: {message}")
+        return 1 if failures else 0
     try:
         experiment_id = experiment_id_of(default_tracking_uri())
     except Exception:  # noqa: BLE001 - only for the hint below; the run itself is done
@@ -96,6 +127,102 @@ def main(argv: list[str] | None = None) -> int:
             print(f"FAILED {name} · {step}: {message}")
         return 1
     return 0
+
+
+def run_assets(
+    instance, name: str, selection: list[str] | None, log_level: str, tables: bool = False
+) -> list:
+    """Materialize ``selection`` (None: every asset) for data set ``name`` in this process and
+    print the run's id, or with ``tables`` its comparison tables; returns the failures as
+    (data set, step, message)."""
+    # the named job (not an ephemeral one), so that the run shows as "everything" on the UI's
+    # Overview timeline; in-process, one step at a time
+    result = defs.resolve_job_def(everything_job.name).execute_in_process(
+        partition_key=name,
+        instance=instance,
+        asset_selection=[dg.AssetKey(key) for key in selection] if selection else None,
+        run_config={"loggers": {"console": {"config": {"log_level": log_level}}}},
+        raise_on_error=False,
+    )
+    failures = [(name, step, message) for step, message in step_failures(result)]
+    if not result.success and not failures:
+        failures.append((name, "run", f"failed without a step error; see run {result.run_id}"))
+    if tables:
+        print_tables(result, name)
+    else:
+        print(f"Dagster run {result.run_id}")
+    return failures
+
+
+def run_side_by_side(names: list[str], jobs: int, log_level: str) -> list:
+    """Every asset but ``results_report`` for each data set of ``names``, ``jobs`` data sets at
+    once, each in a ``python -m pipelines.run_all --dataset NAME --jobs 1 --without-report``
+    process (the largest data sets first, so that the small ones fill the gaps). Prints each
+    one's tables when it ends; returns the failures as (data set, step, message)."""
+    logs = dagster_home() / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env.setdefault("NUMBA_NUM_THREADS", str(step_threads(jobs)))
+    pending = sorted(names, key=_recording_bytes, reverse=True)
+    print(
+        f"\n=== {', '.join(pending)}: {jobs} data sets at once, each in its own process "
+        f"({env['NUMBA_NUM_THREADS']} thread(s) each); Dagster logs in {logs}/run_all-<name>.log, "
+        "the runs live in the UI ===",
+        flush=True,
+    )
+    running: dict[str, tuple[subprocess.Popen, float, object]] = {}
+    failures = []
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                name = pending.pop(0)
+                log = logs / f"run_all-{name}.log"
+                output = tempfile.TemporaryFile(mode="w+")
+                command = [sys.executable, "-m", "pipelines.run_all", "--dataset", name]
+                command += ["--jobs", "1", "--without-report", "--log-level", log_level]
+                with open(log, "w") as log_file:
+                    process = subprocess.Popen(command, stdout=output, stderr=log_file, env=env)
+                running[name] = (process, time.perf_counter(), output)
+                print(f"started {name} (log {log})", flush=True)
+            time.sleep(0.2)
+            for name, (process, start, output) in list(running.items()):
+                if process.poll() is None:
+                    continue
+                del running[name]
+                output.seek(0)
+                text = output.read()
+                output.close()
+                seconds = time.perf_counter() - start
+                print(f"\n=== {name}: finished in {seconds:.0f} s ===", flush=True)
+                lines = text.splitlines()
+                print("\n".join(line for line in lines if not line.startswith("FAILED ")))
+                mine = [_failure(line) for line in lines if line.startswith("FAILED ")]
+                if process.returncode != 0 and not mine:
+                    log = logs / f"run_all-{name}.log"
+                    mine = [(name, "run", f"exit code {process.returncode}; see {log}")]
+                failures += mine
+    finally:  # Ctrl-C or an error here: no data set goes on running unseen
+        for process, _, _ in running.values():
+            process.send_signal(signal.SIGINT)  # as Ctrl-C: Dagster and MLflow end the runs
+        for process, _, _ in running.values():
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+    return failures
+
+
+def _failure(line: str) -> tuple[str, str, str]:
+    """(data set, step, message) from a child's ``FAILED <data set> · <step>: <message>``."""
+    where, _, message = line.removeprefix("FAILED ").partition(": ")
+    name, _, step = where.partition(" · ")
+    return name, step, message
+
+
+def _recording_bytes(name: str) -> int:
+    """The size of data set ``name``'s recordings on disk: how long its run will take, roughly."""
+    folder = data_root() / name / "recordings"
+    return sum(path.stat().st_size for path in folder.glob("*.csv")) if folder.is_dir() else 0
 
 
 def step_failures(result) -> list[tuple[str, str]]:

@@ -85,3 +85,34 @@ def test_make_run_prints_the_comparison_table(isolated_env, tmp_path, blocks_pat
     assert "AP at the median preference" in done.stdout
     assert "blocks · DMP models" in done.stdout and "blocks · HMM models" in done.stdout
     assert set(nested_runs(uri)["tags.algorithm"]) >= {"ap", "kmeans", "kmedoids", "hac-ward"}
+
+
+def test_make_run_runs_the_data_sets_side_by_side_and_sums_up(isolated_env, tmp_path, blocks_path):
+    """Two data sets: each in its own process at once, the tables of the one that worked, the
+    broken one's cause named at the end (exit 1), and docs/results.md written once, after
+    both, with the one that worked."""
+    env, uri = isolated_env
+    data_root = tmp_path / "data"
+    shutil.copytree(blocks_path, data_root / "blocks")
+    shutil.copytree(blocks_path, data_root / "broken")
+    bad = data_root / "broken" / "recordings" / "rec02.csv"
+    lines = bad.read_text().splitlines()
+    lines[3] = ",".join(["oops"] * len(lines[3].split(",")))
+    bad.write_text("\n".join(lines) + "\n")
+    docs = tmp_path / "docs"
+    env = {**env, "MOTION_DATA_DIR": str(data_root), "MOTION_DOCS_DIR": str(docs)}
+    done = run_command(["make", "run", "NATOPS="], env)
+    output = done.stdout + done.stderr
+    assert done.returncode != 0, output[-3000:]
+    assert "blocks, broken: 2 data sets at once" in done.stdout or (
+        "broken, blocks: 2 data sets at once" in done.stdout
+    )
+    assert "blocks · DMP models" in done.stdout and "blocks · HMM models" in done.stdout
+    summary = done.stdout[done.stdout.rindex("step(s) failed") :]
+    assert "FAILED broken · capture:" in summary and "rec02.csv" in summary
+    assert "FAILED blocks" not in done.stdout
+    home = tmp_path / "dagster_home"
+    assert "ap_dmp" in (home / "logs" / "run_all-blocks.log").read_text()
+    report = (docs / "results.md").read_text()
+    assert "## blocks" in report
+    assert set(nested_runs(uri)["tags.dataset"]) == {"blocks"}

@@ -14,8 +14,12 @@ the other on the same machine:
   daemon's sensor and schedule launch runs the same way (the instance's run launcher).
 
     .venv/bin/python benchmarks/pipeline.py [--dataset blocks] [--executors in_process multiprocess]
+    .venv/bin/python benchmarks/pipeline.py --every-data-set
 
-Writes benchmarks/results/pipeline_<dataset>.md.
+Writes benchmarks/results/pipeline_<dataset>.md. ``--every-data-set`` times ``make run``'s own
+command on every data set under the data root instead: the data sets side by side (the
+default, one process per core) and one after the other (``--jobs 1``), with each data set's
+run time and slowest steps; it writes benchmarks/results/pipeline_every_data_set.md.
 """
 
 from __future__ import annotations
@@ -58,6 +62,80 @@ def fresh_environment(folder: Path, executor: str | None) -> dict:
     return env
 
 
+def run_seconds(dagster_home: Path) -> dict[str, tuple[float, dict[str, float]]]:
+    """Per data set of the instance's runs: (the run's seconds, each step's seconds)."""
+    os.environ["DAGSTER_HOME"] = str(dagster_home)
+    import dagster as dg
+
+    found = {}
+    with dg.DagsterInstance.get() as instance:
+        for record in instance.get_run_records():
+            run = record.dagster_run
+            steps = _steps_of(instance, run.run_id)
+            if "capture" not in steps:  # the final results_report run
+                continue
+            found[run.tags["dagster/partition"]] = (record.end_time - record.start_time, steps)
+    return found
+
+
+def _steps_of(instance, run_id: str) -> dict[str, float]:
+    starts, seconds = {}, {}
+    for record in instance.all_logs(run_id):
+        event = record.dagster_event
+        if event is None or event.step_key is None:
+            continue
+        if event.event_type_value == "STEP_START":
+            starts[event.step_key] = record.timestamp
+        elif event.event_type_value in ("STEP_SUCCESS", "STEP_FAILURE"):
+            seconds[event.step_key] = record.timestamp - starts.get(event.step_key, 0.0)
+    return seconds
+
+
+def every_data_set() -> None:
+    """``make run``'s command on every data set, side by side and one after the other."""
+    ways = {
+        "side by side (make run)": [PYTHON, "-m", "pipelines.run_all"],
+        "one after the other (--jobs 1)": [PYTHON, "-m", "pipelines.run_all", "--jobs", "1"],
+    }
+    rows = [
+        "| way | wall s | vs side by side | data set: run s (slowest steps, s) |",
+        "|---|---:|---:|---|",
+    ]
+    base = None
+    for label, command in ways.items():
+        with tempfile.TemporaryDirectory(prefix="motion-bench-") as name:
+            folder = Path(name)
+            env = fresh_environment(folder, None)
+            start = time.perf_counter()
+            done = subprocess.run(command, cwd=PROJECT, env=env, capture_output=True, text=True)
+            wall = time.perf_counter() - start
+            if done.returncode != 0:
+                raise RuntimeError(f"{label} failed:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}")
+            runs = run_seconds(folder / "DAGSTER_HOME")
+        base = base or wall
+        print(f"{label}: {wall:.0f} s", flush=True)
+        cells = []
+        for dataset, (seconds, steps) in sorted(runs.items(), key=lambda item: -item[1][0]):
+            slowest = sorted(steps.items(), key=lambda item: -item[1])[:3]
+            cells.append(
+                f"{dataset}: {seconds:.0f} ("
+                + ", ".join(f"{step} {value:.1f}" for step, value in slowest)
+                + ")"
+            )
+        rows.append(f"| {label} | {wall:.0f} | {wall / base:.2f} | " + "; ".join(cells) + " |")
+    write_results(
+        RESULTS.parent / "pipeline_every_data_set.md",
+        "make run on every data set: side by side and one after the other",
+        [
+            "Wall time of `python -m pipelines.run_all` (what `make run` runs after the install "
+            "and the NATOPS import), every data set under the data root, each way in a fresh "
+            "Dagster instance and MLflow store, one after the other in one session; 2 cores. "
+            "Run and step seconds from the Dagster event log."
+        ],
+        rows,
+    )
+
+
 def step_seconds(dagster_home: Path) -> tuple[str, dict[str, float]]:
     """The run's id and each step's seconds (STEP_START to STEP_SUCCESS/FAILURE)."""
     os.environ["DAGSTER_HOME"] = str(dagster_home)
@@ -65,16 +143,7 @@ def step_seconds(dagster_home: Path) -> tuple[str, dict[str, float]]:
 
     with dg.DagsterInstance.get() as instance:
         (run,) = instance.get_runs(limit=1)
-        starts, seconds = {}, {}
-        for record in instance.all_logs(run.run_id):
-            event = record.dagster_event
-            if event is None or event.step_key is None:
-                continue
-            if event.event_type_value == "STEP_START":
-                starts[event.step_key] = record.timestamp
-            elif event.event_type_value in ("STEP_SUCCESS", "STEP_FAILURE"):
-                seconds[event.step_key] = record.timestamp - starts.get(event.step_key, 0.0)
-        return run.run_id, seconds
+        return run.run_id, _steps_of(instance, run.run_id)
 
 
 def run_once(label: str, command: list[str], executor: str | None) -> tuple[float, dict]:
@@ -117,7 +186,15 @@ def main() -> None:
     parser.add_argument("--dataset", default="blocks")
     parser.add_argument("--executors", nargs="+", default=["in_process", "multiprocess"])
     parser.add_argument("--no-ui", action="store_true", help="skip the run launched from the UI")
+    parser.add_argument(
+        "--every-data-set",
+        action="store_true",
+        help="time make run on every data set, side by side and one after the other",
+    )
     args = parser.parse_args()
+    if args.every_data_set:
+        every_data_set()
+        return
     ways = {"make run": ([PYTHON, "-m", "pipelines.run_all", "--dataset", args.dataset], None)}
     for executor in args.executors:
         ways[f"CLI, {executor}"] = (

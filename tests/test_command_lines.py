@@ -21,6 +21,7 @@ ENTRY_POINTS = [
     ["benchmarks/hmm_distance.py"],
     ["benchmarks/ap_threads.py"],
     ["benchmarks/pipeline.py"],
+    ["benchmarks/label_free_candidates.py"],
 ]
 
 

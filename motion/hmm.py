@@ -229,12 +229,20 @@ def sample(model: HMM, length: int, n_samples: int, rng: np.random.Generator) ->
     return model.means[states] + noise * np.sqrt(model.variances[states])
 
 
+# the emission array of one batch (sequences x frames x models x states) stays below this many
+# float64 values (64 MiB), whatever the data set: LASA's 182 sequences of 1000 frames under 128
+# models of 5 states would otherwise take 0.9 GiB
+EMISSION_BATCH_VALUES = 8 * 2**20
+
+
 def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 128) -> np.ndarray:
     """L (S, M): log P(sequences[s] | models[m]) for S sequences (S, T, D) of equal length T.
 
     Forward algorithm in log space, vectorised over all (sequence, model) pairs; models are
-    taken ``block`` at a time so that the emission array (S, T, block, K) stays small. Models
-    with different numbers of states (fallback fits) are scored group by group.
+    taken ``block`` at a time and sequences as many at a time as keep the emission array
+    (S', T, block, K) within EMISSION_BATCH_VALUES. The emission log-densities of a batch are
+    one matrix product, constants included. Models with different numbers of states (fallback
+    fits) are scored group by group.
     """
     state_counts = sorted({m.n_states for m in models})
     if len(state_counts) > 1:
@@ -246,34 +254,36 @@ def log_likelihoods(models: list[HMM], sequences: np.ndarray, block: int = 128) 
     sequences = np.asarray(sequences, dtype=float)
     n_seq, length, _ = sequences.shape
     flat = sequences.reshape(n_seq * length, -1)
-    features = np.hstack([flat**2, flat])  # (S*T, 2D): o^2 and o side by side
+    # o^2, o and 1 side by side (S*T, 2D + 1): with the weights below, one product gives
+    # log N(o; mu, diag var) = -0.5 [sum o^2/var - 2 o.mu/var + sum mu^2/var + sum log 2pi var]
+    features = np.hstack([flat**2, flat, np.ones((len(flat), 1))])
     result = np.empty((n_seq, len(models)))
     for first in range(0, len(models), block):
         chunk = models[first : first + block]
         means = np.stack([m.means for m in chunk])  # (B, K, D)
         precisions = 1.0 / np.stack([m.variances for m in chunk])
         n_models, n_states, n_channels = means.shape
-        # log N(o; mu, diag var) = -0.5 [sum o^2/var - 2 o.mu/var + sum mu^2/var + sum log 2pi var]
-        weights = np.hstack(
+        constant = (means**2 * precisions).sum(-1) - np.log(precisions).sum(-1)
+        weights = -0.5 * np.hstack(
             [
                 precisions.reshape(-1, n_channels),
                 -2.0 * (means * precisions).reshape(-1, n_channels),
+                (constant + n_channels * LOG_2PI).reshape(-1, 1),
             ]
-        )
-        log_b = features @ weights.T  # (S*T, B*K), one matrix product
-        constant = (means**2 * precisions).sum(-1) - np.log(precisions).sum(-1)
-        log_b += (constant + n_channels * LOG_2PI).reshape(1, -1)
-        log_b *= -0.5
-        log_b = log_b.reshape(n_seq, length, n_models, n_states)  # (S, T, B, K), no copy
+        )  # (B*K, 2D + 1)
         transmat = np.ascontiguousarray(np.stack([m.transmat for m in chunk]))  # (B, K, K)
         with np.errstate(divide="ignore"):  # log(0) = -inf for impossible starts/transitions
             log_trans = np.log(transmat)
             log_start = np.log(np.stack([m.startprob for m in chunk]))
         min_log_trans = np.array([lt[np.isfinite(lt)].min() for lt in log_trans])
-        total = np.empty((n_models, n_seq))
-        forward_log_likelihoods(log_b, log_start, transmat, log_trans, min_log_trans, total)
-        total = total.T
-        result[:, first : first + len(chunk)] = total
+        per_batch = max(1, EMISSION_BATCH_VALUES // (length * n_models * n_states))
+        for start in range(0, n_seq, per_batch):
+            stop = min(n_seq, start + per_batch)
+            log_b = features[start * length : stop * length] @ weights.T  # (S'*T, B*K)
+            log_b = log_b.reshape(stop - start, length, n_models, n_states)  # no copy
+            total = np.empty((n_models, stop - start))
+            forward_log_likelihoods(log_b, log_start, transmat, log_trans, min_log_trans, total)
+            result[start:stop, first : first + len(chunk)] = total.T
     return result
 
 

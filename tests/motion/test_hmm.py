@@ -44,6 +44,22 @@ def test_batched_forward_agrees_with_hmmlearn(blocks_models):
     assert np.allclose(ours, reference, rtol=0, atol=1e-6)
 
 
+def test_sequences_in_small_emission_batches_score_as_in_one(blocks_models, monkeypatch):
+    """The emission array is bounded (EMISSION_BATCH_VALUES): sequences taken a few at a time,
+    in batches that do not divide their number, score as hmmlearn scores them."""
+    import motion.hmm
+
+    segments, models = blocks_models
+    rng = np.random.default_rng(1)
+    sequences = np.stack([sample(models[i], 30, 1, rng)[0] for i in range(7)])
+    whole = log_likelihoods(models, sequences)
+    monkeypatch.setattr(motion.hmm, "EMISSION_BATCH_VALUES", 3 * 30 * 24 * 5)  # 3 per batch
+    batched = log_likelihoods(models, sequences)
+    reference = np.array([[to_hmmlearn(m).score(seq) for m in models] for seq in sequences])
+    assert np.allclose(batched, reference, rtol=0, atol=1e-6)
+    assert np.allclose(batched, whole, rtol=0, atol=1e-9)
+
+
 def test_batched_distance_matrix_equals_the_naive_hmmlearn_loop(blocks_models):
     segments, models = blocks_models
     samples = draw_samples(models, [s.n_frames for s in segments], n_samples=2, seed=3)

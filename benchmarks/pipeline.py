@@ -103,15 +103,7 @@ def every_data_set() -> None:
     ]
     base = None
     for label, command in ways.items():
-        with tempfile.TemporaryDirectory(prefix="motion-bench-") as name:
-            folder = Path(name)
-            env = fresh_environment(folder, None)
-            start = time.perf_counter()
-            done = subprocess.run(command, cwd=PROJECT, env=env, capture_output=True, text=True)
-            wall = time.perf_counter() - start
-            if done.returncode != 0:
-                raise RuntimeError(f"{label} failed:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}")
-            runs = run_seconds(folder / "DAGSTER_HOME")
+        wall, runs = in_fresh_environment(label, command, None, run_seconds)
         base = base or wall
         print(f"{label}: {wall:.0f} s", flush=True)
         cells = []
@@ -146,7 +138,9 @@ def step_seconds(dagster_home: Path) -> tuple[str, dict[str, float]]:
         return run.run_id, _steps_of(instance, run.run_id)
 
 
-def run_once(label: str, command: list[str], executor: str | None) -> tuple[float, dict]:
+def in_fresh_environment(label: str, command: list[str], executor: str | None, read):
+    """Run ``command`` in a fresh instance, MLflow store and output folders; (its wall
+    seconds, ``read(the instance folder)``)."""
     with tempfile.TemporaryDirectory(prefix="motion-bench-") as name:
         folder = Path(name)
         env = fresh_environment(folder, executor)
@@ -155,7 +149,11 @@ def run_once(label: str, command: list[str], executor: str | None) -> tuple[floa
         wall = time.perf_counter() - start
         if done.returncode != 0:
             raise RuntimeError(f"{label} failed:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}")
-        _, seconds = step_seconds(folder / "DAGSTER_HOME")
+        return wall, read(folder / "DAGSTER_HOME")
+
+
+def run_once(label: str, command: list[str], executor: str | None) -> tuple[float, dict]:
+    wall, (_, seconds) = in_fresh_environment(label, command, executor, step_seconds)
     print(f"{label}: {wall:.0f} s, {len(seconds)} steps", flush=True)
     return wall, seconds
 

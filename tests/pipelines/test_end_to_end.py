@@ -71,26 +71,10 @@ def test_cli_materializes_every_asset_for_blocks(isolated_env):
     assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
 
 
-def test_make_run_prints_the_comparison_table(isolated_env, tmp_path, blocks_path):
-    env, uri = isolated_env
-    data_root = tmp_path / "data"  # blocks only (a developer's data/ may hold more)
-    shutil.copytree(blocks_path, data_root / "blocks")
-    env = {**env, "MOTION_DATA_DIR": str(data_root)}
-    done = run_command(["make", "run", "NATOPS="], env)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    table_lines = [line for line in done.stdout.splitlines() if line.startswith("| ")]
-    rows = {line.split("|")[1].strip(): line for line in table_lines}
-    for algorithm in CLUSTERING_ALGORITHMS:
-        assert algorithm in rows
-    assert "AP at the median preference" in done.stdout
-    assert "blocks · DMP models" in done.stdout and "blocks · HMM models" in done.stdout
-    assert set(nested_runs(uri)["tags.algorithm"]) >= {"ap", "kmeans", "kmedoids", "hac-ward"}
-
-
-def test_make_run_runs_the_data_sets_side_by_side_and_sums_up(isolated_env, tmp_path, blocks_path):
-    """Two data sets: each in its own process at once, the tables of the one that worked, the
-    broken one's cause named at the end (exit 1), and docs/results.md written once, after
-    both, with the one that worked."""
+def test_make_run_prints_the_tables_and_sums_up_the_failures(isolated_env, tmp_path, blocks_path):
+    """`make run` on two data sets, blocks and a broken copy: each in its own process at once,
+    blocks' comparison tables and MLflow runs, the broken one's cause named at the end (exit
+    1, the only failure), and docs/results.md written once, after both, with blocks."""
     env, uri = isolated_env
     data_root = tmp_path / "data"
     shutil.copytree(blocks_path, data_root / "blocks")
@@ -108,6 +92,11 @@ def test_make_run_runs_the_data_sets_side_by_side_and_sums_up(isolated_env, tmp_
         "broken, blocks: 2 data sets at once" in done.stdout
     )
     assert "blocks · DMP models" in done.stdout and "blocks · HMM models" in done.stdout
+    table_lines = [line for line in done.stdout.splitlines() if line.startswith("| ")]
+    rows = {line.split("|")[1].strip(): line for line in table_lines}
+    for algorithm in CLUSTERING_ALGORITHMS:
+        assert algorithm in rows
+    assert "AP at the median preference" in done.stdout
     summary = done.stdout[done.stdout.rindex("step(s) failed") :]
     assert "FAILED broken · capture:" in summary and "rec02.csv" in summary
     assert "FAILED blocks" not in done.stdout
@@ -115,4 +104,6 @@ def test_make_run_runs_the_data_sets_side_by_side_and_sums_up(isolated_env, tmp_
     assert "ap_dmp" in (home / "logs" / "run_all-blocks.log").read_text()
     report = (docs / "results.md").read_text()
     assert "## blocks" in report
-    assert set(nested_runs(uri)["tags.dataset"]) == {"blocks"}
+    runs = nested_runs(uri)
+    assert set(runs["tags.dataset"]) == {"blocks"}
+    assert set(runs["tags.algorithm"]) >= {"ap", "kmeans", "kmedoids", "hac-ward"}

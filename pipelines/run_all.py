@@ -89,10 +89,10 @@ def main(argv: list[str] | None = None) -> int:
     jobs = min(args.jobs or os.cpu_count() or 1, len(names))
     if jobs > 1 and not args.select:
         failures = run_side_by_side(names, jobs, args.log_level)
-    if jobs > 1 and not args.select and not args.without_report:
-        print("\n=== results_report: docs/results.md from every data set ===", flush=True)
-        failures += run_assets(instance, names[0], ["results_report"], args.log_level)
-    if jobs == 1 or args.select:
+        if not args.without_report:
+            print("\n=== results_report: docs/results.md from every data set ===", flush=True)
+            failures += run_assets(instance, names[0], ["results_report"], args.log_level)
+    else:
         failures = []
         for name in names:
             selection = args.select or (
@@ -103,9 +103,9 @@ def main(argv: list[str] | None = None) -> int:
             failures += run_assets(
                 instance, name, selection, args.log_level, tables=not args.select
             )
-    if args.without_report:  # a data set of a parallel run: the caller sums up
+    if args.without_report:  # a data set of a parallel run: the caller sums up, line by line
         for name, step, message in failures:
-            print(f"FAILED {name} · {step}: {message}")
+            print(f"FAILED {name} · {step}: {' / '.join(message.splitlines())}")
         return 1 if failures else 0
     try:
         experiment_id = experiment_id_of(default_tracking_uri())

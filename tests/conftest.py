@@ -37,9 +37,10 @@ def blocks(blocks_path):
 
 def pytest_collection_modifyitems(config, items):
     """Mark the tests that start processes or servers (the Dagster CLI, `make run`, dagster dev,
-    the daemon, Dask, an MLflow server, a browser) as `launcher`: `make test-fast` leaves them
-    out, `make test` and CI run everything."""
+    the daemon, Dask, an MLflow server, a browser, every entry point's --help) as `launcher`:
+    `make test-fast` leaves them out, `make test` and CI run everything."""
+    launching = {"test_end_to_end.py", "test_command_lines.py"}
     for item in items:
         path = Path(str(item.fspath))
-        if "servers" in path.parts or path.name == "test_end_to_end.py":
+        if "servers" in path.parts or path.name in launching:
             item.add_marker(pytest.mark.launcher)

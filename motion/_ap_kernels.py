@@ -18,6 +18,24 @@ from numba import prange
 COLUMN_BLOCK = 256  # columns per task when summing positive responsibilities
 
 
+@numba.njit(inline="always", cache=True)
+def _top_two(S, A, pref_i, i, own):  # pragma: no cover - compiled
+    """The best and second best a(i, k) + s(i, k) of row i and the column of the best (the
+    first of equals); column ``own`` takes the preference ``pref_i`` instead of s."""
+    first = -np.inf
+    second = -np.inf
+    best = 0
+    for k in range(S.shape[1]):
+        value = A[i, k] + (pref_i if k == own else S[i, k])
+        if value > first:
+            second = first
+            first = value
+            best = k
+        elif value > second:
+            second = value
+    return first, second, best
+
+
 @numba.njit(parallel=True, cache=True)
 def dense_responsibilities(S, pref, A, R, damping):  # pragma: no cover - compiled
     """R <- damping R + (1 - damping) (s(i,k) - max_{k' != k} [a(i,k') + s(i,k')]).
@@ -30,17 +48,7 @@ def dense_responsibilities(S, pref, A, R, damping):  # pragma: no cover - compil
     keep = R.dtype.type(damping)
     take = R.dtype.type(1.0 - damping)
     for i in prange(n):
-        first = -np.inf
-        second = -np.inf
-        best = 0
-        for k in range(n):
-            value = A[i, k] + (pref[i] if k == i else S[i, k])
-            if value > first:
-                second = first
-                first = value
-                best = k
-            elif value > second:
-                second = value
+        first, second, best = _top_two(S, A, pref[i], i, i)
         old_best = R[i, best]
         old_diagonal = R[i, i]
         for k in range(n):
@@ -49,23 +57,6 @@ def dense_responsibilities(S, pref, A, R, damping):  # pragma: no cover - compil
         R[i, best] = keep * old_best + take * (s_best - second)
         if best != i:
             R[i, i] = keep * old_diagonal + take * (pref[i] - first)
-
-
-@numba.njit(parallel=True, cache=True)
-def dense_column_support(R, support):  # pragma: no cover - compiled
-    """support[k] <- r(k,k) + sum_{i != k} max(0, r(i,k)), rows summed in order."""
-    n = R.shape[0]
-    n_blocks = (n + COLUMN_BLOCK - 1) // COLUMN_BLOCK
-    for block in prange(n_blocks):
-        start = block * COLUMN_BLOCK
-        stop = min(start + COLUMN_BLOCK, n)
-        for k in range(start, stop):
-            support[k] = 0.0
-        for i in range(n):
-            for k in range(start, stop):
-                support[k] += max(R[i, k], 0.0)
-        for k in range(start, stop):  # the diagonal counts as it is, positive or not
-            support[k] += R[k, k] - max(R[k, k], 0.0)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -104,7 +95,7 @@ def sparse_responsibilities(indptr, indices, s, a, r, damping):  # pragma: no co
 
 @numba.njit(cache=True)
 def sparse_availabilities(indptr, indices, diagonal, r, a, support, damping):  # pragma: no cover
-    """As dense_column_support + dense_availabilities, over the edges of a CSR graph;
+    """As column_support + dense_availabilities, over the edges of a CSR graph;
     ``diagonal[k]`` is the edge index of (k, k)."""
     n = len(indptr) - 1
     for k in range(n):
@@ -228,3 +219,59 @@ def sparse_net_similarity(indptr, indices, s, labels, exemplars):  # pragma: no 
             if indices[e] == target:
                 total += s[e]
     return total
+
+
+@numba.njit(parallel=True, cache=True)
+def columns_responsibilities(S, pref, own_column, A, R, damping):  # pragma: no cover
+    """As :func:`dense_responsibilities` on an (n, m) similarity to m candidate exemplars:
+    row i's own column ``own_column[i]`` (-1 if its point is no candidate) takes ``pref[i]``."""
+    n, m = S.shape
+    keep = R.dtype.type(damping)
+    take = R.dtype.type(1.0 - damping)
+    for i in prange(n):
+        own = own_column[i]
+        first, second, best = _top_two(S, A, pref[i], i, own)
+        old_best = R[i, best]
+        old_own = R[i, own] if own >= 0 else 0.0
+        for k in range(m):
+            R[i, k] = keep * R[i, k] + take * (S[i, k] - first)
+        s_best = pref[i] if best == own else S[i, best]
+        R[i, best] = keep * old_best + take * (s_best - second)
+        if own >= 0 and best != own:
+            R[i, own] = keep * old_own + take * (pref[i] - first)
+
+
+@numba.njit(parallel=True, cache=True)
+def column_support(R, owner, support):  # pragma: no cover - compiled
+    """support[k] <- r(owner[k], k) + sum_{i != owner[k]} max(0, r(i, k)) for R (n, m), the
+    column of point owner[k] (dense: m = n, owner[k] = k), rows summed in order so that the
+    result does not depend on the number of threads."""
+    n, m = R.shape
+    n_blocks = (m + COLUMN_BLOCK - 1) // COLUMN_BLOCK
+    for block in prange(n_blocks):
+        start = block * COLUMN_BLOCK
+        stop = min(start + COLUMN_BLOCK, m)
+        for k in range(start, stop):
+            support[k] = 0.0
+        for i in range(n):
+            for k in range(start, stop):
+                support[k] += max(R[i, k], 0.0)
+        for k in range(start, stop):
+            own = R[owner[k], k]
+            support[k] += own - max(own, 0.0)
+
+
+@numba.njit(parallel=True, cache=True)
+def columns_availabilities(R, support, own_column, A, damping):  # pragma: no cover
+    """As :func:`dense_availabilities` for the (n, m) messages; a row's own column is its
+    self-availability."""
+    n, m = R.shape
+    keep = A.dtype.type(damping)
+    take = A.dtype.type(1.0 - damping)
+    for i in prange(n):
+        own = own_column[i]
+        old_own = A[i, own] if own >= 0 else 0.0
+        for k in range(m):
+            A[i, k] = keep * A[i, k] + take * min(support[k] - max(R[i, k], 0.0), 0.0)
+        if own >= 0:
+            A[i, own] = keep * old_own + take * (support[own] - R[i, own])

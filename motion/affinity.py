@@ -191,10 +191,11 @@ def affinity_propagation(
             raise ValueError(f"init_messages must be two ({n}, {n}) arrays")
     pref_typed = pref.astype(dtype)
     support = np.empty(n, dtype)
+    owner = np.arange(n)  # column k's own point: itself
 
     def step(current_damping: float) -> None:
         kernels.dense_responsibilities(S, pref_typed, A, R, current_damping)
-        kernels.dense_column_support(R, support)
+        kernels.column_support(R, owner, support)
         kernels.dense_availabilities(R, support, A, current_damping)
 
     def exemplar_mask() -> np.ndarray:

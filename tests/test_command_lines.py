@@ -22,6 +22,7 @@ ENTRY_POINTS = [
     ["benchmarks/ap_threads.py"],
     ["benchmarks/pipeline.py"],
     ["benchmarks/label_free_candidates.py"],
+    ["benchmarks/ap_leveraged.py"],
 ]
 
 

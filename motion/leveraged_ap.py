@@ -1,0 +1,186 @@
+"""Leveraged Affinity Propagation (Bodenhofer, Kothmeier & Hochreiter 2011; R apcluster's
+``apclusterL``) for data sets too large for the n x n matrices of :func:`affinity_propagation`.
+
+Each round, AP runs on the similarities of all n points to m candidate exemplars only (an
+(n, m) matrix: S, R and A take 3 n m values instead of 3 n^2), the candidates being the
+previous round's exemplars and a fresh random sample of the other points; the round whose
+partition has the highest net similarity wins. The message updates are the dense ones with the
+candidate columns standing in for all (with every point a candidate, m = n, they are the dense
+updates exactly: tests/motion/test_leveraged_ap.py). Points are feature vectors and the
+similarity is the negative squared Euclidean distance, the one the exemplar refinement (the
+member nearest its cluster's mean has the largest summed similarity) is exact for.
+
+Measured in benchmarks/ap_leveraged.py against dense AP at the same preference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.spatial.distance import cdist
+
+from motion import _ap_kernels as kernels
+from motion.affinity import APResult, _pass_messages, ap_threads
+from motion.settings import APSettings
+
+MEDIAN_PAIRS = 200_000  # random pairs behind the "median" preference
+ASSIGN_ROWS = 20_000  # points per block when assigning to the nearest exemplar
+
+
+@dataclass(frozen=True)
+class LeveragedRound:
+    """One round: the candidate columns (m,), the exemplars found (point indices), the AP run's
+    iterations and convergence, and the net similarity of its partition."""
+
+    n_candidates: int
+    n_exemplars: int
+    n_iter: int
+    converged: bool
+    net_similarity: float
+
+
+def leveraged_affinity_propagation(
+    points: np.ndarray,
+    preference: float | str = "median",
+    *,
+    n_candidates: int = 1000,
+    n_rounds: int = 5,
+    seed: int = 0,
+    damping: float = APSettings.damping,
+    max_iter: int = APSettings.max_iter,
+    convergence_iter: int = APSettings.convergence_iter,
+    dtype=np.float32,
+) -> tuple[APResult, list[LeveragedRound]]:
+    """AP on ``points`` (n, d) with s(i, k) = -||x_i - x_k||^2 and one ``preference`` for all
+    (a number, or ``"median"``: the median similarity of MEDIAN_PAIRS random pairs), over
+    ``n_rounds`` rounds of ``n_candidates`` candidate exemplars each (all points when n is
+    smaller). Returns the best round's result (labels (n,), exemplars, net similarity; its
+    ``n_iter`` and ``converged`` those of that round's AP run) and every round's summary.
+    Memory: three (n, n_candidates) arrays of ``dtype``."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or len(points) < 2:
+        raise ValueError(f"points must be (n >= 2, d), got shape {points.shape}")
+    n = len(points)
+    rng = np.random.default_rng(seed)
+    pref = _preference(points, preference, rng)
+    m = min(n, n_candidates)
+    best: APResult | None = None
+    rounds = []
+    exemplars = np.zeros(0, dtype=int)
+    for _ in range(n_rounds):
+        others = np.setdiff1d(np.arange(n), exemplars)
+        fresh = rng.choice(others, size=max(0, m - len(exemplars)), replace=False)
+        columns = np.sort(np.concatenate([exemplars, fresh]).astype(int))
+        S = _similarities(points, columns, dtype)
+        found, n_iter, converged = columns_affinity_propagation(
+            S, columns, pref, damping, max_iter, convergence_iter
+        )
+        if len(found) == 0:
+            rounds.append(LeveragedRound(len(columns), 0, n_iter, converged, float("nan")))
+            continue
+        labels, refined = assign_and_refine(points, found)
+        net = net_similarity(points, labels, refined, pref)
+        rounds.append(LeveragedRound(len(columns), len(refined), n_iter, converged, net))
+        if best is None or net > best.net_similarity:
+            best = APResult(labels, refined, n_iter, converged, net, np.full(n, pref))
+        exemplars = refined
+        if m == n:  # every point was a candidate: another round would repeat this one
+            break
+    if best is None:
+        best = APResult(
+            np.full(n, -1), np.zeros(0, dtype=int), 0, False, float("nan"), np.full(n, pref)
+        )
+    return best, rounds
+
+
+def columns_affinity_propagation(
+    S: np.ndarray,
+    columns: np.ndarray,
+    preference: float,
+    damping: float,
+    max_iter: int,
+    convergence_iter: int,
+) -> tuple[np.ndarray, int, bool]:
+    """AP message passing on ``S`` (n, m), the similarities of n points to the m candidates
+    ``columns`` (point indices, increasing); every point takes ``preference``. Returns the
+    exemplars (point indices), the iterations and whether the exemplar set converged."""
+    n, m = S.shape
+    own_column = np.full(n, -1, dtype=np.int64)
+    own_column[columns] = np.arange(m)
+    owner = np.asarray(columns, dtype=np.int64)
+    pref = np.full(n, preference, dtype=S.dtype)
+    R = np.zeros((n, m), S.dtype)
+    A = np.zeros((n, m), S.dtype)
+    support = np.empty(m, S.dtype)
+    diagonal = (owner, np.arange(m))
+
+    def step(current_damping: float) -> None:
+        kernels.columns_responsibilities(S, pref, own_column, A, R, current_damping)
+        kernels.column_support(R, owner, support)
+        kernels.columns_availabilities(R, support, own_column, A, current_damping)
+
+    def exemplar_mask() -> np.ndarray:
+        return (A[diagonal] + R[diagonal]) > 0
+
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(ap_threads(n), numba.config.NUMBA_NUM_THREADS))
+    try:
+        run = _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, False)
+    finally:
+        numba.set_num_threads(previous)
+    return owner[run.mask], run.n_iter, run.converged
+
+
+def assign_and_refine(points: np.ndarray, exemplars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`motion.affinity.assign_to_exemplars` for s = -||x - y||^2: each point joins
+    its nearest exemplar, each cluster's exemplar becomes the member nearest the cluster's mean
+    (the member with the largest summed similarity to the others), points join once more.
+    Returns labels (n,) and the exemplars in increasing order, labels[exemplars[k]] == k."""
+    labels = _nearest(points, exemplars)
+    refined = np.empty(len(exemplars), dtype=int)
+    for k in range(len(exemplars)):
+        members = np.flatnonzero(labels == k)
+        mean = points[members].mean(axis=0)
+        refined[k] = members[np.argmin(((points[members] - mean) ** 2).sum(axis=1))]
+    refined = np.sort(refined)
+    labels = _nearest(points, refined)
+    labels[refined] = np.arange(len(refined))
+    return labels, refined
+
+
+def net_similarity(points, labels, exemplars, preference: float) -> float:
+    """Sum of each point's similarity to its exemplar, the exemplars counting the preference."""
+    values = -((points - points[exemplars[labels]]) ** 2).sum(axis=1)
+    values[exemplars] = preference
+    return float(values.sum())
+
+
+def _similarities(points: np.ndarray, columns: np.ndarray, dtype) -> np.ndarray:
+    """-||x_i - x_c||^2 (n, m) for the candidate ``columns``, in blocks of rows (no (n, m)
+    float64 temporaries)."""
+    S = np.empty((len(points), len(columns)), dtype)
+    for start in range(0, len(points), ASSIGN_ROWS):
+        block = points[start : start + ASSIGN_ROWS]
+        S[start : start + len(block)] = -cdist(block, points[columns], "sqeuclidean")
+    return S
+
+
+def _nearest(points: np.ndarray, exemplars: np.ndarray) -> np.ndarray:
+    labels = np.empty(len(points), dtype=int)
+    for start in range(0, len(points), ASSIGN_ROWS):
+        block = points[start : start + ASSIGN_ROWS]
+        labels[start : start + len(block)] = cdist(block, points[exemplars], "sqeuclidean").argmin(
+            axis=1
+        )
+    return labels
+
+
+def _preference(points: np.ndarray, preference, rng) -> float:
+    if isinstance(preference, str) and preference.strip().lower() == "median":
+        n = len(points)
+        i, j = rng.integers(0, n, MEDIAN_PAIRS), rng.integers(0, n, MEDIAN_PAIRS)
+        keep = i != j
+        return float(-np.median(((points[i[keep]] - points[j[keep]]) ** 2).sum(axis=1)))
+    return float(preference)

@@ -44,23 +44,21 @@ DATASETS = ("blocks", "lasa", "lasa_multi", "natops")
 TOP_SILHOUETTES = 5
 
 
-def candidates(table: pd.DataFrame, n: int) -> list[dict]:
-    """One candidate per K in 2 .. n/2 of the sweep ``table``: the middle point of its longest
-    run of neighbouring grid points, with that point's preference, silhouette and ARI."""
-    counts = table["n_clusters"].to_numpy()
-    longest: dict[int, tuple[int, int]] = {}
-    start = 0
-    for end in range(len(counts)):
-        if end + 1 < len(counts) and counts[end + 1] == counts[start]:
-            continue
-        k = int(counts[start])
-        if 2 <= k <= n * SILHOUETTE_MAX_CLUSTERS:
-            if k not in longest or end - start > longest[k][1] - longest[k][0]:
-                longest[k] = (start, end)
-        start = end + 1
+def candidates(sweep, n: int) -> list[dict]:
+    """One candidate per K in 2 .. n/2 of ``sweep``: the middle grid point of its longest run
+    (the sweep's stable ranges), with that point's preference, silhouette and ARI."""
+    table = sweep.table.reset_index(drop=True)
+    longest: dict[int, dict] = {}
+    for run in sweep.ranges.to_dict("records"):
+        k = int(run["n_clusters"])
+        if 2 <= k <= n * SILHOUETTE_MAX_CLUSTERS and (
+            k not in longest or run["n_points"] > longest[k]["n_points"]
+        ):
+            longest[k] = run
     found = []
-    for k, (first, last) in sorted(longest.items()):
-        point = table.iloc[(first + last) // 2]
+    for k, run in sorted(longest.items()):
+        first = int(np.searchsorted(table["preference"].to_numpy(), run["preference_low"]))
+        point = table.iloc[first + (int(run["n_points"]) - 1) // 2]
         found.append(
             {
                 "k": k,
@@ -96,7 +94,7 @@ def main() -> None:
             mine = experiments[experiments["model"] == model]
             mine = mine[mine["features"] == mine["features"].iloc[0]].set_index("algorithm")
             start = time.perf_counter()
-            found = candidates(sweep.table.reset_index(drop=True), len(similarity))
+            found = candidates(sweep, len(similarity))
             for candidate in found:
                 candidate["stability"] = resampling_stability(
                     similarity.matrix, candidate["preference"], **APSettings().options()

@@ -31,8 +31,9 @@ ASSIGN_ROWS = 20_000  # points per block when assigning to the nearest exemplar
 
 @dataclass(frozen=True)
 class LeveragedRound:
-    """One round: the candidate columns (m,), the exemplars found (point indices), the AP run's
-    iterations and convergence, and the net similarity of its partition."""
+    """One round: how many candidate exemplars it had and how many exemplars it found, its AP
+    run's iterations and convergence, and the net similarity of its partition (NaN when it
+    found none)."""
 
     n_candidates: int
     n_exemplars: int

@@ -15,6 +15,7 @@ from motion.segmentation import true_labels
 from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
+from resources.stored_values import StoredValues
 from tests.conftest import CLUSTERING_ALGORITHMS
 
 
@@ -26,7 +27,7 @@ def store(tmp_path_factory):
         "resources": {
             "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{folder / 'mlflow.db'}"),
             "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
-            "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
+            "io_manager": StoredValues(base_dir=str(folder / "storage")),
         },
         # a second data set registered: the run must still touch only the blocks partition
         "instance": _instance_with("blocks", "lasa"),
@@ -414,7 +415,7 @@ def test_preference_silhouette_runs_ap_at_the_sweeps_label_free_choice(tmp_path,
     highest-silhouette partition, and its MLflow run says which mode chose it."""
     resources = {
         **store["resources"],
-        "io_manager": dg.FilesystemIOManager(base_dir=str(tmp_path / "storage")),
+        "io_manager": StoredValues(base_dir=str(tmp_path / "storage")),
         "ap_messages": APMessageStore(base_dir=str(tmp_path / "messages")),
     }
     result = dg.materialize(

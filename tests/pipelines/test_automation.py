@@ -12,6 +12,7 @@ import pytest
 from assets_defs.capture import capture
 from pipelines.definitions import dataset_sensor, nightly_reprocessing
 from pipelines.partitions import dataset_fingerprint
+from resources.stored_values import StoredValues
 
 KEEP_OPEN = []
 
@@ -37,7 +38,7 @@ def capture_materialized(instance, name, tmp_path):
         [capture],
         partition_key=name,
         instance=instance,
-        resources={"io_manager": dg.FilesystemIOManager(base_dir=str(tmp_path / "storage"))},
+        resources={"io_manager": StoredValues(base_dir=str(tmp_path / "storage"))},
     )
     assert result.success
 

@@ -13,6 +13,7 @@ import pytest
 from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
+from resources.stored_values import StoredValues
 
 SELECTION = ["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
 NAME = "mine"
@@ -34,7 +35,7 @@ def world(tmp_path_factory, blocks_path):
     resources = {
         "mlflow": MLflowTracking(tracking_uri=uri),
         "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
-        "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
+        "io_manager": StoredValues(base_dir=str(folder / "storage")),
     }
     world = {
         "root": root,

@@ -11,6 +11,7 @@ from motion.capture import LabelledInterval, Recording, write_dataset
 from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
+from resources.stored_values import StoredValues
 
 N_CHANNELS = 55  # joint angles of a mocap skeleton
 N_FRAMES = 30
@@ -46,7 +47,7 @@ def run_on(tmp_path, recordings, labels, selection, run_config=None):
             resources={
                 "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}"),
                 "ap_messages": APMessageStore(base_dir=str(tmp_path / "messages")),
-                "io_manager": dg.FilesystemIOManager(base_dir=str(tmp_path / "storage")),
+                "io_manager": StoredValues(base_dir=str(tmp_path / "storage")),
             },
             instance=instance,
             raise_on_error=False,

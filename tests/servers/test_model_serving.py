@@ -16,6 +16,7 @@ from motion.serving import frame_table
 from pipelines.definitions import ASSETS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
+from resources.stored_values import StoredValues
 from tests.servers.processes import environment, free_port, run_command, server
 
 LIBRARY_STEPS = [
@@ -42,7 +43,7 @@ def registered(tmp_path_factory):
         resources={
             "mlflow": MLflowTracking(tracking_uri=uri),
             "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
-            "io_manager": dg.FilesystemIOManager(base_dir=str(folder / "storage")),
+            "io_manager": StoredValues(base_dir=str(folder / "storage")),
         },
     )
     assert result.success

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
+from sklearn.metrics.cluster import contingency_matrix
 
 
 def relabel(labels) -> np.ndarray:
@@ -27,7 +28,7 @@ def relabel(labels) -> np.ndarray:
 
 def purity(labels_pred, labels_true) -> float:
     """Share of points whose cluster's majority class is their own class."""
-    counts = pd.crosstab(np.asarray(labels_pred), np.asarray(labels_true)).to_numpy()
+    counts = contingency_matrix(labels_pred, labels_true)  # (clusters, classes), dense
     return float(counts.max(axis=1).sum() / counts.sum())
 
 

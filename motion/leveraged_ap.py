@@ -3,10 +3,18 @@
 
 Each round, AP runs on the similarities of all n points to m candidate exemplars only (an
 (n, m) matrix: S, R and A take 3 n m values instead of 3 n^2), the candidates being the
-previous round's exemplars and a fresh random sample of the other points; the round whose
-partition has the highest net similarity wins. The message updates are the dense ones with the
-candidate columns standing in for all (with every point a candidate, m = n, they are the dense
-updates exactly: tests/motion/test_leveraged_ap.py). Points are feature vectors and the
+previous round's exemplars, their nearest neighbours and a random sample of the other points;
+the round whose partition has the highest net similarity wins. The neighbours are our addition
+to apclusterL (whose fresh candidates are all random): AP's exemplars move only a little from
+round to round, and a point's responsibilities compare its candidates with the best of the
+others, so the candidates that matter are the ones near the current exemplars. With 90 % of
+the fresh candidates drawn from those neighbourhoods, the partition agrees with dense AP's at
+the same (median) preference at n = 10,000 with ARI 0.90 (0.86 with random candidates only;
+dense AP against itself at another damping 0.93); at a fine preference, 0.65 (0.31).
+
+The message updates are the dense ones with the candidate columns standing in for all (with
+every point a candidate, m = n, they are the dense updates exactly:
+tests/motion/test_leveraged_ap.py). Points are feature vectors and the
 similarity is the negative squared Euclidean distance, the one the exemplar refinement (the
 member nearest its cluster's mean has the largest summed similarity) is exact for.
 
@@ -27,6 +35,7 @@ from motion.settings import APSettings
 
 MEDIAN_PAIRS = 200_000  # random pairs behind the "median" preference
 ASSIGN_ROWS = 20_000  # points per block when assigning to the nearest exemplar
+NEAR_SHARE = 0.9  # share of a round's fresh candidates taken near the previous exemplars
 
 
 @dataclass(frozen=True)
@@ -48,6 +57,7 @@ def leveraged_affinity_propagation(
     *,
     n_candidates: int = 1000,
     n_rounds: int = 5,
+    near_share: float = NEAR_SHARE,
     seed: int = 0,
     damping: float = APSettings.damping,
     max_iter: int = APSettings.max_iter,
@@ -57,7 +67,9 @@ def leveraged_affinity_propagation(
     """AP on ``points`` (n, d) with s(i, k) = -||x_i - x_k||^2 and one ``preference`` for all
     (a number, or ``"median"``: the median similarity of MEDIAN_PAIRS random pairs), over
     ``n_rounds`` rounds of ``n_candidates`` candidate exemplars each (all points when n is
-    smaller). Returns the best round's result (labels (n,), exemplars, net similarity; its
+    smaller): the previous round's exemplars, then ``near_share`` of the rest from the nearest
+    neighbours of those exemplars (as many per exemplar), then random points. Returns the best
+    round's result (labels (n,), exemplars, net similarity; its
     ``n_iter`` and ``converged`` those of that round's AP run) and every round's summary.
     Memory: three (n, n_candidates) arrays of ``dtype``."""
     points = np.asarray(points, dtype=float)
@@ -70,10 +82,10 @@ def leveraged_affinity_propagation(
     best: APResult | None = None
     rounds = []
     exemplars = np.zeros(0, dtype=int)
+    if not 0.0 <= near_share <= 1.0:
+        raise ValueError(f"near_share must lie in [0, 1], got {near_share}")
     for _ in range(n_rounds):
-        others = np.setdiff1d(np.arange(n), exemplars)
-        fresh = rng.choice(others, size=max(0, m - len(exemplars)), replace=False)
-        columns = np.sort(np.concatenate([exemplars, fresh]).astype(int))
+        columns = candidates(points, exemplars, m, near_share, rng)
         S = _similarities(points, columns, dtype)
         found, n_iter, converged = columns_affinity_propagation(
             S, columns, pref, damping, max_iter, convergence_iter
@@ -94,6 +106,35 @@ def leveraged_affinity_propagation(
             np.full(n, -1), np.zeros(0, dtype=int), 0, False, float("nan"), np.full(n, pref)
         )
     return best, rounds
+
+
+def candidates(
+    points: np.ndarray, exemplars: np.ndarray, m: int, near_share: float, rng
+) -> np.ndarray:
+    """m candidate exemplars (point indices, increasing, distinct): ``exemplars``, then for
+    each of them its q nearest other points, q = floor(near_share (m - len(exemplars)) /
+    len(exemplars)), then random points until there are m."""
+    n = len(points)
+    near = np.zeros(0, dtype=int)
+    per_exemplar = int(near_share * (m - len(exemplars))) // max(1, len(exemplars))
+    if len(exemplars) and per_exemplar > 0:
+        near = np.unique(np.concatenate(list(_nearest_neighbours(points, exemplars, per_exemplar))))
+        near = np.setdiff1d(near, exemplars)
+    chosen = np.concatenate([exemplars, near]).astype(int)
+    others = np.setdiff1d(np.arange(n), chosen)
+    fresh = rng.choice(others, size=max(0, m - len(chosen)), replace=False)
+    return np.sort(np.concatenate([chosen, fresh]).astype(int))
+
+
+def _nearest_neighbours(points: np.ndarray, centres: np.ndarray, q: int):
+    """For each centre (index), the indices of its q nearest other points (any order), in
+    blocks of centres so that the (block, n) distances stay within ASSIGN_ROWS x 1000 values."""
+    rows = max(1, ASSIGN_ROWS * 1000 // len(points))
+    for start in range(0, len(centres), rows):
+        block = centres[start : start + rows]
+        d = cdist(points[block], points, "sqeuclidean")
+        d[np.arange(len(block)), block] = np.inf  # not its own neighbour
+        yield from np.argpartition(d, min(q, len(points) - 1) - 1, axis=1)[:, :q]
 
 
 def columns_affinity_propagation(

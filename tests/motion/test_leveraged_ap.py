@@ -1,14 +1,17 @@
 """Leveraged AP: with every point a candidate it is dense AP exactly; with a tenth of the points
-as candidates it finds the dense partition on well-separated data."""
+as candidates it finds the dense partition on well-separated data; each round's candidates are
+the last exemplars, their nearest neighbours and random points."""
 
 import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sklearn.metrics import adjusted_rand_score
 
 from motion.affinity import AffinityPropagationWarning, affinity_propagation
-from motion.leveraged_ap import leveraged_affinity_propagation
+from motion.leveraged_ap import candidates, leveraged_affinity_propagation
 from motion.similarity import negative_euclidean
 
 
@@ -37,18 +40,51 @@ def test_with_every_point_a_candidate_it_is_dense_ap(seed):
 
 
 @pytest.mark.parametrize("seed", [7, 8])
-def test_with_a_tenth_of_the_points_as_candidates_it_finds_the_dense_partition(seed):
+@pytest.mark.parametrize("near_share", [0.0, 0.9])
+def test_with_a_tenth_of_the_points_as_candidates_it_finds_the_dense_partition(seed, near_share):
+    """All-random candidates (apclusterL's) find dense AP's partition exactly here; with
+    neighbourhood candidates (the default) it is the same partition or one at least as good
+    (seed 7: one point moves with an exemplar that has a higher net similarity)."""
     points = blobs(2000, 8, seed, spread=1.0)
     S = negative_euclidean(points, squared=True)
     preference = float(np.median(S[~np.eye(len(S), dtype=bool)]))
     dense = affinity_propagation(S, preference=preference)
-    ours, rounds = leveraged_affinity_propagation(points, preference, n_candidates=200, seed=1)
+    ours, rounds = leveraged_affinity_propagation(
+        points, preference, n_candidates=200, seed=1, near_share=near_share
+    )
     assert len(rounds) == 5 and all(r.n_candidates == 200 for r in rounds)
-    assert adjusted_rand_score(dense.labels, ours.labels) == 1.0
+    agreement = adjusted_rand_score(dense.labels, ours.labels)
+    if near_share == 0.0:
+        assert agreement == 1.0
+    else:
+        assert agreement > 0.99 and ours.n_clusters == dense.n_clusters
+        assert ours.net_similarity >= dense.net_similarity - 1e-9 * abs(dense.net_similarity)
     assert ours.net_similarity == max(r.net_similarity for r in rounds)
     assert np.array_equal(ours.labels[ours.exemplars], np.arange(ours.n_clusters))
+
+
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5, 0.9, 1.0]))
+@settings(max_examples=25, deadline=None)
+def test_candidates_are_the_exemplars_their_neighbours_and_random_points(seed, share):
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(300, 3))
+    exemplars = np.sort(rng.choice(300, size=int(rng.integers(1, 12)), replace=False))
+    m = int(rng.integers(len(exemplars) + 1, 120))
+    chosen = candidates(points, exemplars, m, share, np.random.default_rng(seed))
+    assert len(chosen) == m and len(np.unique(chosen)) == m and np.all(np.diff(chosen) > 0)
+    assert set(exemplars) <= set(chosen)
+    q = int(share * (m - len(exemplars))) // len(exemplars)
+    # brute force: each exemplar's q nearest other points are among the candidates
+    d = ((points[exemplars, None] - points[None]) ** 2).sum(-1)
+    d[np.arange(len(exemplars)), exemplars] = np.inf
+    for row in d:
+        assert set(np.argsort(row, kind="stable")[:q]) <= set(chosen)
+    # every point a candidate: all of them, whatever the share
+    assert np.array_equal(candidates(points, exemplars, 300, share, rng), np.arange(300))
 
 
 def test_bad_points_are_refused():
     with pytest.raises(ValueError, match="points must be"):
         leveraged_affinity_propagation(np.zeros(5))
+    with pytest.raises(ValueError, match="near_share"):
+        leveraged_affinity_propagation(np.zeros((5, 2)), near_share=1.5)

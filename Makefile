@@ -39,8 +39,12 @@ natops: $(STAMP)
 	    $(NATOPS)/NATOPS_TEST.ts --description "NATOPS arm gestures (AALTD'16), 6 classes"; \
 	fi
 
+# Two worker processes (pytest-xdist), whole test files each, so that a file's module fixtures
+# (a pipeline run, a server) are built once; most of the suite waits on launched processes and
+# servers, which a second worker overlaps. TEST_WORKERS=0: one process, in file order.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 # The development loop: the library and the in-process pipeline, no launched processes/servers.
 test-fast: $(STAMP)

@@ -69,12 +69,14 @@ def leveraged_affinity_propagation(
     ``n_rounds`` rounds of ``n_candidates`` candidate exemplars each (all points when n is
     smaller): the previous round's exemplars, then ``near_share`` of the rest from the nearest
     neighbours of those exemplars (as many per exemplar), then random points. Returns the best
-    round's result (labels (n,), exemplars, net similarity; its
-    ``n_iter`` and ``converged`` those of that round's AP run) and every round's summary.
+    round's result (labels (n,), exemplars, net similarity; its ``n_iter`` and ``converged``
+    those of that round's AP run) and every round's summary.
     Memory: three (n, n_candidates) arrays of ``dtype``."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or len(points) < 2:
         raise ValueError(f"points must be (n >= 2, d), got shape {points.shape}")
+    if not 0.0 <= near_share <= 1.0:
+        raise ValueError(f"near_share must lie in [0, 1], got {near_share}")
     n = len(points)
     rng = np.random.default_rng(seed)
     pref = _preference(points, preference, rng)
@@ -82,8 +84,6 @@ def leveraged_affinity_propagation(
     best: APResult | None = None
     rounds = []
     exemplars = np.zeros(0, dtype=int)
-    if not 0.0 <= near_share <= 1.0:
-        raise ValueError(f"near_share must lie in [0, 1], got {near_share}")
     for _ in range(n_rounds):
         columns = candidates(points, exemplars, m, near_share, rng)
         S = _similarities(points, columns, dtype)

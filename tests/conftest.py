@@ -38,14 +38,9 @@ def blocks(blocks_path):
 def pytest_collection_modifyitems(config, items):
     """Mark the tests that start processes or servers (the Dagster CLI, `make run`, dagster dev,
     the daemon, Dask, an MLflow server, a browser, every entry point's --help) as `launcher`:
-    `make test-fast` leaves them out, `make test` and CI run everything.
-
-    Launcher test files run first: they are the long ones (up to 2 minutes a file), and `make
-    test` hands whole files to two workers in this order (pytest-xdist ``--dist loadfile``), so
-    that the short files fill the gaps at the end instead of one long file running alone."""
+    `make test-fast` leaves them out, `make test` and CI run everything."""
     launching = {"test_end_to_end.py", "test_command_lines.py"}
     for item in items:
         path = Path(str(item.fspath))
         if "servers" in path.parts or path.name in launching:
             item.add_marker(pytest.mark.launcher)
-    items.sort(key=lambda item: item.get_closest_marker("launcher") is None)  # stable

@@ -49,6 +49,7 @@ def measure(
     from motion.similarity import negative_euclidean
 
     points, truth = blobs(n, n_centres=max(20, n // 500), seed=n)
+    # compile the kernels outside the measurement
     leveraged_affinity_propagation(points[:300], n_candidates=50, n_rounds=1, max_iter=5)
     preference = "median"
     if kind == "knn":

@@ -184,7 +184,7 @@ def affinity_propagation(
         S = (S + scale * rng.standard_normal((n, n))).astype(dtype)
 
     if init_messages is None:
-        R, A = np.zeros((n, n), dtype), np.zeros((n, n), dtype)
+        R, A = message_array((n, n), dtype), message_array((n, n), dtype)
     else:
         R, A = (np.array(m, dtype=dtype, order="C") for m in init_messages)
         if R.shape != (n, n) or A.shape != (n, n):
@@ -195,7 +195,7 @@ def affinity_propagation(
 
     def step(current_damping: float) -> None:
         kernels.dense_responsibilities(S, pref_typed, A, R, current_damping)
-        kernels.column_support(R, owner, support)
+        kernels.column_support(R, owner, support, numba.get_num_threads())
         kernels.dense_availabilities(R, support, A, current_damping)
 
     def exemplar_mask() -> np.ndarray:
@@ -225,6 +225,18 @@ def affinity_propagation(
         run.damping,
         messages,
     )
+
+
+def message_array(shape: tuple[int, ...], dtype) -> np.ndarray:
+    """A zeroed array for messages that are read and written every iteration.
+
+    Not ``np.zeros``: that gets its memory from calloc, which numpy does not advise onto
+    transparent huge pages as it does its other large arrays, and on 4 KiB pages each pass
+    over a 128 MB message array took twice as long (23 vs 12 ms: TLB misses), besides a
+    slower first iteration (the zero pages are faulted in one by one)."""
+    array = np.empty(shape, dtype)
+    array.fill(0)
+    return array
 
 
 def ap_threads(n: int) -> int:
@@ -422,7 +434,7 @@ def extend_messages(
     n = R.shape[0]
     grown = []
     for M in (R, A):
-        bigger = np.zeros((n + n_new, n + n_new), dtype=M.dtype)
+        bigger = message_array((n + n_new, n + n_new), M.dtype)
         bigger[:n, :n] = M
         grown.append(bigger)
     return grown[0], grown[1]
@@ -452,7 +464,7 @@ def carry_messages(
     n = len(new_ids)
     carried = []
     for M in old_messages:
-        laid_out = np.zeros((n, n), M.dtype)
+        laid_out = message_array((n, n), M.dtype)
         laid_out[np.ix_(new_index, new_index)] = M[np.ix_(old_index, old_index)]
         carried.append(laid_out)
     return (carried[0], carried[1]), len(new_index)

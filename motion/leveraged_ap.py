@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from motion import _ap_kernels as kernels
-from motion.affinity import APResult, _pass_messages, ap_threads
+from motion.affinity import APResult, _pass_messages, ap_threads, message_array
 from motion.settings import APSettings
 
 MEDIAN_PAIRS = 200_000  # random pairs behind the "median" preference
@@ -153,14 +153,14 @@ def columns_affinity_propagation(
     own_column[columns] = np.arange(m)
     owner = np.asarray(columns, dtype=np.int64)
     pref = np.full(n, preference, dtype=S.dtype)
-    R = np.zeros((n, m), S.dtype)
-    A = np.zeros((n, m), S.dtype)
+    R = message_array((n, m), S.dtype)
+    A = message_array((n, m), S.dtype)
     support = np.empty(m, S.dtype)
     diagonal = (owner, np.arange(m))
 
     def step(current_damping: float) -> None:
         kernels.columns_responsibilities(S, pref, own_column, A, R, current_damping)
-        kernels.column_support(R, owner, support)
+        kernels.column_support(R, owner, support, numba.get_num_threads())
         kernels.columns_availabilities(R, support, own_column, A, current_damping)
 
     def exemplar_mask() -> np.ndarray:

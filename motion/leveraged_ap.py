@@ -10,7 +10,10 @@ round to round, and a point's responsibilities compare its candidates with the b
 others, so the candidates that matter are the ones near the current exemplars. With 90 % of
 the fresh candidates drawn from those neighbourhoods, the partition agrees with dense AP's at
 the same (median) preference at n = 10,000 with ARI 0.90 (0.86 with random candidates only;
-dense AP against itself at another damping 0.93); at a fine preference, 0.65 (0.31).
+dense AP against itself at another damping 0.93); at a fine preference (about 130 clusters),
+0.65 (0.31), and 0.93 with 3000 candidates: what counts is the candidates per cluster (about 25
+or more for dense-quality answers; 1000 candidates are 34 per cluster at the median preference
+there, 8 at the fine one).
 
 The message updates are the dense ones with the candidate columns standing in for all (with
 every point a candidate, m = n, they are the dense updates exactly:
@@ -77,6 +80,11 @@ def leveraged_affinity_propagation(
         raise ValueError(f"points must be (n >= 2, d), got shape {points.shape}")
     if not 0.0 <= near_share <= 1.0:
         raise ValueError(f"near_share must lie in [0, 1], got {near_share}")
+    if n_candidates < 2 or n_rounds < 1:
+        # with one candidate, a point's competitor is -inf and its responsibility infinite
+        raise ValueError(
+            f"n_candidates must be >= 2 and n_rounds >= 1, got {n_candidates} and {n_rounds}"
+        )
     n = len(points)
     rng = np.random.default_rng(seed)
     pref = _preference(points, preference, rng)

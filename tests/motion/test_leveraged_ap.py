@@ -88,3 +88,7 @@ def test_bad_points_are_refused():
         leveraged_affinity_propagation(np.zeros(5))
     with pytest.raises(ValueError, match="near_share"):
         leveraged_affinity_propagation(np.zeros((5, 2)), near_share=1.5)
+    with pytest.raises(ValueError, match="n_candidates must be >= 2"):
+        leveraged_affinity_propagation(np.zeros((5, 2)), n_candidates=1)
+    with pytest.raises(ValueError, match="n_rounds >= 1"):
+        leveraged_affinity_propagation(np.zeros((5, 2)), n_rounds=0)

@@ -6,7 +6,9 @@ per-iteration wall time, peak traced memory (tracemalloc; the input S is allocat
 not counted), iterations, and the agreement (ARI) of the two partitions. The "limit" is five
 and a half passes over one n x n float64 array, measured in the same run (an engine that
 reads and writes its arrays that often per iteration); "of limit" = limit / our time per
-iteration (1.0 would be at the limit).
+iteration (1.0 would be at the limit). A second table runs our engine in float32 (messages
+and S in float32, half the bytes, so its limit is the same passes over a float32 array) and
+gives its agreement with our float64 partition.
 
     .venv/bin/python benchmarks/ap_dense.py [--sizes 500 1000 2000 4000]
 
@@ -20,6 +22,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import numba
 import numpy as np
 from sklearn.cluster import AffinityPropagation
 from sklearn.metrics import adjusted_rand_score
@@ -51,9 +54,9 @@ def dmp_like_features(n: int) -> np.ndarray:
     return np.concatenate(features)[:n]
 
 
-def pass_seconds(n: int) -> float:
-    """Seconds for one read-modify-write pass over an n x n float64 array (best of 5)."""
-    array = np.ones((n, n))
+def pass_seconds(n: int, dtype=np.float64) -> float:
+    """Seconds for one read-modify-write pass over an n x n array of ``dtype`` (best of 5)."""
+    array = np.ones((n, n), dtype)
     best = np.inf
     for _ in range(5):
         _, seconds = timed(lambda: np.multiply(array, 0.5, out=array))
@@ -61,12 +64,22 @@ def pass_seconds(n: int) -> float:
     return best
 
 
-def run(name: str, features: np.ndarray, rows: list[str]) -> None:
+def run(name: str, features: np.ndarray, rows: list[str], rows_32: list[str]) -> None:
     n = len(features)
     S = negative_euclidean(features, squared=True)
     preference = float(np.median(S[~np.eye(n, dtype=bool)]))
-    # warm-up: compile the kernels outside the measurement
-    affinity_propagation(S[:50, :50], preference=preference, max_iter=2, convergence_iter=1)
+    # warm-up outside the measurement: compile the kernels (both dtypes), start the threads
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for dtype in (np.float64, np.float32):
+            affinity_propagation(
+                S[:50, :50],
+                preference=preference,
+                max_iter=2,
+                convergence_iter=1,
+                dtype=dtype,
+                threads=numba.config.NUMBA_NUM_THREADS,
+            )
     ours, ours_s, ours_mb = timed_with_peak(
         lambda: affinity_propagation(
             S,
@@ -101,6 +114,27 @@ def run(name: str, features: np.ndarray, rows: list[str]) -> None:
     )
     print(rows[-1], flush=True)
 
+    S_32 = S.astype(np.float32)
+    ours_32, ours_32_s = timed(
+        lambda: affinity_propagation(
+            S_32,
+            preference=preference,
+            damping=DAMPING,
+            max_iter=MAX_ITER,
+            convergence_iter=CONVERGENCE_ITER,
+            dtype=np.float32,
+        )
+    )
+    iter_32 = ours_32_s / ours_32.n_iter
+    limit_32 = 5.5 * pass_seconds(n, np.float32)
+    rows_32.append(
+        f"| {name} | {n} | {ours_32.n_iter} | {ours_32_s:.2f} | {1e3 * iter_32:.1f} "
+        f"| {ours_iter / iter_32:.2f}x | {theirs_iter / iter_32:.1f}x | {1e3 * limit_32:.1f} "
+        f"| {limit_32 / iter_32:.2f} | {adjusted_rand_score(ours.labels, ours_32.labels):.3f} "
+        f"| {ours_32.n_clusters} |"
+    )
+    print(rows_32[-1], flush=True)
+
 
 def main() -> None:
     parser = argparse.ArgumentParser()
@@ -112,11 +146,20 @@ def main() -> None:
         "| peak MiB ours / sklearn | memory ratio | limit ms | of limit | ARI | clusters |",
         "|---|---:|---|---|---|---:|---|---:|---:|---:|---|---:|",
     ]
+    rows_32 = [
+        "",
+        "Ours in float32 (same data, preference and options):",
+        "",
+        "| data | n | iterations | total s | ms per iteration | speed-up vs our float64 "
+        "| speed-up vs sklearn (float64) | limit ms (float32) | of limit | ARI vs our float64 "
+        "| clusters |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     features = dmp_like_features(max(args.sizes))
     for n in args.sizes:
         points, _ = blobs(n)
-        run("blobs 20-D", points, rows)
-        run("DMP weights (blocks moves)", features[:n], rows)
+        run("blobs 20-D", points, rows, rows_32)
+        run("DMP weights (blocks moves)", features[:n], rows, rows_32)
     write_results(
         RESULTS,
         "Dense AP: motion.affinity vs. scikit-learn",
@@ -125,7 +168,7 @@ def main() -> None:
             "preference = median similarity for both; float64; 2 cores, one run: compare "
             "within a row."
         ],
-        rows,
+        rows + rows_32,
     )
 
 

@@ -80,15 +80,13 @@ def run(name: str, features: np.ndarray, rows: list[str], rows_32: list[str]) ->
                 dtype=dtype,
                 threads=numba.config.NUMBA_NUM_THREADS,
             )
-    ours, ours_s, ours_mb = timed_with_peak(
-        lambda: affinity_propagation(
-            S,
-            preference=preference,
-            damping=DAMPING,
-            max_iter=MAX_ITER,
-            convergence_iter=CONVERGENCE_ITER,
-        )
-    )
+    options = {
+        "preference": preference,
+        "damping": DAMPING,
+        "max_iter": MAX_ITER,
+        "convergence_iter": CONVERGENCE_ITER,
+    }
+    ours, ours_s, ours_mb = timed_with_peak(lambda: affinity_propagation(S, **options))
     model = AffinityPropagation(
         affinity="precomputed",
         preference=preference,
@@ -115,16 +113,7 @@ def run(name: str, features: np.ndarray, rows: list[str], rows_32: list[str]) ->
     print(rows[-1], flush=True)
 
     S_32 = S.astype(np.float32)
-    ours_32, ours_32_s = timed(
-        lambda: affinity_propagation(
-            S_32,
-            preference=preference,
-            damping=DAMPING,
-            max_iter=MAX_ITER,
-            convergence_iter=CONVERGENCE_ITER,
-            dtype=np.float32,
-        )
-    )
+    ours_32, ours_32_s = timed(lambda: affinity_propagation(S_32, **options, dtype=np.float32))
     iter_32 = ours_32_s / ours_32.n_iter
     limit_32 = 5.5 * pass_seconds(n, np.float32)
     rows_32.append(

@@ -48,7 +48,7 @@ def reference_availabilities(R, owner, A, damping):
 
 @st.composite
 def messages(draw):
-    """(S, pref, owner, A, R, dtype, damping, threads) for n points and m candidate columns;
+    """(S, pref, owner, A, R, dense, dtype, damping, threads) for n points and m candidate columns;
     m == n with owner = identity is the dense layout."""
     n = draw(st.integers(2, 12))
     dense = draw(st.booleans())

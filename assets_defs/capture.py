@@ -3,8 +3,8 @@
 import dagster as dg
 
 from assets_defs.config import check_run_config
+from assets_defs.partitions import HASH_KEY, dataset_fingerprint, datasets
 from motion.capture import Dataset, duplicate_recordings, load_dataset
-from pipelines.partitions import HASH_KEY, dataset_fingerprint, datasets
 from resources.paths import data_root
 
 
@@ -15,9 +15,9 @@ def capture(context: dg.AssetExecutionContext) -> Dataset:
     As the first step of a run it also validates the whole run's config (see
     :func:`assets_defs.config.check_run_config`), so a bad setting fails before any work.
     """
-    from pipelines.definitions import ASSETS  # at run time: definitions imports this module
-
-    check_run_config(context.run.run_config, ASSETS)
+    # the assets of this run's job (the wiring layer above is not imported here)
+    assets = context.job_def.asset_layer.asset_graph.assets_defs
+    check_run_config(context.run.run_config, list(assets))
     folder = data_root() / context.partition_key
     # hashed before loading: if the files change while we read them, the next tick re-runs
     content_hash = dataset_fingerprint(folder) if folder.is_dir() else ""

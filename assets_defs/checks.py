@@ -8,12 +8,11 @@ import warnings
 import dagster as dg
 import numpy as np
 
+from assets_defs.partitions import datasets
 from motion.capture import Dataset, duplicate_recordings
-from motion.hmm import HMM
-from motion.models import MODEL_IDS
+from motion.models import MODEL_IDS, MOTION_MODELS, MotionModel
 from motion.segmentation import Segmentation
 from motion.similarity import Similarity, identical_pairs
-from pipelines.partitions import datasets
 from reports.clustering_runs import ClusteringRun
 
 # Partitioned checks are a Dagster preview feature; they are what makes a check load only its
@@ -80,29 +79,30 @@ def segments_found_per_recording(segments: Segmentation, capture: Dataset) -> dg
     )
 
 
-@dg.asset_check(
-    asset="hmm_models",
-    additional_ins={"segments": dg.AssetIn("segments")},
-    partitions_def=datasets,
-    description="every HMM has the configured number of states (warning: a fit that collapsed "
-    "was replaced by one with fewer states)",
-)
-def hmm_fits_have_the_configured_states(
-    hmm_models: list[HMM], segments: Segmentation
-) -> dg.AssetCheckResult:
-    fallbacks = {
-        s.segment_id: m.n_states
-        for s, m in zip(segments, hmm_models, strict=True)
-        if m.collapsed_states
-    }
-    return dg.AssetCheckResult(
-        passed=not fallbacks,
-        severity=dg.AssetCheckSeverity.WARN,
-        metadata={
-            "fallback_fits": len(fallbacks),
-            "segments_and_states": ", ".join(f"{k} ({v})" for k, v in fallbacks.items()) or "none",
-        },
+def fits_as_configured_check(model: MotionModel) -> dg.AssetChecksDefinition:
+    """For a model whose fits can fall back (an HMM with fewer states when Baum-Welch
+    collapses): every fit is as configured (warning)."""
+
+    @dg.asset_check(
+        asset=f"{model.id}_models",
+        name=f"{model.id}_fits_are_as_configured",
+        additional_ins={"segments": dg.AssetIn("segments")},
+        partitions_def=datasets,
+        description="every fit has the configured settings (warning: a fit that could not be "
+        "made so was replaced by a fallback, e.g. an HMM with fewer states)",
     )
+    def check(models, segments: Segmentation) -> dg.AssetCheckResult:
+        fallbacks = model.fit_warnings(models, segments)
+        return dg.AssetCheckResult(
+            passed=not fallbacks,
+            severity=dg.AssetCheckSeverity.WARN,
+            metadata={
+                "fallback_fits": len(fallbacks),
+                "segments": "; ".join(f"{k}: {v}" for k, v in fallbacks.items()) or "none",
+            },
+        )
+
+    return check
 
 
 def similarity_check(model: str) -> dg.AssetChecksDefinition:
@@ -174,7 +174,7 @@ CHECKS = [
     recordings_are_distinct,
     recordings_have_enough_frames,
     segments_found_per_recording,
-    hmm_fits_have_the_configured_states,
+    *(fits_as_configured_check(m) for m in MOTION_MODELS if m.fit_warnings is not None),
     *(similarity_check(model) for model in MODEL_IDS),
     *(identical_segments_check(model) for model in MODEL_IDS),
     *(ap_converged_check(model) for model in MODEL_IDS),

@@ -16,6 +16,7 @@ import dagster as dg
 import numpy as np
 
 from assets_defs.config import BASELINE_CONFIGS, APConfig, BaselineConfig
+from assets_defs.partitions import datasets
 from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
@@ -23,7 +24,6 @@ from motion.evaluation import scores
 from motion.settings import PREFERENCE_MODES, APSettings, KMeansSettings
 from motion.similarity import Similarity
 from motion.sweep import numeric_preference
-from pipelines.partitions import datasets
 from reports.clustering_runs import MODEL_FEATURES, ClusteringRun, report_clustering
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking

@@ -1,63 +1,83 @@
-"""dmp_vs_hmm: the two motion models' AP clusterings side by side, as the paper discusses:
-which recordings they group differently, and whether they choose the same exemplars."""
+"""model_agreement: the motion models' AP clusterings side by side, as the paper compares its
+two: for every pair of models, how far they agree (ARI), which segments they group
+differently, and whether they choose the same exemplars."""
+
+import itertools
 
 import dagster as dg
+import numpy as np
+import pandas as pd
 
-from motion.evaluation import PartitionComparison, compare_partitions
+from assets_defs.partitions import datasets
+from motion.evaluation import compare_partitions
+from motion.models import MODEL_IDS
 from motion.segmentation import Segmentation
-from pipelines.partitions import datasets
 from reports import plots
 from reports.clustering_runs import ClusteringRun
-from reports.metadata import plot_entries, run_link
+from reports.metadata import plot_entries, run_link, table_entry
 from resources.mlflow_tracking import MLflowTracking
 
 
-@dg.asset(partitions_def=datasets, group_name="comparison")
-def dmp_vs_hmm(
+@dg.asset(
+    partitions_def=datasets,
+    group_name="comparison",
+    ins={f"ap_{model}": dg.AssetIn(f"ap_{model}") for model in MODEL_IDS},
+)
+def model_agreement(
     context: dg.AssetExecutionContext,
     mlflow: MLflowTracking,
     segments: Segmentation,
-    ap_dmp: ClusteringRun,
-    ap_hmm: ClusteringRun,
-) -> PartitionComparison:
-    """Contingency of DMP vs. HMM clusters, the segments grouped differently (both ways), the
-    agreement (ARI) and the exemplars the two choose in common."""
-    comparison = compare_partitions(
-        [s.segment_id for s in segments],
-        ap_dmp.labels,
-        ap_dmp.exemplars,
-        ap_hmm.labels,
-        ap_hmm.exemplars,
-        names=("DMP", "HMM"),
-    )
-    contingency, agreement = comparison.contingency, comparison.ari
-    differently, shared = comparison.grouped_differently, comparison.exemplars_in_common
+    **runs: ClusteringRun,
+) -> pd.DataFrame:
+    """One row per pair of motion models: their AP clusterings' ARI, clusters, the segments
+    grouped differently and the exemplars in common; a heatmap of the ARIs."""
+    ids = [s.segment_id for s in segments]
+    by_model = {name.removeprefix("ap_"): run for name, run in runs.items()}
+    rows, contingencies = [], {}
+    agreement = pd.DataFrame(np.eye(len(by_model)), index=list(by_model), columns=list(by_model))
+    for (a, run_a), (b, run_b) in itertools.combinations(by_model.items(), 2):
+        comparison = compare_partitions(
+            ids, run_a.labels, run_a.exemplars, run_b.labels, run_b.exemplars, names=(a, b)
+        )
+        agreement.loc[a, b] = agreement.loc[b, a] = comparison.ari
+        contingencies[f"{a}_vs_{b}.csv"] = comparison.contingency
+        rows.append(
+            {
+                "models": f"{a} vs {b}",
+                "ari": comparison.ari,
+                f"clusters_{a}": run_a.n_clusters,
+                f"clusters_{b}": run_b.n_clusters,
+                "grouped_differently": len(comparison.grouped_differently),
+                "exemplars_in_common": len(comparison.exemplars_in_common),
+            }
+        )
+    table = pd.DataFrame(rows)
     fig = plots.confusion_heatmap(
-        contingency / contingency.to_numpy().sum(axis=0, keepdims=True),
-        f"DMP (rows) vs HMM (columns) clusters · {context.partition_key} · ARI {agreement:.2f}",
+        agreement, f"ARI between the models' AP clusterings · {context.partition_key}"
     )
     summary = (
-        f"# DMP vs. HMM clusterings of `{context.partition_key}`\n\n"
-        f"ARI between the two: {agreement:.3f}. DMP: {ap_dmp.n_clusters} clusters, HMM: "
-        f"{ap_hmm.n_clusters}.\n\nExemplars in common: {len(shared)} of "
-        f"{len(ap_dmp.exemplars)} / {len(ap_hmm.exemplars)} ({', '.join(shared) or 'none'}).\n\n"
-        f"Grouped differently ({len(differently)}): {', '.join(differently) or 'none'}.\n\n"
-        f"{contingency.to_markdown()}\n"
+        f"# The models' AP clusterings of `{context.partition_key}`\n\n"
+        + table.round(3).to_markdown(index=False)
+        + "\n"
     )
     parent_id = mlflow.log_to_parent(
         context,
-        artifacts={"dmp_vs_hmm.md": summary, "dmp_vs_hmm.csv": contingency, "dmp_vs_hmm.png": fig},
+        artifacts={
+            "model_agreement.md": summary,
+            "model_agreement.csv": table,
+            "model_agreement.png": fig,
+            **{f"model_agreement_{name}": value for name, value in contingencies.items()},
+        },
     )
     context.add_output_metadata(
         {
-            "ari_between_models": round(agreement, 4),
-            "same_exemplars": len(shared) == len(ap_dmp.exemplars) == len(ap_hmm.exemplars),
-            "exemplars_in_common": len(shared),
-            "grouped_differently": len(differently),
+            "table": table_entry(table.round(4)),
             "summary": dg.MetadataValue.md(summary),
-            **plot_entries(mlflow, parent_id, "plot", "dmp_vs_hmm.png", fig, "DMP vs HMM clusters"),
+            **plot_entries(
+                mlflow, parent_id, "plot", "model_agreement.png", fig, "ARI between the models"
+            ),
             **run_link(mlflow, parent_id),
         }
     )
     plots.close(fig)
-    return comparison
+    return table

@@ -22,10 +22,6 @@ from pydantic import Field
 from motion.algorithms import BASELINES
 from motion.settings import (
     APSettings,
-    DMPSettings,
-    DMPSimilaritySettings,
-    HMMDistanceSettings,
-    HMMSettings,
     SegmentationSettings,
     Settings,
     bounds_text,
@@ -100,14 +96,23 @@ def settings_config(
 SegmentsConfig = settings_config(
     "SegmentsConfig", SegmentationSettings, doc="Segmentation settings (motion.settings)."
 )
-DMPConfig = settings_config("DMPConfig", DMPSettings, doc="The DMP fit of each segment.")
-DMPSimilarityConfig = settings_config(
-    "DMPSimilarityConfig", DMPSimilaritySettings, doc="DMP weights to similarity."
-)
-HMMConfig = settings_config("HMMConfig", HMMSettings, doc="The HMM fit of each segment.")
-HMMDistanceConfig = settings_config(
-    "HMMDistanceConfig", HMMDistanceSettings, doc="The Monte-Carlo HMM distance (eq. 4)."
-)
+
+
+def model_configs(model) -> tuple[type[SettingsConfig], type[SettingsConfig]]:
+    """The configs of a motion model's ``<id>_models`` and ``<id>_similarity`` assets, from its
+    fit and similarity settings classes (:class:`motion.models.MotionModel`)."""
+    return tuple(_config_of(cls) for cls in (model.fit_settings, model.similarity_settings))
+
+
+_CONFIGS: dict[type[Settings], type[SettingsConfig]] = {}
+
+
+def _config_of(cls: type[Settings]) -> type[SettingsConfig]:
+    """One config class per settings class (``DMPSettings`` -> ``DMPConfig``)."""
+    if cls not in _CONFIGS:
+        name = f"{cls.__name__.removesuffix('Settings')}Config"
+        _CONFIGS[cls] = settings_config(name, cls, doc=(cls.__doc__ or "").split("\n")[0])
+    return _CONFIGS[cls]
 
 
 class _APAssetFields(dg.Config):
@@ -163,7 +168,7 @@ def check_run_config(run_config: dict, assets: list[dg.AssetsDefinition]) -> Non
     after every upstream step has run. The first step of a run calls this instead, so that a
     setting that cannot work fails the run at once, naming the asset and the field.
     """
-    classes = {asset.key.to_user_string(): config_class(asset) for asset in assets}
+    classes = {key.to_user_string(): config_class(asset) for asset in assets for key in asset.keys}
     problems = []
     for name, section in sorted((run_config.get("ops") or {}).items()):
         config_type = classes.get(name)

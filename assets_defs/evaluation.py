@@ -4,9 +4,9 @@ import dagster as dg
 import numpy as np
 import pandas as pd
 
+from assets_defs.partitions import datasets
 from motion.algorithms import BASELINES, FEATURES
 from motion.evaluation import same_exemplars
-from pipelines.partitions import datasets
 from reports import plots
 from reports.clustering_runs import ClusteringRun
 from reports.metadata import plot_entries, run_link, table_entry

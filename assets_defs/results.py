@@ -8,14 +8,16 @@ import dagster as dg
 import pandas as pd
 from pydantic import Field
 
+from assets_defs.partitions import datasets
 from motion.capture import Dataset, list_datasets
 from motion.experiments import Experiments
+from motion.models import MODEL_IDS
 from motion.sweep import PreferenceSweep
-from pipelines.partitions import datasets
 from reports import plots
 from reports.metadata import table_entry
 from reports.results_document import (
     ResultsSection,
+    headline_verdict,
     label_free_rows,
     section,
     summary_table,
@@ -25,55 +27,61 @@ from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir
 from resources.stored_values import UnreadableValue
 
+_PER_MODEL = {
+    "experiments": "experiments_{}",
+    "sweep": "preference_sweep_{}",
+    "subset": "subset_then_full_{}",
+}
+
 
 @dg.asset(
     partitions_def=datasets,
     group_name="report",
     ins={
-        "experiments_dmp": dg.AssetIn("experiments_dmp"),
-        "experiments_hmm": dg.AssetIn("experiments_hmm"),
-        "sweep_dmp": dg.AssetIn("preference_sweep_dmp"),
-        "sweep_hmm": dg.AssetIn("preference_sweep_hmm"),
-        "subset_dmp": dg.AssetIn("subset_then_full_dmp"),
-        "subset_hmm": dg.AssetIn("subset_then_full_hmm"),
+        f"{kind}__{model}": dg.AssetIn(name.format(model))
+        for model in MODEL_IDS
+        for kind, name in _PER_MODEL.items()
     },
 )
 def results(
     context: dg.AssetExecutionContext,
     mlflow: MLflowTracking,
     capture: Dataset,
-    experiments_dmp: Experiments,
-    experiments_hmm: Experiments,
-    sweep_dmp: PreferenceSweep,
-    sweep_hmm: PreferenceSweep,
-    subset_dmp: pd.DataFrame,
-    subset_hmm: pd.DataFrame,
+    **inputs,
 ) -> ResultsSection:
     """This data set's section of docs/results.md: its tables and plots (written by the
-    ``results_report`` asset), also logged to the data set's MLflow parent run."""
+    ``results_report`` asset), also logged to the data set's MLflow parent run; every motion
+    model's experiments, preference sweep and subset check."""
     name = context.partition_key
-    both = (experiments_dmp, experiments_hmm)
-    rows = pd.concat([e.rows for e in both], ignore_index=True)
+    per_model = {
+        kind: {model: inputs[f"{kind}__{model}"] for model in MODEL_IDS} for kind in _PER_MODEL
+    }
+    experiments: dict[str, Experiments] = per_model["experiments"]
+    sweeps: dict[str, PreferenceSweep] = per_model["sweep"]
+    rows = pd.concat([e.rows for e in experiments.values()], ignore_index=True)
     if not rows.empty:  # the label-free preference, scored from the sweeps
-        label_free = label_free_rows(rows, {"dmp": sweep_dmp, "hmm": sweep_hmm})
+        label_free = label_free_rows(rows, sweeps)
         rows = pd.concat([rows, label_free], ignore_index=True) if len(label_free) else rows
-    restarts = pd.concat([e.restarts for e in both], ignore_index=True)
-    notes = [note for e in both for note in e.notes]
+    restarts = pd.concat([e.restarts for e in experiments.values()], ignore_index=True)
+    notes = [note for e in experiments.values() for note in e.notes]
     if rows.empty:
         context.log.info(f"{name}: no experiments (no labels); not in docs/results.md")
         return ResultsSection(name, "")
     figures = {
-        f"preference sweep, DMP, {name}": (
-            f"{name}_sweep_dmp.png",
-            _sweep_figure(sweep_dmp, name, "dmp"),
+        f"preference sweeps, {name}": (
+            f"{name}_sweeps.png",
+            plots.sweep_curves(
+                {model: sweep.table for model, sweep in sweeps.items()},
+                f"preference sweeps · {name}",
+            ),
         ),
-        f"preference sweep, HMM, {name}": (
-            f"{name}_sweep_hmm.png",
-            _sweep_figure(sweep_hmm, name, "hmm"),
+        f"models, {name}": (
+            f"{name}_models.png",
+            plots.model_bars(rows, f"AP and the best baseline per motion model · {name}"),
         ),
         f"feature variants, {name}": (
             f"{name}_variants.png",
-            plots.variant_bars(rows, f"AP with each DMP feature variant · {name}"),
+            plots.variant_bars(rows, f"AP with each experiment variant · {name}"),
         ),
         f"restarts, {name}": (
             f"{name}_restarts.png",
@@ -86,8 +94,8 @@ def results(
         name,
         rows,
         restarts,
-        {"dmp": sweep_dmp, "hmm": sweep_hmm},
-        {"dmp": subset_dmp, "hmm": subset_hmm},
+        sweeps,
+        per_model["subset"],
         {caption: file_name for caption, (file_name, _) in figures.items()},
         description=capture.description,
         notes=notes,
@@ -122,7 +130,9 @@ class ResultsConfig(dg.Config):
         )
     },
 )
-def results_report(context: dg.AssetExecutionContext, config: ResultsConfig, sections) -> str:
+def results_report(
+    context: dg.AssetExecutionContext, config: ResultsConfig, mlflow: MLflowTracking, sections
+) -> str:
     """docs/results.md (and docs/results/): the sections of every data set under the data
     root, from Dagster's stored ``results`` values, with the summary and the
     feature-variant verdict. Value: the report's Markdown."""
@@ -151,15 +161,10 @@ def results_report(context: dg.AssetExecutionContext, config: ResultsConfig, sec
     }
     if len(all_rows):  # every data set side by side, shown inline on the asset page
         metadata["data_sets_side_by_side"] = table_entry(summary_table(all_rows))
+        _, headline = headline_verdict(all_rows)
+        metadata["headline_model"] = str(headline)
+        if headline:
+            context.log.info(f"headline model (the README's rule): {headline}")
+            mlflow.tag_experiment({"headline_model": headline})
     context.add_output_metadata(metadata)
     return text
-
-
-def _sweep_figure(sweep: PreferenceSweep, name: str, model: str):
-    table = sweep.table
-    return plots.sweep_curve(
-        table["preference"].to_numpy(),
-        table["n_clusters"].to_numpy(),
-        f"preference sweep · {model} · {name}",
-        marks=[(key, named.preference) for key, named in sweep.named.items()],
-    )

@@ -3,10 +3,10 @@
 import dagster as dg
 
 from assets_defs.config import SegmentsConfig
+from assets_defs.partitions import datasets
 from motion.capture import Dataset
 from motion.segmentation import Segmentation, segment_dataset
 from motion.settings import SegmentationSettings
-from pipelines.partitions import datasets
 
 
 @dg.asset(partitions_def=datasets, group_name="stages")

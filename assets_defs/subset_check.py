@@ -6,10 +6,10 @@ import pandas as pd
 from pydantic import Field
 
 from assets_defs.config import settings_config
+from assets_defs.partitions import datasets
 from motion.robustness import subset_then_full
 from motion.settings import APSettings
 from motion.similarity import Similarity
-from pipelines.partitions import datasets
 from reports.clustering_runs import MODEL_FEATURES, ClusteringRun
 from resources.mlflow_tracking import MLflowTracking
 

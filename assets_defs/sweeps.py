@@ -7,11 +7,11 @@ import dagster as dg
 from pydantic import Field
 
 from assets_defs.config import ap_options, settings_config
+from assets_defs.partitions import datasets
 from motion.affinity import all_alike
 from motion.settings import APSettings
 from motion.similarity import Similarity
 from motion.sweep import PreferenceSweep, sweep_preferences
-from pipelines.partitions import datasets
 from reports import plots
 from reports.clustering_runs import MODEL_FEATURES
 from reports.metadata import plot_entries, run_link

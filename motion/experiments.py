@@ -45,6 +45,9 @@ class FeatureVariant:
     start_goal: bool = False
     standardise: bool = False
     canonical: str = "second-order"  # the DMP's phase system (motion.dmp.CANONICAL_SYSTEMS)
+    # weights, start, goal and duration as four blocks, each column standardised over the data
+    # set and each block weighted equally (see standardised_blocks)
+    blocks: bool = False
 
 
 FEATURE_VARIANTS = (
@@ -56,6 +59,12 @@ FEATURE_VARIANTS = (
     FeatureVariant("n_basis=5", "weights, 5 basis functions per channel", n_basis=5),
     FeatureVariant("n_basis=20", "weights, 20 basis functions per channel", n_basis=20),
     FeatureVariant("ridge=0.01", "weights fitted with the previous ridge 1e-2", ridge=1e-2),
+    FeatureVariant(
+        "weights-start-goal-duration",
+        "weights, start, goal and duration: each column standardised over the data set, each of "
+        "the four blocks weighted equally",
+        blocks=True,
+    ),
     FeatureVariant(
         "first-order",
         "weights of a DMP with a first-order exponential phase, f gated by x",
@@ -98,10 +107,33 @@ def variant_features(
         for s in segments
     ]
     features = feature_matrix(models)
+    if variant.blocks:
+        return standardised_blocks(
+            [
+                features,
+                np.array([m.y0 for m in models]),
+                np.array([m.goal for m in models]),
+                np.array([[m.duration] for m in models]),
+            ]
+        )
     if variant.start_goal:
         ends = np.array([np.concatenate([m.y0, m.goal]) for m in models])
         features = np.hstack([features, ends])
     return features
+
+
+def standardised_blocks(blocks: Sequence[np.ndarray]) -> np.ndarray:
+    """The feature blocks (each (n, d_b)) side by side, each column standardised over the n
+    rows (a constant column becomes 0) and each block divided by sqrt(d_b), so that every block
+    adds the same expected amount to a squared Euclidean distance however many columns it has
+    and whatever its units (metres next to DMP weights: the plain ``start-goal`` variant)."""
+    scaled = []
+    for block in blocks:
+        block = np.asarray(block, dtype=float)
+        std = block.std(axis=0)
+        z = (block - block.mean(axis=0)) / np.where(std > 0, std, 1.0)
+        scaled.append(z / np.sqrt(block.shape[1]))
+    return np.hstack(scaled)
 
 
 def clustering_rows(

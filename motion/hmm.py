@@ -30,6 +30,7 @@ from hmmlearn.hmm import GaussianHMM
 
 from motion._hmm_kernels import forward_log_likelihoods
 from motion.settings import HMM_SCALINGS, HMMDistanceSettings, HMMSettings
+from motion.trajectory import Standardiser  # noqa: F401 - motion.hmm.Standardiser, as before
 
 LOG_2PI = np.log(2.0 * np.pi)
 RETRIES = 5  # Baum-Welch restarts (next seeds) when a fit collapses to NaN parameters
@@ -426,20 +427,3 @@ def hmm_distances_naive(models: list[HMM], samples: list[np.ndarray]) -> np.ndar
     distance = 0.5 * (one_sided + one_sided.T)
     np.fill_diagonal(distance, 0.0)
     return distance
-
-
-@dataclass(frozen=True)
-class Standardiser:
-    """Per-channel ``mean`` and ``scale`` (D,) over all frames of a data set's segments."""
-
-    mean: np.ndarray
-    scale: np.ndarray
-
-    @classmethod
-    def fit(cls, arrays: list[np.ndarray]) -> Standardiser:
-        stacked = np.concatenate(arrays)
-        scale = stacked.std(axis=0)
-        return cls(stacked.mean(axis=0), np.where(scale > 0, scale, 1.0))
-
-    def __call__(self, values: np.ndarray) -> np.ndarray:
-        return (values - self.mean) / self.scale

@@ -7,17 +7,14 @@ each member to the exemplar. The library also keeps every setting needed to trea
 the same way (segmentation, DMP basis and ridge, the HMM settings and the per-channel
 standardisation of the HMMs).
 
-**Distance** (the library's ``model`` decides which):
-
-- ``dmp``: the paper's, Euclidean distance between clustering DMP weight vectors (the channel's
-  units).
-- ``hmm``: the paper's symmetrised eq. (4), in nats per frame, between the HMM fitted to the
-  new segment O (the library's settings) and the exemplar's: the mean of
-  ``(1/T) [log P(O | own) - log P(O | exemplar)]`` (O itself in place of a sample of the own
-  HMM) and ``(1/T') [log P(O' | exemplar) - log P(O' | own)]`` for O' a sample of the exemplar
-  HMM (its own length, seeded by the cluster number, so the same every time). The second half
-  is what stops a broad exemplar HMM, which explains any O fairly well, from attracting
-  everything (measured on NATOPS: HMM library accuracy 0.16 one-sided, 0.37 symmetrised).
+**Distance** (the library's ``model`` decides which): each model of the registry
+(:mod:`motion.models`) says how its library measures the distance of a new segment to an
+exemplar (its ``recognition``): ``dmp`` the paper's Euclidean distance between clustering DMP
+weight vectors (the channel's units); ``hmm`` the symmetrised eq. (4) in nats per frame (see
+:mod:`motion.models.hmm`); ``trajectory`` and ``dtw`` the Euclidean and the DTW distance between
+standardised trajectories; ``fused`` the mean of those, each normalised by its distribution over
+the training segments. What a model needs of an exemplar is stored in the entry's
+``representations`` under the model's id.
 
 **Novelty**: a segment is ``novel`` when its distance to the nearest exemplar exceeds that
 cluster's ``threshold = NOVELTY_FACTOR x reach``, ``reach`` the largest distance of a member to
@@ -42,24 +39,25 @@ import pandas as pd
 from threadpoolctl import threadpool_limits
 
 from motion.capture import Dataset, Recording
-from motion.dmp import DMP, fit_dmp
+from motion.dmp import DMP
 from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
-from motion.hmm import HMM, Standardiser, fit_hmm, log_likelihoods
+from motion.hmm import HMM, log_likelihoods
 from motion.hmm import sample as sample_hmm
-from motion.models import MODEL_BY_ID, MODEL_IDS
+from motion.models import MODEL_BY_ID, MODEL_IDS, MotionModel
+from motion.models.hmm import exemplar_sample
 from motion.segmentation import Segment, segment_recording, settings_for
 from motion.settings import (
     APSettings,
     DMPSettings,
     HMMSettings,
     SegmentationSettings,
+    Settings,
 )
-from motion.sweep import numeric_preference
+from motion.trajectory import Standardiser
 
 FORMAT = "motion-library"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: entries' "representations" by model, "model_settings", "fusion"
 NOVELTY_FACTOR = 2.0
-EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of the HMM distance
 HMM_DEFAULTS = HMMSettings().fit_options()  # fit_hmm's keyword arguments
 
 
@@ -69,8 +67,10 @@ class LibraryError(ValueError):
 
 @dataclass(frozen=True)
 class LibraryEntry:
-    """One motion group. ``features`` (C * n_basis,) the exemplar's clustering DMP weights;
-    ``dmp`` its DMP fitted for generation; ``hmm`` its HMM (standardised channels);
+    """One motion group. ``representations`` what the library's model (and, for a fused
+    library, its components) needs of the exemplar, by model id (e.g. ``dmp``: the clustering
+    DMP weights (C * n_basis,)); ``dmp`` its DMP fitted for generation; ``hmm`` its HMM
+    (standardised channels);
     ``members`` the segment ids of the group (the exemplar among them); ``spread`` (members,)
     each member's distance to the exemplar; ``threshold`` the novelty threshold; ``label`` the
     most common ground-truth label of the members when the data set has labels, else None."""
@@ -78,7 +78,7 @@ class LibraryEntry:
     cluster: int
     exemplar: str
     members: tuple[str, ...]
-    features: np.ndarray
+    representations: dict[str, np.ndarray]
     dmp: DMP
     hmm: HMM
     spread: np.ndarray
@@ -93,7 +93,10 @@ class LibrarySettings:
     ``generation_ridge``; HMMs with ``hmm`` settings on values standardised by
     ``standardiser``; ``fps`` the frame rate of the training recordings (None: they had
     times), used for new recordings without a ``t`` column. The feature DMPs use the phase
-    system ``canonical`` of the clustering's DMPs (generation DMPs the paper's)."""
+    system ``canonical`` of the clustering's DMPs (generation DMPs the paper's).
+    ``model_settings`` the fit settings of the other models the library's distance uses, by
+    model id (e.g. ``trajectory``: :class:`motion.settings.TrajectorySettings`); ``fusion``
+    for a fused library each component's quantiles of its training distances."""
 
     model: str
     channels: tuple[str, ...]
@@ -106,10 +109,18 @@ class LibrarySettings:
     standardiser: Standardiser | None = None
     novelty_factor: float = NOVELTY_FACTOR
     fps: float | None = None  # the training data's frame rate, for recordings without times
+    model_settings: dict[str, Settings] = field(default_factory=dict)
+    fusion: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self):
         if self.model not in MODEL_IDS:
             raise LibraryError(f"model must be one of {MODEL_IDS}, got {self.model!r}")
+        # every model the distance needs has its settings (the defaults where none are given)
+        given = dict(self.model_settings)
+        for model in distance_models(self.model):
+            if model.id not in given:
+                given[model.id] = model.fit_settings()
+        object.__setattr__(self, "model_settings", given)
 
 
 @dataclass(frozen=True)
@@ -167,6 +178,14 @@ class MotionLibrary:
 # Building
 
 
+def distance_models(model_id: str) -> list[MotionModel]:
+    """The model ``model_id`` and every model its distance uses (a fused model's components),
+    each once."""
+    model = MODEL_BY_ID[model_id]
+    found = [MODEL_BY_ID[used] for used in model.uses]
+    return [*dict.fromkeys([*found, model])]
+
+
 def build_library(
     dataset: str,
     segments: Sequence[Segment],
@@ -174,73 +193,83 @@ def build_library(
     exemplars: np.ndarray,
     settings: LibrarySettings,
     *,
-    features: np.ndarray | None = None,
     hmms: Sequence[HMM] | None = None,
+    representations: dict[str, Sequence[np.ndarray]] | None = None,
     provenance: dict | None = None,
 ) -> MotionLibrary:
     """The library of a clustering: ``labels`` (n,) cluster per segment, ``exemplars`` (K,)
     the exemplar's segment index per cluster.
 
-    ``features`` (n, d), the segments' clustering DMP weights, and ``hmms`` (n,), their HMMs,
-    are used when given (the pipeline has them) and fitted with ``settings`` otherwise.
-    ``settings.standardiser`` None: fitted over ``segments``.
+    ``hmms`` (n,), the segments' HMMs, and ``representations`` {model id: (n, ...)}, what the
+    model's recognition would compute for each segment (e.g. ``dmp``: the clustering weights),
+    are used when given (the pipeline has them) and computed with ``settings`` where needed
+    otherwise. ``settings.standardiser`` None: fitted over
+    ``segments``. The spread of each cluster is measured with the library's own distance
+    (recognition's), so the novelty thresholds are in its units.
     """
     labels, exemplars = np.asarray(labels), np.asarray(exemplars, dtype=int)
     if len(labels) != len(segments):
         raise LibraryError(f"{len(labels)} labels for {len(segments)} segments")
     if settings.standardiser is None:
         settings = replace(settings, standardiser=Standardiser.fit([s.values for s in segments]))
-    if features is None:
-        features = np.stack([_features(settings, s.times, s.values) for s in segments])
-    needed = {int(e) for e in exemplars}
-    if settings.model == "hmm":
-        needed = set(range(len(segments)))
-    own_hmms = dict(enumerate(hmms)) if hmms is not None else {}
-    for index in needed - set(own_hmms):
-        own_hmms[index] = _fit_hmm(settings, segments[index].values)
-
+    # what is already known of each segment, by model id (its own HMM); filled in as needed
+    known = [{} for _ in segments]
+    if hmms is not None:
+        for entry, hmm in zip(known, hmms, strict=True):
+            entry["hmm"] = hmm
+    for model_id, values in (representations or {}).items():
+        for entry, value in zip(known, values, strict=True):
+            entry[model_id] = np.asarray(value, dtype=float)
+    models = distance_models(settings.model)
     members_of = [np.flatnonzero(labels == cluster) for cluster in range(len(exemplars))]
-    spreads = [
-        _spread(settings, segments, members, cluster, int(exemplar), features, own_hmms)
-        for cluster, (members, exemplar) in enumerate(zip(members_of, exemplars, strict=True))
-    ]
-    thresholds = novelty_thresholds(spreads, settings.novelty_factor)
     true = [s.label for s in segments]
     entries = []
     for cluster, exemplar in enumerate(exemplars):
         segment = segments[int(exemplar)]
+        hmm = known[int(exemplar)].get("hmm") or own_hmm(settings, segment.values)
+        known[int(exemplar)]["hmm"] = hmm
+        stored = {}
+        for model in models:
+            value = known[int(exemplar)].get(model.id)
+            if value is None or isinstance(value, HMM):
+                value = model.recognition.represent(settings, segment)
+            if value is not None:
+                stored[model.id] = np.asarray(value, dtype=float)
         member_labels = [true[m] for m in members_of[cluster] if true[m] is not None]
         entries.append(
             LibraryEntry(
                 cluster=cluster,
                 exemplar=segment.segment_id,
                 members=tuple(segments[m].segment_id for m in members_of[cluster]),
-                features=np.asarray(features[exemplar], dtype=float),
+                representations=stored,
                 dmp=fit_for_generation(
                     segment, settings.n_basis, settings.channels, settings.generation_ridge
                 ),
-                hmm=own_hmms[int(exemplar)],
-                spread=spreads[cluster],
-                threshold=thresholds[cluster],
+                hmm=hmm,
+                spread=np.zeros(len(members_of[cluster])),
+                threshold=np.inf,
                 label=pd.Series(member_labels).mode().iloc[0] if member_labels else None,
             )
         )
-    return MotionLibrary(dataset, settings, tuple(entries), dict(provenance or {}))
-
-
-def _spread(settings, segments, members, cluster, exemplar, features, hmms) -> np.ndarray:
-    """The distance of each member (segment indices ``members``) to the exemplar of
-    ``cluster``, as recognition measures it (see the module docstring)."""
-    if settings.model == "dmp":
-        return np.linalg.norm(features[members] - features[exemplar], axis=1)
-    exemplar_hmm = [hmms[exemplar]]
-    drawn = [exemplar_sample(hmms[exemplar], cluster)]
-    return np.array(
-        [
-            _hmm_distances(settings, segments[m].values, hmms[m], exemplar_hmm, drawn)[0]
-            for m in members
-        ]
+    library = MotionLibrary(dataset, settings, tuple(entries), dict(provenance or {}))
+    model = MODEL_BY_ID[settings.model]
+    if model.recognition.prepare is not None:
+        library = replace(library, settings=model.recognition.prepare(library, segments, known))
+    spreads = [
+        np.array(
+            [
+                model.recognition.distances(library, segments[m], known[m])[cluster]
+                for m in members_of[cluster]
+            ]
+        )
+        for cluster in range(len(exemplars))
+    ]
+    thresholds = novelty_thresholds(spreads, settings.novelty_factor)
+    entries = tuple(
+        replace(entry, spread=spread, threshold=threshold)
+        for entry, spread, threshold in zip(library.entries, spreads, thresholds, strict=True)
     )
+    return replace(library, entries=entries)
 
 
 def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[float]:
@@ -253,45 +282,11 @@ def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[flo
     return [factor * (r if r is not None and r > 0 else fallback) for r in reaches]
 
 
-def _features(settings: LibrarySettings, times: np.ndarray, values: np.ndarray) -> np.ndarray:
-    return fit_dmp(
-        times,
-        values,
-        n_basis=settings.n_basis,
-        ridge=settings.feature_ridge,
-        canonical=settings.canonical,
-    ).feature_vector
+def own_hmm(settings: LibrarySettings, values: np.ndarray) -> HMM:
+    """The HMM of a segment (T, C) fitted as the library's settings say."""
+    from motion.hmm import fit_hmm
 
-
-def _fit_hmm(settings: LibrarySettings, values: np.ndarray) -> HMM:
     return fit_hmm(settings.standardiser(values), **settings.hmm)
-
-
-def exemplar_sample(hmm: HMM, cluster: int) -> np.ndarray:
-    """The sequence (T, D) drawn from cluster ``cluster``'s exemplar HMM for the symmetrised
-    distance: ``hmm.n_frames`` frames, seeded by the cluster number (standardised units)."""
-    return sample_hmm(hmm, hmm.n_frames, 1, np.random.default_rng(EXEMPLAR_SAMPLE_SEED + cluster))[
-        0
-    ]
-
-
-def _hmm_distances(
-    settings: LibrarySettings,
-    values: np.ndarray,
-    own: HMM,
-    exemplar_hmms: Sequence[HMM],
-    exemplar_samples: Sequence[np.ndarray],
-) -> np.ndarray:
-    """(K,) the symmetrised eq. (4) between the sequence's own HMM and each exemplar HMM (see
-    the module docstring)."""
-    sequence = settings.standardiser(values)[None]
-    scores = log_likelihoods([own, *exemplar_hmms], sequence)[0] / len(values)
-    forward = scores[0] - scores[1:]
-    backward = np.empty(len(exemplar_hmms))
-    for k, (hmm, drawn) in enumerate(zip(exemplar_hmms, exemplar_samples, strict=True)):
-        on_drawn = log_likelihoods([hmm, own], drawn[None])[0] / len(drawn)
-        backward[k] = on_drawn[0] - on_drawn[1]
-    return 0.5 * (forward + backward)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -347,16 +342,7 @@ def recognize_segment(library: MotionLibrary, segment: Segment) -> dict:
     exemplar_hmms = [e.hmm for e in library.entries]
     sequence = settings.standardiser(segment.values)[None]
     per_frame = log_likelihoods(exemplar_hmms, sequence)[0] / segment.n_frames
-    if settings.model == "dmp":
-        features = _features(settings, segment.times, segment.values)
-        distances = np.linalg.norm(
-            np.stack([e.features for e in library.entries]) - features, axis=1
-        )
-    else:
-        own = _fit_hmm(settings, segment.values)
-        distances = _hmm_distances(
-            settings, segment.values, own, exemplar_hmms, library.exemplar_samples
-        )
+    distances = MODEL_BY_ID[settings.model].recognition.distances(library, segment, {})
     nearest = int(np.argmin(distances))
     entry = library.entries[nearest]
     row = {
@@ -443,7 +429,7 @@ def load_library(path: Path) -> MotionLibrary:
         raise LibraryError(f"{path}: not a motion library (not JSON: {error})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise LibraryError(f'{path}: not a motion library (no "format": "{FORMAT}")')
-    if data.get("format_version") != FORMAT_VERSION:
+    if data.get("format_version") not in (1, FORMAT_VERSION):
         raise LibraryError(
             f"{path}: library format version {data.get('format_version')}; this motion package "
             f"reads version {FORMAT_VERSION} (rebuild the library with this version)"
@@ -461,10 +447,11 @@ def to_json_dict(library: MotionLibrary) -> dict:
     ``provenance`` (free-form), ``settings`` {model, channels, segmentation (null =
     pre-segmented, else threshold/window/min_length/pad), n_basis, feature_ridge,
     canonical, generation_ridge, hmm {n_states, n_iter, tol, min_covar, seed}, standardiser {mean,
-    scale} (per channel), novelty_factor, fps}, ``entries`` [{cluster, exemplar, members, label,
-    features, spread, threshold, dmp {weights (C x n_basis), y0, goal, tau, duration, dt,
-    ridge}, hmm {startprob, transmat, means, variances, ...}}]. Units: the data's (DMP),
-    standardised channels (HMM), seconds."""
+    scale} (per channel), novelty_factor, fps, model_settings {model id: {setting: value}},
+    fusion {model id: quantiles}}, ``entries`` [{cluster, exemplar, members, label,
+    representations {model id: array}, spread, threshold, dmp {weights (C x n_basis), y0,
+    goal, tau, duration, dt, ridge}, hmm {startprob, transmat, means, variances, ...}}].
+    Units: the data's (DMP), standardised channels (HMM), seconds."""
     s = library.settings
     return {
         "format": FORMAT,
@@ -486,6 +473,8 @@ def to_json_dict(library: MotionLibrary) -> dict:
             },
             "novelty_factor": s.novelty_factor,
             "fps": s.fps,
+            "model_settings": {k: v.params() for k, v in s.model_settings.items()},
+            "fusion": {k: np.asarray(v).tolist() for k, v in s.fusion.items()},
         },
         "entries": [_entry_dict(e) for e in library.entries],
     }
@@ -498,7 +487,7 @@ def _entry_dict(entry: LibraryEntry) -> dict:
         "exemplar": entry.exemplar,
         "members": list(entry.members),
         "label": entry.label,
-        "features": entry.features.tolist(),
+        "representations": {k: v.tolist() for k, v in entry.representations.items()},
         "spread": entry.spread.tolist(),
         "threshold": entry.threshold if np.isfinite(entry.threshold) else None,
         "dmp": {
@@ -526,6 +515,13 @@ def _entry_dict(entry: LibraryEntry) -> dict:
     }
 
 
+def _representations(entry: dict, model: str) -> dict[str, np.ndarray]:
+    """An entry's representations; a format-1 file held only the DMP weights ("features")."""
+    if "representations" in entry:
+        return {k: np.asarray(v, dtype=float) for k, v in entry["representations"].items()}
+    return {"dmp": np.asarray(entry["features"], dtype=float)} if model == "dmp" else {}
+
+
 def from_json_dict(data: dict) -> MotionLibrary:
     """The inverse of :func:`to_json_dict`."""
     s = data["settings"]
@@ -548,6 +544,10 @@ def from_json_dict(data: dict) -> MotionLibrary:
         ),
         novelty_factor=float(s["novelty_factor"]),
         fps=None if s["fps"] is None else float(s["fps"]),
+        model_settings={
+            k: MODEL_BY_ID[k].fit_settings(**v) for k, v in s.get("model_settings", {}).items()
+        },
+        fusion={k: np.asarray(v, dtype=float) for k, v in s.get("fusion", {}).items()},
     )
     entries = []
     for e in data["entries"]:
@@ -557,7 +557,7 @@ def from_json_dict(data: dict) -> MotionLibrary:
                 cluster=int(e["cluster"]),
                 exemplar=str(e["exemplar"]),
                 members=tuple(e["members"]),
-                features=np.asarray(e["features"], dtype=float),
+                representations=_representations(e, settings.model),
                 dmp=DMP(
                     weights=np.asarray(d["weights"], dtype=float),
                     y0=np.asarray(d["y0"], dtype=float),
@@ -599,6 +599,43 @@ def segmentation_for(dataset: Dataset) -> SegmentationSettings | None:
     return None if dataset.presegmented else settings_for(dataset)
 
 
+def library_settings(
+    model: str,
+    channels: Sequence[str],
+    segmentation: SegmentationSettings | None,
+    defaults: dict,
+    *,
+    segments: Sequence[Segment],
+    fps: float | None = None,
+    given: dict[str, Settings] | None = None,
+    **options,
+) -> LibrarySettings:
+    """The settings of a ``model`` library: the fit settings of every model its distance uses
+    from ``given`` {model id: settings} where there, else the data set's ``defaults``; the DMP
+    features' and HMMs' settings likewise (every library stores exemplar DMPs and HMMs); the
+    standardiser fitted over ``segments``; ``options`` other :class:`LibrarySettings` fields
+    (``generation_ridge``, ``novelty_factor``)."""
+    given = dict(given or {})
+    chosen = {
+        m.id: given.get(m.id) or m.fit_settings.resolve(defaults, m.id)
+        for m in {*distance_models(model), MODEL_BY_ID["dmp"], MODEL_BY_ID["hmm"]}
+    }
+    dmp, hmm = chosen.pop("dmp"), chosen.pop("hmm")
+    return LibrarySettings(
+        model=model,
+        channels=tuple(channels),
+        segmentation=segmentation,
+        n_basis=dmp.n_basis,
+        feature_ridge=dmp.ridge,
+        canonical=dmp.canonical,
+        hmm=hmm.fit_options(),
+        standardiser=Standardiser.fit([s.values for s in segments]),
+        fps=fps,
+        model_settings=chosen,
+        **options,
+    )
+
+
 def library_from_dataset(
     dataset: Dataset,
     model: str = "dmp",
@@ -614,8 +651,9 @@ def library_from_dataset(
     assets build theirs from the stored assets instead (same steps, any config).
     """
     from motion.affinity import affinity_propagation
+    from motion.models import fit_and_compare
     from motion.segmentation import segment_dataset
-    from motion.similarity import negative_euclidean
+    from motion.sweep import numeric_preference
 
     if recording_ids is not None:
         keep = set(recording_ids)
@@ -624,38 +662,21 @@ def library_from_dataset(
         )
     segmentation = segmentation_for(dataset)
     segments = segment_dataset(dataset, segmentation or SegmentationSettings())
-    dmp_settings = DMPSettings.resolve(dataset.defaults, "dmp")
-    settings = LibrarySettings(
-        model=model,
-        channels=dataset.channels,
-        segmentation=segmentation,
-        n_basis=dmp_settings.n_basis,
-        feature_ridge=dmp_settings.ridge,
-        canonical=dmp_settings.canonical,
-        hmm=HMMSettings.resolve(dataset.defaults, "hmm").fit_options(),
-        standardiser=Standardiser.fit([s.values for s in segments]),
-        fps=dataset.fps,
+    fitted = fit_and_compare(MODEL_BY_ID[model], segments, dataset.defaults, dataset.channels)
+    settings = library_settings(
+        model, dataset.channels, segmentation, dataset.defaults, segments=segments, fps=dataset.fps
     )
-    features = np.stack([_features(settings, s.times, s.values) for s in segments])
-    motion_model = MODEL_BY_ID[model]
-    hmms = None
-    if model == "dmp":
-        S = negative_euclidean(features)
-    else:
-        fit_settings = motion_model.fit_settings.resolve(dataset.defaults, model)
-        hmms = motion_model.fit(segments, fit_settings, dataset.channels)
-        distance = motion_model.similarity_settings.resolve(dataset.defaults, model)
-        S, _ = motion_model.similarity(hmms, segments, distance)
+    S = fitted[model][1].matrix
     ap = APSettings.resolve(dataset.defaults, model, preference=preference)
     value, _ = numeric_preference(S, ap.preference, **ap.options())
     result = affinity_propagation(S, **{**ap.params(), "preference": value})
+    hmms = fitted["hmm"][0] if "hmm" in fitted else None
     return build_library(
         dataset.name,
         segments,
         result.labels,
         result.exemplars,
         settings,
-        features=features,
         hmms=hmms,
         provenance={
             "built_by": "motion.library.library_from_dataset",

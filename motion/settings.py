@@ -9,7 +9,7 @@ readers:
 
 - the library's functions (their keyword defaults are these fields, e.g. ``DMPSettings.n_basis``);
 - ``dataset.toml`` ``[defaults]``: every field of the stages a table covers
-  (:data:`DATASET_TABLES`) can be given there, anything else is refused
+  (:func:`dataset_tables`) can be given there, anything else is refused
   (:func:`check_dataset_defaults`);
 - the Dagster configs, built from the fields by ``assets_defs.config.settings_config``.
 
@@ -44,6 +44,7 @@ def setting(
 PREFERENCE_MODES = ("median", "min", "silhouette")
 HMM_SCALINGS = ("self-tuning", "none")  # see motion.hmm.scale_distances
 CANONICAL_SYSTEMS = ("second-order", "first-order")  # see motion.dmp
+FUSED_NORMALISATIONS = ("median", "rank")  # see motion.models.fused
 
 
 def check_preference(value: Any) -> str:
@@ -205,6 +206,35 @@ class HMMDistanceSettings(Settings):
 
 
 @dataclass(frozen=True)
+class TrajectorySettings(Settings):
+    """The standardised trajectory of each segment; see :mod:`motion.trajectory`."""
+
+    n_frames: int = setting(50, "frames each segment is resampled to", ge=2)
+
+
+@dataclass(frozen=True)
+class DTWSettings(Settings):
+    """Multichannel DTW between standardised trajectories; see :mod:`motion.dtw`."""
+
+    n_frames: int = setting(50, "frames each segment is resampled to", ge=2)
+    band: float = setting(
+        0.1, "Sakoe-Chiba band: the largest time shift, as a share of n_frames", ge=0, lt=1
+    )
+
+
+@dataclass(frozen=True)
+class FusedSettings(Settings):
+    """How the fused model combines the other models' similarities; see motion.models.fused."""
+
+    normalisation: str = setting(
+        "median",
+        "'median': each model's distances divided by the median of its off-diagonal ones; "
+        "'rank': each replaced by its rank among them (0..1)",
+        choices=FUSED_NORMALISATIONS,
+    )
+
+
+@dataclass(frozen=True)
 class APSettings(Settings):
     """Affinity Propagation (defaults: Frey & Dueck's reference implementation)."""
 
@@ -250,22 +280,34 @@ class NoSettings(Settings):
 
 
 # What each dataset.toml table can set: [defaults] applies to every branch, [defaults.<model>]
-# to one model's branch only (it wins over [defaults] there).
-_MODEL_BRANCH = (APSettings, KMedoidsSettings)
-DATASET_TABLES: dict[str, tuple[type[Settings], ...]] = {
-    "defaults.dmp": (DMPSettings, DMPSimilaritySettings, KMeansSettings, *_MODEL_BRANCH),
-    "defaults.hmm": (HMMSettings, HMMDistanceSettings, *_MODEL_BRANCH),
-}
-DATASET_TABLES["defaults"] = (
-    SegmentationSettings,
-    *dict.fromkeys(c for table in DATASET_TABLES.values() for c in table),
-)
-MODEL_TABLES = ("dmp", "hmm")
+# to one model's branch only (it wins over [defaults] there). Built from the model registry
+# (motion.models), which imports this module: hence a function.
+BRANCH_SETTINGS = (APSettings, KMedoidsSettings)  # every model's branch takes these
+
+
+def dataset_tables() -> dict[str, tuple[type[Settings], ...]]:
+    """Table name -> the settings classes whose fields it takes: ``defaults.<model>`` per
+    registered model, and ``defaults`` all of them plus the segmentation."""
+    from motion.models import MOTION_MODELS
+
+    tables = {f"defaults.{m.id}": m.settings_classes for m in MOTION_MODELS}
+    tables["defaults"] = (
+        SegmentationSettings,
+        *dict.fromkeys(c for table in tables.values() for c in table),
+    )
+    return tables
+
+
+def model_tables() -> tuple[str, ...]:
+    """The ``[defaults.<model>]`` sub-tables a ``dataset.toml`` may have: the model ids."""
+    from motion.models import MODEL_IDS
+
+    return MODEL_IDS
 
 
 def dataset_keys(table: str) -> list[str]:
     """The keys a ``dataset.toml`` table takes, sorted."""
-    return sorted({name for cls in DATASET_TABLES[table] for name in cls.names()})
+    return sorted({name for cls in dataset_tables()[table] for name in cls.names()})
 
 
 def lookup_default(defaults: Mapping, key: str, fallback=None, model: str | None = None):
@@ -281,9 +323,10 @@ def check_dataset_defaults(defaults: Mapping) -> list[str]:
     """Problems with a ``dataset.toml`` ``[defaults]`` table (empty if none), each naming the
     table and the key: a key no setting of that table has (with the closest name), or a value
     a setting of that name refuses."""
-    tables = {"defaults": {k: v for k, v in defaults.items() if k not in MODEL_TABLES}}
+    models = model_tables()
+    tables = {"defaults": {k: v for k, v in defaults.items() if k not in models}}
     problems = []
-    for model in MODEL_TABLES:
+    for model in models:
         if model in defaults:
             if not isinstance(defaults[model], Mapping):
                 problems.append(f"[defaults.{model}] must be a table")
@@ -292,7 +335,7 @@ def check_dataset_defaults(defaults: Mapping) -> list[str]:
     for table, values in tables.items():
         keys = dataset_keys(table)
         for key, value in values.items():
-            owners = [cls for cls in DATASET_TABLES[table] if key in cls.names()]
+            owners = [cls for cls in dataset_tables()[table] if key in cls.names()]
             if not owners:
                 close = difflib.get_close_matches(key, keys, n=1)
                 hint = f" (did you mean {close[0]!r}?)" if close else ""

@@ -19,8 +19,8 @@ import os
 
 import dagster as dg
 
+from assets_defs.partitions import HASH_KEY, PARTITIONS_NAME, dataset_fingerprint, datasets
 from motion.capture import list_datasets
-from pipelines.partitions import HASH_KEY, PARTITIONS_NAME, dataset_fingerprint, datasets
 from resources.paths import data_root
 
 SCHEDULE_CRON = os.environ.get("MOTION_SCHEDULE_CRON", "0 2 * * *")

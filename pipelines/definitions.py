@@ -5,12 +5,12 @@ import dagster as dg
 from assets_defs.capture import capture
 from assets_defs.checks import CHECKS
 from assets_defs.clustering import clustering_assets
-from assets_defs.comparison import dmp_vs_hmm
-from assets_defs.dmp import dmp_models, dmp_similarity
+from assets_defs.comparison import model_agreement
 from assets_defs.evaluation import evaluation_asset
-from assets_defs.experiments import experiments_dmp, experiments_hmm
-from assets_defs.hmm import hmm_models, hmm_similarity
-from assets_defs.library import generated_dmp, motion_library_asset
+from assets_defs.experiments import experiments_asset
+from assets_defs.library import generation_asset, motion_library_asset
+from assets_defs.models import models_asset, similarity_asset
+from assets_defs.partitions import register_at_load
 from assets_defs.results import results, results_report
 from assets_defs.segments import segments
 from assets_defs.subset_check import subset_then_full_asset
@@ -18,7 +18,6 @@ from assets_defs.sweeps import preference_sweep_asset
 from motion.models import MOTION_MODELS, MotionModel
 from pipelines.automation import sensor_and_schedule
 from pipelines.executors import executor_from_environment, one_library_thread
-from pipelines.partitions import register_at_load
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import storage_dir
@@ -26,29 +25,27 @@ from resources.stored_values import StoredValues
 
 
 def model_assets(model: MotionModel) -> list[dg.AssetsDefinition]:
-    """What every motion model gets after its similarity: AP and the baselines that apply, the
-    preference sweep, the subset check, the evaluation table and the exemplar library."""
+    """What every motion model gets: its models and similarity, AP and the baselines that
+    apply, the preference sweep, the subset check, the evaluation table, the experiments, the
+    regeneration of its exemplars (by their DMPs) and the exemplar library."""
     return [
+        models_asset(model),
+        similarity_asset(model),
         *clustering_assets(model.id, has_features=model.has_features),
         preference_sweep_asset(model.id),
         subset_then_full_asset(model.id),
         evaluation_asset(model.id, has_features=model.has_features),
-        motion_library_asset(model.id),
+        experiments_asset(model),
+        generation_asset(model),
+        motion_library_asset(model),
     ]
 
 
 ASSETS = [
     capture,
     segments,
-    dmp_models,
-    dmp_similarity,
-    hmm_models,
-    hmm_similarity,
     *(asset for model in MOTION_MODELS for asset in model_assets(model)),
-    generated_dmp,  # DMPs generate by rollout (an HMM only by sampling: MotionLibrary.sample)
-    dmp_vs_hmm,
-    experiments_dmp,
-    experiments_hmm,
+    model_agreement,
     results,
     results_report,
 ]

@@ -31,10 +31,11 @@ import time
 
 import dagster as dg
 
+from assets_defs.partitions import register_datasets
 from motion.capture import list_datasets
+from motion.models import MODEL_IDS
 from pipelines.definitions import ASSETS, defs, everything_job
 from pipelines.executors import step_threads
-from pipelines.partitions import register_datasets
 from resources.mlflow_tracking import experiment_id_of, runs_page
 from resources.paths import (
     dagster_home,
@@ -113,6 +114,11 @@ def main(argv: list[str] | None = None) -> int:
         experiment_id = None
     ui = mlflow_ui_address(default_tracking_uri())
     mlflow_page = runs_page(ui, experiment_id) if experiment_id else ui
+    report = docs_dir() / "results.md"
+    if report.exists():
+        for line in report.read_text().splitlines():
+            if line.startswith("**Headline model"):
+                print(f"\n{line.strip('*')}")
     print(
         "\nNext:\n"
         f"  {docs_dir() / 'results.md'}: the report\n"
@@ -248,7 +254,7 @@ def print_tables(result, name: str) -> None:
         for event in result.all_events
         if event.event_type_value == "ASSET_MATERIALIZATION"
     }
-    for model in ("dmp", "hmm"):
+    for model in MODEL_IDS:
         if f"evaluation_{model}" not in done:
             print(f"\n{name} · {model.upper()} models: not materialized (see FAILED below)")
             continue

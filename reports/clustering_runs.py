@@ -17,7 +17,7 @@ from reports import plots
 from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 
-# the MLflow `features` tag of each model's clusterings: the paper's DMP weights, or the HMMs
+# the MLflow `features` tag of each model's clusterings (e.g. the paper's DMP weights: "paper")
 MODEL_FEATURES = {m.id: m.features_tag for m in MOTION_MODELS}
 
 

@@ -160,13 +160,12 @@ def close(*figures) -> None:
 
 
 def variant_bars(rows: pd.DataFrame, title: str, algorithms=("ap-median", "ap-true-k")):
-    """ARI of the ``algorithms`` (grouped bars) for every feature variant of the DMP rows."""
-    dmp = rows[rows["model"] == "dmp"]
-    table = dmp[dmp["algorithm"].isin(algorithms)].pivot(
-        index="features", columns="algorithm", values="ari"
-    )
-    table = table.reindex(dmp["features"].unique())
-    fig, ax = plt.subplots(figsize=(1.6 + 0.9 * len(table), 3.0))
+    """ARI of the ``algorithms`` (grouped bars) for every experiment variant ("features") of
+    every model that has more than one."""
+    varied = rows.groupby("model")["features"].transform("nunique") > 1
+    chosen = rows[varied & rows["algorithm"].isin(algorithms)]
+    table = chosen.pivot_table(index="features", columns="algorithm", values="ari", sort=False)
+    fig, ax = plt.subplots(figsize=(1.6 + 0.9 * max(len(table), 1), 3.0))
     width = 0.8 / max(len(table.columns), 1)
     for number, algorithm in enumerate(table.columns):
         ax.bar(np.arange(len(table)) + number * width, table[algorithm], width, label=algorithm)
@@ -174,8 +173,50 @@ def variant_bars(rows: pd.DataFrame, title: str, algorithms=("ap-median", "ap-tr
     ax.tick_params(axis="x", labelsize=7, rotation=20)
     ax.set_ylim(0, 1)
     ax.set_ylabel("ARI")
+    if len(table.columns):
+        ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=9)
+    return fig
+
+
+def model_bars(rows: pd.DataFrame, title: str):
+    """Per motion model, on its configured similarity (each model's first "features"): ARI of
+    AP at the median, AP at the true K and the best baseline at the true K."""
+    first = rows.groupby("model", sort=False)["features"].transform("first")
+    configured = rows[rows["features"] == first]
+    models = list(configured["model"].unique())
+    bars = {"AP median": [], "AP at true K": [], "best baseline at K": []}
+    for model in models:
+        mine = configured[configured["model"] == model].set_index("algorithm")["ari"]
+        baselines = mine[mine.index.str.endswith("-true-k") & (mine.index != "ap-true-k")]
+        bars["AP median"].append(mine.get("ap-median", np.nan))
+        bars["AP at true K"].append(mine.get("ap-true-k", np.nan))
+        bars["best baseline at K"].append(baselines.max() if len(baselines) else np.nan)
+    fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(models), 3.0))
+    width = 0.8 / len(bars)
+    for number, (name, values) in enumerate(bars.items()):
+        ax.bar(np.arange(len(models)) + number * width, values, width, label=name)
+    ax.set_xticks(np.arange(len(models)) + width, models)
+    ax.set_ylim(min(0.0, float(np.nanmin(bars["AP median"] + [0.0])) - 0.05), 1.05)
+    ax.set_ylabel("ARI")
     ax.legend(fontsize=7)
     ax.set_title(title, fontsize=9)
+    return fig
+
+
+def sweep_curves(tables: dict[str, pd.DataFrame], title: str):
+    """Clusters against the preference, one panel per model (each has its own preference
+    scale), from the preference sweeps' tables."""
+    fig, axes = plt.subplots(1, len(tables), figsize=(2.6 * len(tables), 2.6), squeeze=False)
+    for ax, (model, table) in zip(axes[0], tables.items(), strict=True):
+        ax.plot(-table["preference"].to_numpy(), table["n_clusters"].to_numpy(), ".-", ms=3)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("-preference", fontsize=8)
+        ax.set_title(model, fontsize=9)
+        ax.tick_params(labelsize=7)
+    axes[0][0].set_ylabel("clusters", fontsize=8)
+    fig.suptitle(title, fontsize=9)
     return fig
 
 

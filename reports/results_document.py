@@ -18,13 +18,18 @@ from pathlib import Path
 import pandas as pd
 
 from motion.dmp import RIDGE
+from motion.models import MODEL_IDS
 from motion.sweep import PreferenceSweep
 from resources.locks import exclusive
 
 # The ARIs a feature variant is judged on, against the paper's features on the same data set.
 VERDICT_ALGORITHMS = ("ap-median", "ap-true-k")
-# The HMM rows of the paper's distance (eq. 4, unscaled): what a scaling is judged against.
-HMM_REFERENCE = "hmm, none"
+# The headline rule (README, "Which answer to believe"): the model with the highest mean over
+# the data sets of the mean ARI of VERDICT_ALGORITHMS on its configured similarity, among the
+# models that are on no data set more than HEADLINE_MARGIN below the reference model there
+# (the paper's DMP weights, first in the registry).
+HEADLINE_REFERENCE = MODEL_IDS[0]
+HEADLINE_MARGIN = 0.05
 # An ARI difference smaller than this is a tie.
 TIE = 0.005
 COLUMNS = ["features", "algorithm", "n_clusters", "ari", "nmi", "purity", "seconds", "note"]
@@ -132,17 +137,19 @@ def _headline(paper: pd.DataFrame) -> list[str]:
     ]
 
 
-def variant_verdict(
-    all_rows: pd.DataFrame, model: str = "dmp", reference: str = "paper"
-) -> tuple[pd.DataFrame, list[str]]:
-    """Each feature variant of ``model`` against its ``reference`` variant (the paper's: DMP
-    weights, or the HMM distance of eq. (4) unscaled, ``"hmm, none"``), data set by data set.
+def variant_verdict(all_rows: pd.DataFrame, model: str) -> tuple[pd.DataFrame, list[str]]:
+    """Each experiment variant of ``model`` against its configured similarity (the model's
+    first ``features``: the DMP's paper weights, the HMM's configured scaling), data set by
+    data set.
 
     Returns a table (variant x data set: the mean ARI difference over
     :data:`VERDICT_ALGORITHMS`) and the variants that win (difference > :data:`TIE`) on more
     than one data set and lose on none: the ones that deserve to be defaults.
     """
     mine = all_rows[(all_rows["model"] == model) & all_rows["algorithm"].isin(VERDICT_ALGORITHMS)]
+    if mine.empty:
+        return pd.DataFrame(), []
+    reference = mine["features"].iloc[0]
     mean_ari = mine.groupby(["dataset", "features"])["ari"].mean().unstack("dataset")
     if reference not in mean_ari.index or len(mean_ari) < 2:
         return pd.DataFrame(), []
@@ -153,6 +160,36 @@ def variant_verdict(
     table["wins"], table["losses"] = wins, losses
     recommended = [v for v in table.index if wins[v] > 1 and losses[v] == 0]
     return table.reset_index(), recommended
+
+
+def model_scores(all_rows: pd.DataFrame) -> pd.DataFrame:
+    """Model x data set: the mean ARI of :data:`VERDICT_ALGORITHMS` on each model's configured
+    similarity (its first ``features``)."""
+    first = all_rows.groupby("model", sort=False)["features"].transform("first")
+    configured = all_rows[(all_rows["features"] == first)]
+    chosen = configured[configured["algorithm"].isin(VERDICT_ALGORITHMS)]
+    table = chosen.groupby(["model", "dataset"], sort=False)["ari"].mean().unstack("dataset")
+    return table.reindex([m for m in MODEL_IDS if m in table.index])
+
+
+def headline_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, str | None]:
+    """The headline rule applied to the experiment rows of every data set: a table (model x
+    data set scores, their mean, the worst difference to the reference model, whether the
+    model qualifies) and the headline model (None when no model has every data set's rows)."""
+    scores = model_scores(all_rows)
+    if scores.empty or HEADLINE_REFERENCE not in scores.index:
+        return pd.DataFrame(), None
+    complete = scores.dropna()
+    table = scores.copy()
+    table["mean"] = scores.mean(axis=1)
+    table["worst vs reference"] = (scores - scores.loc[HEADLINE_REFERENCE]).min(axis=1)
+    table["qualifies"] = table.index.isin(complete.index) & (
+        table["worst vs reference"] >= -HEADLINE_MARGIN
+    )
+    qualified = table[table["qualifies"]]
+    headline = str(qualified["mean"].idxmax()) if len(qualified) else None
+    table["headline"] = [model == headline for model in table.index]
+    return table.reset_index(), headline
 
 
 def label_free_rows(rows: pd.DataFrame, sweeps: dict[str, PreferenceSweep]) -> pd.DataFrame:
@@ -349,15 +386,26 @@ def summary_table(all_rows: pd.DataFrame) -> pd.DataFrame:
 
 
 def _summary(all_rows: pd.DataFrame) -> list[str]:
-    verdict, recommended = variant_verdict(all_rows)
+    headline_table, headline = headline_verdict(all_rows)
     lines = [
         "## Summary",
         "",
-        f"DMP rows use the default features (`paper`: weights only, ridge {RIDGE:g}, the data "
-        "set's n_basis); HMM rows the eq. (4) distance with the configured scaling (the "
-        'default `self-tuning`: see "HMM distance scaling").',
+        "One row per data set and motion model, on each model's configured similarity (DMP: "
+        f"the paper's weights, ridge {RIDGE:g}, the data set's n_basis; HMM: eq. (4) with the "
+        "configured scaling; trajectory, dtw, fused: their settings' defaults).",
         "",
         summary_table(all_rows).round(3).to_markdown(index=False),
+        "",
+        "## Which answer to believe: the headline model",
+        "",
+        "The rule, stated before the models were measured (README): the headline model is "
+        "the one with the highest mean over the data sets of the mean ARI of AP at the median "
+        "preference and at the true K, among the models that are on no data set more than "
+        f"{HEADLINE_MARGIN} below the paper's DMP weights there.",
+        "",
+        headline_table.round(3).to_markdown(index=False) if len(headline_table) else "(none)",
+        "",
+        f"**Headline model: `{headline}`.**" if headline else "No model qualifies.",
         "",
         "## What to believe without labels",
         "",
@@ -371,40 +419,32 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "K and the best algorithm there. The ARI columns need the labels; a user without "
         "them reads the K, silhouette and structure columns.",
         "",
-        believe_table(all_rows).round(3).to_markdown(index=False),
+        believe_table(all_rows)
+        .assign(headline=lambda table: table["model"] == headline)
+        .round(3)
+        .to_markdown(index=False),
         "",
         *_preference_lines(all_rows),
-        "## Feature variants",
+        "## Experiment variants",
         "",
-        "Mean ARI of AP at the median preference and at the true K, minus the same for the "
-        f"paper's features (ties within {TIE}). A variant becomes a default only when it wins on"
-        " more than one data set and loses on none.",
+        "Per model with variants (DMP feature variants, HMM distance scalings): mean ARI of AP "
+        "at the median preference and at the true K, minus the same for the model's "
+        f"configured similarity (ties within {TIE}). A variant becomes a default only when it "
+        "wins on more than one data set and loses on none.",
         "",
     ]
-    if len(verdict):
-        lines += [verdict.to_markdown(index=False), ""]
-        lines += [
-            "Variants that qualify: "
-            + (", ".join(f"`{v}`" for v in recommended) if recommended else "none")
-            + ".",
-            "",
-        ]
-    scaling, qualified = variant_verdict(all_rows, "hmm", HMM_REFERENCE)
-    if len(scaling):
-        lines += [
-            "## HMM distance scaling",
-            "",
-            "Mean ARI of AP at the median preference and at the true K on the HMM distances "
-            "with each scaling, minus the same for the paper's eq. (4) unscaled "
-            f"(`{HMM_REFERENCE}`; ties within {TIE}), by the same rule:",
-            "",
-            scaling.to_markdown(index=False),
-            "",
-            "Scalings that qualify: "
-            + (", ".join(f"`{v}`" for v in qualified) if qualified else "none")
-            + ".",
-            "",
-        ]
+    for model in all_rows["model"].unique():
+        verdict, recommended = variant_verdict(all_rows, model)
+        if len(verdict):
+            reference = all_rows[all_rows["model"] == model]["features"].iloc[0]
+            lines += [f"### {model} (against `{reference}`)", "", verdict.to_markdown(index=False)]
+            lines += [
+                "",
+                "Variants that qualify: "
+                + (", ".join(f"`{v}`" for v in recommended) if recommended else "none")
+                + ".",
+                "",
+            ]
     return lines
 
 

@@ -291,6 +291,15 @@ class MLflowTracking(dg.ConfigurableResource):
             client.set_terminated(parent_id, status="FINISHED")
             return parent_id
 
+    def tag_experiment(self, tags: dict[str, str]) -> None:
+        """Set tags on the experiment itself (e.g. ``headline_model``: what the report
+        believes), shown on MLflow's experiment page."""
+        with exclusive(self.lock_name()):
+            client = self._client()
+            experiment_id = self._experiment_id(client)
+            for key, value in tags.items():
+                client.set_experiment_tag(experiment_id, key, value)
+
     def _end(self, run_id: str, status: str, parent_id: str | None = None) -> None:
         with exclusive(self.lock_name()):
             client = self._client()

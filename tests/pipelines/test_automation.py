@@ -10,8 +10,8 @@ import dagster as dg
 import pytest
 
 from assets_defs.capture import capture
+from assets_defs.partitions import dataset_fingerprint
 from pipelines.definitions import dataset_sensor, nightly_reprocessing
-from pipelines.partitions import dataset_fingerprint
 from resources.stored_values import StoredValues
 
 KEEP_OPEN = []

@@ -1,0 +1,133 @@
+"""<id>_models and <id>_similarity for every motion model of the registry (motion.models): the
+segments (or, for a model that combines others, their similarities) become models, and the
+models the similarity matrix S with what the clusterings need beside it."""
+
+import time
+
+import dagster as dg
+import numpy as np
+
+from assets_defs.config import model_configs
+from assets_defs.partitions import datasets
+from motion.capture import Dataset
+from motion.models import MotionModel
+from motion.segmentation import Segmentation
+from motion.similarity import Similarity
+
+
+def _json_ready(metadata: dict) -> dict:
+    """Metadata values Dagster shows: lists and dicts as JSON, the rest as they are."""
+    return {
+        key: dg.MetadataValue.json(value) if isinstance(value, list | dict) else value
+        for key, value in metadata.items()
+    }
+
+
+def models_asset(model: MotionModel) -> dg.AssetsDefinition:
+    """The asset ``<id>_models``: ``model.fit`` on the segments with the run's settings."""
+    fit_config, _ = model_configs(model)
+    ins = {used: dg.AssetIn(f"{used}_similarity") for used in model.uses}
+
+    @dg.asset(
+        name=f"{model.id}_models",
+        partitions_def=datasets,
+        group_name=model.id,
+        ins=ins,
+        description=f"{model.description}: the fit of every segment.",
+    )
+    def fit(
+        context: dg.AssetExecutionContext,
+        config: fit_config,
+        capture: Dataset,
+        segments: Segmentation,
+        **upstream: Similarity,
+    ):
+        settings = config.settings(model.fit_settings, capture, model.id)
+        start = time.perf_counter()
+        models = model.fit(segments, settings, capture.channels, context.log.info, upstream)
+        seconds = time.perf_counter() - start
+        warnings = model.fit_warnings(models, segments) if model.fit_warnings else {}
+        if warnings:
+            context.log.warning(
+                f"{len(warnings)} {model.id} fit(s) not as configured: "
+                f"{dict(list(warnings.items())[:10])}"
+            )
+        context.add_output_metadata(
+            _json_ready(
+                {
+                    "models": len(models),
+                    **settings.params(),
+                    "seconds": round(seconds, 3),
+                    **model.describe_fit(models, segments),
+                    **({"fallback_fits": warnings} if model.fit_warnings else {}),
+                }
+            )
+        )
+        return models
+
+    return fit
+
+
+def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
+    """The asset ``<id>_similarity``: S (n, n) from the models, with the segments, the feature
+    vectors where the model has them and every setting that shaped S."""
+    _, similarity_config = model_configs(model)
+
+    @dg.asset(
+        name=f"{model.id}_similarity",
+        partitions_def=datasets,
+        group_name=model.id,
+        ins={"models": dg.AssetIn(f"{model.id}_models")},
+        description=f"S (n, n) of the {model.id} model: {model.description}.",
+    )
+    def similarity(
+        context: dg.AssetExecutionContext,
+        config: similarity_config,
+        capture: Dataset,
+        segments: Segmentation,
+        models,
+    ) -> Similarity:
+        settings = config.settings(model.similarity_settings, capture, model.id)
+        start = time.perf_counter()
+        found = model.similarity(models, segments, settings, context.log.info)
+        seconds = time.perf_counter() - start
+        S = found.matrix
+        distances = -S[~np.eye(len(S), dtype=bool)]
+        context.add_output_metadata(
+            {
+                "n": len(S),
+                "seconds": round(seconds, 3),
+                "distance_median": round(float(np.median(distances)), 5),
+                "distance_max": round(float(distances.max()), 5),
+                "negative_distances": int((distances < 0).sum()),
+                **settings.params(),
+            }
+        )
+        fit_settings = config.settings(model.fit_settings, capture, model.id)
+        return Similarity(
+            model=model.id,
+            matrix=S,
+            segments=segments,
+            features=found.features,
+            channels=capture.channels,
+            settings={
+                **segments.fit_settings(),
+                **_fit_settings(models, fit_settings),
+                **settings.params(),
+            },
+            defaults=capture.defaults,
+            unscaled_distances=found.unscaled_distances,
+        )
+
+    return similarity
+
+
+def _fit_settings(models, settings) -> dict:
+    """The settings the models were fitted with, as they record them: one object for the data
+    set with its ``settings``, or a list of models each with ``fit_settings()`` (a DMP, an HMM);
+    else the data set's (the similarity's config has no fit settings)."""
+    if hasattr(models, "settings"):
+        return models.settings.params()
+    first = models[0] if isinstance(models, list) and models else None
+    recorded = getattr(first, "fit_settings", None)
+    return recorded() if callable(recorded) else settings.params()

@@ -1,0 +1,185 @@
+"""The registry of motion models: one module per kind of model a segment becomes.
+
+Each module of this package (``dmp``, ``hmm``, ``trajectory``, ``dtw``, ``fused``) declares one
+:class:`MotionModel` as ``MODEL``: its settings (classes of :mod:`motion.settings`, the one
+settings source), how segments become models (``fit``), how models become the similarity S
+(n, n) and, where the model has them, Euclidean feature vectors (``similarity``), the
+experiment variants beside the configured setting, and how the exemplar library measures the
+distance of a new segment to each exemplar (``recognition``).
+
+The ``id`` is the asset suffix (``<id>_models``, ``ap_<id>``, ...), the MLflow ``model`` tag,
+the library's ``model`` and the ``dataset.toml`` sub-table ``[defaults.<id>]``. The pipeline
+builds every per-model asset by looping over :data:`MOTION_MODELS`; nothing outside a model's
+module names it. Adding a model: a module here with its ``MODEL``, its settings class in
+:mod:`motion.settings`, and one line in :data:`MOTION_MODELS` (README: "Adding a motion model").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from motion.segmentation import Segment
+from motion.settings import (
+    BRANCH_SETTINGS,
+    KMeansSettings,
+    NoSettings,
+    Settings,
+)
+
+Progress = Callable[[str], None] | None
+
+
+@dataclass(frozen=True)
+class Similarities:
+    """What a model's ``similarity`` returns: S (n, n), larger = more alike, diagonal 0;
+    ``features`` (n, d) the Euclidean vectors behind S where the model has them (Ward and
+    K-means use them), else None; ``unscaled_distances`` (n, n) the distances before a scaling
+    the model applies (kept so that experiments compare scalings without recomputing), else
+    None."""
+
+    matrix: np.ndarray
+    features: np.ndarray | None = None
+    unscaled_distances: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ExperimentVariant:
+    """One row group of a model's experiments: the similarity ``matrix`` (n, n) (and
+    ``features``) of a variant of the model, ``name`` its MLflow ``features`` tag and report
+    row, ``params`` the settings that make it a variant (e.g. ``n_basis``), ``seconds`` what
+    computing it took."""
+
+    name: str
+    matrix: np.ndarray
+    features: np.ndarray | None = None
+    params: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+@dataclass(frozen=True)
+class Recognition:
+    """How an exemplar library of this model measures distances.
+
+    ``represent(library_settings, segment)`` -> the array an entry stores for its exemplar
+    (None: the model needs nothing beyond the exemplar's HMM and DMP every entry holds);
+    ``distances(library, segment, known)`` -> (K,) the distance of ``segment`` to each entry's
+    exemplar, ``known`` a dict of what is already computed for this segment by model id (e.g.
+    its own HMM), filled in as it goes, so that a fused library computes each part once;
+    ``prepare(library, segments, known)`` -> the library's settings completed from the
+    training segments (``known`` one dict per segment), before the spreads are measured.
+    """
+
+    represent: Callable[[Any, Segment], np.ndarray | None]
+    distances: Callable[[Any, Segment, dict], np.ndarray]
+    prepare: Callable[[Any, Sequence[Segment], Sequence[dict]], Any] | None = None
+
+
+@dataclass(frozen=True)
+class MotionModel:
+    """A motion model. ``fit(segments, settings, channels, progress, upstream)`` -> its models
+    (one per segment, or one object for the data set), ``settings`` a ``fit_settings``
+    instance and ``upstream`` {model id: Similarity} of the models in ``uses``;
+    ``similarity(models, segments, settings, progress)`` -> :class:`Similarities`, ``settings``
+    a ``similarity_settings`` instance.
+
+    ``has_features``: whether it gives Euclidean feature vectors (Ward and K-means apply only
+    then); ``features_tag`` the MLflow ``features`` tag of its clusterings; ``library_uses`` the
+    models whose fitted models (``<id>_models``) the library reuses instead of fitting again;
+    ``describe_fit(models, segments)`` metadata of the models asset; ``fit_warnings(models,
+    segments)`` {segment id: what went wrong} for the asset check and the report;
+    ``variants(segments, similarity, models, defaults, progress)`` the experiment variants
+    beside the configured one (a list of :class:`ExperimentVariant`), ``variant_name(settings)``
+    the configured one's name where it is not ``features_tag``."""
+
+    id: str
+    description: str
+    fit_settings: type[Settings]
+    fit: Callable[..., Any]
+    similarity_settings: type[Settings]
+    similarity: Callable[..., Similarities]
+    has_features: bool
+    features_tag: str
+    recognition: Recognition
+    uses: tuple[str, ...] = ()
+    library_uses: tuple[str, ...] = ()
+    describe_fit: Callable[[Any, Sequence[Segment]], dict] = lambda models, segments: {}
+    fit_warnings: Callable[[Any, Sequence[Segment]], dict[str, str]] | None = None
+    variants: Callable[..., list[ExperimentVariant]] | None = None
+    variant_name: Callable[[Mapping], str] | None = None
+
+    def configured_variant(self, settings: Mapping) -> str:
+        """The experiment rows' ``features`` name of the configured similarity (settings: the
+        ones behind it): ``variant_name(settings)``, else ``features_tag``."""
+        return self.variant_name(settings) if self.variant_name else self.features_tag
+
+    @property
+    def settings_classes(self) -> tuple[type[Settings], ...]:
+        """Every settings class of this model's branch (its ``[defaults.<id>]`` table)."""
+        classes = [self.fit_settings, self.similarity_settings]
+        if self.has_features:
+            classes.append(KMeansSettings)
+        classes += list(BRANCH_SETTINGS)
+        return tuple(c for c in dict.fromkeys(classes) if c is not NoSettings)
+
+    def resolve(self, defaults: Mapping) -> tuple[Settings, Settings]:
+        """The fit and similarity settings from a data set's ``[defaults]`` table."""
+        return (
+            self.fit_settings.resolve(defaults, self.id),
+            self.similarity_settings.resolve(defaults, self.id),
+        )
+
+
+def _registry() -> tuple[MotionModel, ...]:
+    from motion.models import dmp, dtw, fused, hmm, trajectory
+
+    return (dmp.MODEL, hmm.MODEL, trajectory.MODEL, dtw.MODEL, fused.MODEL)
+
+
+MOTION_MODELS: tuple[MotionModel, ...] = _registry()
+MODEL_IDS = tuple(m.id for m in MOTION_MODELS)
+MODEL_BY_ID = {m.id: m for m in MOTION_MODELS}
+
+
+def in_dependency_order(models: Sequence[MotionModel]) -> list[MotionModel]:
+    """``models`` with every model after the models it ``uses``; ValueError on an unknown or
+    circular use."""
+    ordered: list[MotionModel] = []
+    by_id = {m.id: m for m in models}
+
+    def visit(model: MotionModel, path: tuple[str, ...]) -> None:
+        if model in ordered:
+            return
+        if model.id in path:
+            raise ValueError(f"models use each other in a circle: {' -> '.join(path)}")
+        for used in model.uses:
+            if used not in by_id:
+                raise ValueError(f"model {model.id!r} uses {used!r}, which is not registered")
+            visit(by_id[used], (*path, model.id))
+        ordered.append(model)
+
+    for model in models:
+        visit(model, ())
+    return ordered
+
+
+def fit_and_compare(
+    model: MotionModel, segments: Sequence[Segment], defaults: Mapping, channels=()
+) -> dict[str, tuple[Any, Similarities]]:
+    """Fit ``model`` and every model it uses on ``segments`` with a data set's ``defaults``
+    (without the pipeline): {model id: (its models, its Similarities)}, in dependency order."""
+    from motion.similarity import Similarity
+
+    done: dict[str, tuple[Any, Similarities]] = {}
+    for current in in_dependency_order([MODEL_BY_ID[m] for m in model.uses] + [model]):
+        fit_settings, similarity_settings = current.resolve(defaults)
+        upstream = {
+            used: Similarity(used, done[used][1].matrix, segments, done[used][1].features, ())
+            for used in current.uses
+        }
+        models = current.fit(segments, fit_settings, channels, None, upstream)
+        done[current.id] = (models, current.similarity(models, segments, similarity_settings))
+    return done

@@ -1,0 +1,108 @@
+"""Model ``dmp``: a Dynamic Movement Primitive per segment (:mod:`motion.dmp`, the paper's eqs.
+(1)-(3)); similarity minus the Euclidean distance between the stacked weight vectors; the
+experiments add the feature variants of :mod:`motion.experiments`."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from motion.dmp import DMP, feature_matrix, fit_dmp, reproduction_error
+from motion.experiments import FEATURE_VARIANTS, variant_features
+from motion.models import (
+    ExperimentVariant,
+    MotionModel,
+    Progress,
+    Recognition,
+    Similarities,
+)
+from motion.segmentation import Segment
+from motion.settings import DMPSettings, DMPSimilaritySettings
+from motion.similarity import negative_euclidean
+
+
+def fit_dmps(
+    segments: Sequence[Segment],
+    settings: DMPSettings,
+    channels=(),
+    progress: Progress = None,
+    upstream=None,
+) -> list[DMP]:
+    """A DMP (eqs. 1-3) per segment."""
+    return [fit_dmp(s.times, s.values, channels=channels, **settings.params()) for s in segments]
+
+
+def dmp_similarity(
+    models: list[DMP], segments, settings: DMPSimilaritySettings, progress: Progress = None
+) -> Similarities:
+    """S: minus the (squared) Euclidean distance between the weight vectors; the vectors."""
+    features = feature_matrix(models)
+    return Similarities(negative_euclidean(features, squared=settings.squared), features)
+
+
+def describe(models: list[DMP], segments) -> dict:
+    errors = [reproduction_error(m, s.values) for m, s in zip(models, segments, strict=True)]
+    return {
+        "features_per_model": int(models[0].feature_vector.size),
+        "reproduction_error_max": round(max(errors), 5),
+        "reproduction_error_median": round(float(np.median(errors)), 5),
+    }
+
+
+def variants(segments, similarity, models, defaults, progress: Progress = None):
+    """Every feature variant of :data:`motion.experiments.FEATURE_VARIANTS` but the paper's
+    (which is the configured similarity itself)."""
+    n_basis = models[0].n_basis
+    found = []
+    for number, variant in enumerate(FEATURE_VARIANTS[1:], start=2):
+        if progress is not None:
+            progress(f"feature variant {number}/{len(FEATURE_VARIANTS)}: {variant.name}")
+        start = time.perf_counter()
+        features = variant_features(list(segments), variant, n_basis)
+        found.append(
+            ExperimentVariant(
+                variant.name,
+                negative_euclidean(features),
+                features,
+                {"n_basis": variant.n_basis or n_basis, "ridge": variant.ridge},
+                time.perf_counter() - start,
+            )
+        )
+    return found
+
+
+def represent(settings, segment: Segment) -> np.ndarray:
+    """The clustering DMP weights of a segment, as the library's settings fit them."""
+    return fit_dmp(
+        segment.times,
+        segment.values,
+        n_basis=settings.n_basis,
+        ridge=settings.feature_ridge,
+        canonical=settings.canonical,
+    ).feature_vector
+
+
+def distances(library, segment: Segment, known: dict) -> np.ndarray:
+    """The paper's distance: Euclidean between clustering DMP weight vectors (channel units)."""
+    if "dmp" not in known:
+        known["dmp"] = represent(library.settings, segment)
+    exemplars = np.stack([e.representations["dmp"] for e in library.entries])
+    return np.linalg.norm(exemplars - known["dmp"], axis=1)
+
+
+MODEL = MotionModel(
+    id="dmp",
+    description="Dynamic Movement Primitive per segment (motion.dmp); similarity: minus the "
+    "Euclidean distance between the weight vectors",
+    fit_settings=DMPSettings,
+    fit=fit_dmps,
+    similarity_settings=DMPSimilaritySettings,
+    similarity=dmp_similarity,
+    has_features=True,
+    features_tag="paper",
+    recognition=Recognition(represent, distances),
+    describe_fit=describe,
+    variants=variants,
+)

@@ -1,0 +1,79 @@
+"""Model ``dtw``: multichannel (dependent) DTW with a Sakoe-Chiba band (:mod:`motion.dtw`)
+between the standardised trajectories of :mod:`motion.trajectory` (each segment resampled to
+``n_frames`` frames, each channel standardised over the data set); similarity minus the DTW
+distance. A precomputed distance only: AP, HAC (but Ward), K-medoids and spectral apply."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion.dtw import band_radius, dtw_distance_matrix, dtw_distances_to
+from motion.models import MotionModel, Progress, Recognition, Similarities
+from motion.segmentation import Segment
+from motion.settings import DTWSettings, NoSettings
+from motion.trajectory import Standardiser, standardised_trajectory
+
+
+def fit_series(
+    segments: Sequence[Segment],
+    settings: DTWSettings,
+    channels=(),
+    progress: Progress = None,
+    upstream=None,
+) -> DTWSeries:
+    """Per segment its standardised trajectory (n_frames, C), and the band it is compared in
+    (the radius travels with the series: see :func:`dtw_similarity`)."""
+    standardiser = Standardiser.fit([s.values for s in segments])
+    series = [standardised_trajectory(s.values, standardiser, settings.n_frames) for s in segments]
+    return DTWSeries(tuple(series), band_radius(settings.n_frames, settings.band), settings)
+
+
+@dataclass(frozen=True)
+class DTWSeries:
+    """The standardised series of a data set's segments, each (n_frames, C), and ``radius``,
+    the Sakoe-Chiba band in frames they are compared in (from ``settings``)."""
+
+    series: tuple[np.ndarray, ...]
+    radius: int
+    settings: DTWSettings
+
+    def __len__(self) -> int:
+        return len(self.series)
+
+
+def dtw_similarity(
+    models: DTWSeries, segments, settings: NoSettings, progress: Progress = None
+) -> Similarities:
+    """S: minus the DTW distance between every two series, within their band."""
+    return Similarities(-dtw_distance_matrix(models.series, models.radius))
+
+
+def represent(settings, segment: Segment) -> np.ndarray:
+    n_frames = settings.model_settings["dtw"].n_frames
+    return standardised_trajectory(segment.values, settings.standardiser, n_frames)
+
+
+def distances(library, segment: Segment, known: dict) -> np.ndarray:
+    dtw = library.settings.model_settings["dtw"]
+    if "dtw" not in known:
+        known["dtw"] = represent(library.settings, segment)
+    exemplars = [e.representations["dtw"] for e in library.entries]
+    return dtw_distances_to(known["dtw"], exemplars, band_radius(dtw.n_frames, dtw.band))
+
+
+MODEL = MotionModel(
+    id="dtw",
+    description="multichannel DTW (Sakoe-Chiba band) between the standardised trajectories "
+    "(motion.dtw); similarity: minus the DTW distance",
+    fit_settings=DTWSettings,
+    fit=fit_series,
+    similarity_settings=NoSettings,
+    similarity=dtw_similarity,
+    has_features=False,
+    features_tag="dtw",
+    recognition=Recognition(represent, distances),
+    describe_fit=lambda models, segments: {"band_radius_frames": models.radius},
+)

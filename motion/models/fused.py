@@ -1,0 +1,166 @@
+"""Model ``fused``: the other models' similarities combined into one.
+
+Each component's distances D_c = -S_c (off the diagonal) are put on one footing, then averaged:
+``normalisation`` 'median' divides D_c by the median of its off-diagonal values; 'rank' replaces
+each value by its rank among them, scaled to 0..1. The mean over components is the fused
+distance, and minus it the similarity. No single representation wins on every kind of motion
+(DMP weights on pen strokes, trajectories and DTW on arm gestures, HMMs on noisy sensor data);
+the fusion is meant never to be the worst of its parts. A precomputed distance only: AP, HAC
+(but Ward), K-medoids and spectral apply.
+
+The library recognises with the same construction: each component's library distance from the
+new segment to every exemplar, normalised by that component's distances over the training
+segments (their median, or their empirical distribution for 'rank', kept as
+``FUSION_QUANTILES`` quantiles in the library), averaged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.stats import rankdata
+
+from motion.models import MotionModel, Progress, Recognition, Similarities
+from motion.segmentation import Segment
+from motion.settings import FusedSettings, NoSettings
+
+COMPONENTS = ("dmp", "hmm", "trajectory", "dtw")
+FUSION_QUANTILES = 101  # 0 %, 1 %, ..., 100 % of each component's training distances
+
+
+@dataclass(frozen=True)
+class Fusion:
+    """The fused model of a data set: ``components`` the model ids, ``distances`` (n, n) each
+    one's distances after ``normalisation``, in the order of ``components``."""
+
+    components: tuple[str, ...]
+    distances: tuple[np.ndarray, ...]
+    settings: FusedSettings
+
+    @property
+    def normalisation(self) -> str:
+        return self.settings.normalisation
+
+    def __len__(self) -> int:
+        return len(self.distances[0]) if self.distances else 0
+
+
+def normalised(distances: np.ndarray, normalisation: str) -> np.ndarray:
+    """``distances`` (n, n) on a common footing (see the module docstring); diagonal 0."""
+    n = len(distances)
+    off = ~np.eye(n, dtype=bool)
+    if normalisation == "median":
+        scale = np.median(np.abs(distances[off])) if n > 1 else 1.0
+        result = distances / (scale if scale > 0 else 1.0)
+    elif normalisation == "rank":
+        upper = np.triu_indices(n, 1)
+        ranks = np.zeros_like(distances, dtype=float)
+        if len(upper[0]):
+            ranks[upper] = rankdata(distances[upper]) / len(upper[0])
+        result = ranks + ranks.T
+    else:
+        raise ValueError(f"normalisation must be 'median' or 'rank', got {normalisation!r}")
+    result = np.array(result, dtype=float)
+    np.fill_diagonal(result, 0.0)
+    return result
+
+
+def fit_fusion(
+    segments: Sequence[Segment],
+    settings: FusedSettings,
+    channels=(),
+    progress: Progress = None,
+    upstream: Mapping | None = None,
+) -> Fusion:
+    """The components' normalised distances, from ``upstream`` {model id: Similarity} (the
+    segments in the same order as ``segments``)."""
+    upstream = upstream or {}
+    missing = [c for c in COMPONENTS if c not in upstream]
+    if missing:
+        raise ValueError(f"the fused model needs the similarities of {list(missing)}")
+    ids = [s.segment_id for s in segments]
+    parts = []
+    for component in COMPONENTS:
+        similarity = upstream[component]
+        if similarity.segment_ids != ids:
+            raise ValueError(f"{component}_similarity holds other segments than `segments`")
+        distances = -np.asarray(similarity.matrix, dtype=float)
+        np.fill_diagonal(distances, 0.0)
+        parts.append(normalised(distances, settings.normalisation))
+    return Fusion(COMPONENTS, tuple(parts), settings)
+
+
+def fused_similarity(
+    models: Fusion, segments, settings: NoSettings, progress: Progress = None
+) -> Similarities:
+    """S: minus the mean of the components' normalised distances."""
+    return Similarities(-np.mean(np.stack(models.distances), axis=0))
+
+
+# ---------------------------------------------------------------------------------------------
+# Recognition
+
+
+def _component_models():
+    from motion.models import MODEL_BY_ID
+
+    return [MODEL_BY_ID[c] for c in COMPONENTS]
+
+
+def normalise_distances(values: np.ndarray, quantiles: np.ndarray, normalisation: str):
+    """Library distances ``values`` of one component on the footing of its training distances
+    (their ``quantiles``): over the median, or the share of training distances below."""
+    quantiles = np.asarray(quantiles, dtype=float)
+    if normalisation == "median":
+        median = quantiles[len(quantiles) // 2]
+        return values / (median if median > 0 else 1.0)
+    return np.interp(values, quantiles, np.linspace(0.0, 1.0, len(quantiles)))
+
+
+def prepare(library, segments: Sequence[Segment], known: Sequence[dict]):
+    """The library's settings with each component's distribution of library distances over
+    the training segments (every segment to every exemplar)."""
+    fusion = {}
+    for model in _component_models():
+        values = np.concatenate(
+            [
+                model.recognition.distances(library, s, k)
+                for s, k in zip(segments, known, strict=True)
+            ]
+        )
+        fusion[model.id] = np.quantile(values, np.linspace(0.0, 1.0, FUSION_QUANTILES))
+    return replace(library.settings, fusion=fusion)
+
+
+def distances(library, segment: Segment, known: dict) -> np.ndarray:
+    normalisation = library.settings.model_settings["fused"].normalisation
+    parts = [
+        normalise_distances(
+            model.recognition.distances(library, segment, known),
+            library.settings.fusion[model.id],
+            normalisation,
+        )
+        for model in _component_models()
+    ]
+    return np.mean(parts, axis=0)
+
+
+MODEL = MotionModel(
+    id="fused",
+    description="the other models' distances, each normalised (median or rank), averaged",
+    fit_settings=FusedSettings,
+    fit=fit_fusion,
+    similarity_settings=NoSettings,
+    similarity=fused_similarity,
+    has_features=False,
+    features_tag="fused",
+    recognition=Recognition(lambda settings, segment: None, distances, prepare),
+    uses=COMPONENTS,
+    library_uses=("hmm",),
+    describe_fit=lambda models, segments: {
+        "components": list(models.components),
+        "normalisation": models.normalisation,
+    },
+)

@@ -1,0 +1,196 @@
+"""Model ``hmm``: a diagonal Gaussian HMM per segment (:mod:`motion.hmm`) on channels
+standardised over the data set; similarity minus the symmetrised Monte-Carlo distance of eq.
+(4) after the configured scaling; the experiments add the other scalings.
+
+The library's distance (recognition) is the paper's symmetrised eq. (4), in nats per frame,
+between the HMM fitted to the new segment O and the exemplar's: the mean of
+``(1/T) [log P(O | own) - log P(O | exemplar)]`` (O itself in place of a sample of the own
+HMM) and ``(1/T') [log P(O' | exemplar) - log P(O' | own)]`` for O' a sample of the exemplar
+HMM (its own length, seeded by the cluster number, so the same every time). The second half is
+what stops a broad exemplar HMM, which explains any O fairly well, from attracting everything
+(measured on NATOPS: HMM library accuracy 0.16 one-sided, 0.37 symmetrised).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from motion.hmm import HMM, fit_hmm, hmm_distances, log_likelihoods, scale_distances
+from motion.hmm import sample as sample_hmm
+from motion.models import (
+    ExperimentVariant,
+    MotionModel,
+    Progress,
+    Recognition,
+    Similarities,
+)
+from motion.segmentation import Segment
+from motion.settings import HMM_SCALINGS, HMMDistanceSettings, HMMSettings
+from motion.trajectory import Standardiser
+
+EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of the HMM distance
+
+
+def fit_hmms(
+    segments: Sequence[Segment],
+    settings: HMMSettings,
+    channels=(),
+    progress: Progress = None,
+    upstream=None,
+) -> list[HMM]:
+    """A diagonal Gaussian HMM per segment, on values standardised per channel over all the
+    segments; a fit that cannot be made names its segment."""
+    standardise = Standardiser.fit([s.values for s in segments])
+    models = []
+    for number, segment in enumerate(segments):
+        try:
+            models.append(fit_hmm(standardise(segment.values), **settings.fit_options()))
+        except ValueError as error:
+            raise ValueError(f"segment {segment.segment_id}: {error}") from error
+        if progress is not None and ((number + 1) % 50 == 0 or number + 1 == len(segments)):
+            progress(f"fitted {number + 1} of {len(segments)} HMMs")
+    return models
+
+
+def hmm_unscaled_distances(
+    models: list[HMM], segments, settings: HMMDistanceSettings, progress: Progress = None
+) -> np.ndarray:
+    """The symmetrised Monte-Carlo distances of eq. (4) (n, n) between ``models`` of
+    ``segments`` (their lengths set the samples'), before any scaling."""
+    return hmm_distances(
+        models,
+        [s.n_frames for s in segments],
+        settings.n_samples,
+        settings.distance_seed,
+        sample_length=settings.sample_length,
+        progress=progress,
+    )
+
+
+def hmm_similarity(
+    models: list[HMM], segments, settings: HMMDistanceSettings, progress: Progress = None
+) -> Similarities:
+    """S: minus the symmetrised Monte-Carlo distance of eq. (4) after ``settings.scaling``
+    (:func:`motion.hmm.scale_distances`); no feature vectors; the unscaled distances beside."""
+    start = time.perf_counter()
+    unscaled = hmm_unscaled_distances(models, segments, settings, progress)
+    if progress is not None:
+        progress(f"{len(models)}^2 HMM distances in {time.perf_counter() - start:.1f} s")
+    return Similarities(-scale_distances(unscaled, settings.scaling), None, unscaled)
+
+
+def describe(models: list[HMM], segments) -> dict:
+    not_converged = [s.segment_id for s, m in zip(segments, models, strict=True) if not m.converged]
+    return {
+        "n_states": int(max(m.n_states for m in models)),
+        "converged": len(models) - len(not_converged),
+        "not_converged": not_converged,
+        "iterations_median": float(np.median([m.iterations for m in models])),
+        "warnings": {
+            s.segment_id: list(m.warnings)
+            for s, m in zip(segments, models, strict=True)
+            if m.warnings
+        },
+    }
+
+
+def fallback_fits(models: list[HMM], segments) -> dict[str, str]:
+    """The segments whose Baum-Welch fit collapsed with the configured number of states and
+    was replaced by one with fewer."""
+    return {
+        s.segment_id: f"{m.n_states} states (collapsed with {list(m.collapsed_states)})"
+        for s, m in zip(segments, models, strict=True)
+        if m.collapsed_states
+    }
+
+
+def variants(segments, similarity, models, defaults, progress: Progress = None):
+    """The other scalings of the same sampled distances (the same seeds)."""
+    used = similarity.settings.get("scaling")
+    found = []
+    for scaling in HMM_SCALINGS:
+        if scaling == used:
+            continue
+        start = time.perf_counter()
+        unscaled = similarity.unscaled_distances
+        if unscaled is None:  # stored before the unscaled distances were kept: sample again
+            settings = HMMDistanceSettings(
+                **{k: similarity.settings[k] for k in HMMDistanceSettings.names()}
+            )
+            unscaled = hmm_unscaled_distances(models, segments, settings)
+        found.append(
+            ExperimentVariant(
+                f"hmm, {scaling}",
+                -scale_distances(unscaled, scaling),
+                None,
+                {"scaling": scaling},
+                time.perf_counter() - start,
+            )
+        )
+    return found
+
+
+# ---------------------------------------------------------------------------------------------
+# Recognition
+
+
+def exemplar_sample(hmm: HMM, cluster: int) -> np.ndarray:
+    """The sequence (T, D) drawn from cluster ``cluster``'s exemplar HMM for the symmetrised
+    distance: ``hmm.n_frames`` frames, seeded by the cluster number (standardised units)."""
+    rng = np.random.default_rng(EXEMPLAR_SAMPLE_SEED + cluster)
+    return sample_hmm(hmm, hmm.n_frames, 1, rng)[0]
+
+
+def own_hmm(settings, values: np.ndarray) -> HMM:
+    """The HMM of a new segment (T, C), fitted as the library's settings say."""
+    return fit_hmm(settings.standardiser(values), **settings.hmm)
+
+
+def symmetrised_distances(
+    standardised: np.ndarray,
+    own: HMM,
+    exemplar_hmms: Sequence[HMM],
+    exemplar_samples: Sequence[np.ndarray],
+) -> np.ndarray:
+    """(K,) the symmetrised eq. (4) between a sequence's own HMM and each exemplar HMM (see
+    the module docstring); ``standardised`` (T, C) the sequence in the HMMs' units."""
+    scores = log_likelihoods([own, *exemplar_hmms], standardised[None])[0] / len(standardised)
+    forward = scores[0] - scores[1:]
+    backward = np.empty(len(exemplar_hmms))
+    for k, (hmm, drawn) in enumerate(zip(exemplar_hmms, exemplar_samples, strict=True)):
+        on_drawn = log_likelihoods([hmm, own], drawn[None])[0] / len(drawn)
+        backward[k] = on_drawn[0] - on_drawn[1]
+    return 0.5 * (forward + backward)
+
+
+def distances(library, segment: Segment, known: dict) -> np.ndarray:
+    if "hmm" not in known:
+        known["hmm"] = own_hmm(library.settings, segment.values)
+    return symmetrised_distances(
+        library.settings.standardiser(segment.values),
+        known["hmm"],
+        [e.hmm for e in library.entries],
+        library.exemplar_samples,
+    )
+
+
+MODEL = MotionModel(
+    id="hmm",
+    description="diagonal Gaussian HMM per segment (motion.hmm); similarity: minus the "
+    "symmetrised Monte-Carlo distance of eq. (4)",
+    fit_settings=HMMSettings,
+    fit=fit_hmms,
+    similarity_settings=HMMDistanceSettings,
+    similarity=hmm_similarity,
+    has_features=False,
+    features_tag="hmm",
+    recognition=Recognition(lambda settings, segment: None, distances),
+    library_uses=("hmm",),
+    describe_fit=describe,
+    fit_warnings=fallback_fits,
+    variants=variants,
+    variant_name=lambda settings: f"hmm, {settings['scaling']}",
+)

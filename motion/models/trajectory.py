@@ -1,0 +1,80 @@
+"""Model ``trajectory``: each segment resampled to ``n_frames`` frames, each channel
+standardised over the data set (:mod:`motion.trajectory`), flattened; similarity minus the
+Euclidean distance between those vectors, which are also the features of Ward and K-means.
+
+Unlike the DMP weights it keeps where a motion starts and ends, how far it goes and (through
+the shape of each channel over normalised time) how it is paced. The library keeps the
+per-channel means and scales (its ``standardiser``), so a new recording is treated the same way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion.models import MotionModel, Progress, Recognition, Similarities
+from motion.segmentation import Segment
+from motion.settings import NoSettings, TrajectorySettings
+from motion.similarity import negative_euclidean
+from motion.trajectory import Standardiser, trajectory_matrix
+
+
+@dataclass(frozen=True)
+class Trajectories:
+    """A data set's trajectory vectors: ``features`` (n_segments, n_frames * C), fitted with
+    ``settings``."""
+
+    features: np.ndarray
+    settings: TrajectorySettings
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+
+def fit_trajectories(
+    segments: Sequence[Segment],
+    settings: TrajectorySettings,
+    channels=(),
+    progress: Progress = None,
+    upstream=None,
+) -> Trajectories:
+    """Each segment's standardised trajectory, flattened."""
+    standardiser = Standardiser.fit([s.values for s in segments])
+    features = trajectory_matrix([s.values for s in segments], standardiser, settings.n_frames)
+    return Trajectories(features, settings)
+
+
+def trajectory_similarity(
+    models: Trajectories, segments, settings: NoSettings, progress: Progress = None
+) -> Similarities:
+    """S: minus the Euclidean distance between the trajectory vectors; the vectors."""
+    return Similarities(negative_euclidean(models.features), models.features)
+
+
+def represent(settings, segment: Segment) -> np.ndarray:
+    n_frames = settings.model_settings["trajectory"].n_frames
+    return trajectory_matrix([segment.values], settings.standardiser, n_frames)[0]
+
+
+def distances(library, segment: Segment, known: dict) -> np.ndarray:
+    if "trajectory" not in known:
+        known["trajectory"] = represent(library.settings, segment)
+    exemplars = np.stack([e.representations["trajectory"] for e in library.entries])
+    return np.linalg.norm(exemplars - known["trajectory"], axis=1)
+
+
+MODEL = MotionModel(
+    id="trajectory",
+    description="each segment resampled to n_frames and standardised per channel over the data "
+    "set (motion.trajectory); similarity: minus the Euclidean distance",
+    fit_settings=TrajectorySettings,
+    fit=fit_trajectories,
+    similarity_settings=NoSettings,
+    similarity=trajectory_similarity,
+    has_features=True,
+    features_tag="trajectory",
+    recognition=Recognition(represent, distances),
+    describe_fit=lambda models, segments: {"features_per_model": int(models.features.shape[1])},
+)

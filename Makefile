@@ -31,7 +31,7 @@ run: $(STAMP) natops $(DAGSTER_HOME)/dagster.yaml
 
 # docs/results.md again from the stored values of the last `make run` (experiments + results).
 results: $(STAMP)
-	$(BIN)/python -m pipelines.run_all --select experiments_dmp --select experiments_hmm --select results --select results_report
+	$(BIN)/python -m pipelines.run_all --report
 
 natops: $(STAMP)
 	@if [ -n "$(NATOPS)" ] && [ -d "$(NATOPS)" ] && [ ! -d "$(DATA_DIR)/natops" ]; then \

@@ -38,6 +38,7 @@ from motion import blocks as blocks_generator  # noqa: E402
 from motion.capture import Dataset, load_dataset  # noqa: E402
 from motion.dmp import fit_dmp  # noqa: E402
 from motion.library import library_from_dataset, load_library, recognize, save_library  # noqa: E402
+from motion.models import MODEL_IDS  # noqa: E402
 from motion.segmentation import SegmentationSettings, segment_dataset  # noqa: E402
 
 RESULTS = PROJECT / "benchmarks" / "results" / "recognition.md"
@@ -218,7 +219,14 @@ def served_latency(library_path: Path, recording, repeats: int = 20) -> float:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer seeds and LASA folds")
+    parser.add_argument(
+        "--model", action="append", choices=MODEL_IDS, help="only this model (repeatable)"
+    )
+    parser.add_argument(
+        "--no-novelty", action="store_true", help="leave out the held-out-class novelty runs"
+    )
     args = parser.parse_args(argv)
+    models = args.model or list(MODEL_IDS)
     rows = [
         "| data | model | clusters | library acc. | 1-NN acc. | nearest centroid acc. | "
         "novel (known data) | held-out class novel | known flagged (held-out runs) |",
@@ -230,9 +238,9 @@ def main(argv=None) -> int:
     for name, case in cases.items():
         train, (test,) = case[0]
         nn, nc = references(train, test)
-        for model in ("dmp", "hmm"):
+        for model in models:
             accuracy, k, novel, n = library_accuracy(train, test, model)
-            detected, alarms = novelty(train, test, model)
+            detected, alarms = (np.nan, np.nan) if args.no_novelty else novelty(train, test, model)
             rows.append(
                 f"| {name} ({n} test segments) | {model} | {k} | {accuracy:.3f} | {nn:.3f} | "
                 f"{nc:.3f} | {novel:.3f} | {detected:.3f} | {alarms:.3f} |"

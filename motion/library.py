@@ -43,7 +43,7 @@ from motion.dmp import DMP
 from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
 from motion.hmm import HMM, log_likelihoods
 from motion.hmm import sample as sample_hmm
-from motion.models import MODEL_BY_ID, MODEL_IDS, MotionModel
+from motion.models import MODEL_BY_ID, MotionModel
 from motion.models.hmm import exemplar_sample
 from motion.segmentation import Segment, segment_recording, settings_for
 from motion.settings import (
@@ -59,6 +59,7 @@ FORMAT = "motion-library"
 FORMAT_VERSION = 2  # 2: entries' "representations" by model, "model_settings", "fusion"
 NOVELTY_FACTOR = 2.0
 HMM_DEFAULTS = HMMSettings().fit_options()  # fit_hmm's keyword arguments
+OWN_FIELDS = ("dmp", "hmm")  # the models whose settings are LibrarySettings fields
 
 
 class LibraryError(ValueError):
@@ -113,12 +114,13 @@ class LibrarySettings:
     fusion: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.model not in MODEL_IDS:
-            raise LibraryError(f"model must be one of {MODEL_IDS}, got {self.model!r}")
-        # every model the distance needs has its settings (the defaults where none are given)
+        if self.model not in MODEL_BY_ID:  # the registry's dict: a registered model counts
+            raise LibraryError(f"model must be one of {list(MODEL_BY_ID)}, got {self.model!r}")
+        # every model the distance needs has its settings (the defaults where none are given);
+        # the DMP's and the HMM's are fields of their own (every entry holds both)
         given = dict(self.model_settings)
         for model in distance_models(self.model):
-            if model.id not in given:
+            if model.id not in given and model.id not in OWN_FIELDS:
                 given[model.id] = model.fit_settings()
         object.__setattr__(self, "model_settings", given)
 

@@ -14,9 +14,8 @@ at the end, from every data set's stored section. ``--jobs 1`` runs the data set
 the other in this process with the log on the console, as a single data set always does.
 
 With ``--select`` only those assets are materialized (one data set after the other), their
-inputs read from the last run's stored values (``--select experiments_dmp --select
-experiments_hmm --select results --select results_report`` regenerates docs/results.md: ``make
-results``).
+inputs read from the last run's stored values; ``--report`` selects every model's experiments,
+``results`` and ``results_report``, which regenerates docs/results.md (``make results``).
 """
 
 from __future__ import annotations
@@ -54,6 +53,11 @@ def main(argv: list[str] | None = None) -> int:
         "--select", action="append", help="only this asset (repeatable); inputs from storage"
     )
     parser.add_argument(
+        "--report",
+        action="store_true",
+        help="only the report: every experiments_<model>, results and results_report",
+    )
+    parser.add_argument(
         "--jobs",
         type=int,
         default=0,
@@ -66,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
         help="leave out results_report (a parallel run writes it once at the end)",
     )
     args = parser.parse_args(argv)
+    if args.report:
+        report = [f"experiments_{model}" for model in MODEL_IDS] + ["results", "results_report"]
+        args.select = [*(args.select or []), *report]
     if args.jobs < 0:
         parser.error(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     known = list_datasets(data_root())

@@ -1,6 +1,8 @@
 """The whole asset graph materialized in pytest on the blocks data set, with a throw-away IO
 store and MLflow SQLite store; the results are read back from Dagster and from MLflow."""
 
+import itertools
+
 import dagster as dg
 import mlflow
 import numpy as np
@@ -11,6 +13,8 @@ from sklearn.metrics import adjusted_rand_score
 from motion.affinity import affinity_propagation
 from motion.algorithms import baselines_for
 from motion.evaluation import scores
+from motion.experiments import FEATURE_VARIANTS
+from motion.models import MODEL_IDS, MOTION_MODELS
 from motion.segmentation import true_labels
 from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
@@ -140,7 +144,7 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
         runs["tags.algorithm"].isin(CLUSTERING_ALGORITHMS) & (runs["tags.experiment"] != "results")
     ]
     assert set(documented["run_id"]) == set(every_clustering["run_id"])
-    assert set(documented["tags.model"]) == {"dmp", "hmm"}
+    assert set(documented["tags.model"]) == set(MODEL_IDS)
     assert (clusterings["tags.dataset"] == "blocks").all()
     assert (clusterings["tags.model"] == "dmp").all()
     assert (clusterings["tags.features"] == "paper").all()
@@ -260,21 +264,21 @@ def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
     parent_id = ap["tags.mlflow.parentRunId"]
     client = mlflow.MlflowClient(tracking_uri=store["uri"])
     names = {a.path for a in client.list_artifacts(parent_id)}
-    assert {"evaluation_dmp.md", "evaluation_hmm.md", "dmp_vs_hmm.md", "dmp_vs_hmm.png"} <= names
-    assert {"evaluation_dmp.png", "evaluation_hmm.png"} <= names  # ARI/NMI per algorithm
+    assert {f"evaluation_{m}.md" for m in MODEL_IDS} <= names
+    assert {f"evaluation_{m}.png" for m in MODEL_IDS} <= names  # ARI/NMI per algorithm
+    assert {"model_agreement.md", "model_agreement.png", "model_agreement_dmp_vs_hmm.csv"} <= names
 
 
-def test_dmp_vs_hmm(full_run):
-    comparison = full_run.output_for_node("dmp_vs_hmm")
-    dmp, hmm = full_run.output_for_node("ap_dmp"), full_run.output_for_node("ap_hmm")
-    counts = np.zeros((dmp.n_clusters, hmm.n_clusters), dtype=int)  # counted independently
-    np.add.at(counts, (dmp.labels, hmm.labels), 1)
-    assert np.array_equal(comparison.contingency.to_numpy(), counts)
-    assert comparison.ari == pytest.approx(adjusted_rand_score(dmp.labels, hmm.labels))
-    # a segment is grouped differently when its HMM cluster is not its DMP cluster's usual one
-    ids = np.array([s.segment_id for s in full_run.output_for_node("segments")])
-    usual = counts.argmax(axis=1)[dmp.labels]
-    assert set(ids[hmm.labels != usual]) <= set(comparison.grouped_differently)
+def test_model_agreement_compares_every_pair_of_models(full_run):
+    table = full_run.output_for_node("model_agreement").set_index("models")
+    assert len(table) == len(MODEL_IDS) * (len(MODEL_IDS) - 1) // 2
+    runs = {m: full_run.output_for_node(f"ap_{m}") for m in MODEL_IDS}
+    for a, b in itertools.combinations(MODEL_IDS, 2):
+        row = table.loc[f"{a} vs {b}"]
+        assert row["ari"] == pytest.approx(adjusted_rand_score(runs[a].labels, runs[b].labels))
+        assert row[f"clusters_{a}"] == runs[a].n_clusters
+        common = set(runs[a].exemplars) & set(runs[b].exemplars)
+        assert row["exemplars_in_common"] == len(common)
 
 
 def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store):
@@ -296,9 +300,9 @@ def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store)
 
 
 def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
-    dmp, hmm = (full_run.output_for_node(f"experiments_{m}") for m in ("dmp", "hmm"))
-    rows = pd.concat([dmp.rows, hmm.rows])
-    restarts = pd.concat([dmp.restarts, hmm.restarts])
+    experiments = [full_run.output_for_node(f"experiments_{m}") for m in MODEL_IDS]
+    rows = pd.concat([e.rows for e in experiments])
+    restarts = pd.concat([e.restarts for e in experiments])
     paper = rows[(rows["model"] == "dmp") & (rows["features"] == "paper")].set_index("algorithm")
     assert (paper.loc[paper.index.str.endswith("true-k"), "n_clusters"] == 4).all()
     assert paper.loc["ap-true-k", "ari"] == 1.0
@@ -306,17 +310,12 @@ def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
     sweep = full_run.output_for_node("preference_sweep_dmp")
     assert paper.loc["ap-median", "n_clusters"] == sweep.median.n_clusters == 2
     assert set(rows["features"]) == {
-        "paper",
-        "start-goal",
-        "standardised",
-        "n_basis=5",
-        "n_basis=20",
-        "ridge=0.01",
-        "first-order",
-        "first-order, n_basis=5",
+        *(variant.name for variant in FEATURE_VARIANTS),  # the DMP's
         "hmm, self-tuning",
         "hmm, none",
+        *(m.features_tag for m in MOTION_MODELS if m.variants is None),
     }
+    assert set(rows["model"]) == set(MODEL_IDS)
     assert set(restarts["algorithm"]) == {"kmeans", "kmedoids"}
     assert restarts["p_best"].between(0, 1).all()
 
@@ -327,15 +326,16 @@ def test_results_report_is_written_and_logged(full_run, store):
 
     report = Path(os.environ["MOTION_DOCS_DIR"]) / "results.md"
     text = report.read_text()
-    assert "## Summary" in text and "## blocks" in text and "## Feature variants" in text
-    assert (report.parent / "results" / "blocks_sweep_dmp.png").stat().st_size > 1000
+    assert "## Summary" in text and "## blocks" in text and "## Experiment variants" in text
+    assert "**Headline model: `" in text
+    assert (report.parent / "results" / "blocks_sweeps.png").stat().st_size > 1000
     section = full_run.output_for_node("results")
     assert section.text and section.text in text
     assert full_run.output_for_node("results_report") == text  # the report is its value
     client = mlflow.tracking.MlflowClient(tracking_uri=store["uri"])
     experiment = client.get_experiment_by_name("motion-prototypes")
     runs = client.search_runs([experiment.experiment_id], "tags.experiment = 'results'")
-    rows = [full_run.output_for_node(f"experiments_{m}").rows for m in ("dmp", "hmm")]
+    rows = [full_run.output_for_node(f"experiments_{m}").rows for m in MODEL_IDS]
     assert len(runs) == sum(len(r) for r in rows)
     ap_k = [
         r
@@ -353,7 +353,7 @@ def test_results_report_is_written_and_logged(full_run, store):
     # the label-free preference beside the median, scored from the sweep: the same as AP run
     # directly at the chosen preference
     assert "## Choosing the preference without labels" in text
-    for model in ("dmp", "hmm"):
+    for model in MODEL_IDS:
         row = section.rows[
             (section.rows["model"] == model) & (section.rows["algorithm"] == "ap-silhouette")
         ]
@@ -367,8 +367,7 @@ def test_results_report_is_written_and_logged(full_run, store):
     report_metadata = next(iter(full_run.asset_materializations_for_node("results_report")))
     side_by_side = report_metadata.metadata["data_sets_side_by_side"].value
     assert {(r.data["dataset"], r.data["model"]) for r in side_by_side.records} == {
-        ("blocks", "dmp"),
-        ("blocks", "hmm"),
+        ("blocks", model) for model in MODEL_IDS
     }
 
 
@@ -407,7 +406,12 @@ def test_the_library_is_registered_and_recognises_new_recordings(full_run, store
     truth = {label.recording_id: label.label for label in labels}
     assert list(table["label"]) == [truth[r] for r in table["recording_id"]]
     assert not table["novel"].any()
-    assert client.search_model_versions("name = 'motion-blocks-hmm'")
+    for model in MODEL_IDS:  # every model's library is registered and recognises the types
+        assert client.search_model_versions(f"name = 'motion-blocks-{model}'")
+        served = mlflow.pyfunc.load_model(f"models:/motion-blocks-{model}/latest")
+        found = served.predict(frame_table(recordings))
+        right = (found["label"] == [truth[r] for r in found["recording_id"]]).mean()
+        assert right >= 0.75, (model, right)
 
 
 def test_preference_silhouette_runs_ap_at_the_sweeps_label_free_choice(tmp_path, store):
@@ -454,10 +458,14 @@ def test_hmm_similarity_keeps_the_unscaled_distances_for_the_other_scaling(full_
         **{k: similarity.settings[k] for k in HMMDistanceSettings.names()}
     )
     assert settings.scaling == "self-tuning"
-    fresh, _ = MODEL_BY_ID["hmm"].similarity(
-        full_run.output_for_node("hmm_models"),
-        similarity.segments,
-        replace(settings, scaling="none"),
+    fresh = (
+        MODEL_BY_ID["hmm"]
+        .similarity(
+            full_run.output_for_node("hmm_models"),
+            similarity.segments,
+            replace(settings, scaling="none"),
+        )
+        .matrix
     )
     np.testing.assert_allclose(-similarity.unscaled_distances, fresh)
     np.testing.assert_allclose(

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from motion.capture import CaptureError, list_datasets, load_dataset
-from motion.settings import DATASET_TABLES
+from motion.settings import dataset_tables
 
 
 def make_dataset(root, files: dict[str, str], toml: str | None = "fps = 10\n", labels=None):
@@ -121,7 +121,7 @@ def test_bad_settings(tmp_path, toml, what):
 def test_every_setting_can_be_a_data_set_default(tmp_path):
     """Each field of every settings class a table covers is accepted there with a value other
     than the library default, and comes back from the settings' resolution."""
-    for table, classes in DATASET_TABLES.items():
+    for table, classes in dataset_tables().items():
         model = table.partition(".")[2] or None
         for cls in classes:
             for name in cls.names():
@@ -134,7 +134,7 @@ def test_every_setting_can_be_a_data_set_default(tmp_path):
                 elif name == "preference":
                     value = "-1.5"
                 else:
-                    value = default + 1 if name != "damping" else 0.75
+                    value = {"damping": 0.75, "band": 0.2}.get(name, default + 1)
                 key = name if model is None else f"{model}.{name}"
                 text = f"fps = 10\n[{table}]\n{name} = {value!r}\n".replace("'", '"')
                 text = text.replace("True", "true").replace("False", "false")

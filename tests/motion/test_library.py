@@ -107,7 +107,9 @@ def test_a_file_of_another_version_or_no_library_is_refused(dmp_library, tmp_pat
     data["format_version"] = FORMAT_VERSION + 1
     (tmp_path / "future.json").write_text(json.dumps(data))
     with pytest.raises(
-        LibraryError, match=r"future.json: library format version 2.*reads version 1"
+        LibraryError,
+        match=rf"future.json: library format version {FORMAT_VERSION + 1}.*reads version "
+        rf"{FORMAT_VERSION}",
     ):
         load_library(tmp_path / "future.json")
     (tmp_path / "other.json").write_text('{"weights": [1, 2]}')
@@ -189,7 +191,7 @@ def test_a_first_order_library_recognises_with_first_order_features(blocks, tmp_
     )
     exemplar = next(e for e in library.entries)
     ids = [s.segment_id for s in segments]
-    assert np.allclose(exemplar.features, direct[ids.index(exemplar.exemplar)])
+    assert np.allclose(exemplar.representations["dmp"], direct[ids.index(exemplar.exemplar)])
     path = save_library(library, tmp_path / "first.json")
     assert load_library(path).settings.canonical == "first-order"
     recordings, _ = blocks_generator.generate(2)

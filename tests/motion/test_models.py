@@ -1,12 +1,20 @@
-"""The motion-model registry: each model's fit and similarity, with its own settings."""
+"""The motion-model registry: each model's fit and similarity, checked against direct
+implementations (scipy, tslearn, the paper's equations)."""
 
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.spatial.distance import cdist
 
 from motion.hmm import hmm_distances, scale_distances
-from motion.models import MODEL_BY_ID, MOTION_MODELS
+from motion.models import (
+    MODEL_BY_ID,
+    MOTION_MODELS,
+    fit_and_compare,
+    in_dependency_order,
+)
+from motion.models.fused import COMPONENTS, normalised
 from motion.segmentation import segment_dataset, settings_for
 from motion.similarity import negative_euclidean
 
@@ -18,27 +26,111 @@ def some_segments(blocks):
 
 @pytest.mark.parametrize("model", MOTION_MODELS, ids=lambda m: m.id)
 def test_fit_then_similarity_gives_a_symmetric_similarity(model, some_segments, blocks):
-    models = model.fit(some_segments, model.fit_settings(), blocks.channels)
-    S, features = model.similarity(models, some_segments, model.similarity_settings())
-    n = len(some_segments)
+    fitted = fit_and_compare(model, some_segments, {}, blocks.channels)
+    found = fitted[model.id][1]
+    S, n = found.matrix, len(some_segments)
     assert S.shape == (n, n)
     assert np.allclose(S, S.T) and np.allclose(np.diag(S), 0.0)
-    assert (features is not None) == model.has_features
+    assert (found.features is not None) == model.has_features
     assert (S[~np.eye(n, dtype=bool)] < 0).mean() > 0.5  # distinct segments are not alike
+    assert set(fitted) == {model.id, *model.uses}
 
 
 def test_the_registry_computes_what_the_direct_calls_compute(some_segments, blocks):
     dmp, hmm = MODEL_BY_ID["dmp"], MODEL_BY_ID["hmm"]
     dmps = dmp.fit(some_segments, dmp.fit_settings(n_basis=6), blocks.channels)
     assert all(m.n_basis == 6 for m in dmps)
-    S, features = dmp.similarity(dmps, some_segments, dmp.similarity_settings(squared=True))
-    assert np.allclose(S, negative_euclidean(features, squared=True))
+    found = dmp.similarity(dmps, some_segments, dmp.similarity_settings(squared=True))
+    assert np.allclose(found.matrix, negative_euclidean(found.features, squared=True))
     hmms = hmm.fit(some_segments, hmm.fit_settings(n_states=3), blocks.channels)
     assert all(m.n_states <= 3 for m in hmms)
     settings = hmm.similarity_settings(n_samples=2, distance_seed=4)
-    S, _ = hmm.similarity(hmms, some_segments, settings)
+    S = hmm.similarity(hmms, some_segments, settings).matrix
     direct = hmm_distances(hmms, [s.n_frames for s in some_segments], 2, 4)
     assert settings.scaling == "self-tuning"  # the default
     assert np.allclose(S, -scale_distances(direct, "self-tuning"))
-    unscaled, _ = hmm.similarity(hmms, some_segments, replace(settings, scaling="none"))
+    unscaled = hmm.similarity(hmms, some_segments, replace(settings, scaling="none")).matrix
     assert np.allclose(unscaled, -direct)  # the paper's eq. (4)
+
+
+def _standardised_resampled(segments, n_frames):
+    """Each segment resampled to n_frames by scipy-free interpolation per channel, standardised
+    by the mean and deviation of all frames of all segments: written out independently."""
+    frames = np.vstack([s.values for s in segments])
+    mean, std = frames.mean(axis=0), frames.std(axis=0)
+    out = []
+    for s in segments:
+        t = np.arange(s.n_frames) / (s.n_frames - 1)
+        u = np.arange(n_frames) / (n_frames - 1)
+        channels = [np.interp(u, t, s.values[:, c]) for c in range(s.values.shape[1])]
+        out.append((np.array(channels).T - mean) / std)
+    return out
+
+
+def test_trajectory_is_the_euclidean_distance_of_standardised_resampled_segments(
+    some_segments, blocks
+):
+    model = MODEL_BY_ID["trajectory"]
+    found = model.similarity(
+        model.fit(some_segments, model.fit_settings(n_frames=17)), some_segments, None
+    )
+    direct = np.stack([x.ravel() for x in _standardised_resampled(some_segments, 17)])
+    assert found.features.shape == (8, 17 * len(blocks.channels))
+    np.testing.assert_allclose(found.matrix, -cdist(direct, direct), atol=1e-10)
+
+
+@pytest.mark.parametrize("band", [0.0, 0.1, 0.3])
+def test_dtw_agrees_with_tslearn(some_segments, band):
+    from tslearn.metrics import cdist_dtw
+
+    model = MODEL_BY_ID["dtw"]
+    series = model.fit(some_segments, model.fit_settings(n_frames=30, band=band))
+    found = model.similarity(series, some_segments, None).matrix
+    radius = series.radius
+    assert radius == (0 if band == 0 else max(1, round(band * 30)))
+    reference = cdist_dtw(
+        np.stack(_standardised_resampled(some_segments, 30)),
+        global_constraint="sakoe_chiba",
+        sakoe_chiba_radius=radius,
+    )
+    np.testing.assert_allclose(-found, reference, atol=1e-8)
+    if band == 0:  # no warping: the Euclidean distance of the flattened series
+        flat = np.stack([x.ravel() for x in _standardised_resampled(some_segments, 30)])
+        np.testing.assert_allclose(-found, cdist(flat, flat), atol=1e-8)
+
+
+@pytest.mark.parametrize("normalisation", ["median", "rank"])
+def test_fused_is_the_mean_of_the_normalised_components(some_segments, blocks, normalisation):
+    defaults = {"fused": {"normalisation": normalisation}}
+    fitted = fit_and_compare(MODEL_BY_ID["fused"], some_segments, defaults, blocks.channels)
+    parts = []
+    for component in COMPONENTS:
+        distances = -fitted[component][1].matrix
+        off = distances[~np.eye(len(distances), dtype=bool)]
+        if normalisation == "median":
+            parts.append(distances / np.median(off))
+        else:  # the rank of each pair among all pairs, 1/m .. 1
+            order = np.sort(off[: len(off)])
+            parts.append(np.searchsorted(order, distances, side="right") / len(order))
+    expected = np.mean(parts, axis=0)
+    np.fill_diagonal(expected, 0.0)
+    np.testing.assert_allclose(-fitted["fused"][1].matrix, expected, atol=1e-12)
+
+
+def test_rank_normalisation_is_invariant_to_monotone_rescaling():
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(9, 3))
+    distances = cdist(points, points)
+    np.testing.assert_allclose(
+        normalised(distances, "rank"), normalised(np.exp(distances) - 1, "rank")
+    )
+    np.testing.assert_allclose(normalised(distances, "median"), normalised(5 * distances, "median"))
+
+
+def test_models_come_after_the_models_they_use():
+    ordered = [m.id for m in in_dependency_order(list(reversed(MOTION_MODELS)))]
+    for model in MOTION_MODELS:
+        assert all(ordered.index(used) < ordered.index(model.id) for used in model.uses)
+    circular = replace(MODEL_BY_ID["dmp"], uses=("fused",))
+    with pytest.raises(ValueError, match="circle"):
+        in_dependency_order([circular, MODEL_BY_ID["fused"], *MOTION_MODELS[1:4]])

@@ -9,13 +9,13 @@ from hypothesis import strategies as st
 from motion import algorithms, baselines, dmp, hmm
 from motion.affinity import affinity_propagation
 from motion.settings import (
-    DATASET_TABLES,
     APSettings,
     DMPSettings,
     HMMSettings,
     KMeansSettings,
     SegmentationSettings,
     check_dataset_defaults,
+    dataset_tables,
 )
 
 
@@ -94,7 +94,7 @@ def test_the_library_functions_default_to_the_settings():
 
 def test_every_baseline_setting_is_a_data_set_default_of_its_branches():
     for baseline in algorithms.BASELINES:
-        tables = [t for t, classes in DATASET_TABLES.items() if baseline.settings in classes]
+        tables = [t for t, classes in dataset_tables().items() if baseline.settings in classes]
         if baseline.settings.names():
             assert "defaults" in tables, baseline.id
             assert "defaults.dmp" in tables, baseline.id  # every baseline applies to DMPs

@@ -7,6 +7,7 @@ import pytest
 
 from assets_defs import config as configs
 from assets_defs.config import config_class
+from motion.models import MODEL_IDS
 from motion.settings import APSettings, KMeansSettings, Settings
 from pipelines.definitions import defs
 
@@ -27,11 +28,11 @@ def asset_configs():
 
 
 # config fields named like a setting that are not that setting: the seeds of the subset
-# check's subsets and of the member that generated_dmp compares with the exemplar
+# check's subsets and of the member that generated_<model> compares with the exemplar
 NOT_A_SETTING = {
-    ("subset_then_full_dmp", "seed"),
-    ("subset_then_full_hmm", "seed"),
-    ("generated_dmp", "seed"),
+    (f"{asset}_{model}", "seed")
+    for asset in ("subset_then_full", "generated")
+    for model in MODEL_IDS
 }
 
 

@@ -9,6 +9,7 @@ import textwrap
 import dagster as dg
 
 from motion.algorithms import baselines_for
+from motion.models import MODEL_BY_ID, MOTION_MODELS
 from pipelines.definitions import defs
 from tests.conftest import PROJECT_DIR
 
@@ -41,15 +42,39 @@ HMM_ASSETS = {  # no Ward, no K-means: they need Euclidean vectors, not a distan
     "preference_sweep_hmm",
     "subset_then_full_hmm",
     "evaluation_hmm",
+    "generated_hmm",
     "motion_library_hmm",
 }
 REPORT_ASSETS = {"experiments_dmp", "experiments_hmm", "results", "results_report"}
-CONTRACT_ASSETS = {"capture", "segments", "dmp_vs_hmm"} | DMP_ASSETS | HMM_ASSETS | REPORT_ASSETS
+
+
+def branch(model) -> set[str]:
+    """The asset names a registered motion model's branch must have."""
+    per_model = [
+        "models",
+        "similarity",
+        "preference_sweep",
+        "subset_then_full",
+        "evaluation",
+        "experiments",
+        "generated",
+        "motion_library",
+    ]
+    names = {f"{model.id}_{n}" if n in ("models", "similarity") else f"{n}_{model.id}"
+             for n in per_model}  # fmt: skip
+    clusterings = ["ap", *(b.stem for b in baselines_for(model.has_features))]
+    return names | {f"{name}_{model.id}" for name in clusterings}
 
 
 def test_definitions_load_with_the_contract_asset_names():
     keys = {key.to_user_string() for key in defs.resolve_asset_graph().get_all_asset_keys()}
-    assert keys == CONTRACT_ASSETS
+    # the design's contract names of the paper's two models, and every model's whole branch
+    assert DMP_ASSETS | HMM_ASSETS | REPORT_ASSETS <= keys
+    expected = {"capture", "segments", "model_agreement", "results", "results_report"}
+    expected |= {name for model in MOTION_MODELS for name in branch(model)}
+    assert keys == expected
+    assert DMP_ASSETS | {"experiments_dmp"} == branch(MODEL_BY_ID["dmp"])
+    assert HMM_ASSETS | {"experiments_hmm"} == branch(MODEL_BY_ID["hmm"])
     job = defs.resolve_job_def("everything")
     assert isinstance(job.partitions_def, dg.DynamicPartitionsDefinition)
     assert job.partitions_def.name == "datasets"
@@ -122,6 +147,15 @@ def test_the_dmp_branch_never_waits_on_the_hmm_one():
     for name in [*DMP_ASSETS, "experiments_dmp"]:
         assert not ancestors(name) & HMM_ASSETS, name
     assert "hmm_models" in ancestors("experiments_hmm")
+    for model in MOTION_MODELS:  # a model's branch reads only the models it uses
+        others = {
+            name
+            for other in MOTION_MODELS
+            if other.id != model.id and other.id not in model.uses
+            for name in branch(other)
+        }
+        for name in branch(model):
+            assert not ancestors(name) & others, name
 
 
 def test_concurrent_steps_share_the_cores(monkeypatch):

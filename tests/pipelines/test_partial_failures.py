@@ -106,11 +106,12 @@ def test_fallback_fits_are_named_in_metadata_and_check(mocap_with_held_poses):
     )
     named = materialization.metadata["fallback_fits"].value
     assert set(named) == {"rec04", "rec11"}
-    check = check_result(result, "hmm_fits_have_the_configured_states")
+    check = check_result(result, "hmm_fits_are_as_configured")
     assert not check.passed and check.severity == dg.AssetCheckSeverity.WARN
-    assert "rec04" in check.metadata["segments_and_states"].value
+    assert "rec04: " in check.metadata["segments"].value
+    assert "states (collapsed with [5" in check.metadata["segments"].value
     notes = result.output_for_node("experiments_hmm").notes  # what the report says
-    assert len(notes) == 1 and "2 of 18 HMMs are fallback fits" in notes[0]
+    assert len(notes) == 1 and "2 of 18 hmm models are not fitted as configured" in notes[0]
     assert "rec04, rec11" in notes[0]
 
 

@@ -1,11 +1,12 @@
 """docs/results.md: sections joined from the data sets present, and the variant verdict."""
 
 import pandas as pd
+import pytest
 
 from reports.results_document import ResultsSection, variant_verdict, write_report
 
 
-def _rows(dataset, aris):
+def _rows(dataset, aris, model="dmp"):
     """Experiment rows of one data set: {features: ari} at ap-median and ap-true-k."""
     rows = []
     for features, ari in aris.items():
@@ -13,7 +14,7 @@ def _rows(dataset, aris):
             rows.append(
                 {
                     "dataset": dataset,
-                    "model": "dmp",
+                    "model": model,
                     "features": features,
                     "algorithm": algorithm,
                     "ari": ari,
@@ -29,7 +30,7 @@ def test_a_variant_qualifies_only_when_it_wins_twice_and_never_loses():
         + _rows("b", {"paper": 0.5, "good": 0.6, "mixed": 0.8, "tie": 0.5})
         + _rows("c", {"paper": 0.5, "good": 0.5, "mixed": 0.1, "tie": 0.499})
     )
-    table, recommended = variant_verdict(rows)
+    table, recommended = variant_verdict(rows, "dmp")
     assert recommended == ["good"]
     by_variant = table.set_index("features")
     assert by_variant.loc["good", "wins"] == 2 and by_variant.loc["good", "losses"] == 0
@@ -87,3 +88,34 @@ def test_what_to_believe_puts_the_label_free_answer_beside_the_true_k():
     verdict, counts = preference_verdict(all_rows)
     assert counts == {"wins": 1, "losses": 1}  # a: 0.8 vs 0.5; b: 0.1 vs 0.4
     assert "## What to believe without labels" in "\n".join(_summary(all_rows))
+
+
+def test_the_headline_model_is_the_best_mean_that_never_falls_far_below_the_reference():
+    """The README's rule: highest mean of AP's ARI (median, true K) over the data sets, among
+    the models no more than HEADLINE_MARGIN below the reference model (the registry's first)
+    on any data set; a model without rows on every data set does not qualify."""
+    from motion.models import MODEL_IDS
+    from reports.results_document import HEADLINE_MARGIN, headline_verdict
+
+    reference, good, risky, partial = MODEL_IDS[:4]
+    scores = {  # model -> per data set ARI (the same at the median and at K here)
+        reference: {"a": 0.5, "b": 0.9, "c": 0.3},
+        good: {"a": 0.7, "b": 0.9 - HEADLINE_MARGIN + 0.01, "c": 0.5},
+        risky: {"a": 1.0, "b": 0.9 - HEADLINE_MARGIN - 0.01, "c": 1.0},  # best mean, one loss
+        partial: {"a": 1.0, "b": 1.0},  # missing data set c
+    }
+    rows = pd.DataFrame(
+        [
+            row
+            for model, by_dataset in scores.items()
+            for dataset, ari in by_dataset.items()
+            for row in _rows(dataset, {f"{model} features": ari}, model=model)
+        ]
+    )
+    table, headline = headline_verdict(rows)
+    table = table.set_index("model")
+    assert headline == good
+    assert bool(table.loc[risky, "qualifies"]) is False and table.loc[risky, "mean"] > 0.8
+    assert bool(table.loc[partial, "qualifies"]) is False
+    assert table.loc[good, "worst vs reference"] == pytest.approx(-HEADLINE_MARGIN + 0.01)
+    assert table["headline"].sum() == 1

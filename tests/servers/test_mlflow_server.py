@@ -9,13 +9,25 @@ import pytest
 from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
+from motion.algorithms import baselines_for
 from motion.experiments import FEATURE_VARIANTS
+from motion.models import MOTION_MODELS
 from motion.settings import HMM_SCALINGS
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
-# per data set: 18 clustering/sweep/subset runs, generated_dmp, 2 libraries + the experiment rows
-# (10 per DMP feature variant, 8 per scaling of the HMM distances)
-NESTED_RUNS_PER_DATASET = 18 + 3 + len(FEATURE_VARIANTS) * 10 + len(HMM_SCALINGS) * 8
+# the experiments' variants per model: the DMP feature variants, the HMM distance scalings
+VARIANTS = {"dmp": len(FEATURE_VARIANTS), "hmm": len(HMM_SCALINGS)}
+
+
+def nested_runs(model) -> int:
+    """A model's nested MLflow runs per data set: AP and every baseline, the sweep, the subset
+    check, the generation and the library, and per experiment variant AP at the median, the
+    minimum and the true K and every baseline at the true K."""
+    clusterings = 1 + len(baselines_for(model.has_features))
+    return clusterings + 4 + VARIANTS.get(model.id, 1) * (clusterings + 2)
+
+
+NESTED_RUNS_PER_DATASET = sum(nested_runs(model) for model in MOTION_MODELS)
 
 
 @pytest.fixture(scope="module")

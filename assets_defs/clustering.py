@@ -24,7 +24,7 @@ from motion.evaluation import scores
 from motion.settings import PREFERENCE_MODES, APSettings, KMeansSettings
 from motion.similarity import Similarity
 from motion.sweep import numeric_preference
-from reports.clustering_runs import MODEL_FEATURES, ClusteringRun, report_clustering
+from reports.clustering_runs import ClusteringRun, features_tag, report_clustering
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
 
@@ -259,7 +259,7 @@ def clustering_asset(
         tags = {
             "model": model,
             "algorithm": algorithm,
-            "features": MODEL_FEATURES[model],
+            "features": features_tag(model),
             PARENT_TAG: "clustering",
         }
         # the MLflow run is open while the clustering runs: RUNNING, then FINISHED, FAILED or

@@ -32,7 +32,7 @@ def model_agreement(
     """One row per pair of motion models: their AP clusterings' ARI, clusters, the segments
     grouped differently and the exemplars in common; a heatmap of the ARIs."""
     ids = [s.segment_id for s in segments]
-    by_model = {name.removeprefix("ap_"): run for name, run in runs.items()}
+    by_model = {model: runs[f"ap_{model}"] for model in MODEL_IDS}  # in registry order
     rows, contingencies = [], {}
     agreement = pd.DataFrame(np.eye(len(by_model)), index=list(by_model), columns=list(by_model))
     for (a, run_a), (b, run_b) in itertools.combinations(by_model.items(), 2):

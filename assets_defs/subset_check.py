@@ -10,7 +10,7 @@ from assets_defs.partitions import datasets
 from motion.robustness import subset_then_full
 from motion.settings import APSettings
 from motion.similarity import Similarity
-from reports.clustering_runs import MODEL_FEATURES, ClusteringRun
+from reports.clustering_runs import ClusteringRun, features_tag
 from resources.mlflow_tracking import MLflowTracking
 
 
@@ -48,7 +48,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         with mlflow.nested_run(
             context,
             run_name=f"ap-subset · {model}",
-            tags={"model": model, "algorithm": "ap-subset", "features": MODEL_FEATURES[model]},
+            tags={"model": model, "algorithm": "ap-subset", "features": features_tag(model)},
         ) as run_id:
             trials = subset_then_full(
                 similarity.matrix,

@@ -13,7 +13,7 @@ from motion.settings import APSettings
 from motion.similarity import Similarity
 from motion.sweep import PreferenceSweep, sweep_preferences
 from reports import plots
-from reports.clustering_runs import MODEL_FEATURES
+from reports.clustering_runs import features_tag
 from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 
@@ -53,7 +53,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         with mlflow.nested_run(
             context,
             run_name=f"ap-sweep · {model}",
-            tags={"model": model, "algorithm": "ap-sweep", "features": MODEL_FEATURES[model]},
+            tags={"model": model, "algorithm": "ap-sweep", "features": features_tag(model)},
         ) as run_id:
             start = time.perf_counter()
             result = sweep_preferences(

@@ -11,14 +11,17 @@ import numpy as np
 import pandas as pd
 
 from motion.evaluation import confusion_table, scores
-from motion.models import MOTION_MODELS
+from motion.models import MODEL_BY_ID
 from motion.segmentation import Segmentation, true_labels
 from reports import plots
 from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 
-# the MLflow `features` tag of each model's clusterings (e.g. the paper's DMP weights: "paper")
-MODEL_FEATURES = {m.id: m.features_tag for m in MOTION_MODELS}
+
+def features_tag(model: str) -> str:
+    """The MLflow `features` tag of a model's clusterings (e.g. the paper's DMP weights:
+    "paper"), from the registry as it is now (a model registered later counts)."""
+    return MODEL_BY_ID[model].features_tag
 
 
 @dataclass(frozen=True)

@@ -295,6 +295,18 @@ def preference_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, dict]:
     return table.reset_index(), counts
 
 
+def preference_verdict_per_model(table: pd.DataFrame) -> pd.DataFrame:
+    """The same rule model by model: per model (rows of :func:`preference_verdict`'s table)
+    the data sets where the label-free preference wins and loses against the median."""
+    grouped = table.groupby("model", sort=False)["difference"]
+    verdict = pd.DataFrame(
+        {"wins": grouped.apply(lambda d: int((d > TIE).sum())),
+         "losses": grouped.apply(lambda d: int((d < -TIE).sum()))}
+    )  # fmt: skip
+    verdict["qualifies"] = (verdict["wins"] > 1) & (verdict["losses"] == 0)
+    return verdict.reset_index()
+
+
 @dataclass(frozen=True)
 class ResultsSection:
     """One data set's part of the report: ``text`` its Markdown (images linked as
@@ -463,9 +475,12 @@ def _preference_lines(all_rows: pd.DataFrame) -> list[str]:
         "",
         table.round(3).to_markdown(index=False),
         "",
-        f"Over data sets (the mean of both models): wins {counts['wins']}, losses "
+        f"Over data sets (the mean over the models): wins {counts['wins']}, losses "
         f"{counts['losses']}; it "
         + ("qualifies" if qualifies else "does not qualify")
-        + " as the default by the rule (wins on more than one data set, loses on none).",
+        + " as the default by the rule (wins on more than one data set, loses on none). Model "
+        "by model, by the same rule:",
+        "",
+        preference_verdict_per_model(table).to_markdown(index=False),
         "",
     ]

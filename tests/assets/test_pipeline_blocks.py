@@ -257,6 +257,7 @@ def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
         *(baseline.id for baseline in baselines_for(has_features=False)),
         "ap-sweep",
         "ap-subset",
+        "generation",
         "library",
     }
     ap = runs[runs["tags.algorithm"] == "ap"].iloc[0]
@@ -379,7 +380,8 @@ def test_generated_dmp_measures_the_exemplars_against_their_members(full_run, st
     client = mlflow.MlflowClient(tracking_uri=store["uri"])
     run = client.search_runs(
         [client.get_experiment_by_name("motion-prototypes").experiment_id],
-        f"tags.dagster_run_id = '{full_run.run_id}' and tags.algorithm = 'generation'",
+        f"tags.dagster_run_id = '{full_run.run_id}' and tags.algorithm = 'generation' "
+        "and tags.model = 'dmp'",
     )[0]
     assert run.data.metrics["exemplar_nrmse_median"] == pytest.approx(
         generation.summary["exemplar_nrmse_median"]

@@ -133,8 +133,9 @@ def test_the_toy_branch_computes_the_toy_model(toy_run, blocks):
 
 def test_the_toy_branch_logs_to_mlflow_and_recognises(toy_run):
     _, _, uri, recognised = toy_run
-    runs = mlflow.search_runs(
-        experiment_names=["motion-prototypes"], filter_string="tags.model = 'toy'", tracking_uri=uri
-    )
-    assert {"ap", "library", "generation", "ap-sweep"} <= set(runs["tags.algorithm"])
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    runs = client.search_runs([experiment.experiment_id], "tags.model = 'toy'")
+    algorithms = {run.data.tags["algorithm"] for run in runs}
+    assert {"ap", "library", "generation", "ap-sweep", "ap-median"} <= algorithms
     assert len(recognised) >= 3 and recognised["distance"].notna().all()

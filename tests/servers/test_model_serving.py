@@ -19,13 +19,11 @@ from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
 from tests.servers.processes import environment, free_port, run_command, server
 
-LIBRARY_STEPS = [
-    "capture",
-    "segments",
-    "dmp_models",
-    "dmp_similarity",
-    "ap_dmp",
-    "motion_library_dmp",
+SERVED = ("dmp", "dtw")  # the paper's model and one of the models beside it
+LIBRARY_STEPS = ["capture", "segments"] + [
+    f"{step}_{model}" if step.startswith(("ap", "motion")) else f"{model}_{step}"
+    for model in SERVED
+    for step in ("models", "similarity", "ap", "motion_library")
 ]
 
 
@@ -79,7 +77,8 @@ def test_motion_recognize_takes_a_models_uri(registered, tmp_path):
     assert not table["novel"].any()
 
 
-def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path):
+@pytest.mark.parametrize("model", SERVED)
+def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model):
     folder, uri = registered
     port = free_port()
     recordings, labels = blocks_generator.generate(12)
@@ -89,7 +88,7 @@ def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path):
         "models",
         "serve",
         "-m",
-        "models:/motion-blocks-dmp/latest",
+        f"models:/motion-blocks-{model}/latest",
         "--env-manager",
         "local",
         "-h",

@@ -7,9 +7,10 @@ between the paired frames across all channels together (dependent DTW: one path 
 channels). With ``radius`` 0 it is the Euclidean distance between the flattened series.
 
 The computation is dtaidistance's C implementation (``dtw_ndim``): chosen over tslearn and aeon
-by ``benchmarks/dtw_libraries.py`` (the same distances to 1e-12, 10-100x faster than tslearn's
-numba code on the NATOPS and LASA sizes, no compilation at first use; aeon 1.x needs numpy 2
-and aeon 0.11 pins numba < 0.61). Note its band parameter: dtaidistance's ``window`` w allows
+by ``benchmarks/dtw_libraries.py`` (the same distances as tslearn's to the last digit printed,
+3-7x faster than tslearn's numba code at the NATOPS and LASA sizes, alone and two processes at
+once, and no compilation at first use, where tslearn's takes about 13 s; aeon 1.x needs numpy
+2, and aeon 0.11 pins numba < 0.61). Note its band parameter: dtaidistance's ``window`` w allows
 |i - j| < w, so ``window = radius + 1``.
 """
 

@@ -78,6 +78,22 @@ class Recognition:
     prepare: Callable[[Any, Sequence[Segment], Sequence[dict]], Any] | None = None
 
 
+def euclidean_recognition(
+    model_id: str, represent: Callable[[Any, Segment], np.ndarray]
+) -> Recognition:
+    """The recognition of a model whose library compares feature vectors: each entry stores
+    ``represent(settings, exemplar)`` under ``model_id``, and a new segment's distance to it is
+    the Euclidean distance between the vectors."""
+
+    def distances(library, segment: Segment, known: dict) -> np.ndarray:
+        if model_id not in known:
+            known[model_id] = represent(library.settings, segment)
+        exemplars = np.stack([e.representations[model_id] for e in library.entries])
+        return np.linalg.norm(exemplars - known[model_id], axis=1)
+
+    return Recognition(represent, distances)
+
+
 @dataclass(frozen=True)
 class MotionModel:
     """A motion model. ``fit(segments, settings, channels, progress, upstream)`` -> its models

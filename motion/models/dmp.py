@@ -15,8 +15,8 @@ from motion.models import (
     ExperimentVariant,
     MotionModel,
     Progress,
-    Recognition,
     Similarities,
+    euclidean_recognition,
 )
 from motion.segmentation import Segment
 from motion.settings import DMPSettings, DMPSimilaritySettings
@@ -84,14 +84,6 @@ def represent(settings, segment: Segment) -> np.ndarray:
     ).feature_vector
 
 
-def distances(library, segment: Segment, known: dict) -> np.ndarray:
-    """The paper's distance: Euclidean between clustering DMP weight vectors (channel units)."""
-    if "dmp" not in known:
-        known["dmp"] = represent(library.settings, segment)
-    exemplars = np.stack([e.representations["dmp"] for e in library.entries])
-    return np.linalg.norm(exemplars - known["dmp"], axis=1)
-
-
 MODEL = MotionModel(
     id="dmp",
     description="Dynamic Movement Primitive per segment (motion.dmp); similarity: minus the "
@@ -102,7 +94,7 @@ MODEL = MotionModel(
     similarity=dmp_similarity,
     has_features=True,
     features_tag="paper",
-    recognition=Recognition(represent, distances),
+    recognition=euclidean_recognition("dmp", represent),
     describe_fit=describe,
     variants=variants,
 )

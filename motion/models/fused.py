@@ -16,15 +16,16 @@ segments (their median, or their empirical distribution for 'rank', kept as
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.stats import rankdata
 
-from motion.models import MotionModel, Progress, Recognition, Similarities
+from motion.models import ExperimentVariant, MotionModel, Progress, Recognition, Similarities
 from motion.segmentation import Segment
-from motion.settings import FusedSettings, NoSettings
+from motion.settings import FUSED_NORMALISATIONS, FusedSettings, NoSettings
 
 COMPONENTS = ("dmp", "hmm", "trajectory", "dtw")
 FUSION_QUANTILES = 101  # 0 %, 1 %, ..., 100 % of each component's training distances
@@ -32,12 +33,17 @@ FUSION_QUANTILES = 101  # 0 %, 1 %, ..., 100 % of each component's training dist
 
 @dataclass(frozen=True)
 class Fusion:
-    """The fused model of a data set: ``components`` the model ids, ``distances`` (n, n) each
-    one's distances after ``normalisation``, in the order of ``components``."""
+    """The fused model of a data set: ``components`` the model ids, ``raw`` (n, n) each one's
+    distances as its similarity gave them, in the order of ``components``, and ``settings``."""
 
     components: tuple[str, ...]
-    distances: tuple[np.ndarray, ...]
+    raw: tuple[np.ndarray, ...]
     settings: FusedSettings
+
+    @property
+    def distances(self) -> tuple[np.ndarray, ...]:
+        """Each component's distances after the ``normalisation``."""
+        return tuple(normalised(d, self.normalisation) for d in self.raw)
 
     @property
     def normalisation(self) -> str:
@@ -88,7 +94,7 @@ def fit_fusion(
             raise ValueError(f"{component}_similarity holds other segments than `segments`")
         distances = -np.asarray(similarity.matrix, dtype=float)
         np.fill_diagonal(distances, 0.0)
-        parts.append(normalised(distances, settings.normalisation))
+        parts.append(distances)
     return Fusion(COMPONENTS, tuple(parts), settings)
 
 
@@ -97,6 +103,26 @@ def fused_similarity(
 ) -> Similarities:
     """S: minus the mean of the components' normalised distances."""
     return Similarities(-np.mean(np.stack(models.distances), axis=0))
+
+
+def variants(segments, similarity, models: Fusion, defaults, progress: Progress = None):
+    """The other normalisation of the same components' distances."""
+    found = []
+    for normalisation in FUSED_NORMALISATIONS:
+        if normalisation == models.normalisation:
+            continue
+        start = time.perf_counter()
+        other = Fusion(models.components, models.raw, FusedSettings(normalisation))
+        found.append(
+            ExperimentVariant(
+                f"fused, {normalisation}",
+                fused_similarity(other, segments, NoSettings()).matrix,
+                None,
+                {"normalisation": normalisation},
+                time.perf_counter() - start,
+            )
+        )
+    return found
 
 
 # ---------------------------------------------------------------------------------------------
@@ -159,6 +185,8 @@ MODEL = MotionModel(
     recognition=Recognition(lambda settings, segment: None, distances, prepare),
     uses=COMPONENTS,
     library_uses=("hmm",),
+    variants=variants,
+    variant_name=lambda settings: f"fused, {settings['normalisation']}",
     describe_fit=lambda models, segments: {
         "components": list(models.components),
         "normalisation": models.normalisation,

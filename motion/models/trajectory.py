@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.models import MotionModel, Progress, Recognition, Similarities
+from motion.models import MotionModel, Progress, Similarities, euclidean_recognition
 from motion.segmentation import Segment
 from motion.settings import NoSettings, TrajectorySettings
 from motion.similarity import negative_euclidean
@@ -58,13 +58,6 @@ def represent(settings, segment: Segment) -> np.ndarray:
     return trajectory_matrix([segment.values], settings.standardiser, n_frames)[0]
 
 
-def distances(library, segment: Segment, known: dict) -> np.ndarray:
-    if "trajectory" not in known:
-        known["trajectory"] = represent(library.settings, segment)
-    exemplars = np.stack([e.representations["trajectory"] for e in library.entries])
-    return np.linalg.norm(exemplars - known["trajectory"], axis=1)
-
-
 MODEL = MotionModel(
     id="trajectory",
     description="each segment resampled to n_frames and standardised per channel over the data "
@@ -75,6 +68,6 @@ MODEL = MotionModel(
     similarity=trajectory_similarity,
     has_features=True,
     features_tag="trajectory",
-    recognition=Recognition(represent, distances),
+    recognition=euclidean_recognition("trajectory", represent),
     describe_fit=lambda models, segments: {"features_per_model": int(models.features.shape[1])},
 )

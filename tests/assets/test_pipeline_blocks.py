@@ -16,6 +16,7 @@ from motion.evaluation import scores
 from motion.experiments import FEATURE_VARIANTS
 from motion.models import MODEL_IDS, MOTION_MODELS
 from motion.segmentation import true_labels
+from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS
 from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
@@ -312,8 +313,8 @@ def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
     assert paper.loc["ap-median", "n_clusters"] == sweep.median.n_clusters == 2
     assert set(rows["features"]) == {
         *(variant.name for variant in FEATURE_VARIANTS),  # the DMP's
-        "hmm, self-tuning",
-        "hmm, none",
+        *(f"hmm, {scaling}" for scaling in HMM_SCALINGS),
+        *(f"fused, {normalisation}" for normalisation in FUSED_NORMALISATIONS),
         *(m.features_tag for m in MOTION_MODELS if m.variants is None),
     }
     assert set(rows["model"]) == set(MODEL_IDS)

@@ -18,8 +18,8 @@ from motion.library import load_library, recognize
 from motion.models import (
     MODEL_BY_ID,
     MotionModel,
-    Recognition,
     Similarities,
+    euclidean_recognition,
 )
 from motion.segmentation import Segment
 from motion.settings import Settings, setting
@@ -51,13 +51,6 @@ def toy_similarity(models, segments, settings, progress=None) -> Similarities:
     return Similarities(negative_euclidean(models), np.asarray(models))
 
 
-def toy_distances(library, segment, known):
-    mean = segment.values.mean(axis=0)  # the library stores the exemplars' (scale 1) means
-    return np.linalg.norm(
-        np.stack([e.representations["toy"] for e in library.entries]) - mean, axis=1
-    )
-
-
 TOY = MotionModel(
     id="toy",
     description="the mean frame of a segment",
@@ -67,7 +60,8 @@ TOY = MotionModel(
     similarity=toy_similarity,
     has_features=True,
     features_tag="toy",
-    recognition=Recognition(lambda settings, s: s.values.mean(axis=0), toy_distances),
+    # the library stores each exemplar's mean frame; a new segment is compared by its own
+    recognition=euclidean_recognition("toy", lambda settings, s: s.values.mean(axis=0)),
 )
 
 

@@ -12,11 +12,16 @@ from mlflow.tracking import MlflowClient
 from motion.algorithms import baselines_for
 from motion.experiments import FEATURE_VARIANTS
 from motion.models import MOTION_MODELS
-from motion.settings import HMM_SCALINGS
+from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
-# the experiments' variants per model: the DMP feature variants, the HMM distance scalings
-VARIANTS = {"dmp": len(FEATURE_VARIANTS), "hmm": len(HMM_SCALINGS)}
+# the experiments' variants per model: the DMP feature variants, the HMM distance scalings,
+# the fusion's normalisations
+VARIANTS = {
+    "dmp": len(FEATURE_VARIANTS),
+    "hmm": len(HMM_SCALINGS),
+    "fused": len(FUSED_NORMALISATIONS),
+}
 
 
 def nested_runs(model) -> int:

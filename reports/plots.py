@@ -209,14 +209,16 @@ def sweep_curves(tables: dict[str, pd.DataFrame], title: str):
     scale), from the preference sweeps' tables."""
     fig, axes = plt.subplots(1, len(tables), figsize=(2.6 * len(tables), 2.6), squeeze=False)
     for ax, (model, table) in zip(axes[0], tables.items(), strict=True):
-        ax.plot(-table["preference"].to_numpy(), table["n_clusters"].to_numpy(), ".-", ms=3)
-        ax.set_xscale("log")
+        magnitude = -table["preference"].to_numpy()
+        ax.plot(magnitude, table["n_clusters"].to_numpy(), ".-", ms=3)
+        if (magnitude > 0).all():  # one point at 0 when every segment is alike
+            ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("-preference", fontsize=8)
         ax.set_title(model, fontsize=9)
         ax.tick_params(labelsize=7)
     axes[0][0].set_ylabel("clusters", fontsize=8)
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(title, fontsize=9, y=1.04)
     return fig
 
 

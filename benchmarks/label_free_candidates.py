@@ -10,11 +10,11 @@ sweep already reports (the paper's subset-then-full check as a criterion):
   the higher silhouette.
 - ``silhouette, then stability``: the same among the 5 K with the highest silhouette.
 
-The rule (docs/results.md): per data set, the mean over the DMP and HMM models of the ARI at
-the chosen preference against the median's; a default must win on more than one data set
-(beyond 0.005) and lose on none.
+The rule (docs/results.md): per data set, the mean over the models of the ARI at the chosen
+preference against the median's; a default must win on more than one data set (beyond 0.005)
+and lose on none; the same model by model.
 
-    .venv/bin/python benchmarks/label_free_candidates.py [--storage .dagster/storage]
+    .venv/bin/python benchmarks/label_free_candidates.py [--storage .dagster/storage] [--model ID]
 
 Writes benchmarks/results/label_free_candidates.md.
 """
@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
+from motion.models import MODEL_IDS  # noqa: E402
 from motion.settings import APSettings  # noqa: E402
 from motion.sweep import SILHOUETTE_MAX_CLUSTERS, resampling_stability  # noqa: E402
 from reports.results_document import TIE  # noqa: E402
@@ -79,7 +80,11 @@ def most_stable(found: list[dict]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--storage", type=Path, default=storage_dir(), help="Dagster storage")
+    parser.add_argument(
+        "--model", action="append", choices=MODEL_IDS, help="only this model (repeatable)"
+    )
     args = parser.parse_args()
+    models = args.model or list(MODEL_IDS)
 
     def stored(asset: str, dataset: str):
         with open(args.storage / asset / dataset, "rb") as handle:
@@ -88,7 +93,7 @@ def main() -> None:
     rows = []
     for dataset in DATASETS:
         experiments = stored("results", dataset).rows
-        for model in ("dmp", "hmm"):
+        for model in models:
             similarity = stored(f"{model}_similarity", dataset)
             sweep = stored(f"preference_sweep_{model}", dataset)
             mine = experiments[experiments["model"] == model]
@@ -131,6 +136,13 @@ def main() -> None:
             + "): "
             + ("qualifies" if wins > 1 and losses == 0 else "does not qualify")
         )
+        for model, mine in table.groupby("model", sort=False):
+            gain = (mine[f"{name}: ARI"] - mine["median: ARI"]).set_axis(mine["data set"])
+            wins, losses = int((gain > TIE).sum()), int((gain < -TIE).sum())
+            verdict.append(
+                f"  - {model}: wins {wins}, loses {losses}: "
+                + ("qualifies" if wins > 1 and losses == 0 else "does not qualify")
+            )
     write_results(
         RESULTS,
         "Label-free preference candidates built on resampling stability",

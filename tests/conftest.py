@@ -23,6 +23,25 @@ SHARED_DATA_DIR = PROJECT_DIR.parent / "shared" / "data"
 CLUSTERING_ALGORITHMS = set(ALGORITHM_IDS)
 
 
+def expected_mlflow_runs(model) -> tuple[int, int]:
+    """(asset runs, experiment rows) a motion model logs per data set: AP and every baseline
+    that applies, the sweep, the subset check, the generation and the library; and per
+    experiment variant (the DMP feature variants, the HMM distance scalings, the fusion's
+    normalisations, else one) AP at the median, the minimum and the true K and every baseline
+    at the true K."""
+    from motion.algorithms import baselines_for
+    from motion.experiments import FEATURE_VARIANTS
+    from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS
+
+    variants = {
+        "dmp": len(FEATURE_VARIANTS),
+        "hmm": len(HMM_SCALINGS),
+        "fused": len(FUSED_NORMALISATIONS),
+    }.get(model.id, 1)
+    clusterings = 1 + len(baselines_for(model.has_features))
+    return clusterings + 4, variants * (clusterings + 2)
+
+
 @pytest.fixture(scope="session")
 def blocks_path() -> Path:
     return DATA_DIR / "blocks"

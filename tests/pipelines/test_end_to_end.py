@@ -7,9 +7,8 @@ import shutil
 import mlflow
 import pytest
 
-from motion.experiments import FEATURE_VARIANTS
-from motion.settings import HMM_SCALINGS
-from tests.conftest import CLUSTERING_ALGORITHMS, PROJECT_DIR
+from motion.models import MOTION_MODELS
+from tests.conftest import CLUSTERING_ALGORITHMS, PROJECT_DIR, expected_mlflow_runs
 from tests.servers.processes import run_command
 
 VENV_BIN = PROJECT_DIR / ".venv" / "bin"
@@ -61,11 +60,11 @@ def test_cli_materializes_every_asset_for_blocks(isolated_env):
     runs = nested_runs(uri)
     assert runs["tags.mlflow.parentRunId"].nunique() == 1  # from separate processes
     experiment_rows = runs[runs["tags.experiment"] == "results"]
-    # 10 algorithms per DMP feature variant, and 8 per scaling of the HMM distances
-    assert len(experiment_rows) == len(FEATURE_VARIANTS) * 10 + len(HMM_SCALINGS) * 8
+    expected = [expected_mlflow_runs(model) for model in MOTION_MODELS]
+    assert len(experiment_rows) == sum(rows for _, rows in expected)
     runs = runs[runs["tags.experiment"] != "results"]
-    # DMP: 8 clusterings + sweep + subset check + generation + library; HMM: 6 + 2 + library
-    assert len(runs) == 21
+    assert len(runs) == sum(asset_runs for asset_runs, _ in expected)
+    assert set(runs["tags.model"]) == {model.id for model in MOTION_MODELS}
     assert set(runs["tags.algorithm"]) >= {"generation", "library"}
     ap = runs[(runs["tags.algorithm"] == "ap") & (runs["tags.model"] == "dmp")].iloc[0]
     assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0

@@ -9,30 +9,12 @@ import pytest
 from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
-from motion.algorithms import baselines_for
-from motion.experiments import FEATURE_VARIANTS
 from motion.models import MOTION_MODELS
-from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS
+from tests.conftest import expected_mlflow_runs
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
-# the experiments' variants per model: the DMP feature variants, the HMM distance scalings,
-# the fusion's normalisations
-VARIANTS = {
-    "dmp": len(FEATURE_VARIANTS),
-    "hmm": len(HMM_SCALINGS),
-    "fused": len(FUSED_NORMALISATIONS),
-}
-
-
-def nested_runs(model) -> int:
-    """A model's nested MLflow runs per data set: AP and every baseline, the sweep, the subset
-    check, the generation and the library, and per experiment variant AP at the median, the
-    minimum and the true K and every baseline at the true K."""
-    clusterings = 1 + len(baselines_for(model.has_features))
-    return clusterings + 4 + VARIANTS.get(model.id, 1) * (clusterings + 2)
-
-
-NESTED_RUNS_PER_DATASET = sum(nested_runs(model) for model in MOTION_MODELS)
+# per data set: every model's asset runs and experiment rows (tests/conftest.py)
+NESTED_RUNS_PER_DATASET = sum(sum(expected_mlflow_runs(model)) for model in MOTION_MODELS)
 
 
 @pytest.fixture(scope="module")

@@ -31,7 +31,6 @@ from motion.dmp import RIDGE, feature_matrix, fit_dmp
 from motion.evaluation import scores
 from motion.segmentation import Segment
 from motion.settings import DMPSettings, KMeansSettings
-from motion.similarity import negative_euclidean
 
 
 @dataclass(frozen=True)
@@ -289,40 +288,3 @@ def restart_rows(
     objectives = [run.inertia for run in pam_runs(distances, k, range(pool))]
     rows.append({"algorithm": "kmedoids", "init": "k-medoids++", **restarts_needed(objectives)})
     return rows
-
-
-def dmp_variant_rows(
-    segments: Sequence[Segment],
-    labels_true: Sequence,
-    *,
-    variants: Sequence[FeatureVariant] = FEATURE_VARIANTS,
-    default_n_basis: int = DMPSettings.n_basis,
-    ap_options: dict | None = None,
-    n_runs: int = KMeansSettings.n_runs,
-    progress: Callable[[str], None] = lambda message: None,
-) -> tuple[list[dict], dict[str, np.ndarray]]:
-    """:func:`clustering_rows` for every feature variant, with the variant's settings and the
-    seconds spent on features added to each row; and each variant's feature matrix by name
-    (so that callers need not fit the DMPs again)."""
-    rows, matrices = [], {}
-    for number, variant in enumerate(variants, start=1):
-        progress(f"feature variant {number}/{len(variants)}: {variant.name}")
-        start = time.perf_counter()
-        features = variant_features(segments, variant, default_n_basis)
-        matrices[variant.name] = features
-        S = negative_euclidean(features)
-        feature_seconds = time.perf_counter() - start
-        for row in clustering_rows(
-            S, labels_true, features=features, ap_options=ap_options, n_runs=n_runs
-        ):
-            rows.append(
-                {
-                    "model": "dmp",
-                    "features": variant.name,
-                    "n_basis": variant.n_basis or default_n_basis,
-                    "ridge": variant.ridge,
-                    "feature_seconds": feature_seconds,
-                    **row,
-                }
-            )
-    return rows, matrices

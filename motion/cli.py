@@ -8,9 +8,10 @@ from it, show what it holds.
 
 LIB is a library file (``libraries/<dataset>-<model>.json``, written by the
 ``motion_library_<model>`` assets) or an MLflow model URI (``models:/motion-blocks-dmp/latest``,
-``runs:/<id>/library``); URIs are resolved with MLflow (imported only then) against
-``$MLFLOW_TRACKING_URI``. Recordings are CSV files in the capture format (a header of channel
-names, optional ``t`` column in seconds, else ``--fps``).
+``runs:/<id>/library``). URIs are resolved with MLflow against ``$MLFLOW_TRACKING_URI`` by the
+installed ``motion`` command (``resources/motion_command.py``); this module reads files only.
+Recordings are CSV files in the capture format (a header of channel names, optional ``t``
+column in seconds, else ``--fps``).
 
 ``recognize`` exits with status 1 when no recording held a motion (a header-only table).
 Problems (a recording with other channels than the library, NaN, too few frames, a file that
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import csv
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +34,24 @@ from motion.capture import CaptureError, read_recording_csv
 from motion.library import LibraryError, MotionLibrary, load_library, recognize
 
 
-def main(argv: list[str] | None = None) -> int:
+def open_library_file(location: str) -> MotionLibrary:
+    """A library from a file path. URIs (``models:/...``) are for the installed ``motion``
+    command (resources/motion_command.py), which resolves them with MLflow: this package never
+    imports MLflow."""
+    if "://" in location or location.startswith(("models:/", "runs:/")):
+        raise LibraryError(
+            f"{location}: an MLflow URI; the installed `motion` command resolves those "
+            "(python -m resources.motion_command), motion.cli reads files only"
+        )
+    return load_library(Path(location))
+
+
+def main(
+    argv: list[str] | None = None,
+    open_library: Callable[[str], MotionLibrary] = open_library_file,
+) -> int:
+    """Run one command; ``open_library`` turns ``--library`` into a library (a file path here;
+    the installed command adds MLflow URIs). Returns the exit status."""
     parser = argparse.ArgumentParser(prog="motion", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
 
@@ -71,27 +90,6 @@ def main(argv: list[str] | None = None) -> int:
     except (LibraryError, CaptureError, OSError) as error:
         print(f"motion {args.command}: error: {error}", file=sys.stderr)
         return 2
-
-
-def open_library(location: str) -> MotionLibrary:
-    """A library from a file path or an MLflow model URI (``models:/...``, ``runs:/...``)."""
-    if "://" not in location and not location.startswith(("models:/", "runs:/")):
-        return load_library(Path(location))
-    import mlflow  # only for URIs: the library itself never needs MLflow
-    import yaml
-    from mlflow.exceptions import MlflowException
-
-    try:
-        folder = Path(mlflow.artifacts.download_artifacts(artifact_uri=location))
-    except MlflowException as error:
-        raise LibraryError(f"{location}: {error.message.splitlines()[0]}") from None
-    try:
-        flavor = yaml.safe_load((folder / "MLmodel").read_text())["flavors"]["python_function"]
-    except (OSError, KeyError, TypeError) as error:
-        raise LibraryError(f"{location}: not an MLflow model ({error})") from None
-    if flavor.get("loader_module") != "motion.serving":
-        raise LibraryError(f"{location}: an MLflow model, but not a motion library")
-    return load_library(folder / flavor["data"])
 
 
 def _recognize(library: MotionLibrary, args) -> int:

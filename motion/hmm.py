@@ -24,13 +24,16 @@ import warnings
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from hmmlearn.hmm import GaussianHMM
 
 from motion._hmm_kernels import forward_log_likelihoods
 from motion.settings import HMM_SCALINGS, HMMDistanceSettings, HMMSettings
 from motion.trajectory import Standardiser  # noqa: F401 - motion.hmm.Standardiser, as before
+
+if TYPE_CHECKING:
+    from hmmlearn.hmm import GaussianHMM
 
 LOG_2PI = np.log(2.0 * np.pi)
 RETRIES = 5  # Baum-Welch restarts (next seeds) when a fit collapses to NaN parameters
@@ -154,6 +157,10 @@ def fit_hmm(
 def _fit_states(values, n_states, n_iter, tol, min_covar, seed, notes):
     """Baum-Welch with ``n_states`` from ``RETRIES`` seeds in turn: the first finite fit and its
     iterations, or None when every seed collapsed. What hmmlearn said goes into ``notes``."""
+    # imported here: hmmlearn imports scikit-learn, which only fitting needs (a library that
+    # recognises by DMP, trajectory or DTW never loads either)
+    from hmmlearn.hmm import GaussianHMM
+
     for attempt in range(RETRIES):
         candidate = GaussianHMM(
             n_components=n_states,
@@ -205,6 +212,8 @@ def _captured_log(name: str):
 
 def to_hmmlearn(model: HMM) -> GaussianHMM:
     """The same model as an hmmlearn object (for scoring or sampling with hmmlearn)."""
+    from hmmlearn.hmm import GaussianHMM
+
     hmm = GaussianHMM(n_components=model.n_states, covariance_type="diag", init_params="")
     hmm.n_features = model.means.shape[1]
     hmm.startprob_ = model.startprob

@@ -1,5 +1,6 @@
 """Shared fixtures: the embedded data sets and a throw-away MLflow store."""
 
+import inspect
 import os
 import tempfile
 from pathlib import Path
@@ -30,7 +31,7 @@ def expected_mlflow_runs(model) -> tuple[int, int]:
     normalisations, else one) AP at the median, the minimum and the true K and every baseline
     at the true K."""
     from motion.algorithms import baselines_for
-    from motion.experiments import FEATURE_VARIANTS
+    from motion.dmp_features import FEATURE_VARIANTS
     from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS
 
     variants = {
@@ -57,9 +58,12 @@ def blocks(blocks_path):
 def pytest_collection_modifyitems(config, items):
     """Mark the tests that start processes or servers (the Dagster CLI, `make run`, dagster dev,
     the daemon, Dask, an MLflow server, a browser, every entry point's --help) as `launcher`:
-    `make test-fast` leaves them out, `make test` and CI run everything."""
+    `make test-fast` leaves them out, `make test` and CI run everything. Besides whole files,
+    every test whose own code calls ``subprocess`` is one."""
     launching = {"test_end_to_end.py", "test_command_lines.py"}
     for item in items:
         path = Path(str(item.fspath))
-        if "servers" in path.parts or path.name in launching:
+        function = getattr(item, "function", None)
+        spawns = function is not None and "subprocess." in inspect.getsource(function)
+        if "servers" in path.parts or path.name in launching or spawns:
             item.add_marker(pytest.mark.launcher)

@@ -1,6 +1,6 @@
 """The layers import downwards only (DESIGN.md): pipelines/ -> assets_defs/ -> reports/ ->
-resources/ -> motion/; motion/ imports neither Dagster nor the layers above it. An ast check of
-every import statement (module level and inside functions)."""
+resources/ -> motion/; motion/ imports neither Dagster nor MLflow nor the layers above it. An
+ast check of every import statement (module level and inside functions)."""
 
 import ast
 from pathlib import Path
@@ -25,7 +25,7 @@ def imported_modules(path: Path) -> list[tuple[int, str]]:
 
 def violations(layer: str) -> list[str]:
     above = LAYERS[LAYERS.index(layer) + 1 :]
-    forbidden = set(above) | ({"dagster"} if layer == "motion" else set())
+    forbidden = set(above) | ({"dagster", "mlflow"} if layer == "motion" else set())
     problems = []
     for path in sorted((PROJECT_DIR / layer).rglob("*.py")):
         for line, module in imported_modules(path):

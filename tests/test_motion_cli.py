@@ -37,7 +37,7 @@ def test_recognize_writes_one_row_per_segment(library_file, new_recordings, tmp_
         [
             sys.executable,
             "-m",
-            "motion.cli",
+            "resources.motion_command",  # what the installed `motion` script runs
             "recognize",
             "--library",
             str(library_file),
@@ -109,3 +109,9 @@ def test_a_recording_with_other_channels_is_named(library_file, tmp_path, capsys
     other.write_text("t,x,y\n" + "".join(f"{k / 30},{k},0\n" for k in range(40)))
     assert main(["recognize", "--library", str(library_file), str(other)]) == 2
     assert "other.csv: recording other: channels ['x', 'y'] differ" in capsys.readouterr().err
+
+
+def test_motion_cli_itself_reads_files_only(capsys):
+    """A models:/ URI needs MLflow, which motion/ never imports: motion.cli says where to go."""
+    assert main(["show", "--library", "models:/motion-blocks-dmp/latest"]) == 2
+    assert "resources.motion_command" in capsys.readouterr().err

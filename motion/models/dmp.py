@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from motion.dmp import DMP, feature_matrix, fit_dmp, reproduction_error
-from motion.experiments import FEATURE_VARIANTS, variant_features
+from motion.dmp_features import FEATURE_VARIANTS, variant_features
 from motion.models import (
     ExperimentVariant,
     MotionModel,
@@ -52,7 +52,7 @@ def describe(models: list[DMP], segments) -> dict:
 
 
 def variants(segments, similarity, models, defaults, progress: Progress = None):
-    """Every feature variant of :data:`motion.experiments.FEATURE_VARIANTS` but the paper's
+    """Every feature variant of :data:`motion.dmp_features.FEATURE_VARIANTS` but the paper's
     (which is the configured similarity itself)."""
     n_basis = models[0].n_basis
     found = []

@@ -12,8 +12,8 @@ from sklearn.metrics import adjusted_rand_score
 
 from motion.affinity import affinity_propagation
 from motion.algorithms import baselines_for
+from motion.dmp_features import FEATURE_VARIANTS
 from motion.evaluation import scores
-from motion.experiments import FEATURE_VARIANTS
 from motion.models import MODEL_IDS, MOTION_MODELS
 from motion.segmentation import true_labels
 from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS

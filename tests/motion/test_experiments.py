@@ -12,13 +12,8 @@ from sklearn.cluster import KMeans
 from sklearn.metrics import adjusted_rand_score
 
 from motion.dmp import fit_dmp
-from motion.experiments import (
-    VARIANTS_BY_NAME,
-    FeatureVariant,
-    clustering_rows,
-    restarts_needed,
-    variant_features,
-)
+from motion.dmp_features import VARIANTS_BY_NAME, FeatureVariant, variant_features
+from motion.experiments import clustering_rows, restarts_needed
 from motion.segmentation import Segment
 from motion.similarity import negative_euclidean
 

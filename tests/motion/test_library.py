@@ -202,3 +202,33 @@ def test_a_first_order_library_recognises_with_first_order_features(blocks, tmp_
     del data["settings"]["canonical"]
     path.write_text(json.dumps(data))
     assert load_library(path).settings.canonical == "second-order"
+
+
+def test_recognising_with_a_dmp_library_loads_neither_scikit_learn_nor_mlflow(
+    dmp_library, blocks_path, tmp_path
+):
+    """What a robot needs to recognise motions by DMP: numpy, scipy, pandas, the motion package;
+    not scikit-learn (nor hmmlearn, which imports it), MLflow or Dagster."""
+    import subprocess
+    import sys
+
+    from tests.conftest import PROJECT_DIR
+
+    save_library(dmp_library, tmp_path / "blocks-dmp.json")
+    recording = sorted((blocks_path / "recordings").glob("*.csv"))[0]
+    code = (
+        "import sys\n"
+        "from motion.capture import read_recording_csv\n"
+        "from motion.library import load_library, recognize\n"
+        f"library = load_library({str(tmp_path / 'blocks-dmp.json')!r})\n"
+        f"recording = read_recording_csv({str(recording)!r}, library.settings.fps)\n"
+        "table = recognize(library, [recording])\n"
+        "assert len(table) > 0\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & "
+        "{'sklearn', 'sklearn_extra', 'hmmlearn', 'mlflow', 'dagster'}))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=PROJECT_DIR, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

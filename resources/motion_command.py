@@ -1,0 +1,48 @@
+"""The installed ``motion`` command: motion/cli.py's commands, with ``--library`` also an MLflow
+model URI (``models:/motion-blocks-dmp/latest``, ``runs:/<id>/library``) resolved against
+``$MLFLOW_TRACKING_URI``. It lives here, not in motion/, because motion/ never imports MLflow.
+
+    motion recognize --library models:/motion-blocks-dmp/latest --output out.csv new/*.csv
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from motion.cli import main as motion_main
+from motion.cli import open_library_file
+from motion.library import LibraryError, MotionLibrary, load_library
+
+
+def is_mlflow_uri(location: str) -> bool:
+    return "://" in location or location.startswith(("models:/", "runs:/"))
+
+
+def open_library(location: str) -> MotionLibrary:
+    """A library from a file path or an MLflow model URI (``models:/...``, ``runs:/...``)."""
+    if not is_mlflow_uri(location):
+        return open_library_file(location)
+    import mlflow  # only for URIs: a file needs no MLflow
+    import yaml
+    from mlflow.exceptions import MlflowException
+
+    try:
+        folder = Path(mlflow.artifacts.download_artifacts(artifact_uri=location))
+    except MlflowException as error:
+        raise LibraryError(f"{location}: {error.message.splitlines()[0]}") from None
+    try:
+        flavor = yaml.safe_load((folder / "MLmodel").read_text())["flavors"]["python_function"]
+    except (OSError, KeyError, TypeError) as error:
+        raise LibraryError(f"{location}: not an MLflow model ({error})") from None
+    if flavor.get("loader_module") != "motion.serving":
+        raise LibraryError(f"{location}: an MLflow model, but not a motion library")
+    return load_library(folder / flavor["data"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    return motion_main(argv, open_library=open_library)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

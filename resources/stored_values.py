@@ -1,5 +1,6 @@
-"""Where asset values are kept between runs: pickles under one folder (Dagster's filesystem IO
-manager), with a clear answer when a stored value cannot be read back.
+"""Where asset values are kept between runs: pickles under one folder, one file per asset and
+partition (the layout of Dagster's filesystem IO manager, on its public ``UPathIOManager``), with
+a clear answer when a stored value cannot be read back.
 
 A value pickled by an older version of the pipeline may name a class or module that no longer
 exists, and a file being written by another process at that moment is cut short. Read as one
@@ -13,7 +14,7 @@ import pickle
 from dataclasses import dataclass
 
 import dagster as dg
-from dagster._core.storage.fs_io_manager import PickledObjectFilesystemIOManager
+from upath import UPath
 
 # what unpickling a value of another version, or a file cut short, raises
 UNREADABLE = (ImportError, AttributeError, EOFError, pickle.UnpicklingError, TypeError)
@@ -32,10 +33,20 @@ class UnreadableValue:
     problem: str
 
 
-class _Pickles(PickledObjectFilesystemIOManager):
-    def load_from_path(self, context: dg.InputContext, path):
+class _Pickles(dg.UPathIOManager):
+    extension = ""  # as Dagster's FilesystemIOManager names its files
+
+    def __init__(self, base_dir: str):
+        super().__init__(base_path=UPath(base_dir))
+
+    def dump_to_path(self, context: dg.OutputContext, obj, path: UPath):
+        with path.open("wb") as file:
+            pickle.dump(obj, file, pickle.HIGHEST_PROTOCOL)
+
+    def load_from_path(self, context: dg.InputContext, path: UPath):
         try:
-            return super().load_from_path(context, path)
+            with path.open("rb") as file:
+                return pickle.load(file)
         except UNREADABLE as error:
             problem = f"{type(error).__name__}: {error}"
             if context.has_asset_partitions and len(context.asset_partition_keys) > 1:

@@ -17,11 +17,9 @@ from motion.capture import Dataset
 from motion.experiments import Experiments, clustering_rows, restart_rows
 from motion.models import ExperimentVariant, MotionModel
 from motion.segmentation import true_labels
-from motion.settings import APSettings, KMedoidsSettings
+from motion.settings import RESTART_POOL, APSettings, KMedoidsSettings
 from motion.similarity import Similarity
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
-
-RESTART_POOL = 200  # single-start K-means/K-medoids runs behind the restart counts
 
 
 class _ExperimentsFields(dg.Config):

@@ -8,7 +8,7 @@ from pydantic import Field
 from assets_defs.config import settings_config
 from assets_defs.partitions import datasets
 from motion.robustness import subset_then_full
-from motion.settings import APSettings
+from motion.settings import SUBSET_FRACTION, SUBSET_SEED, SUBSET_TRIALS, APSettings
 from motion.similarity import Similarity
 from reports.clustering_runs import ClusteringRun, features_tag
 from resources.mlflow_tracking import MLflowTracking
@@ -18,10 +18,10 @@ class _SubsetFields(dg.Config):
     """The subset-then-full check: AP on random subsets vs. on all segments."""
 
     fraction: float = Field(
-        default=0.7, gt=0.0, lt=1.0, description="share of the segments in each subset"
+        default=SUBSET_FRACTION, gt=0.0, lt=1.0, description="share of the segments in each subset"
     )
-    n_trials: int = Field(default=10, ge=1, description="random subsets")
-    seed: int = 0
+    n_trials: int = Field(default=SUBSET_TRIALS, ge=1, description="random subsets")
+    seed: int = SUBSET_SEED
 
 
 SubsetConfig = settings_config("SubsetConfig", APSettings, base=_SubsetFields)

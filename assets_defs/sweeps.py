@@ -9,7 +9,7 @@ from pydantic import Field
 from assets_defs.config import ap_options, settings_config
 from assets_defs.partitions import datasets
 from motion.affinity import all_alike
-from motion.settings import APSettings
+from motion.settings import SWEEP_POINTS, APSettings
 from motion.similarity import Similarity
 from motion.sweep import PreferenceSweep, sweep_preferences
 from reports import plots
@@ -21,7 +21,9 @@ from resources.mlflow_tracking import MLflowTracking
 class _SweepFields(dg.Config):
     """The preference sweep: AP over a log-spaced grid of preferences."""
 
-    n_points: int = Field(default=80, ge=2, description="preferences in the log-spaced grid")
+    n_points: int = Field(
+        default=SWEEP_POINTS, ge=2, description="preferences in the log-spaced grid"
+    )
 
 
 SweepConfig = settings_config("SweepConfig", APSettings, base=_SweepFields, exclude=("preference",))

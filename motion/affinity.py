@@ -25,7 +25,7 @@ import numba
 import numpy as np
 
 from motion import _ap_kernels as kernels
-from motion.settings import APSettings
+from motion.settings import SWEEP_POINTS, APSettings
 
 # below this many points AP's message passing runs on one thread (benchmarks/ap_threads.py)
 THREADS_MIN_N = 100
@@ -513,7 +513,7 @@ def preference_range(S: np.ndarray) -> tuple[float, float]:
     return p_min, p_max
 
 
-def preference_grid(S: np.ndarray, n_points: int = 80) -> np.ndarray:
+def preference_grid(S: np.ndarray, n_points: int = SWEEP_POINTS) -> np.ndarray:
     """Preferences (n_points,), increasing, log-spaced in magnitude across the full range.
 
     Spans from three times below ``p_min`` to just under ``p_max`` (see

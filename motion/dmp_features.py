@@ -14,22 +14,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.dmp import RIDGE, feature_matrix, fit_dmp
+from motion.dmp import feature_matrix, fit_dmp
 from motion.segmentation import Segment
 from motion.settings import DMPSettings
 
 
 @dataclass(frozen=True)
 class FeatureVariant:
-    """How segments become DMP feature vectors. ``n_basis`` None = the data set's."""
+    """How segments become DMP feature vectors. ``n_basis``, ``ridge``, ``canonical`` None =
+    the configured fit's (the ``dmp_models`` settings the run used), so that a variant differs
+    from the configured features in its own field only."""
 
     name: str
     description: str
     n_basis: int | None = None
-    ridge: float = RIDGE
+    ridge: float | None = None
     start_goal: bool = False
     standardise: bool = False
-    canonical: str = "second-order"  # the DMP's phase system (motion.dmp.CANONICAL_SYSTEMS)
+    canonical: str | None = None  # the DMP's phase system (motion.dmp.CANONICAL_SYSTEMS)
     # weights, start, goal and duration as four blocks, each column standardised over the data
     # set and each block weighted equally (see standardised_blocks)
     blocks: bool = False
@@ -75,19 +77,29 @@ def channel_scaling(segments: Sequence[Segment]) -> tuple[np.ndarray, np.ndarray
     return mean, np.where(std > 0, std, 1.0)
 
 
+def variant_fit(variant: FeatureVariant, configured: DMPSettings) -> DMPSettings:
+    """The DMP fit settings of ``variant``: its own fields, the ``configured`` ones elsewhere."""
+    return DMPSettings(
+        n_basis=variant.n_basis or configured.n_basis,
+        ridge=configured.ridge if variant.ridge is None else variant.ridge,
+        canonical=variant.canonical or configured.canonical,
+    )
+
+
 def variant_features(
-    segments: Sequence[Segment], variant: FeatureVariant, default_n_basis: int = DMPSettings.n_basis
+    segments: Sequence[Segment], variant: FeatureVariant, configured: DMPSettings | None = None
 ) -> np.ndarray:
-    """The feature matrix (n_segments, d) of ``variant``: C * n_basis weights (+ 2 C)."""
-    n_basis = variant.n_basis or default_n_basis
+    """The feature matrix (n_segments, d) of ``variant``: C * n_basis weights (+ 2 C), fitted
+    with :func:`variant_fit` of the ``configured`` settings (default: the library defaults)."""
+    fit = variant_fit(variant, configured or DMPSettings())
     mean, std = channel_scaling(segments) if variant.standardise else (0.0, 1.0)
     models = [
         fit_dmp(
             s.times,
             (s.values - mean) / std,
-            n_basis=n_basis,
-            ridge=variant.ridge,
-            canonical=variant.canonical,
+            n_basis=fit.n_basis,
+            ridge=fit.ridge,
+            canonical=fit.canonical,
         )
         for s in segments
     ]

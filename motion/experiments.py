@@ -28,7 +28,7 @@ from motion.affinity import affinity_propagation, preference_for_k
 from motion.algorithms import Inputs, baselines_for
 from motion.baselines import kmeans, pam_runs
 from motion.evaluation import scores
-from motion.settings import KMeansSettings
+from motion.settings import RESTART_POOL, KMeansSettings
 
 
 def clustering_rows(
@@ -166,7 +166,7 @@ def restart_rows(
     k: int,
     *,
     features: np.ndarray | None = None,
-    pool: int = 200,
+    pool: int = RESTART_POOL,
     progress: Callable[[str], None] = lambda message: None,
 ) -> list[dict]:
     """:func:`restarts_needed` for K-means (k-means++ and random starts; needs ``features``)

@@ -8,6 +8,7 @@ import numpy as np
 from sklearn.metrics import adjusted_rand_score
 
 from motion.affinity import APResult, affinity_propagation
+from motion.settings import SUBSET_FRACTION, SUBSET_SEED, SUBSET_TRIALS
 
 
 @dataclass(frozen=True)
@@ -28,9 +29,9 @@ def subset_then_full(
     S: np.ndarray,
     full_labels: np.ndarray,
     *,
-    fraction: float = 0.7,
-    n_trials: int = 10,
-    seed: int = 0,
+    fraction: float = SUBSET_FRACTION,
+    n_trials: int = SUBSET_TRIALS,
+    seed: int = SUBSET_SEED,
     **ap_options,
 ) -> list[SubsetTrial]:
     """Cluster ``n_trials`` random subsets of ``fraction`` of the points with the same AP options

@@ -46,6 +46,14 @@ HMM_SCALINGS = ("self-tuning", "none")  # see motion.hmm.scale_distances
 CANONICAL_SYSTEMS = ("second-order", "first-order")  # see motion.dmp
 FUSED_NORMALISATIONS = ("median", "rank")  # see motion.models.fused
 
+# The research assets' defaults (not settings of a stage, so no dataset.toml key), kept here so
+# that the domain functions and the asset configs share one value each:
+SWEEP_POINTS = 80  # log-spaced preferences of a sweep (motion.sweep; preference: silhouette)
+SUBSET_FRACTION = 0.7  # share of the segments in each subset of the subset-then-full check
+SUBSET_TRIALS = 10  # random subsets of that check
+SUBSET_SEED = 0
+RESTART_POOL = 200  # single-start K-means / K-medoids runs behind the restart counts
+
 
 def check_preference(value: Any) -> str:
     """``value`` as the text AP takes: 'median', 'min', 'silhouette' (label-free: see

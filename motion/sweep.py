@@ -26,11 +26,12 @@ from motion.affinity import (
     stable_ranges,
 )
 from motion.evaluation import scores
+from motion.settings import SWEEP_POINTS
 
 # the silhouette choice considers partitions with 2 .. n * this many clusters: one cluster has
 # no silhouette, and near n clusters it rewards singletons
 SILHOUETTE_MAX_CLUSTERS = 0.5
-LABEL_FREE_POINTS = 80  # grid points of the sweep behind ``preference: silhouette``
+LABEL_FREE_POINTS = SWEEP_POINTS  # grid points of the sweep behind ``preference: silhouette``
 RESAMPLING_TRIALS, RESAMPLING_FRACTION = 10, 0.8  # the choice's stability check
 
 

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from motion.dmp import DMP, feature_matrix, fit_dmp, reproduction_error
-from motion.dmp_features import FEATURE_VARIANTS, variant_features
+from motion.dmp_features import FEATURE_VARIANTS, variant_features, variant_fit
 from motion.models import (
     ExperimentVariant,
     MotionModel,
@@ -53,20 +53,22 @@ def describe(models: list[DMP], segments) -> dict:
 
 def variants(segments, similarity, models, defaults, progress: Progress = None):
     """Every feature variant of :data:`motion.dmp_features.FEATURE_VARIANTS` but the paper's
-    (which is the configured similarity itself)."""
-    n_basis = models[0].n_basis
+    (which is the configured similarity itself), each fitted like the configured DMPs but in
+    the variant's own field."""
+    configured = DMPSettings(**models[0].fit_settings())
     found = []
     for number, variant in enumerate(FEATURE_VARIANTS[1:], start=2):
         if progress is not None:
             progress(f"feature variant {number}/{len(FEATURE_VARIANTS)}: {variant.name}")
         start = time.perf_counter()
-        features = variant_features(list(segments), variant, n_basis)
+        features = variant_features(list(segments), variant, configured)
+        fit = variant_fit(variant, configured)
         found.append(
             ExperimentVariant(
                 variant.name,
                 negative_euclidean(features),
                 features,
-                {"n_basis": variant.n_basis or n_basis, "ridge": variant.ridge},
+                {"n_basis": fit.n_basis, "ridge": fit.ridge, "canonical": fit.canonical},
                 time.perf_counter() - start,
             )
         )

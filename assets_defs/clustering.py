@@ -21,7 +21,7 @@ from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
 from motion.evaluation import scores
-from motion.settings import PREFERENCE_MODES, APSettings, KMeansSettings
+from motion.settings import APSettings, KMeansSettings
 from motion.similarity import Similarity
 from motion.sweep import numeric_preference
 from reports.clustering_runs import ClusteringRun, features_tag, report_clustering
@@ -104,7 +104,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             **options,
             "preference_value": float(result.preference[0]),
             # which rule chose the value: the mode ('median', 'silhouette', ...) or 'given'
-            "preference_mode": ap.preference if ap.preference in PREFERENCE_MODES else "given",
+            "preference_mode": ap.preference_mode,
             "warm_start": bool(warm),
             "incremental": config.incremental,
             "retried_adaptive": result.retried,

@@ -80,7 +80,9 @@ def experiments_asset(model: MotionModel) -> dg.AssetsDefinition:
         n_runs = config.settings(KMedoidsSettings, capture, model.id).n_runs
         start = time.perf_counter()
         configured = ExperimentVariant(
-            model.configured_variant(similarity.settings), similarity.matrix, similarity.features
+            model.configured_variant(similarity.fit, similarity.compare),
+            similarity.matrix,
+            similarity.features,
         )
         variants = [configured]
         if config.variants and model.variants is not None:

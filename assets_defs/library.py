@@ -110,11 +110,13 @@ def generation_asset(model: MotionModel) -> dg.AssetsDefinition:
 def _generated(context, config, mlflow, model, similarity, ap) -> Generation:
     exemplars = _exemplars_of(ap, "generate from")
     segments, channels = similarity.segments, similarity.channels
-    # the clustering's n_basis where its model is a DMP, else the data set's DMP default
-    n_basis = int(
-        similarity.settings.get("n_basis")
-        or DMPSettings.resolve(similarity.defaults, "dmp").n_basis
+    # the clustering's DMP fit where its model is a DMP, else the data set's DMP defaults
+    dmp_fit = (
+        similarity.fit
+        if isinstance(similarity.fit, DMPSettings)
+        else DMPSettings.resolve(similarity.defaults, "dmp")
     )
+    n_basis = dmp_fit.n_basis
     with mlflow.nested_run(
         context,
         run_name=f"generated · {model.id}",
@@ -258,11 +260,7 @@ def _library_settings(motion_model, capture, similarity, fitted, config) -> Libr
     """The library's settings: the model's own fit settings as they shaped its similarity, the
     data set's defaults for the other models the library uses (every library also stores
     exemplar DMPs and HMMs; an HMM library the HMMs' own settings)."""
-    shaped = similarity.settings
-    own = motion_model.fit_settings(
-        **{k: shaped[k] for k in motion_model.fit_settings.names() if k in shaped}
-    )
-    given = {motion_model.id: own}
+    given = {motion_model.id: similarity.fit}
     for used, models in fitted.items():  # the models the library reuses: their own settings
         recorded = getattr(models[0], "fit_settings", None) if isinstance(models, list) else None
         if callable(recorded):

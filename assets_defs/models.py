@@ -12,6 +12,7 @@ from assets_defs.partitions import datasets
 from motion.capture import Dataset
 from motion.models import MotionModel
 from motion.segmentation import Segmentation
+from motion.settings import Settings
 from motion.similarity import Similarity
 
 
@@ -110,11 +111,8 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
             segments=segments,
             features=found.features,
             channels=capture.channels,
-            settings={
-                **segments.fit_settings(),
-                **_fit_settings(models, fit_settings),
-                **settings.params(),
-            },
+            fit=_fit_settings(model, models, fit_settings),
+            compare=settings,
             defaults=capture.defaults,
             unscaled_distances=found.unscaled_distances,
         )
@@ -122,12 +120,12 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
     return similarity
 
 
-def _fit_settings(models, settings) -> dict:
-    """The settings the models were fitted with, as they record them: one object for the data
-    set with its ``settings``, or a list of models each with ``fit_settings()`` (a DMP, an HMM);
-    else the data set's (the similarity's config has no fit settings)."""
-    if hasattr(models, "settings"):
-        return models.settings.params()
+def _fit_settings(model: MotionModel, models, settings: Settings) -> Settings:
+    """The settings the models were fitted with, as they record them (typed, ``model``'s
+    ``fit_settings`` class): one object for the data set with its ``settings``, or a list of
+    models each with ``fit_settings()`` (a DMP, an HMM); else ``settings``, the data set's."""
+    if isinstance(getattr(models, "settings", None), Settings):
+        return models.settings
     first = models[0] if isinstance(models, list) and models else None
     recorded = getattr(first, "fit_settings", None)
-    return recorded() if callable(recorded) else settings.params()
+    return model.fit_settings(**recorded()) if callable(recorded) else settings

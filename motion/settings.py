@@ -55,9 +55,11 @@ SUBSET_SEED = 0
 RESTART_POOL = 200  # single-start K-means / K-medoids runs behind the restart counts
 
 
-def check_preference(value: Any) -> str:
-    """``value`` as the text AP takes: 'median', 'min', 'silhouette' (label-free: see
-    :func:`motion.sweep.numeric_preference`) or a finite number; else ValueError."""
+def check_preference(value: Any) -> str | float:
+    """``value`` (text from a config or ``dataset.toml``, or a number) parsed, once, into what
+    AP takes: the mode 'median', 'min' or 'silhouette' (label-free: see
+    :func:`motion.sweep.numeric_preference`) as text, or a finite number as a float; else
+    ValueError."""
     text = str(value).strip()
     if text in PREFERENCE_MODES:
         return text
@@ -69,7 +71,7 @@ def check_preference(value: Any) -> str:
         ) from None
     if not math.isfinite(number):
         raise ValueError(f"{text!r} is not a finite number")
-    return text
+    return number
 
 
 def bounds_text(metadata: Mapping) -> str:
@@ -246,7 +248,8 @@ class FusedSettings(Settings):
 class APSettings(Settings):
     """Affinity Propagation (defaults: Frey & Dueck's reference implementation)."""
 
-    preference: str = setting(
+    # parsed once (check_preference): a mode as text, or a float
+    preference: str | float = setting(
         "median",
         "'median', 'min', 'silhouette' (the sweep's partition with the highest silhouette, "
         "chosen without labels) or a number such as '-2.5'",
@@ -259,6 +262,12 @@ class APSettings(Settings):
     retry_adaptive: bool = setting(
         True, "repeat a run that did not converge with adaptive damping (at most once)"
     )
+
+    @property
+    def preference_mode(self) -> str:
+        """Which rule gives the preference: 'median', 'min', 'silhouette', or 'given' (a
+        number)."""
+        return self.preference if isinstance(self.preference, str) else "given"
 
     def options(self) -> dict:
         """The message-passing options (everything but the preference) as keyword arguments."""

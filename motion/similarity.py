@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from motion.segmentation import Segmentation, true_labels
-from motion.settings import lookup_default
+from motion.settings import NoSettings, Settings, lookup_default
 
 
 def negative_euclidean(features: np.ndarray, squared: bool = False) -> np.ndarray:
@@ -41,14 +41,16 @@ def identical_pairs(S: np.ndarray) -> list[tuple[int, int]]:
 class Similarity:
     """A motion model's similarity matrix with what clustering and evaluation need beside it.
 
-    ``model`` "dmp" | "hmm"; ``matrix`` S (n, n), larger = more alike, diagonal 0;
-    ``segments`` the n segments in S's order (ids, true labels, values for plots);
-    ``features`` (n, d) the Euclidean feature vectors where the model has them (DMP weights),
-    else None; ``channels`` the data's channel names; ``settings`` every setting that shaped S
-    (segmentation, model fit, the similarity's own), as MLflow params; ``defaults`` the data
-    set's ``[defaults]`` table of ``dataset.toml``; ``unscaled_distances`` (n, n) for HMMs the
-    symmetrised eq. (4) distances before the setting's scaling (so that the experiments compare
-    scalings without sampling again), else None.
+    ``model`` a registry id ("dmp", "hmm", ...); ``matrix`` S (n, n), larger = more alike,
+    diagonal 0; ``segments`` the n segments in S's order (ids, true labels, values for plots, and
+    the segmentation settings); ``features`` (n, d) the Euclidean feature vectors where the model
+    has them (DMP weights), else None; ``channels`` the data's channel names; ``fit`` the model's
+    fit settings as the models were fitted (its ``MotionModel.fit_settings`` class, e.g.
+    :class:`motion.settings.DMPSettings`), ``compare`` the similarity's own settings (its
+    ``similarity_settings`` class); ``defaults`` the data set's ``[defaults]`` table of
+    ``dataset.toml``; ``unscaled_distances`` (n, n) for HMMs the symmetrised eq. (4) distances
+    before the setting's scaling (so that the experiments compare scalings without sampling
+    again), else None. :attr:`settings` is all of them as flat MLflow params.
     """
 
     model: str
@@ -56,9 +58,18 @@ class Similarity:
     segments: Segmentation
     features: np.ndarray | None
     channels: tuple[str, ...]
-    settings: dict = field(default_factory=dict)
+    fit: Settings = field(default_factory=NoSettings)
+    compare: Settings = field(default_factory=NoSettings)
     defaults: dict = field(default_factory=dict)
     unscaled_distances: np.ndarray | None = None
+
+    @property
+    def settings(self) -> dict:
+        """Every setting that shaped S, as MLflow params: the segmentation's, the fit's, the
+        similarity's own (one name per setting across the three)."""
+        recorded = getattr(self.segments, "fit_settings", None)  # a plain list records none
+        segmentation = recorded() if callable(recorded) else {}
+        return {**segmentation, **self.fit.params(), **self.compare.params()}
 
     def __len__(self) -> int:
         return int(self.matrix.shape[0])

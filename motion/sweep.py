@@ -209,7 +209,7 @@ def numeric_preference(
     highest-silhouette partition (:func:`silhouette_choice`, a sweep of ``n_points`` on ``S``
     with ``ap_options``; the median when no partition qualifies, e.g. n < 4); anything else
     is passed through (choice None)."""
-    if str(preference).strip().lower() != "silhouette":
+    if preference != "silhouette":
         return preference, None
     choice = sweep_preferences(S, n_points, **ap_options).silhouette
     return ("median", None) if choice is None else (choice.preference, choice)

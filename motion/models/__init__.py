@@ -108,8 +108,9 @@ class MotionModel:
     ``describe_fit(models, segments)`` metadata of the models asset; ``fit_warnings(models,
     segments)`` {segment id: what went wrong} for the asset check and the report;
     ``variants(segments, similarity, models, defaults, progress)`` the experiment variants
-    beside the configured one (a list of :class:`ExperimentVariant`), ``variant_name(settings)``
-    the configured one's name where it is not ``features_tag``."""
+    beside the configured one (a list of :class:`ExperimentVariant`), ``variant_name(fit,
+    compare)`` the configured one's name from its fit and similarity settings where it is not
+    ``features_tag``."""
 
     id: str
     description: str
@@ -125,12 +126,12 @@ class MotionModel:
     describe_fit: Callable[[Any, Sequence[Segment]], dict] = lambda models, segments: {}
     fit_warnings: Callable[[Any, Sequence[Segment]], dict[str, str]] | None = None
     variants: Callable[..., list[ExperimentVariant]] | None = None
-    variant_name: Callable[[Mapping], str] | None = None
+    variant_name: Callable[[Settings, Settings], str] | None = None
 
-    def configured_variant(self, settings: Mapping) -> str:
-        """The experiment rows' ``features`` name of the configured similarity (settings: the
-        ones behind it): ``variant_name(settings)``, else ``features_tag``."""
-        return self.variant_name(settings) if self.variant_name else self.features_tag
+    def configured_variant(self, fit: Settings, compare: Settings) -> str:
+        """The experiment rows' ``features`` name of the configured similarity (``fit``,
+        ``compare``: the settings behind it): ``variant_name``'s, else ``features_tag``."""
+        return self.variant_name(fit, compare) if self.variant_name else self.features_tag
 
     @property
     def settings_classes(self) -> tuple[type[Settings], ...]:

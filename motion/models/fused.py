@@ -186,7 +186,7 @@ MODEL = MotionModel(
     uses=COMPONENTS,
     library_uses=("hmm",),
     variants=variants,
-    variant_name=lambda settings: f"fused, {settings['normalisation']}",
+    variant_name=lambda fit, compare: f"fused, {fit.normalisation}",
     describe_fit=lambda models, segments: {
         "components": list(models.components),
         "normalisation": models.normalisation,

@@ -109,7 +109,7 @@ def fallback_fits(models: list[HMM], segments) -> dict[str, str]:
 
 def variants(segments, similarity, models, defaults, progress: Progress = None):
     """The other scalings of the same sampled distances (the same seeds)."""
-    used = similarity.settings.get("scaling")
+    used = similarity.compare.scaling
     found = []
     for scaling in HMM_SCALINGS:
         if scaling == used:
@@ -117,10 +117,7 @@ def variants(segments, similarity, models, defaults, progress: Progress = None):
         start = time.perf_counter()
         unscaled = similarity.unscaled_distances
         if unscaled is None:  # stored before the unscaled distances were kept: sample again
-            settings = HMMDistanceSettings(
-                **{k: similarity.settings[k] for k in HMMDistanceSettings.names()}
-            )
-            unscaled = hmm_unscaled_distances(models, segments, settings)
+            unscaled = hmm_unscaled_distances(models, segments, similarity.compare)
         found.append(
             ExperimentVariant(
                 f"hmm, {scaling}",
@@ -192,5 +189,5 @@ MODEL = MotionModel(
     describe_fit=describe,
     fit_warnings=fallback_fits,
     variants=variants,
-    variant_name=lambda settings: f"hmm, {settings['scaling']}",
+    variant_name=lambda fit, compare: f"hmm, {compare.scaling}",
 )

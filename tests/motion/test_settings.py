@@ -53,14 +53,16 @@ def test_values_are_normalised():
         "canonical": "second-order",
     }
     assert type(DMPSettings(ridge=1).ridge) is float
-    assert APSettings(preference=-0.73).preference == "-0.73"
+    assert APSettings(preference=-0.73).preference == -0.73
+    assert APSettings(preference="-0.73").preference == -0.73  # text parsed once, here
+    assert APSettings(preference=-0.73).preference_mode == "given"
     assert APSettings(preference=" median ").preference == "median"
 
 
 def test_resolution_order_given_then_model_table_then_defaults_then_library():
     defaults = {"damping": 0.8, "max_iter": 500, "dmp": {"damping": 0.7, "preference": "-2"}}
     dmp_branch = APSettings.resolve(defaults, "dmp", max_iter=300)
-    assert (dmp_branch.damping, dmp_branch.max_iter, dmp_branch.preference) == (0.7, 300, "-2")
+    assert (dmp_branch.damping, dmp_branch.max_iter, dmp_branch.preference) == (0.7, 300, -2.0)
     hmm_branch = APSettings.resolve(defaults, "hmm")
     assert (hmm_branch.damping, hmm_branch.max_iter, hmm_branch.preference) == (0.8, 500, "median")
     assert APSettings.resolve({}) == APSettings()

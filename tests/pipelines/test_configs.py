@@ -64,7 +64,7 @@ def test_the_configs_of_ap_and_kmeans_have_the_settings_fields():
 def test_an_empty_field_takes_the_data_set_default_then_the_library_default():
     source = Source({"damping": 0.8, "dmp": {"preference": "-3", "init": "random"}})
     ap = configs.APConfig().settings(APSettings, source, "dmp")
-    assert (ap.damping, ap.preference, ap.max_iter) == (0.8, "-3", APSettings.max_iter)
+    assert (ap.damping, ap.preference, ap.max_iter) == (0.8, -3.0, APSettings.max_iter)
     given = configs.APConfig(damping=0.6).settings(APSettings, source, "dmp")
     assert given.damping == 0.6
     kmeans_config = configs.BASELINE_CONFIGS[KMeansSettings]

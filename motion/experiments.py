@@ -170,8 +170,14 @@ def restart_rows(
     progress: Callable[[str], None] = lambda message: None,
 ) -> list[dict]:
     """:func:`restarts_needed` for K-means (k-means++ and random starts; needs ``features``)
-    and K-medoids (k-medoids++ starts, PAM), each from ``pool`` single-start runs."""
+    and K-medoids (k-medoids++ starts, PAM), each from ``pool`` single-start runs. None when
+    the segments hold fewer than ``k`` distinct points (every run then finds the same
+    degenerate answer, and scikit-learn warns on each of them)."""
     rows = []
+    distinct = len(np.unique(np.asarray(distances), axis=0))
+    if distinct < k:
+        progress(f"restarts: skipped, {distinct} distinct segment(s) for K = {k}")
+        return rows
     if features is not None:
         for init in ("k-means++", "random"):
             progress(f"restarts: {pool} single K-means runs ({init})")

@@ -56,7 +56,8 @@ def sweep_curve(preferences: np.ndarray, n_clusters: np.ndarray, title: str, mar
     """Number of clusters over the preference grid (log-scaled magnitude)."""
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
     ax.step(-preferences, n_clusters, where="mid")
-    ax.set_xscale("log")
+    if np.any(-np.asarray(preferences) > 0):  # identical segments: one preference, 0
+        ax.set_xscale("log")
     ax.invert_xaxis()
     for label, value in marks:
         ax.axvline(-value, ls="--", lw=0.8, color="grey")
@@ -257,7 +258,10 @@ def restart_curves(restarts: pd.DataFrame, title: str):
     ax.set_xlabel("restarts r")
     ax.set_ylabel("trials reaching the best")
     ax.set_ylim(0, 1.02)
-    ax.legend(fontsize=7)
+    if restarts.empty:  # e.g. fewer distinct segments than K: no restart counts
+        ax.text(0.5, 0.5, "no restart counts", transform=ax.transAxes, ha="center")
+    else:
+        ax.legend(fontsize=7)
     ax.set_title(title, fontsize=9)
     return fig
 

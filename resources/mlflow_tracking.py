@@ -16,6 +16,7 @@ import os
 import socket
 import tempfile
 import time
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -243,8 +244,15 @@ class MLflowTracking(dg.ConfigurableResource):
         from motion.serving import LibraryPredictor
 
         output = LibraryPredictor(load_library(library_file)).predict(input_example)
-        signature = infer_signature(input_example, output)
-        with exclusive(self.lock_name()):
+        # MLflow hints, on every integer column it infers, that integers cannot hold missing
+        # values; the output's integer columns (cluster, segment, frames) never miss one, and
+        # the input's columns are strings and floats
+        integer_hint = "Hint: Inferred schema contains integer column"
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=integer_hint)
+            signature = infer_signature(input_example, output)
+        with exclusive(self.lock_name()), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=integer_hint)
             mlflow.set_tracking_uri(self.resolved_uri())
             mlflow.set_registry_uri(self.resolved_uri())
             with mlflow.start_run(run_id=run_id):

@@ -33,6 +33,9 @@ def blobs(seed, n_per=15, n_centres=4, dim=2, spread=1.0, gap=8.0):
     return points, np.repeat(np.arange(n_centres), n_per)
 
 
+# at damping 0.5 one seed's exemplar sets cycle: both engines must warn and cycle alike
+# (the converged flags are compared below), so the warning is expected, not noise
+@pytest.mark.filterwarnings("ignore:Affinity propagation did not converge")
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("damping", [0.5, 0.9])
 def test_sparse_on_the_complete_graph_equals_dense(seed, damping):
@@ -48,6 +51,8 @@ def test_sparse_on_the_complete_graph_equals_dense(seed, damping):
     assert ours.net_similarity == pytest.approx(dense.net_similarity, rel=1e-12)
 
 
+# a kNN piece without an exemplar leaves its points out (-1) with a warning: the test's subject
+@pytest.mark.filterwarnings("ignore:.* have no edge to any exemplar")
 def test_sparse_on_a_knn_graph_splits_but_never_mixes_the_blobs():
     centres = np.array([[0, 0], [30, 0], [0, 30], [30, 30], [60, 15]], dtype=float)
     rng = np.random.default_rng(7)

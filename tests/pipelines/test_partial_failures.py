@@ -86,6 +86,10 @@ def mocap_with_held_poses(tmp_path_factory):
     return run_on(tmp_path_factory.mktemp("held"), recordings, labels, selection)
 
 
+# six tiny segments: the experiments' true-K AP merges down to K and spectral clustering's kNN
+# graph falls apart, each with its warning; the test is about the HMM fits
+@pytest.mark.filterwarnings("ignore:no preference gives exactly")
+@pytest.mark.filterwarnings("ignore:Graph is not fully connected")
 def test_a_collapsing_hmm_fit_does_not_stop_the_hmm_branch(mocap_with_held_poses):
     result, _ = mocap_with_held_poses
     assert result.success
@@ -143,6 +147,10 @@ def test_identical_recordings_are_named_and_how_ties_break_is_said(tmp_path):
     assert twins.metadata["first_pairs"].value == "rec01=rec09, rec05=rec10"
 
 
+# the experiments ask AP and K-means for the data set's 2 labels among identical segments: both
+# say they cannot (the warnings a user sees in the run log); this test is about that data set
+@pytest.mark.filterwarnings("ignore:no preference gives exactly 2 clusters")
+@pytest.mark.filterwarnings("ignore:Number of distinct clusters")
 def test_a_data_set_of_identical_segments_is_one_group(tmp_path):
     """Degenerate but valid: nothing to cluster. Every step runs and says so."""
     one = gesture(0, np.random.default_rng(2))

@@ -18,9 +18,10 @@ from pydantic import Field
 
 from assets_defs.partitions import datasets
 from motion.capture import Dataset
+from motion.dmp import DMP
 from motion.generation import (
     GENERATION_RIDGE,
-    fit_for_generation,
+    exemplar_dmps,
     generate_like,
     regeneration_summary,
     regeneration_table,
@@ -52,9 +53,7 @@ class GenerationConfig(dg.Config):
 
 
 class LibraryConfig(dg.Config):
-    generation_ridge: float = Field(
-        default=GENERATION_RIDGE, ge=0, description="relative ridge of the exemplars' DMPs"
-    )
+    # the exemplars' generation DMPs come from generated_<model> (its generation_ridge)
     novelty_factor: float = Field(
         default=NOVELTY_FACTOR,
         gt=0,
@@ -67,11 +66,16 @@ class LibraryConfig(dg.Config):
 
 @dataclass(frozen=True)
 class Generation:
-    """generated_dmp's value: ``table`` one row per (generator, member), see
-    :func:`motion.generation.regeneration_table`; ``summary`` its medians and worst rows."""
+    """generated_<model>'s value: ``table`` one row per (generator, member), see
+    :func:`motion.generation.regeneration_table`; ``summary`` its medians and worst rows;
+    ``exemplars`` the exemplars' segment ids and ``dmps`` their generation DMPs (fitted with
+    ``ridge``), in cluster order, which the library stores as they are."""
 
     table: pd.DataFrame
     summary: dict
+    exemplars: tuple[str, ...] = ()
+    dmps: tuple[DMP, ...] = ()
+    ridge: float = GENERATION_RIDGE
 
 
 def _exemplars_of(run: ClusteringRun, what: str) -> np.ndarray:
@@ -122,20 +126,12 @@ def _generated(context, config, mlflow, model, similarity, ap) -> Generation:
         run_name=f"generated · {model.id}",
         tags={"model": model.id, "algorithm": "generation", "features": model.features_tag},
     ) as run_id:
+        # one fit per exemplar: the table, the plot and the library use these
+        dmps = exemplar_dmps(segments, exemplars, n_basis, channels, config.generation_ridge)
         table = regeneration_table(
-            segments,
-            ap.labels,
-            exemplars,
-            n_basis,
-            channels,
-            config.generation_ridge,
-            config.seed,
+            segments, ap.labels, exemplars, dmps, config.generation_ridge, config.seed
         )
         summary = regeneration_summary(table)
-        dmps = {
-            k: fit_for_generation(segments[int(e)], n_basis, channels, config.generation_ridge)
-            for k, e in enumerate(exemplars)
-        }
         fig = plots.regenerated_overlays(
             segments,
             ap.labels,
@@ -167,13 +163,18 @@ def _generated(context, config, mlflow, model, similarity, ap) -> Generation:
             **plot_entries(mlflow, run_id, "regenerated", "regenerated.png", image, "regenerated"),
         }
     )
-    return Generation(table, summary)
+    ids = tuple(segments[int(e)].segment_id for e in exemplars)
+    return Generation(table, summary, ids, tuple(dmps), config.generation_ridge)
 
 
 def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
     """The asset ``motion_library_<id>`` built from ``ap_<id>`` and the model's fits."""
     model = motion_model.id
-    ins = {"similarity": dg.AssetIn(f"{model}_similarity"), "ap_run": dg.AssetIn(f"ap_{model}")}
+    ins = {
+        "similarity": dg.AssetIn(f"{model}_similarity"),
+        "ap_run": dg.AssetIn(f"ap_{model}"),
+        "generation": dg.AssetIn(f"generated_{model}"),  # the exemplars' generation DMPs
+    }
     # the members' own fitted models the library's distance reuses (e.g. their HMMs)
     ins.update(
         {f"{used}_models": dg.AssetIn(f"{used}_models") for used in motion_model.library_uses}
@@ -187,6 +188,7 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
         capture: Dataset,
         similarity: Similarity,
         ap_run: ClusteringRun,
+        generation: Generation,
         **models,
     ) -> MotionLibrary:
         """The exemplar library (one entry per AP cluster: exemplar DMP and HMM, members,
@@ -194,9 +196,18 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
         written as JSON under the library folder and registered in MLflow as
         ``motion-<dataset>-<model>`` (a new version per run)."""
         exemplars = _exemplars_of(ap_run, "store")
+        ids = tuple(similarity.segments[int(e)].segment_id for e in exemplars)
+        if generation.exemplars != ids:
+            raise dg.Failure(
+                f"generated_{model} holds the DMPs of other exemplars than ap_{model} "
+                f"({len(generation.exemplars)} vs {len(ids)}; it is older): materialize "
+                f"generated_{model} again, then motion_library_{model}"
+            )
         fitted = {name.removesuffix("_models"): value for name, value in models.items()}
         hmms = fitted.get("hmm")
-        settings = _library_settings(motion_model, capture, similarity, fitted, config)
+        settings = _library_settings(
+            motion_model, capture, similarity, fitted, config, generation.ridge
+        )
         dataset = context.partition_key
         with mlflow.nested_run(
             context,
@@ -210,6 +221,7 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
                 exemplars,
                 settings,
                 hmms=hmms,
+                generation_dmps=generation.dmps,
                 # a model whose features are its recognition's representation gives them
                 representations={model: similarity.features}
                 if similarity.features is not None
@@ -256,7 +268,9 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
     return motion_library
 
 
-def _library_settings(motion_model, capture, similarity, fitted, config) -> LibrarySettings:
+def _library_settings(
+    motion_model, capture, similarity, fitted, config, generation_ridge: float
+) -> LibrarySettings:
     """The library's settings: the model's own fit settings as they shaped its similarity, the
     data set's defaults for the other models the library uses (every library also stores
     exemplar DMPs and HMMs; an HMM library the HMMs' own settings)."""
@@ -273,7 +287,7 @@ def _library_settings(motion_model, capture, similarity, fitted, config) -> Libr
         segments=similarity.segments,
         fps=capture.fps,
         given=given,
-        generation_ridge=config.generation_ridge,
+        generation_ridge=generation_ridge,
         novelty_factor=config.novelty_factor,
     )
 

@@ -38,6 +38,19 @@ def fit_for_generation(
     return fit_dmp(segment.times, segment.values, n_basis=n_basis, channels=channels, ridge=ridge)
 
 
+def exemplar_dmps(
+    segments: Sequence[Segment],
+    exemplars: np.ndarray,
+    n_basis: int,
+    channels: tuple[str, ...] = (),
+    ridge: float = GENERATION_RIDGE,
+) -> list[DMP]:
+    """The generation DMP of every cluster's exemplar, in cluster order (``exemplars`` (K,)
+    segment indices): fitted once and shared by the regeneration table, its plot and the
+    library (``motion.library.build_library``'s ``generation_dmps``)."""
+    return [fit_for_generation(segments[int(e)], n_basis, channels, ridge) for e in exemplars]
+
+
 def generate(
     dmp: DMP,
     start: np.ndarray | None = None,
@@ -90,21 +103,24 @@ def regeneration_table(
     segments: Sequence[Segment],
     labels: np.ndarray,
     exemplars: np.ndarray,
-    n_basis: int,
-    channels: tuple[str, ...],
+    dmps: Sequence[DMP],
     ridge: float = GENERATION_RIDGE,
     seed: int = 0,
 ) -> pd.DataFrame:
     """Every cluster's exemplar regenerated towards each member's start, goal and duration.
 
     ``labels`` (n,) cluster of each segment, ``exemplars`` (K,) the exemplar's segment index
-    per cluster. For comparison, the same for one non-exemplar member per cluster chosen at
-    random (``seed``; clusters of one segment have none). One row per (generator, member):
+    per cluster, ``dmps`` (K,) their generation DMPs (:func:`exemplar_dmps`). For comparison,
+    the same for one non-exemplar member per cluster chosen at random (``seed``; clusters of one
+    segment have none), fitted like the exemplars (their n_basis and channels, ``ridge``). One
+    row per (generator, member):
     ``cluster``, ``generator`` ("exemplar" | "random member"), ``source`` and ``member``
     (segment ids), ``rmse_<channel>`` in the data's units, ``nrmse_<channel>`` divided by the
     channel's range over the data set, and ``nrmse`` the worst channel's.
     """
     labels, exemplars = np.asarray(labels), np.asarray(exemplars, dtype=int)
+    if len(dmps) != len(exemplars):
+        raise ValueError(f"{len(dmps)} exemplar DMPs for {len(exemplars)} exemplars")
     ranges = channel_ranges(segments)
     rng = np.random.default_rng(seed)
     rows = []
@@ -115,7 +131,10 @@ def regeneration_table(
         if others.size:
             generators.append(("random member", int(rng.choice(others))))
         for role, source in generators:
-            dmp = fit_for_generation(segments[source], n_basis, channels, ridge)
+            dmp = dmps[cluster]
+            if role != "exemplar":
+                dmp = fit_for_generation(segments[source], dmp.n_basis, dmp.channels, ridge)
+            channels = dmp.channels or tuple(str(c) for c in range(dmp.y0.size))
             for member in members:
                 segment = segments[int(member)]
                 error = rmse_per_channel(generate_like(dmp, segment), segment.values)

@@ -197,6 +197,7 @@ def build_library(
     *,
     hmms: Sequence[HMM] | None = None,
     representations: dict[str, Sequence[np.ndarray]] | None = None,
+    generation_dmps: Sequence[DMP] | None = None,
     provenance: dict | None = None,
 ) -> MotionLibrary:
     """The library of a clustering: ``labels`` (n,) cluster per segment, ``exemplars`` (K,)
@@ -205,13 +206,17 @@ def build_library(
     ``hmms`` (n,), the segments' HMMs, and ``representations`` {model id: (n, ...)}, what the
     model's recognition would compute for each segment (e.g. ``dmp``: the clustering weights),
     are used when given (the pipeline has them) and computed with ``settings`` where needed
-    otherwise. ``settings.standardiser`` None: fitted over
-    ``segments``. The spread of each cluster is measured with the library's own distance
-    (recognition's), so the novelty thresholds are in its units.
+    otherwise; so are ``generation_dmps`` (K,), the exemplars' generation DMPs in cluster order
+    (:func:`motion.generation.exemplar_dmps`, fitted with ``settings.generation_ridge``).
+    ``settings.standardiser`` None: fitted over ``segments``. The spread of each cluster is
+    measured with the library's own distance (recognition's), so the novelty thresholds are in
+    its units.
     """
     labels, exemplars = np.asarray(labels), np.asarray(exemplars, dtype=int)
     if len(labels) != len(segments):
         raise LibraryError(f"{len(labels)} labels for {len(segments)} segments")
+    if generation_dmps is not None and len(generation_dmps) != len(exemplars):
+        raise LibraryError(f"{len(generation_dmps)} generation DMPs for {len(exemplars)} exemplars")
     if settings.standardiser is None:
         settings = replace(settings, standardiser=Standardiser.fit([s.values for s in segments]))
     # what is already known of each segment, by model id (its own HMM); filled in as needed
@@ -246,7 +251,9 @@ def build_library(
                 representations=stored,
                 dmp=fit_for_generation(
                     segment, settings.n_basis, settings.channels, settings.generation_ridge
-                ),
+                )
+                if generation_dmps is None
+                else generation_dmps[cluster],
                 hmm=hmm,
                 spread=np.zeros(len(members_of[cluster])),
                 threshold=np.inf,

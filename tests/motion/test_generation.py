@@ -8,6 +8,7 @@ from motion.affinity import affinity_propagation
 from motion.dmp import feature_matrix, fit_dmp
 from motion.generation import (
     channel_ranges,
+    exemplar_dmps,
     fit_for_generation,
     generate,
     generate_like,
@@ -72,7 +73,8 @@ def test_generate_refuses_a_start_of_the_wrong_size(blocks_clusters):
 
 def test_blocks_exemplars_regenerate_their_members_within_a_few_per_cent(blocks_clusters):
     segments, result = blocks_clusters
-    table = regeneration_table(segments, result.labels, result.exemplars, 10, ("y", "z"))
+    dmps = exemplar_dmps(segments, result.exemplars, 10, ("y", "z"))
+    table = regeneration_table(segments, result.labels, result.exemplars, dmps)
     summary = regeneration_summary(table)
     exemplar_rows = table[table["generator"] == "exemplar"]
     assert len(exemplar_rows) == len(segments)  # every member once per generator

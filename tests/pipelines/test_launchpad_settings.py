@@ -71,3 +71,16 @@ def test_the_regeneration_uses_the_launchpad_n_basis(launched):
     experiment = client.get_experiment_by_name("motion-prototypes")
     (run,) = client.search_runs([experiment.experiment_id], "tags.algorithm = 'generation'")
     assert run.data.params["n_basis"] == str(GIVEN["n_basis"])
+
+
+def test_each_exemplar_dmp_is_fitted_once_for_generation_and_library(launched):
+    """generated_dmp fits the exemplars' generation DMPs; the library stores those objects."""
+    import numpy as np
+
+    result, _ = launched
+    generation = result.output_for_node("generated_dmp")
+    library = result.output_for_node("motion_library_dmp")
+    assert generation.exemplars == tuple(e.exemplar for e in library.entries)
+    for dmp, entry in zip(generation.dmps, library.entries, strict=True):
+        assert entry.dmp is dmp or np.array_equal(entry.dmp.weights, dmp.weights)
+        assert dmp.n_basis == GIVEN["n_basis"]

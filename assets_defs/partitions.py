@@ -23,7 +23,7 @@ from pathlib import Path
 import dagster as dg
 
 from motion.capture import list_datasets
-from resources.paths import data_root
+from resources.paths import dagster_home, data_root
 
 PARTITIONS_NAME = "datasets"
 datasets = dg.DynamicPartitionsDefinition(name=PARTITIONS_NAME)
@@ -71,6 +71,7 @@ def register_at_load() -> None:
         )
         return
     try:
+        dagster_home()  # a fresh $DAGSTER_HOME: created, with the project's dagster.yaml
         with dg.DagsterInstance.get() as instance:
             register_datasets(instance)
     except Exception as error:  # noqa: BLE001 - loading must not fail on this

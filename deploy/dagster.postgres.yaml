@@ -2,6 +2,10 @@
 # the SQLite files in $DAGSTER_HOME (the default). Copy to $DAGSTER_HOME/dagster.yaml, install
 # the storage (pip install dagster-postgres==0.29.27, the version matching dagster 1.13.27)
 # and set the DAGSTER_PG_* variables for every process (webserver, daemon, CLI, workers).
+telemetry:
+  enabled: false
+nux:
+  enabled: false  # no "Join the Dagster community" dialog on the first UI visit
 storage:
   postgres:
     postgres_db:

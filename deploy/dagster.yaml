@@ -4,3 +4,5 @@
 # shared instance use dagster.postgres.yaml instead.
 telemetry:
   enabled: false  # the machines this runs on may have no internet; no first-run banner either
+nux:
+  enabled: false  # no "Join the Dagster community" dialog over the first page of the UI

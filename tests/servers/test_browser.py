@@ -10,6 +10,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 from playwright.sync_api import sync_playwright
 
+from motion.algorithms import baselines_for
 from resources.mlflow_tracking import runs_page
 from tests.conftest import PROJECT_DIR
 from tests.servers.processes import (
@@ -26,14 +27,8 @@ ARTIFACTS = PROJECT_DIR / "tests" / "artifacts"
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]
 STAGE_ASSETS = ["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
-BASELINE_ASSETS = [
-    "hac_single_dmp",
-    "hac_complete_dmp",
-    "hac_average_dmp",
-    "hac_ward_dmp",
-    "kmeans_dmp",
-    "kmedoids_dmp",
-]
+# every baseline of the DMP branch, from the algorithm registry
+BASELINE_ASSETS = [f"{baseline.stem}_dmp" for baseline in baselines_for(has_features=True)]
 
 UI_DEADLINE_MS = 3 * 60 * 1000  # a page element showing up (the machine may be busy)
 # the lineage canvas starts right of the navigation and below the header and search bar: a node
@@ -95,10 +90,10 @@ def test_asset_graph_shows_the_stages_and_the_baselines(stack, launched_run, bro
         f"{stack['dagster']}/locations/motion_prototypes/asset-groups/dmp",
         wait_until="networkidle",
     )
-    skip = page.get_by_role("button", name="Skip")  # the first-visit newsletter dialog
-    if skip.count():
-        skip.first.click()
     page.get_by_text("ap_dmp", exact=True).first.wait_for(timeout=UI_DEADLINE_MS)
+    # the first visit of a fresh instance: no "Join the Dagster community" dialog over the page
+    # (deploy/dagster.yaml turns Dagster's new-user experience off)
+    assert page.get_by_role("button", name="Skip").count() == 0
     zoom_out = page.locator('button:has([aria-label="zoom_out"])')
 
     def off_screen() -> list[str]:
@@ -187,9 +182,6 @@ def test_the_asset_page_shows_its_plot_and_every_data_set(stack, launched_run, b
     "[Show Markdown]"); the report asset shows the data sets side by side."""
     page = browser.new_page(viewport={"width": 1600, "height": 2400})
     page.goto(f"{stack['dagster']}/assets/ap_dmp?partition=blocks", wait_until="load")
-    skip = page.get_by_role("button", name="Skip")
-    if skip.count():
-        skip.first.click()
     page.get_by_text("clusters_plot", exact=True).first.wait_for(timeout=UI_DEADLINE_MS)
 
     def all_loaded():

@@ -15,6 +15,7 @@ Writes benchmarks/results/model_costs.md.
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from collections import defaultdict
@@ -37,7 +38,8 @@ def model_of(step_key: str) -> str:
     return "shared"
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(description=__doc__.split("\n")[0]).parse_args(argv)
     import dagster as dg
 
     os.environ.setdefault("DAGSTER_HOME", str(PROJECT / ".dagster"))

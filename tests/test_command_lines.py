@@ -7,8 +7,9 @@ import sys
 import pytest
 
 from resources.paths import PROJECT_DIR
+from tests.test_docs import modules_shown, scripts_shown
 
-ENTRY_POINTS = [
+KNOWN_ENTRY_POINTS = [
     ["-m", "motion.blocks"],
     ["-m", "motion.importers.uea"],
     ["-m", "motion.importers.lasa"],
@@ -24,10 +25,18 @@ ENTRY_POINTS = [
     ["benchmarks/label_free_candidates.py"],
     ["benchmarks/ap_leveraged.py"],
 ]
+# and every module and script the README and docs/ show
+ENTRY_POINTS = sorted(
+    {tuple(e) for e in KNOWN_ENTRY_POINTS}
+    | {("-m", module) for module in modules_shown()}
+    | {(script,) for script in scripts_shown()}
+)
 
 
 @pytest.mark.parametrize("entry", ENTRY_POINTS, ids=lambda e: e[-1])
 def test_help_and_unknown_options(entry, tmp_path):
+    entry = list(entry)
+
     def run(*args):
         return subprocess.run(
             [sys.executable, *entry, *args],

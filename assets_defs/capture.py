@@ -27,7 +27,8 @@ def capture(context: dg.AssetExecutionContext) -> Dataset:
     if duplicates:
         context.log.warning(
             f"{sum(len(g) - 1 for g in duplicates)} recording(s) repeat another one exactly: "
-            f"{duplicates[:10]}; their segments tie AP's exemplar choice (see the README)"
+            f"{duplicates[:10]}; their segments tie AP's exemplar choice (docs/usage.md, "
+            "Messy recordings)"
         )
     context.add_output_metadata(
         {

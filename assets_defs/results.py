@@ -164,7 +164,7 @@ def results_report(
         _, headline = headline_verdict(all_rows)
         metadata["headline_model"] = str(headline)
         if headline:
-            context.log.info(f"headline model (the README's rule): {headline}")
+            context.log.info(f"headline model (docs/findings.md's rule): {headline}")
             mlflow.tag_experiment({"headline_model": headline})
     context.add_output_metadata(metadata)
     return text

@@ -29,7 +29,7 @@ from motion.capture import LabelledInterval, Recording, write_dataset
 
 FPS = 30.0
 BLOCK = 0.05  # block edge, m; a block's centre rests at z = BLOCK / 2 on the table
-SEED = 1  # the parameter ranges above were tuned on several seeds; see the README
+SEED = 1  # the parameter ranges above were tuned on several seeds; see docs/findings.md
 NOISE = 0.001  # tracking noise, m (standard deviation)
 # The default preference recorded in dataset.toml: the geometric middle of the 4-cluster range
 # that preference_sweep_dmp reports for this data (tests check that it still lies inside).

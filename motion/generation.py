@@ -23,7 +23,7 @@ import pandas as pd
 from motion.dmp import DMP, fit_dmp, rollout
 from motion.segmentation import Segment
 
-# Chosen on the shared data sets (see the README, "Generating motions"): the own-segment
+# Chosen on the shared data sets (docs/library.md): the own-segment
 # reproduction error no longer improves below it, and every weight stays finite.
 GENERATION_RIDGE = 1e-3
 

@@ -24,7 +24,7 @@ from resources.locks import exclusive
 
 # The ARIs a feature variant is judged on, against the paper's features on the same data set.
 VERDICT_ALGORITHMS = ("ap-median", "ap-true-k")
-# The headline rule (README, "Which answer to believe"): the model with the highest mean over
+# The headline rule (docs/findings.md, "The motion models"): the model with the highest mean over
 # the data sets of the mean ARI of VERDICT_ALGORITHMS on its configured similarity, among the
 # models that are on no data set more than HEADLINE_MARGIN below the reference model there
 # (the paper's DMP weights, first in the registry).
@@ -410,8 +410,8 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "",
         "## Which answer to believe: the headline model",
         "",
-        "The rule, stated before the models were measured (README): the headline model is "
-        "the one with the highest mean over the data sets of the mean ARI of AP at the median "
+        "The rule, stated before the models were measured (docs/findings.md): the headline "
+        "model is the one with the highest mean over the data sets of the mean ARI of AP at the median "
         "preference and at the true K, among the models that are on no data set more than "
         f"{HEADLINE_MARGIN} below the paper's DMP weights there.",
         "",

@@ -1,5 +1,5 @@
 """MLflow as a Dagster resource: one parent run per Dagster run and data set, one nested run per
-clustering (the MLflow contract: the README's section "MLflow").
+clustering (the MLflow contract: docs/usage.md, "MLflow runs").
 
 Assets of one Dagster run execute in separate processes, so the parent run is found-or-created
 under an exclusive file lock, one per store (keyed by the tracking URI, so that unrelated

@@ -11,7 +11,8 @@ The ``id`` is the asset suffix (``<id>_models``, ``ap_<id>``, ...), the MLflow `
 the library's ``model`` and the ``dataset.toml`` sub-table ``[defaults.<id>]``. The pipeline
 builds every per-model asset by looping over :data:`MOTION_MODELS`; nothing outside a model's
 module names it. Adding a model: a module here with its ``MODEL``, its settings class in
-:mod:`motion.settings`, and one line in :data:`MOTION_MODELS` (README: "Adding a motion model").
+:mod:`motion.settings`, and one line in :data:`MOTION_MODELS` (docs/development.md: "Adding a
+motion model").
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """The model registry's promise: a new motion model is one module's worth of code and one
 registry entry, and gets its whole branch of assets (models, similarity, AP and every baseline
 that applies, sweep, subset check, evaluation, experiments, generation, library) without any
-change elsewhere. The README's recipe ("Adding a motion model") is what this test does."""
+change elsewhere. The recipe of docs/development.md ("Adding a motion model") is what this test
+does."""
 
 from collections.abc import Sequence
 from dataclasses import dataclass

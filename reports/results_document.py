@@ -411,8 +411,9 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "## Which answer to believe: the headline model",
         "",
         "The rule, stated before the models were measured (docs/findings.md): the headline "
-        "model is the one with the highest mean over the data sets of the mean ARI of AP at the median "
-        "preference and at the true K, among the models that are on no data set more than "
+        "model is the one with the highest mean over the data sets of the mean ARI of AP at "
+        "the median preference and at the true K, among the models that are on no data set more "
+        "than "
         f"{HEADLINE_MARGIN} below the paper's DMP weights there.",
         "",
         headline_table.round(3).to_markdown(index=False) if len(headline_table) else "(none)",

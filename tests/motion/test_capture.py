@@ -143,7 +143,8 @@ def test_every_setting_can_be_a_data_set_default(tmp_path):
                 )
                 dataset = load_dataset(folder)
                 resolved = cls.resolve(dataset.defaults, model)
-                assert getattr(resolved, name) == value, key
+                expected = float(value) if name == "preference" else value  # parsed once
+                assert getattr(resolved, name) == expected, key
 
 
 @pytest.mark.parametrize(

@@ -46,3 +46,68 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     (fake / "bad.py").write_text("def f():\n    from pipelines.definitions import ASSETS\n")
     monkeypatch.setattr("tests.test_layers.PROJECT_DIR", tmp_path)
     assert violations("assets_defs") == ["assets_defs/bad.py:2 imports pipelines.definitions"]
+
+
+def top_level_imports(path: Path) -> set[str]:
+    """The modules a file imports when it is imported (statements outside functions and
+    classes), resolved to project modules where ``from x import y`` names a submodule."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found: set[str] = set()
+
+    def visit(nodes):
+        for node in nodes:
+            if isinstance(node, ast.Import):
+                found.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                found.add(node.module)
+                found.update(f"{node.module}.{alias.name}" for alias in node.names)
+            elif isinstance(node, ast.If | ast.Try | ast.With):
+                visit(getattr(node, "body", []) + getattr(node, "orelse", []))
+                for handler in getattr(node, "handlers", []):
+                    visit(handler.body)
+
+    visit(tree.body)
+    return found
+
+
+def module_graph(root: Path) -> dict[str, set[str]]:
+    modules = {}
+    for layer in LAYERS:
+        for path in sorted((root / layer).rglob("*.py")):
+            parts = path.relative_to(root).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            modules[name] = path
+    return {name: top_level_imports(path) & set(modules) - {name} for name, path in modules.items()}
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    cycles, state = [], {}
+
+    def visit(module, stack):
+        state[module] = "open"
+        for target in sorted(graph[module]):
+            if state.get(target) == "open":
+                cycles.append(stack[stack.index(target) :] + [target])
+            elif target not in state:
+                visit(target, stack + [target])
+        state[module] = "done"
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+    return cycles
+
+
+def test_no_module_imports_itself_round_a_circle():
+    """Module-level imports form no circle (the circle capture <-> definitions is gone). A
+    registry importing its entries inside a function (motion.models' _registry) is not one."""
+    assert import_cycles(module_graph(PROJECT_DIR)) == []
+
+
+def test_the_cycle_check_sees_a_circle(tmp_path):
+    (tmp_path / "assets_defs").mkdir()
+    (tmp_path / "assets_defs" / "a.py").write_text("from assets_defs import b\n")
+    (tmp_path / "assets_defs" / "b.py").write_text("import assets_defs.a\n")
+    assert import_cycles(module_graph(tmp_path)) == [
+        ["assets_defs.a", "assets_defs.b", "assets_defs.a"]
+    ]

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import dagster as dg
 
-from motion.capture import list_datasets
+from motion.capture import dataset_name_problem, list_datasets
 from resources.paths import dagster_home, data_root
 
 PARTITIONS_NAME = "datasets"
@@ -48,8 +48,12 @@ def dataset_fingerprint(folder: Path) -> str:
 
 def register_datasets(instance: dg.DagsterInstance, names: list[str] | None = None) -> list[str]:
     """Add the data sets ``names`` (default: every folder under the data root) that the
-    instance does not know yet as partitions; returns the ones added."""
+    instance does not know yet as partitions; returns the ones added. A folder whose name
+    cannot be a data set's (``motion.capture.DATASET_NAME``) is left out with one warning."""
     names = list_datasets(data_root()) if names is None else names
+    for name in [n for n in names if dataset_name_problem(n)]:
+        logging.getLogger(__name__).warning(f"{data_root() / name}: {dataset_name_problem(name)}")
+    names = [n for n in names if not dataset_name_problem(n)]
     known = set(instance.get_dynamic_partitions(PARTITIONS_NAME))
     added = [name for name in names if name not in known]
     if added:

@@ -20,6 +20,7 @@ import csv
 import hashlib
 import io
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,6 +101,19 @@ class Dataset:
         raise KeyError(recording_id)
 
 
+# A data set's name is its folder's name and its partition key, and it goes into MLflow tags,
+# file names and URLs: letters, digits, '_', '-' and '.', starting with a letter or a digit.
+DATASET_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
+DATASET_NAME_RULE = "up to 100 letters, digits, '_', '-' or '.', starting with a letter or a digit"
+
+
+def dataset_name_problem(name: str) -> str | None:
+    """Why ``name`` cannot be a data set's name, or None when it can."""
+    if DATASET_NAME.fullmatch(name):
+        return None
+    return f"{name!r} is not a valid data set name ({DATASET_NAME_RULE}): rename the folder"
+
+
 def is_dataset_folder(path: Path) -> bool:
     """True when ``path`` looks like a capture-format data set (has ``recordings/*.csv``)."""
     recordings = Path(path) / "recordings"
@@ -122,6 +136,8 @@ def load_dataset(path: Path) -> Dataset:
     path = Path(path)
     if not path.is_dir():
         raise CaptureError(f"{path}: data set folder does not exist")
+    if problem := dataset_name_problem(path.name):
+        raise CaptureError(f"{path}: {problem}")
     settings = _read_settings(path / "dataset.toml")
     fps = settings.get("fps")
     recording_files = sorted((path / "recordings").glob("*.csv"))

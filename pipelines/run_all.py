@@ -31,7 +31,7 @@ import time
 import dagster as dg
 
 from assets_defs.partitions import register_datasets
-from motion.capture import list_datasets
+from motion.capture import dataset_name_problem, list_datasets
 from motion.models import MODEL_IDS
 from pipelines.definitions import ASSETS, defs, everything_job
 from pipelines.executors import step_threads
@@ -77,6 +77,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     known = list_datasets(data_root())
     names = args.dataset or known
+    refused = [dataset_name_problem(name) for name in names if dataset_name_problem(name)]
+    if refused:
+        print(f"{data_root()}: {refused[0]}")
+        return 2
     unknown = sorted(set(names) - set(known))
     if unknown:
         print(f"unknown data set(s) {unknown}; under {data_root()} there are {known}")

@@ -93,14 +93,16 @@ class MLflowTracking(dg.ConfigurableResource):
         )
 
     def _parent_run_id(self, client, experiment_id: str, dagster_run_id: str, dataset: str) -> str:
+        # the data set is compared here, not in the filter: no name reaches a filter string
         found = client.search_runs(
             [experiment_id],
             filter_string=(
-                f"tags.`{PARENT_TAG}` = 'parent' and tags.dagster_run_id = '{dagster_run_id}' "
-                f"and tags.dataset = '{dataset}'"
+                f"tags.`{PARENT_TAG}` = 'parent' and "
+                f"tags.dagster_run_id = {filter_literal(dagster_run_id)}"
             ),
-            max_results=1,
+            max_results=1000,
         )
+        found = [run for run in found if run.data.tags.get("dataset") == dataset]
         if found:
             return found[0].info.run_id
         run = client.create_run(
@@ -422,6 +424,18 @@ def _artifact_location(tracking_uri: str) -> str | None:
         return None
     database = Path(tracking_uri[len("sqlite:///") :])
     return (database.parent / "mlartifacts").resolve().as_uri()
+
+
+def filter_literal(value: str) -> str:
+    """``value`` as a string literal of MLflow's search grammar: in single quotes, or double
+    quotes when it holds a single quote (MLflow has no escapes; a backslash is literal).
+    ValueError for a value holding both, which no MLflow filter can name."""
+    value = str(value)
+    if "'" not in value:
+        return f"'{value}'"
+    if '"' not in value:
+        return f'"{value}"'
+    raise ValueError(f"{value!r} holds both quote characters: MLflow cannot search for it")
 
 
 def runs_page(ui_url: str, experiment_id: str) -> str:

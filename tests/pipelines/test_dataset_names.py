@@ -1,0 +1,59 @@
+"""A data set's name goes into partition keys, MLflow tags, file names and URLs: names outside
+the documented set are refused with one line where the folders become partitions, and no value
+ever reaches an MLflow filter string unquoted."""
+
+import logging
+import shutil
+
+import dagster as dg
+import pytest
+from mlflow import MlflowClient
+
+from assets_defs.partitions import PARTITIONS_NAME, register_datasets
+from motion.capture import CaptureError, dataset_name_problem, load_dataset
+from resources.mlflow_tracking import filter_literal
+from tests.conftest import DATA_DIR
+
+HOSTILE = ["o'brien", "back\\slash", 'say"hi"', "-blocks", ".hidden", "two words", "a/b", ""]
+
+
+@pytest.mark.parametrize("name", HOSTILE)
+def test_a_hostile_name_is_refused_in_one_line(name):
+    problem = dataset_name_problem(name)
+    assert problem is not None and "\n" not in problem and repr(name) in problem
+
+
+@pytest.mark.parametrize("name", ["blocks", "lasa_multi", "natops-2026.12", "A1"])
+def test_ordinary_names_pass(name):
+    assert dataset_name_problem(name) is None
+
+
+def test_folders_with_hostile_names_become_no_partition(tmp_path, monkeypatch, caplog):
+    for name in ["o'brien", "-blocks", "good"]:
+        shutil.copytree(DATA_DIR / "blocks", tmp_path / name)
+    monkeypatch.setenv("MOTION_DATA_DIR", str(tmp_path))
+    instance = dg.DagsterInstance.ephemeral()
+    with caplog.at_level(logging.WARNING):
+        added = register_datasets(instance)
+    assert added == ["good"]
+    assert instance.get_dynamic_partitions(PARTITIONS_NAME) == ["good"]
+    warned = [r.getMessage() for r in caplog.records]
+    assert any("'o\\'brien'" in m or "o'brien" in m for m in warned)
+    assert any("'-blocks'" in m for m in warned)
+    with pytest.raises(CaptureError, match="not a valid data set name"):
+        load_dataset(tmp_path / "o'brien")
+
+
+@pytest.mark.parametrize("value", ["o'brien", "back\\slash", 'say"hi"', "-blocks", "plain"])
+def test_filter_literals_find_exactly_their_value(tmp_path, value):
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    experiment = client.create_experiment("names")
+    for tag in [value, "other", value + "x"]:
+        client.create_run(experiment, tags={"dataset": tag})
+    found = client.search_runs([experiment], f"tags.dataset = {filter_literal(value)}")
+    assert [run.data.tags["dataset"] for run in found] == [value]
+
+
+def test_a_value_with_both_quotes_is_refused_not_searched():
+    with pytest.raises(ValueError, match="both quote characters"):
+        filter_literal("""it's "both\"""")

@@ -15,6 +15,7 @@ with the member (:func:`regeneration_table`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -26,6 +27,9 @@ from motion.segmentation import Segment
 # Chosen on the shared data sets (docs/library.md): the own-segment
 # reproduction error no longer improves below it, and every weight stays finite.
 GENERATION_RIDGE = 1e-3
+# the most frames one generated motion may have: refused before anything is allocated (a
+# duration of 1e9 s at 100 Hz would need hundreds of GiB)
+MAX_GENERATED_FRAMES = 1_000_000
 
 
 def fit_for_generation(
@@ -57,13 +61,23 @@ def generate(
     goal: np.ndarray | None = None,
     duration: float | None = None,
     dt: float | None = None,
+    max_frames: int = MAX_GENERATED_FRAMES,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The DMP rolled out from ``start`` (C,) to ``goal`` (C,) in ``duration`` seconds,
     sampled every ``dt`` seconds. Defaults: the demonstration's own start, goal, duration and
-    sample interval. Returns times (T,) from 0 and positions (T, C) in the data's units."""
+    sample interval. Returns times (T,) from 0 and positions (T, C) in the data's units.
+    ValueError, before allocating, for more than ``max_frames`` frames."""
     duration = dmp.duration if duration is None else float(duration)
-    if not duration > 0:
-        raise ValueError(f"duration must be > 0 seconds, got {duration}")
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a finite number > 0 seconds, got {duration}")
+    step = dmp.dt if dt is None else float(dt)
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"dt must be a finite number > 0 seconds, got {step}")
+    if duration / step > max_frames:
+        raise ValueError(
+            f"{duration:g} s every {step:g} s is {duration / step:.3g} frames, more than "
+            f"{max_frames} (a longer duration or a larger dt than a motion can have?)"
+        )
     for name, value in (("start", start), ("goal", goal)):
         if value is not None and np.shape(value) != dmp.y0.shape:
             raise ValueError(

@@ -427,8 +427,9 @@ def save_library(library: MotionLibrary, path: Path) -> Path:
 
 
 def load_library(path: Path) -> MotionLibrary:
-    """Read a library file written by :func:`save_library`; :class:`LibraryError` if it is not
-    one, or of another format version."""
+    """Read a library file written by :func:`save_library`; :class:`LibraryError` (one line:
+    the file, the entry, the field) if it is not one, of another format version, or holds a
+    value that would give wrong answers (:func:`check_library`)."""
     path = Path(path)
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -444,11 +445,91 @@ def load_library(path: Path) -> MotionLibrary:
             f"reads version {FORMAT_VERSION} (rebuild the library with this version)"
         )
     try:
-        return from_json_dict(data)
+        library = from_json_dict(data)
     except (KeyError, TypeError, ValueError) as error:
         raise LibraryError(
             f"{path}: damaged library file ({type(error).__name__}: {error})"
         ) from None
+    except LibraryError as error:
+        raise LibraryError(f"{path}: {error}") from None
+    try:
+        check_library(library)
+    except LibraryError as error:
+        raise LibraryError(f"{path}: {error}") from None
+    return library
+
+
+def _finite(values, where: str, *, positive: bool = False, non_negative: bool = False):
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        raise LibraryError(f"{where}: empty")
+    if not np.all(np.isfinite(values)):
+        raise LibraryError(f"{where}: holds NaN or infinity")
+    if positive and not np.all(values > 0):
+        raise LibraryError(f"{where}: must be > 0, holds {values.min():g}")
+    if non_negative and not np.all(values >= 0):
+        raise LibraryError(f"{where}: must be >= 0, holds {values.min():g}")
+
+
+def check_library(library: MotionLibrary) -> None:
+    """Refuse a library that would give wrong answers silently: every number finite and in
+    range (features, DMP weights, start and goal, tau > 0, spreads finite, thresholds >= 0, the
+    standardiser's scales > 0, n_basis >= 1), at least one entry, clusters numbered 0..K-1, each
+    exemplar among its members, no segment in two clusters. LibraryError naming the entry and
+    the field (the caller adds the file)."""
+    s = library.settings
+    channels = len(s.channels)
+    if channels == 0 or len(set(s.channels)) != channels:
+        raise LibraryError(f"settings.channels: {list(s.channels)} (none, or a name twice)")
+    if not (isinstance(s.n_basis, int) and s.n_basis >= 1):
+        raise LibraryError(f"settings.n_basis: must be an integer >= 1, got {s.n_basis!r}")
+    for name in ("feature_ridge", "generation_ridge"):
+        _finite(getattr(s, name), f"settings.{name}", non_negative=True)
+    _finite(s.novelty_factor, "settings.novelty_factor", positive=True)
+    if s.fps is not None:
+        _finite(s.fps, "settings.fps", positive=True)
+    if s.standardiser is not None:
+        _finite(s.standardiser.mean, "settings.standardiser.mean")
+        _finite(s.standardiser.scale, "settings.standardiser.scale", positive=True)
+    for model, quantiles in s.fusion.items():
+        _finite(quantiles, f"settings.fusion.{model}")  # eq. (4) can dip below 0 by noise
+    if not library.entries:
+        raise LibraryError("no entries: a library needs at least one cluster")
+    seen: dict[str, int] = {}
+    for number, e in enumerate(library.entries):
+        where = f"entry {number} (cluster {e.cluster})"
+        if e.cluster != number:
+            raise LibraryError(f"{where}: cluster numbers must run 0..{len(library.entries) - 1}")
+        if not e.members or e.exemplar not in e.members:
+            raise LibraryError(f"{where}: exemplar {e.exemplar!r} is not among its members")
+        for member in e.members:
+            if member in seen:
+                raise LibraryError(f"{where}: member {member!r} is also in cluster {seen[member]}")
+            seen[member] = e.cluster
+        for model, value in e.representations.items():
+            _finite(value, f"{where}: representations.{model}")
+        d = e.dmp
+        if np.shape(d.weights) != (channels, s.n_basis):
+            raise LibraryError(
+                f"{where}: dmp.weights has shape {np.shape(d.weights)}, the settings say "
+                f"({channels}, {s.n_basis})"
+            )
+        _finite(d.weights, f"{where}: dmp.weights")
+        for name in ("y0", "goal"):
+            if np.size(getattr(d, name)) != channels:
+                raise LibraryError(f"{where}: dmp.{name} needs {channels} value(s)")
+            _finite(getattr(d, name), f"{where}: dmp.{name}")
+        for name in ("tau", "duration", "dt"):
+            _finite(getattr(d, name), f"{where}: dmp.{name}", positive=True)
+        h = e.hmm
+        for name in ("startprob", "transmat", "means"):
+            _finite(getattr(h, name), f"{where}: hmm.{name}")
+        _finite(h.variances, f"{where}: hmm.variances", positive=True)
+        if len(e.spread) != len(e.members):
+            raise LibraryError(f"{where}: {len(e.spread)} spreads for {len(e.members)} members")
+        _finite(e.spread, f"{where}: spread")  # an HMM distance can dip below 0 by noise
+        if np.isnan(e.threshold) or e.threshold < 0:
+            raise LibraryError(f"{where}: threshold must be >= 0, got {e.threshold!r}")
 
 
 def to_json_dict(library: MotionLibrary) -> dict:

@@ -233,26 +233,36 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
                     "ap_converged": ap_run.converged,
                 },
             )
-            path = save_library(library, library_path(dataset, model))
-            entries = _entries_table(library)
-            version = None
-            if config.register_model:
-                version = mlflow.log_library_model(
+            # written beside its place first, and moved there (atomically) only when the
+            # registration and the MLflow record succeeded: a failed or killed step leaves the
+            # previous library file as it was
+            path = library_path(dataset, model)
+            staging = path.parent / f".staging-{run_id}"  # the same file system: rename works
+            staged = save_library(library, staging / path.name)  # named as in MLflow
+            try:
+                entries = _entries_table(library)
+                version = None
+                if config.register_model:
+                    version = mlflow.log_library_model(
+                        run_id,
+                        library_file=staged,
+                        registered_model_name=f"motion-{dataset}-{model}",
+                        input_example=frame_table([capture.recordings[0]]),
+                        dagster_run_id=context.run.run_id,
+                    )
+                mlflow.log_values(
                     run_id,
-                    library_file=path,
-                    registered_model_name=f"motion-{dataset}-{model}",
-                    input_example=frame_table([capture.recordings[0]]),
-                    dagster_run_id=context.run.run_id,
+                    params=_settings_params(settings),
+                    metrics={
+                        "n_clusters": len(library.entries),
+                        "reach_median": float(entries["reach"].median()),
+                    },
+                    artifacts={"entries.csv": entries},
                 )
-            mlflow.log_values(
-                run_id,
-                params=_settings_params(settings),
-                metrics={
-                    "n_clusters": len(library.entries),
-                    "reach_median": float(entries["reach"].median()),
-                },
-                artifacts={"entries.csv": entries},
-            )
+                staged.replace(path)
+            finally:
+                staged.unlink(missing_ok=True)
+                staging.rmdir()
         context.add_output_metadata(
             {
                 "library_file": dg.MetadataValue.path(str(path)),

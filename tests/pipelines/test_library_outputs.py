@@ -1,0 +1,75 @@
+"""A library file appears only when the step that made it succeeded: a step that fails at the
+registration (or is killed before it) leaves the previous file, byte for byte, and no half-done
+file beside it."""
+
+import dagster as dg
+import pytest
+
+from assets_defs.capture import capture
+from assets_defs.segments import segments
+from motion.models import MODEL_BY_ID
+from pipelines.definitions import model_assets
+from resources.ap_messages import APMessageStore
+from resources.mlflow_tracking import MLflowTracking
+from resources.paths import library_dir
+from resources.stored_values import StoredValues
+
+WANTED = {"dmp_models", "dmp_similarity", "ap_dmp", "generated_dmp", "motion_library_dmp"}
+
+
+@pytest.fixture(scope="module")
+def branch(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("library-outputs")
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    assets = [
+        a for a in model_assets(MODEL_BY_ID["dmp"]) if {k.to_user_string() for k in a.keys} & WANTED
+    ]
+    resources = {
+        "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{folder / 'mlflow.db'}"),
+        "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
+        "io_manager": StoredValues(base_dir=str(folder / "storage")),
+    }
+    first = dg.materialize(
+        [capture, segments, *assets], partition_key="blocks", resources=resources, instance=instance
+    )
+    assert first.success
+    return [capture, segments, *assets], resources, instance
+
+
+def test_a_failed_registration_leaves_the_previous_library_file(branch, monkeypatch):
+    assets, resources, instance = branch
+    path = library_dir() / "blocks-dmp.json"
+    before = path.read_bytes()
+
+    def registry_down(self, *args, **kwargs):
+        raise OSError("injected: the model registry is unreachable")
+
+    monkeypatch.setattr(MLflowTracking, "log_library_model", registry_down)
+    again = dg.materialize(
+        assets,
+        selection=["motion_library_dmp"],
+        partition_key="blocks",
+        resources=resources,
+        instance=instance,
+        raise_on_error=False,
+    )
+    assert not again.success
+    assert path.read_bytes() == before
+    assert [p.name for p in path.parent.iterdir() if p.name.startswith(".staging")] == []
+
+
+def test_a_successful_step_replaces_the_file(branch):
+    assets, resources, instance = branch
+    path = library_dir() / "blocks-dmp.json"
+    path.write_text("{}")  # stands for an older library
+    again = dg.materialize(
+        assets,
+        selection=["motion_library_dmp"],
+        partition_key="blocks",
+        resources=resources,
+        instance=instance,
+    )
+    assert again.success
+    assert path.read_text() != "{}"
+    assert [p.name for p in path.parent.iterdir() if p.name.startswith(".staging")] == []

@@ -5,16 +5,23 @@ import dagster as dg
 from assets_defs.config import check_run_config
 from assets_defs.partitions import HASH_KEY, dataset_fingerprint, datasets
 from motion.capture import Dataset, duplicate_recordings, load_dataset
+from resources.mlflow_tracking import MLflowTracking, MLflowUnreachable
 from resources.paths import data_root
 
 
 @dg.asset(partitions_def=datasets, group_name="stages")
-def capture(context: dg.AssetExecutionContext) -> Dataset:
+def capture(context: dg.AssetExecutionContext, mlflow: MLflowTracking) -> Dataset:
     """The recordings of data set ``<data root>/<partition>/`` in the capture format.
 
     As the first step of a run it also validates the whole run's config (see
-    :func:`assets_defs.config.check_run_config`), so a bad setting fails before any work.
+    :func:`assets_defs.config.check_run_config`), so a bad setting fails before any work, and
+    checks that the MLflow store answers (a dead server fails the run here, in seconds, not
+    each MLflow step after minutes of work).
     """
+    try:
+        mlflow.check_reachable()
+    except MLflowUnreachable as error:
+        raise dg.Failure(str(error)) from None
     # the assets of this run's job (the wiring layer above is not imported here)
     assets = context.job_def.asset_layer.asset_graph.assets_defs
     check_run_config(context.run.run_config, list(assets))

@@ -28,14 +28,26 @@ import sys
 import tempfile
 import time
 
-import dagster as dg
+from resources.paths import PROJECT_DIR
 
-from assets_defs.partitions import register_datasets
-from motion.capture import dataset_name_problem, list_datasets
-from motion.models import MODEL_IDS
-from pipelines.definitions import ASSETS, defs, everything_job
-from pipelines.executors import step_threads
-from resources.mlflow_tracking import experiment_id_of, runs_page
+# make run's instance unless DAGSTER_HOME names another, set before the definitions load (their
+# loading registers the data-set partitions in it)
+os.environ.setdefault("DAGSTER_HOME", str(PROJECT_DIR / ".dagster"))
+
+import dagster as dg  # noqa: E402
+
+from assets_defs.partitions import register_datasets  # noqa: E402
+from motion.capture import dataset_name_problem, list_datasets  # noqa: E402
+from motion.models import MODEL_IDS  # noqa: E402
+from pipelines.definitions import ASSETS, defs, everything_job  # noqa: E402
+from pipelines.executors import step_threads  # noqa: E402
+from resources.mlflow_tracking import (
+    MLflowTracking,
+    MLflowUnreachable,
+    bound_mlflow_requests,
+    experiment_id_of,
+    runs_page,
+)
 from resources.paths import (
     dagster_home,
     data_root,
@@ -94,9 +106,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown asset(s) {unknown_assets}; the assets are {sorted(asset_names)}")
         return 2
 
+    # Both stores answer before anything runs: one line naming the one that does not.
+    bound_mlflow_requests()
+    try:
+        MLflowTracking().check_reachable()
+    except MLflowUnreachable as error:
+        print(f"run_all: {error}")
+        return 2
     # The same instance as `make ui` and the CLI, so the runs show in the UI.
-    dagster_home()
-    instance = dg.DagsterInstance.get()
+    try:
+        home = dagster_home()
+        probe = home / ".write-probe"
+        probe.write_text("")
+        probe.unlink()
+        instance = dg.DagsterInstance.get()
+    except OSError as error:
+        print(
+            f"run_all: DAGSTER_HOME {os.environ.get('DAGSTER_HOME')}: cannot be used "
+            f"({error.strerror or error}); point it at a folder this user can write"
+        )
+        return 2
     register_datasets(instance, names)
     jobs = min(args.jobs or os.cpu_count() or 1, len(names))
     if jobs > 1 and not args.select:

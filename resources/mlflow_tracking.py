@@ -43,15 +43,64 @@ ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
 _RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here
 
 
+def bound_mlflow_requests(retries: int = 2, timeout: int = 15) -> None:
+    """Bound how long one MLflow HTTP request may take with its retries (about ``timeout`` x
+    (``retries`` + 1) plus 1 + 2 + ... s of backoff), unless MLflow's own variables are set."""
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", str(retries))
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", str(timeout))
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR", "1")
+
+
+class MLflowUnreachable(Exception):
+    """The MLflow store of a run does not answer."""
+
+
 class MLflowTracking(dg.ConfigurableResource):
     """Logs clusterings to MLflow. ``tracking_uri`` empty: ``$MLFLOW_TRACKING_URI`` or the
     project's ``mlflow.db``."""
 
     tracking_uri: str = Field(default="", description="MLflow tracking URI; empty = default")
     experiment_name: str = Field(default=EXPERIMENT_NAME)
+    # MLflow's own client retries a server that does not answer for about 250 s per call by
+    # default; a step then hangs for minutes. These bound it (MLflow's variables, when set, win).
+    http_retries: int = Field(default=2, ge=0, description="retries of one MLflow HTTP request")
+    http_timeout: int = Field(default=15, ge=1, description="seconds one MLflow HTTP request waits")
+
+    def setup_for_execution(self, context) -> None:
+        bound_mlflow_requests(self.http_retries, self.http_timeout)
 
     def resolved_uri(self) -> str:
         return self.tracking_uri or default_tracking_uri()
+
+    def check_reachable(self, timeout: float = 10.0) -> None:
+        """Raise :class:`MLflowUnreachable` (one line naming the URI) unless the store answers:
+        a server's ``/health`` within ``timeout`` seconds, a SQLite file's folder exists or can
+        be made. Called by the first step of a run (``capture``), before any work."""
+        uri = self.resolved_uri()
+        parsed = urlparse(uri)
+        if parsed.scheme in ("http", "https"):
+            import requests
+
+            try:
+                response = requests.get(f"{uri.rstrip('/')}/health", timeout=timeout)
+                problem = None if response.ok else f"HTTP {response.status_code}"
+            except requests.Timeout:
+                problem = f"no answer within {timeout:g} s"
+            except requests.RequestException as error:
+                problem = f"{type(error).__name__}: nothing answers there"
+            if problem:
+                raise MLflowUnreachable(
+                    f"MLflow tracking server {uri} does not answer ({problem}): start it, or "
+                    "point MLFLOW_TRACKING_URI at one that runs"
+                )
+        elif parsed.scheme == "sqlite":
+            folder = Path("/" + parsed.path.lstrip("/")).parent if parsed.path else Path(".")
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+            except OSError as error:
+                raise MLflowUnreachable(
+                    f"MLflow store {uri}: its folder {folder} cannot be made ({error.strerror})"
+                ) from None
 
     def ui_address(self) -> str:
         """The MLflow UI's address for links (see :func:`resources.paths.mlflow_ui_address`)."""

@@ -12,6 +12,7 @@ import pytest
 from assets_defs.capture import capture
 from assets_defs.partitions import dataset_fingerprint
 from pipelines.definitions import dataset_sensor, nightly_reprocessing
+from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
 
 KEEP_OPEN = []
@@ -38,7 +39,10 @@ def capture_materialized(instance, name, tmp_path):
         [capture],
         partition_key=name,
         instance=instance,
-        resources={"io_manager": StoredValues(base_dir=str(tmp_path / "storage"))},
+        resources={
+            "io_manager": StoredValues(base_dir=str(tmp_path / "storage")),
+            "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}"),
+        },
     )
     assert result.success
 

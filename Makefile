@@ -10,7 +10,7 @@ DATA_DIR := $(or $(MOTION_DATA_DIR),$(CURDIR)/data)
 # `make run NATOPS=` skips it.
 NATOPS ?= $(CURDIR)/../shared/data/natops
 
-.PHONY: install run results test test-fast lint format ui mlflow-ui blocks natops lasa lock clean
+.PHONY: install run results test test-fast lint format ui mlflow-ui serve blocks natops lasa lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
@@ -67,6 +67,16 @@ ui: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 
 mlflow-ui: $(STAMP)
 	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db --port 5000
+
+# A registered exemplar library over HTTP (POST /invocations): MLflow starts uvicorn by name,
+# so .venv/bin goes on PATH here. SERVE_MODEL=motion-lasa-fused SERVE_PORT=5002 for another;
+# MLFLOW_TRACKING_URI for another store.
+SERVE_MODEL ?= motion-blocks-dmp
+SERVE_PORT ?= 5001
+serve: $(STAMP)
+	PATH="$(CURDIR)/$(BIN):$$PATH" MLFLOW_TRACKING_URI="$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db}" \
+	  $(BIN)/mlflow models serve -m models:/$(SERVE_MODEL)/latest --env-manager local \
+	  -h 127.0.0.1 -p $(SERVE_PORT)
 
 blocks: $(STAMP)
 	$(BIN)/python -m motion.blocks data/blocks

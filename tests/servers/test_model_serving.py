@@ -21,9 +21,9 @@ from tests.servers.processes import environment, free_port, run_command, server
 
 SERVED = ("dmp", "dtw")  # the paper's model and one of the models beside it
 LIBRARY_STEPS = ["capture", "segments"] + [
-    f"{step}_{model}" if step.startswith(("ap", "motion")) else f"{model}_{step}"
+    f"{step}_{model}" if step.startswith(("ap", "generated", "motion")) else f"{model}_{step}"
     for model in SERVED
-    for step in ("models", "similarity", "ap", "motion_library")
+    for step in ("models", "similarity", "ap", "generated", "motion_library")
 ]
 
 
@@ -83,25 +83,11 @@ def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model)
     port = free_port()
     recordings, labels = blocks_generator.generate(12)
     body = json.dumps({"dataframe_split": frame_table(recordings).to_dict(orient="split")})
-    command = [
-        "mlflow",
-        "models",
-        "serve",
-        "-m",
-        f"models:/motion-blocks-{model}/latest",
-        "--env-manager",
-        "local",
-        "-h",
-        "127.0.0.1",
-        "-p",
-        str(port),
-    ]
-    with server(
-        command,
-        tmp_path / "serve.log",
-        environment(MLFLOW_TRACKING_URI=uri),
-        f"http://127.0.0.1:{port}/ping",
-    ):
+    # the README's command exactly, in a shell whose PATH has no .venv/bin
+    command = ["make", "serve", f"SERVE_MODEL=motion-blocks-{model}", f"SERVE_PORT={port}"]
+    bare = {k: v for k, v in environment(MLFLOW_TRACKING_URI=uri).items() if k != "VIRTUAL_ENV"}
+    bare["PATH"] = "/usr/local/bin:/usr/bin:/bin"
+    with server(command, tmp_path / "serve.log", bare, f"http://127.0.0.1:{port}/ping"):
         request = urllib.request.Request(
             f"http://127.0.0.1:{port}/invocations",
             data=body.encode(),

@@ -39,6 +39,7 @@ MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with 
 # the clusterings (the sweeps, subset checks, generation and libraries have none)
 PARENT_TAG = "motion.run_level"
 HOST_TAG, PID_TAG = "motion.host", "motion.pid"  # the process that opened a nested run
+RUN_PROCESS_TAG = "motion.run_process"  # "true": that process is the Dagster run's own
 ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
 _RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here
 
@@ -186,11 +187,11 @@ class MLflowTracking(dg.ConfigurableResource):
                 ).info.run_id
                 # from here on the run exists: an interruption even before the block starts
                 # (e.g. during this call) must end it
-                client.set_terminated(parent_id, status="FINISHED")
+                _finish_parent(client, parent_id)
             yield run_id
         except Exception:
             if run_id is not None:
-                self._end(run_id, "FAILED")
+                self._end(run_id, "FAILED", parent_id)  # a failed step fails the parent
             raise
         except BaseException:  # KeyboardInterrupt, DagsterExecutionInterruptedError
             if run_id is not None:
@@ -271,7 +272,7 @@ class MLflowTracking(dg.ConfigurableResource):
                     client.set_terminated(run_id, status="KILLED")
                 raise
             finally:
-                client.set_terminated(parent_id, status="FINISHED")
+                _finish_parent(client, parent_id)
         return run_ids
 
     def log_library_model(
@@ -347,7 +348,7 @@ class MLflowTracking(dg.ConfigurableResource):
                 # NaN is not JSON: MLflow's table view would fail to read the file
                 cells = table.astype(object).where(table.notna(), None)
                 client.log_table(parent_id, data=cells, artifact_file=name)
-            client.set_terminated(parent_id, status="FINISHED")
+            _finish_parent(client, parent_id)
             return parent_id
 
     def tag_experiment(self, tags: dict[str, str]) -> None:
@@ -369,7 +370,9 @@ class MLflowTracking(dg.ConfigurableResource):
     def _reconcile(self, client, experiment_id: str, context) -> None:
         """End the RUNNING runs that nothing will ever end: those of a Dagster run that has
         finished, or opened by a process of this host that no longer exists (a run killed with
-        SIGKILL, a machine that lost power). They become KILLED, tagged ``motion.ended_by``.
+        SIGKILL, a machine that lost power). They and their parent become KILLED, tagged
+        ``motion.ended_by``; a Dagster run still STARTED whose run process was that process
+        (in-process execution) is reported failed, so that Dagster tells the same story.
         Once per process and Dagster run."""
         key = (self.resolved_uri(), context.run.run_id)
         if key in _RECONCILED:
@@ -386,6 +389,11 @@ class MLflowTracking(dg.ConfigurableResource):
             if reason:
                 client.set_tag(run.info.run_id, ENDED_BY_TAG, reason)
                 client.set_terminated(run.info.run_id, status="KILLED")
+                parent_id = tags.get("mlflow.parentRunId")
+                if parent_id and client.get_run(parent_id).info.status != "KILLED":
+                    client.set_tag(parent_id, ENDED_BY_TAG, reason)
+                    client.set_terminated(parent_id, status="KILLED")
+                _fail_orphaned_dagster_run(context.instance, tags, reason)
 
     @staticmethod
     def _log_values(
@@ -430,8 +438,29 @@ def _nested_tags(context, parent_id: str, tags: dict[str, str]) -> dict[str, str
         "dagster_run_id": context.run.run_id,
         HOST_TAG: socket.gethostname(),
         PID_TAG: str(os.getpid()),
+        # the step runs in the Dagster run's own process: if that process is gone, so is the run
+        RUN_PROCESS_TAG: str(context.job_def.executor_def.name == "in_process").lower(),
         **tags,
     }
+
+
+def _finish_parent(client, parent_id: str) -> None:
+    """The parent run FINISHED between steps, unless a step failed (FAILED) or the run was
+    interrupted (KILLED): then it stays so, whatever later steps do."""
+    if client.get_run(parent_id).info.status not in ("FAILED", "KILLED"):
+        client.set_terminated(parent_id, status="FINISHED")
+
+
+def _fail_orphaned_dagster_run(instance, tags: dict[str, str], reason: str) -> None:
+    """Report the Dagster run of an abandoned MLflow run failed when it is still STARTED and
+    its own process is the one gone (Dagster cannot see a run process killed outright)."""
+    import dagster as dg
+
+    if tags.get(RUN_PROCESS_TAG) != "true" or "process" not in reason:
+        return
+    dagster_run = instance.get_run_by_id(tags.get("dagster_run_id", ""))
+    if dagster_run is not None and dagster_run.status == dg.DagsterRunStatus.STARTED:
+        instance.report_run_failed(dagster_run, f"the run was killed: {reason}")
 
 
 def _why_abandoned(tags: dict[str, str], instance) -> str | None:

@@ -4,6 +4,7 @@ file beside it."""
 
 import dagster as dg
 import pytest
+from mlflow import MlflowClient
 
 from assets_defs.capture import capture
 from assets_defs.segments import segments
@@ -56,6 +57,17 @@ def test_a_failed_registration_leaves_the_previous_library_file(branch, monkeypa
     )
     assert not again.success
     assert path.read_bytes() == before
+    # MLflow tells the same story: the Dagster run failed, so did its parent run
+    client = MlflowClient(tracking_uri=resources["mlflow"].tracking_uri)
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    parents = [
+        run
+        for run in client.search_runs(
+            [experiment.experiment_id], "tags.`motion.run_level` = 'parent'"
+        )
+        if run.data.tags["dagster_run_id"] == again.run_id
+    ]
+    assert [run.info.status for run in parents] == ["FAILED"]
     assert [p.name for p in path.parent.iterdir() if p.name.startswith(".staging")] == []
 
 

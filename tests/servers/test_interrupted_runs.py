@@ -101,3 +101,7 @@ def test_a_killed_run_is_ended_by_the_next_one(world):
         f"its process {left.data.tags['motion.pid']} on {left.data.tags['motion.host']} is gone"
     )
     assert sorted(r.info.status for r in runs.values()) == ["FINISHED", "KILLED"]
+    # ... and so are its MLflow parent and its Dagster run, which nothing else could end
+    parent = MlflowClient(tracking_uri=world["uri"]).get_run(left.data.tags["mlflow.parentRunId"])
+    assert parent.info.status == "KILLED"
+    assert sorted(dagster_run_status(world)) == ["FAILURE", "SUCCESS"]

@@ -167,6 +167,9 @@ def load_dataset(path: Path) -> Dataset:
     )
 
 
+MAX_TEXT = 10_000  # characters of a dataset.toml text (description, source, units)
+
+
 def _read_settings(toml_path: Path) -> dict:
     if not toml_path.exists():
         return {}
@@ -190,6 +193,15 @@ def _read_settings(toml_path: Path) -> dict:
         settings["fps"] = float(fps)
     if "presegmented" in settings and not isinstance(settings["presegmented"], bool):
         raise CaptureError(f"{toml_path}: presegmented must be true or false")
+    for name in ("description", "source", "units"):
+        text = settings.get(name, "")
+        if not isinstance(text, str):
+            raise CaptureError(f"{toml_path}: {name} must be text, got {text!r}")
+        if len(text) > MAX_TEXT:  # it travels into metadata, event logs, MLflow and the report
+            raise CaptureError(
+                f"{toml_path}: {name} is {len(text):,} characters, at most {MAX_TEXT:,}; put "
+                "longer notes in a README beside dataset.toml"
+            )
     if not isinstance(settings.get("defaults", {}), dict):
         raise CaptureError(f"{toml_path}: [defaults] must be a table")
     _check_defaults(toml_path, settings.get("defaults", {}))

@@ -99,10 +99,14 @@ def _recognize(library: MotionLibrary, args) -> int:
         recordings.append(recording)
     rows = []
     for path, recording in zip(args.recordings, recordings, strict=True):
+        bar = _progress_bar(path, recording.n_frames)
         try:
-            table = recognize(library, [recording])
+            table = recognize(library, [recording], bar and bar.step)
         except LibraryError as error:
             raise LibraryError(f"{path}: {error}") from None
+        finally:
+            if bar is not None:
+                bar.close()
         if table.empty:
             print(f"motion recognize: {path}: no motion found (no segment)", file=sys.stderr)
         rows.append(table)
@@ -119,6 +123,29 @@ def _recognize(library: MotionLibrary, args) -> int:
     else:
         result.to_csv(sys.stdout, index=False)
     return 0 if len(result) else 1
+
+
+LONG_RECORDING_FRAMES = 100_000  # from here on `recognize` shows a progress bar on stderr
+
+
+class _Bar:
+    """A tqdm bar over one recording's segments (their number is known once it is cut)."""
+
+    def __init__(self, path: Path):
+        from tqdm import tqdm
+
+        self.bar = tqdm(desc=f"motion recognize {path.name}", unit="segment", file=sys.stderr)
+
+    def step(self, done: int, total: int) -> None:
+        self.bar.total = total
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _progress_bar(path: Path, n_frames: int) -> _Bar | None:
+    return _Bar(path) if n_frames >= LONG_RECORDING_FRAMES else None
 
 
 def _position(text: str | None, name: str, library: MotionLibrary) -> np.ndarray | None:

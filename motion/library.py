@@ -29,7 +29,7 @@ nested lists of numbers (floats round-trip exactly), no pickles; documented fiel
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
@@ -316,8 +316,14 @@ RECOGNITION_COLUMNS = (
 )
 
 
-def recognize(library: MotionLibrary, recordings: Sequence[Recording]) -> pd.DataFrame:
-    """One row per segment of ``recordings``, segmented and modelled as the library says.
+def recognize(
+    library: MotionLibrary,
+    recordings: Sequence[Recording],
+    progress: Callable[[int, int], None] | None = None,
+) -> pd.DataFrame:
+    """One row per segment of ``recordings``, segmented and modelled as the library says;
+    channels named as the library's in another order are reordered. ``progress(done, total)``
+    is called after each segment of a recording (for a progress bar on long inputs).
 
     Columns: ``RECOGNITION_COLUMNS`` (``cluster``/``exemplar`` the nearest exemplar by the
     library's distance, ``label`` that cluster's label if known, ``novel`` distance >
@@ -331,11 +337,15 @@ def recognize(library: MotionLibrary, recordings: Sequence[Recording]) -> pd.Dat
     # take 25-30 ms instead of 8 (measured).
     with threadpool_limits(limits=1, user_api="blas"):
         for recording in recordings:
+            recording = in_library_order(library, recording)
             check_recording(library, recording)
             presegmented = library.settings.segmentation is None
             settings = library.settings.segmentation or SegmentationSettings()
-            for segment in segment_recording(recording, settings, presegmented):
+            segments = segment_recording(recording, settings, presegmented)
+            for done, segment in enumerate(segments, start=1):
                 rows.append(recognize_segment(library, segment))
+                if progress is not None:
+                    progress(done, len(segments))
     columns = list(RECOGNITION_COLUMNS) + [f"log_likelihood_{e.cluster}" for e in library.entries]
     return pd.DataFrame(rows, columns=columns)
 
@@ -376,12 +386,31 @@ def recognize_segment(library: MotionLibrary, segment: Segment) -> dict:
     return row
 
 
+def in_library_order(library: MotionLibrary, recording: Recording) -> Recording:
+    """``recording`` with its channels in the library's order (the same names in another
+    order are reordered); LibraryError naming the missing and extra channels otherwise."""
+    have, want = tuple(recording.channels), tuple(library.channels)
+    if have == want:
+        return recording
+    if sorted(have) != sorted(want) or len(set(have)) != len(have):
+        missing = [c for c in want if c not in have]
+        extra = [c for c in have if c not in want]
+        raise LibraryError(
+            f"recording {recording.recording_id}: channels {list(have)} are not the library's "
+            f"{list(want)} (missing {missing}, extra {extra})"
+        )
+    order = [have.index(c) for c in want]
+    return replace(recording, channels=want, values=recording.values[:, order])
+
+
 def check_recording(library: MotionLibrary, recording: Recording) -> None:
-    """Refuse a recording the library cannot treat (other channels, non-finite values)."""
+    """Refuse a recording the library cannot treat (other channels, non-finite values); one
+    whose channels are the library's in another order must be put in order first
+    (:func:`in_library_order`)."""
     if tuple(recording.channels) != tuple(library.channels):
         raise LibraryError(
             f"recording {recording.recording_id}: channels {list(recording.channels)} differ "
-            f"from the library's {list(library.channels)} (same names, same order)"
+            f"from the library's {list(library.channels)}"
         )
     if not np.all(np.isfinite(recording.values)):
         frame = int(np.flatnonzero(~np.all(np.isfinite(recording.values), axis=1))[0])

@@ -108,10 +108,73 @@ def test_a_recording_with_other_channels_is_named(library_file, tmp_path, capsys
     other = tmp_path / "other.csv"
     other.write_text("t,x,y\n" + "".join(f"{k / 30},{k},0\n" for k in range(40)))
     assert main(["recognize", "--library", str(library_file), str(other)]) == 2
-    assert "other.csv: recording other: channels ['x', 'y'] differ" in capsys.readouterr().err
+    assert "other.csv: recording other: channels ['x', 'y'] are not the library's" in (
+        capsys.readouterr().err
+    )
 
 
 def test_motion_cli_itself_reads_files_only(capsys):
     """A models:/ URI needs MLflow, which motion/ never imports: motion.cli says where to go."""
     assert main(["show", "--library", "models:/motion-blocks-dmp/latest"]) == 2
     assert "resources.motion_command" in capsys.readouterr().err
+
+
+def test_channels_in_another_order_are_reordered_by_name(library_file, new_recordings, tmp_path):
+    paths, _ = new_recordings
+    table = pd.read_csv(paths[0])
+    swapped = tmp_path / paths[0].name
+    table[list(reversed(table.columns))].to_csv(swapped, index=False)
+    assert list(pd.read_csv(swapped).columns) != list(table.columns)
+    as_given, reordered = tmp_path / "given.csv", tmp_path / "reordered.csv"
+    assert (
+        main(
+            ["recognize", "--library", str(library_file), "--output", str(as_given), str(paths[0])]
+        )
+        == 0
+    )
+    assert (
+        main(
+            ["recognize", "--library", str(library_file), "--output", str(reordered), str(swapped)]
+        )
+        == 0
+    )
+    pd.testing.assert_frame_equal(pd.read_csv(as_given), pd.read_csv(reordered))
+
+
+def test_a_long_recording_shows_progress(
+    library_file, new_recordings, tmp_path, capsys, monkeypatch
+):
+    import motion.cli
+
+    paths, _ = new_recordings
+    monkeypatch.setattr(motion.cli, "LONG_RECORDING_FRAMES", 10)  # every recording is long now
+    assert (
+        main(
+            [
+                "recognize",
+                "--library",
+                str(library_file),
+                "--output",
+                str(tmp_path / "o.csv"),
+                str(paths[0]),
+            ]
+        )
+        == 0
+    )
+    err = capsys.readouterr().err
+    assert f"motion recognize {paths[0].name}" in err and "segment" in err
+    monkeypatch.setattr(motion.cli, "LONG_RECORDING_FRAMES", 10**9)
+    assert (
+        main(
+            [
+                "recognize",
+                "--library",
+                str(library_file),
+                "--output",
+                str(tmp_path / "o.csv"),
+                str(paths[0]),
+            ]
+        )
+        == 0
+    )
+    assert f"motion recognize {paths[0].name}" not in capsys.readouterr().err

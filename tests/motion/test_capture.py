@@ -109,6 +109,13 @@ def test_frame_times_need_t_or_fps(tmp_path):
             r"'high' is not 'median', 'min', 'silhouette' or a number",
         ),
         ("[defaults]\ndmp = 3\n", r"\[defaults.dmp\] must be a table"),
+        # a text that would travel into every event log, MLflow run and the report
+        pytest.param(
+            f"description = '{'x' * 10_001}'\n",
+            "description is 10,001 characters, at most 10,000",
+            id="a-10001-character-description",
+        ),
+        ("units = 3\n", "units must be text"),
     ],
 )
 def test_bad_settings(tmp_path, toml, what):

@@ -127,9 +127,14 @@ def test_a_file_of_another_version_or_no_library_is_refused(dmp_library, tmp_pat
 
 def test_recordings_the_library_cannot_treat_are_refused_by_name(dmp_library, blocks):
     recording = blocks.recordings[0]
-    swapped = replace(recording, channels=("z", "y"), recording_id="swapped")
-    with pytest.raises(LibraryError, match=r"swapped: channels \['z', 'y'\] differ.*\['y', 'z'\]"):
-        recognize(dmp_library, [swapped])
+    other = replace(recording, channels=("y", "w"), recording_id="other")
+    with pytest.raises(LibraryError, match=r"other: channels .*missing \['z'\], extra \['w'\]"):
+        recognize(dmp_library, [other])
+    # the library's names in another order: put in order by name, the same answer
+    swapped = replace(recording, channels=("z", "y"), values=recording.values[:, ::-1])
+    pd.testing.assert_frame_equal(
+        recognize(dmp_library, [swapped]), recognize(dmp_library, [recording])
+    )
     values = recording.values.copy()
     values[7, 1] = np.nan
     with pytest.raises(LibraryError, match="withnan: frame 7 is not finite"):

@@ -233,23 +233,14 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
                     "ap_converged": ap_run.converged,
                 },
             )
-            # written beside its place first, and moved there (atomically) only when the
-            # registration and the MLflow record succeeded: a failed or killed step leaves the
-            # previous library file as it was
+            # written beside its place first, and moved there (atomically) only when the MLflow
+            # record and then the registration succeeded: a failed or killed step leaves the
+            # previous library file as it was, and registers no version
             path = library_path(dataset, model)
             staging = path.parent / f".staging-{run_id}"  # the same file system: rename works
             staged = save_library(library, staging / path.name)  # named as in MLflow
             try:
                 entries = _entries_table(library)
-                version = None
-                if config.register_model:
-                    version = mlflow.log_library_model(
-                        run_id,
-                        library_file=staged,
-                        registered_model_name=f"motion-{dataset}-{model}",
-                        input_example=frame_table([capture.recordings[0]]),
-                        dagster_run_id=context.run.run_id,
-                    )
                 mlflow.log_values(
                     run_id,
                     params=_settings_params(settings),
@@ -259,6 +250,15 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
                     },
                     artifacts={"entries.csv": entries},
                 )
+                version = None
+                if config.register_model:  # last: a version only for a step that succeeded
+                    version = mlflow.log_library_model(
+                        run_id,
+                        library_file=staged,
+                        registered_model_name=f"motion-{dataset}-{model}",
+                        input_example=frame_table([capture.recordings[0]]),
+                        dagster_run_id=context.run.run_id,
+                    )
                 staged.replace(path)
             finally:
                 staged.unlink(missing_ok=True)

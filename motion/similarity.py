@@ -63,6 +63,14 @@ class Similarity:
     defaults: dict = field(default_factory=dict)
     unscaled_distances: np.ndarray | None = None
 
+    def __setstate__(self, state: dict) -> None:
+        # a Similarity pickled by a version whose settings were one dict has no "fit": refuse
+        # it while unpickling, where the stored-values reader names the file to rematerialize
+        if "fit" not in state:
+            raise TypeError("a Similarity stored by an older version (settings as one dict)")
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+
     @property
     def settings(self) -> dict:
         """Every setting that shaped S, as MLflow params: the segmentation's, the fit's, the

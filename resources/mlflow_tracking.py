@@ -285,15 +285,16 @@ class MLflowTracking(dg.ConfigurableResource):
         dagster_run_id: str,
     ) -> str:
         """Log a motion library to run ``run_id`` as a pyfunc model (MLflow's loader_module
-        protocol: :mod:`motion.serving`, with a copy of the ``motion`` package, so loading it
-        needs nothing else of the project), with a signature inferred from ``input_example``;
-        register it as a new version of ``registered_model_name``, tagged with the Dagster
-        run id. Returns the version."""
+        protocol: :mod:`resources.served_library` with a copy of the ``motion`` package, so
+        loading it needs nothing else of the project), with a signature inferred from
+        ``input_example``; register it as a new version of ``registered_model_name``, tagged
+        with the Dagster run id. Returns the version."""
         import mlflow
         from mlflow.models import infer_signature
 
         from motion.library import load_library
         from motion.serving import LibraryPredictor
+        from resources import served_library
 
         output = LibraryPredictor(load_library(library_file)).predict(input_example)
         # MLflow hints, on every integer column it infers, that integers cannot hold missing
@@ -310,9 +311,9 @@ class MLflowTracking(dg.ConfigurableResource):
             with mlflow.start_run(run_id=run_id):
                 info = mlflow.pyfunc.log_model(
                     name="library",
-                    loader_module="motion.serving",
+                    loader_module=served_library.LOADER_MODULE,
                     data_path=str(library_file),
-                    code_paths=[str(MOTION_PACKAGE)],
+                    code_paths=[str(MOTION_PACKAGE), served_library.__file__],
                     signature=signature,
                     input_example=input_example,
                     pip_requirements=_pip_requirements(),

@@ -35,7 +35,8 @@ def open_library(location: str) -> MotionLibrary:
         flavor = yaml.safe_load((folder / "MLmodel").read_text())["flavors"]["python_function"]
     except (OSError, KeyError, TypeError) as error:
         raise LibraryError(f"{location}: not an MLflow model ({error})") from None
-    if flavor.get("loader_module") != "motion.serving":
+    # motion.serving: libraries registered before served_library existed
+    if flavor.get("loader_module") not in ("served_library", "motion.serving"):
         raise LibraryError(f"{location}: an MLflow model, but not a motion library")
     return load_library(folder / flavor["data"])
 

@@ -4,6 +4,7 @@ new recordings (blocks from the generator with another seed)."""
 
 import json
 import time
+import urllib.error
 import urllib.request
 
 import dagster as dg
@@ -97,6 +98,19 @@ def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model)
         with urllib.request.urlopen(request, timeout=60) as response:
             answer = json.loads(response.read())
         seconds = time.perf_counter() - start
+        # a frame the library refuses: HTTP 400 with the library's own one-line message
+        broken = frame_table(recordings[:1])
+        broken.loc[5, broken.columns[-1]] = None
+        refused = urllib.request.Request(
+            f"http://127.0.0.1:{port}/invocations",
+            data=json.dumps({"dataframe_split": broken.to_dict(orient="split")}).encode(),
+            headers={"Content-Type": "application/json"},
+        )
+        with pytest.raises(urllib.error.HTTPError) as error:
+            urllib.request.urlopen(refused, timeout=60)
+        assert error.value.code == 400
+        message = json.loads(error.value.read())["message"]  # MLflow adds the frames above it
+        assert message.splitlines()[-1] == "Error: recording rec01: frame 5 is not finite"
     table = pd.DataFrame(answer["predictions"])
     truth = _truth(labels)
     assert len(table) == len(recordings)

@@ -88,9 +88,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 0:
         parser.error(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     known = list_datasets(data_root())
-    names = args.dataset or known
+    for name in [] if args.dataset else [n for n in known if dataset_name_problem(n)]:
+        print(f"left out {data_root() / name}: {dataset_name_problem(name)}")
+    names = args.dataset or [n for n in known if not dataset_name_problem(n)]
     refused = [dataset_name_problem(name) for name in names if dataset_name_problem(name)]
-    if refused:
+    if refused:  # named on the command line
         print(f"{data_root()}: {refused[0]}")
         return 2
     unknown = sorted(set(names) - set(known))

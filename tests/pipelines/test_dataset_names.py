@@ -57,3 +57,41 @@ def test_filter_literals_find_exactly_their_value(tmp_path, value):
 def test_a_value_with_both_quotes_is_refused_not_searched():
     with pytest.raises(ValueError, match="both quote characters"):
         filter_literal("""it's "both\"""")
+
+
+def test_run_all_leaves_a_hostile_folder_out_and_refuses_it_by_name(tmp_path):
+    """Listed from the data root, a folder with a hostile name is left out (one line) and the
+    others go on; named with --dataset it is refused. (A dead MLflow port stops the run right
+    after the names are settled.)"""
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import PROJECT_DIR
+    from tests.servers.processes import free_port
+
+    for name in ["o'brien", "good"]:
+        shutil.copytree(DATA_DIR / "blocks", tmp_path / name)
+    env = {
+        **os.environ,
+        "MOTION_DATA_DIR": str(tmp_path),
+        "MLFLOW_TRACKING_URI": f"http://127.0.0.1:{free_port()}",
+    }
+
+    def run_all(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "pipelines.run_all", *args],
+            cwd=PROJECT_DIR,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+
+    listed = run_all()
+    hostile = tmp_path / "o'brien"
+    assert f"left out {hostile}" in listed.stdout
+    assert "does not answer" in listed.stdout  # the good one went on to the store check
+    named = run_all("--dataset=o'brien")
+    assert named.returncode == 2 and "is not a valid data set name" in named.stdout
+    assert "does not answer" not in named.stdout

@@ -391,7 +391,8 @@ class MLflowTracking(dg.ConfigurableResource):
                 client.set_tag(run.info.run_id, ENDED_BY_TAG, reason)
                 client.set_terminated(run.info.run_id, status="KILLED")
                 parent_id = tags.get("mlflow.parentRunId")
-                if parent_id and client.get_run(parent_id).info.status != "KILLED":
+                killed = "SUCCESS" not in reason  # not a stray run of a run that succeeded
+                if killed and parent_id and client.get_run(parent_id).info.status != "KILLED":
                     client.set_tag(parent_id, ENDED_BY_TAG, reason)
                     client.set_terminated(parent_id, status="KILLED")
                 _fail_orphaned_dagster_run(context.instance, tags, reason)

@@ -147,34 +147,12 @@ def test_a_long_recording_shows_progress(
     import motion.cli
 
     paths, _ = new_recordings
+    arguments = ["recognize", "--library", str(library_file), "--output", str(tmp_path / "o.csv")]
+    bar = f"motion recognize {paths[0].name}"
     monkeypatch.setattr(motion.cli, "LONG_RECORDING_FRAMES", 10)  # every recording is long now
-    assert (
-        main(
-            [
-                "recognize",
-                "--library",
-                str(library_file),
-                "--output",
-                str(tmp_path / "o.csv"),
-                str(paths[0]),
-            ]
-        )
-        == 0
-    )
+    assert main([*arguments, str(paths[0])]) == 0
     err = capsys.readouterr().err
-    assert f"motion recognize {paths[0].name}" in err and "segment" in err
+    assert bar in err and "segment" in err
     monkeypatch.setattr(motion.cli, "LONG_RECORDING_FRAMES", 10**9)
-    assert (
-        main(
-            [
-                "recognize",
-                "--library",
-                str(library_file),
-                "--output",
-                str(tmp_path / "o.csv"),
-                str(paths[0]),
-            ]
-        )
-        == 0
-    )
-    assert f"motion recognize {paths[0].name}" not in capsys.readouterr().err
+    assert main([*arguments, str(paths[0])]) == 0
+    assert bar not in capsys.readouterr().err

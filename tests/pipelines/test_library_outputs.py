@@ -38,8 +38,25 @@ def branch(tmp_path_factory):
     return [capture, segments, *assets], resources, instance
 
 
-def test_a_failed_registration_leaves_the_previous_library_file(branch, monkeypatch):
+def library_step_again(branch, **options):
+    """motion_library_dmp alone, on the stored upstream values of ``branch``."""
     assets, resources, instance = branch
+    return dg.materialize(
+        assets,
+        selection=["motion_library_dmp"],
+        partition_key="blocks",
+        resources=resources,
+        instance=instance,
+        **options,
+    )
+
+
+def staged_files(path) -> list[str]:
+    return [p.name for p in path.parent.iterdir() if p.name.startswith(".staging")]
+
+
+def test_a_failed_registration_leaves_the_previous_library_file(branch, monkeypatch):
+    _, resources, _ = branch
     path = library_dir() / "blocks-dmp.json"
     before = path.read_bytes()
 
@@ -47,14 +64,7 @@ def test_a_failed_registration_leaves_the_previous_library_file(branch, monkeypa
         raise OSError("injected: the model registry is unreachable")
 
     monkeypatch.setattr(MLflowTracking, "log_library_model", registry_down)
-    again = dg.materialize(
-        assets,
-        selection=["motion_library_dmp"],
-        partition_key="blocks",
-        resources=resources,
-        instance=instance,
-        raise_on_error=False,
-    )
+    again = library_step_again(branch, raise_on_error=False)
     assert not again.success
     assert path.read_bytes() == before
     # MLflow tells the same story: the Dagster run failed, so did its parent run
@@ -68,20 +78,12 @@ def test_a_failed_registration_leaves_the_previous_library_file(branch, monkeypa
         if run.data.tags["dagster_run_id"] == again.run_id
     ]
     assert [run.info.status for run in parents] == ["FAILED"]
-    assert [p.name for p in path.parent.iterdir() if p.name.startswith(".staging")] == []
+    assert staged_files(path) == []
 
 
 def test_a_successful_step_replaces_the_file(branch):
-    assets, resources, instance = branch
     path = library_dir() / "blocks-dmp.json"
     path.write_text("{}")  # stands for an older library
-    again = dg.materialize(
-        assets,
-        selection=["motion_library_dmp"],
-        partition_key="blocks",
-        resources=resources,
-        instance=instance,
-    )
-    assert again.success
+    assert library_step_again(branch).success
     assert path.read_text() != "{}"
-    assert [p.name for p in path.parent.iterdir() if p.name.startswith(".staging")] == []
+    assert staged_files(path) == []

@@ -51,9 +51,11 @@ def register_datasets(instance: dg.DagsterInstance, names: list[str] | None = No
     instance does not know yet as partitions; returns the ones added. A folder whose name
     cannot be a data set's (``motion.capture.DATASET_NAME``) is left out with one warning."""
     names = list_datasets(data_root()) if names is None else names
-    for name in [n for n in names if dataset_name_problem(n)]:
-        logging.getLogger(__name__).warning(f"{data_root() / name}: {dataset_name_problem(name)}")
-    names = [n for n in names if not dataset_name_problem(n)]
+    problems = {name: dataset_name_problem(name) for name in names}
+    for name, problem in problems.items():
+        if problem:
+            logging.getLogger(__name__).warning(f"{data_root() / name}: {problem}")
+    names = [name for name, problem in problems.items() if not problem]
     known = set(instance.get_dynamic_partitions(PARTITIONS_NAME))
     added = [name for name in names if name not in known]
     if added:

@@ -34,11 +34,16 @@ from motion.capture import CaptureError, read_recording_csv
 from motion.library import LibraryError, MotionLibrary, load_library, recognize
 
 
+def is_uri(location: str) -> bool:
+    """Whether ``--library`` names an MLflow URI (``models:/...``, ``runs:/...``), not a file."""
+    return "://" in location or location.startswith(("models:/", "runs:/"))
+
+
 def open_library_file(location: str) -> MotionLibrary:
     """A library from a file path. URIs (``models:/...``) are for the installed ``motion``
     command (resources/motion_command.py), which resolves them with MLflow: this package never
     imports MLflow."""
-    if "://" in location or location.startswith(("models:/", "runs:/")):
+    if is_uri(location):
         raise LibraryError(
             f"{location}: an MLflow URI; the installed `motion` command resolves those "
             "(python -m resources.motion_command), motion.cli reads files only"

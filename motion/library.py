@@ -40,7 +40,7 @@ from threadpoolctl import threadpool_limits
 
 from motion.capture import Dataset, Recording
 from motion.dmp import DMP
-from motion.generation import GENERATION_RIDGE, fit_for_generation, generate
+from motion.generation import GENERATION_RIDGE, exemplar_dmps, generate
 from motion.hmm import HMM, log_likelihoods
 from motion.hmm import sample as sample_hmm
 from motion.models import MODEL_BY_ID, MotionModel
@@ -215,7 +215,11 @@ def build_library(
     labels, exemplars = np.asarray(labels), np.asarray(exemplars, dtype=int)
     if len(labels) != len(segments):
         raise LibraryError(f"{len(labels)} labels for {len(segments)} segments")
-    if generation_dmps is not None and len(generation_dmps) != len(exemplars):
+    if generation_dmps is None:
+        generation_dmps = exemplar_dmps(
+            segments, exemplars, settings.n_basis, settings.channels, settings.generation_ridge
+        )
+    if len(generation_dmps) != len(exemplars):
         raise LibraryError(f"{len(generation_dmps)} generation DMPs for {len(exemplars)} exemplars")
     if settings.standardiser is None:
         settings = replace(settings, standardiser=Standardiser.fit([s.values for s in segments]))
@@ -249,11 +253,7 @@ def build_library(
                 exemplar=segment.segment_id,
                 members=tuple(segments[m].segment_id for m in members_of[cluster]),
                 representations=stored,
-                dmp=fit_for_generation(
-                    segment, settings.n_basis, settings.channels, settings.generation_ridge
-                )
-                if generation_dmps is None
-                else generation_dmps[cluster],
+                dmp=generation_dmps[cluster],
                 hmm=hmm,
                 spread=np.zeros(len(members_of[cluster])),
                 threshold=np.inf,

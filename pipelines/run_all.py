@@ -88,13 +88,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 0:
         parser.error(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     known = list_datasets(data_root())
-    for name in [] if args.dataset else [n for n in known if dataset_name_problem(n)]:
-        print(f"left out {data_root() / name}: {dataset_name_problem(name)}")
-    names = args.dataset or [n for n in known if not dataset_name_problem(n)]
-    refused = [dataset_name_problem(name) for name in names if dataset_name_problem(name)]
-    if refused:  # named on the command line
-        print(f"{data_root()}: {refused[0]}")
+    problems = {name: dataset_name_problem(name) for name in args.dataset or known}
+    if args.dataset and any(problems.values()):  # named on the command line: refused
+        print(f"{data_root()}: {next(p for p in problems.values() if p)}")
         return 2
+    for name, problem in problems.items():  # listed from the data root: left out
+        if problem:
+            print(f"left out {data_root() / name}: {problem}")
+    names = [name for name, problem in problems.items() if not problem]
     unknown = sorted(set(names) - set(known))
     if unknown:
         print(f"unknown data set(s) {unknown}; under {data_root()} there are {known}")

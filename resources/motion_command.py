@@ -10,18 +10,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from motion.cli import is_uri, open_library_file
 from motion.cli import main as motion_main
-from motion.cli import open_library_file
 from motion.library import LibraryError, MotionLibrary, load_library
-
-
-def is_mlflow_uri(location: str) -> bool:
-    return "://" in location or location.startswith(("models:/", "runs:/"))
 
 
 def open_library(location: str) -> MotionLibrary:
     """A library from a file path or an MLflow model URI (``models:/...``, ``runs:/...``)."""
-    if not is_mlflow_uri(location):
+    if not is_uri(location):
         return open_library_file(location)
     import mlflow  # only for URIs: a file needs no MLflow
     import yaml

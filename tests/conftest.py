@@ -43,6 +43,15 @@ def expected_mlflow_runs(model) -> tuple[int, int]:
     return clusterings + 4, variants * (clusterings + 2)
 
 
+def nested_runs(uri: str):
+    """The nested (per-asset and per-experiment-row) MLflow runs of the store at ``uri``."""
+    import mlflow
+
+    mlflow.set_tracking_uri(uri)
+    runs = mlflow.search_runs(experiment_names=["motion-prototypes"])
+    return runs[runs["tags.mlflow.parentRunId"].notna()]
+
+
 @pytest.fixture(scope="session")
 def blocks_path() -> Path:
     return DATA_DIR / "blocks"

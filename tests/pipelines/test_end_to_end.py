@@ -1,14 +1,13 @@
-"""The two documented entry points, run as a user runs them: the Dagster CLI materialization of
-every asset for `blocks`, and `make run`; both against throw-away Dagster and MLflow stores."""
+"""The documented main command, run as a user runs it: `make run`, against throw-away Dagster
+and MLflow stores. The README's other command line, `dagster job execute -j everything`, is
+tested on Dask workers in tests/servers/test_dask.py (one whole run instead of two)."""
 
 import os
 import shutil
 
-import mlflow
 import pytest
 
-from motion.models import MOTION_MODELS
-from tests.conftest import CLUSTERING_ALGORITHMS, PROJECT_DIR, expected_mlflow_runs
+from tests.conftest import CLUSTERING_ALGORITHMS, PROJECT_DIR, nested_runs
 from tests.servers.processes import run_command
 
 VENV_BIN = PROJECT_DIR / ".venv" / "bin"
@@ -26,48 +25,6 @@ def isolated_env(tmp_path):
         "PATH": f"{VENV_BIN}:{os.environ['PATH']}",
     }
     return env, uri
-
-
-def nested_runs(uri):
-    mlflow.set_tracking_uri(uri)
-    runs = mlflow.search_runs(experiment_names=["motion-prototypes"])
-    return runs[runs["tags.mlflow.parentRunId"].notna()]
-
-
-def test_cli_materializes_every_asset_for_blocks(isolated_env):
-    """The README's CLI command: the named job, its console at INFO: each clustering's
-    result in one line, none of Dagster's DEBUG events."""
-    env, uri = isolated_env
-    command = [
-        "dagster",
-        "job",
-        "execute",
-        "-m",
-        "pipelines.definitions",
-        "-j",
-        "everything",
-        "--tags",
-        '{"dagster/partition": "blocks"}',
-        "-c",
-        "deploy/console_info.yaml",
-    ]
-    done = run_command(command, env)
-    output = done.stderr + done.stdout
-    assert done.returncode == 0, output[-3000:]
-    assert "- everything - " in output  # the named job, not __ASSET_JOB
-    assert "ap on dmp · blocks: 4 clusters, ARI 1.000, converged" in output
-    assert " - DEBUG - " not in output
-    runs = nested_runs(uri)
-    assert runs["tags.mlflow.parentRunId"].nunique() == 1  # from separate processes
-    experiment_rows = runs[runs["tags.experiment"] == "results"]
-    expected = [expected_mlflow_runs(model) for model in MOTION_MODELS]
-    assert len(experiment_rows) == sum(rows for _, rows in expected)
-    runs = runs[runs["tags.experiment"] != "results"]
-    assert len(runs) == sum(asset_runs for asset_runs, _ in expected)
-    assert set(runs["tags.model"]) == {model.id for model in MOTION_MODELS}
-    assert set(runs["tags.algorithm"]) >= {"generation", "library"}
-    ap = runs[(runs["tags.algorithm"] == "ap") & (runs["tags.model"] == "dmp")].iloc[0]
-    assert ap["metrics.n_clusters"] == 4 and ap["metrics.ari"] == 1.0
 
 
 def test_make_run_prints_the_tables_and_sums_up_the_failures(isolated_env, tmp_path, blocks_path):

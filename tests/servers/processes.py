@@ -185,15 +185,19 @@ def graphql(url: str, query: str, variables: dict) -> dict:
     return answer["data"]
 
 
-def launch_everything(url: str, partition: str) -> str:
-    """Launch the job ``everything`` for ``partition`` as the UI's *Materialize all* does;
-    returns the run id."""
+def launch_everything(url: str, partition: str, assets: list[str] | None = None) -> str:
+    """Launch the job ``everything`` for ``partition`` as the UI's *Materialize all* does (or,
+    given ``assets``, as *Materialize selected* does for those asset keys); returns the run
+    id."""
+    selector = {
+        "repositoryLocationName": "motion_prototypes",
+        "repositoryName": "__repository__",
+        "jobName": "everything",
+    }
+    if assets is not None:
+        selector["assetSelection"] = [{"path": [key]} for key in assets]
     params = {
-        "selector": {
-            "repositoryLocationName": "motion_prototypes",
-            "repositoryName": "__repository__",
-            "jobName": "everything",
-        },
+        "selector": selector,
         "executionMetadata": {"tags": [{"key": "dagster/partition", "value": partition}]},
     }
     answer = graphql(url, LAUNCH, {"params": params})["launchRun"]

@@ -1,12 +1,18 @@
-"""The UIs in a real browser: `dagster dev` (webserver + daemon) on 127.0.0.1, a
-materialization of `blocks` launched through the webserver's GraphQL API, then the asset graph
-in headless Chromium; and the MLflow UI's comparison of the `blocks` runs. Screenshots go to
-tests/artifacts/ (git-ignored) so that CI keeps them."""
+"""The UIs in a real browser, and the sensor in the real daemon: `make ui` (`dagster dev`:
+webserver + daemon) on 127.0.0.1 with an empty data root and the sensor switched on with the
+CLI; a data-set folder appears, the daemon's sensor registers it and its run of every asset
+succeeds; a run launched through the webserver's GraphQL API (as the UI's buttons do) succeeds
+too. Then the asset graph in headless Chromium, and the MLflow UI's comparison of the `blocks`
+runs. Screenshots go to tests/artifacts/ (git-ignored) so that CI keeps them.
+
+The sensor's run is the one whole run of this file: `make ui` starts the same `dagster-daemon`
+a deployment runs (one whole run fewer in CI than a daemon of its own)."""
 
 import json
 import shutil
 
 import pytest
+from dagster import DagsterInstance, DagsterRunStatus, RunsFilter
 from mlflow.tracking import MlflowClient
 from playwright.sync_api import sync_playwright
 
@@ -14,10 +20,13 @@ from motion.algorithms import baselines_for
 from resources.mlflow_tracking import runs_page
 from tests.conftest import PROJECT_DIR
 from tests.servers.processes import (
+    RUN_DEADLINE,
+    SERVER_DEADLINE,
     environment,
     free_port,
     launch_everything,
     mlflow_server,
+    run_command,
     server,
     wait_for_run,
     wait_until,
@@ -37,10 +46,10 @@ GRAPH_LEFT, GRAPH_TOP = 250, 170
 
 
 @pytest.fixture(scope="module")
-def stack(tmp_path_factory, blocks_path):
-    """dagster dev and an mlflow server, with a data root holding blocks only."""
+def stack(tmp_path_factory):
+    """dagster dev and an mlflow server, with an empty data root and the sensor switched on."""
     folder = tmp_path_factory.mktemp("browser")
-    shutil.copytree(blocks_path, folder / "data" / "blocks")
+    (folder / "data").mkdir()
     (folder / "home").mkdir()
     ARTIFACTS.mkdir(exist_ok=True)
     with mlflow_server(folder) as mlflow_url:
@@ -49,21 +58,75 @@ def stack(tmp_path_factory, blocks_path):
             DAGSTER_HOME=str(folder / "home"),
             MOTION_DATA_DIR=str(folder / "data"),
             MLFLOW_TRACKING_URI=mlflow_url,
+            MOTION_SENSOR_INTERVAL="5",
         )
         # the README's command: `make ui` (its own dagster.yaml in the fresh DAGSTER_HOME)
         command = ["make", "--no-print-directory", "ui", f"UI_PORT={port}"]
         url = f"http://127.0.0.1:{port}"
-        with server(command, folder / "dagster-dev.log", env, f"{url}/server_info"):
-            yield {"dagster": url, "mlflow": mlflow_url, "log": folder / "dagster-dev.log"}
+        log = folder / "dagster-dev.log"
+        with server(command, log, env, f"{url}/server_info"):
+            started = run_command(
+                ["dagster", "sensor", "start", "dataset_sensor", "-w", "workspace.yaml"], env,
+                deadline=SERVER_DEADLINE,
+            )  # fmt: skip
+            assert started.returncode == 0, started.stderr[-3000:]
+            yield {
+                "dagster": url,
+                "mlflow": mlflow_url,
+                "log": log,
+                "data": folder / "data",
+                "home": folder / "home",
+            }
 
 
 @pytest.fixture(scope="module")
-def launched_run(stack):
-    """A run of every asset for partition blocks, launched through the webserver."""
-    run_id = launch_everything(stack["dagster"], "blocks")
-    status = wait_for_run(stack["dagster"], run_id)
-    assert status == "SUCCESS", stack["log"].read_text()[-5000:]
-    return run_id
+def sensor_runs(stack, blocks_path):
+    """The daemon's sensor sees `blocks` appear in the data root and runs every asset for it:
+    (the finished runs for partition blocks, the registered partitions)."""
+    # the daemon's sensor has ticked on the empty root (a second "Checking" line: the first
+    # evaluation has finished), so that the folder below is new to it
+    wait_until(
+        lambda: (
+            stack["log"].read_text().count("Checking for new runs for sensor: dataset_sensor") >= 2
+        ),
+        SERVER_DEADLINE,
+        "a first tick of dataset_sensor in the log of make ui",
+    )
+    shutil.copytree(blocks_path, stack["data"] / "blocks")
+    with DagsterInstance.from_config(str(stack["home"])) as instance:
+
+        def finished_runs():
+            runs = instance.get_runs(RunsFilter(tags={"dagster/partition": "blocks"}))
+            return runs if runs and runs[0].is_finished else None
+
+        runs = wait_until(finished_runs, RUN_DEADLINE, "the sensor's run for blocks", 3)
+        return runs, instance.get_dynamic_partitions("datasets")
+
+
+@pytest.fixture(scope="module")
+def launched_run(sensor_runs):
+    """The sensor's run of every asset for blocks, once it has succeeded."""
+    runs, _ = sensor_runs
+    assert runs[0].status == DagsterRunStatus.SUCCESS, runs[0].run_id
+    return runs[0].run_id
+
+
+def test_the_sensor_registers_the_new_folder_and_its_run_succeeds(stack, sensor_runs):
+    runs, partitions = sensor_runs
+    log = stack["log"].read_text()[-3000:]
+    assert partitions == ["blocks"]
+    assert len(runs) == 1, log
+    run = runs[0]
+    assert run.status == DagsterRunStatus.SUCCESS, log
+    assert run.tags["motion.reason"] == "new data set"
+    assert run.tags["dagster/sensor_name"] == "dataset_sensor"
+    assert run.job_name == "everything"
+
+
+def test_a_run_launched_through_the_webserver_succeeds(stack, launched_run):
+    """What the UI's *Materialize selected* sends (a whole run is the sensor's, above)."""
+    run_id = launch_everything(stack["dagster"], "blocks", assets=["capture", "segments"])
+    assert wait_for_run(stack["dagster"], run_id) == "SUCCESS", stack["log"].read_text()[-5000:]
 
 
 @pytest.fixture(scope="module")

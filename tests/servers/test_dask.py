@@ -1,16 +1,28 @@
 """The distributed executor end to end: a `distributed` scheduler and two workers on 127.0.0.1,
-and the documented CLI materialization of every asset for `blocks` with
+and the README's CLI command (the job `everything` for `blocks`, its console at INFO) with
 MOTION_EXECUTOR=dask pointing at that scheduler. The workers, not the CLI process, ran the
-steps."""
+steps; every asset's MLflow runs arrived under one parent run.
+
+This is also the test of the README's CLI command itself: with the default in-process
+executor the same command runs the same steps in one process, which the daemon's and the
+webserver's runs (test_browser) and `make run` (test_end_to_end) already cover."""
 
 import shutil
 from contextlib import ExitStack
 
-import mlflow
 import pytest
+from dagster import DagsterInstance, DagsterRunStatus
 from distributed import Client
 
+from motion.models import MOTION_MODELS
+from tests.conftest import expected_mlflow_runs, nested_runs
 from tests.servers.processes import environment, free_port, run_command, server
+
+# the README's CLI command
+CLI_COMMAND = [
+    "dagster", "job", "execute", "-m", "pipelines.definitions", "-j", "everything",
+    "--tags", '{"dagster/partition": "blocks"}', "-c", "deploy/console_info.yaml",
+]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -69,11 +81,7 @@ def dask_run(tmp_path_factory, blocks_path):
                     f"http://127.0.0.1:{worker_port}/health",
                 )  # fmt: skip
             )
-        done = run_command(
-            ["dagster", "asset", "materialize", "-m", "pipelines.definitions",
-             "--select", "*", "--partition", "blocks"],
-            env,
-        )  # fmt: skip
+        done = run_command(CLI_COMMAND, env)
         with Client(address, timeout=30) as client:
             # which step keys each worker ran, from the workers' own transition logs
             ran = client.run(
@@ -85,10 +93,13 @@ def dask_run(tmp_path_factory, blocks_path):
 
 
 def test_the_cli_materializes_everything_on_the_dask_workers(dask_run):
-    done, ran, _ = dask_run
-    assert done.returncode == 0, done.stderr[-4000:]
-    assert "RUN_SUCCESS" in done.stderr + done.stdout
-    assert "dask" in (done.stderr + done.stdout).lower()
+    done, ran, folder = dask_run
+    output = done.stderr + done.stdout
+    assert done.returncode == 0, output[-4000:] + _worker_logs(folder)[-4000:]
+    with DagsterInstance.from_config(str(folder / "home")) as instance:
+        [run] = instance.get_runs()
+        assert run.status == DagsterRunStatus.SUCCESS
+        assert run.job_name == "everything"  # the named job, not __ASSET_JOB
     assert len(ran) == 2  # both workers are connected
     steps = {key.split(".", 1)[1] for keys in ran.values() for key in keys}
     assert {
@@ -103,9 +114,34 @@ def test_the_cli_materializes_everything_on_the_dask_workers(dask_run):
     assert all(keys for keys in ran.values()), ran  # and both did some of the work
 
 
-def test_runs_from_the_workers_reach_mlflow(dask_run):
+def _worker_logs(folder) -> str:
+    return "".join((folder / f"{name}.log").read_text() for name in ("w1", "w2"))
+
+
+def test_the_console_shows_each_result_in_one_line_and_no_debug_events(dask_run):
+    """deploy/console_info.yaml: the console at INFO, each clustering's result in one line,
+    none of Dagster's DEBUG events. A step's lines are printed where it runs: on the workers,
+    whose consoles are their log files here."""
+    done, _, folder = dask_run
+    output = done.stderr + done.stdout
+    workers = _worker_logs(folder)
+    assert "- everything - " in workers
+    assert "ap on dmp · blocks: 4 clusters, ARI 1.000, converged" in workers
+    assert " - DEBUG - " not in output + workers
+
+
+def test_every_assets_runs_from_the_workers_reach_mlflow_under_one_parent(dask_run):
     _, _, folder = dask_run
-    mlflow.set_tracking_uri(f"sqlite:///{folder / 'mlflow.db'}")
-    runs = mlflow.search_runs(experiment_names=["motion-prototypes"])
+    runs = nested_runs(f"sqlite:///{folder / 'mlflow.db'}")
+    assert runs["tags.mlflow.parentRunId"].nunique() == 1  # from separate processes
+    assert set(runs["tags.dataset"]) == {"blocks"}  # the run touched its own partition only
+    experiment_rows = runs[runs["tags.experiment"] == "results"]
+    expected = [expected_mlflow_runs(model) for model in MOTION_MODELS]
+    assert len(experiment_rows) == sum(rows for _, rows in expected)
+    runs = runs[runs["tags.experiment"] != "results"]
+    assert len(runs) == sum(asset_runs for asset_runs, _ in expected)
+    assert set(runs["tags.model"]) == {model.id for model in MOTION_MODELS}
+    assert set(runs["tags.algorithm"]) >= {"generation", "library"}
     ap = runs[(runs["tags.algorithm"] == "ap") & (runs["tags.model"] == "dmp")]
-    assert len(ap) == 1 and ap["metrics.n_clusters"].iloc[0] == 4
+    assert len(ap) == 1
+    assert ap["metrics.n_clusters"].iloc[0] == 4 and ap["metrics.ari"].iloc[0] == 1.0

@@ -1,6 +1,12 @@
 """MLflow server mode: a real `mlflow server` (SQLite backend, artifacts served by it) on
 127.0.0.1, and two pipeline runs for different data sets started at the same time: both log
-completely (every run, every artifact), nothing lost, no "database is locked"."""
+completely (every run, every artifact), nothing lost, no "database is locked".
+
+The two runs materialize the stages and the DMP branch (its clusterings, sweep, subset check,
+generation, library and experiments: 18 steps and 50 MLflow runs each), not every model: every
+branch logs through the same `MLflowTracking` calls, so more branches would add minutes of
+CI, not another way of writing to the server. The whole graph from one process is covered by
+test_end_to_end, test_dask and test_browser (the daemon's sensor run)."""
 
 import shutil
 
@@ -9,12 +15,15 @@ import pytest
 from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
-from motion.models import MOTION_MODELS
+from motion.models import MODEL_BY_ID
 from tests.conftest import expected_mlflow_runs
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
-# per data set: every model's asset runs and experiment rows (tests/conftest.py)
-NESTED_RUNS_PER_DATASET = sum(sum(expected_mlflow_runs(model)) for model in MOTION_MODELS)
+# the stages, the DMP group's assets and the DMP experiments, as asset keys
+SELECTION = "capture,segments,*experiments_dmp,*motion_library_dmp,*subset_then_full_dmp,"
+SELECTION += "*evaluation_dmp,*preference_sweep_dmp,*generated_dmp"
+# per data set: the DMP branch's asset runs and experiment rows (tests/conftest.py)
+NESTED_RUNS_PER_DATASET = sum(expected_mlflow_runs(MODEL_BY_ID["dmp"]))
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +51,7 @@ def two_concurrent_runs(tmp_path_factory, blocks_path):
                     "-m",
                     "pipelines.definitions",
                     "--select",
-                    "*",
+                    SELECTION,
                     "--partition",
                     name,
                 ],

@@ -8,6 +8,7 @@ member (and, for comparison, the same for a random non-exemplar member).
 ``motion-<dataset>-<model>``.
 """
 
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -238,8 +239,8 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
             # previous library file as it was, and registers no version
             path = library_path(dataset, model)
             staging = path.parent / f".staging-{run_id}"  # the same file system: rename works
-            staged = save_library(library, staging / path.name)  # named as in MLflow
             try:
+                staged = save_library(library, staging / path.name)  # named as in MLflow
                 entries = _entries_table(library)
                 mlflow.log_values(
                     run_id,
@@ -260,9 +261,8 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
                         dagster_run_id=context.run.run_id,
                     )
                 staged.replace(path)
-            finally:
-                staged.unlink(missing_ok=True)
-                staging.rmdir()
+            finally:  # nothing of a failed step is left beside the library
+                shutil.rmtree(staging, ignore_errors=True)
         context.add_output_metadata(
             {
                 "library_file": dg.MetadataValue.path(str(path)),

@@ -450,8 +450,14 @@ def save_library(library: MotionLibrary, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_suffix(path.suffix + ".tmp")
-    temporary.write_text(json.dumps(to_json_dict(library), indent=1))
-    temporary.replace(path)  # a reader never sees half a file
+    try:
+        temporary.write_text(json.dumps(to_json_dict(library), indent=1))
+        temporary.replace(path)  # a reader never sees half a file
+    except OSError as error:  # e.g. a full disk: no half-written file is left behind
+        temporary.unlink(missing_ok=True)
+        raise OSError(
+            error.errno, f"{path}: library not written ({error.strerror or error})"
+        ) from error
     return path
 
 

@@ -2,6 +2,9 @@
 registration (or is killed before it) leaves the previous file, byte for byte, and no half-done
 file beside it."""
 
+import errno
+from pathlib import Path
+
 import dagster as dg
 import pytest
 from mlflow import MlflowClient
@@ -87,3 +90,34 @@ def test_a_successful_step_replaces_the_file(branch):
     assert library_step_again(branch).success
     assert path.read_text() != "{}"
     assert staged_files(path) == []
+
+
+def test_a_full_disk_at_the_write_leaves_the_previous_file_and_registers_nothing(
+    branch, monkeypatch
+):
+    """The disk fills up while the library file is written (a fault injected at that write,
+    half the bytes written): the step fails naming the file, the previous file is intact, no
+    half file or staging folder is left, and no model version is registered."""
+    _, resources, _ = branch
+    path = library_dir() / "blocks-dmp.json"
+    assert library_step_again(branch).success
+    before = path.read_bytes()
+    client = MlflowClient(tracking_uri=resources["mlflow"].tracking_uri)
+    versions = len(client.search_model_versions("name = 'motion-blocks-dmp'"))
+    write_text = Path.write_text
+
+    def full_disk(self, data, *args, **kwargs):
+        if self.name.endswith(".json.tmp"):
+            write_text(self, data[: len(data) // 2], *args, **kwargs)
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return write_text(self, data, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "write_text", full_disk)
+    again = library_step_again(branch, raise_on_error=False)
+    assert not again.success
+    failure = next(e for e in again.all_events if e.event_type_value == "STEP_FAILURE")
+    message = failure.step_failure_data.error.cause.message
+    assert "blocks-dmp.json: library not written (No space left on device)" in message, message
+    assert path.read_bytes() == before
+    assert staged_files(path) == []
+    assert len(client.search_model_versions("name = 'motion-blocks-dmp'")) == versions

@@ -39,7 +39,9 @@ MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with 
 # the clusterings (the sweeps, subset checks, generation and libraries have none)
 PARENT_TAG = "motion.run_level"
 HOST_TAG, PID_TAG = "motion.host", "motion.pid"  # the process that opened a nested run
-RUN_PROCESS_TAG = "motion.run_process"  # "true": that process is the Dagster run's own
+# the process whose end ends the Dagster run (where Dagster cannot see it die, see
+# _run_process_pid); older runs carry RUN_PROCESS_TAG "true": the step's own process was it
+RUN_PID_TAG, RUN_PROCESS_TAG = "motion.run_pid", "motion.run_process"
 ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
 _RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here
 
@@ -440,10 +442,22 @@ def _nested_tags(context, parent_id: str, tags: dict[str, str]) -> dict[str, str
         "dagster_run_id": context.run.run_id,
         HOST_TAG: socket.gethostname(),
         PID_TAG: str(os.getpid()),
-        # the step runs in the Dagster run's own process: if that process is gone, so is the run
-        RUN_PROCESS_TAG: str(context.job_def.executor_def.name == "in_process").lower(),
+        **_run_process_pid(context),
         **tags,
     }
+
+
+def _run_process_pid(context) -> dict[str, str]:
+    """{RUN_PID_TAG: pid} of the process on this host whose end ends the step's Dagster run:
+    the step's own process in an in-process run; in a multiprocess run the step process's
+    parent (the run's process, or the forkserver it started, which exits with it). None for
+    another executor (a Dask worker outlives its runs)."""
+    executor = context.job_def.executor_def.name
+    if executor == "in_process":
+        return {RUN_PID_TAG: str(os.getpid())}
+    if executor == "multiprocess":
+        return {RUN_PID_TAG: str(os.getppid())}
+    return {}
 
 
 def _finish_parent(client, parent_id: str) -> None:
@@ -455,14 +469,29 @@ def _finish_parent(client, parent_id: str) -> None:
 
 def _fail_orphaned_dagster_run(instance, tags: dict[str, str], reason: str) -> None:
     """Report the Dagster run of an abandoned MLflow run failed when it is still STARTED and
-    its own process is the one gone (Dagster cannot see a run process killed outright)."""
+    the process whose end ends it is gone (Dagster cannot see a run process killed
+    outright)."""
     import dagster as dg
 
-    if tags.get(RUN_PROCESS_TAG) != "true" or "process" not in reason:
+    run_pid = tags.get(RUN_PID_TAG) or (
+        tags.get(PID_TAG) if tags.get(RUN_PROCESS_TAG) == "true" else None
+    )
+    if not run_pid or tags.get(HOST_TAG) != socket.gethostname() or _process_exists(run_pid):
         return
     dagster_run = instance.get_run_by_id(tags.get("dagster_run_id", ""))
     if dagster_run is not None and dagster_run.status == dg.DagsterRunStatus.STARTED:
         instance.report_run_failed(dagster_run, f"the run was killed: {reason}")
+
+
+def _process_exists(pid: str) -> bool:
+    """Whether process ``pid`` (of this host) still runs; True when that cannot be told."""
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, ValueError):
+        return True
+    return True
 
 
 def _why_abandoned(tags: dict[str, str], instance) -> str | None:
@@ -473,12 +502,8 @@ def _why_abandoned(tags: dict[str, str], instance) -> str | None:
     if dagster_run is not None and dagster_run.is_finished:
         return f"its Dagster run ended ({dagster_run.status.value})"
     if tags.get(HOST_TAG) == socket.gethostname() and PID_TAG in tags:
-        try:
-            os.kill(int(tags[PID_TAG]), 0)
-        except ProcessLookupError:
+        if not _process_exists(tags[PID_TAG]):
             return f"its process {tags[PID_TAG]} on {tags[HOST_TAG]} is gone"
-        except (PermissionError, ValueError):
-            return None
     return None
 
 

@@ -1,6 +1,8 @@
 """An interrupted run must not leave MLflow saying RUNNING forever: a real CLI run stopped with
 Ctrl-C (SIGINT to its process group) ends its open MLflow run as KILLED; one killed outright
-(SIGKILL, nothing can run) is ended by the next run."""
+(SIGKILL, nothing can run), with the in-process or the multiprocess executor, is ended by the
+next run, in MLflow and in Dagster. (A run on Dask workers killed outright is not: a worker
+outlives its runs, so no process tells that the run is gone.)"""
 
 import json
 import os
@@ -85,7 +87,10 @@ def test_ctrl_c_ends_the_open_mlflow_run_as_killed(world):
     assert dagster_run_status(world) in (["FAILURE"], ["CANCELED"])
 
 
-def test_a_killed_run_is_ended_by_the_next_one(world):
+@pytest.mark.parametrize("executor", ["in_process", "multiprocess"])
+def test_a_killed_run_is_ended_by_the_next_one(world, executor):
+    """Whether the steps ran in the run's own process or in processes of their own."""
+    world["env"]["MOTION_EXECUTOR"] = executor
     process = start_a_long_sweep(world)
     os.killpg(process.pid, signal.SIGKILL)
     process.wait(timeout=60)

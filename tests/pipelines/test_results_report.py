@@ -119,3 +119,55 @@ def test_the_headline_model_is_the_best_mean_that_never_falls_far_below_the_refe
     assert bool(table.loc[partial, "qualifies"]) is False
     assert table.loc[good, "worst vs reference"] == pytest.approx(-HEADLINE_MARGIN + 0.01)
     assert table["headline"].sum() == 1
+
+
+def test_separate_runs_of_two_data_sets_each_write_a_report_of_every_data_set_done(
+    tmp_path, monkeypatch, blocks_path
+):
+    """Two data sets run as separate commands (one Dagster home, one store), each ending with
+    results_report: the second report holds both; and a report written while the other data
+    set's run has not reached its section yet names what it has, then the next one holds both.
+    (The real results_report asset, on stand-in results sections.)"""
+    import shutil
+
+    import dagster as dg
+
+    from assets_defs.partitions import datasets
+    from assets_defs.results import results_report
+    from resources.mlflow_tracking import MLflowTracking
+    from resources.stored_values import StoredValues
+
+    for name in ("one", "two"):
+        shutil.copytree(blocks_path, tmp_path / "data" / name)
+    monkeypatch.setenv("MOTION_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.setenv("MOTION_DOCS_DIR", str(tmp_path / "docs"))
+
+    @dg.asset(name="results", partitions_def=datasets)
+    def stand_in_results(context: dg.AssetExecutionContext) -> ResultsSection:
+        return _section(context.partition_key)
+
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["one", "two"])
+    resources = {
+        "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}"),
+        "io_manager": StoredValues(base_dir=str(tmp_path / "storage")),
+    }
+
+    def run(name, selection):
+        result = dg.materialize(
+            [stand_in_results, results_report],
+            selection=selection,
+            partition_key=name,
+            instance=instance,
+            resources=resources,
+        )
+        assert result.success
+        return (tmp_path / "docs" / "results.md").read_text()
+
+    first = run("one", None)
+    assert "## one" in first and "## two" not in first
+    second = run("two", None)
+    assert "## one" in second and "## two" in second
+    # the other order of finishing: two's section stored, one's report written after it
+    run("two", ["results"])
+    assert "## two" in run("one", None)

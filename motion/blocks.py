@@ -14,13 +14,16 @@ has to clear the other one); the lift peaks a little before mid-motion; a slower
 when placing on top; 1 mm Gaussian tracking noise. Two mild outliers as in the paper: one RLt
 that starts slowly and then speeds up, one LRt with a more pronounced peak.
 
-Regenerate the committed files with ``python -m motion.blocks data/blocks``.
+Regenerate the committed files with ``python -m motion.blocks data/blocks``. A data set of any
+size for scale runs: ``python -m motion.blocks OUT --copies N`` writes N x 24 recordings, copy c
+drawn with seed ``seed + c`` (copy 0 is the committed data set), recording ids ``c0001-rec01``...
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -131,16 +134,39 @@ def generate(seed: int = SEED) -> tuple[list[Recording], list[LabelledInterval]]
     return recordings, labels
 
 
-def write_blocks(path: Path, seed: int = SEED) -> None:
-    """Write the data set in the capture format to folder ``path``."""
-    recordings, labels = generate(seed)
+def generate_copies(
+    copies: int, seed: int = SEED
+) -> tuple[list[Recording], list[LabelledInterval]]:
+    """``copies`` x 24 recordings and their labels: copy c is :func:`generate` with seed
+    ``seed + c``, its ids prefixed ``c<c+1>-`` (zero-padded) so that all are unique."""
+    if copies < 1:
+        raise ValueError(f"copies must be at least 1, got {copies}")
+    width = max(4, len(str(copies)))
+    recordings, labels = [], []
+    for copy in range(copies):
+        prefix = f"c{copy + 1:0{width}d}-"
+        some, their_labels = generate(seed + copy)
+        recordings += [replace(r, recording_id=prefix + r.recording_id) for r in some]
+        labels += [replace(lab, recording_id=prefix + lab.recording_id) for lab in their_labels]
+    return recordings, labels
+
+
+def write_blocks(path: Path, seed: int = SEED, copies: int = 1) -> int:
+    """Write the data set in the capture format to folder ``path`` (``copies`` > 1: the
+    scale data set of :func:`generate_copies`); returns the number of recordings."""
+    if copies == 1:
+        recordings, labels = generate(seed)
+    else:
+        recordings, labels = generate_copies(copies, seed)
     settings = DATASET_TOML
-    if seed != SEED:
+    if seed != SEED or copies != 1:
+        how = f"--seed {seed}" + (f" --copies {copies}" if copies != 1 else "")
         settings = settings.replace(
             f"(seed {SEED}); python -m motion.blocks data/blocks",
-            f"(seed {seed}); python -m motion.blocks --seed {seed}",
+            f"(seed {seed}); python -m motion.blocks {how}",
         )
     write_dataset(Path(path), recordings, labels, settings)
+    return len(recordings)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -150,9 +176,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("out", type=Path, help="data-set folder to write, e.g. data/blocks")
     parser.add_argument("--seed", type=int, default=SEED, help=f"random seed (default {SEED})")
+    parser.add_argument(
+        "--copies",
+        type=int,
+        default=1,
+        help="write this many seeded copies (24 recordings each, unique ids): a data set of "
+        "any size for scale runs (default 1: the data set itself)",
+    )
     args = parser.parse_args(argv)
-    write_blocks(args.out, seed=args.seed)
-    print(f"wrote 24 recordings to {args.out}")
+    if args.copies < 1:
+        parser.error(f"--copies must be at least 1, got {args.copies}")
+    count = write_blocks(args.out, seed=args.seed, copies=args.copies)
+    print(f"wrote {count} recordings to {args.out}")
     return 0
 
 

@@ -13,19 +13,24 @@ bounds are checked by the settings class itself, also before the run's first ste
 import enum
 import inspect
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any, ClassVar, Optional
 
 import dagster as dg
+import numpy as np
 import pydantic
 from pydantic import Field
 
 from motion.algorithms import BASELINES
 from motion.settings import (
+    RESEARCH_SAMPLE,
+    RESEARCH_SEED,
     APSettings,
     SegmentationSettings,
     Settings,
     bounds_text,
 )
+from motion.similarity import Similarity, research_sample
 
 
 class SettingsConfig(dg.Config):
@@ -131,6 +136,58 @@ APConfig = settings_config("APConfig", APSettings, base=_APAssetFields)
 def ap_options(config: SettingsConfig, source, model: str) -> dict:
     """AP's message-passing options (keyword arguments) of a config with AP's fields."""
     return config.settings(APSettings, source, model).options()
+
+
+class ResearchFields(dg.Config):
+    """The sample a research asset (experiments, sweep, subset check) runs on at scale."""
+
+    research_sample: int = Field(
+        default=RESEARCH_SAMPLE,
+        ge=2,
+        description="above this many segments, run on a seeded sample of this many (the main "
+        "clusterings always see every segment)",
+    )
+    research_seed: int = Field(default=RESEARCH_SEED, description="seed of that sample")
+
+
+@dataclass(frozen=True)
+class ResearchSubset:
+    """What a research asset runs on: ``similarity`` (all segments, or the sample),
+    ``indices`` (m,) of the sample in the full similarity (None: every segment), ``note``
+    saying so ("" for every segment) for the log, the metadata, MLflow and the report, and the
+    sample's ``seed``."""
+
+    similarity: Similarity
+    indices: np.ndarray | None
+    note: str
+    seed: int
+
+    @property
+    def params(self) -> dict:
+        """MLflow params: the sample's size and seed (none for every segment)."""
+        if self.indices is None:
+            return {}
+        return {"research_sample": len(self.indices), "research_seed": self.seed}
+
+    @property
+    def metadata(self) -> dict:
+        """The Dagster metadata entry saying so (none for every segment)."""
+        return {"research_sample": self.note} if self.note else {}
+
+
+def research_subset(context, config: ResearchFields, similarity: Similarity) -> ResearchSubset:
+    """``similarity`` restricted to the research sample when it has more segments than
+    ``config.research_sample`` (logged once)."""
+    n, at_most, seed = len(similarity), config.research_sample, config.research_seed
+    indices = research_sample(n, at_most, seed)
+    if indices is None:
+        return ResearchSubset(similarity, None, "", seed)
+    note = (
+        f"on a seeded sample of {at_most} of {n} segments (research_sample {at_most}, seed "
+        f"{seed}): above that size this asset's cost grows too fast for every segment"
+    )
+    context.log.info(f"{context.asset_key.to_user_string()} {note}")
+    return ResearchSubset(similarity.subset(indices), indices, note, seed)
 
 
 class BaselineConfig(dg.Config):

@@ -10,19 +10,19 @@ import dagster as dg
 import pandas as pd
 from pydantic import Field
 
-from assets_defs.config import ap_options, settings_config
+from assets_defs.config import ResearchFields, ap_options, research_subset, settings_config
 from assets_defs.partitions import datasets
 from motion.algorithms import Inputs
 from motion.capture import Dataset
 from motion.experiments import Experiments, clustering_rows, restart_rows
-from motion.models import ExperimentVariant, MotionModel
+from motion.models import ExperimentVariant, MotionModel, models_at
 from motion.segmentation import true_labels
 from motion.settings import RESTART_POOL, APSettings, KMedoidsSettings
 from motion.similarity import Similarity
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
 
 
-class _ExperimentsFields(dg.Config):
+class _ExperimentsFields(ResearchFields):
     """The experiments: every algorithm at the median, minimum and true-K settings."""
 
     restart_pool: int = Field(
@@ -70,12 +70,19 @@ def experiments_asset(model: MotionModel) -> dg.AssetsDefinition:
         similarity: Similarity,
     ) -> Experiments:
         """Value: {"rows": DataFrame (one row per features and algorithm), "restarts":
-        DataFrame, "notes": list of str}; empty when the data set has no labels."""
-        segments = similarity.segments
-        truth = true_labels(segments)
-        if truth is None:
+        DataFrame, "notes": list of str}; empty when the data set has no labels. Above
+        ``research_sample`` segments, all of it on a seeded sample of them."""
+        if true_labels(similarity.segments) is None:
             context.log.info(f"{capture.name}: no labels.csv, so no experiments (they need labels)")
             return Experiments()
+        warnings = model.fit_warnings(models, similarity.segments) if model.fit_warnings else {}
+        n_models = len(similarity)
+        sample = research_subset(context, config, similarity)
+        similarity = sample.similarity
+        if sample.indices is not None:
+            models = models_at(models, sample.indices)
+        segments = similarity.segments
+        truth = true_labels(segments)
         options = ap_options(config, capture, model.id)
         n_runs = config.settings(KMedoidsSettings, capture, model.id).n_runs
         start = time.perf_counter()
@@ -116,15 +123,14 @@ def experiments_asset(model: MotionModel) -> dg.AssetsDefinition:
             pool=config.restart_pool,
             progress=context.log.info,
         )
-        warnings = model.fit_warnings(models, segments) if model.fit_warnings else {}
-        notes = []
+        notes = [f"{model.id} experiments {sample.note}"] if sample.note else []
         if warnings:
             notes.append(
-                f"{len(warnings)} of {len(segments)} {model.id} models are not fitted as "
+                f"{len(warnings)} of {n_models} {model.id} models are not fitted as "
                 f"configured: {', '.join(list(warnings)[:10])}"
                 + (" ..." if len(warnings) > 10 else "")
             )
-        shaped_by = {**similarity.settings, **options}
+        shaped_by = {**similarity.settings, **options, **sample.params}
         varied = sorted({key for variant in variants for key in variant.params})
         return _finish_experiments(
             context, mlflow, model.id, rows, restarts, truth, shaped_by, varied, start, notes

@@ -5,7 +5,7 @@ import dagster as dg
 import pandas as pd
 from pydantic import Field
 
-from assets_defs.config import settings_config
+from assets_defs.config import ResearchFields, research_subset, settings_config
 from assets_defs.partitions import datasets
 from motion.robustness import subset_then_full
 from motion.settings import SUBSET_FRACTION, SUBSET_SEED, SUBSET_TRIALS, APSettings
@@ -14,7 +14,7 @@ from reports.clustering_runs import ClusteringRun, features_tag
 from resources.mlflow_tracking import MLflowTracking
 
 
-class _SubsetFields(dg.Config):
+class _SubsetFields(ResearchFields):
     """The subset-then-full check: AP on random subsets vs. on all segments."""
 
     fraction: float = Field(
@@ -41,8 +41,13 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         similarity: Similarity,
         ap_run: ClusteringRun,
     ) -> pd.DataFrame:
-        """AP on random subsets vs. AP on all segments (``ap_<model>``): one row per trial."""
+        """AP on random subsets vs. AP on all segments (``ap_<model>``): one row per trial.
+        Above ``research_sample`` segments, "all" is a seeded sample of them, with AP's full
+        labels restricted to it."""
         options = config.settings(APSettings, similarity, model).params()
+        sample = research_subset(context, config, similarity)
+        similarity = sample.similarity
+        full_labels = ap_run.labels if sample.indices is None else ap_run.labels[sample.indices]
         # Same numeric preference as the full run, so that subset and full set are comparable.
         options["preference"] = ap_run.params["preference_value"]
         with mlflow.nested_run(
@@ -52,7 +57,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
         ) as run_id:
             trials = subset_then_full(
                 similarity.matrix,
-                ap_run.labels,
+                full_labels,
                 fraction=config.fraction,
                 n_trials=config.n_trials,
                 seed=config.seed,
@@ -75,6 +80,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
                 params={
                     **similarity.settings,
                     **options,
+                    **sample.params,
                     "fraction": config.fraction,
                     "n_trials": config.n_trials,
                     "seed": config.seed,
@@ -90,6 +96,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
                 "survived_fraction": survived,
                 "nested_fraction": float(table["nested"].mean()),
                 "trials": dg.MetadataValue.md(table.round(3).to_markdown(index=False)),
+                **sample.metadata,
                 "mlflow_run_id": run_id,
             }
         )

@@ -6,7 +6,7 @@ from dataclasses import asdict
 import dagster as dg
 from pydantic import Field
 
-from assets_defs.config import ap_options, settings_config
+from assets_defs.config import ResearchFields, ap_options, research_subset, settings_config
 from assets_defs.partitions import datasets
 from motion.affinity import all_alike
 from motion.settings import SWEEP_POINTS, APSettings
@@ -18,7 +18,7 @@ from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 
 
-class _SweepFields(dg.Config):
+class _SweepFields(ResearchFields):
     """The preference sweep: AP over a log-spaced grid of preferences."""
 
     n_points: int = Field(
@@ -43,8 +43,11 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         similarity: Similarity,
     ) -> PreferenceSweep:
         """Number of clusters over a grid of preferences, and the stable ranges of that number
-        (a :class:`motion.sweep.PreferenceSweep`)."""
+        (a :class:`motion.sweep.PreferenceSweep`); above ``research_sample`` segments, on a
+        seeded sample of them."""
         options = ap_options(config, similarity, model)
+        sample = research_subset(context, config, similarity)
+        similarity = sample.similarity
         S = similarity.matrix
         alike = all_alike(S)
         if alike is not None:
@@ -76,6 +79,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                 params={
                     **options,
                     **similarity.settings,
+                    **sample.params,
                     "n_points": config.n_points,
                     "grid_low": float(grid[0]),
                     "grid_high": float(grid[-1]),
@@ -107,6 +111,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                         asdict(result.silhouette) if result.silhouette is not None else None
                     ),
                     "seconds": round(seconds, 3),
+                    **sample.metadata,
                     "mlflow_run_id": run_id,
                     **run_link(mlflow, run_id),
                     **plot_entries(mlflow, run_id, "plot", "sweep.png", fig, "preference sweep"),

@@ -53,6 +53,13 @@ SUBSET_FRACTION = 0.7  # share of the segments in each subset of the subset-then
 SUBSET_TRIALS = 10  # random subsets of that check
 SUBSET_SEED = 0
 RESTART_POOL = 200  # single-start K-means / K-medoids runs behind the restart counts
+# Above this many segments the research assets (experiments, restart counts, sweeps with their
+# silhouettes, subset checks) run on a seeded sample of this many, and say so: their cost grows
+# as n^2 to n^3 times their repetitions (at 2,400 segments the DMP experiments alone took 11
+# minutes). Every shipped data set (at most 360 segments) lies below it, so it changes none of
+# their results; the main clusterings always see every segment.
+RESEARCH_SAMPLE = 500
+RESEARCH_SEED = 0
 
 
 def check_preference(value: Any) -> str | float:

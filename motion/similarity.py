@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.distance import cdist
@@ -94,3 +94,37 @@ class Similarity:
     def default(self, key: str, fallback=None, model: str | None = None):
         """The data set's default for ``key`` (see :meth:`motion.capture.Dataset.default`)."""
         return lookup_default(self.defaults, key, fallback, model)
+
+    def subset(self, indices: np.ndarray) -> Similarity:
+        """The same similarity restricted to the segments at ``indices`` (m,), in that order:
+        S (m, m), the features' and the unscaled distances' rows (and columns) alike."""
+        indices = np.asarray(indices, dtype=int)
+        square = np.ix_(indices, indices)
+        return replace(
+            self,
+            matrix=self.matrix[square],
+            segments=_segments_at(self.segments, indices),
+            features=None if self.features is None else self.features[indices],
+            unscaled_distances=None
+            if self.unscaled_distances is None
+            else self.unscaled_distances[square],
+        )
+
+
+def _segments_at(segments, indices: np.ndarray):
+    """A :class:`Segmentation` (or a plain sequence of segments) of the segments at
+    ``indices``."""
+    chosen = tuple(segments[int(i)] for i in indices)
+    if isinstance(segments, Segmentation):
+        return Segmentation(chosen, segments.settings)
+    return list(chosen)
+
+
+def research_sample(n: int, at_most: int, seed: int) -> np.ndarray | None:
+    """The sorted indices (at_most,) of a seeded uniform sample of ``n`` segments when there
+    are more than ``at_most``, else None (use them all). The same (n, at_most, seed) always
+    gives the same sample."""
+    if n <= at_most:
+        return None
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(n, size=at_most, replace=False))

@@ -162,6 +162,14 @@ MODEL_IDS = tuple(m.id for m in MOTION_MODELS)
 MODEL_BY_ID = {m.id: m for m in MOTION_MODELS}
 
 
+def models_at(models, indices) -> Any:
+    """A model asset's value (one model per segment, or an object with a ``subset`` method such
+    as the fusion) restricted to the segments at ``indices``."""
+    if hasattr(models, "subset"):
+        return models.subset(indices)
+    return [models[int(i)] for i in indices]
+
+
 def in_dependency_order(models: Sequence[MotionModel]) -> list[MotionModel]:
     """``models`` with every model after the models it ``uses``; ValueError on an unknown or
     circular use."""

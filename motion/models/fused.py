@@ -52,6 +52,13 @@ class Fusion:
     def __len__(self) -> int:
         return len(self.distances[0]) if self.distances else 0
 
+    def subset(self, indices: np.ndarray) -> Fusion:
+        """The fusion of the segments at ``indices`` (m,): each component's raw distances
+        (m, m), normalised anew on them (the median or the ranks of a random sample are
+        those of the whole, up to sampling noise)."""
+        square = np.ix_(indices, indices)
+        return replace(self, raw=tuple(d[square] for d in self.raw))
+
 
 def normalised(distances: np.ndarray, normalisation: str) -> np.ndarray:
     """``distances`` (n, n) on a common footing (see the module docstring); diagonal 0."""

@@ -1,0 +1,95 @@
+"""Above `research_sample` segments the research assets of a branch (experiments, sweep,
+subset check) run on a seeded sample and say so, in the metadata, MLflow and the report's
+notes; what they compute on it is what the domain functions compute on the sampled matrix.
+The blocks data set (24 segments) with research_sample 12 stands for a big one."""
+
+import dagster as dg
+import mlflow
+import numpy as np
+import pytest
+
+from assets_defs.capture import capture
+from assets_defs.segments import segments
+from motion.models import MODEL_BY_ID
+from motion.settings import RESEARCH_SEED, SWEEP_POINTS, APSettings
+from motion.similarity import research_sample
+from motion.sweep import sweep_preferences
+from pipelines.definitions import model_assets
+from resources.ap_messages import APMessageStore
+from resources.mlflow_tracking import MLflowTracking
+from resources.stored_values import StoredValues
+
+SAMPLE = 12
+RESEARCH = ("experiments_dmp", "preference_sweep_dmp", "subset_then_full_dmp")
+NOTE = f"on a seeded sample of {SAMPLE} of 24 segments (research_sample {SAMPLE}, seed 0)"
+
+
+@pytest.fixture(scope="module")
+def sampled(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("research-sample")
+    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    wanted = {"dmp_models", "dmp_similarity", "ap_dmp", *RESEARCH}
+    assets = [
+        a for a in model_assets(MODEL_BY_ID["dmp"]) if {k.to_user_string() for k in a.keys} & wanted
+    ]
+    result = dg.materialize(
+        [capture, segments, *assets],
+        partition_key="blocks",
+        run_config={"ops": {name: {"config": {"research_sample": SAMPLE}} for name in RESEARCH}},
+        resources={
+            "mlflow": MLflowTracking(tracking_uri=uri),
+            "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
+            "io_manager": StoredValues(base_dir=str(folder / "storage")),
+        },
+        instance=instance,
+    )
+    assert result.success
+    return result, uri
+
+
+def _metadata(result, asset):
+    [event] = [
+        e
+        for e in result.get_asset_materialization_events()
+        if e.asset_key.to_user_string() == asset
+    ]
+    return event.materialization.metadata
+
+
+def test_each_research_asset_says_it_ran_on_the_sample(sampled):
+    result, uri = sampled
+    assert NOTE in _metadata(result, "preference_sweep_dmp")["research_sample"].value
+    assert NOTE in _metadata(result, "subset_then_full_dmp")["research_sample"].value
+    experiments = result.output_for_node("experiments_dmp")
+    assert any(NOTE in note for note in experiments.notes)
+    assert set(experiments.rows["n_segments"]) == {SAMPLE}
+    # the clustering itself saw every segment
+    assert len(result.output_for_node("ap_dmp").labels) == 24
+    mlflow.set_tracking_uri(uri)
+    runs = mlflow.search_runs(experiment_names=["motion-prototypes"])
+    research = runs[
+        runs["tags.algorithm"].isin(["ap-sweep", "ap-subset"])
+        | (runs["tags.experiment"] == "results")
+    ]
+    assert len(research) > 2
+    assert set(research["params.research_sample"]) == {str(SAMPLE)}
+    assert set(research["params.research_seed"]) == {str(RESEARCH_SEED)}
+    ap = runs[runs["tags.algorithm"] == "ap"]
+    assert "params.research_sample" not in ap or ap["params.research_sample"].isna().all()
+
+
+def test_the_sweep_on_the_sample_is_the_sweep_of_the_sampled_matrix(sampled):
+    result, _ = sampled
+    similarity = result.output_for_node("dmp_similarity")
+    indices = research_sample(24, SAMPLE, RESEARCH_SEED)
+    direct = sweep_preferences(
+        similarity.matrix[np.ix_(indices, indices)],
+        SWEEP_POINTS,
+        similarity.true_labels[indices],
+        **APSettings.resolve(similarity.defaults, "dmp").options(),
+    )
+    stored = result.output_for_node("preference_sweep_dmp")
+    np.testing.assert_array_equal(stored.grid, direct.grid)
+    assert stored.table["n_clusters"].tolist() == direct.table["n_clusters"].tolist()

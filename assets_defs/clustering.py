@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import dagster as dg
 import numpy as np
 
-from assets_defs.config import BASELINE_CONFIGS, APConfig, BaselineConfig
+from assets_defs.config import BASELINE_CONFIGS, APConfig, BaselineConfig, check_memory
 from assets_defs.partitions import datasets
 from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
@@ -255,6 +255,8 @@ def clustering_asset(
         similarity: Similarity,
         **ap_run,
     ) -> ClusteringRun:
+        kind = "hac" if algorithm.startswith("hac") else algorithm
+        check_memory(f"{name}_{model}", kind, len(similarity))
         inputs = Inputs(similarity, ap_run.get("ap_run"), ap_messages if name == "ap" else None)
         tags = {
             "model": model,

@@ -22,6 +22,7 @@ import pydantic
 from pydantic import Field
 
 from motion.algorithms import BASELINES
+from motion.memory import MemoryBudgetError, check_fits
 from motion.settings import (
     RESEARCH_SAMPLE,
     RESEARCH_SEED,
@@ -188,6 +189,16 @@ def research_subset(context, config: ResearchFields, similarity: Similarity) -> 
     )
     context.log.info(f"{context.asset_key.to_user_string()} {note}")
     return ResearchSubset(similarity.subset(indices), indices, note, seed)
+
+
+def check_memory(step: str, kind: str, n: int) -> None:
+    """Stop ``step`` before it allocates when its dense arrays on ``n`` segments exceed the
+    memory budget (:mod:`motion.memory`): a Dagster failure whose one line says what it needs
+    and the budget."""
+    try:
+        check_fits(step, kind, n)
+    except MemoryBudgetError as error:
+        raise dg.Failure(description=str(error)) from None
 
 
 class BaselineConfig(dg.Config):

@@ -7,7 +7,7 @@ import time
 import dagster as dg
 import numpy as np
 
-from assets_defs.config import model_configs
+from assets_defs.config import check_memory, model_configs
 from assets_defs.partitions import datasets
 from motion.capture import Dataset
 from motion.models import MotionModel
@@ -89,6 +89,7 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
         models,
     ) -> Similarity:
         settings = config.settings(model.similarity_settings, capture, model.id)
+        check_memory(f"{model.id}_similarity", "similarity", len(segments))
         start = time.perf_counter()
         found = model.similarity(models, segments, settings, context.log.info)
         seconds = time.perf_counter() - start

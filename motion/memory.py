@@ -1,0 +1,79 @@
+"""What a dense step needs in memory, checked against a budget before it allocates.
+
+The similarity of every model and the clusterings on it hold n x n float64 arrays: 8 n² bytes
+each, 0.8 GB at n = 10,000 and 20 GB at n = 50,000. A step that would need more than the
+budget stops before it allocates, naming what it needs and the budget, instead of driving the
+machine into swap (or the out-of-memory killer) for hours.
+
+The budget: ``MOTION_MEMORY_BUDGET_GB`` if set, else 80 % of the machine's physical memory
+shared by the steps that run at once (``MOTION_MAX_CONCURRENT``, default 2).
+"""
+
+from __future__ import annotations
+
+import os
+
+GB = 2**30
+
+# dense n x n float64 arrays a step holds at its peak (measured on the code as it is: S and
+# the distances it is made from; AP's S, R, A and one update; the condensed distances and
+# their linkage copy; spectral's affinity and its Laplacian; K-medoids' distances and S)
+DENSE_ARRAYS = {
+    "similarity": 2.0,
+    "ap": 4.0,
+    "hac": 1.5,
+    "spectral": 3.0,
+    "kmedoids": 2.0,
+    "kmeans": 1.0,  # the similarity it reads; K-means itself needs only the features
+}
+
+
+class MemoryBudgetError(MemoryError):
+    """A step would need more memory than the budget (the message names both)."""
+
+
+def memory_budget() -> int:
+    """Bytes one step may use: ``MOTION_MEMORY_BUDGET_GB``, else 80 % of physical memory over
+    ``MOTION_MAX_CONCURRENT`` (2)."""
+    given = os.environ.get("MOTION_MEMORY_BUDGET_GB", "").strip()
+    if given:
+        try:
+            gigabytes = float(given)
+        except ValueError:
+            raise ValueError(
+                f"MOTION_MEMORY_BUDGET_GB must be a number of gigabytes, got {given!r}"
+            ) from None
+        if not gigabytes > 0:
+            raise ValueError(f"MOTION_MEMORY_BUDGET_GB must be positive, got {given!r}")
+        return int(gigabytes * GB)
+    physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    concurrent = max(1, int(os.environ.get("MOTION_MAX_CONCURRENT", "2") or 2))
+    return int(0.8 * physical / concurrent)
+
+
+def dense_bytes(n: int, arrays: float) -> int:
+    """Bytes of ``arrays`` dense n x n float64 arrays."""
+    return int(arrays * 8 * n * n)
+
+
+def check_fits(step: str, kind: str, n: int, budget: int | None = None) -> None:
+    """:class:`MemoryBudgetError` when ``step`` (of ``kind``, a key of :data:`DENSE_ARRAYS`)
+    on ``n`` segments needs more than ``budget`` bytes (default :func:`memory_budget`)."""
+    budget = memory_budget() if budget is None else budget
+    arrays = DENSE_ARRAYS[kind]
+    needed = dense_bytes(n, arrays)
+    if needed > budget:
+        raise MemoryBudgetError(
+            f"{step} at n = {n:,} segments needs about {size_text(needed)} ({arrays:g} dense "
+            f"{n:,} x {n:,} float64 arrays), more than the memory budget of "
+            f"{size_text(budget)} per step (MOTION_MEMORY_BUDGET_GB; default 80 % of the "
+            "memory over MOTION_MAX_CONCURRENT steps): not started"
+        )
+
+
+def size_text(size: int) -> str:
+    """``size`` bytes for a reader: '74.5 GB', '3.2 MB', '18.0 kB' (binary units)."""
+    for unit, scale in (("GB", GB), ("MB", 2**20)):
+        if size >= scale:
+            return f"{size / scale:.1f} {unit}"
+    return f"{size / 2**10:.1f} kB"

@@ -17,6 +17,9 @@ tests/pipelines/test_private_dagster_names.py fails if an upgrade moves them.
 
 from __future__ import annotations
 
+import os
+import socket
+
 import dagster as dg
 import dask.distributed
 from dagster._core.errors import raise_execution_interrupts
@@ -27,6 +30,8 @@ from dagster_dask.executor import (
     query_on_dask_worker,
 )
 from dagster_dask.executor import dask_executor as upstream_dask_executor
+
+from resources.mlflow_tracking import RUN_HOST_TAG, RUN_PID_TAG
 
 
 class _Opaque:
@@ -59,6 +64,13 @@ class OpaqueArgumentsDaskExecutor(DaskExecutor):
         else:
             raise ValueError(f"cluster {self.cluster_type!r}: only 'existing' and 'local' here")
         instance_ref = plan_context.instance.get_ref()
+        # the run's own process, named for the next run's reconciliation: a worker outlives
+        # the run, so only this process's end tells that the run is gone
+        run_id = plan_context.dagster_run.run_id
+        plan_context.instance.add_run_tags(
+            run_id, {RUN_HOST_TAG: socket.gethostname(), RUN_PID_TAG: str(os.getpid())}
+        )
+        dagster_run = plan_context.instance.get_run_by_id(run_id)
         with dask.distributed.Client(cluster) as client:
             futures, ordered = {}, []
             for level in execution_plan.get_steps_to_execute_by_level():
@@ -71,7 +83,7 @@ class OpaqueArgumentsDaskExecutor(DaskExecutor):
                     packed = _Opaque(
                         (
                             plan_context.reconstructable_job,
-                            plan_context.dagster_run,
+                            dagster_run,
                             plan_context.run_config,
                             [step.key],
                             instance_ref,

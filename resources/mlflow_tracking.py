@@ -40,8 +40,10 @@ MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with 
 PARENT_TAG = "motion.run_level"
 HOST_TAG, PID_TAG = "motion.host", "motion.pid"  # the process that opened a nested run
 # the process whose end ends the Dagster run (where Dagster cannot see it die, see
-# _run_process_pid); older runs carry RUN_PROCESS_TAG "true": the step's own process was it
-RUN_PID_TAG, RUN_PROCESS_TAG = "motion.run_pid", "motion.run_process"
+# _run_process); older runs carry RUN_PROCESS_TAG "true": the step's own process was it. The
+# Dask executor (pipelines/dask_executor.py) puts the same two tags on its Dagster run.
+RUN_HOST_TAG, RUN_PID_TAG = "motion.run_host", "motion.run_pid"
+RUN_PROCESS_TAG = "motion.run_process"
 ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
 _RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here
 
@@ -442,22 +444,42 @@ def _nested_tags(context, parent_id: str, tags: dict[str, str]) -> dict[str, str
         "dagster_run_id": context.run.run_id,
         HOST_TAG: socket.gethostname(),
         PID_TAG: str(os.getpid()),
-        **_run_process_pid(context),
+        **_run_process(context),
         **tags,
     }
 
 
-def _run_process_pid(context) -> dict[str, str]:
-    """{RUN_PID_TAG: pid} of the process on this host whose end ends the step's Dagster run:
-    the step's own process in an in-process run; in a multiprocess run the step process's
-    parent (the run's process, or the forkserver it started, which exits with it). None for
-    another executor (a Dask worker outlives its runs)."""
+def _run_process(context) -> dict[str, str]:
+    """{RUN_HOST_TAG: host, RUN_PID_TAG: pid} of the process whose end ends the step's Dagster
+    run: the step's own process in an in-process run; in a multiprocess run the step process's
+    parent (the run's process, or the forkserver it started, which exits with it); on Dask
+    workers the run's own process, which the Dask executor names in the run's tags (a worker
+    outlives its runs). Empty when none is known."""
+    run_tags = context.run.tags
+    # first: a worker rebuilds the job from its own environment, whose executor may differ
+    if RUN_PID_TAG in run_tags and RUN_HOST_TAG in run_tags:
+        return {RUN_HOST_TAG: run_tags[RUN_HOST_TAG], RUN_PID_TAG: run_tags[RUN_PID_TAG]}
     executor = context.job_def.executor_def.name
+    here = socket.gethostname()
     if executor == "in_process":
-        return {RUN_PID_TAG: str(os.getpid())}
+        return {RUN_HOST_TAG: here, RUN_PID_TAG: str(os.getpid())}
     if executor == "multiprocess":
-        return {RUN_PID_TAG: str(os.getppid())}
+        return {RUN_HOST_TAG: here, RUN_PID_TAG: str(os.getppid())}
     return {}
+
+
+def _run_process_gone(tags: dict[str, str]) -> str | None:
+    """'<pid> on <host>' when the process whose end ends the run of a nested run with these
+    tags is known, on this host, and gone; else None."""
+    if RUN_PID_TAG in tags:
+        host, pid = tags.get(RUN_HOST_TAG, tags.get(HOST_TAG)), tags[RUN_PID_TAG]
+    elif tags.get(RUN_PROCESS_TAG) == "true" and PID_TAG in tags:  # an older run
+        host, pid = tags.get(HOST_TAG), tags[PID_TAG]
+    else:
+        return None
+    if host != socket.gethostname() or _process_exists(pid):
+        return None
+    return f"{pid} on {host}"
 
 
 def _finish_parent(client, parent_id: str) -> None:
@@ -473,10 +495,7 @@ def _fail_orphaned_dagster_run(instance, tags: dict[str, str], reason: str) -> N
     outright)."""
     import dagster as dg
 
-    run_pid = tags.get(RUN_PID_TAG) or (
-        tags.get(PID_TAG) if tags.get(RUN_PROCESS_TAG) == "true" else None
-    )
-    if not run_pid or tags.get(HOST_TAG) != socket.gethostname() or _process_exists(run_pid):
+    if _run_process_gone(tags) is None:
         return
     dagster_run = instance.get_run_by_id(tags.get("dagster_run_id", ""))
     if dagster_run is not None and dagster_run.status == dg.DagsterRunStatus.STARTED:
@@ -504,6 +523,9 @@ def _why_abandoned(tags: dict[str, str], instance) -> str | None:
     if tags.get(HOST_TAG) == socket.gethostname() and PID_TAG in tags:
         if not _process_exists(tags[PID_TAG]):
             return f"its process {tags[PID_TAG]} on {tags[HOST_TAG]} is gone"
+    gone = _run_process_gone(tags)  # e.g. a step on a Dask worker, whose run was killed
+    if gone is not None:
+        return f"its Dagster run's process {gone} is gone"
     return None
 
 

@@ -1,21 +1,28 @@
 """An interrupted run must not leave MLflow saying RUNNING forever: a real CLI run stopped with
 Ctrl-C (SIGINT to its process group) ends its open MLflow run as KILLED; one killed outright
-(SIGKILL, nothing can run), with the in-process or the multiprocess executor, is ended by the
-next run, in MLflow and in Dagster. (A run on Dask workers killed outright is not: a worker
-outlives its runs, so no process tells that the run is gone.)"""
+(SIGKILL, nothing can run), with the in-process, the multiprocess or the Dask executor, is
+ended by the next run, in MLflow and in Dagster."""
 
 import json
 import os
 import shutil
 import signal
 import subprocess
+from contextlib import ExitStack
 
 import pytest
 from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
 from tests.conftest import PROJECT_DIR
-from tests.servers.processes import RUN_DEADLINE, environment, run_command, wait_until
+from tests.servers.processes import (
+    RUN_DEADLINE,
+    environment,
+    free_port,
+    run_command,
+    server,
+    wait_until,
+)
 
 UPSTREAM = "capture,segments,dmp_models,dmp_similarity"
 
@@ -110,3 +117,51 @@ def test_a_killed_run_is_ended_by_the_next_one(world, executor):
     parent = MlflowClient(tracking_uri=world["uri"]).get_run(left.data.tags["mlflow.parentRunId"])
     assert parent.info.status == "KILLED"
     assert sorted(dagster_run_status(world)) == ["FAILURE", "SUCCESS"]
+
+
+def test_a_killed_run_on_dask_workers_is_ended_by_the_next_one(world, tmp_path):
+    """The run's own process is killed outright while its step runs on a Dask worker, which
+    lives on: the next run (in-process: the worker is still busy) ends the step's MLflow run,
+    its parent and its Dagster run, by the run's process named in the run's tags."""
+    port, dashboard, worker_dashboard = free_port(), free_port(), free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler = ["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                 "--dashboard-address", f"127.0.0.1:{dashboard}"]  # fmt: skip
+    worker = ["dask", "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+              "--dashboard-address", f"127.0.0.1:{worker_dashboard}"]  # fmt: skip
+    with ExitStack() as stack:
+        env = world["env"]
+        stack.enter_context(
+            server(
+                scheduler, tmp_path / "scheduler.log", env, f"http://127.0.0.1:{dashboard}/health"
+            )
+        )
+        stack.enter_context(
+            server(
+                worker, tmp_path / "worker.log", env, f"http://127.0.0.1:{worker_dashboard}/health"
+            )
+        )
+        world["env"] = {**env, "MOTION_EXECUTOR": "dask", "MOTION_DASK_ADDRESS": address}
+        process = start_a_long_sweep(world)
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait(timeout=60)
+        [left] = sweep_runs(world)
+        assert left.info.status == "RUNNING"
+        # the run's process (of the killed group), not the worker's, which lives on
+        run_pid = left.data.tags["motion.run_pid"]
+        assert run_pid != left.data.tags["motion.pid"], "\n".join(
+            f"{k}={v}" for k, v in sorted(left.data.tags.items())
+        )
+        assert dagster_run_status(world) == ["STARTED"]
+        again = run_command(materialize(world, "preference_sweep_dmp", n_points=5), env)
+        assert again.returncode == 0, again.stderr[-3000:]
+        ended = MlflowClient(tracking_uri=world["uri"]).get_run(left.info.run_id)
+        assert ended.info.status == "KILLED"
+        assert ended.data.tags["motion.ended_by"] == (
+            f"its Dagster run's process {run_pid} on {left.data.tags['motion.run_host']} is gone"
+        )
+        parent = MlflowClient(tracking_uri=world["uri"]).get_run(
+            left.data.tags["mlflow.parentRunId"]
+        )
+        assert parent.info.status == "KILLED"
+        assert sorted(dagster_run_status(world)) == ["FAILURE", "SUCCESS"]

@@ -1,0 +1,148 @@
+"""Benchmark: the whole pipeline on the scale data set (``python -m motion.blocks OUT --copies
+N``: N x 24 segments) at growing sizes, as a user with a big archive runs it: ``python -m
+pipelines.run_all --dataset <it> --jobs 1``, default settings, a fresh Dagster instance and
+MLflow store per size, one size after the other.
+
+Per size: the wall seconds (or how far the run got by the deadline), the peak RSS of the run's
+process (GNU time's maximum resident set size), how many steps finished, and the slowest steps
+(seconds from the Dagster event log).
+
+    .venv/bin/python benchmarks/scale.py [--segments 360 2400] [--deadline-minutes 30]
+
+Writes benchmarks/results/scale.md. Issue 26's targets: 2,400 segments < 10 minutes; 10,000 <
+15 minutes and < 8 GB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
+from common import write_results  # noqa: E402
+from pipeline import PROJECT, PYTHON, _steps_of, fresh_environment  # noqa: E402
+
+from motion.blocks import write_blocks  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results" / "scale.md"
+TIME = "/usr/bin/time"  # GNU time: the peak RSS of the command's process
+
+
+def run_size(segments: int, deadline: float) -> dict:
+    """One run of every asset on ``segments`` (a multiple of 24) blocks segments."""
+    copies = max(1, segments // 24)
+    with tempfile.TemporaryDirectory(prefix="motion-scale-") as name:
+        folder = Path(name)
+        env = fresh_environment(folder, None)
+        data = folder / "data"
+        dataset = f"blocks_x{copies}"
+        write_blocks(data / dataset, copies=copies)
+        env["MOTION_DATA_DIR"] = str(data)
+        peak_file = folder / "peak_kb"
+        command = [TIME, "-f", "%M", "-o", str(peak_file), PYTHON, "-m", "pipelines.run_all"]
+        command += ["--dataset", dataset, "--jobs", "1"]
+        start = time.perf_counter()
+        process = subprocess.Popen(
+            command,
+            cwd=PROJECT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        try:
+            output, _ = process.communicate(timeout=deadline)
+            finished = True
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            output, _ = process.communicate()
+            finished = False
+        wall = time.perf_counter() - start
+        peak_kb = _peak_kb(peak_file, output)
+        steps = _all_steps(folder / "DAGSTER_HOME")
+        return {
+            "segments": copies * 24,
+            "finished": finished,
+            "returncode": process.returncode,
+            "wall": wall,
+            "peak_gb": peak_kb / 2**20 if peak_kb else float("nan"),
+            "steps": steps,
+            "tail": output[-2000:],
+        }
+
+
+def _peak_kb(peak_file: Path, output: str) -> int | None:
+    try:
+        return int(peak_file.read_text().split()[-1])
+    except (OSError, ValueError, IndexError):  # killed: GNU time wrote nothing
+        return None
+
+
+def _all_steps(dagster_home: Path) -> dict[str, float]:
+    """Each finished step's seconds over the instance's runs."""
+    os.environ["DAGSTER_HOME"] = str(dagster_home)
+    import dagster as dg
+
+    seconds: dict[str, float] = {}
+    with dg.DagsterInstance.get() as instance:
+        for run in instance.get_runs():
+            seconds.update(_steps_of(instance, run.run_id))
+    return seconds
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="benchmarks/scale.py",
+        description="The whole pipeline on the blocks scale data set at growing sizes.",
+    )
+    parser.add_argument("--segments", type=int, nargs="+", default=[360, 2400])
+    parser.add_argument("--deadline-minutes", type=float, default=30.0)
+    args = parser.parse_args(argv)
+    rows = [
+        "| segments | wall s | finished | peak RSS GB | steps done | slowest steps (s) |",
+        "|---:|---:|---|---:|---:|---|",
+    ]
+    for segments in args.segments:
+        found = run_size(segments, args.deadline_minutes * 60)
+        slowest = sorted(found["steps"].items(), key=lambda item: -item[1])[:6]
+        state = (
+            "yes"
+            if found["finished"] and found["returncode"] == 0
+            else (f"rc {found['returncode']}" if found["finished"] else "stopped at the deadline")
+        )
+        row = (
+            f"| {found['segments']} | {found['wall']:.0f} | {state} | {found['peak_gb']:.2f} | "
+            f"{len(found['steps'])} | "
+            + ", ".join(f"{step} {value:.0f}" for step, value in slowest)
+            + " |"
+        )
+        rows.append(row)
+        print(row, flush=True)
+        if state != "yes":
+            print(found["tail"], flush=True)
+    write_results(
+        RESULTS,
+        "The whole pipeline at scale: the blocks scale data set",
+        [
+            "`python -m pipelines.run_all --dataset blocks_x<copies> --jobs 1` on `python -m "
+            "motion.blocks OUT --copies <segments / 24>`, default settings (the research assets "
+            "on a seeded sample of 500 segments above 500), a fresh Dagster instance and MLflow "
+            "store per size, one size after the other, 2 cores. Peak RSS: GNU time's maximum "
+            "resident set size of the run's process. Steps done: steps that finished (of about "
+            "100)."
+        ],
+        rows,
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

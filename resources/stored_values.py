@@ -2,6 +2,14 @@
 partition (the layout of Dagster's filesystem IO manager, on its public ``UPathIOManager``), with
 a clear answer when a stored value cannot be read back.
 
+Big arrays (a similarity matrix is 8 n² bytes: 46 MB at 2,400 segments, 800 MB at 10,000) are
+kept out of the pickle, in ``<file>.arrays`` beside it (pickle protocol 5's out-of-band
+buffers), and memory-mapped when read: a reader pages in only the parts it touches, and
+several steps reading one matrix at once share the page cache instead of holding a copy each.
+The arrays come back as they were stored (float64 stays float64, so no result changes) and
+writable (copy on write: a reader's changes never reach the file). Files of the older
+all-in-one layout still read.
+
 A value pickled by an older version of the pipeline may name a class or module that no longer
 exists, and a file being written by another process at that moment is cut short. Read as one
 of many partitions (``results_report`` reads every data set's ``results``), such a value becomes
@@ -10,6 +18,8 @@ and so the report of every other data set; read alone, it is a :class:`StoredVal
 says which file and what to rematerialize.
 """
 
+import mmap
+import os
 import pickle
 from dataclasses import dataclass
 
@@ -33,6 +43,71 @@ class UnreadableValue:
     problem: str
 
 
+OUT_OF_BAND_BYTES = 1 << 20  # arrays from 1 MiB on go to <file>.arrays
+_LAYOUT = "motion-stored-values/2"  # first object of a file whose big arrays lie beside it
+_ALIGN = 64  # each array's offset in <file>.arrays, so that every dtype reads aligned
+
+
+def arrays_path(path) -> UPath:
+    """The file holding the big arrays of the stored value at ``path``."""
+    return UPath(f"{path}.arrays")
+
+
+def dump_value(obj, path: UPath) -> None:
+    """Pickle ``obj`` to ``path``, its arrays of :data:`OUT_OF_BAND_BYTES` or more to
+    :func:`arrays_path` (written first, so that a value file never names arrays not yet
+    there)."""
+    big: list[pickle.PickleBuffer] = []
+
+    def keep_in_band(buffer: pickle.PickleBuffer) -> bool:
+        if buffer.raw().nbytes < OUT_OF_BAND_BYTES:
+            return True
+        big.append(buffer)
+        return False
+
+    body = pickle.dumps(obj, protocol=5, buffer_callback=keep_in_band)
+    sidecar = arrays_path(path)
+    spans = []
+    if big:
+        staged = UPath(f"{sidecar}.partial")
+        with staged.open("wb") as file:
+            for buffer in big:
+                file.write(b"\0" * (-file.tell() % _ALIGN))
+                spans.append((file.tell(), buffer.raw().nbytes))
+                file.write(buffer.raw())
+        staged.replace(sidecar)
+    else:
+        sidecar.unlink(missing_ok=True)
+    with path.open("wb") as file:
+        pickle.dump((_LAYOUT, spans), file, pickle.HIGHEST_PROTOCOL)
+        file.write(body)
+
+
+def load_value(path: UPath):
+    """The value :func:`dump_value` stored at ``path`` (or one of the older one-pickle
+    layout), its big arrays memory-mapped copy-on-write."""
+    with path.open("rb") as file:
+        first = pickle.load(file)
+        if not (isinstance(first, tuple) and len(first) == 2 and first[0] == _LAYOUT):
+            return first  # the older layout: the value itself
+        spans = first[1]
+        buffers = []
+        if spans:
+            sidecar = arrays_path(path)
+            try:
+                with open(os.fspath(sidecar), "rb") as arrays:
+                    size = os.fstat(arrays.fileno()).st_size
+                    start, length = spans[-1]
+                    if size < start + length:
+                        raise EOFError(f"{sidecar}: cut short ({size} of {start + length} bytes)")
+                    mapped = mmap.mmap(arrays.fileno(), 0, access=mmap.ACCESS_COPY)
+            except FileNotFoundError:
+                raise EOFError(f"{sidecar}: the file of its arrays is missing") from None
+            view = memoryview(mapped)
+            buffers = [view[start : start + length] for start, length in spans]
+        return pickle.load(file, buffers=buffers)
+
+
 class _Pickles(dg.UPathIOManager):
     extension = ""  # as Dagster's FilesystemIOManager names its files
 
@@ -40,13 +115,11 @@ class _Pickles(dg.UPathIOManager):
         super().__init__(base_path=UPath(base_dir))
 
     def dump_to_path(self, context: dg.OutputContext, obj, path: UPath):
-        with path.open("wb") as file:
-            pickle.dump(obj, file, pickle.HIGHEST_PROTOCOL)
+        dump_value(obj, path)
 
     def load_from_path(self, context: dg.InputContext, path: UPath):
         try:
-            with path.open("rb") as file:
-                return pickle.load(file)
+            return load_value(path)
         except UNREADABLE as error:
             problem = f"{type(error).__name__}: {error}"
             if context.has_asset_partitions and len(context.asset_partition_keys) > 1:

@@ -2,10 +2,22 @@
 another process wrote it) never takes the other data sets' report down with it, and read on
 its own it says which file and what to do."""
 
-import dagster as dg
-import pytest
+import pickle
 
-from resources.stored_values import StoredValueError, StoredValues, UnreadableValue
+import dagster as dg
+import numpy as np
+import pandas as pd
+import pytest
+from upath import UPath
+
+from resources.stored_values import (
+    StoredValueError,
+    StoredValues,
+    UnreadableValue,
+    arrays_path,
+    dump_value,
+    load_value,
+)
 
 datasets = dg.StaticPartitionsDefinition(["good", "old", "cut"])
 
@@ -58,3 +70,55 @@ def test_an_unreadable_value_read_alone_names_the_file_and_the_fix(tmp_path):
     assert str(tmp_path / "section" / "old") in message
     assert "No module named 'pipelines.results_report'" in message
     assert "Materialize that asset again" in message
+
+
+def test_big_arrays_are_kept_beside_the_pickle_and_memory_mapped_back(tmp_path):
+    """A value with a big array: the array lies in <file>.arrays, not in the pickle, and
+    comes back equal, of the same dtype, writable without touching the file; small arrays
+    and the rest of the value stay in the pickle."""
+    rng = np.random.default_rng(0)
+    big = rng.normal(size=(400, 400))  # 1.2 MiB
+    value = {"matrix": big, "small": np.arange(5), "frame": pd.DataFrame({"a": [1.5, 2.5]})}
+    path = UPath(tmp_path / "value")
+    dump_value(value, path)
+    assert arrays_path(path).stat().st_size >= big.nbytes
+    assert path.stat().st_size < 10_000
+    back = load_value(path)
+    np.testing.assert_array_equal(back["matrix"], big)
+    assert back["matrix"].dtype == np.float64 and back["matrix"].flags.writeable
+    assert not back["matrix"].flags.owndata  # a view of the mapped file, not a copy
+    np.testing.assert_array_equal(back["small"], np.arange(5))
+    pd.testing.assert_frame_equal(back["frame"], value["frame"])
+    back["matrix"][0, 0] = 1e9  # copy on write: the stored file keeps its value
+    assert load_value(path)["matrix"][0, 0] == big[0, 0]
+
+
+def test_a_value_of_the_older_one_pickle_layout_still_reads(tmp_path):
+    path = UPath(tmp_path / "old")
+    with path.open("wb") as file:
+        pickle.dump({"matrix": np.ones((600, 600))}, file, pickle.HIGHEST_PROTOCOL)
+    np.testing.assert_array_equal(load_value(path)["matrix"], np.ones((600, 600)))
+
+
+def test_a_missing_or_cut_arrays_file_is_an_unreadable_value_naming_it(tmp_path):
+    resources = {"io_manager": StoredValues(base_dir=str(tmp_path))}
+
+    @dg.asset(partitions_def=datasets, name="section")
+    def big_section(context: dg.AssetExecutionContext) -> dict:
+        return {"dataset": context.partition_key, "matrix": np.zeros((500, 500))}
+
+    for key in datasets.get_partition_keys():
+        assert dg.materialize([big_section], partition_key=key, resources=resources).success
+    arrays_path(tmp_path / "section" / "old").unlink()
+    cut = arrays_path(tmp_path / "section" / "cut")
+    cut.write_bytes(cut.read_bytes()[:1000])
+    result = dg.materialize([big_section, report], selection=[report], resources=resources)
+    assert result.output_for_node("report") == [
+        ("cut", "unreadable"),
+        ("good", "good"),
+        ("old", "unreadable"),
+    ]
+    with pytest.raises(StoredValueError, match="the file of its arrays is missing"):
+        dg.materialize(
+            [big_section, one], selection=[one], resources=resources, partition_key="old"
+        )

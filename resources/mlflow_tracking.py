@@ -15,6 +15,7 @@ import json
 import os
 import socket
 import tempfile
+import threading
 import time
 import warnings
 from collections.abc import Iterator
@@ -46,6 +47,7 @@ RUN_HOST_TAG, RUN_PID_TAG = "motion.run_host", "motion.run_pid"
 RUN_PROCESS_TAG = "motion.run_process"
 ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
 _RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here
+SHUTDOWN_WAIT = 5.0  # seconds an interrupted step waits for MLflow to mark its run KILLED
 
 
 def bound_mlflow_requests(retries: int = 2, timeout: int = 15) -> None:
@@ -199,9 +201,22 @@ class MLflowTracking(dg.ConfigurableResource):
             raise
         except BaseException:  # KeyboardInterrupt, DagsterExecutionInterruptedError
             if run_id is not None:
-                self._end(run_id, "KILLED", parent_id)
+                self._end_in_time(run_id, "KILLED", parent_id, context.log.warning)
             raise
         self._end(run_id, "FINISHED")
+
+    def _end_in_time(self, run_id: str, status: str, parent_id: str | None, warn) -> None:
+        """:meth:`_end`, waited for at most :data:`SHUTDOWN_WAIT` seconds: an interrupted run
+        shuts down even when MLflow does not answer (the run left RUNNING is then ended by
+        the next run, see :meth:`_reconcile`); ``warn`` (one line) says so."""
+        ending = threading.Thread(target=self._end, args=(run_id, status, parent_id), daemon=True)
+        ending.start()
+        ending.join(SHUTDOWN_WAIT)
+        if ending.is_alive():
+            warn(
+                f"MLflow at {self.resolved_uri()} did not answer within {SHUTDOWN_WAIT:g} s: "
+                f"run {run_id} is left RUNNING, and the next run ends it"
+            )
 
     def log_values(
         self,

@@ -218,6 +218,13 @@ def wait_for_run(url: str, run_id: str, deadline: float = RUN_DEADLINE) -> str:
 @contextmanager
 def mlflow_server(folder: Path):
     """An ``mlflow server`` with a SQLite backend, serving its artifacts; yields its URI."""
+    with mlflow_server_process(folder) as (url, _):
+        yield url
+
+
+@contextmanager
+def mlflow_server_process(folder: Path):
+    """:func:`mlflow_server`, yielding (its URI, its process: the leader of its group)."""
     port = free_port()
     command = [
         "mlflow", "server",
@@ -229,5 +236,5 @@ def mlflow_server(folder: Path):
         "--workers", "2",
     ]  # fmt: skip
     url = f"http://127.0.0.1:{port}"
-    with server(command, folder / "mlflow-server.log", environment(), f"{url}/health"):
-        yield url
+    with server(command, folder / "mlflow-server.log", environment(), f"{url}/health") as process:
+        yield url, process

@@ -8,6 +8,7 @@ import os
 import shutil
 import signal
 import subprocess
+import time
 from contextlib import ExitStack
 
 import pytest
@@ -19,6 +20,7 @@ from tests.servers.processes import (
     RUN_DEADLINE,
     environment,
     free_port,
+    mlflow_server_process,
     run_command,
     server,
     wait_until,
@@ -165,3 +167,33 @@ def test_a_killed_run_on_dask_workers_is_ended_by_the_next_one(world, tmp_path):
         )
         assert parent.info.status == "KILLED"
         assert sorted(dagster_run_status(world)) == ["FAILURE", "SUCCESS"]
+
+
+def test_ctrl_c_shuts_down_in_seconds_when_the_mlflow_server_stops_answering(tmp_path, world):
+    """The MLflow server hangs (SIGSTOP: it accepts connections and never answers) while a
+    step runs; Ctrl-C ends the run within seconds, warning in one line that the run's KILLED
+    mark did not reach MLflow (the next run ends it), instead of waiting on MLflow's retries
+    (at least 45 s per call: 3 tries of 15 s)."""
+    with mlflow_server_process(tmp_path) as (url, mlflow_process):
+        world["uri"] = url
+        world["env"] = {**world["env"], "MLFLOW_TRACKING_URI": url}
+        process = start_a_long_sweep(world)
+        os.killpg(mlflow_process.pid, signal.SIGSTOP)
+        try:
+            start = time.monotonic()
+            os.killpg(process.pid, signal.SIGINT)
+            process.wait(timeout=RUN_DEADLINE)
+            seconds = time.monotonic() - start
+        finally:
+            os.killpg(mlflow_process.pid, signal.SIGCONT)
+        output = world["log"].read_text()
+        assert seconds < 30, output[-3000:]  # MLflow's own retries alone take minutes
+        # the warning is in the run's event log (the UI's run page), the one record an
+        # interrupted step's output is sure to reach
+        with DagsterInstance.from_config(str(world["home"])) as instance:
+            [run] = instance.get_runs()
+            messages = [record.user_message for record in instance.all_logs(run.run_id)]
+        said = f"MLflow at {url} did not answer within 5 s"
+        assert any(said in message for message in messages), output[-3000:]
+        [left] = sweep_runs(world)
+        assert left.info.status == "RUNNING"  # for the next run to end (tested above)

@@ -3,8 +3,8 @@ partition (the layout of Dagster's filesystem IO manager, on its public ``UPathI
 a clear answer when a stored value cannot be read back.
 
 Big arrays (a similarity matrix is 8 n² bytes: 46 MB at 2,400 segments, 800 MB at 10,000) are
-kept out of the pickle, in ``<file>.arrays`` beside it (pickle protocol 5's out-of-band
-buffers), and memory-mapped when read: a reader pages in only the parts it touches, and
+kept out of the pickle, in ``<file>.arrays-<token>`` beside it (pickle protocol 5's
+out-of-band buffers), and memory-mapped when read: a reader pages in only the parts it touches, and
 several steps reading one matrix at once share the page cache instead of holding a copy each.
 The arrays come back as they were stored (float64 stays float64, so no result changes) and
 writable (copy on write: a reader's changes never reach the file). Files of the older
@@ -21,6 +21,7 @@ says which file and what to rematerialize.
 import mmap
 import os
 import pickle
+import uuid
 from dataclasses import dataclass
 
 import dagster as dg
@@ -43,20 +44,31 @@ class UnreadableValue:
     problem: str
 
 
-OUT_OF_BAND_BYTES = 1 << 20  # arrays from 1 MiB on go to <file>.arrays
+OUT_OF_BAND_BYTES = 1 << 20  # arrays from 1 MiB on go to <file>.arrays-<token>
 _LAYOUT = "motion-stored-values/2"  # first object of a file whose big arrays lie beside it
-_ALIGN = 64  # each array's offset in <file>.arrays, so that every dtype reads aligned
+_ALIGN = 64  # each array's offset in the arrays file, so that every dtype reads aligned
 
 
-def arrays_path(path) -> UPath:
-    """The file holding the big arrays of the stored value at ``path``."""
-    return UPath(f"{path}.arrays")
+def arrays_path(path) -> UPath | None:
+    """The file holding the big arrays of the stored value at ``path`` (None: it has none, or
+    is of the older layout)."""
+    with UPath(path).open("rb") as file:
+        first = pickle.load(file)
+    if _is_header(first) and first[1]:
+        return UPath(path).parent / first[1]
+    return None
+
+
+def _is_header(first) -> bool:
+    return isinstance(first, tuple) and len(first) == 3 and first[0] == _LAYOUT
 
 
 def dump_value(obj, path: UPath) -> None:
-    """Pickle ``obj`` to ``path``, its arrays of :data:`OUT_OF_BAND_BYTES` or more to
-    :func:`arrays_path` (written first, so that a value file never names arrays not yet
-    there)."""
+    """Pickle ``obj`` to ``path``, its arrays of :data:`OUT_OF_BAND_BYTES` or more to a file
+    of their own beside it, named per write (``<file>.arrays-<token>``), so that a reader of
+    the previous value never reads this one's arrays by the previous offsets. Order: the
+    arrays, then the value file (written aside and renamed into place), then the previous
+    arrays file is removed."""
     big: list[pickle.PickleBuffer] = []
 
     def keep_in_band(buffer: pickle.PickleBuffer) -> bool:
@@ -66,21 +78,23 @@ def dump_value(obj, path: UPath) -> None:
         return False
 
     body = pickle.dumps(obj, protocol=5, buffer_callback=keep_in_band)
-    sidecar = arrays_path(path)
+    token = uuid.uuid4().hex[:12]
+    sidecar = UPath(f"{path}.arrays-{token}") if big else None
     spans = []
-    if big:
-        staged = UPath(f"{sidecar}.partial")
-        with staged.open("wb") as file:
+    if sidecar is not None:
+        with sidecar.open("wb") as file:
             for buffer in big:
                 file.write(b"\0" * (-file.tell() % _ALIGN))
                 spans.append((file.tell(), buffer.raw().nbytes))
                 file.write(buffer.raw())
-        staged.replace(sidecar)
-    else:
-        sidecar.unlink(missing_ok=True)
-    with path.open("wb") as file:
-        pickle.dump((_LAYOUT, spans), file, pickle.HIGHEST_PROTOCOL)
+    staged = UPath(f"{path}.partial-{token}")
+    with staged.open("wb") as file:
+        pickle.dump((_LAYOUT, sidecar.name if sidecar else None, spans), file, 5)
         file.write(body)
+    staged.replace(path)
+    for stale in path.parent.glob(f"{path.name}.arrays-*"):
+        if sidecar is None or stale.name != sidecar.name:
+            stale.unlink(missing_ok=True)
 
 
 def load_value(path: UPath):
@@ -88,12 +102,12 @@ def load_value(path: UPath):
     layout), its big arrays memory-mapped copy-on-write."""
     with path.open("rb") as file:
         first = pickle.load(file)
-        if not (isinstance(first, tuple) and len(first) == 2 and first[0] == _LAYOUT):
+        if not _is_header(first):
             return first  # the older layout: the value itself
-        spans = first[1]
+        _, name, spans = first
         buffers = []
         if spans:
-            sidecar = arrays_path(path)
+            sidecar = path.parent / name
             try:
                 with open(os.fspath(sidecar), "rb") as arrays:
                     size = os.fstat(arrays.fileno()).st_size

@@ -122,3 +122,18 @@ def test_a_missing_or_cut_arrays_file_is_an_unreadable_value_naming_it(tmp_path)
         dg.materialize(
             [big_section, one], selection=[one], resources=resources, partition_key="old"
         )
+
+
+def test_rewriting_a_value_leaves_a_reader_of_the_old_one_its_own_arrays(tmp_path):
+    """Each write has its own arrays file: a reader of the previous value keeps reading the
+    previous arrays (never the new ones by the old offsets), and only the newest file stays."""
+    path = UPath(tmp_path / "value")
+    first, second = np.full((400, 400), 1.0), np.full((500, 400), 2.0)
+    dump_value({"matrix": first}, path)
+    old = load_value(path)
+    dump_value({"matrix": second}, path)
+    np.testing.assert_array_equal(old["matrix"], first)  # mapped before the rewrite
+    np.testing.assert_array_equal(load_value(path)["matrix"], second)
+    assert [p.name for p in tmp_path.iterdir() if p.name != "value"] == [arrays_path(path).name]
+    dump_value({"matrix": np.arange(3)}, path)  # no big array: no arrays file is left
+    assert arrays_path(path) is None and sorted(p.name for p in tmp_path.iterdir()) == ["value"]

@@ -79,7 +79,8 @@ def experiments_asset(model: MotionModel) -> dg.AssetsDefinition:
         n_models = len(similarity)
         sample = research_subset(context, config, similarity)
         similarity = sample.similarity
-        if sample.indices is not None:
+        with_variants = config.variants and model.variants is not None
+        if sample.indices is not None and with_variants:  # only the variants read the models
             models = models_at(models, sample.indices)
         segments = similarity.segments
         truth = true_labels(segments)
@@ -92,7 +93,7 @@ def experiments_asset(model: MotionModel) -> dg.AssetsDefinition:
             similarity.features,
         )
         variants = [configured]
-        if config.variants and model.variants is not None:
+        if with_variants:
             variants += model.variants(
                 segments, similarity, models, capture.defaults, context.log.info
             )

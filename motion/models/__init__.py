@@ -163,11 +163,17 @@ MODEL_BY_ID = {m.id: m for m in MOTION_MODELS}
 
 
 def models_at(models, indices) -> Any:
-    """A model asset's value (one model per segment, or an object with a ``subset`` method such
-    as the fusion) restricted to the segments at ``indices``."""
+    """A model asset's value (a list or tuple of one model per segment, or an object with a
+    ``subset(indices)`` method such as the fusion) restricted to the segments at
+    ``indices``; TypeError naming the type for anything else."""
     if hasattr(models, "subset"):
         return models.subset(indices)
-    return [models[int(i)] for i in indices]
+    if isinstance(models, (list, tuple)):
+        return [models[int(i)] for i in indices]
+    raise TypeError(
+        f"{type(models).__name__} has no subset(indices): a model whose experiment variants "
+        "read its models needs one for the research sample"
+    )
 
 
 def in_dependency_order(models: Sequence[MotionModel]) -> list[MotionModel]:

@@ -2,6 +2,7 @@
 similarity and model value restricted to it consistently."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -80,3 +81,13 @@ def test_a_fusion_subset_normalises_the_samples_raw_distances():
     for whole, mine in zip(raw, part.distances, strict=True):
         expected = normalised(whole[np.ix_(indices, indices)], "median")
         np.testing.assert_array_equal(mine, expected)
+
+
+def test_models_without_a_subset_are_refused_by_type():
+    from motion.models.trajectory import Trajectories
+    from motion.settings import TrajectorySettings
+
+    trajectories = Trajectories(np.zeros((4, 6)), TrajectorySettings())
+    with pytest.raises(TypeError, match="Trajectories has no subset"):
+        models_at(trajectories, [0, 2])
+    assert models_at(("a", "b", "c"), np.array([2, 0])) == ["c", "a"]

@@ -20,7 +20,12 @@ from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
 
 SAMPLE = 12
+# 12 of the 24 blocks segments are too few for AP to reach exactly the 4 true classes on every
+# model; the experiments say so in that warning and merge clusters down to 4, as designed
+pytestmark = pytest.mark.filterwarnings("ignore:no preference gives exactly")
 RESEARCH = ("experiments_dmp", "preference_sweep_dmp", "subset_then_full_dmp")
+# a model whose models are one object, not one per segment, and that has no variants
+TRAJECTORY = {"trajectory_models", "trajectory_similarity", "experiments_trajectory"}
 NOTE = f"on a seeded sample of {SAMPLE} of 24 segments (research_sample {SAMPLE}, seed 0)"
 
 
@@ -32,12 +37,16 @@ def sampled(tmp_path_factory):
     instance.add_dynamic_partitions("datasets", ["blocks"])
     wanted = {"dmp_models", "dmp_similarity", "ap_dmp", *RESEARCH}
     assets = [
-        a for a in model_assets(MODEL_BY_ID["dmp"]) if {k.to_user_string() for k in a.keys} & wanted
+        a
+        for model in ("dmp", "trajectory")
+        for a in model_assets(MODEL_BY_ID[model])
+        if {k.to_user_string() for k in a.keys} & (wanted | TRAJECTORY)
     ]
+    sampled = (*RESEARCH, "experiments_trajectory")
     result = dg.materialize(
         [capture, segments, *assets],
         partition_key="blocks",
-        run_config={"ops": {name: {"config": {"research_sample": SAMPLE}} for name in RESEARCH}},
+        run_config={"ops": {name: {"config": {"research_sample": SAMPLE}} for name in sampled}},
         resources={
             "mlflow": MLflowTracking(tracking_uri=uri),
             "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
@@ -62,9 +71,10 @@ def test_each_research_asset_says_it_ran_on_the_sample(sampled):
     result, uri = sampled
     assert NOTE in _metadata(result, "preference_sweep_dmp")["research_sample"].value
     assert NOTE in _metadata(result, "subset_then_full_dmp")["research_sample"].value
-    experiments = result.output_for_node("experiments_dmp")
-    assert any(NOTE in note for note in experiments.notes)
-    assert set(experiments.rows["n_segments"]) == {SAMPLE}
+    for name in ("experiments_dmp", "experiments_trajectory"):
+        experiments = result.output_for_node(name)
+        assert any(NOTE in note for note in experiments.notes), name
+        assert set(experiments.rows["n_segments"]) == {SAMPLE}, name
     # the clustering itself saw every segment
     assert len(result.output_for_node("ap_dmp").labels) == 24
     mlflow.set_tracking_uri(uri)

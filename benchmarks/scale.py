@@ -118,8 +118,9 @@ def main(argv: list[str] | None = None) -> int:
             if found["finished"] and found["returncode"] == 0
             else (f"rc {found['returncode']}" if found["finished"] else "stopped at the deadline")
         )
+        peak = "–" if found["peak_gb"] != found["peak_gb"] else f"{found['peak_gb']:.2f}"
         row = (
-            f"| {found['segments']} | {found['wall']:.0f} | {state} | {found['peak_gb']:.2f} | "
+            f"| {found['segments']} | {found['wall']:.0f} | {state} | {peak} | "
             f"{len(found['steps'])} | "
             + ", ".join(f"{step} {value:.0f}" for step, value in slowest)
             + " |"

@@ -58,12 +58,24 @@ def sweep_runs(world):
     return client.search_runs([experiment.experiment_id], "tags.algorithm = 'ap-sweep'")
 
 
-def start_a_long_sweep(world) -> subprocess.Popen:
+def in_process(env: dict[str, str]) -> dict[str, str]:
+    """``env`` with the default (in-process) executor."""
+    return {k: v for k, v in env.items() if k not in ("MOTION_EXECUTOR", "MOTION_DASK_ADDRESS")}
+
+
+def start_a_long_sweep(world, upstream_first: bool = False) -> subprocess.Popen:
     """A CLI run whose preference sweep (2000 preferences) keeps its MLflow run open for a
-    while; returns once that run is RUNNING."""
+    while; returns once that run is RUNNING. ``upstream_first``: its upstream is materialized
+    before, in-process, and the run is the sweep's step alone (a run whose every step starts
+    a process or a Dask task costs minutes more, for nothing this file tests)."""
+    select = f"{UPSTREAM},preference_sweep_dmp"
+    if upstream_first:
+        done = run_command(materialize(world, UPSTREAM, n_points=5), in_process(world["env"]))
+        assert done.returncode == 0, done.stderr[-3000:]
+        select = "preference_sweep_dmp"
     with open(world["log"], "w") as log:
         process = subprocess.Popen(
-            materialize(world, f"{UPSTREAM},preference_sweep_dmp", n_points=2000),
+            materialize(world, select, n_points=2000),
             cwd=PROJECT_DIR,
             env=world["env"],
             stdout=log,
@@ -87,6 +99,12 @@ def dagster_run_status(world):
         return [run.status.value for run in instance.get_runs()]
 
 
+def status_of(world, mlflow_run) -> str:
+    """The status of the Dagster run that opened ``mlflow_run``."""
+    with DagsterInstance.from_config(str(world["home"])) as instance:
+        return instance.get_run_by_id(mlflow_run.data.tags["dagster_run_id"]).status.value
+
+
 def test_ctrl_c_ends_the_open_mlflow_run_as_killed(world):
     process = start_a_long_sweep(world)
     os.killpg(process.pid, signal.SIGINT)
@@ -100,13 +118,16 @@ def test_ctrl_c_ends_the_open_mlflow_run_as_killed(world):
 def test_a_killed_run_is_ended_by_the_next_one(world, executor):
     """Whether the steps ran in the run's own process or in processes of their own."""
     world["env"]["MOTION_EXECUTOR"] = executor
-    process = start_a_long_sweep(world)
+    process = start_a_long_sweep(world, upstream_first=executor != "in_process")
     os.killpg(process.pid, signal.SIGKILL)
     process.wait(timeout=60)
     [left] = sweep_runs(world)
     assert left.info.status == "RUNNING"  # nothing could end it
-    assert dagster_run_status(world) == ["STARTED"]  # Dagster does not know either
-    again = run_command(materialize(world, "preference_sweep_dmp", n_points=5), world["env"])
+    assert status_of(world, left) == "STARTED"  # Dagster does not know either
+    # the next run, whatever its executor, ends it
+    again = run_command(
+        materialize(world, "preference_sweep_dmp", n_points=5), in_process(world["env"])
+    )
     assert again.returncode == 0, again.stderr[-3000:]
     runs = {r.info.run_id: r for r in sweep_runs(world)}
     ended = runs[left.info.run_id]
@@ -118,7 +139,8 @@ def test_a_killed_run_is_ended_by_the_next_one(world, executor):
     # ... and so are its MLflow parent and its Dagster run, which nothing else could end
     parent = MlflowClient(tracking_uri=world["uri"]).get_run(left.data.tags["mlflow.parentRunId"])
     assert parent.info.status == "KILLED"
-    assert sorted(dagster_run_status(world)) == ["FAILURE", "SUCCESS"]
+    assert status_of(world, left) == "FAILURE"
+    assert dagster_run_status(world).count("STARTED") == 0
 
 
 def test_a_killed_run_on_dask_workers_is_ended_by_the_next_one(world, tmp_path):
@@ -144,7 +166,7 @@ def test_a_killed_run_on_dask_workers_is_ended_by_the_next_one(world, tmp_path):
             )
         )
         world["env"] = {**env, "MOTION_EXECUTOR": "dask", "MOTION_DASK_ADDRESS": address}
-        process = start_a_long_sweep(world)
+        process = start_a_long_sweep(world, upstream_first=True)
         os.killpg(process.pid, signal.SIGKILL)
         process.wait(timeout=60)
         [left] = sweep_runs(world)
@@ -154,7 +176,7 @@ def test_a_killed_run_on_dask_workers_is_ended_by_the_next_one(world, tmp_path):
         assert run_pid != left.data.tags["motion.pid"], "\n".join(
             f"{k}={v}" for k, v in sorted(left.data.tags.items())
         )
-        assert dagster_run_status(world) == ["STARTED"]
+        assert status_of(world, left) == "STARTED"
         again = run_command(materialize(world, "preference_sweep_dmp", n_points=5), env)
         assert again.returncode == 0, again.stderr[-3000:]
         ended = MlflowClient(tracking_uri=world["uri"]).get_run(left.info.run_id)
@@ -166,7 +188,8 @@ def test_a_killed_run_on_dask_workers_is_ended_by_the_next_one(world, tmp_path):
             left.data.tags["mlflow.parentRunId"]
         )
         assert parent.info.status == "KILLED"
-        assert sorted(dagster_run_status(world)) == ["FAILURE", "SUCCESS"]
+        assert status_of(world, left) == "FAILURE"
+        assert dagster_run_status(world).count("STARTED") == 0
 
 
 def test_ctrl_c_shuts_down_in_seconds_when_the_mlflow_server_stops_answering(tmp_path, world):

@@ -80,18 +80,24 @@ def dump_value(obj, path: UPath) -> None:
     body = pickle.dumps(obj, protocol=5, buffer_callback=keep_in_band)
     token = uuid.uuid4().hex[:12]
     sidecar = UPath(f"{path}.arrays-{token}") if big else None
-    spans = []
-    if sidecar is not None:
-        with sidecar.open("wb") as file:
-            for buffer in big:
-                file.write(b"\0" * (-file.tell() % _ALIGN))
-                spans.append((file.tell(), buffer.raw().nbytes))
-                file.write(buffer.raw())
     staged = UPath(f"{path}.partial-{token}")
-    with staged.open("wb") as file:
-        pickle.dump((_LAYOUT, sidecar.name if sidecar else None, spans), file, 5)
-        file.write(body)
-    staged.replace(path)
+    spans = []
+    try:
+        if sidecar is not None:
+            with sidecar.open("wb") as file:
+                for buffer in big:
+                    file.write(b"\0" * (-file.tell() % _ALIGN))
+                    spans.append((file.tell(), buffer.raw().nbytes))
+                    file.write(buffer.raw())
+        with staged.open("wb") as file:
+            pickle.dump((_LAYOUT, sidecar.name if sidecar else None, spans), file, 5)
+            file.write(body)
+        staged.replace(path)
+    except BaseException:  # e.g. a full disk: the previous value stays, nothing half is left
+        staged.unlink(missing_ok=True)
+        if sidecar is not None:
+            sidecar.unlink(missing_ok=True)
+        raise
     for stale in path.parent.glob(f"{path.name}.arrays-*"):
         if sidecar is None or stale.name != sidecar.name:
             stale.unlink(missing_ok=True)

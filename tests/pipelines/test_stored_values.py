@@ -2,6 +2,7 @@
 another process wrote it) never takes the other data sets' report down with it, and read on
 its own it says which file and what to do."""
 
+import errno
 import pickle
 
 import dagster as dg
@@ -137,3 +138,24 @@ def test_rewriting_a_value_leaves_a_reader_of_the_old_one_its_own_arrays(tmp_pat
     assert [p.name for p in tmp_path.iterdir() if p.name != "value"] == [arrays_path(path).name]
     dump_value({"matrix": np.arange(3)}, path)  # no big array: no arrays file is left
     assert arrays_path(path) is None and sorted(p.name for p in tmp_path.iterdir()) == ["value"]
+
+
+def test_a_full_disk_while_writing_leaves_the_previous_value_and_no_half_file(
+    tmp_path, monkeypatch
+):
+    path = UPath(tmp_path / "value")
+    dump_value({"matrix": np.full((400, 400), 1.0)}, path)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    original = UPath.open
+
+    def full_disk(self, mode="r", *args, **kwargs):
+        if "w" in mode and ".partial-" in self.name:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return original(self, mode, *args, **kwargs)
+
+    monkeypatch.setattr(type(path), "open", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        dump_value({"matrix": np.full((400, 400), 2.0)}, path)
+    monkeypatch.undo()
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    np.testing.assert_array_equal(load_value(path)["matrix"], np.full((400, 400), 1.0))

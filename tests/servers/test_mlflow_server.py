@@ -3,10 +3,10 @@
 completely (every run, every artifact), nothing lost, no "database is locked".
 
 The two runs materialize the stages and the DMP branch (its clusterings, sweep, subset check,
-generation, library and experiments: 18 steps and 50 MLflow runs each), not every model: every
-branch logs through the same `MLflowTracking` calls, so more branches would add minutes of
-CI, not another way of writing to the server. The whole graph from one process is covered by
-test_end_to_end, test_dask and test_browser (the daemon's sensor run)."""
+generation, library and experiments: 18 steps and 102 nested MLflow runs each), not every
+model: every branch logs through the same `MLflowTracking` calls, so more branches would add
+minutes of CI, not another way of writing to the server. The whole graph from one process is
+covered by test_end_to_end, test_dask and test_browser (the daemon's sensor run)."""
 
 import shutil
 

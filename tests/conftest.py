@@ -52,6 +52,20 @@ def nested_runs(uri: str):
     return runs[runs["tags.mlflow.parentRunId"].notna()]
 
 
+def throwaway_resources(folder: Path) -> dict:
+    """The pipeline's resources on stores under ``folder``: an MLflow SQLite store, the AP
+    message store and the stored values."""
+    from resources.ap_messages import APMessageStore
+    from resources.mlflow_tracking import MLflowTracking
+    from resources.stored_values import StoredValues
+
+    return {
+        "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{folder / 'mlflow.db'}"),
+        "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
+        "io_manager": StoredValues(base_dir=str(folder / "storage")),
+    }
+
+
 @pytest.fixture(scope="session")
 def blocks_path() -> Path:
     return DATA_DIR / "blocks"

@@ -9,9 +9,7 @@ from assets_defs.capture import capture
 from assets_defs.segments import segments
 from motion.models import MODEL_BY_ID
 from pipelines.definitions import model_assets
-from resources.ap_messages import APMessageStore
-from resources.mlflow_tracking import MLflowTracking
-from resources.stored_values import StoredValues
+from tests.conftest import throwaway_resources
 
 
 def test_ap_over_the_budget_stops_in_one_line_and_the_similarity_that_fits_runs(
@@ -27,11 +25,7 @@ def test_ap_over_the_budget_stops_in_one_line_and_the_similarity_that_fits_runs(
     result = dg.materialize(
         [capture, segments, *assets],
         partition_key="blocks",
-        resources={
-            "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}"),
-            "ap_messages": APMessageStore(base_dir=str(tmp_path / "messages")),
-            "io_manager": StoredValues(base_dir=str(tmp_path / "storage")),
-        },
+        resources=throwaway_resources(tmp_path),
         instance=instance,
         raise_on_error=False,
     )

@@ -15,9 +15,7 @@ from motion.settings import RESEARCH_SEED, SWEEP_POINTS, APSettings
 from motion.similarity import research_sample
 from motion.sweep import sweep_preferences
 from pipelines.definitions import model_assets
-from resources.ap_messages import APMessageStore
-from resources.mlflow_tracking import MLflowTracking
-from resources.stored_values import StoredValues
+from tests.conftest import throwaway_resources
 
 SAMPLE = 12
 # 12 of the 24 blocks segments are too few for AP to reach exactly the 4 true classes on every
@@ -47,11 +45,7 @@ def sampled(tmp_path_factory):
         [capture, segments, *assets],
         partition_key="blocks",
         run_config={"ops": {name: {"config": {"research_sample": SAMPLE}} for name in sampled}},
-        resources={
-            "mlflow": MLflowTracking(tracking_uri=uri),
-            "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
-            "io_manager": StoredValues(base_dir=str(folder / "storage")),
-        },
+        resources=throwaway_resources(folder),
         instance=instance,
     )
     assert result.success

@@ -2,11 +2,12 @@
 127.0.0.1, and two pipeline runs for different data sets started at the same time: both log
 completely (every run, every artifact), nothing lost, no "database is locked".
 
-The two runs materialize the stages and the DMP branch (its clusterings, sweep, subset check,
-generation, library and experiments: 18 steps and 102 nested MLflow runs each), not every
-model: every branch logs through the same `MLflowTracking` calls, so more branches would add
-minutes of CI, not another way of writing to the server. The whole graph from one process is
-covered by test_end_to_end, test_dask and test_browser (the daemon's sensor run)."""
+The two runs materialize the DMP models, their similarity, AP (a run with its artifacts) and the
+DMP experiments (a run per variant and algorithm: the burst of concurrent writes), six assets and
+91 nested MLflow runs each, not every model: every asset logs through the same `MLflowTracking`
+calls, so more assets would add minutes of CI, not another way of writing to the server. The
+whole graph from one process is covered by test_end_to_end, test_dask and test_browser (the
+daemon's sensor run)."""
 
 import shutil
 
@@ -19,11 +20,10 @@ from motion.models import MODEL_BY_ID
 from tests.conftest import expected_mlflow_runs
 from tests.servers.processes import RUN_DEADLINE, environment, mlflow_server, start_command
 
-# the stages, the DMP group's assets and the DMP experiments, as asset keys
-SELECTION = "capture,segments,*experiments_dmp,*motion_library_dmp,*subset_then_full_dmp,"
-SELECTION += "*evaluation_dmp,*preference_sweep_dmp,*generated_dmp"
-# per data set: the DMP branch's asset runs and experiment rows (tests/conftest.py)
-NESTED_RUNS_PER_DATASET = sum(expected_mlflow_runs(MODEL_BY_ID["dmp"]))
+# the stages, AP on the DMP similarity and the DMP experiments, as asset keys
+SELECTION = "capture,segments,dmp_models,dmp_similarity,ap_dmp,experiments_dmp"
+# per data set: AP's run and the DMP experiments' rows (tests/conftest.py)
+NESTED_RUNS_PER_DATASET = 1 + expected_mlflow_runs(MODEL_BY_ID["dmp"])[1]
 
 
 @pytest.fixture(scope="module")

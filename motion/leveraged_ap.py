@@ -17,9 +17,14 @@ there, 8 at the fine one).
 
 The message updates are the dense ones with the candidate columns standing in for all (with
 every point a candidate, m = n, they are the dense updates exactly:
-tests/motion/test_leveraged_ap.py). Points are feature vectors and the
-similarity is the negative squared Euclidean distance, the one the exemplar refinement (the
-member nearest its cluster's mean has the largest summed similarity) is exact for.
+tests/motion/test_leveraged_ap.py).
+
+The engine reads the similarities through a column source: :class:`SquaredEuclidean` computes
+them from feature vectors (s = -||x_i - x_k||^2, the one the exemplar refinement by the
+cluster's mean is exact for), :class:`MatrixColumns` reads them from a dense similarity matrix
+(any similarity, memory-mapped or not: AP's three (n, m) arrays instead of its four (n, n) ones;
+the refinement is Frey & Dueck's, by summed similarity within the cluster). A source that
+computes only the columns asked for (the expensive HMM and DTW distances) fits the same slot.
 
 Measured in benchmarks/ap_leveraged.py against dense AP at the same preference.
 """
@@ -27,12 +32,14 @@ Measured in benchmarks/ap_leveraged.py against dense AP at the same preference.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numba
 import numpy as np
 from scipy.spatial.distance import cdist
 
 from motion import _ap_kernels as kernels
+from motion import affinity
 from motion.affinity import APResult, _pass_messages, ap_threads, message_array
 from motion.settings import APSettings
 
@@ -52,6 +59,80 @@ class LeveragedRound:
     n_iter: int
     converged: bool
     net_similarity: float
+
+
+class ColumnSource(Protocol):
+    """Where leveraged AP reads its similarities: ``n`` points; ``columns(cols, dtype)`` the
+    (n, m) similarities of every point to the points ``cols``; ``nearest(centres, q)`` for each
+    centre the indices of its q most similar other points; ``assign_and_refine(exemplars,
+    preference)`` labels (n,) and refined exemplars (see :func:`assign_and_refine`);
+    ``net_similarity(labels, exemplars, preference)``."""
+
+    n: int
+
+    def columns(self, columns: np.ndarray, dtype) -> np.ndarray: ...
+
+    def nearest(self, centres: np.ndarray, q: int): ...
+
+    def assign_and_refine(
+        self, exemplars: np.ndarray, preference: float
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def net_similarity(self, labels: np.ndarray, exemplars: np.ndarray, preference: float): ...
+
+
+class SquaredEuclidean:
+    """Feature vectors ``points`` (n, d); s(i, k) = -||x_i - x_k||^2, computed per column."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = points
+        self.n = len(points)
+
+    def columns(self, columns: np.ndarray, dtype) -> np.ndarray:
+        return _similarities(self.points, columns, dtype)
+
+    def nearest(self, centres: np.ndarray, q: int):
+        return _nearest_neighbours(self.points, centres, q)
+
+    def assign_and_refine(self, exemplars: np.ndarray, preference: float):
+        return assign_and_refine(self.points, exemplars)
+
+    def net_similarity(self, labels, exemplars, preference: float) -> float:
+        return net_similarity(self.points, labels, exemplars, preference)
+
+
+class MatrixColumns:
+    """A dense similarity matrix S (n, n), larger = more alike (its diagonal is not read: every
+    point takes the preference); the columns are read as they are asked for."""
+
+    def __init__(self, matrix: np.ndarray):
+        if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1] or len(matrix) < 2:
+            raise ValueError(f"the similarity must be (n >= 2, n), got shape {matrix.shape}")
+        self.matrix = matrix
+        self.n = len(matrix)
+
+    def columns(self, columns: np.ndarray, dtype) -> np.ndarray:
+        S = np.empty((self.n, len(columns)), dtype)
+        for start in range(0, self.n, ASSIGN_ROWS):
+            S[start : start + ASSIGN_ROWS] = self.matrix[start : start + ASSIGN_ROWS][:, columns]
+        return S
+
+    def nearest(self, centres: np.ndarray, q: int):
+        q = min(q, self.n - 1)
+        for centre in centres:
+            similar = np.array(self.matrix[:, centre], dtype=float)
+            similar[centre] = -np.inf  # not its own neighbour
+            yield np.argpartition(-similar, q - 1)[:q]
+
+    def assign_and_refine(self, exemplars: np.ndarray, preference: float):
+        pref = np.full(self.n, preference)
+        labels, refined = affinity.assign_to_exemplars(self.matrix, pref, np.sort(exemplars))
+        labels[refined] = np.arange(len(refined))
+        return labels, refined
+
+    def net_similarity(self, labels, exemplars, preference: float) -> float:
+        pref = np.full(self.n, preference)
+        return affinity.net_similarity(self.matrix, pref, labels, exemplars)
 
 
 def leveraged_affinity_propagation(
@@ -78,6 +159,42 @@ def leveraged_affinity_propagation(
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or len(points) < 2:
         raise ValueError(f"points must be (n >= 2, d), got shape {points.shape}")
+    rng = np.random.default_rng(seed)
+    return leveraged_ap_on(
+        SquaredEuclidean(points),
+        _preference(points, preference, rng),
+        n_candidates=n_candidates,
+        n_rounds=n_rounds,
+        near_share=near_share,
+        rng=rng,
+        damping=damping,
+        max_iter=max_iter,
+        convergence_iter=convergence_iter,
+        dtype=dtype,
+    )
+
+
+def leveraged_ap_on(
+    source: ColumnSource,
+    preference: float,
+    *,
+    n_candidates: int = 1000,
+    n_rounds: int = 5,
+    near_share: float = NEAR_SHARE,
+    per_cluster: int | None = None,
+    max_candidates: int | None = None,
+    rng: np.random.Generator | None = None,
+    damping: float = APSettings.damping,
+    max_iter: int = APSettings.max_iter,
+    convergence_iter: int = APSettings.convergence_iter,
+    dtype=np.float32,
+) -> tuple[APResult, list[LeveragedRound]]:
+    """Leveraged AP on the similarities of ``source`` (a :class:`ColumnSource`), every point
+    taking the number ``preference``: as :func:`leveraged_affinity_propagation`, whose rounds
+    it runs. ``per_cluster``: after a round that found K exemplars, the next has at least
+    ``per_cluster`` x K candidates (the 25-per-cluster rule of the module docstring), at most
+    ``max_candidates`` (a memory cap) and n; None keeps ``n_candidates`` for every round.
+    ``rng`` draws the random candidates (default: seed 0)."""
     if not 0.0 <= near_share <= 1.0:
         raise ValueError(f"near_share must lie in [0, 1], got {near_share}")
     if n_candidates < 2 or n_rounds < 1:
@@ -85,30 +202,34 @@ def leveraged_affinity_propagation(
         raise ValueError(
             f"n_candidates must be >= 2 and n_rounds >= 1, got {n_candidates} and {n_rounds}"
         )
-    n = len(points)
-    rng = np.random.default_rng(seed)
-    pref = _preference(points, preference, rng)
-    m = min(n, n_candidates)
+    n = source.n
+    rng = np.random.default_rng(0) if rng is None else rng
+    pref = float(preference)
+    ceiling = n if max_candidates is None else max(2, min(n, max_candidates))
+    m = min(ceiling, n_candidates)
     best: APResult | None = None
     rounds = []
     exemplars = np.zeros(0, dtype=int)
     for _ in range(n_rounds):
-        columns = candidates(points, exemplars, m, near_share, rng)
-        S = _similarities(points, columns, dtype)
+        columns = _candidates(source, exemplars, m, near_share, rng)
+        S = source.columns(columns, dtype)
         found, n_iter, converged = columns_affinity_propagation(
             S, columns, pref, damping, max_iter, convergence_iter
         )
+        del S
         if len(found) == 0:
             rounds.append(LeveragedRound(len(columns), 0, n_iter, converged, float("nan")))
             continue
-        labels, refined = assign_and_refine(points, found)
-        net = net_similarity(points, labels, refined, pref)
+        labels, refined = source.assign_and_refine(found, pref)
+        net = source.net_similarity(labels, refined, pref)
         rounds.append(LeveragedRound(len(columns), len(refined), n_iter, converged, net))
         if best is None or net > best.net_similarity:
             best = APResult(labels, refined, n_iter, converged, net, np.full(n, pref))
         exemplars = refined
         if m == n:  # every point was a candidate: another round would repeat this one
             break
+        if per_cluster is not None:
+            m = min(ceiling, max(m, per_cluster * len(refined)))
     if best is None:
         best = APResult(
             np.full(n, -1), np.zeros(0, dtype=int), 0, False, float("nan"), np.full(n, pref)
@@ -122,11 +243,17 @@ def candidates(
     """m candidate exemplars (point indices, increasing, distinct): ``exemplars``, then for
     each of them its q nearest other points, q = floor(near_share (m - len(exemplars)) /
     len(exemplars)), then random points until there are m."""
-    n = len(points)
+    return _candidates(SquaredEuclidean(points), exemplars, m, near_share, rng)
+
+
+def _candidates(
+    source: ColumnSource, exemplars: np.ndarray, m: int, near_share: float, rng
+) -> np.ndarray:
+    n = source.n
     near = np.zeros(0, dtype=int)
     per_exemplar = int(near_share * (m - len(exemplars))) // max(1, len(exemplars))
     if len(exemplars) and per_exemplar > 0:
-        near = np.unique(np.concatenate(list(_nearest_neighbours(points, exemplars, per_exemplar))))
+        near = np.unique(np.concatenate(list(source.nearest(exemplars, per_exemplar))))
         near = np.setdiff1d(near, exemplars)
     chosen = np.concatenate([exemplars, near]).astype(int)
     others = np.setdiff1d(np.arange(n), chosen)

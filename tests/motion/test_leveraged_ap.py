@@ -1,6 +1,7 @@
 """Leveraged AP: with every point a candidate it is dense AP exactly; with a tenth of the points
 as candidates it finds the dense partition on well-separated data; each round's candidates are
-the last exemplars, their nearest neighbours and random points."""
+the last exemplars, their nearest neighbours and random points; on a dense matrix's columns
+(any similarity) the same holds."""
 
 import warnings
 
@@ -11,7 +12,12 @@ from hypothesis import strategies as st
 from sklearn.metrics import adjusted_rand_score
 
 from motion.affinity import AffinityPropagationWarning, affinity_propagation
-from motion.leveraged_ap import candidates, leveraged_affinity_propagation
+from motion.leveraged_ap import (
+    MatrixColumns,
+    candidates,
+    leveraged_affinity_propagation,
+    leveraged_ap_on,
+)
 from motion.similarity import negative_euclidean
 
 
@@ -92,3 +98,53 @@ def test_bad_points_are_refused():
         leveraged_affinity_propagation(np.zeros((5, 2)), n_candidates=1)
     with pytest.raises(ValueError, match="n_rounds >= 1"):
         leveraged_affinity_propagation(np.zeros((5, 2)), n_rounds=0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_on_a_matrix_with_every_point_a_candidate_it_is_dense_ap(seed):
+    """Any similarity (here the paper's plain, not squared, distance), read by columns."""
+    S = negative_euclidean(blobs(90, 3, seed))
+    preference = float(np.median(S[~np.eye(len(S), dtype=bool)]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        dense = affinity_propagation(S, preference=preference, retry_adaptive=False)
+    ours, rounds = leveraged_ap_on(MatrixColumns(S), preference, n_candidates=500, dtype=np.float64)
+    assert len(rounds) == 1 and rounds[0].n_candidates == 90
+    assert ours.n_iter == dense.n_iter and ours.converged == dense.converged
+    assert np.array_equal(ours.exemplars, dense.exemplars)
+    assert np.array_equal(ours.labels, dense.labels)
+    assert ours.net_similarity == pytest.approx(dense.net_similarity, rel=1e-9)
+
+
+def test_on_a_matrix_with_25_candidates_per_cluster_it_finds_the_dense_partition():
+    """The candidates grow to 25 per cluster found (the pipeline's rule): 150 are 6 per
+    cluster here. (On blobs that the median preference splits, 6 blobs into 25 clusters, dense
+    AP agrees with itself at damping 0.8 no better than about 0.8, and neither does this.)"""
+    S = negative_euclidean(blobs(1500, 20, 3))
+    preference = float(np.median(S[~np.eye(len(S), dtype=bool)]))
+    dense = affinity_propagation(S, preference=preference)
+    ours, rounds = leveraged_ap_on(
+        MatrixColumns(S), preference, n_candidates=150, per_cluster=25, rng=np.random.default_rng(1)
+    )
+    assert rounds[0].n_candidates == 150 and rounds[-1].n_candidates < 1500
+    assert adjusted_rand_score(dense.labels, ours.labels) > 0.95
+    assert np.array_equal(ours.labels[ours.exemplars], np.arange(ours.n_clusters))
+
+
+def test_the_candidates_grow_to_a_number_per_cluster_up_to_the_cap():
+    points = blobs(3000, 30, 5, spread=0.5)
+    S = MatrixColumns(negative_euclidean(points, squared=True))
+    preference = float(np.median(S.columns(np.arange(0, 3000, 7), np.float64)))
+    _, rounds = leveraged_ap_on(S, preference, n_candidates=100, per_cluster=8, n_rounds=3)
+    grown = [r.n_candidates for r in rounds]
+    assert grown[0] == 100 and grown[1] == max(100, 8 * rounds[0].n_exemplars)
+    assert grown[2] == max(grown[1], 8 * rounds[1].n_exemplars)
+    _, capped = leveraged_ap_on(
+        S, preference, n_candidates=100, per_cluster=8, max_candidates=150, n_rounds=3
+    )
+    assert [r.n_candidates for r in capped][1:] == [150, 150]  # more clusters than 150 / 8
+
+
+def test_a_matrix_that_is_not_square_is_refused():
+    with pytest.raises(ValueError, match=r"similarity must be \(n >= 2, n\), got shape \(3, 4\)"):
+        MatrixColumns(np.zeros((3, 4)))

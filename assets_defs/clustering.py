@@ -15,16 +15,41 @@ from dataclasses import dataclass, field, replace
 import dagster as dg
 import numpy as np
 
-from assets_defs.config import BASELINE_CONFIGS, APConfig, BaselineConfig, check_memory
+from assets_defs.config import BASELINE_CONFIGS, APConfig, BaselineConfig
 from assets_defs.partitions import datasets
 from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
 from motion.evaluation import scores
-from motion.settings import APSettings, KMeansSettings
-from motion.similarity import Similarity
+from motion.leveraged_ap import MatrixColumns, leveraged_ap_on, matrix_preference
+from motion.memory import (
+    DENSE_ARRAYS,
+    MemoryBudgetError,
+    dense_bytes,
+    fits,
+    leveraged_candidates_cap,
+    memory_budget,
+    over_budget,
+    size_text,
+)
+from motion.settings import (
+    LEVERAGED_CANDIDATES,
+    LEVERAGED_PER_CLUSTER,
+    LEVERAGED_ROUNDS,
+    LEVERAGED_SEED,
+    RESEARCH_SAMPLE,
+    RESEARCH_SEED,
+    APSettings,
+    KMeansSettings,
+)
+from motion.similarity import Similarity, research_sample
 from motion.sweep import numeric_preference
-from reports.clustering_runs import ClusteringRun, features_tag, report_clustering
+from reports.clustering_runs import (
+    ClusteringRun,
+    features_tag,
+    report_clustering,
+    report_skipped,
+)
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
 
@@ -63,8 +88,11 @@ def cut_at(config: BaselineConfig, inputs: Inputs) -> int:
 
 def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     """AP, warm-started from the last run's messages when the settings are the same (only
-    segments that are new start from zero: incremental AP)."""
+    segments that are new start from zero: incremental AP); leveraged AP
+    (:func:`run_leveraged_ap`) when dense AP's arrays exceed the memory budget."""
     similarity = inputs.similarity
+    if not fits("ap", len(similarity)):
+        return run_leveraged_ap(context, config, inputs)
     ap = config.settings(APSettings, similarity, inputs.model)
     options = ap.params()
     ids = similarity.segment_ids
@@ -109,6 +137,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             "incremental": config.incremental,
             "retried_adaptive": result.retried,
             "final_damping": result.damping,
+            "ap_engine": "dense",
         },
         exemplars=result.exemplars,
         n_iter=result.n_iter,
@@ -132,6 +161,80 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
                 else {}
             ),
         },
+    )
+
+
+def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
+    """Leveraged AP (:func:`motion.leveraged_ap.leveraged_ap_on`) on the columns of the
+    similarity, for a data set whose dense AP (four n x n float64 arrays) exceeds the memory
+    budget: LEVERAGED_CANDIDATES candidate exemplars in the first round, then
+    LEVERAGED_PER_CLUSTER per cluster found, as many as the budget allows; the preference from
+    the similarity without an n x n copy (``"silhouette"``: chosen on the research sample).
+    Says so in the log, the params (``ap_engine``: leveraged) and the note. No warm start: the
+    saved messages are dense AP's."""
+    similarity = inputs.similarity
+    ap = config.settings(APSettings, similarity, inputs.model)
+    n, step = len(similarity), f"ap_{inputs.model}"
+    try:
+        cap = leveraged_candidates_cap(step, n)
+    except MemoryBudgetError as error:
+        raise dg.Failure(description=str(error)) from None
+    S = similarity.matrix
+    options = {key: ap.params()[key] for key in ("damping", "max_iter", "convergence_iter")}
+    preference, choice = ap.preference, None
+    if preference == "silhouette":
+        sample = research_sample(n, RESEARCH_SAMPLE, RESEARCH_SEED)
+        sampled = S if sample is None else S[np.ix_(sample, sample)]
+        preference, choice = numeric_preference(np.asarray(sampled, dtype=float), preference)
+        context.log.info(
+            f"preference 'silhouette' chosen on a seeded sample of {RESEARCH_SAMPLE} of {n} "
+            f"segments: {preference if choice is None else choice.preference:.4g}"
+        )
+    value = matrix_preference(S, preference, seed=LEVERAGED_SEED)
+    dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
+    context.log.info(
+        f"dense AP at n = {n:,} needs about {dense}, over the memory budget of "
+        f"{size_text(memory_budget())} per step: leveraged AP instead, at least "
+        f"{LEVERAGED_PER_CLUSTER} candidate exemplars per cluster, at most {cap:,} (the budget)"
+    )
+    result, rounds = leveraged_ap_on(
+        MatrixColumns(S),
+        value,
+        n_candidates=min(LEVERAGED_CANDIDATES, cap),
+        n_rounds=LEVERAGED_ROUNDS,
+        per_cluster=LEVERAGED_PER_CLUSTER,
+        max_candidates=cap,
+        rng=np.random.default_rng(LEVERAGED_SEED),
+        **options,
+    )
+    candidates = max(r.n_candidates for r in rounds)
+    note = f"leveraged AP ({candidates:,} candidates, {len(rounds)} rounds)"
+    context.log.info(
+        f"{note}: candidates and exemplars per round "
+        + ", ".join(f"{r.n_candidates}/{r.n_exemplars}" for r in rounds)
+    )
+    _warn_about_convergence(context, result, ap.damping)
+    return Outcome(
+        labels=result.labels,
+        params={
+            **options,
+            "preference_value": value,
+            "preference_mode": ap.preference_mode,
+            "warm_start": False,
+            "incremental": config.incremental,
+            "retried_adaptive": False,
+            "final_damping": ap.damping,
+            "ap_engine": "leveraged",
+            "leveraged_candidates": candidates,
+            "leveraged_rounds": len(rounds),
+            "leveraged_per_cluster": LEVERAGED_PER_CLUSTER,
+            "leveraged_seed": LEVERAGED_SEED,
+        },
+        exemplars=result.exemplars,
+        n_iter=result.n_iter,
+        converged=result.converged,
+        details={"net_similarity": result.net_similarity, "warm_start": False, "note": note},
+        metrics={"net_similarity": result.net_similarity, "warm_started_segments": 0},
     )
 
 
@@ -256,7 +359,8 @@ def clustering_asset(
         **ap_run,
     ) -> ClusteringRun:
         kind = "hac" if algorithm.startswith("hac") else algorithm
-        check_memory(f"{name}_{model}", kind, len(similarity))
+        # over the memory budget AP switches to leveraged AP (run_ap), a baseline is skipped
+        too_big = None if name == "ap" else over_budget(f"{name}_{model}", kind, len(similarity))
         inputs = Inputs(similarity, ap_run.get("ap_run"), ap_messages if name == "ap" else None)
         tags = {
             "model": model,
@@ -264,6 +368,18 @@ def clustering_asset(
             "features": features_tag(model),
             PARENT_TAG: "clustering",
         }
+        if too_big is not None:
+            with mlflow.nested_run(context, run_name=f"{algorithm} · {model}", tags=tags) as run_id:
+                return report_skipped(
+                    context,
+                    mlflow,
+                    run_id=run_id,
+                    model=model,
+                    algorithm=algorithm,
+                    params={**similarity.settings, "n_segments": len(similarity)},
+                    n_segments=len(similarity),
+                    reason=too_big,
+                )
         # the MLflow run is open while the clustering runs: RUNNING, then FINISHED, FAILED or
         # KILLED as the step ends
         with mlflow.nested_run(context, run_name=f"{algorithm} · {model}", tags=tags) as run_id:
@@ -271,6 +387,8 @@ def clustering_asset(
             outcome = run(context, config, inputs)
             seconds = time.perf_counter() - start
             notes = ["not converged"] if outcome.converged is False else []
+            if "note" in outcome.details:
+                notes.insert(0, outcome.details.pop("note"))
             ap = inputs.ap_run
             if ap is not None and not ap.converged and getattr(config, "n_clusters", 1) == 0:
                 notes.append("K from a non-converged AP")

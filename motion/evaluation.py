@@ -73,7 +73,10 @@ def confusion_table(labels_pred, labels_true, exemplars=None, ids=None) -> pd.Da
 
 
 def same_exemplars(exemplars_a, exemplars_b) -> bool:
-    """Whether two methods chose exactly the same recordings as exemplars."""
+    """Whether two methods chose exactly the same recordings as exemplars (False when one of
+    them has none, e.g. a skipped clustering)."""
+    if exemplars_a is None or exemplars_b is None:
+        return False
     return set(np.asarray(exemplars_a).tolist()) == set(np.asarray(exemplars_b).tolist())
 
 

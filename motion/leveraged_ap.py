@@ -361,3 +361,27 @@ def _preference(points: np.ndarray, preference, rng) -> float:
         keep = i != j
         return float(-np.median(((points[i[keep]] - points[j[keep]]) ** 2).sum(axis=1)))
     return float(preference)
+
+
+def matrix_preference(S: np.ndarray, preference: str | float, seed: int = 0) -> float:
+    """One preference for every point of the dense similarity ``S`` (n, n) without an n x n
+    temporary: a number as it is; ``"median"`` the median of MEDIAN_PAIRS random off-diagonal
+    similarities (the exact median needs a copy of all n^2); ``"min"`` the smallest
+    off-diagonal similarity, read in blocks of rows."""
+    n = len(S)
+    if isinstance(preference, str):
+        key = preference.strip().lower()
+        if key == "median":
+            rng = np.random.default_rng(seed)
+            i, j = rng.integers(0, n, MEDIAN_PAIRS), rng.integers(0, n, MEDIAN_PAIRS)
+            keep = i != j
+            return float(np.median(np.asarray(S[i[keep], j[keep]], dtype=float)))
+        if key == "min":
+            smallest = np.inf
+            for start in range(0, n, ASSIGN_ROWS):
+                block = np.array(S[start : start + ASSIGN_ROWS], dtype=float)
+                rows = np.arange(len(block))
+                block[rows, rows + start] = np.inf
+                smallest = min(smallest, float(block.min()))
+            return smallest
+    return float(affinity.preference_vector(preference, 1, lambda: None)[0])

@@ -56,19 +56,55 @@ def dense_bytes(n: int, arrays: float) -> int:
     return int(arrays * 8 * n * n)
 
 
+def fits(kind: str, n: int, budget: int | None = None) -> bool:
+    """Whether a step of ``kind`` on ``n`` segments fits in ``budget`` bytes (default
+    :func:`memory_budget`)."""
+    budget = memory_budget() if budget is None else budget
+    return dense_bytes(n, DENSE_ARRAYS[kind]) <= budget
+
+
+# bytes per candidate column and segment of leveraged AP: S, R and A in float32
+LEVERAGED_BYTES = 3 * 4
+
+
+def leveraged_candidates_cap(step: str, n: int, budget: int | None = None) -> int:
+    """The most candidate exemplars leveraged AP on ``n`` segments may take within ``budget``
+    bytes (default :func:`memory_budget`) beside the dense similarity it reads (one n x n
+    float64 array): three (n, m) float32 arrays. :class:`MemoryBudgetError` below 2."""
+    budget = memory_budget() if budget is None else budget
+    cap = (budget - dense_bytes(n, 1.0)) // (LEVERAGED_BYTES * n)
+    if cap < 2:
+        raise MemoryBudgetError(
+            f"{step} at n = {n:,} segments: leveraged AP needs its {n:,} x {n:,} float64 "
+            f"similarity ({size_text(dense_bytes(n, 1.0))}) and at least two candidate columns, "
+            f"more than the memory budget of {size_text(budget)} per step "
+            "(MOTION_MEMORY_BUDGET_GB): not started"
+        )
+    return int(min(cap, n))
+
+
 def check_fits(step: str, kind: str, n: int, budget: int | None = None) -> None:
     """:class:`MemoryBudgetError` when ``step`` (of ``kind``, a key of :data:`DENSE_ARRAYS`)
     on ``n`` segments needs more than ``budget`` bytes (default :func:`memory_budget`)."""
+    reason = over_budget(step, kind, n, budget)
+    if reason is not None:
+        raise MemoryBudgetError(f"{reason}: not started")
+
+
+def over_budget(step: str, kind: str, n: int, budget: int | None = None) -> str | None:
+    """Why ``step`` (of ``kind``) on ``n`` segments does not fit in ``budget`` bytes (default
+    :func:`memory_budget`), in one line; None when it fits."""
     budget = memory_budget() if budget is None else budget
     arrays = DENSE_ARRAYS[kind]
     needed = dense_bytes(n, arrays)
-    if needed > budget:
-        raise MemoryBudgetError(
-            f"{step} at n = {n:,} segments needs about {size_text(needed)} ({arrays:g} dense "
-            f"{n:,} x {n:,} float64 arrays), more than the memory budget of "
-            f"{size_text(budget)} per step (MOTION_MEMORY_BUDGET_GB; default 80 % of the "
-            "memory over MOTION_MAX_CONCURRENT steps): not started"
-        )
+    if needed <= budget:
+        return None
+    return (
+        f"{step} at n = {n:,} segments needs about {size_text(needed)} ({arrays:g} dense "
+        f"{n:,} x {n:,} float64 arrays), more than the memory budget of "
+        f"{size_text(budget)} per step (MOTION_MEMORY_BUDGET_GB; default 80 % of the "
+        "memory over MOTION_MAX_CONCURRENT steps)"
+    )
 
 
 def size_text(size: int) -> str:

@@ -60,6 +60,14 @@ RESTART_POOL = 200  # single-start K-means / K-medoids runs behind the restart c
 # their results; the main clusterings always see every segment.
 RESEARCH_SAMPLE = 500
 RESEARCH_SEED = 0
+# Leveraged AP, which ap_<model> runs instead of dense AP when dense AP's n x n arrays exceed
+# the memory budget (motion.memory): the first round's candidate exemplars, then at least this
+# many per cluster found (the rule measured in benchmarks/results/ap_leveraged.md: about 25
+# candidates per cluster agree with dense AP at ARI >= 0.9), over this many rounds, seeded.
+LEVERAGED_CANDIDATES = 1000
+LEVERAGED_PER_CLUSTER = 25
+LEVERAGED_ROUNDS = 5
+LEVERAGED_SEED = 0
 
 
 def check_preference(value: Any) -> str | float:

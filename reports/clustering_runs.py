@@ -144,6 +144,39 @@ def report_clustering(
     )
 
 
+def report_skipped(
+    context: dg.AssetExecutionContext,
+    mlflow: MLflowTracking,
+    *,
+    run_id: str,
+    model: str,
+    algorithm: str,
+    params: dict,
+    n_segments: int,
+    reason: str,
+) -> ClusteringRun:
+    """A clustering that did not run (``reason``, one line: e.g. its dense arrays exceed the
+    memory budget), so that the comparisons downstream still report, with a row saying why:
+    no cluster (labels all -1), the reason as the note (an MLflow tag, a metadata entry, the
+    log's warning)."""
+    note = f"skipped: {reason}"
+    mlflow.log_values(run_id, params=params, metrics={"n_clusters": 0}, tags={"note": note})
+    context.add_output_metadata({"note": note, **run_link(mlflow, run_id)})
+    context.log.warning(f"{algorithm} on {model} · {context.partition_key} {note}")
+    return ClusteringRun(
+        model=model,
+        algorithm=algorithm,
+        params=params,
+        labels=np.full(n_segments, -1),
+        exemplars=None,
+        n_iter=None,
+        converged=None,
+        seconds=0.0,
+        mlflow_run_id=run_id,
+        details={"note": note, "skipped": reason},
+    )
+
+
 def summary_line(algorithm, model, dataset, n_clusters, run_scores, converged) -> str:
     """One line saying what a clustering found, e.g. 'ap on dmp · blocks: 4 clusters,
     ARI 1.000, converged'."""

@@ -38,9 +38,18 @@ def confusion_heatmap(table: pd.DataFrame, title: str):
     return fig
 
 
+HEATMAP_SEGMENTS = 1000  # at most this many rows and columns in a similarity heatmap
+
+
 def similarity_by_cluster(S: np.ndarray, labels: np.ndarray, title: str):
-    """The similarity matrix with points ordered by cluster, cluster borders drawn."""
+    """The similarity matrix with points ordered by cluster, cluster borders drawn; above
+    HEATMAP_SEGMENTS segments one in every k of that order (a figure has no more pixels, and the
+    reordered copy of all n x n would cost 8 n^2 bytes)."""
     order = np.argsort(labels, kind="stable")
+    if len(order) > HEATMAP_SEGMENTS:
+        step = -(-len(order) // HEATMAP_SEGMENTS)
+        order = order[::step]
+        title = f"{title} (one segment in {step})"
     fig, ax = plt.subplots(figsize=(4.2, 3.6))
     image = ax.imshow(S[np.ix_(order, order)], cmap="viridis")
     fig.colorbar(image, ax=ax, label="similarity")

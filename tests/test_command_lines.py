@@ -24,6 +24,7 @@ KNOWN_ENTRY_POINTS = [
     ["benchmarks/pipeline.py"],
     ["benchmarks/label_free_candidates.py"],
     ["benchmarks/ap_leveraged.py"],
+    ["benchmarks/ap_switch.py"],
 ]
 # and every module and script the README and docs/ show
 ENTRY_POINTS = sorted(

@@ -2,7 +2,16 @@
 
 import pytest
 
-from motion.memory import GB, MemoryBudgetError, check_fits, dense_bytes, memory_budget
+from motion.memory import (
+    GB,
+    MemoryBudgetError,
+    check_fits,
+    dense_bytes,
+    fits,
+    leveraged_candidates_cap,
+    memory_budget,
+    over_budget,
+)
 
 
 def test_the_budget_is_the_setting_else_a_share_of_the_physical_memory(monkeypatch):
@@ -36,3 +45,19 @@ def test_a_step_over_the_budget_is_stopped_naming_what_it_needs_and_the_budget()
     check_fits("hac_single_dmp", "hac", 100, budget=dense_bytes(100, 1.5))
     with pytest.raises(MemoryBudgetError):
         check_fits("hac_single_dmp", "hac", 101, budget=dense_bytes(100, 1.5))
+
+
+def test_leveraged_ap_takes_as_many_candidates_as_fit_beside_the_similarity():
+    """At n = 20,000 on an 8 GB budget: dense AP needs 11.9 GB; the similarity 3.0 GB, and
+    each candidate column 240 kB (S, R, A in float32), so about 21,000 columns fit: all n."""
+    n = 20_000
+    assert not fits("ap", n, budget=8 * GB) and fits("similarity", n, budget=8 * GB)
+    assert leveraged_candidates_cap("ap_dmp", n, budget=8 * GB) == n
+    budget = dense_bytes(n, 1) + 1000 * 12 * n + 5  # the similarity and 1000 columns
+    assert leveraged_candidates_cap("ap_dmp", n, budget=budget) == 1000
+    with pytest.raises(MemoryBudgetError, match="ap_dmp at n = 20,000 segments: leveraged AP"):
+        leveraged_candidates_cap("ap_dmp", n, budget=dense_bytes(n, 1) + 12 * n)
+    assert over_budget("hac_ward_dmp", "hac", n, budget=8 * GB) is None
+    assert over_budget("spectral_dmp", "spectral", n, budget=8 * GB).startswith(
+        "spectral_dmp at n = 20,000 segments needs about 8.9 GB (3 dense 20,000 x 20,000"
+    )

@@ -104,21 +104,36 @@ SegmentsConfig = settings_config(
 )
 
 
+class DistanceFields(dg.Config):
+    """Where the distances of a model that distributes them run (``MotionModel.distributes``):
+    not a setting of S, which is the same wherever it is computed."""
+
+    scheduler_address: str = Field(
+        default="",
+        description="a Dask scheduler (e.g. tcp://10.0.0.5:8786) whose workers score this "
+        "similarity's distances in blocks; empty: DASK_SCHEDULER_ADDRESS, else this process",
+    )
+
+
 def model_configs(model) -> tuple[type[SettingsConfig], type[SettingsConfig]]:
     """The configs of a motion model's ``<id>_models`` and ``<id>_similarity`` assets, from its
-    fit and similarity settings classes (:class:`motion.models.MotionModel`)."""
-    return tuple(_config_of(cls) for cls in (model.fit_settings, model.similarity_settings))
+    fit and similarity settings classes (:class:`motion.models.MotionModel`); the similarity's
+    has ``scheduler_address`` too when the model distributes its distances."""
+    base = DistanceFields if model.distributes else dg.Config
+    return _config_of(model.fit_settings), _config_of(model.similarity_settings, base)
 
 
-_CONFIGS: dict[type[Settings], type[SettingsConfig]] = {}
+_CONFIGS: dict[tuple[type[Settings], type[dg.Config]], type[SettingsConfig]] = {}
 
 
-def _config_of(cls: type[Settings]) -> type[SettingsConfig]:
-    """One config class per settings class (``DMPSettings`` -> ``DMPConfig``)."""
-    if cls not in _CONFIGS:
+def _config_of(cls: type[Settings], base: type[dg.Config] = dg.Config) -> type[SettingsConfig]:
+    """One config class per settings class (``DMPSettings`` -> ``DMPConfig``) and base."""
+    if (cls, base) not in _CONFIGS:
         name = f"{cls.__name__.removesuffix('Settings')}Config"
-        _CONFIGS[cls] = settings_config(name, cls, doc=(cls.__doc__ or "").split("\n")[0])
-    return _CONFIGS[cls]
+        _CONFIGS[cls, base] = settings_config(
+            name, cls, base=base, doc=(cls.__doc__ or "").split("\n")[0]
+        )
+    return _CONFIGS[cls, base]
 
 
 class _APAssetFields(dg.Config):

@@ -14,6 +14,7 @@ from motion.models import MotionModel
 from motion.segmentation import Segmentation
 from motion.settings import Settings
 from motion.similarity import Similarity
+from resources.distance_workers import DistanceClusterError, distance_runner, scheduler_address
 
 
 def _json_ready(metadata: dict) -> dict:
@@ -91,7 +92,21 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
         settings = config.settings(model.similarity_settings, capture, model.id)
         check_memory(f"{model.id}_similarity", "similarity", len(segments))
         start = time.perf_counter()
-        found = model.similarity(models, segments, settings, context.log.info)
+        if model.distributes:
+            address = scheduler_address(config.scheduler_address)
+            try:
+                with distance_runner(address) as runner:
+                    if runner is not None:
+                        context.log.info(
+                            f"distances scored in blocks by the Dask cluster at {address}"
+                        )
+                    found = model.similarity(
+                        models, segments, settings, context.log.info, runner=runner
+                    )
+            except DistanceClusterError as error:
+                raise dg.Failure(description=str(error)) from None
+        else:
+            found = model.similarity(models, segments, settings, context.log.info)
         seconds = time.perf_counter() - start
         S = found.matrix
         distances = -S[~np.eye(len(S), dtype=bool)]

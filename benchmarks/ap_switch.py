@@ -54,7 +54,7 @@ def dmp_similarity_of(segments: int, folder: Path):
     assets = [capture, segments_asset, *model_assets(MODEL_BY_ID["dmp"])]
     result = dg.materialize(
         assets,
-        selection="capture,segments,dmp_models,dmp_similarity",
+        selection=["capture", "segments", "dmp_models", "dmp_similarity"],
         partition_key=name,
         resources=throwaway_resources(folder),
         instance=instance,
@@ -84,6 +84,8 @@ def measure(segments: int) -> dict:
             start = time.perf_counter()
             dense = affinity_propagation(S, preference=preference)
             dense_s = time.perf_counter() - start
+            # dense AP against itself at another damping: how stable the partition is at all
+            other = affinity_propagation(S, preference=preference, damping=0.8)
             start = time.perf_counter()
             ours, rounds = leveraged_ap_on(
                 MatrixColumns(S),
@@ -106,6 +108,7 @@ def measure(segments: int) -> dict:
         "leveraged_converged": ours.converged,
         "leveraged_ari_truth": adjusted_rand_score(truth, ours.labels),
         "ari_vs_dense": adjusted_rand_score(dense.labels, ours.labels),
+        "dense_vs_dense": adjusted_rand_score(dense.labels, other.labels),
     }
 
 
@@ -121,15 +124,17 @@ def main() -> None:
     table = [
         "| n | dense s | dense clusters | dense converged | dense ARI vs truth | leveraged s "
         "| candidates per round | leveraged clusters | leveraged converged "
-        "| leveraged ARI vs truth | **ARI leveraged vs dense** |",
-        "|---:|---:|---:|---|---:|---:|---|---:|---|---:|---:|",
+        "| leveraged ARI vs truth | **ARI leveraged vs dense** "
+        "| ARI dense (damping 0.8) vs dense |",
+        "|---:|---:|---:|---|---:|---:|---|---:|---|---:|---:|---:|",
     ]
     for r in rows:
         table.append(
             f"| {r['n']:,} | {r['dense_s']:.1f} | {r['dense_clusters']} | "
             f"{r['dense_converged']} | {r['dense_ari_truth']:.3f} | {r['leveraged_s']:.1f} | "
             f"{r['candidates']} | {r['leveraged_clusters']} | {r['leveraged_converged']} | "
-            f"{r['leveraged_ari_truth']:.3f} | **{r['ari_vs_dense']:.3f}** |"
+            f"{r['leveraged_ari_truth']:.3f} | **{r['ari_vs_dense']:.3f}** | "
+            f"{r['dense_vs_dense']:.3f} |"
         )
     notes = [
         "The scale data set's DMP similarity (the pipeline's capture, segments, dmp_models, "
@@ -138,7 +143,13 @@ def main() -> None:
         "preference (the median of 200,000 random pairs); one run, one after the other, 2 cores."
     ]
     title = "ap_<model> over the memory budget: leveraged AP on the similarity's columns"
-    write_results(RESULTS, title, notes, table)
+    footer = [
+        "How to read it: the median preference over-splits the scale data set (22 and 62 "
+        "clusters of 4 moves), so even dense AP's own partition moves with its damping (last "
+        "column); the leveraged partition's agreement with dense AP is to be read against that, "
+        "and its agreement with the truth beside dense AP's."
+    ]
+    write_results(RESULTS, title, notes, table, footer)
 
 
 if __name__ == "__main__":

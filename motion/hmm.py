@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from motion._hmm_kernels import forward_log_likelihoods
+from motion.parallel import BlockRunner, row_blocks
 from motion.settings import HMM_SCALINGS, HMMDistanceSettings, HMMSettings
 from motion.trajectory import Standardiser  # noqa: F401 - motion.hmm.Standardiser, as before
 
@@ -338,12 +339,24 @@ def draw_samples(
     return [values[m, :, : lengths[m]] for m in range(n_models)]
 
 
+# sampled sequences per block when the scoring is sent to a runner (motion.parallel): a block
+# is (rows, T, D) floats out and (rows, n) log-likelihoods back
+SEQUENCES_PER_BLOCK = 512
+
+
 def score_samples(
-    models: list[HMM], samples: list[np.ndarray], progress: Callable[[str], None] | None = None
+    models: list[HMM],
+    samples: list[np.ndarray],
+    progress: Callable[[str], None] | None = None,
+    runner: BlockRunner | None = None,
 ) -> DistanceSamples:
     """Score every sampled sequence under every model, grouping sequences by length.
 
     ``progress`` (optional) gets a message after each group of equal-length sequences.
+    ``runner`` (optional, :mod:`motion.parallel`): the sequences of a group are scored in
+    blocks of SEQUENCES_PER_BLOCK, each block under every model, by the runner (e.g. on Dask
+    workers); the same log-likelihoods as in one piece up to rounding in the last bits of the
+    emission products (tested: within 1e-12 relative).
     """
     owners = np.repeat(np.arange(len(models)), [len(s) for s in samples])
     sequences = [sequence for group in samples for sequence in group]
@@ -352,11 +365,21 @@ def score_samples(
     done = 0
     for length in np.unique(lengths):
         rows = np.flatnonzero(lengths == length)
-        log_lik[rows] = log_likelihoods(models, np.stack([sequences[r] for r in rows]))
+        stacked = np.stack([sequences[r] for r in rows])
+        if runner is None:
+            log_lik[rows] = log_likelihoods(models, stacked)
+        else:
+            blocks = [stacked[a:b] for a, b in row_blocks(len(rows), SEQUENCES_PER_BLOCK)]
+            log_lik[rows] = np.vstack(runner.run(_scored_block, blocks, (models,)))
         done += len(rows)
         if progress is not None:
             progress(f"scored {done} of {len(sequences)} sampled sequences under every model")
     return DistanceSamples(owners, log_lik, lengths)
+
+
+def _scored_block(sequences: np.ndarray, models: list[HMM]) -> np.ndarray:
+    """One runner block: log P(sequences[s] | models[m]) (S, M)."""
+    return log_likelihoods(models, sequences)
 
 
 def distance_matrix(material: DistanceSamples, n_models: int) -> np.ndarray:
@@ -412,14 +435,17 @@ def hmm_distances(
     *,
     sample_length: int = HMMDistanceSettings.sample_length,
     progress: Callable[[str], None] | None = None,
+    runner: BlockRunner | None = None,
 ) -> np.ndarray:
     """D (n, n), the symmetrised eq. (4) distance, with ``n_samples`` sequences drawn from each
-    model m, of ``sample_length`` frames (0: ``lengths[m]``, its segment's), scored in batches.
+    model m, of ``sample_length`` frames (0: ``lengths[m]``, its segment's), scored in batches
+    (by ``runner`` where given: :func:`score_samples`).
     ``progress`` (optional) gets a message after each batch."""
     if sample_length:
         lengths = [sample_length] * len(models)
     samples = draw_samples(models, lengths, n_samples, seed)
-    return distance_matrix(score_samples(models, samples, progress=progress), len(models))
+    scored = score_samples(models, samples, progress=progress, runner=runner)
+    return distance_matrix(scored, len(models))
 
 
 def hmm_distances_naive(models: list[HMM], samples: list[np.ndarray]) -> np.ndarray:

@@ -111,7 +111,9 @@ class MotionModel:
     ``variants(segments, similarity, models, defaults, progress)`` the experiment variants
     beside the configured one (a list of :class:`ExperimentVariant`), ``variant_name(fit,
     compare)`` the configured one's name from its fit and similarity settings where it is not
-    ``features_tag``."""
+    ``features_tag``; ``distributes``: its ``similarity`` also takes ``runner=`` (a
+    :class:`motion.parallel.BlockRunner`), which the pipeline points at a Dask cluster when
+    one is configured, for distances too costly for one machine."""
 
     id: str
     description: str
@@ -128,6 +130,7 @@ class MotionModel:
     fit_warnings: Callable[[Any, Sequence[Segment]], dict[str, str]] | None = None
     variants: Callable[..., list[ExperimentVariant]] | None = None
     variant_name: Callable[[Settings, Settings], str] | None = None
+    distributes: bool = False
 
     def configured_variant(self, fit: Settings, compare: Settings) -> str:
         """The experiment rows' ``features`` name of the configured similarity (``fit``,

@@ -27,6 +27,7 @@ from motion.models import (
     Recognition,
     Similarities,
 )
+from motion.parallel import BlockRunner
 from motion.segmentation import Segment
 from motion.settings import HMM_SCALINGS, HMMDistanceSettings, HMMSettings
 from motion.trajectory import Standardiser
@@ -56,10 +57,15 @@ def fit_hmms(
 
 
 def hmm_unscaled_distances(
-    models: list[HMM], segments, settings: HMMDistanceSettings, progress: Progress = None
+    models: list[HMM],
+    segments,
+    settings: HMMDistanceSettings,
+    progress: Progress = None,
+    runner: BlockRunner | None = None,
 ) -> np.ndarray:
     """The symmetrised Monte-Carlo distances of eq. (4) (n, n) between ``models`` of
-    ``segments`` (their lengths set the samples'), before any scaling."""
+    ``segments`` (their lengths set the samples'), before any scaling; scored in blocks by
+    ``runner`` where given (:mod:`motion.parallel`)."""
     return hmm_distances(
         models,
         [s.n_frames for s in segments],
@@ -67,16 +73,22 @@ def hmm_unscaled_distances(
         settings.distance_seed,
         sample_length=settings.sample_length,
         progress=progress,
+        runner=runner,
     )
 
 
 def hmm_similarity(
-    models: list[HMM], segments, settings: HMMDistanceSettings, progress: Progress = None
+    models: list[HMM],
+    segments,
+    settings: HMMDistanceSettings,
+    progress: Progress = None,
+    runner: BlockRunner | None = None,
 ) -> Similarities:
     """S: minus the symmetrised Monte-Carlo distance of eq. (4) after ``settings.scaling``
-    (:func:`motion.hmm.scale_distances`); no feature vectors; the unscaled distances beside."""
+    (:func:`motion.hmm.scale_distances`); no feature vectors; the unscaled distances beside.
+    ``runner``: where the blocks of the distances' scoring run (default: here)."""
     start = time.perf_counter()
-    unscaled = hmm_unscaled_distances(models, segments, settings, progress)
+    unscaled = hmm_unscaled_distances(models, segments, settings, progress, runner)
     if progress is not None:
         progress(f"{len(models)}^2 HMM distances in {time.perf_counter() - start:.1f} s")
     return Similarities(-scale_distances(unscaled, settings.scaling), None, unscaled)
@@ -190,4 +202,5 @@ MODEL = MotionModel(
     fit_warnings=fallback_fits,
     variants=variants,
     variant_name=lambda fit, compare: f"hmm, {compare.scaling}",
+    distributes=True,
 )

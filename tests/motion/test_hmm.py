@@ -205,3 +205,40 @@ def test_self_tuning_scaling_commutes_with_reordering_the_segments(n, random):
         scale_distances(distances[np.ix_(order, order)], "self-tuning"),
         scale_distances(distances, "self-tuning")[np.ix_(order, order)],
     )
+
+
+@pytest.mark.parametrize("per_block", [1, 5, 24, 1000])
+def test_distances_scored_in_blocks_by_a_runner_are_the_distances(
+    blocks_models, monkeypatch, per_block
+):
+    """The blocks a runner gets (motion.parallel) cover every sampled sequence once, in order,
+    and give the distances of the one-piece scoring (within rounding of the emission
+    products)."""
+    import motion.hmm
+    from motion.parallel import InProcess
+
+    segments, models = blocks_models
+    lengths = [s.n_frames for s in segments]
+    whole = hmm_distances(models, lengths, n_samples=2, seed=4)
+    seen = []
+
+    class Counting(InProcess):
+        def run(self, function, blocks, shared=()):
+            seen.append([len(block) for block in blocks])
+            assert shared == (models,)
+            return super().run(function, blocks, shared)
+
+    monkeypatch.setattr(motion.hmm, "SEQUENCES_PER_BLOCK", per_block)
+    blocked = hmm_distances(models, lengths, n_samples=2, seed=4, runner=Counting())
+    assert sum(sum(sizes) for sizes in seen) == 2 * len(models)  # each sequence once
+    assert all(max(sizes) <= per_block for sizes in seen)
+    np.testing.assert_allclose(blocked, whole, rtol=1e-12, atol=1e-12)
+
+
+@given(st.integers(0, 500), st.integers(1, 60))
+def test_row_blocks_cover_the_rows_once_in_order(n, size):
+    from motion.parallel import row_blocks
+
+    blocks = row_blocks(n, size)
+    assert [i for a, b in blocks for i in range(a, b)] == list(range(n))
+    assert all(0 < b - a <= size for a, b in blocks)

@@ -1,0 +1,66 @@
+"""Where a similarity's distance blocks run (:mod:`motion.parallel`): on the workers of a Dask
+cluster (``distributed``) when a scheduler address is given, else in the step's own process.
+
+The address: the similarity asset's ``scheduler_address`` config, else the environment's
+``DASK_SCHEDULER_ADDRESS`` (Dask's own variable), else none. This is a cluster of its own,
+or the one the Dask executor runs the steps on (``MOTION_DASK_ADDRESS``) provided it has a
+worker free besides the one running the similarity step, which waits on the blocks.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
+CONNECT_TIMEOUT = 30  # seconds to reach the scheduler
+
+
+class DistanceClusterError(RuntimeError):
+    """The configured Dask scheduler cannot be reached (the message names it)."""
+
+
+def scheduler_address(configured: str = "") -> str:
+    """The scheduler to send distance blocks to: ``configured``, else
+    ``DASK_SCHEDULER_ADDRESS``, else "" (this process)."""
+    return configured.strip() or os.environ.get(ADDRESS_VARIABLE, "").strip()
+
+
+class DaskBlocks:
+    """A :class:`motion.parallel.BlockRunner` on a ``distributed.Client``: what every block
+    shares is sent to every worker once (scattered), each block is one task, the results come
+    back in the order of the blocks."""
+
+    def __init__(self, client):
+        self.client = client
+
+    def run(self, function: Callable, blocks: Sequence, shared: tuple = ()) -> list[Any]:
+        # scatter([value]): a list given as it is would be scattered element by element
+        everywhere = [
+            self.client.scatter([value], broadcast=True, hash=False)[0] for value in shared
+        ]
+        tasks = [self.client.submit(function, block, *everywhere, pure=False) for block in blocks]
+        return self.client.gather(tasks)
+
+
+@contextmanager
+def distance_runner(address: str) -> Iterator[DaskBlocks | None]:
+    """A :class:`DaskBlocks` connected to the scheduler at ``address`` for the duration of the
+    block, or None (this process) for an empty address. :class:`DistanceClusterError` when the
+    scheduler does not answer within CONNECT_TIMEOUT seconds."""
+    if not address:
+        yield None
+        return
+    from distributed import Client
+
+    try:
+        client = Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
+    except (OSError, TimeoutError) as error:
+        raise DistanceClusterError(
+            f"the Dask scheduler at {address} (scheduler_address or {ADDRESS_VARIABLE}) did "
+            f"not answer within {CONNECT_TIMEOUT} s: {error}"
+        ) from None
+    with client:
+        yield DaskBlocks(client)

@@ -21,6 +21,8 @@ from collections.abc import Sequence
 import numpy as np
 from dtaidistance import dtw_ndim
 
+from motion.parallel import BlockRunner
+
 
 def band_radius(n_frames: int, band: float) -> int:
     """The Sakoe-Chiba radius in frames for a band of ``band`` x the series length (at least
@@ -37,20 +39,66 @@ def _series(values: np.ndarray) -> np.ndarray:
     return series
 
 
-def dtw_distance_matrix(series: Sequence[np.ndarray], radius: int) -> np.ndarray:
+# pairs of series per block when the distances are sent to a runner (motion.parallel): at
+# about 10 microseconds a pair (100 frames, a 10 % band), a few seconds of work per block
+PAIRS_PER_BLOCK = 200_000
+
+
+def dtw_distance_matrix(
+    series: Sequence[np.ndarray], radius: int, runner: BlockRunner | None = None
+) -> np.ndarray:
     """D (n, n): the DTW distance between every two ``series`` (each (T, C), the same C),
     within the Sakoe-Chiba band of ``radius`` frames; symmetric, diagonal 0. One thread (the
-    pipeline runs steps side by side)."""
+    pipeline runs steps side by side). ``runner`` (optional, :mod:`motion.parallel`): the
+    upper triangle in blocks of consecutive rows of about PAIRS_PER_BLOCK pairs, each block
+    computed by the runner (e.g. on Dask workers); the same distances bit for bit, each pair
+    being the same C call."""
     prepared = [_series(s) for s in series]
-    if len(prepared) < 2:
-        return np.zeros((len(prepared), len(prepared)))
-    distances = np.asarray(
-        dtw_ndim.distance_matrix_fast(prepared, window=radius + 1, parallel=False), dtype=float
-    )
+    n = len(prepared)
+    if n < 2:
+        return np.zeros((n, n))
+    if runner is None:
+        distances = np.asarray(
+            dtw_ndim.distance_matrix_fast(prepared, window=radius + 1, parallel=False),
+            dtype=float,
+        )
+    else:
+        blocks = upper_triangle_blocks(n, PAIRS_PER_BLOCK)
+        parts = runner.run(_upper_rows, blocks, (prepared, radius))
+        distances = np.full((n, n), np.inf)
+        upper = np.concatenate(parts)  # row by row, each row's later columns
+        start = 0
+        for row in range(n - 1):
+            distances[row, row + 1 :] = upper[start : start + n - 1 - row]
+            start += n - 1 - row
     distances = np.where(np.isfinite(distances), distances, 0.0)
     distances = np.maximum(distances, distances.T)  # the C code fills both halves; be sure
     np.fill_diagonal(distances, 0.0)
     return distances
+
+
+def upper_triangle_blocks(n: int, pairs: int) -> list[tuple[int, int]]:
+    """(start, stop) of consecutive rows covering 0..n-1 whose upper-triangle pairs (row i has
+    n - 1 - i of them) number at most ``pairs`` per block, or one row where a row has more."""
+    blocks, start, count = [], 0, 0
+    for row in range(n - 1):
+        if count and count + (n - 1 - row) > pairs:
+            blocks.append((start, row))
+            start, count = row, 0
+        count += n - 1 - row
+    if n > 1:
+        blocks.append((start, n - 1))
+    return blocks
+
+
+def _upper_rows(rows: tuple[int, int], series: list[np.ndarray], radius: int) -> np.ndarray:
+    """One runner block: the distances of rows ``rows`` to every later series, row by row."""
+    return np.asarray(
+        dtw_ndim.distance_matrix_fast(
+            series, window=radius + 1, parallel=False, block=(rows, (0, len(series))), compact=True
+        ),
+        dtype=float,
+    )
 
 
 def dtw_distances_to(series: np.ndarray, others: Sequence[np.ndarray], radius: int) -> np.ndarray:

@@ -12,6 +12,7 @@ import numpy as np
 
 from motion.dtw import band_radius, dtw_distance_matrix, dtw_distances_to
 from motion.models import MotionModel, Progress, Recognition, Similarities
+from motion.parallel import BlockRunner
 from motion.segmentation import Segment
 from motion.settings import DTWSettings, NoSettings
 from motion.trajectory import Standardiser, standardised_trajectory
@@ -45,10 +46,15 @@ class DTWSeries:
 
 
 def dtw_similarity(
-    models: DTWSeries, segments, settings: NoSettings, progress: Progress = None
+    models: DTWSeries,
+    segments,
+    settings: NoSettings,
+    progress: Progress = None,
+    runner: BlockRunner | None = None,
 ) -> Similarities:
-    """S: minus the DTW distance between every two series, within their band."""
-    return Similarities(-dtw_distance_matrix(models.series, models.radius))
+    """S: minus the DTW distance between every two series, within their band; computed in
+    blocks by ``runner`` where given (:mod:`motion.parallel`)."""
+    return Similarities(-dtw_distance_matrix(models.series, models.radius, runner))
 
 
 def represent(settings, segment: Segment) -> np.ndarray:
@@ -76,4 +82,5 @@ MODEL = MotionModel(
     features_tag="dtw",
     recognition=Recognition(represent, distances),
     describe_fit=lambda models, segments: {"band_radius_frames": models.radius},
+    distributes=True,
 )

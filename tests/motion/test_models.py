@@ -5,6 +5,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.spatial.distance import cdist
 
 from motion.hmm import hmm_distances, scale_distances
@@ -134,3 +136,41 @@ def test_models_come_after_the_models_they_use():
     circular = replace(MODEL_BY_ID["dmp"], uses=("fused",))
     with pytest.raises(ValueError, match="circle"):
         in_dependency_order([circular, MODEL_BY_ID["fused"], *MOTION_MODELS[1:4]])
+
+
+@pytest.mark.parametrize("pairs", [1, 4, 10, 10_000])
+def test_dtw_distances_in_blocks_by_a_runner_are_the_distances_bit_for_bit(
+    blocks, pairs, monkeypatch
+):
+    """The blocks a runner gets (motion.parallel) are consecutive rows of the upper triangle;
+    each pair is the same C call, so the matrix is the one-piece matrix exactly."""
+    from motion import dtw
+    from motion.parallel import InProcess
+
+    segments = segment_dataset(blocks, settings_for(blocks))
+    model = MODEL_BY_ID["dtw"]
+    series = model.fit(segments, model.fit_settings(n_frames=25, band=0.1))
+    whole = model.similarity(series, segments, None).matrix
+    seen = []
+
+    class Counting(InProcess):
+        def run(self, function, blocks, shared=()):
+            seen.extend(blocks)
+            return super().run(function, blocks, shared)
+
+    monkeypatch.setattr(dtw, "PAIRS_PER_BLOCK", pairs)
+    blocked = model.similarity(series, segments, None, runner=Counting()).matrix
+    assert np.array_equal(blocked, whole)
+    assert [row for a, b in seen for row in range(a, b)] == list(range(len(segments) - 1))
+    assert len(seen) > 1 or pairs >= len(segments) ** 2
+
+
+@given(st.integers(0, 300), st.integers(1, 5000))
+def test_upper_triangle_blocks_hold_each_pair_once_within_the_limit(n, pairs):
+    from motion.dtw import upper_triangle_blocks
+
+    blocks = upper_triangle_blocks(n, pairs)
+    assert [row for a, b in blocks for row in range(a, b)] == list(range(max(0, n - 1)))
+    for a, b in blocks:
+        in_block = sum(n - 1 - row for row in range(a, b))
+        assert in_block <= pairs or b - a == 1  # a row longer than the limit stands alone

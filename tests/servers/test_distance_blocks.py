@@ -1,8 +1,8 @@
-"""The HMM distances scored in blocks on a Dask cluster: a `distributed.LocalCluster` of two
-worker processes on 127.0.0.1, its address given as `hmm_similarity`'s `scheduler_address`
-config or as DASK_SCHEDULER_ADDRESS; the similarity equals the one computed in the step's own
-process, and the workers scored every block. An address nobody answers at fails the step in one
-line naming it."""
+"""The HMM and DTW distances computed in blocks on a Dask cluster: a `distributed.LocalCluster`
+of two worker processes on 127.0.0.1, its address given as the similarity's
+`scheduler_address` config or as DASK_SCHEDULER_ADDRESS; the similarity equals the one
+computed in the step's own process (DTW's bit for bit), and the workers ran every block. An
+address nobody answers at fails the step in one line naming it."""
 
 import math
 from collections import Counter
@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from distributed import Client, LocalCluster
 
+import motion.dtw
 import motion.hmm
 import resources.distance_workers
 from assets_defs.capture import capture
@@ -21,6 +22,7 @@ from pipelines.definitions import model_assets
 from tests.conftest import throwaway_resources
 
 HMM = ["capture", "segments", "hmm_models", "hmm_similarity"]
+DTW = ["capture", "segments", "dtw_models", "dtw_similarity"]
 
 
 @pytest.fixture(scope="module")
@@ -31,42 +33,40 @@ def cluster():
         yield local
 
 
-def hmm_similarity(folder, config=None):
-    """Materialize the HMM branch up to its similarity on blocks; (the run, S)."""
+def similarity_of(folder, config=None, model="hmm"):
+    """Materialize ``model``'s branch up to its similarity on blocks; (the run, its instance)."""
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     result = dg.materialize(
-        [capture, segments, *model_assets(MODEL_BY_ID["hmm"])],
-        selection=HMM,
+        [capture, segments, *model_assets(MODEL_BY_ID[model])],
+        selection=HMM if model == "hmm" else DTW,
         partition_key="blocks",
         resources=throwaway_resources(folder),
         instance=instance,
-        run_config={"ops": {"hmm_similarity": {"config": config}}} if config else None,
+        run_config={"ops": {f"{model}_similarity": {"config": config}}} if config else None,
         raise_on_error=False,
     )
     return result, instance
 
 
-def scored_blocks(client: Client) -> dict[str, int]:
-    """How many distance blocks each worker has run (its finished ``_scored_block`` tasks)."""
+def scored_blocks(client: Client, task: str = "_scored_block") -> dict[str, int]:
+    """How many distance blocks each worker has run (its finished ``task`` tasks)."""
     # a worker's transition log: (key, from state, to state, stimulus, time) per transition
     return client.run(
         lambda dask_worker: sum(
-            1
-            for entry in dask_worker.state.log
-            if "_scored_block" in str(entry[0]) and entry[2] == "memory"
+            1 for entry in dask_worker.state.log if task in str(entry[0]) and entry[2] == "memory"
         )
     )
 
 
 def test_the_distances_scored_on_the_cluster_are_those_scored_here(cluster, tmp_path, monkeypatch):
     monkeypatch.setattr(motion.hmm, "SEQUENCES_PER_BLOCK", 4)  # blocks has 24 sequences
-    here, _ = hmm_similarity(tmp_path / "here")
+    here, _ = similarity_of(tmp_path / "here")
     assert here.success
     address = cluster.scheduler_address
     with Client(address) as client:
         before = sum(scored_blocks(client).values())  # the other tests' blocks
-    there, instance = hmm_similarity(tmp_path / "there", {"scheduler_address": address})
+    there, instance = similarity_of(tmp_path / "there", {"scheduler_address": address})
     assert there.success
     S_here = here.output_for_node("hmm_similarity").matrix
     S_there = there.output_for_node("hmm_similarity").matrix
@@ -84,10 +84,28 @@ def test_the_distances_scored_on_the_cluster_are_those_scored_here(cluster, tmp_
     assert sum(per_worker.values()) - before == blocks
 
 
+def test_the_dtw_distances_on_the_cluster_are_those_computed_here_bit_for_bit(
+    cluster, tmp_path, monkeypatch
+):
+    monkeypatch.setattr(motion.dtw, "PAIRS_PER_BLOCK", 60)  # blocks: 24 x 23 / 2 = 276 pairs
+    here, _ = similarity_of(tmp_path / "here", model="dtw")
+    assert here.success
+    address = cluster.scheduler_address
+    with Client(address) as client:
+        before = sum(scored_blocks(client, "_upper_rows").values())
+    there, _ = similarity_of(tmp_path / "there", {"scheduler_address": address}, model="dtw")
+    assert there.success
+    S_here = here.output_for_node("dtw_similarity").matrix
+    assert np.array_equal(there.output_for_node("dtw_similarity").matrix, S_here)
+    expected = len(motion.dtw.upper_triangle_blocks(len(S_here), 60))
+    with Client(address) as client:
+        assert sum(scored_blocks(client, "_upper_rows").values()) - before == expected > 1
+
+
 def test_the_address_can_come_from_dask_scheduler_address(cluster, tmp_path, monkeypatch):
     monkeypatch.setattr(motion.hmm, "SEQUENCES_PER_BLOCK", 6)
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)
-    result, instance = hmm_similarity(tmp_path)
+    result, instance = similarity_of(tmp_path)
     assert result.success
     messages = [record.message for record in instance.all_logs(result.run_id)]
     assert any(f"by the Dask cluster at {cluster.scheduler_address}" in m for m in messages)
@@ -96,7 +114,7 @@ def test_the_address_can_come_from_dask_scheduler_address(cluster, tmp_path, mon
 def test_a_scheduler_that_does_not_answer_fails_the_step_in_one_line(tmp_path, monkeypatch):
     monkeypatch.setattr(resources.distance_workers, "CONNECT_TIMEOUT", 2)
     address = "tcp://127.0.0.1:9"  # the discard port: nothing listens
-    result, _ = hmm_similarity(tmp_path, {"scheduler_address": address})
+    result, _ = similarity_of(tmp_path, {"scheduler_address": address})
     assert not result.success
     [failure] = [e for e in result.all_events if e.event_type_value == "STEP_FAILURE"]
     assert failure.step_key == "hmm_similarity"

@@ -181,15 +181,18 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         raise dg.Failure(description=str(error)) from None
     S = similarity.matrix
     options = {key: ap.params()[key] for key in ("damping", "max_iter", "convergence_iter")}
-    preference, choice = ap.preference, None
+    preference = ap.preference
     if preference == "silhouette":
         sample = research_sample(n, RESEARCH_SAMPLE, RESEARCH_SEED)
         sampled = S if sample is None else S[np.ix_(sample, sample)]
         preference, choice = numeric_preference(np.asarray(sampled, dtype=float), preference)
-        context.log.info(
-            f"preference 'silhouette' chosen on a seeded sample of {RESEARCH_SAMPLE} of {n} "
-            f"segments: {preference if choice is None else choice.preference:.4g}"
+        chosen = "none qualifies, the median" if choice is None else f"{choice.preference:.4g}"
+        where = (
+            f"all {n} segments"
+            if sample is None
+            else f"a seeded sample of {RESEARCH_SAMPLE} of {n} segments"
         )
+        context.log.info(f"preference 'silhouette' chosen on {where}: {chosen}")
     value = matrix_preference(S, preference, seed=LEVERAGED_SEED)
     dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
     context.log.info(

@@ -20,7 +20,7 @@ from tests.conftest import nested_runs, throwaway_resources
 UPSTREAM = {"dmp_models", "dmp_similarity"}
 
 
-def materialize(tmp_path, instance, wanted: set[str], with_stages: bool):
+def materialize(tmp_path, instance, wanted: set[str], with_stages: bool, run_config=None):
     assets = [
         a for a in model_assets(MODEL_BY_ID["dmp"]) if {k.to_user_string() for k in a.keys} & wanted
     ]
@@ -32,6 +32,7 @@ def materialize(tmp_path, instance, wanted: set[str], with_stages: bool):
         partition_key="blocks",
         resources=throwaway_resources(tmp_path),
         instance=instance,
+        run_config=run_config,
         raise_on_error=False,
     )
 
@@ -68,6 +69,13 @@ def test_ap_over_the_budget_runs_leveraged_ap_and_says_so(tmp_path, monkeypatch)
     logged = nested_runs(f"sqlite:///{tmp_path / 'mlflow.db'}")
     row = logged[logged["tags.algorithm"] == "ap"].iloc[0]
     assert row["params.ap_engine"] == "leveraged" and row["tags.note"] == ap.details["note"]
+    # the label-free preference: the sweep's choice (on all 24 here: fewer than the sample)
+    config = {"ops": {"ap_dmp": {"config": {"preference": "silhouette"}}}}
+    chosen = materialize(tmp_path, instance, {"ap_dmp"}, with_stages=False, run_config=config)
+    assert chosen.success
+    assert chosen.output_for_node("ap_dmp").params["preference_mode"] == "silhouette"
+    messages = [record.message for record in instance.all_logs(chosen.run_id)]
+    assert any("preference 'silhouette' chosen on all 24 segments: " in m for m in messages)
 
 
 def test_a_baseline_over_the_budget_is_skipped_with_its_reason_and_the_comparison_reports(

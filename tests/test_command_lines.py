@@ -25,6 +25,7 @@ KNOWN_ENTRY_POINTS = [
     ["benchmarks/label_free_candidates.py"],
     ["benchmarks/ap_leveraged.py"],
     ["benchmarks/ap_switch.py"],
+    ["benchmarks/distance_blocks.py"],
 ]
 # and every module and script the README and docs/ show
 ENTRY_POINTS = sorted(

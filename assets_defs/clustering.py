@@ -180,7 +180,8 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     except MemoryBudgetError as error:
         raise dg.Failure(description=str(error)) from None
     S = similarity.matrix
-    options = {key: ap.params()[key] for key in ("damping", "max_iter", "convergence_iter")}
+    params = ap.params()
+    options = {key: params[key] for key in ("damping", "max_iter", "convergence_iter")}
     preference = ap.preference
     if preference == "silhouette":
         sample = research_sample(n, RESEARCH_SAMPLE, RESEARCH_SEED)

@@ -60,7 +60,7 @@ def main() -> None:
     rows = []
     with (
         LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
         ) as cluster,
         Client(cluster) as client,
     ):
@@ -109,7 +109,7 @@ def main() -> None:
         "distances run on one thread in-process (the pipeline runs steps side by side), so two "
         "workers beat it; the HMM scoring in-process uses numba's threads on both cores, and "
         "the cluster adds the transfer of every block's log-likelihoods (512 x n floats), so "
-        "it is slower here. What the blocks are for is more machines: the pair count stays "
+        "it is about even here. What the blocks are for is more machines: the pair count stays "
         "n^2 either way."
     ]
     write_results(RESULTS, title, notes, table, footer)

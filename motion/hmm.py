@@ -352,25 +352,32 @@ def score_samples(
 ) -> DistanceSamples:
     """Score every sampled sequence under every model, grouping sequences by length.
 
-    ``progress`` (optional) gets a message after each group of equal-length sequences.
-    ``runner`` (optional, :mod:`motion.parallel`): the sequences of a group are scored in
-    blocks of SEQUENCES_PER_BLOCK, each block under every model, by the runner (e.g. on Dask
-    workers); the same log-likelihoods as in one piece up to rounding in the last bits of the
-    emission products (tested: within 1e-12 relative).
+    ``progress`` (optional) gets a message after each group of equal-length sequences (with a
+    runner, once at the end). ``runner`` (optional, :mod:`motion.parallel`): each group's
+    sequences in blocks of at most SEQUENCES_PER_BLOCK, every block scored under every model,
+    all blocks in one call of the runner (e.g. on Dask workers: the models sent once); the
+    same log-likelihoods as in one piece up to rounding in the last bits of the emission
+    products (tested: within 1e-12 relative).
     """
     owners = np.repeat(np.arange(len(models)), [len(s) for s in samples])
     sequences = [sequence for group in samples for sequence in group]
     lengths = np.array([len(sequence) for sequence in sequences])
     log_lik = np.empty((len(sequences), len(models)))
+    groups = [np.flatnonzero(lengths == length) for length in np.unique(lengths)]
+    if runner is not None:
+        # every group's blocks in one call: the models go out once and the blocks run at once
+        pieces = [
+            rows[a:b] for rows in groups for a, b in row_blocks(len(rows), SEQUENCES_PER_BLOCK)
+        ]
+        blocks = [np.stack([sequences[r] for r in piece]) for piece in pieces]
+        for piece, scored in zip(pieces, runner.run(_scored_block, blocks, (models,)), strict=True):
+            log_lik[piece] = scored
+        if progress is not None:
+            progress(f"scored {len(sequences)} sampled sequences in {len(blocks)} blocks")
+        return DistanceSamples(owners, log_lik, lengths)
     done = 0
-    for length in np.unique(lengths):
-        rows = np.flatnonzero(lengths == length)
-        stacked = np.stack([sequences[r] for r in rows])
-        if runner is None:
-            log_lik[rows] = log_likelihoods(models, stacked)
-        else:
-            blocks = [stacked[a:b] for a, b in row_blocks(len(rows), SEQUENCES_PER_BLOCK)]
-            log_lik[rows] = np.vstack(runner.run(_scored_block, blocks, (models,)))
+    for rows in groups:
+        log_lik[rows] = log_likelihoods(models, np.stack([sequences[r] for r in rows]))
         done += len(rows)
         if progress is not None:
             progress(f"scored {done} of {len(sequences)} sampled sequences under every model")

@@ -126,9 +126,7 @@ class MatrixColumns:
 
     def assign_and_refine(self, exemplars: np.ndarray, preference: float):
         pref = np.full(self.n, preference)
-        labels, refined = affinity.assign_to_exemplars(self.matrix, pref, np.sort(exemplars))
-        labels[refined] = np.arange(len(refined))
-        return labels, refined
+        return affinity.assign_to_exemplars(self.matrix, pref, np.sort(exemplars))
 
     def net_similarity(self, labels, exemplars, preference: float) -> float:
         pref = np.full(self.n, preference)

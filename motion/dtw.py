@@ -108,3 +108,39 @@ def dtw_distances_to(series: np.ndarray, others: Sequence[np.ndarray], radius: i
         [dtw_ndim.distance_fast(one, _series(other), window=radius + 1) for other in others],
         dtype=float,
     )
+
+
+class DTWPairDistances:
+    """The DTW distances between ``series`` (each (T, C)) within ``radius`` for asked pairs
+    only (:mod:`motion.candidate_pairs`): the same C calls as :func:`dtw_distance_matrix`, so
+    the same distances bit for bit."""
+
+    def __init__(self, series: Sequence[np.ndarray], radius: int):
+        self.series = [_series(s) for s in series]
+        self.radius = radius
+        self.n = len(self.series)
+
+    def distances(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """D (R, C) between the series ``rows`` and ``cols`` (0 where a row is its column)."""
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        both = [self.series[r] for r in rows] + [self.series[c] for c in cols]
+        r, c = len(rows), len(cols)
+        values = dtw_ndim.distance_matrix_fast(
+            both, window=self.radius + 1, parallel=False, block=((0, r), (r, r + c)), compact=True
+        )
+        distance = np.asarray(values, dtype=float).reshape(r, c)
+        distance[rows[:, None] == cols[None, :]] = 0.0
+        return distance
+
+    def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """D (P,) for the pairs (i[p], j[p])."""
+        window = self.radius + 1
+        return np.array(
+            [
+                0.0
+                if a == b
+                else dtw_ndim.distance_fast(self.series[a], self.series[b], window=window)
+                for a, b in zip(np.asarray(i, int), np.asarray(j, int), strict=True)
+            ],
+            dtype=float,
+        )

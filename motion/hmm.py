@@ -469,3 +469,76 @@ def hmm_distances_naive(models: list[HMM], samples: list[np.ndarray]) -> np.ndar
     distance = 0.5 * (one_sided + one_sided.T)
     np.fill_diagonal(distance, 0.0)
     return distance
+
+
+class HMMPairDistances:
+    """The symmetrised eq. (4) distance for asked pairs only (:mod:`motion.candidate_pairs`):
+    the same sampled sequences as :func:`hmm_distances` with the same arguments (so the same
+    distances, up to rounding in the last bits), scored only under the models a pair needs.
+
+    ``distances(rows, cols)`` costs (R + C) x n_samples forward passes per row and column
+    pair, ``pairs(i, j)`` two per pair and sample."""
+
+    def __init__(
+        self,
+        models: list[HMM],
+        lengths: list[int],
+        n_samples: int = HMMDistanceSettings.n_samples,
+        seed: int = HMMDistanceSettings.distance_seed,
+        *,
+        sample_length: int = HMMDistanceSettings.sample_length,
+    ):
+        if sample_length:
+            lengths = [sample_length] * len(models)
+        self.models = list(models)
+        self.n = len(self.models)
+        self.n_samples = n_samples
+        self.samples = draw_samples(self.models, lengths, n_samples, seed)
+        self.sample_lengths = np.array([s.shape[1] for s in self.samples])
+        self.own = self._own_scores()
+
+    def _own_scores(self) -> np.ndarray:
+        """(n, n_samples) log P(sample | the model that drew it) per frame."""
+        own = np.empty((self.n, self.n_samples))
+        for start in range(0, self.n, 256):
+            owners = np.arange(start, min(self.n, start + 256))
+            scored = self._per_frame(owners, owners)  # (B, n_samples, B)
+            own[owners] = scored[np.arange(len(owners)), :, np.arange(len(owners))]
+        return own
+
+    def _per_frame(self, owners: np.ndarray, model_rows: np.ndarray) -> np.ndarray:
+        """(len(owners), n_samples, len(model_rows)): log P(each sample of ``owners`` |
+        each model of ``model_rows``) per frame."""
+        chosen = [self.models[m] for m in model_rows]
+        result = np.empty((len(owners), self.n_samples, len(chosen)))
+        lengths = self.sample_lengths[owners]
+        for length in np.unique(lengths):
+            where = np.flatnonzero(lengths == length)
+            sequences = np.concatenate([self.samples[owners[w]] for w in where])
+            scored = log_likelihoods(chosen, sequences) / length
+            result[where] = scored.reshape(len(where), self.n_samples, len(chosen))
+        return result
+
+    def distances(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """D (R, C) between the models ``rows`` and ``cols`` (0 where a row is its column)."""
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        # one_sided[i, j]: samples of j under model i; one_sided[j, i]: samples of i under j
+        forward = (self.own[cols][:, :, None] - self._per_frame(cols, rows)).mean(axis=1).T
+        backward = (self.own[rows][:, :, None] - self._per_frame(rows, cols)).mean(axis=1)
+        distance = 0.5 * (forward + backward)
+        distance[rows[:, None] == cols[None, :]] = 0.0
+        return distance
+
+    def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """D (P,) for the pairs (i[p], j[p]): the samples of each segment scored under the
+        models it is paired with, one batch per segment."""
+        i, j = np.asarray(i, int), np.asarray(j, int)
+        one_sided = np.zeros((2, len(i)))  # [0]: samples of j under i; [1]: of i under j
+        for side, (owner, other) in enumerate(((j, i), (i, j))):
+            order = np.argsort(owner, kind="stable")
+            starts = np.flatnonzero(np.r_[True, np.diff(owner[order]) != 0])
+            for part in np.split(order, starts[1:]):
+                who = owner[part[0]]
+                scored = self._per_frame(np.array([who]), other[part])[0]  # (n_samples, P')
+                one_sided[side, part] = (self.own[who][:, None] - scored).mean(axis=0)
+        return np.where(i == j, 0.0, 0.5 * one_sided.sum(axis=0))

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.distance import cdist
 
+from motion.candidate_pairs import CandidatePairs
 from motion.segmentation import Segmentation, true_labels
 from motion.settings import NoSettings, Settings, lookup_default
 
@@ -42,10 +43,13 @@ class Similarity:
     """A motion model's similarity matrix with what clustering and evaluation need beside it.
 
     ``model`` a registry id ("dmp", "hmm", ...); ``matrix`` S (n, n), larger = more alike,
-    diagonal 0; ``segments`` the n segments in S's order (ids, true labels, values for plots, and
-    the segmentation settings); ``features`` (n, d) the Euclidean feature vectors where the model
-    has them (DMP weights), else None; ``channels`` the data's channel names; ``fit`` the model's
-    fit settings as the models were fitted (its ``MotionModel.fit_settings`` class, e.g.
+    diagonal 0, or, for a model whose distances are computed only for the pairs asked for (at
+    sizes where every pair is too many), a :class:`motion.candidate_pairs.CandidatePairs`
+    (:attr:`dense` False; :meth:`subset` makes a dense sample of it); ``segments`` the n
+    segments in S's order (ids, true labels, values for plots, and the segmentation settings);
+    ``features`` (n, d) the Euclidean feature vectors where the model has them (DMP weights),
+    else None; ``channels`` the data's channel names; ``fit`` the model's fit settings as the
+    models were fitted (its ``MotionModel.fit_settings`` class, e.g.
     :class:`motion.settings.DMPSettings`), ``compare`` the similarity's own settings (its
     ``similarity_settings`` class); ``defaults`` the data set's ``[defaults]`` table of
     ``dataset.toml``; ``unscaled_distances`` (n, n) for HMMs the symmetrised eq. (4) distances
@@ -54,7 +58,7 @@ class Similarity:
     """
 
     model: str
-    matrix: np.ndarray
+    matrix: np.ndarray | CandidatePairs
     segments: Segmentation
     features: np.ndarray | None
     channels: tuple[str, ...]
@@ -83,6 +87,11 @@ class Similarity:
         return int(self.matrix.shape[0])
 
     @property
+    def dense(self) -> bool:
+        """Whether S is a dense matrix (False: candidate pairs, computed as asked for)."""
+        return not isinstance(self.matrix, CandidatePairs)
+
+    @property
     def segment_ids(self) -> list[str]:
         return [s.segment_id for s in self.segments]
 
@@ -97,9 +106,20 @@ class Similarity:
 
     def subset(self, indices: np.ndarray) -> Similarity:
         """The same similarity restricted to the segments at ``indices`` (m,), in that order:
-        S (m, m), the features' and the unscaled distances' rows (and columns) alike."""
+        S (m, m), the features' and the unscaled distances' rows (and columns) alike. Of
+        candidate pairs: the dense S (m, m) of the sample, its m² distances computed."""
         indices = np.asarray(indices, dtype=int)
         square = np.ix_(indices, indices)
+        if not self.dense:
+            pairs = self.matrix
+            unscaled = pairs.unscaled(indices, indices)
+            return replace(
+                self,
+                matrix=pairs.similarities(unscaled, indices, indices),
+                segments=_segments_at(self.segments, indices),
+                features=None if self.features is None else self.features[indices],
+                unscaled_distances=unscaled if pairs.keep_unscaled else None,
+            )
         return replace(
             self,
             matrix=self.matrix[square],

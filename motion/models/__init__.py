@@ -113,7 +113,10 @@ class MotionModel:
     compare)`` the configured one's name from its fit and similarity settings where it is not
     ``features_tag``; ``distributes``: its ``similarity`` also takes ``runner=`` (a
     :class:`motion.parallel.BlockRunner`), which the pipeline points at a Dask cluster when
-    one is configured, for distances too costly for one machine."""
+    one is configured, for distances too costly for one machine; ``candidate_pairs(models,
+    segments, settings, progress)`` -> a :class:`motion.candidate_pairs.CandidatePairs`, the
+    same similarity computed only for the pairs asked for (the path at sizes where every pair
+    is too many; None: the model has only the dense similarity)."""
 
     id: str
     description: str
@@ -131,6 +134,7 @@ class MotionModel:
     variants: Callable[..., list[ExperimentVariant]] | None = None
     variant_name: Callable[[Settings, Settings], str] | None = None
     distributes: bool = False
+    candidate_pairs: Callable[..., Any] | None = None
 
     def configured_variant(self, fit: Settings, compare: Settings) -> str:
         """The experiment rows' ``features`` name of the configured similarity (``fit``,

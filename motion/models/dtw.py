@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.dtw import band_radius, dtw_distance_matrix, dtw_distances_to
+from motion.candidate_pairs import CandidatePairs
+from motion.dtw import DTWPairDistances, band_radius, dtw_distance_matrix, dtw_distances_to
 from motion.models import MotionModel, Progress, Recognition, Similarities
 from motion.parallel import BlockRunner
 from motion.segmentation import Segment
@@ -57,6 +58,16 @@ def dtw_similarity(
     return Similarities(-dtw_distance_matrix(models.series, models.radius, runner))
 
 
+def dtw_candidate_pairs(
+    models: DTWSeries, segments, settings: NoSettings, progress: Progress = None
+) -> CandidatePairs:
+    """The same similarity as :func:`dtw_similarity`, computed only for the pairs asked for
+    (:mod:`motion.candidate_pairs`); the proxy: the series themselves, flattened (the
+    Euclidean distance, DTW without warping)."""
+    proxy = np.stack([s.ravel() for s in models.series])
+    return CandidatePairs(DTWPairDistances(models.series, models.radius), proxy)
+
+
 def represent(settings, segment: Segment) -> np.ndarray:
     n_frames = settings.model_settings["dtw"].n_frames
     return standardised_trajectory(segment.values, settings.standardiser, n_frames)
@@ -83,4 +94,5 @@ MODEL = MotionModel(
     recognition=Recognition(represent, distances),
     describe_fit=lambda models, segments: {"band_radius_frames": models.radius},
     distributes=True,
+    candidate_pairs=dtw_candidate_pairs,
 )

@@ -18,7 +18,16 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from motion.hmm import HMM, fit_hmm, hmm_distances, log_likelihoods, scale_distances
+from motion.candidate_pairs import CandidatePairs, local_scales, trajectory_proxy
+from motion.hmm import (
+    HMM,
+    SELF_TUNING_NEIGHBOUR,
+    HMMPairDistances,
+    fit_hmm,
+    hmm_distances,
+    log_likelihoods,
+    scale_distances,
+)
 from motion.hmm import sample as sample_hmm
 from motion.models import (
     ExperimentVariant,
@@ -92,6 +101,37 @@ def hmm_similarity(
     if progress is not None:
         progress(f"{len(models)}^2 HMM distances in {time.perf_counter() - start:.1f} s")
     return Similarities(-scale_distances(unscaled, settings.scaling), None, unscaled)
+
+
+def hmm_candidate_pairs(
+    models: list[HMM], segments, settings: HMMDistanceSettings, progress: Progress = None
+) -> CandidatePairs:
+    """The same similarity as :func:`hmm_similarity` (the same sampled sequences), computed
+    only for the pairs asked for (:mod:`motion.candidate_pairs`); the self-tuning scales from
+    each segment's nearest by the trajectory proxy."""
+    start = time.perf_counter()
+    pairs = HMMPairDistances(
+        models,
+        [s.n_frames for s in segments],
+        settings.n_samples,
+        settings.distance_seed,
+        sample_length=settings.sample_length,
+    )
+    proxy = trajectory_proxy(segments)
+    scales = None
+    if settings.scaling == "self-tuning":
+        scales = local_scales(pairs, proxy, SELF_TUNING_NEIGHBOUR)
+    if progress is not None:
+        progress(
+            f"{len(models)} HMMs sampled and scored for candidate pairs"
+            + (
+                " (the self-tuning scales among each one's proxy neighbours)"
+                if scales is not None
+                else ""
+            )
+            + f" in {time.perf_counter() - start:.1f} s"
+        )
+    return CandidatePairs(pairs, proxy, scales, keep_unscaled=True)
 
 
 def describe(models: list[HMM], segments) -> dict:
@@ -203,4 +243,5 @@ MODEL = MotionModel(
     variants=variants,
     variant_name=lambda fit, compare: f"hmm, {compare.scaling}",
     distributes=True,
+    candidate_pairs=hmm_candidate_pairs,
 )

@@ -1,0 +1,244 @@
+"""Similarities computed only for the pairs that are asked for: the path of the expensive
+distances (HMM, DTW) at sizes where every pair is too many.
+
+A dense similarity costs n² distances: for the HMM's eq. (4), n² forward passes (2,400
+segments in about 25 s, 10,000 in about 400 s, 100,000 in hours) and 8 n² bytes (80 GB at
+100,000). :class:`CandidatePairs` holds what the distances are computed from (the models, their
+sampled sequences) and computes, when asked:
+
+- **columns** for leveraged AP (:func:`motion.leveraged_ap.leveraged_ap_on`): every segment
+  against the round's candidate exemplars, n x m distances;
+- **nearest neighbours** by a cheap proxy, the standardised trajectories of
+  :mod:`motion.trajectory` under the Euclidean distance (scikit-learn's ``NearestNeighbors``),
+  where leveraged AP takes fresh candidates near the current exemplars;
+- **blocks** (rows x columns) for the research sample, the heatmaps and the exemplar
+  refinement, and **pairs** for the preference's median.
+
+A model opts in with a :class:`PairDistances` (``distances(rows, cols)`` and ``pairs(i, j)``).
+A scaling that needs each segment's k-th nearest neighbour (the HMM's self-tuning scales) takes
+it among the segment's ``PROXY_NEIGHBOURS`` nearest by the proxy, with the exact distances to
+those: an upper bound of the true k-th distance, equal to it when the proxy's neighbourhood
+holds the true one.
+
+The exemplar refinement (each cluster's exemplar becomes the member most similar to the
+others, Frey & Dueck) is exact for clusters of up to ``REFINE_MEMBERS`` members; a bigger
+cluster picks among its current exemplar and the ``REFINE_CANDIDATES`` members nearest its
+proxy mean, judged by ``REFINE_JUDGES`` random members (a cluster of 1,000 would otherwise need
+a million distances).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from sklearn.neighbors import NearestNeighbors
+
+from motion.trajectory import Standardiser, standardised_trajectory
+
+PROXY_NEIGHBOURS = 30  # each segment's nearest by the proxy, for the local scales
+REFINE_MEMBERS = 100  # clusters up to this size are refined exactly
+REFINE_CANDIDATES = 30  # bigger ones: their exemplar and this many members near the mean
+REFINE_JUDGES = 200  # ... judged by this many random members
+PROXY_FRAMES = 20  # frames of the proxy trajectories (x channels: the proxy's dimension)
+MEDIAN_PAIRS = 20_000  # random pairs behind the "median" (and "min") preference
+ROWS_PER_BLOCK = 5_000  # rows per block of a column computation (memory: rows x m x samples)
+
+
+class PairDistances(Protocol):
+    """A model's distances for asked pairs: ``n`` segments; ``distances(rows, cols)`` (R, C)
+    between the segments ``rows`` and ``cols`` (0 where a row is its column); ``pairs(i, j)``
+    (P,) for the pairs (i[p], j[p]). Symmetric, non-negative up to sampling noise."""
+
+    n: int
+
+    def distances(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray: ...
+
+    def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray: ...
+
+
+class CandidatePairs:
+    """The similarity s = -d / sqrt(scale_i scale_j) (``scales`` None: s = -d) of a
+    :class:`PairDistances`, computed for the asked pairs only, with ``proxy`` (n, p) the
+    feature vectors whose Euclidean neighbours stand in for the nearest by ``d``;
+    ``keep_unscaled``: a sample of it (:meth:`motion.similarity.Similarity.subset`) keeps the
+    unscaled distances too (the HMM's experiments compare scalings on them). Leveraged AP
+    reads it as a :class:`motion.leveraged_ap.ColumnSource`; ``shape`` is (n, n) as a matrix's
+    (nothing of that size is held)."""
+
+    def __init__(
+        self,
+        pairs: PairDistances,
+        proxy: np.ndarray,
+        scales: np.ndarray | None = None,
+        keep_unscaled: bool = False,
+    ):
+        proxy = np.asarray(proxy, dtype=float)
+        if proxy.ndim != 2 or len(proxy) != pairs.n:
+            raise ValueError(f"the proxy must be ({pairs.n}, p), got shape {proxy.shape}")
+        if pairs.n < 2:
+            raise ValueError(f"candidate pairs need at least 2 segments, got {pairs.n}")
+        self.pairs_source = pairs
+        self.proxy = proxy
+        self.scales = None if scales is None else np.asarray(scales, dtype=float)
+        self.keep_unscaled = keep_unscaled
+        self.n = pairs.n
+        self._index: NearestNeighbors | None = None
+        self._exemplars: tuple[np.ndarray, np.ndarray] | None = None  # the last exemplars' S
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.n, self.n)
+
+    def __getstate__(self) -> dict:
+        # the caches are rebuilt where the value is read
+        return {**self.__dict__, "_index": None, "_exemplars": None}
+
+    # -- distances and similarities --------------------------------------------------------
+
+    def unscaled(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """The distances d (R, C) before the scaling."""
+        return self.pairs_source.distances(np.asarray(rows, int), np.asarray(cols, int))
+
+    def block(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """The similarities (R, C), float64; 0 where a row is its column."""
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        return self.similarities(self.unscaled(rows, cols), rows, cols)
+
+    def similarities(self, d: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """The similarities (R, C) of the unscaled distances ``d`` (R, C) of ``rows`` and
+        ``cols``."""
+        if self.scales is not None:
+            d = d / np.sqrt(np.outer(self.scales[rows], self.scales[cols]))
+        S = -d
+        S[rows[:, None] == cols[None, :]] = 0.0
+        return S
+
+    def pair_similarities(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """The similarities (P,) of the pairs (i[p], j[p])."""
+        i, j = np.asarray(i, int), np.asarray(j, int)
+        d = self.pairs_source.pairs(i, j)
+        if self.scales is not None:
+            d = d / np.sqrt(self.scales[i] * self.scales[j])
+        return np.where(i == j, 0.0, -d)
+
+    def random_pairs(self, count: int, seed: int) -> np.ndarray:
+        """The similarities of ``count`` random pairs of distinct segments (seeded)."""
+        rng = np.random.default_rng(seed)
+        i, j = rng.integers(0, self.n, count), rng.integers(0, self.n, count)
+        keep = i != j
+        return self.pair_similarities(i[keep], j[keep])
+
+    # -- the ColumnSource of leveraged AP --------------------------------------------------
+
+    def columns(self, columns: np.ndarray, dtype) -> np.ndarray:
+        columns = np.asarray(columns, int)
+        S = np.empty((self.n, len(columns)), dtype)
+        for start in range(0, self.n, ROWS_PER_BLOCK):
+            rows = np.arange(start, min(self.n, start + ROWS_PER_BLOCK))
+            S[start : start + len(rows)] = self.block(rows, columns)
+        return S
+
+    def nearest(self, centres: np.ndarray, q: int):
+        """For each centre its q nearest other segments by the proxy."""
+        q = min(q, self.n - 1)
+        _, found = self._neighbours().kneighbors(self.proxy[np.asarray(centres, int)], q + 1)
+        for centre, row in zip(centres, found, strict=True):
+            yield row[row != centre][:q]
+
+    def assign_and_refine(self, exemplars: np.ndarray, preference: float):
+        """As :func:`motion.affinity.assign_to_exemplars` (see the module docstring for the
+        refinement of big clusters): labels (n,) and the exemplars in increasing order."""
+        exemplars = np.sort(np.asarray(exemplars, int))
+        labels = self._nearest_exemplar(exemplars, preference)
+        refined = np.empty_like(exemplars)
+        rng = np.random.default_rng(0)
+        for k, exemplar in enumerate(exemplars):
+            members = np.flatnonzero(labels == k)
+            refined[k] = self._refined(members, exemplar, preference, rng)
+        refined = np.sort(refined)
+        return self._nearest_exemplar(refined, preference), refined
+
+    def net_similarity(self, labels, exemplars, preference: float) -> float:
+        S = self._exemplar_columns(np.asarray(exemplars, int))
+        values = np.array(S[np.arange(self.n), labels], dtype=float)
+        values[exemplars] = preference
+        return float(values.sum())
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    def _neighbours(self) -> NearestNeighbors:
+        if self._index is None:
+            self._index = NearestNeighbors().fit(self.proxy)
+        return self._index
+
+    def _exemplar_columns(self, exemplars: np.ndarray) -> np.ndarray:
+        """The (n, K) float64 similarities to ``exemplars`` (kept for the next call with the
+        same exemplars: the relabelling, then the net similarity, read them)."""
+        if self._exemplars is None or not np.array_equal(self._exemplars[0], exemplars):
+            self._exemplars = (exemplars.copy(), self.columns(exemplars, np.float64))
+        return self._exemplars[1]
+
+    def _nearest_exemplar(self, exemplars: np.ndarray, preference: float) -> np.ndarray:
+        columns = np.array(self._exemplar_columns(exemplars), dtype=float)
+        columns[exemplars, np.arange(len(exemplars))] = preference
+        labels = np.argmax(columns, axis=1)
+        labels[exemplars] = np.arange(len(exemplars))
+        return labels
+
+    def _refined(self, members, exemplar, preference, rng) -> int:
+        if len(members) <= REFINE_MEMBERS:
+            candidates = judges = members
+        else:
+            centre = self.proxy[members].mean(axis=0)
+            near = members[np.argsort(((self.proxy[members] - centre) ** 2).sum(axis=1))]
+            candidates = np.unique(np.concatenate([[exemplar], near[:REFINE_CANDIDATES]]))
+            judges = np.sort(rng.choice(members, REFINE_JUDGES, replace=False))
+        block = self.block(judges, candidates)
+        block[judges[:, None] == candidates[None, :]] = preference
+        return int(candidates[np.argmax(block.sum(axis=0))])
+
+
+def local_scales(
+    pairs: PairDistances, proxy: np.ndarray, neighbour: int, candidates: int = PROXY_NEIGHBOURS
+) -> np.ndarray:
+    """(n,) each segment's distance to its ``neighbour``-th nearest other segment, looked for
+    among its ``candidates`` nearest by the ``proxy`` (n, p) (see the module docstring). As
+    :func:`motion.hmm.scale_distances`: a scale of 0 (a duplicate) becomes the smallest
+    positive one."""
+    n = pairs.n
+    candidates = min(max(candidates, neighbour), n - 1)
+    neighbour = min(neighbour, n - 1)
+    _, found = NearestNeighbors().fit(proxy).kneighbors(proxy, candidates + 1)
+    rows = np.repeat(np.arange(n), candidates + 1)
+    cols = found.ravel()
+    others = rows != cols
+    distances = np.full((n, candidates + 1), np.inf)
+    distances.ravel()[others] = np.maximum(pairs.pairs(rows[others], cols[others]), 0.0)
+    scales = np.sort(distances, axis=1)[:, neighbour - 1]  # itself is inf: left out
+    positive = scales[scales > 0]
+    floor = positive.min() if positive.size else 1.0
+    return np.where(scales > 0, scales, floor)
+
+
+class MatrixPairs:
+    """A dense distance matrix D (n, n) as :class:`PairDistances` (tests and references)."""
+
+    def __init__(self, distances: np.ndarray):
+        self.matrix = np.asarray(distances, dtype=float)
+        self.n = len(self.matrix)
+
+    def distances(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return self.matrix[np.ix_(rows, cols)].copy()
+
+    def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        return self.matrix[i, j].copy()
+
+
+def trajectory_proxy(segments, n_frames: int = PROXY_FRAMES) -> np.ndarray:
+    """(n, n_frames x C): each segment's trajectory resampled to ``n_frames`` frames, each
+    channel standardised over the data set, flattened (the proxy of the module docstring)."""
+    standardiser = Standardiser.fit([s.values for s in segments])
+    return np.stack(
+        [standardised_trajectory(s.values, standardiser, n_frames).ravel() for s in segments]
+    )

@@ -1,0 +1,151 @@
+"""Candidate pairs (motion.candidate_pairs): the HMM and DTW distances computed for asked pairs
+only are the dense distances, and leveraged AP on them is dense AP where every point is a
+candidate."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from sklearn.metrics import adjusted_rand_score
+
+from motion import candidate_pairs
+from motion.affinity import affinity_propagation
+from motion.candidate_pairs import CandidatePairs, MatrixPairs, local_scales, trajectory_proxy
+from motion.dtw import DTWPairDistances, band_radius, dtw_distance_matrix
+from motion.hmm import HMMPairDistances, fit_hmm, hmm_distances, scale_distances
+from motion.leveraged_ap import MatrixColumns, leveraged_ap_on
+from motion.models import MODEL_BY_ID
+from motion.segmentation import SegmentationSettings, segment_dataset
+from motion.similarity import Similarity
+from motion.trajectory import Standardiser, standardised_trajectory
+
+
+@pytest.fixture(scope="module")
+def blocks_segments(blocks):
+    d = blocks.defaults
+    settings = SegmentationSettings(d["threshold"], d["window"], d["min_length"], d["pad"])
+    return segment_dataset(blocks, settings)
+
+
+@pytest.fixture(scope="module")
+def blocks_hmms(blocks_segments):
+    standardise = Standardiser.fit([s.values for s in blocks_segments])
+    return [fit_hmm(standardise(s.values), n_states=4, seed=0) for s in blocks_segments]
+
+
+def test_hmm_pair_distances_are_the_dense_distances(blocks_segments, blocks_hmms):
+    lengths = [s.n_frames for s in blocks_segments]
+    assert len(set(lengths)) > 1  # sequences of several lengths, scored group by group
+    dense = hmm_distances(blocks_hmms, lengths, n_samples=2, seed=3)
+    pairs = HMMPairDistances(blocks_hmms, lengths, n_samples=2, seed=3)
+    rows, cols = np.array([5, 0, 17, 3]), np.array([3, 9, 0, 22, 5, 11])
+    assert np.allclose(pairs.distances(rows, cols), dense[np.ix_(rows, cols)], rtol=1e-10)
+    every = np.arange(len(blocks_hmms))
+    assert np.allclose(pairs.distances(every, every), dense, rtol=1e-10, atol=1e-12)
+    i, j = np.array([0, 4, 4, 23, 7, 7]), np.array([1, 2, 4, 0, 19, 18])
+    assert np.allclose(pairs.pairs(i, j), dense[i, j], rtol=1e-10, atol=1e-12)
+    assert pairs.pairs(np.array([4]), np.array([4]))[0] == 0.0
+
+
+def test_dtw_pair_distances_are_the_dense_distances_bit_for_bit(blocks_segments):
+    standardiser = Standardiser.fit([s.values for s in blocks_segments])
+    series = [standardised_trajectory(s.values, standardiser, 30) for s in blocks_segments]
+    radius = band_radius(30, 0.1)
+    dense = dtw_distance_matrix(series, radius)
+    pairs = DTWPairDistances(series, radius)
+    rows, cols = np.array([2, 8, 0]), np.array([0, 1, 8, 23])
+    assert np.array_equal(pairs.distances(rows, cols), dense[np.ix_(rows, cols)])
+    i, j = np.array([0, 5, 9, 9]), np.array([3, 5, 1, 22])
+    assert np.array_equal(pairs.pairs(i, j), dense[i, j])
+
+
+def test_local_scales_among_every_segment_are_the_self_tuning_scales(blocks_segments, blocks_hmms):
+    """With every other segment a proxy neighbour, the scales and so the scaled similarity
+    are those of motion.hmm.scale_distances."""
+    lengths = [s.n_frames for s in blocks_segments]
+    dense = hmm_distances(blocks_hmms, lengths, n_samples=1, seed=0)
+    pairs = HMMPairDistances(blocks_hmms, lengths, n_samples=1, seed=0)
+    proxy = trajectory_proxy(blocks_segments)
+    n = len(lengths)
+    scales = local_scales(pairs, proxy, 7, candidates=n - 1)
+    source = CandidatePairs(pairs, proxy, scales)
+    every = np.arange(n)
+    assert np.allclose(source.block(every, every), -scale_distances(dense, "self-tuning"))
+    # with fewer proxy neighbours a scale can only be larger (an upper bound of the 7th)
+    fewer = local_scales(pairs, proxy, 7, candidates=8)
+    assert np.all(fewer >= scales - 1e-12)
+
+
+def blobs(n_per: int, centres: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    centre = rng.normal(scale=8.0, size=(centres, 2))
+    return np.concatenate([c + rng.normal(size=(n_per, 2)) for c in centre])
+
+
+def test_leveraged_ap_on_candidate_pairs_with_every_point_a_candidate_is_dense_ap():
+    points = blobs(15, 5, seed=1)
+    distances = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
+    S = -distances
+    np.fill_diagonal(S, 0.0)
+    preference = float(np.median(S[~np.eye(len(S), dtype=bool)]))
+    dense = affinity_propagation(S, preference=preference)
+    source = CandidatePairs(MatrixPairs(distances), points)
+    result, rounds = leveraged_ap_on(source, preference, n_candidates=len(points))
+    assert len(rounds) == 1 and rounds[0].n_candidates == len(points)
+    assert np.array_equal(result.labels, dense.labels)
+    assert np.array_equal(result.exemplars, dense.exemplars)
+    assert result.net_similarity == pytest.approx(dense.net_similarity)
+
+
+def test_big_clusters_refined_by_a_sample_agree_with_the_dense_refinement(monkeypatch):
+    """Clusters above REFINE_MEMBERS pick their exemplar among the members near the proxy
+    mean, judged by a sample: on blobs that is (nearly) the dense answer."""
+    monkeypatch.setattr(candidate_pairs, "REFINE_MEMBERS", 20)
+    monkeypatch.setattr(candidate_pairs, "REFINE_CANDIDATES", 10)
+    monkeypatch.setattr(candidate_pairs, "REFINE_JUDGES", 30)
+    points = blobs(60, 6, seed=2)
+    distances = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
+    S = -distances
+    np.fill_diagonal(S, 0.0)
+    preference = float(np.median(S[~np.eye(len(S), dtype=bool)])) * 4
+    options = dict(n_candidates=80, n_rounds=3, per_cluster=10)
+    on_matrix, _ = leveraged_ap_on(MatrixColumns(S), preference, **options)
+    on_pairs, _ = leveraged_ap_on(
+        CandidatePairs(MatrixPairs(distances), points), preference, **options
+    )
+    assert len(on_pairs.exemplars) == len(on_matrix.exemplars)
+    assert adjusted_rand_score(on_matrix.labels, on_pairs.labels) > 0.95
+    assert on_pairs.net_similarity >= 1.01 * on_matrix.net_similarity  # within 1 % (negative)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(3, 12), st.integers(0, 10_000))
+def test_a_block_is_the_transpose_of_the_swapped_block(n, seed):
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(n, 3))
+    distances = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
+    scales = rng.uniform(0.5, 2.0, n)
+    source = CandidatePairs(MatrixPairs(distances), points, scales)
+    rows, cols = rng.choice(n, 3), rng.choice(n, 4)
+    assert np.allclose(source.block(rows, cols), source.block(cols, rows).T)
+    expected = -distances[np.ix_(rows, cols)] / np.sqrt(np.outer(scales[rows], scales[cols]))
+    expected[rows[:, None] == cols[None, :]] = 0.0
+    assert np.allclose(source.block(rows, cols), expected)
+    assert np.allclose(source.pair_similarities(rows[:3], cols[:3]), np.diag(expected[:, :3]))
+
+
+def test_a_sample_of_candidate_pairs_is_the_dense_similaritys_sample(blocks_segments):
+    model = MODEL_BY_ID["hmm"]
+    fit, compare = model.resolve({})
+    hmms = model.fit(blocks_segments, fit)
+    dense = model.similarity(hmms, blocks_segments, compare)
+    source = model.candidate_pairs(hmms, blocks_segments, compare)
+    similarity = Similarity("hmm", source, blocks_segments, None, ("x",))
+    assert not similarity.dense and len(similarity) == len(blocks_segments)
+    sample = np.array([1, 4, 9, 16, 20])
+    part = similarity.subset(sample)
+    assert part.dense and part.matrix.shape == (5, 5)
+    assert np.allclose(part.unscaled_distances, dense.unscaled_distances[np.ix_(sample, sample)])
+    # the scaling's local scales come from the proxy neighbours: an upper bound of the 7th
+    # nearest, so a scaled distance is at most the dense one
+    assert np.all(-part.matrix <= -dense.matrix[np.ix_(sample, sample)] + 1e-9)

@@ -12,7 +12,8 @@ from assets_defs.partitions import datasets
 from motion.capture import Dataset, duplicate_recordings
 from motion.models import MODEL_IDS, MOTION_MODELS, MotionModel
 from motion.segmentation import Segmentation
-from motion.similarity import Similarity, identical_pairs
+from motion.settings import RESEARCH_SAMPLE, RESEARCH_SEED
+from motion.similarity import Similarity, identical_pairs, research_sample
 from reports.clustering_runs import ClusteringRun
 
 # Partitioned checks are a Dagster preview feature; they are what makes a check load only its
@@ -105,6 +106,22 @@ def fits_as_configured_check(model: MotionModel) -> dg.AssetChecksDefinition:
     return check
 
 
+def research_sample_indices(n: int) -> np.ndarray:
+    """The segments a check of candidate pairs reads: the research sample, or all n."""
+    sample = research_sample(n, RESEARCH_SAMPLE, RESEARCH_SEED)
+    return np.arange(n) if sample is None else sample
+
+
+def checked_matrix(similarity: Similarity) -> tuple[np.ndarray, dict]:
+    """The dense S a check reads, and the metadata saying what it is: S itself, or for
+    candidate pairs the dense S of the research sample (every pair computed)."""
+    if similarity.dense:
+        return similarity.matrix, {}
+    indices = research_sample_indices(len(similarity))
+    note = f"candidate pairs: checked on {len(indices)} of {len(similarity)} segments"
+    return similarity.subset(indices).matrix, {"checked_on": note}
+
+
 def similarity_check(model: str) -> dg.AssetChecksDefinition:
     @dg.asset_check(
         asset=f"{model}_similarity",
@@ -114,7 +131,7 @@ def similarity_check(model: str) -> dg.AssetChecksDefinition:
         description="S is square, symmetric and finite (off the diagonal)",
     )
     def check(similarity: Similarity) -> dg.AssetCheckResult:
-        S = similarity.matrix
+        S, sampled = checked_matrix(similarity)
         off = S[~np.eye(len(S), dtype=bool)]
         finite = bool(np.isfinite(off).all())
         symmetric = bool(S.shape[0] == S.shape[1] and np.allclose(S, S.T, equal_nan=True))
@@ -124,6 +141,7 @@ def similarity_check(model: str) -> dg.AssetChecksDefinition:
                 "finite": finite,
                 "symmetric": symmetric,
                 "max_asymmetry": float(np.nanmax(np.abs(S - S.T))) if S.size else 0.0,
+                **sampled,
             },
         )
 
@@ -139,14 +157,18 @@ def identical_segments_check(model: str) -> dg.AssetChecksDefinition:
         "messages; the exemplar refinement keeps the first in segment order)",
     )
     def check(similarity: Similarity) -> dg.AssetCheckResult:
-        pairs = identical_pairs(similarity.matrix)
+        S, sampled = checked_matrix(similarity)
+        pairs = identical_pairs(S)
         ids = similarity.segment_ids
+        if sampled:  # the pairs' indices are the sample's
+            ids = [ids[i] for i in research_sample_indices(len(similarity))]
         return dg.AssetCheckResult(
             passed=not pairs,
             severity=dg.AssetCheckSeverity.WARN,
             metadata={
                 "identical_pairs": len(pairs),
                 "first_pairs": ", ".join(f"{ids[i]}={ids[j]}" for i, j in pairs[:20]) or "none",
+                **sampled,
             },
         )
 

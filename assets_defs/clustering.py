@@ -20,6 +20,7 @@ from assets_defs.partitions import datasets
 from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
+from motion.candidate_pairs import pairs_preference
 from motion.evaluation import scores
 from motion.leveraged_ap import MatrixColumns, leveraged_ap_on, matrix_preference
 from motion.memory import (
@@ -91,7 +92,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     segments that are new start from zero: incremental AP); leveraged AP
     (:func:`run_leveraged_ap`) when dense AP's arrays exceed the memory budget."""
     similarity = inputs.similarity
-    if not fits("ap", len(similarity)):
+    if not similarity.dense or not fits("ap", len(similarity)):
         return run_leveraged_ap(context, config, inputs)
     ap = config.settings(APSettings, similarity, inputs.model)
     options = ap.params()
@@ -167,16 +168,18 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
 def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     """Leveraged AP (:func:`motion.leveraged_ap.leveraged_ap_on`) on the columns of the
     similarity, for a data set whose dense AP (four n x n float64 arrays) exceeds the memory
-    budget: LEVERAGED_CANDIDATES candidate exemplars in the first round, then
-    LEVERAGED_PER_CLUSTER per cluster found, as many as the budget allows; the preference from
-    the similarity without an n x n copy (``"silhouette"``: chosen on the research sample).
-    Says so in the log, the params (``ap_engine``: leveraged) and the note. No warm start: the
-    saved messages are dense AP's."""
+    budget, or whose similarity holds candidate pairs (:mod:`motion.candidate_pairs`, the
+    columns computed as they are asked for): LEVERAGED_CANDIDATES candidate exemplars in the
+    first round, then LEVERAGED_PER_CLUSTER per cluster found, as many as the budget allows;
+    the preference from the similarity without an n x n copy (of candidate pairs: of
+    MEDIAN_PAIRS random pairs; ``"silhouette"``: chosen on the research sample). Says so in the
+    log, the params (``ap_engine``: leveraged) and the note. No warm start: the saved messages
+    are dense AP's."""
     similarity = inputs.similarity
     ap = config.settings(APSettings, similarity, inputs.model)
     n, step = len(similarity), f"ap_{inputs.model}"
     try:
-        cap = leveraged_candidates_cap(step, n)
+        cap = leveraged_candidates_cap(step, n, dense_beside=similarity.dense)
     except MemoryBudgetError as error:
         raise dg.Failure(description=str(error)) from None
     S = similarity.matrix
@@ -185,7 +188,10 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     preference = ap.preference
     if preference == "silhouette":
         sample = research_sample(n, RESEARCH_SAMPLE, RESEARCH_SEED)
-        sampled = S if sample is None else S[np.ix_(sample, sample)]
+        if similarity.dense:
+            sampled = S if sample is None else S[np.ix_(sample, sample)]
+        else:
+            sampled = similarity.subset(np.arange(n) if sample is None else sample).matrix
         preference, choice = numeric_preference(np.asarray(sampled, dtype=float), preference)
         chosen = "none qualifies, the median" if choice is None else f"{choice.preference:.4g}"
         where = (
@@ -194,15 +200,25 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             else f"a seeded sample of {RESEARCH_SAMPLE} of {n} segments"
         )
         context.log.info(f"preference 'silhouette' chosen on {where}: {chosen}")
-    value = matrix_preference(S, preference, seed=LEVERAGED_SEED)
-    dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
+    if similarity.dense:
+        value = matrix_preference(S, preference, seed=LEVERAGED_SEED)
+        dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
+        why = (
+            f"dense AP at n = {n:,} needs about {dense}, over the memory budget of "
+            f"{size_text(memory_budget())} per step"
+        )
+        source = MatrixColumns(S)
+    else:
+        value = pairs_preference(S, preference, seed=LEVERAGED_SEED)
+        why = f"{inputs.model}_similarity holds candidate pairs (n = {n:,})"
+        source = S
     context.log.info(
-        f"dense AP at n = {n:,} needs about {dense}, over the memory budget of "
-        f"{size_text(memory_budget())} per step: leveraged AP instead, at least "
-        f"{LEVERAGED_PER_CLUSTER} candidate exemplars per cluster, at most {cap:,} (the budget)"
+        f"{why}: leveraged AP instead, at least {LEVERAGED_PER_CLUSTER} candidate exemplars "
+        f"per cluster, at most {cap:,} (the budget)"
     )
+    start = time.perf_counter()
     result, rounds = leveraged_ap_on(
-        MatrixColumns(S),
+        source,
         value,
         n_candidates=min(LEVERAGED_CANDIDATES, cap),
         n_rounds=LEVERAGED_ROUNDS,
@@ -213,6 +229,9 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     )
     candidates = max(r.n_candidates for r in rounds)
     note = f"leveraged AP ({candidates:,} candidates, {len(rounds)} rounds)"
+    if not similarity.dense:
+        note += " on candidate pairs"
+    context.log.info(f"{note} in {time.perf_counter() - start:.1f} s")
     context.log.info(
         f"{note}: candidates and exemplars per round "
         + ", ".join(f"{r.n_candidates}/{r.n_exemplars}" for r in rounds)
@@ -365,6 +384,12 @@ def clustering_asset(
         kind = "hac" if algorithm.startswith("hac") else algorithm
         # over the memory budget AP switches to leveraged AP (run_ap), a baseline is skipped
         too_big = None if name == "ap" else over_budget(f"{name}_{model}", kind, len(similarity))
+        if name != "ap" and not similarity.dense:
+            too_big = (
+                f"{name}_{model} needs every pair of the similarity, and {model}_similarity at "
+                f"n = {len(similarity):,} holds candidate pairs (its config's pairs 'all' makes "
+                "the dense one)"
+            )
         inputs = Inputs(similarity, ap_run.get("ap_run"), ap_messages if name == "ap" else None)
         tags = {
             "model": model,

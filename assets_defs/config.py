@@ -115,11 +115,46 @@ class DistanceFields(dg.Config):
     )
 
 
+class Pairs(enum.Enum):
+    """Which pairs a similarity with candidate pairs computes (see :class:`CandidatePairFields`)."""
+
+    auto = "auto"
+    all = "all"
+    candidates = "candidates"
+
+
+class CandidatePairFields(dg.Config):
+    """Which pairs of a model with candidate pairs (``MotionModel.candidate_pairs``) its
+    similarity computes: not a setting of S, whose values are the same either way."""
+
+    pairs: Pairs = Field(
+        default=Pairs.auto,
+        description="'all': the dense n x n similarity; 'candidates': only the pairs the "
+        "clusterings ask for (AP's candidate exemplars, samples; the baselines that need every "
+        "pair are skipped); 'auto': all while the dense similarity fits the memory budget",
+    )
+
+
+class DistanceAndPairFields(DistanceFields, CandidatePairFields):
+    """Both of the above."""
+
+
+def pairs_choice(config) -> str:
+    """The ``pairs`` of a similarity's config: "auto", "all" or "candidates" ("all" for a
+    model without candidate pairs)."""
+    return Pairs(getattr(config, "pairs", Pairs.all)).value
+
+
 def model_configs(model) -> tuple[type[SettingsConfig], type[SettingsConfig]]:
     """The configs of a motion model's ``<id>_models`` and ``<id>_similarity`` assets, from its
     fit and similarity settings classes (:class:`motion.models.MotionModel`); the similarity's
-    has ``scheduler_address`` too when the model distributes its distances."""
-    base = DistanceFields if model.distributes else dg.Config
+    has ``scheduler_address`` too when the model distributes its distances, and ``pairs`` when
+    it has candidate pairs."""
+    pairs = model.candidate_pairs is not None
+    if model.distributes:
+        base = DistanceAndPairFields if pairs else DistanceFields
+    else:
+        base = CandidatePairFields if pairs else dg.Config
     return _config_of(model.fit_settings), _config_of(model.similarity_settings, base)
 
 
@@ -197,7 +232,9 @@ def research_subset(context, config: ResearchFields, similarity: Similarity) -> 
     n, at_most, seed = len(similarity), config.research_sample, config.research_seed
     indices = research_sample(n, at_most, seed)
     if indices is None:
-        return ResearchSubset(similarity, None, "", seed)
+        # candidate pairs: every pair of the few segments, computed here
+        whole = similarity if similarity.dense else similarity.subset(np.arange(n))
+        return ResearchSubset(whole, None, "", seed)
     note = (
         f"on a seeded sample of {at_most} of {n} segments (research_sample {at_most}, seed "
         f"{seed}): above that size this asset's cost grows too fast for every segment"

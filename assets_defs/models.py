@@ -7,9 +7,11 @@ import time
 import dagster as dg
 import numpy as np
 
-from assets_defs.config import check_memory, model_configs
+from assets_defs.config import check_memory, model_configs, pairs_choice
 from assets_defs.partitions import datasets
+from motion.candidate_pairs import MEDIAN_PAIRS
 from motion.capture import Dataset
+from motion.memory import over_budget
 from motion.models import MotionModel
 from motion.segmentation import Segmentation
 from motion.settings import Settings
@@ -90,6 +92,35 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
         models,
     ) -> Similarity:
         settings = config.settings(model.similarity_settings, capture, model.id)
+        fit_settings = _fit_settings(
+            model, models, config.settings(model.fit_settings, capture, model.id)
+        )
+        if _candidate_pairs(context, model, pairs_choice(config), len(segments)):
+            start = time.perf_counter()
+            source = model.candidate_pairs(models, segments, settings, context.log.info)
+            sampled = -source.random_pairs(MEDIAN_PAIRS, seed=0)
+            context.add_output_metadata(
+                {
+                    "n": len(segments),
+                    "pairs": "candidates",
+                    "seconds": round(time.perf_counter() - start, 3),
+                    # of random pairs: there is no matrix of all of them
+                    "distance_median": round(float(np.median(sampled)), 5),
+                    "distance_max_of_sampled_pairs": round(float(sampled.max()), 5),
+                    "sampled_pairs": len(sampled),
+                    **settings.params(),
+                }
+            )
+            return Similarity(
+                model=model.id,
+                matrix=source,
+                segments=segments,
+                features=None,
+                channels=capture.channels,
+                fit=fit_settings,
+                compare=settings,
+                defaults=capture.defaults,
+            )
         check_memory(f"{model.id}_similarity", "similarity", len(segments))
         start = time.perf_counter()
         if model.distributes:
@@ -120,20 +151,35 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
                 **settings.params(),
             }
         )
-        fit_settings = config.settings(model.fit_settings, capture, model.id)
         return Similarity(
             model=model.id,
             matrix=S,
             segments=segments,
             features=found.features,
             channels=capture.channels,
-            fit=_fit_settings(model, models, fit_settings),
+            fit=fit_settings,
             compare=settings,
             defaults=capture.defaults,
             unscaled_distances=found.unscaled_distances,
         )
 
     return similarity
+
+
+def _candidate_pairs(context, model: MotionModel, choice: str, n: int) -> bool:
+    """Whether ``model``'s similarity on ``n`` segments computes candidate pairs only: asked
+    for (``pairs`` "candidates"), or "auto" and the dense similarity over the memory budget
+    (logged with the reason). "all", or a model without candidate pairs: the dense one (which
+    stops over the budget)."""
+    if model.candidate_pairs is None or choice == "all":
+        return False
+    if choice == "candidates":
+        context.log.info(f"{model.id}_similarity: candidate pairs (pairs 'candidates')")
+        return True
+    too_big = over_budget(f"{model.id}_similarity", "similarity", n)
+    if too_big is not None:
+        context.log.info(f"{too_big}: candidate pairs instead, computed as they are asked for")
+    return too_big is not None
 
 
 def _fit_settings(model: MotionModel, models, settings: Settings) -> Settings:

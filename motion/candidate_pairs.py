@@ -242,3 +242,14 @@ def trajectory_proxy(segments, n_frames: int = PROXY_FRAMES) -> np.ndarray:
     return np.stack(
         [standardised_trajectory(s.values, standardiser, n_frames).ravel() for s in segments]
     )
+
+
+def pairs_preference(source: CandidatePairs, preference, seed: int = 0) -> float:
+    """One preference for every point of candidate pairs: a number as it is; ``"median"`` (or
+    ``"min"``) the median (the smallest) of the similarities of MEDIAN_PAIRS random pairs."""
+    if isinstance(preference, str):
+        key = preference.strip().lower()
+        if key in ("median", "min"):
+            sampled = source.random_pairs(MEDIAN_PAIRS, seed)
+            return float(np.median(sampled) if key == "median" else sampled.min())
+    return float(preference)

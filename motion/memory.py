@@ -67,11 +67,29 @@ def fits(kind: str, n: int, budget: int | None = None) -> bool:
 LEVERAGED_BYTES = 3 * 4
 
 
-def leveraged_candidates_cap(step: str, n: int, budget: int | None = None) -> int:
+# ... on candidate pairs (no dense similarity beside): and the float64 distances of a block of
+# rows of the columns being computed
+LEVERAGED_PAIR_BYTES = LEVERAGED_BYTES + 8
+
+
+def leveraged_candidates_cap(
+    step: str, n: int, budget: int | None = None, dense_beside: bool = True
+) -> int:
     """The most candidate exemplars leveraged AP on ``n`` segments may take within ``budget``
     bytes (default :func:`memory_budget`) beside the dense similarity it reads (one n x n
-    float64 array): three (n, m) float32 arrays. :class:`MemoryBudgetError` below 2."""
+    float64 array): three (n, m) float32 arrays. ``dense_beside`` False: on candidate pairs,
+    no dense similarity, LEVERAGED_PAIR_BYTES per segment and column. :class:`MemoryBudgetError`
+    below 2."""
     budget = memory_budget() if budget is None else budget
+    if not dense_beside:
+        cap = budget // (LEVERAGED_PAIR_BYTES * n)
+        if cap < 2:
+            raise MemoryBudgetError(
+                f"{step} at n = {n:,} segments: leveraged AP needs at least two candidate "
+                f"columns ({size_text(2 * LEVERAGED_PAIR_BYTES * n)}), more than the memory "
+                f"budget of {size_text(budget)} per step (MOTION_MEMORY_BUDGET_GB): not started"
+            )
+        return int(min(cap, n))
     cap = (budget - dense_bytes(n, 1.0)) // (LEVERAGED_BYTES * n)
     if cap < 2:
         raise MemoryBudgetError(

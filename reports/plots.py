@@ -14,6 +14,8 @@ import pandas as pd  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.ticker import FixedLocator, MaxNLocator  # noqa: E402
 
+from motion.candidate_pairs import CandidatePairs  # noqa: E402
+
 MAX_CLUSTERS_SHOWN = 12
 
 
@@ -41,8 +43,9 @@ def confusion_heatmap(table: pd.DataFrame, title: str):
 HEATMAP_SEGMENTS = 1000  # at most this many rows and columns in a similarity heatmap
 
 
-def similarity_by_cluster(S: np.ndarray, labels: np.ndarray, title: str):
-    """The similarity matrix with points ordered by cluster, cluster borders drawn; above
+def similarity_by_cluster(S: np.ndarray | CandidatePairs, labels: np.ndarray, title: str):
+    """The similarity matrix with points ordered by cluster, cluster borders drawn (of
+    candidate pairs: the shown pairs computed); above
     HEATMAP_SEGMENTS segments one in every k of that order (a figure has no more pixels, and the
     reordered copy of all n x n would cost 8 n^2 bytes)."""
     order = np.argsort(labels, kind="stable")
@@ -51,7 +54,8 @@ def similarity_by_cluster(S: np.ndarray, labels: np.ndarray, title: str):
         order = order[::step]
         title = f"{title} (one segment in {step})"
     fig, ax = plt.subplots(figsize=(4.2, 3.6))
-    image = ax.imshow(S[np.ix_(order, order)], cmap="viridis")
+    shown = S.block(order, order) if isinstance(S, CandidatePairs) else S[np.ix_(order, order)]
+    image = ax.imshow(shown, cmap="viridis")
     fig.colorbar(image, ax=ax, label="similarity")
     for edge in np.flatnonzero(np.diff(labels[order])) + 0.5:
         ax.axhline(edge, color="white", lw=0.8)

@@ -99,6 +99,12 @@ def fit_fusion(
         similarity = upstream[component]
         if similarity.segment_ids != ids:
             raise ValueError(f"{component}_similarity holds other segments than `segments`")
+        if not similarity.dense:
+            raise ValueError(
+                f"{component}_similarity holds candidate pairs (n = {len(similarity):,}), and "
+                "the fused model needs every pair of its components: materialize it with pairs "
+                "'all' (if the dense similarity fits the memory budget)"
+            )
         distances = -np.asarray(similarity.matrix, dtype=float)
         np.fill_diagonal(distances, 0.0)
         parts.append(distances)

@@ -1,0 +1,118 @@
+"""A similarity of candidate pairs through the whole branch of a model: AP runs leveraged on
+the columns it asks for, the baselines that need every pair are skipped with their reason, the
+research assets and the checks run on a dense sample, the library builds; ``pairs`` 'auto'
+takes candidate pairs when the dense similarity does not fit the memory budget. On blocks (24
+segments) with every candidate, the AP answer is the dense run's."""
+
+import dagster as dg
+import numpy as np
+import pytest
+from sklearn.metrics import adjusted_rand_score
+
+from assets_defs.capture import capture
+from assets_defs.checks import CHECKS
+from assets_defs.segments import segments
+from motion.models import MODEL_BY_ID
+from pipelines.definitions import model_assets
+from tests.conftest import nested_runs, throwaway_resources
+
+
+def run_branch(tmp_path, model: str, pairs: str | None, selection=None):
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    config = {} if pairs is None else {f"{model}_similarity": {"config": {"pairs": pairs}}}
+    result = dg.materialize(
+        [
+            capture,
+            segments,
+            *model_assets(MODEL_BY_ID[model]),
+            # the similarity's checks (built once, at import, where their warning is filtered)
+            *(
+                c
+                for c in CHECKS
+                if {k.asset_key.path[0] for k in c.check_keys} == {f"{model}_similarity"}
+            ),
+        ],
+        selection=selection,
+        partition_key="blocks",
+        resources=throwaway_resources(tmp_path),
+        instance=instance,
+        run_config={"ops": config},
+        raise_on_error=False,
+    )
+    return result, instance
+
+
+def test_the_hmm_branch_on_candidate_pairs(tmp_path):
+    dense, _ = run_branch(tmp_path / "dense", "hmm", None, "*ap_hmm")
+    result, instance = run_branch(tmp_path / "pairs", "hmm", "candidates")
+    assert result.success
+    similarity = result.output_for_node("hmm_similarity")
+    assert not similarity.dense
+    ap = result.output_for_node("ap_hmm")
+    assert ap.params["ap_engine"] == "leveraged"
+    assert ap.details["note"].endswith("on candidate pairs")
+    reference = dense.output_for_node("ap_hmm")
+    # every segment a candidate (24 < 1,000): the dense answer, up to the local scales (taken
+    # among each segment's 30 proxy neighbours: all 23 others here, so the same)
+    assert adjusted_rand_score(reference.labels, ap.labels) == 1.0
+    assert ap.params["preference_value"] != reference.params["preference_value"]  # sampled
+    for baseline in ("hac_single", "hac_average", "kmedoids", "spectral"):
+        run = result.output_for_node(f"{baseline}_hmm")
+        assert run.n_clusters == 0
+        assert "hmm_similarity at n = 24 holds candidate pairs" in run.details["note"]
+    table = result.output_for_node("evaluation_hmm").set_index("algorithm")
+    assert table.loc["ap", "note"].startswith("leveraged AP")
+    assert table.loc["kmedoids", "note"].startswith("skipped: kmedoids_hmm needs every pair")
+    experiments = result.output_for_node("experiments_hmm")
+    assert set(experiments.rows["features"]) == {"hmm, self-tuning", "hmm, none"}
+    assert len(result.output_for_node("motion_library_hmm").entries) == ap.n_clusters
+    checks = {e.check_name: e for e in result.get_asset_check_evaluations()}
+    symmetric = checks["hmm_similarity_is_symmetric_and_finite"]
+    assert symmetric.passed
+    assert symmetric.metadata["checked_on"].value.startswith("candidate pairs: checked on 24")
+    logged = nested_runs(f"sqlite:///{tmp_path / 'pairs' / 'mlflow.db'}")
+    row = logged[logged["tags.algorithm"] == "ap"].iloc[0]
+    assert row["params.ap_engine"] == "leveraged"
+    messages = [record.message for record in instance.all_logs(result.run_id)]
+    assert any("hmm_similarity: candidate pairs (pairs 'candidates')" in m for m in messages)
+
+
+def test_pairs_auto_takes_candidate_pairs_over_the_budget(tmp_path, monkeypatch):
+    """8 kB: the dense DTW similarity (9 kB) does not fit, so 'auto' computes candidate pairs;
+    leveraged AP takes 16 candidate columns (8,000 // (20 x 24)), the budget's cap."""
+    monkeypatch.setenv("MOTION_MEMORY_BUDGET_GB", str(8_000 / 2**30))
+    result, instance = run_branch(tmp_path, "dtw", None, "*ap_dtw")
+    assert result.success
+    assert not result.output_for_node("dtw_similarity").dense
+    ap = result.output_for_node("ap_dtw")
+    assert ap.params["leveraged_candidates"] == 16
+    messages = [record.message for record in instance.all_logs(result.run_id)]
+    assert any(
+        "dtw_similarity at n = 24 segments needs about 9.0 kB" in m
+        and "candidate pairs instead" in m
+        for m in messages
+    )
+    # and 'all' keeps the dense similarity, which then stops in one line
+    stopped, _ = run_branch(tmp_path / "all", "dtw", "all", "*dtw_similarity")
+    assert not stopped.success
+    [failure] = stopped.get_step_failure_events()
+    assert "needs about 9.0 kB" in str(failure.step_failure_data.error)
+
+
+def test_the_fused_model_refuses_candidate_pairs_by_name(blocks):
+    from motion.candidate_pairs import CandidatePairs, MatrixPairs
+    from motion.models.fused import fit_fusion
+    from motion.segmentation import segment_dataset
+    from motion.settings import FusedSettings
+    from motion.similarity import Similarity
+    from tests.motion.test_models import settings_for
+
+    found = segment_dataset(blocks, settings_for(blocks))
+    n = len(found)
+    dense = Similarity("dmp", -np.ones((n, n)), found, None, ())
+    pairs = CandidatePairs(MatrixPairs(np.ones((n, n))), np.zeros((n, 1)))
+    upstream = {c: dense for c in ("dmp", "trajectory", "dtw")}
+    upstream["hmm"] = Similarity("hmm", pairs, found, None, ())
+    with pytest.raises(ValueError, match=r"hmm_similarity holds candidate pairs \(n = 24\)"):
+        fit_fusion(found, FusedSettings(), upstream=upstream)

@@ -36,7 +36,11 @@ from sklearn.neighbors import NearestNeighbors
 
 from motion.trajectory import Standardiser, standardised_trajectory
 
-PROXY_NEIGHBOURS = 30  # each segment's nearest by the proxy, for the local scales
+PROXY_NEIGHBOURS = (
+    30  # each segment's nearest by the proxy: where the nearest-neighbour search starts
+)
+DESCENT_NEIGHBOURS = 20  # neighbours per segment in the search's rounds
+DESCENT_ROUNDS = 6  # rounds of the search (NN-descent; it stops when one finds no new pair)
 REFINE_MEMBERS = 100  # clusters up to this size are refined exactly
 REFINE_CANDIDATES = 30  # bigger ones: their exemplar and this many members near the mean
 REFINE_JUDGES = 200  # ... judged by this many random members
@@ -85,6 +89,8 @@ class CandidatePairs:
         self.n = pairs.n
         self._index: NearestNeighbors | None = None
         self._exemplars: tuple[np.ndarray, np.ndarray] | None = None  # the last exemplars' S
+        self._columns: tuple[np.ndarray, np.ndarray] | None = None  # the last columns' S
+        self.computed_columns = 0  # columns computed (not copied) so far
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -92,7 +98,7 @@ class CandidatePairs:
 
     def __getstate__(self) -> dict:
         # the caches are rebuilt where the value is read
-        return {**self.__dict__, "_index": None, "_exemplars": None}
+        return {**self.__dict__, "_index": None, "_exemplars": None, "_columns": None}
 
     # -- distances and similarities --------------------------------------------------------
 
@@ -132,7 +138,28 @@ class CandidatePairs:
     # -- the ColumnSource of leveraged AP --------------------------------------------------
 
     def columns(self, columns: np.ndarray, dtype) -> np.ndarray:
+        """The (n, m) similarities to ``columns`` (increasing). The columns the previous call
+        computed are copied, not computed again: leveraged AP's rounds share most of their
+        candidates (the exemplars and the points near them). It keeps that previous (n, m)
+        array until the next call, when AP's messages of the round before are already gone."""
         columns = np.asarray(columns, int)
+        S = np.empty((self.n, len(columns)), dtype)
+        todo = np.ones(len(columns), dtype=bool)
+        if self._columns is not None and self._columns[1].dtype == dtype:
+            known, values = self._columns
+            where = np.minimum(np.searchsorted(known, columns), len(known) - 1)
+            todo = known[where] != columns
+            S[:, ~todo] = values[:, where[~todo]]
+        self._columns = None  # the previous array goes before the next block is computed
+        fresh = columns[todo]
+        if len(fresh):
+            S[:, todo] = self._computed(fresh, dtype)
+        self._columns = (columns, S)
+        self.computed_columns += len(fresh)
+        return S
+
+    def _computed(self, columns: np.ndarray, dtype) -> np.ndarray:
+        """The (n, m) similarities to ``columns``, computed in blocks of rows."""
         S = np.empty((self.n, len(columns)), dtype)
         for start in range(0, self.n, ROWS_PER_BLOCK):
             rows = np.arange(start, min(self.n, start + ROWS_PER_BLOCK))
@@ -176,7 +203,7 @@ class CandidatePairs:
         """The (n, K) float64 similarities to ``exemplars`` (kept for the next call with the
         same exemplars: the relabelling, then the net similarity, read them)."""
         if self._exemplars is None or not np.array_equal(self._exemplars[0], exemplars):
-            self._exemplars = (exemplars.copy(), self.columns(exemplars, np.float64))
+            self._exemplars = (exemplars.copy(), self._computed(exemplars, np.float64))
         return self._exemplars[1]
 
     def _nearest_exemplar(self, exemplars: np.ndarray, preference: float) -> np.ndarray:
@@ -193,32 +220,85 @@ class CandidatePairs:
             centre = self.proxy[members].mean(axis=0)
             near = members[np.argsort(((self.proxy[members] - centre) ** 2).sum(axis=1))]
             candidates = np.unique(np.concatenate([[exemplar], near[:REFINE_CANDIDATES]]))
-            judges = np.sort(rng.choice(members, REFINE_JUDGES, replace=False))
+            judges = np.sort(rng.choice(members, min(REFINE_JUDGES, len(members)), replace=False))
         block = self.block(judges, candidates)
         block[judges[:, None] == candidates[None, :]] = preference
         return int(candidates[np.argmax(block.sum(axis=0))])
 
 
 def local_scales(
-    pairs: PairDistances, proxy: np.ndarray, neighbour: int, candidates: int = PROXY_NEIGHBOURS
+    pairs: PairDistances,
+    proxy: np.ndarray,
+    neighbour: int,
+    candidates: int = PROXY_NEIGHBOURS,
+    rounds: int = DESCENT_ROUNDS,
 ) -> np.ndarray:
-    """(n,) each segment's distance to its ``neighbour``-th nearest other segment, looked for
-    among its ``candidates`` nearest by the ``proxy`` (n, p) (see the module docstring). As
+    """(n,) each segment's distance to its ``neighbour``-th nearest other segment, as found by
+    :func:`nearest_by_distance` (see the module docstring). As
     :func:`motion.hmm.scale_distances`: a scale of 0 (a duplicate) becomes the smallest
     positive one."""
-    n = pairs.n
-    candidates = min(max(candidates, neighbour), n - 1)
-    neighbour = min(neighbour, n - 1)
-    _, found = NearestNeighbors().fit(proxy).kneighbors(proxy, candidates + 1)
-    rows = np.repeat(np.arange(n), candidates + 1)
-    cols = found.ravel()
-    others = rows != cols
-    distances = np.full((n, candidates + 1), np.inf)
-    distances.ravel()[others] = np.maximum(pairs.pairs(rows[others], cols[others]), 0.0)
-    scales = np.sort(distances, axis=1)[:, neighbour - 1]  # itself is inf: left out
+    neighbour = min(neighbour, pairs.n - 1)
+    _, distances = nearest_by_distance(pairs, proxy, neighbour, candidates, rounds)
+    scales = distances[:, neighbour - 1]
     positive = scales[scales > 0]
     floor = positive.min() if positive.size else 1.0
     return np.where(scales > 0, scales, floor)
+
+
+def nearest_by_distance(
+    pairs: PairDistances,
+    proxy: np.ndarray,
+    k: int,
+    candidates: int = PROXY_NEIGHBOURS,
+    rounds: int = DESCENT_ROUNDS,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each segment's ``k`` nearest other segments by the distance of ``pairs``, without all
+    n² of them: (indices (n, K), distances (n, K)) in increasing distance, K = max(k,
+    DESCENT_NEIGHBOURS) (at most n - 1).
+
+    The start: each segment's ``candidates`` nearest by the ``proxy`` (n, p), at their exact
+    distances. Then ``rounds`` rounds of NN-descent (Dong, Charikar & Li 2011): each segment
+    is compared with its neighbours' neighbours, and a pair found close enters the lists of
+    both segments. A round costs at most n K² distances; a pair is computed once."""
+    n = pairs.n
+    width = min(max(k, DESCENT_NEIGHBOURS), n - 1)
+    start = min(max(candidates, width), n - 1)
+    _, found = NearestNeighbors().fit(proxy).kneighbors(proxy, start + 1)
+    rows, cols = np.repeat(np.arange(n), start + 1), found.ravel()
+    seen = np.zeros(0, dtype=np.int64)  # the pairs computed, as codes min * n + max
+    indices = np.zeros((n, 0), dtype=int)
+    distances = np.zeros((n, 0))
+    for _ in range(rounds + 1):
+        a, b = np.minimum(rows, cols), np.maximum(rows, cols)
+        codes = np.setdiff1d(np.unique(a[a != b] * n + b[a != b]), seen, assume_unique=True)
+        if not len(codes):
+            break
+        seen = np.union1d(seen, codes)
+        a, b = codes // n, codes % n
+        d = np.maximum(pairs.pairs(a, b), 0.0)
+        indices, distances = _merged(indices, distances, a, b, d, width)
+        # next: each segment against its neighbours' neighbours
+        rows = np.repeat(np.arange(n), width * width)
+        cols = indices[indices].reshape(n, -1).ravel()
+    return indices, distances
+
+
+def _merged(indices, distances, a, b, d, width):
+    """The neighbour lists (n, width) of ``indices``/``distances`` with the new pairs (a, b)
+    at distance d entered into both segments' lists, the nearest kept."""
+    n = len(indices)
+    rows = np.concatenate([np.repeat(np.arange(n), indices.shape[1]), a, b])
+    cols = np.concatenate([indices.ravel(), b, a])
+    values = np.concatenate([distances.ravel(), d, d])
+    order = np.lexsort((values, rows))
+    rows, cols, values = rows[order], cols[order], values[order]
+    rank = np.arange(len(rows)) - np.searchsorted(rows, rows)  # place within its row
+    keep = rank < width
+    merged = np.empty((n, width), dtype=int)
+    nearest = np.empty((n, width))
+    merged[rows[keep], rank[keep]] = cols[keep]
+    nearest[rows[keep], rank[keep]] = values[keep]
+    return merged, nearest
 
 
 class MatrixPairs:

@@ -97,12 +97,14 @@ def test_leveraged_ap_on_candidate_pairs_with_every_point_a_candidate_is_dense_a
     assert result.net_similarity == pytest.approx(dense.net_similarity)
 
 
-def test_big_clusters_refined_by_a_sample_agree_with_the_dense_refinement(monkeypatch):
+@pytest.mark.parametrize("judges", [30, 100])  # fewer than a cluster's members, or more
+def test_big_clusters_refined_by_a_sample_agree_with_the_dense_refinement(monkeypatch, judges):
     """Clusters above REFINE_MEMBERS pick their exemplar among the members near the proxy
-    mean, judged by a sample: on blobs that is (nearly) the dense answer."""
+    mean, judged by a sample (all members when there are fewer): on blobs that is (nearly)
+    the dense answer."""
     monkeypatch.setattr(candidate_pairs, "REFINE_MEMBERS", 20)
     monkeypatch.setattr(candidate_pairs, "REFINE_CANDIDATES", 10)
-    monkeypatch.setattr(candidate_pairs, "REFINE_JUDGES", 30)
+    monkeypatch.setattr(candidate_pairs, "REFINE_JUDGES", judges)
     points = blobs(60, 6, seed=2)
     distances = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
     S = -distances
@@ -149,3 +151,26 @@ def test_a_sample_of_candidate_pairs_is_the_dense_similaritys_sample(blocks_segm
     # the scaling's local scales come from the proxy neighbours: an upper bound of the 7th
     # nearest, so a scaled distance is at most the dense one
     assert np.all(-part.matrix <= -dense.matrix[np.ix_(sample, sample)] + 1e-9)
+
+
+def test_columns_shared_by_rounds_are_copied_not_computed_again():
+    """Leveraged AP's rounds share most candidates: the source computes each column once per
+    run of rounds, with the same answer as computing every round's columns afresh."""
+
+    class Afresh(CandidatePairs):
+        def columns(self, columns, dtype):
+            self._columns = None
+            return super().columns(columns, dtype)
+
+    points = blobs(40, 6, seed=3)
+    distances = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
+    preference = -float(np.median(distances))
+    options = dict(n_candidates=60, n_rounds=4, per_cluster=10)
+    shared = CandidatePairs(MatrixPairs(distances), points)
+    afresh = Afresh(MatrixPairs(distances), points)
+    result, rounds = leveraged_ap_on(shared, preference, **options)
+    reference, _ = leveraged_ap_on(afresh, preference, **options)
+    assert np.array_equal(result.labels, reference.labels)
+    assert result.net_similarity == reference.net_similarity
+    assert afresh.computed_columns == sum(r.n_candidates for r in rounds)
+    assert shared.computed_columns < afresh.computed_columns

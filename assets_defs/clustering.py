@@ -309,9 +309,11 @@ def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
         n_clusters = cut_at(config, inputs)
         chosen = config.settings(baseline.settings, inputs.similarity, inputs.model)
         settings = chosen.params()
-        given = algorithms.Inputs.from_similarity(
-            inputs.similarity.matrix, inputs.similarity.features
-        )
+        similarity = inputs.similarity
+        if similarity.dense:
+            given = algorithms.Inputs.from_similarity(similarity.matrix, similarity.features)
+        else:  # candidate pairs: only K-means runs, on the features (_reads_features_only)
+            given = algorithms.Inputs(None, similarity.features)
         clustering = baseline.cluster(given, n_clusters, chosen)
         truth = inputs.similarity.true_labels
         params, details, metrics = {"n_clusters": n_clusters, **settings}, {}, {}
@@ -384,7 +386,9 @@ def clustering_asset(
         kind = "hac" if algorithm.startswith("hac") else algorithm
         # over the memory budget AP switches to leveraged AP (run_ap), a baseline is skipped
         too_big = None if name == "ap" else over_budget(f"{name}_{model}", kind, len(similarity))
-        if name != "ap" and not similarity.dense:
+        if not similarity.dense and _reads_features_only(algorithm, similarity):
+            too_big = None  # K-means on the feature vectors: no dense matrix
+        elif name != "ap" and not similarity.dense:
             too_big = (
                 f"{name}_{model} needs every pair of the similarity, and {model}_similarity at "
                 f"n = {len(similarity):,} holds candidate pairs (its config's pairs 'all' makes "
@@ -448,6 +452,12 @@ def clustering_asset(
             )
 
     return clustering
+
+
+def _reads_features_only(algorithm: str, similarity: Similarity) -> bool:
+    """Whether the clustering ``algorithm`` reads only the similarity's feature vectors (so it
+    runs on candidate pairs): K-means, where the model has the vectors."""
+    return algorithm == "kmeans" and similarity.features is not None
 
 
 def clustering_assets(model: str, has_features: bool) -> list[dg.AssetsDefinition]:

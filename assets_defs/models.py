@@ -115,7 +115,7 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
                 model=model.id,
                 matrix=source,
                 segments=segments,
-                features=None,
+                features=source.features,
                 channels=capture.channels,
                 fit=fit_settings,
                 compare=settings,

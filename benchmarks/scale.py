@@ -35,8 +35,21 @@ RESULTS = Path(__file__).parent / "results" / "scale.md"
 TIME = "/usr/bin/time"  # GNU time: the peak RSS of the command's process
 
 
-def run_size(segments: int, deadline: float) -> dict:
-    """One run of every asset on ``segments`` (a multiple of 24) blocks segments."""
+def branch_assets(models: list[str]) -> list[str]:
+    """capture, segments and every asset of the branches of ``models`` (registry ids)."""
+    from motion.models import MODEL_BY_ID
+    from pipelines.definitions import model_assets
+
+    names = ["capture", "segments"]
+    for model in models:
+        for asset in model_assets(MODEL_BY_ID[model]):
+            names += [key.to_user_string() for key in asset.keys]
+    return names
+
+
+def run_size(segments: int, deadline: float, models: list[str] | None = None) -> dict:
+    """One run of every asset (``models``: of those models' branches only) on ``segments`` (a
+    multiple of 24) blocks segments."""
     copies = max(1, segments // 24)
     with tempfile.TemporaryDirectory(prefix="motion-scale-") as name:
         folder = Path(name)
@@ -48,6 +61,8 @@ def run_size(segments: int, deadline: float) -> dict:
         peak_file = folder / "peak_kb"
         command = [TIME, "-f", "%M", "-o", str(peak_file), PYTHON, "-m", "pipelines.run_all"]
         command += ["--dataset", dataset, "--jobs", "1"]
+        for asset in branch_assets(models) if models else []:
+            command += ["--select", asset]
         start = time.perf_counter()
         process = subprocess.Popen(
             command,
@@ -105,13 +120,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--segments", type=int, nargs="+", default=[360, 2400])
     parser.add_argument("--deadline-minutes", type=float, default=30.0)
+    parser.add_argument(
+        "--models", nargs="+", help="only these models' branches (with capture and segments)"
+    )
+    parser.add_argument("--results", type=Path, default=RESULTS, help="the table's file")
     args = parser.parse_args(argv)
     rows = [
         "| segments | wall s | finished | peak RSS GB | steps done | slowest steps (s) |",
         "|---:|---:|---|---:|---:|---|",
     ]
     for segments in args.segments:
-        found = run_size(segments, args.deadline_minutes * 60)
+        found = run_size(segments, args.deadline_minutes * 60, args.models)
         slowest = sorted(found["steps"].items(), key=lambda item: -item[1])[:6]
         state = (
             "yes"
@@ -129,16 +148,23 @@ def main(argv: list[str] | None = None) -> int:
         print(row, flush=True)
         if state != "yes":
             print(found["tail"], flush=True)
+    scope = f"the {', '.join(args.models)} branches" if args.models else "the whole pipeline"
     write_results(
-        RESULTS,
-        "The whole pipeline at scale: the blocks scale data set",
+        args.results,
+        f"{scope[0].upper()}{scope[1:]} at scale: the blocks scale data set",
         [
-            "`python -m pipelines.run_all --dataset blocks_x<copies> --jobs 1` on `python -m "
+            "`python -m pipelines.run_all --dataset blocks_x<copies> --jobs 1` "
+            + (
+                f"(`--select` every asset of {scope} with capture and segments) "
+                if args.models
+                else ""
+            )
+            + "on `python -m "
             "motion.blocks OUT --copies <segments / 24>`, default settings (the research assets "
             "on a seeded sample of 500 segments above 500), a fresh Dagster instance and MLflow "
             "store per size, one size after the other, 2 cores. Peak RSS: GNU time's maximum "
-            "resident set size of the run's process. Steps done: steps that finished (of about "
-            "100)."
+            "resident set size of the run's process. Steps done: steps that finished"
+            + ("." if args.models else " (of about 100).")
         ],
         rows,
     )

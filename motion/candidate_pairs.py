@@ -32,6 +32,7 @@ from __future__ import annotations
 from typing import Protocol
 
 import numpy as np
+from scipy.spatial.distance import cdist
 from sklearn.neighbors import NearestNeighbors
 
 from motion.trajectory import Standardiser, standardised_trajectory
@@ -66,7 +67,9 @@ class CandidatePairs:
     :class:`PairDistances`, computed for the asked pairs only, with ``proxy`` (n, p) the
     feature vectors whose Euclidean neighbours stand in for the nearest by ``d``;
     ``keep_unscaled``: a sample of it (:meth:`motion.similarity.Similarity.subset`) keeps the
-    unscaled distances too (the HMM's experiments compare scalings on them). Leveraged AP
+    unscaled distances too (the HMM's experiments compare scalings on them); ``features`` (n,
+    d) the Euclidean vectors behind it where the model has them (K-means and the library read
+    them), else None. Leveraged AP
     reads it as a :class:`motion.leveraged_ap.ColumnSource`; ``shape`` is (n, n) as a matrix's
     (nothing of that size is held)."""
 
@@ -76,6 +79,7 @@ class CandidatePairs:
         proxy: np.ndarray,
         scales: np.ndarray | None = None,
         keep_unscaled: bool = False,
+        features: np.ndarray | None = None,
     ):
         proxy = np.asarray(proxy, dtype=float)
         if proxy.ndim != 2 or len(proxy) != pairs.n:
@@ -86,6 +90,7 @@ class CandidatePairs:
         self.proxy = proxy
         self.scales = None if scales is None else np.asarray(scales, dtype=float)
         self.keep_unscaled = keep_unscaled
+        self.features = features
         self.n = pairs.n
         self._index: NearestNeighbors | None = None
         self._exemplars: tuple[np.ndarray, np.ndarray] | None = None  # the last exemplars' S
@@ -299,6 +304,33 @@ def _merged(indices, distances, a, b, d, width):
     merged[rows[keep], rank[keep]] = cols[keep]
     nearest[rows[keep], rank[keep]] = values[keep]
     return merged, nearest
+
+
+class EuclideanPairs:
+    """The Euclidean distance (``squared``: its square) between feature vectors ``features``
+    (n, d), as :class:`PairDistances`: the DMP and trajectory models' distances, cheap per pair
+    but n² of them too many at scale. The vectors are their own exact proxy."""
+
+    def __init__(self, features: np.ndarray, squared: bool = False):
+        self.features = np.asarray(features, dtype=float)
+        self.squared = squared
+        self.n = len(self.features)
+
+    def distances(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        metric = "sqeuclidean" if self.squared else "euclidean"
+        distance = cdist(self.features[rows], self.features[cols], metric)
+        distance[np.asarray(rows)[:, None] == np.asarray(cols)[None, :]] = 0.0
+        return distance
+
+    def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        squared = ((self.features[i] - self.features[j]) ** 2).sum(axis=1)
+        return squared if self.squared else np.sqrt(squared)
+
+
+def euclidean_candidate_pairs(features: np.ndarray, squared: bool = False) -> CandidatePairs:
+    """Candidate pairs of -||x_i - x_j|| (squared if asked) between ``features`` (n, d), which
+    are also the proxy and the similarity's feature vectors."""
+    return CandidatePairs(EuclideanPairs(features, squared), features, features=features)
 
 
 class MatrixPairs:

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from motion.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
 from motion.dmp import DMP, feature_matrix, fit_dmp, reproduction_error
 from motion.dmp_features import FEATURE_VARIANTS, variant_features, variant_fit
 from motion.models import (
@@ -40,6 +41,14 @@ def dmp_similarity(
     """S: minus the (squared) Euclidean distance between the weight vectors; the vectors."""
     features = feature_matrix(models)
     return Similarities(negative_euclidean(features, squared=settings.squared), features)
+
+
+def dmp_candidate_pairs(
+    models: list[DMP], segments, settings: DMPSimilaritySettings, progress: Progress = None
+) -> CandidatePairs:
+    """The same similarity as :func:`dmp_similarity`, computed only for the pairs asked for
+    (:mod:`motion.candidate_pairs`); the weight vectors are their own proxy."""
+    return euclidean_candidate_pairs(feature_matrix(models), squared=settings.squared)
 
 
 def describe(models: list[DMP], segments) -> dict:
@@ -99,4 +108,5 @@ MODEL = MotionModel(
     recognition=euclidean_recognition("dmp", represent),
     describe_fit=describe,
     variants=variants,
+    candidate_pairs=dmp_candidate_pairs,
 )

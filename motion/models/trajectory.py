@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from motion.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
 from motion.models import MotionModel, Progress, Similarities, euclidean_recognition
 from motion.segmentation import Segment
 from motion.settings import NoSettings, TrajectorySettings
@@ -53,6 +54,14 @@ def trajectory_similarity(
     return Similarities(negative_euclidean(models.features), models.features)
 
 
+def trajectory_candidate_pairs(
+    models: Trajectories, segments, settings: NoSettings, progress: Progress = None
+) -> CandidatePairs:
+    """The same similarity as :func:`trajectory_similarity`, computed only for the pairs asked
+    for (:mod:`motion.candidate_pairs`); the vectors are their own proxy."""
+    return euclidean_candidate_pairs(models.features)
+
+
 def represent(settings, segment: Segment) -> np.ndarray:
     n_frames = settings.model_settings["trajectory"].n_frames
     return trajectory_matrix([segment.values], settings.standardiser, n_frames)[0]
@@ -70,4 +79,5 @@ MODEL = MotionModel(
     features_tag="trajectory",
     recognition=euclidean_recognition("trajectory", represent),
     describe_fit=lambda models, segments: {"features_per_model": int(models.features.shape[1])},
+    candidate_pairs=trajectory_candidate_pairs,
 )

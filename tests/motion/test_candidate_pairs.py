@@ -174,3 +174,18 @@ def test_columns_shared_by_rounds_are_copied_not_computed_again():
     assert result.net_similarity == reference.net_similarity
     assert afresh.computed_columns == sum(r.n_candidates for r in rounds)
     assert shared.computed_columns < afresh.computed_columns
+
+
+@pytest.mark.parametrize("squared", [False, True])
+def test_euclidean_pairs_are_the_feature_models_similarity(squared):
+    from motion.candidate_pairs import euclidean_candidate_pairs
+    from motion.similarity import negative_euclidean
+
+    features = np.random.default_rng(5).normal(size=(30, 4))
+    source = euclidean_candidate_pairs(features, squared=squared)
+    dense = negative_euclidean(features, squared=squared)
+    every = np.arange(30)
+    assert np.allclose(source.block(every, every), dense)
+    i, j = np.array([0, 3, 3, 29]), np.array([1, 3, 8, 0])
+    assert np.allclose(source.pair_similarities(i, j), dense[i, j])
+    assert source.features is features

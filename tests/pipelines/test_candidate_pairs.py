@@ -116,3 +116,20 @@ def test_the_fused_model_refuses_candidate_pairs_by_name(blocks):
     upstream["hmm"] = Similarity("hmm", pairs, found, None, ())
     with pytest.raises(ValueError, match=r"hmm_similarity holds candidate pairs \(n = 24\)"):
         fit_fusion(found, FusedSettings(), upstream=upstream)
+
+
+def test_a_feature_model_on_candidate_pairs_keeps_k_means_and_its_library(tmp_path):
+    """The DMP similarity as candidate pairs: K-means runs on the weight vectors (no dense
+    matrix needed), Ward and the rest are skipped, the library stores the vectors."""
+    dense, _ = run_branch(tmp_path / "dense", "dmp", None, "*ap_dmp")
+    result, _ = run_branch(tmp_path / "pairs", "dmp", "candidates")
+    assert result.success
+    similarity = result.output_for_node("dmp_similarity")
+    assert not similarity.dense and similarity.features.shape[0] == 24
+    ap = result.output_for_node("ap_dmp")
+    assert adjusted_rand_score(dense.output_for_node("ap_dmp").labels, ap.labels) == 1.0
+    assert result.output_for_node("kmeans_dmp").n_clusters == ap.n_clusters
+    assert result.output_for_node("hac_ward_dmp").n_clusters == 0
+    library = result.output_for_node("motion_library_dmp")
+    assert len(library.entries) == ap.n_clusters
+    assert all(e.representations["dmp"] is not None for e in library.entries)

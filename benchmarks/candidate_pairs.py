@@ -206,7 +206,15 @@ def main() -> None:
         "exemplar columns, the refinement blocks and the sampled pairs.",
     ]
     title = "Candidate pairs against every pair (HMM, DTW)"
-    write_results(RESULTS, title, notes, table, [])
+    footer = [
+        "How to read it: leveraged AP asks for about rounds x candidates x n distances, so "
+        "candidate pairs cost fewer distances than every pair only where n is well above 5 "
+        "x the candidates (1,000 at first, then 25 per cluster found); the point of the path "
+        "is the sizes where every pair does not fit at all. The partitions' agreement with "
+        "every pair's is to be read against dense AP's with itself at another damping (the "
+        "last ARI column) and beside both paths' agreement with the truth."
+    ]
+    write_results(RESULTS, title, notes, table, footer)
 
 
 if __name__ == "__main__":

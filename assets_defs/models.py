@@ -96,6 +96,11 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
             model, models, config.settings(model.fit_settings, capture, model.id)
         )
         if _candidate_pairs(context, model, pairs_choice(config), len(segments)):
+            if model.distributes and scheduler_address(config.scheduler_address):
+                context.log.warning(
+                    "candidate pairs are computed in this process (by ap_* and the samples "
+                    "that read them): the Dask cluster takes the blocks of every pair only"
+                )
             start = time.perf_counter()
             source = model.candidate_pairs(models, segments, settings, context.log.info)
             sampled = -source.random_pairs(MEDIAN_PAIRS, seed=0)

@@ -1,30 +1,36 @@
-"""Similarities computed only for the pairs that are asked for: the path of the expensive
-distances (HMM, DTW) at sizes where every pair is too many.
+"""Similarities computed only for the pairs that are asked for: the path of a model's
+similarity at sizes where every pair is too many.
 
-A dense similarity costs n² distances: for the HMM's eq. (4), n² forward passes (2,400
-segments in about 25 s, 10,000 in about 400 s, 100,000 in hours) and 8 n² bytes (80 GB at
-100,000). :class:`CandidatePairs` holds what the distances are computed from (the models, their
-sampled sequences) and computes, when asked:
+A dense similarity costs n² distances and 8 n² bytes: for the HMM's eq. (4), n² forward passes
+(2,400 segments in about 22 s, 9,600 in about 360 s); at 50,000 segments any model's matrix
+takes 20 GB. :class:`CandidatePairs` holds what the distances are computed from (the HMMs and
+their sampled sequences, the DTW series, the DMP or trajectory vectors) and computes, when
+asked:
 
 - **columns** for leveraged AP (:func:`motion.leveraged_ap.leveraged_ap_on`): every segment
-  against the round's candidate exemplars, n x m distances;
-- **nearest neighbours** by a cheap proxy, the standardised trajectories of
-  :mod:`motion.trajectory` under the Euclidean distance (scikit-learn's ``NearestNeighbors``),
-  where leveraged AP takes fresh candidates near the current exemplars;
-- **blocks** (rows x columns) for the research sample, the heatmaps and the exemplar
-  refinement, and **pairs** for the preference's median.
+  against the round's candidate exemplars, n x m distances; the columns a round shares with the
+  round before are copied, not computed again;
+- **nearest neighbours** by a cheap proxy under the Euclidean distance (scikit-learn's
+  ``NearestNeighbors``): the standardised trajectories of :mod:`motion.trajectory`
+  (:func:`trajectory_proxy`) for the HMM and DTW, the feature vectors themselves for the DMP
+  and trajectory models; leveraged AP takes fresh candidates near the current exemplars there;
+- **blocks** (rows x columns) for the research sample, the checks, the heatmaps and the
+  exemplar refinement, and **pairs** for the preference's median.
 
 A model opts in with a :class:`PairDistances` (``distances(rows, cols)`` and ``pairs(i, j)``).
-A scaling that needs each segment's k-th nearest neighbour (the HMM's self-tuning scales) takes
-it among the segment's ``PROXY_NEIGHBOURS`` nearest by the proxy, with the exact distances to
-those: an upper bound of the true k-th distance, equal to it when the proxy's neighbourhood
-holds the true one.
+A scaling that needs each segment's k-th nearest neighbour (the HMM's self-tuning scales) finds
+it by :func:`nearest_by_distance`: NN-descent on the model's own distance, started at the
+``PROXY_NEIGHBOURS`` nearest by the proxy (measured at 2,400 HMM segments: the proxy's 30
+nearest hold 31 % of the true 7; the search finds 99.4 % of the scales exactly, for 11 % of
+the pairs). A scale it misses is an upper bound of the true one.
 
 The exemplar refinement (each cluster's exemplar becomes the member most similar to the
 others, Frey & Dueck) is exact for clusters of up to ``REFINE_MEMBERS`` members; a bigger
 cluster picks among its current exemplar and the ``REFINE_CANDIDATES`` members nearest its
 proxy mean, judged by ``REFINE_JUDGES`` random members (a cluster of 1,000 would otherwise need
 a million distances).
+
+Measured against every pair in benchmarks/results/candidate_pairs.md.
 """
 
 from __future__ import annotations
@@ -37,9 +43,7 @@ from sklearn.neighbors import NearestNeighbors
 
 from motion.trajectory import Standardiser, standardised_trajectory
 
-PROXY_NEIGHBOURS = (
-    30  # each segment's nearest by the proxy: where the nearest-neighbour search starts
-)
+PROXY_NEIGHBOURS = 30  # each segment's nearest by the proxy: where the search starts
 DESCENT_NEIGHBOURS = 20  # neighbours per segment in the search's rounds
 DESCENT_ROUNDS = 6  # rounds of the search (NN-descent; it stops when one finds no new pair)
 REFINE_MEMBERS = 100  # clusters up to this size are refined exactly

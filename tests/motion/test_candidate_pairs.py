@@ -189,3 +189,27 @@ def test_euclidean_pairs_are_the_feature_models_similarity(squared):
     i, j = np.array([0, 3, 3, 29]), np.array([1, 3, 8, 0])
     assert np.allclose(source.pair_similarities(i, j), dense[i, j])
     assert source.features is features
+
+
+def test_nn_descent_finds_the_nearest_from_a_useless_proxy():
+    """Started from a proxy unrelated to the distance (random vectors), NN-descent's rounds
+    find nearly every segment's true 7 nearest; its lists are sorted, without the segment
+    itself and without repeats, and each distance is the true one."""
+    from motion.candidate_pairs import nearest_by_distance
+
+    points = blobs(40, 10, seed=4)
+    distances = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
+    n = len(points)
+    truth = np.argsort(distances + np.diag(np.full(n, np.inf)), axis=1)[:, :7]
+    proxy = np.random.default_rng(0).normal(size=(n, 3))
+
+    def recall(indices):
+        return np.mean([len(set(truth[i]) & set(indices[i, :7])) / 7 for i in range(n)])
+
+    start, _ = nearest_by_distance(MatrixPairs(distances), proxy, 7, candidates=10, rounds=0)
+    found, values = nearest_by_distance(MatrixPairs(distances), proxy, 7, candidates=10)
+    assert recall(start) < 0.3 and recall(found) > 0.9
+    assert np.all(np.diff(values, axis=1) >= 0)
+    assert np.allclose(values, distances[np.arange(n)[:, None], found])
+    assert not np.any(found == np.arange(n)[:, None])
+    assert all(len(set(row)) == len(row) for row in found)

@@ -35,13 +35,15 @@ Measured against every pair in benchmarks/results/candidate_pairs.md.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from scipy.spatial.distance import cdist
-from sklearn.neighbors import NearestNeighbors
 
 from motion.trajectory import Standardiser, standardised_trajectory
+
+if TYPE_CHECKING:
+    from sklearn.neighbors import NearestNeighbors
 
 PROXY_NEIGHBOURS = 30  # each segment's nearest by the proxy: where the search starts
 DESCENT_NEIGHBOURS = 20  # neighbours per segment in the search's rounds
@@ -205,7 +207,7 @@ class CandidatePairs:
 
     def _neighbours(self) -> NearestNeighbors:
         if self._index is None:
-            self._index = NearestNeighbors().fit(self.proxy)
+            self._index = _nearest_neighbour_index(self.proxy)
         return self._index
 
     def _exemplar_columns(self, exemplars: np.ndarray) -> np.ndarray:
@@ -272,7 +274,7 @@ def nearest_by_distance(
     n = pairs.n
     width = min(max(k, DESCENT_NEIGHBOURS), n - 1)
     start = min(max(candidates, width), n - 1)
-    _, found = NearestNeighbors().fit(proxy).kneighbors(proxy, start + 1)
+    _, found = _nearest_neighbour_index(proxy).kneighbors(proxy, start + 1)
     rows, cols = np.repeat(np.arange(n), start + 1), found.ravel()
     seen = np.zeros(0, dtype=np.int64)  # the pairs computed, as codes min * n + max
     indices = np.zeros((n, 0), dtype=int)
@@ -349,6 +351,15 @@ class MatrixPairs:
 
     def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return self.matrix[i, j].copy()
+
+
+def _nearest_neighbour_index(points: np.ndarray) -> NearestNeighbors:
+    """scikit-learn's nearest-neighbour index of ``points`` (n, p). Imported here: a library
+    that only recognises (motion.library) loads the models' modules, and this one, but never
+    scikit-learn."""
+    from sklearn.neighbors import NearestNeighbors
+
+    return NearestNeighbors().fit(points)
 
 
 def trajectory_proxy(segments, n_frames: int = PROXY_FRAMES) -> np.ndarray:

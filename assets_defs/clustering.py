@@ -231,6 +231,7 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     note = f"leveraged AP ({candidates:,} candidates, {len(rounds)} rounds)"
     if not similarity.dense:
         note += " on candidate pairs"
+        source.drop_cache()  # its last columns: n x m values the report does not need
     context.log.info(f"{note} in {time.perf_counter() - start:.1f} s")
     context.log.info(
         f"{note}: candidates and exemplars per round "

@@ -169,6 +169,10 @@ class CandidatePairs:
         self.computed_columns += len(fresh)
         return S
 
+    def drop_cache(self) -> None:
+        """Let go of the kept columns (n x m) and exemplar columns, e.g. after leveraged AP."""
+        self._columns = self._exemplars = None
+
     def _computed(self, columns: np.ndarray, dtype) -> np.ndarray:
         """The (n, m) similarities to ``columns``, computed in blocks of rows."""
         S = np.empty((self.n, len(columns)), dtype)

@@ -112,14 +112,16 @@ def research_sample_indices(n: int) -> np.ndarray:
     return np.arange(n) if sample is None else sample
 
 
-def checked_matrix(similarity: Similarity) -> tuple[np.ndarray, dict]:
-    """The dense S a check reads, and the metadata saying what it is: S itself, or for
-    candidate pairs the dense S of the research sample (every pair computed)."""
+def checked_matrix(similarity: Similarity) -> tuple[np.ndarray, list[str], dict]:
+    """The dense S a check reads, the ids of its segments and the metadata saying what it is:
+    S itself, or for candidate pairs the dense S of the research sample (every pair
+    computed)."""
     if similarity.dense:
-        return similarity.matrix, {}
+        return similarity.matrix, similarity.segment_ids, {}
     indices = research_sample_indices(len(similarity))
+    sample = similarity.subset(indices)
     note = f"candidate pairs: checked on {len(indices)} of {len(similarity)} segments"
-    return similarity.subset(indices).matrix, {"checked_on": note}
+    return sample.matrix, sample.segment_ids, {"checked_on": note}
 
 
 def similarity_check(model: str) -> dg.AssetChecksDefinition:
@@ -131,7 +133,7 @@ def similarity_check(model: str) -> dg.AssetChecksDefinition:
         description="S is square, symmetric and finite (off the diagonal)",
     )
     def check(similarity: Similarity) -> dg.AssetCheckResult:
-        S, sampled = checked_matrix(similarity)
+        S, _, sampled = checked_matrix(similarity)
         off = S[~np.eye(len(S), dtype=bool)]
         finite = bool(np.isfinite(off).all())
         symmetric = bool(S.shape[0] == S.shape[1] and np.allclose(S, S.T, equal_nan=True))
@@ -157,11 +159,8 @@ def identical_segments_check(model: str) -> dg.AssetChecksDefinition:
         "messages; the exemplar refinement keeps the first in segment order)",
     )
     def check(similarity: Similarity) -> dg.AssetCheckResult:
-        S, sampled = checked_matrix(similarity)
+        S, ids, sampled = checked_matrix(similarity)
         pairs = identical_pairs(S)
-        ids = similarity.segment_ids
-        if sampled:  # the pairs' indices are the sample's
-            ids = [ids[i] for i in research_sample_indices(len(similarity))]
         return dg.AssetCheckResult(
             passed=not pairs,
             severity=dg.AssetCheckSeverity.WARN,

@@ -12,7 +12,7 @@ from assets_defs.partitions import datasets
 from motion.candidate_pairs import MEDIAN_PAIRS
 from motion.capture import Dataset
 from motion.memory import over_budget
-from motion.models import MotionModel
+from motion.models import MotionModel, Similarities
 from motion.segmentation import Segmentation
 from motion.settings import Settings
 from motion.similarity import Similarity
@@ -101,64 +101,14 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
                     "candidate pairs are computed in this process (by ap_* and the samples "
                     "that read them): the Dask cluster takes the blocks of every pair only"
                 )
-            start = time.perf_counter()
-            source = model.candidate_pairs(models, segments, settings, context.log.info)
-            sampled = -source.random_pairs(MEDIAN_PAIRS, seed=0)
-            context.add_output_metadata(
-                {
-                    "n": len(segments),
-                    "pairs": "candidates",
-                    "seconds": round(time.perf_counter() - start, 3),
-                    # of random pairs: there is no matrix of all of them
-                    "distance_median": round(float(np.median(sampled)), 5),
-                    "distance_max_of_sampled_pairs": round(float(sampled.max()), 5),
-                    "sampled_pairs": len(sampled),
-                    **settings.params(),
-                }
-            )
-            return Similarity(
-                model=model.id,
-                matrix=source,
-                segments=segments,
-                features=source.features,
-                channels=capture.channels,
-                fit=fit_settings,
-                compare=settings,
-                defaults=capture.defaults,
-            )
-        check_memory(f"{model.id}_similarity", "similarity", len(segments))
-        start = time.perf_counter()
-        if model.distributes:
-            address = scheduler_address(config.scheduler_address)
-            try:
-                with distance_runner(address) as runner:
-                    if runner is not None:
-                        context.log.info(
-                            f"distances scored in blocks by the Dask cluster at {address}"
-                        )
-                    found = model.similarity(
-                        models, segments, settings, context.log.info, runner=runner
-                    )
-            except DistanceClusterError as error:
-                raise dg.Failure(description=str(error)) from None
+            found, metadata = _candidate_pair_similarity(context, model, models, segments, settings)
         else:
-            found = model.similarity(models, segments, settings, context.log.info)
-        seconds = time.perf_counter() - start
-        S = found.matrix
-        distances = -S[~np.eye(len(S), dtype=bool)]
-        context.add_output_metadata(
-            {
-                "n": len(S),
-                "seconds": round(seconds, 3),
-                "distance_median": round(float(np.median(distances)), 5),
-                "distance_max": round(float(distances.max()), 5),
-                "negative_distances": int((distances < 0).sum()),
-                **settings.params(),
-            }
-        )
+            check_memory(f"{model.id}_similarity", "similarity", len(segments))
+            found, metadata = _dense_similarity(context, model, config, models, segments, settings)
+        context.add_output_metadata({**metadata, **settings.params()})
         return Similarity(
             model=model.id,
-            matrix=S,
+            matrix=found.matrix,
             segments=segments,
             features=found.features,
             channels=capture.channels,
@@ -169,6 +119,53 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
         )
 
     return similarity
+
+
+def _candidate_pair_similarity(context, model: MotionModel, models, segments, settings):
+    """The model's candidate pairs (as :class:`Similarities`, the source as the matrix) and
+    their metadata, the distances described by random pairs (there is no matrix of all)."""
+    start = time.perf_counter()
+    source = model.candidate_pairs(models, segments, settings, context.log.info)
+    sampled = -source.random_pairs(MEDIAN_PAIRS, seed=0)
+    metadata = {
+        "n": len(segments),
+        "pairs": "candidates",
+        "seconds": round(time.perf_counter() - start, 3),
+        "distance_median": round(float(np.median(sampled)), 5),
+        "distance_max_of_sampled_pairs": round(float(sampled.max()), 5),
+        "sampled_pairs": len(sampled),
+    }
+    return Similarities(source, source.features), metadata
+
+
+def _dense_similarity(context, model: MotionModel, config, models, segments, settings):
+    """The model's dense similarity (:class:`Similarities`), its distances scored by the Dask
+    cluster of the config where the model distributes them, and its metadata."""
+    start = time.perf_counter()
+    if model.distributes:
+        address = scheduler_address(config.scheduler_address)
+        try:
+            with distance_runner(address) as runner:
+                if runner is not None:
+                    context.log.info(f"distances scored in blocks by the Dask cluster at {address}")
+                found = model.similarity(
+                    models, segments, settings, context.log.info, runner=runner
+                )
+        except DistanceClusterError as error:
+            raise dg.Failure(description=str(error)) from None
+    else:
+        found = model.similarity(models, segments, settings, context.log.info)
+    seconds = time.perf_counter() - start
+    S = found.matrix
+    distances = -S[~np.eye(len(S), dtype=bool)]
+    metadata = {
+        "n": len(S),
+        "seconds": round(seconds, 3),
+        "distance_median": round(float(np.median(distances)), 5),
+        "distance_max": round(float(distances.max()), 5),
+        "negative_distances": int((distances < 0).sum()),
+    }
+    return found, metadata
 
 
 def _candidate_pairs(context, model: MotionModel, choice: str, n: int) -> bool:

@@ -254,7 +254,12 @@ def local_scales(
     positive one."""
     neighbour = min(neighbour, pairs.n - 1)
     _, distances = nearest_by_distance(pairs, proxy, neighbour, candidates, rounds)
-    scales = distances[:, neighbour - 1]
+    return floored_scales(distances[:, neighbour - 1])
+
+
+def floored_scales(scales: np.ndarray) -> np.ndarray:
+    """Local ``scales`` (n,) with each 0 (a duplicate's) raised to the smallest positive one
+    (all 0: 1, nothing to scale)."""
     positive = scales[scales > 0]
     floor = positive.min() if positive.size else 1.0
     return np.where(scales > 0, scales, floor)

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from motion._hmm_kernels import forward_log_likelihoods
+from motion.candidate_pairs import floored_scales
 from motion.parallel import BlockRunner, row_blocks
 from motion.settings import HMM_SCALINGS, HMMDistanceSettings, HMMSettings
 from motion.trajectory import Standardiser  # noqa: F401 - motion.hmm.Standardiser, as before
@@ -425,10 +426,7 @@ def scale_distances(distances: np.ndarray, scaling: str) -> np.ndarray:
         return distances
     neighbour = min(SELF_TUNING_NEIGHBOUR, n - 1)
     scales = np.sort(np.maximum(distances, 0.0), axis=1)[:, neighbour]  # column 0 is itself
-    positive = scales[scales > 0]
-    # duplicates (a scale of 0) take the smallest positive scale; all 0: nothing to scale
-    floor = positive.min() if positive.size else 1.0
-    scales = np.where(scales > 0, scales, floor)
+    scales = floored_scales(scales)  # duplicates take the smallest positive scale
     scaled = distances / np.sqrt(np.outer(scales, scales))
     np.fill_diagonal(scaled, 0.0)
     return scaled

@@ -10,12 +10,13 @@ clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 
 import time
 from collections.abc import Callable
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field, replace
 
 import dagster as dg
 import numpy as np
 
-from assets_defs.config import BASELINE_CONFIGS, APConfig, BaselineConfig
+from assets_defs.config import BASELINE_CONFIGS, APConfig, APDistanceConfig, BaselineConfig
 from assets_defs.partitions import datasets
 from motion import algorithms, baselines
 from motion.affinity import affinity_propagation, all_alike
@@ -52,6 +53,7 @@ from reports.clustering_runs import (
     report_skipped,
 )
 from resources.ap_messages import APMessageStore
+from resources.distance_workers import step_distance_runner
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
 
 
@@ -201,32 +203,39 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         )
         context.log.info(f"preference 'silhouette' chosen on {where}: {chosen}")
     if similarity.dense:
-        value = matrix_preference(S, preference, seed=LEVERAGED_SEED)
-        dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
-        why = (
-            f"dense AP at n = {n:,} needs about {dense}, over the memory budget of "
-            f"{size_text(memory_budget())} per step"
-        )
-        source = MatrixColumns(S)
-    else:
-        value = pairs_preference(S, preference, seed=LEVERAGED_SEED)
-        why = f"{inputs.model}_similarity holds candidate pairs (n = {n:,})"
+        source, where = MatrixColumns(S), nullcontext()
+    elif hasattr(config, "scheduler_address"):
+        # the columns' distances (HMM, DTW) on the Dask cluster of the config, where one is given
+        where = _pairs_computed_by(context, config, S)
         source = S
-    context.log.info(
-        f"{why}: leveraged AP instead, at least {LEVERAGED_PER_CLUSTER} candidate exemplars "
-        f"per cluster, at most {cap:,} (the budget)"
-    )
-    start = time.perf_counter()
-    result, rounds = leveraged_ap_on(
-        source,
-        value,
-        n_candidates=min(LEVERAGED_CANDIDATES, cap),
-        n_rounds=LEVERAGED_ROUNDS,
-        per_cluster=LEVERAGED_PER_CLUSTER,
-        max_candidates=cap,
-        rng=np.random.default_rng(LEVERAGED_SEED),
-        **options,
-    )
+    else:
+        source, where = S, nullcontext()
+    with where:
+        if similarity.dense:
+            value = matrix_preference(S, preference, seed=LEVERAGED_SEED)
+            dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
+            why = (
+                f"dense AP at n = {n:,} needs about {dense}, over the memory budget of "
+                f"{size_text(memory_budget())} per step"
+            )
+        else:
+            value = pairs_preference(S, preference, seed=LEVERAGED_SEED)
+            why = f"{inputs.model}_similarity holds candidate pairs (n = {n:,})"
+        context.log.info(
+            f"{why}: leveraged AP instead, at least {LEVERAGED_PER_CLUSTER} candidate exemplars "
+            f"per cluster, at most {cap:,} (the budget)"
+        )
+        start = time.perf_counter()
+        result, rounds = leveraged_ap_on(
+            source,
+            value,
+            n_candidates=min(LEVERAGED_CANDIDATES, cap),
+            n_rounds=LEVERAGED_ROUNDS,
+            per_cluster=LEVERAGED_PER_CLUSTER,
+            max_candidates=cap,
+            rng=np.random.default_rng(LEVERAGED_SEED),
+            **options,
+        )
     candidates = max(r.n_candidates for r in rounds)
     note = f"leveraged AP ({candidates:,} candidates, {len(rounds)} rounds)"
     if not similarity.dense:
@@ -260,6 +269,17 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         details={"net_similarity": result.net_similarity, "warm_start": False, "note": note},
         metrics={"net_similarity": result.net_similarity, "warm_started_segments": 0},
     )
+
+
+@contextmanager
+def _pairs_computed_by(context, config: APDistanceConfig, source):
+    """While the block runs, the big asks of the candidate pairs ``source`` go to the Dask
+    cluster of ``config``'s ``scheduler_address`` (else ``DASK_SCHEDULER_ADDRESS``); none: here."""
+    with step_distance_runner(
+        config.scheduler_address, context.log.info, "candidate-pair columns computed"
+    ) as runner:
+        with source.computed_by(runner):
+            yield
 
 
 def _ap_with_saved_messages(store, asset, partition, settings, ids, S, options, incremental):
@@ -461,16 +481,20 @@ def _reads_features_only(algorithm: str, similarity: Similarity) -> bool:
     return algorithm == "kmeans" and similarity.features is not None
 
 
-def clustering_assets(model: str, has_features: bool) -> list[dg.AssetsDefinition]:
+def clustering_assets(
+    model: str, has_features: bool, distributes: bool = False
+) -> list[dg.AssetsDefinition]:
     """AP and every baseline of :data:`motion.algorithms.BASELINES` that applies to one motion
     model: Ward and K-means need Euclidean feature vectors, so a model without them
-    (``has_features`` False) gets the others, on its precomputed distances.
+    (``has_features`` False) gets the others, on its precomputed distances. A model that
+    ``distributes`` its distances gets ``scheduler_address`` in AP's config (for the columns
+    of candidate pairs).
     """
     specs = [
         (
             "ap",
             "ap",
-            APConfig,
+            APDistanceConfig if distributes else APConfig,
             run_ap,
             "Affinity Propagation (the project's engine) on the similarity matrix.",
         )

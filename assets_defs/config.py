@@ -184,6 +184,22 @@ class _APAssetFields(dg.Config):
 APConfig = settings_config("APConfig", APSettings, base=_APAssetFields)
 
 
+class _APColumnsFields(_APAssetFields):
+    """Affinity Propagation: the preference, the message-passing options, and where the
+    columns of candidate pairs are computed."""
+
+    scheduler_address: str = Field(
+        default="",
+        description="on a similarity of candidate pairs (pairs 'candidates', or 'auto' at "
+        "scale): a Dask scheduler whose workers compute the columns leveraged AP asks for; "
+        "empty: DASK_SCHEDULER_ADDRESS, else this process",
+    )
+
+
+# the ap_<id> config of a model that distributes its distances (MotionModel.distributes)
+APDistanceConfig = settings_config("APDistanceConfig", APSettings, base=_APColumnsFields)
+
+
 def ap_options(config: SettingsConfig, source, model: str) -> dict:
     """AP's message-passing options (keyword arguments) of a config with AP's fields."""
     return config.settings(APSettings, source, model).options()

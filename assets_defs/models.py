@@ -16,7 +16,7 @@ from motion.models import MotionModel, Similarities
 from motion.segmentation import Segmentation
 from motion.settings import Settings
 from motion.similarity import Similarity
-from resources.distance_workers import DistanceClusterError, distance_runner, scheduler_address
+from resources.distance_workers import step_distance_runner
 
 
 def _json_ready(metadata: dict) -> dict:
@@ -96,12 +96,9 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
             model, models, config.settings(model.fit_settings, capture, model.id)
         )
         if _candidate_pairs(context, model, pairs_choice(config), len(segments)):
-            if model.distributes and scheduler_address(config.scheduler_address):
-                context.log.warning(
-                    "candidate pairs are computed in this process (by ap_* and the samples "
-                    "that read them): the Dask cluster takes the blocks of every pair only"
-                )
-            found, metadata = _candidate_pair_similarity(context, model, models, segments, settings)
+            found, metadata = _candidate_pair_similarity(
+                context, model, config, models, segments, settings
+            )
         else:
             check_memory(f"{model.id}_similarity", "similarity", len(segments))
             found, metadata = _dense_similarity(context, model, config, models, segments, settings)
@@ -121,12 +118,24 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
     return similarity
 
 
-def _candidate_pair_similarity(context, model: MotionModel, models, segments, settings):
+def _candidate_pair_similarity(context, model: MotionModel, config, models, segments, settings):
     """The model's candidate pairs (as :class:`Similarities`, the source as the matrix) and
-    their metadata, the distances described by random pairs (there is no matrix of all)."""
+    their metadata, the distances described by random pairs (there is no matrix of all).
+    Where the model distributes its distances, those computed here (the HMM's scale search,
+    the random pairs) go to the Dask cluster of the config."""
     start = time.perf_counter()
-    source = model.candidate_pairs(models, segments, settings, context.log.info)
-    sampled = -source.random_pairs(MEDIAN_PAIRS, seed=0)
+    if model.distributes:
+        with step_distance_runner(
+            config.scheduler_address, context.log.info, "candidate-pair distances computed"
+        ) as runner:
+            source = model.candidate_pairs(
+                models, segments, settings, context.log.info, runner=runner
+            )
+            with source.computed_by(runner):
+                sampled = -source.random_pairs(MEDIAN_PAIRS, seed=0)
+    else:
+        source = model.candidate_pairs(models, segments, settings, context.log.info)
+        sampled = -source.random_pairs(MEDIAN_PAIRS, seed=0)
     metadata = {
         "n": len(segments),
         "pairs": "candidates",
@@ -143,16 +152,10 @@ def _dense_similarity(context, model: MotionModel, config, models, segments, set
     cluster of the config where the model distributes them, and its metadata."""
     start = time.perf_counter()
     if model.distributes:
-        address = scheduler_address(config.scheduler_address)
-        try:
-            with distance_runner(address) as runner:
-                if runner is not None:
-                    context.log.info(f"distances scored in blocks by the Dask cluster at {address}")
-                found = model.similarity(
-                    models, segments, settings, context.log.info, runner=runner
-                )
-        except DistanceClusterError as error:
-            raise dg.Failure(description=str(error)) from None
+        with step_distance_runner(
+            config.scheduler_address, context.log.info, "distances scored in blocks"
+        ) as runner:
+            found = model.similarity(models, segments, settings, context.log.info, runner=runner)
     else:
         found = model.similarity(models, segments, settings, context.log.info)
     seconds = time.perf_counter() - start

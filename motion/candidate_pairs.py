@@ -35,6 +35,8 @@ Measured against every pair in benchmarks/results/candidate_pairs.md.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -45,6 +47,8 @@ from motion.trajectory import Standardiser, standardised_trajectory
 if TYPE_CHECKING:
     from sklearn.neighbors import NearestNeighbors
 
+    from motion.parallel import BlockRunner
+
 PROXY_NEIGHBOURS = 30  # each segment's nearest by the proxy: where the search starts
 DESCENT_NEIGHBOURS = 20  # neighbours per segment in the search's rounds
 DESCENT_ROUNDS = 6  # rounds of the search (NN-descent; it stops when one finds no new pair)
@@ -54,6 +58,7 @@ REFINE_JUDGES = 200  # ... judged by this many random members
 PROXY_FRAMES = 20  # frames of the proxy trajectories (x channels: the proxy's dimension)
 MEDIAN_PAIRS = 20_000  # random pairs behind the "median" (and "min") preference
 ROWS_PER_BLOCK = 5_000  # rows per block of a column computation (memory: rows x m x samples)
+PAIRS_PER_TASK = 100_000  # distances per task sent to a runner (HMM: about 2 s of one core)
 
 
 class PairDistances(Protocol):
@@ -108,8 +113,25 @@ class CandidatePairs:
         return (self.n, self.n)
 
     def __getstate__(self) -> dict:
-        # the caches are rebuilt where the value is read
-        return {**self.__dict__, "_index": None, "_exemplars": None, "_columns": None}
+        # the caches are rebuilt where the value is read; a runner stays where it was opened
+        state = {**self.__dict__, "_index": None, "_exemplars": None, "_columns": None}
+        if isinstance(self.pairs_source, RunnerPairs):
+            state["pairs_source"] = self.pairs_source.inner
+        return state
+
+    @contextmanager
+    def computed_by(self, runner: BlockRunner | None) -> Iterator[CandidatePairs]:
+        """Within the ``with`` block, asks of PAIRS_PER_TASK pairs or more are computed by
+        ``runner`` (:class:`RunnerPairs`; None: here, as outside it)."""
+        if runner is None:
+            yield self
+            return
+        inner = self.pairs_source
+        self.pairs_source = RunnerPairs(inner, runner)
+        try:
+            yield self
+        finally:
+            self.pairs_source = inner
 
     # -- distances and similarities --------------------------------------------------------
 
@@ -360,6 +382,52 @@ class MatrixPairs:
 
     def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return self.matrix[i, j].copy()
+
+
+class RunnerPairs:
+    """The distances of ``inner`` (a :class:`PairDistances`), their computation cut into
+    tasks of about PAIRS_PER_TASK pairs run by ``runner`` (:mod:`motion.parallel`; the
+    pipeline's sends them to a Dask cluster, ``inner`` scattered to each worker once). Asks of
+    fewer pairs are computed here: a task's round trip would cost more. The distances are those
+    of ``inner``: each task computes the same pairs from the same data."""
+
+    def __init__(self, inner: PairDistances, runner: BlockRunner):
+        self.inner = inner
+        self.runner = runner
+        self.n = inner.n
+
+    def distances(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        if len(rows) * len(cols) < PAIRS_PER_TASK:
+            return self.inner.distances(rows, cols)
+        per_task = max(1, PAIRS_PER_TASK // max(1, len(cols)))
+        tasks = [(rows[start : start + per_task], cols) for start in range(0, len(rows), per_task)]
+        return np.vstack(self.runner.run(_distances_task, tasks, (self.inner,)))
+
+    def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        i, j = np.asarray(i, int), np.asarray(j, int)
+        if len(i) < PAIRS_PER_TASK:
+            return self.inner.pairs(i, j)
+        # by the first segment, so that a task scores few segments' samples (HMM: one batch each)
+        order = np.argsort(i, kind="stable")
+        parts = np.array_split(order, -(-len(i) // PAIRS_PER_TASK))
+        found = self.runner.run(_pairs_task, [(i[p], j[p]) for p in parts], (self.inner,))
+        d = np.empty(len(i))
+        for part, values in zip(parts, found, strict=True):
+            d[part] = values
+        return d
+
+
+def _distances_task(task: tuple[np.ndarray, np.ndarray], inner: PairDistances) -> np.ndarray:
+    """One runner task: ``inner``'s distances (R, C) of the task's rows and columns."""
+    rows, cols = task
+    return inner.distances(rows, cols)
+
+
+def _pairs_task(task: tuple[np.ndarray, np.ndarray], inner: PairDistances) -> np.ndarray:
+    """One runner task: ``inner``'s distances (P,) of the task's pairs."""
+    i, j = task
+    return inner.pairs(i, j)
 
 
 def _nearest_neighbour_index(points: np.ndarray) -> NearestNeighbors:

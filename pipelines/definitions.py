@@ -31,7 +31,9 @@ def model_assets(model: MotionModel) -> list[dg.AssetsDefinition]:
     return [
         models_asset(model),
         similarity_asset(model),
-        *clustering_assets(model.id, has_features=model.has_features),
+        *clustering_assets(
+            model.id, has_features=model.has_features, distributes=model.distributes
+        ),
         preference_sweep_asset(model.id),
         subset_then_full_asset(model.id),
         evaluation_asset(model.id, has_features=model.has_features),

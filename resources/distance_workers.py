@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from typing import Any
+
+import dagster as dg
 
 ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 CONNECT_TIMEOUT = 30  # seconds to reach the scheduler
@@ -30,19 +32,26 @@ def scheduler_address(configured: str = "") -> str:
 
 class DaskBlocks:
     """A :class:`motion.parallel.BlockRunner` on a ``distributed.Client``: what every block
-    shares is sent to every worker once (scattered), each block is one task, the results come
-    back in the order of the blocks."""
+    shares is sent to every worker once (scattered; once per runner, however many ``run``
+    calls share it: leveraged AP asks for columns round after round), each block is one task,
+    the results come back in the order of the blocks."""
 
     def __init__(self, client):
         self.client = client
+        self._scattered: dict[int, tuple[Any, Any]] = {}  # id(value): (value, its future)
 
     def run(self, function: Callable, blocks: Sequence, shared: tuple = ()) -> list[Any]:
-        # scatter([value]): a list given as it is would be scattered element by element
-        everywhere = [
-            self.client.scatter([value], broadcast=True, hash=False)[0] for value in shared
-        ]
+        everywhere = [self._on_every_worker(value) for value in shared]
         tasks = [self.client.submit(function, block, *everywhere, pure=False) for block in blocks]
         return self.client.gather(tasks)
+
+    def _on_every_worker(self, value):
+        # kept with its value, so that the id is not another object's while the runner lives
+        if id(value) not in self._scattered:
+            # scatter([value]): a list given as it is would be scattered element by element
+            future = self.client.scatter([value], broadcast=True, hash=False)[0]
+            self._scattered[id(value)] = (value, future)
+        return self._scattered[id(value)][1]
 
 
 @contextmanager
@@ -64,3 +73,19 @@ def distance_runner(address: str) -> Iterator[DaskBlocks | None]:
         ) from None
     with client:
         yield DaskBlocks(client)
+
+
+@contextmanager
+def step_distance_runner(configured: str, log: Callable[[str], Any], what: str):
+    """For a step: :func:`distance_runner` at :func:`scheduler_address` (``configured``),
+    logging "<what> by the Dask cluster at <address>" when there is one; a scheduler that does
+    not answer fails the step with :class:`DistanceClusterError`'s one line."""
+    address = scheduler_address(configured)
+    with ExitStack() as stack:
+        try:
+            runner = stack.enter_context(distance_runner(address))
+        except DistanceClusterError as error:
+            raise dg.Failure(description=str(error)) from None
+        if runner is not None:
+            log(f"{what} by the Dask cluster at {address}")
+        yield runner

@@ -114,9 +114,10 @@ class MotionModel:
     ``features_tag``; ``distributes``: its ``similarity`` also takes ``runner=`` (a
     :class:`motion.parallel.BlockRunner`), which the pipeline points at a Dask cluster when
     one is configured, for distances too costly for one machine; ``candidate_pairs(models,
-    segments, settings, progress)`` -> a :class:`motion.candidate_pairs.CandidatePairs`, the
-    same similarity computed only for the pairs asked for (the path at sizes where every pair
-    is too many; None: the model has only the dense similarity)."""
+    segments, settings, progress)`` (and ``runner=`` where it distributes) -> a
+    :class:`motion.candidate_pairs.CandidatePairs`, the same similarity computed only for the
+    pairs asked for (the path at sizes where every pair is too many; None: the model has only
+    the dense similarity)."""
 
     id: str
     description: str

@@ -59,11 +59,16 @@ def dtw_similarity(
 
 
 def dtw_candidate_pairs(
-    models: DTWSeries, segments, settings: NoSettings, progress: Progress = None
+    models: DTWSeries,
+    segments,
+    settings: NoSettings,
+    progress: Progress = None,
+    runner: BlockRunner | None = None,
 ) -> CandidatePairs:
     """The same similarity as :func:`dtw_similarity`, computed only for the pairs asked for
     (:mod:`motion.candidate_pairs`); the proxy: the series themselves, flattened (the
-    Euclidean distance, DTW without warping)."""
+    Euclidean distance, DTW without warping). ``runner``: unused (nothing here computes
+    distances before they are asked for; :meth:`CandidatePairs.computed_by` sends those)."""
     proxy = np.stack([s.ravel() for s in models.series])
     return CandidatePairs(DTWPairDistances(models.series, models.radius), proxy)
 

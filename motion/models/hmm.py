@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from motion.candidate_pairs import CandidatePairs, local_scales, trajectory_proxy
+from motion.candidate_pairs import CandidatePairs, RunnerPairs, local_scales, trajectory_proxy
 from motion.hmm import (
     HMM,
     SELF_TUNING_NEIGHBOUR,
@@ -104,11 +104,16 @@ def hmm_similarity(
 
 
 def hmm_candidate_pairs(
-    models: list[HMM], segments, settings: HMMDistanceSettings, progress: Progress = None
+    models: list[HMM],
+    segments,
+    settings: HMMDistanceSettings,
+    progress: Progress = None,
+    runner: BlockRunner | None = None,
 ) -> CandidatePairs:
     """The same similarity as :func:`hmm_similarity` (the same sampled sequences), computed
     only for the pairs asked for (:mod:`motion.candidate_pairs`); the self-tuning scales from
-    each segment's nearest by the trajectory proxy."""
+    each segment's nearest by the HMM distance, searched from the trajectory proxy's nearest,
+    their distances computed by ``runner`` where given (:class:`RunnerPairs`)."""
     start = time.perf_counter()
     pairs = HMMPairDistances(
         models,
@@ -120,7 +125,8 @@ def hmm_candidate_pairs(
     proxy = trajectory_proxy(segments)
     scales = None
     if settings.scaling == "self-tuning":
-        scales = local_scales(pairs, proxy, SELF_TUNING_NEIGHBOUR)
+        searched = pairs if runner is None else RunnerPairs(pairs, runner)
+        scales = local_scales(searched, proxy, SELF_TUNING_NEIGHBOUR)
     if progress is not None:
         progress(
             f"{len(models)} HMMs sampled and scored for candidate pairs"

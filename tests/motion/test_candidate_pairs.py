@@ -2,6 +2,8 @@
 only are the dense distances, and leveraged AP on them is dense AP where every point is a
 candidate."""
 
+import pickle
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -213,3 +215,48 @@ def test_nn_descent_finds_the_nearest_from_a_useless_proxy():
     assert np.allclose(values, distances[np.arange(n)[:, None], found])
     assert not np.any(found == np.arange(n)[:, None])
     assert all(len(set(row)) == len(row) for row in found)
+
+
+class CountingRunner:
+    """motion.parallel.InProcess that counts the tasks it runs and what they share."""
+
+    def __init__(self):
+        self.tasks = 0
+        self.shared = set()
+
+    def run(self, function, blocks, shared=()):
+        self.tasks += len(blocks)
+        self.shared.update(id(value) for value in shared)
+        return [function(block, *shared) for block in blocks]
+
+
+def test_pairs_cut_into_runner_tasks_are_the_pairs_computed_at_once(
+    blocks_segments, blocks_hmms, monkeypatch
+):
+    monkeypatch.setattr(candidate_pairs, "PAIRS_PER_TASK", 50)
+    lengths = [s.n_frames for s in blocks_segments]
+    direct = HMMPairDistances(blocks_hmms, lengths, n_samples=2, seed=3)
+    runner = CountingRunner()
+    tasks = candidate_pairs.RunnerPairs(direct, runner)
+    rows, cols = np.arange(24), np.array([2, 5, 11, 17, 23])
+    # 24 x 5 pairs in tasks of 10 rows (50 pairs): 3 tasks
+    np.testing.assert_allclose(tasks.distances(rows, cols), direct.distances(rows, cols), 0, 1e-12)
+    assert runner.tasks == 3 and runner.shared == {id(direct)}
+    rng = np.random.default_rng(0)
+    i, j = rng.integers(0, 24, 120), rng.integers(0, 24, 120)
+    np.testing.assert_allclose(tasks.pairs(i, j), direct.pairs(i, j), 0, 1e-12)
+    assert runner.tasks == 3 + 3  # 120 pairs in 3 tasks of 40
+    # fewer pairs than a task: computed here
+    tasks.distances(rows[:3], cols)
+    tasks.pairs(i[:49], j[:49])
+    assert runner.tasks == 6
+    # a CandidatePairs sends its asks to the runner within computed_by only, and pickles
+    # without it
+    source = CandidatePairs(direct, trajectory_proxy(blocks_segments))
+    with source.computed_by(runner):
+        inside = source.columns(np.array([0, 7, 9]), np.float64)
+    assert runner.tasks == 6 + 2  # 24 x 3 = 72 pairs: two tasks of 16 rows
+    assert source.pairs_source is direct
+    np.testing.assert_allclose(inside, source.block(np.arange(24), np.array([0, 7, 9])), 0, 1e-12)
+    with source.computed_by(runner):
+        assert pickle.loads(pickle.dumps(source)).pairs_source.__class__ is HMMPairDistances

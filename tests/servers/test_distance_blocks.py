@@ -1,8 +1,10 @@
 """The HMM and DTW distances computed in blocks on a Dask cluster: a `distributed.LocalCluster`
 of two worker processes on 127.0.0.1, its address given as the similarity's
 `scheduler_address` config or as DASK_SCHEDULER_ADDRESS; the similarity equals the one
-computed in the step's own process (DTW's bit for bit), and the workers ran every block. An
-address nobody answers at fails the step in one line naming it."""
+computed in the step's own process (DTW's bit for bit), and the workers ran every block. On
+candidate pairs, the similarity's scale search and ap_hmm's columns run there too, and AP's
+answer is the in-process one. An address nobody answers at fails the step in one line naming
+it."""
 
 import math
 from collections import Counter
@@ -12,6 +14,7 @@ import numpy as np
 import pytest
 from distributed import Client, LocalCluster
 
+import motion.candidate_pairs
 import motion.dtw
 import motion.hmm
 import resources.distance_workers
@@ -125,3 +128,61 @@ def test_a_scheduler_that_does_not_answer_fails_the_step_in_one_line(tmp_path, m
     message = failure.step_failure_data.user_failure_data.description
     assert message.startswith(f"the Dask scheduler at {address} (scheduler_address or ")
     assert "\n" not in message
+
+
+def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
+    cluster, tmp_path, monkeypatch
+):
+    # 24 segments: tasks of 40 pairs, so that the scale search and AP's columns are many tasks
+    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    address = cluster.scheduler_address
+    selection = [*HMM, "ap_hmm"]
+
+    def branch(folder, on_cluster: bool):
+        where = {"scheduler_address": address} if on_cluster else {}
+        instance = dg.DagsterInstance.ephemeral()
+        instance.add_dynamic_partitions("datasets", ["blocks"])
+        result = dg.materialize(
+            [capture, segments, *model_assets(MODEL_BY_ID["hmm"])],
+            selection=selection,
+            partition_key="blocks",
+            resources=throwaway_resources(folder),
+            instance=instance,
+            run_config={
+                "ops": {
+                    "hmm_similarity": {"config": {"pairs": "candidates", **where}},
+                    "ap_hmm": {"config": where},
+                }
+            },
+            raise_on_error=False,
+        )
+        assert result.success
+        return result, [record.message for record in instance.all_logs(result.run_id)]
+
+    here, _ = branch(tmp_path / "here", on_cluster=False)
+    with Client(address) as client:
+        before = Counter(
+            {task: sum(scored_blocks(client, task).values()) for task in TASKS_OF_PAIRS}
+        )
+    there, messages = branch(tmp_path / "there", on_cluster=True)
+    with Client(address) as client:
+        ran = {
+            task: sum(scored_blocks(client, task).values()) - before[task]
+            for task in TASKS_OF_PAIRS
+        }
+    assert ran["_pairs_task"] > 0  # the scale search's pairs (the 20,000 random pairs too)
+    assert ran["_distances_task"] > 0  # AP's columns, the exemplar refinement
+    for step in ("candidate-pair distances computed", "candidate-pair columns computed"):
+        assert any(f"{step} by the Dask cluster at {address}" in m for m in messages)
+    S_here = here.output_for_node("hmm_similarity").matrix
+    S_there = there.output_for_node("hmm_similarity").matrix
+    np.testing.assert_allclose(S_there.scales, S_here.scales, rtol=1e-12)
+    ap_here, ap_there = here.output_for_node("ap_hmm"), there.output_for_node("ap_hmm")
+    assert np.array_equal(ap_there.labels, ap_here.labels)
+    assert np.array_equal(ap_there.exemplars, ap_here.exemplars)
+    assert ap_there.params["preference_value"] == pytest.approx(
+        ap_here.params["preference_value"], rel=1e-12
+    )
+
+
+TASKS_OF_PAIRS = ("_pairs_task", "_distances_task")

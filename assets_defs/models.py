@@ -166,9 +166,17 @@ def _dense_similarity(context, model: MotionModel, config, models, segments, set
         "seconds": round(seconds, 3),
         "distance_median": round(float(np.median(distances)), 5),
         "distance_max": round(float(distances.max()), 5),
-        "negative_distances": int((distances < 0).sum()),
+        # below 0 before the model took them as 0 (HMM: Monte-Carlo noise of eq. (4))
+        "negative_distances": int((_raw_distances(found, S) < 0).sum()),
     }
     return found, metadata
+
+
+def _raw_distances(found: Similarities, S: np.ndarray) -> np.ndarray:
+    """The off-diagonal distances before the model's scaling (its unscaled distances where it
+    keeps them, else -S)."""
+    raw = found.unscaled_distances if found.unscaled_distances is not None else -S
+    return raw[~np.eye(len(raw), dtype=bool)]
 
 
 def _candidate_pairs(context, model: MotionModel, choice: str, n: int) -> bool:

@@ -146,7 +146,9 @@ class CandidatePairs:
 
     def similarities(self, d: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """The similarities (R, C) of the unscaled distances ``d`` (R, C) of ``rows`` and
-        ``cols``."""
+        ``cols``; a distance below 0 (sampling noise: :func:`motion.hmm.scale_distances`)
+        counts as 0."""
+        d = np.maximum(d, 0.0)
         if self.scales is not None:
             d = d / np.sqrt(np.outer(self.scales[rows], self.scales[cols]))
         S = -d
@@ -156,7 +158,7 @@ class CandidatePairs:
     def pair_similarities(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """The similarities (P,) of the pairs (i[p], j[p])."""
         i, j = np.asarray(i, int), np.asarray(j, int)
-        d = self.pairs_source.pairs(i, j)
+        d = np.maximum(self.pairs_source.pairs(i, j), 0.0)
         if self.scales is not None:
             d = d / np.sqrt(self.scales[i] * self.scales[j])
         return np.where(i == j, 0.0, -d)
@@ -204,11 +206,26 @@ class CandidatePairs:
         return S
 
     def nearest(self, centres: np.ndarray, q: int):
-        """For each centre its q nearest other segments by the proxy."""
+        """For each centre its q most similar other segments: by its column of the last
+        :meth:`columns` where it is one of them (leveraged AP's exemplars are among the
+        round's candidates, so their columns are at hand), else by the proxy."""
+        centres = np.asarray(centres, int)
         q = min(q, self.n - 1)
-        _, found = self._neighbours().kneighbors(self.proxy[np.asarray(centres, int)], q + 1)
-        for centre, row in zip(centres, found, strict=True):
-            yield row[row != centre][:q]
+        known, values = self._columns if self._columns is not None else (np.zeros(0, int), None)
+        at = np.minimum(np.searchsorted(known, centres), max(len(known) - 1, 0))
+        in_columns = (known[at] == centres) if len(known) else np.zeros(len(centres), bool)
+        by_proxy = iter(())
+        if not in_columns.all():
+            _, found = self._neighbours().kneighbors(self.proxy[centres[~in_columns]], q + 1)
+            by_proxy = iter(found)
+        for centre, known_column, where in zip(centres, in_columns, at, strict=True):
+            if known_column:
+                similar = np.array(values[:, where], dtype=float)
+                similar[centre] = -np.inf  # not its own neighbour
+                yield np.argpartition(-similar, q - 1)[:q]
+            else:
+                row = next(by_proxy)
+                yield row[row != centre][:q]
 
     def assign_and_refine(self, exemplars: np.ndarray, preference: float):
         """As :func:`motion.affinity.assign_to_exemplars` (see the module docstring for the

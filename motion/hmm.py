@@ -416,16 +416,23 @@ def scale_distances(distances: np.ndarray, scaling: str) -> np.ndarray:
     sample, so a few loose models far from everything dominate AP's messages; dividing by
     the local scales puts every neighbourhood on one footing. Symmetric; the diagonal stays 0;
     a segment's neighbours may change order (that is the point: a distance counts relative to
-    the density around both segments)."""
-    if scaling == "none":
-        return distances
+    the density around both segments).
+
+    Either way a distance below 0 becomes 0 first. Eq. (4) estimates a divergence, which is
+    never negative; an estimate below 0 (model i explains j's sample better than j's own
+    model: near-identical segments and one sampled sequence) is Monte-Carlo noise. Kept, it
+    would be a similarity above a segment's own 0, and divided by a near-zero local scale a
+    large one: at 2,400 scale segments 0.02 % of the pairs, similarities up to +418 against a
+    median of -5, and dense AP did not converge (with them at 0 it does). None of the shipped
+    data sets has one."""
     if scaling not in HMM_SCALINGS:
         raise ValueError(f"scaling must be one of {HMM_SCALINGS}, got {scaling!r}")
+    distances = np.maximum(distances, 0.0)
     n = len(distances)
-    if n < 2:
+    if scaling == "none" or n < 2:
         return distances
     neighbour = min(SELF_TUNING_NEIGHBOUR, n - 1)
-    scales = np.sort(np.maximum(distances, 0.0), axis=1)[:, neighbour]  # column 0 is itself
+    scales = np.sort(distances, axis=1)[:, neighbour]  # column 0 is itself
     scales = floored_scales(scales)  # duplicates take the smallest positive scale
     scaled = distances / np.sqrt(np.outer(scales, scales))
     np.fill_diagonal(scaled, 0.0)

@@ -260,3 +260,23 @@ def test_pairs_cut_into_runner_tasks_are_the_pairs_computed_at_once(
     np.testing.assert_allclose(inside, source.block(np.arange(24), np.array([0, 7, 9])), 0, 1e-12)
     with source.computed_by(runner):
         assert pickle.loads(pickle.dumps(source)).pairs_source.__class__ is HMMPairDistances
+
+
+def test_the_nearest_of_a_known_column_are_by_the_similarity_not_the_proxy():
+    rng = np.random.default_rng(4)
+    points = rng.normal(0, 1, (40, 3))
+    distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    useless = rng.normal(0, 1, (40, 2))  # a proxy that knows nothing of the distances
+    source = CandidatePairs(MatrixPairs(distances), useless)
+    source.columns(np.array([3, 10, 25]), np.float64)  # leveraged AP's round: these columns
+    q = 6
+    [from_column, from_proxy] = list(source.nearest(np.array([10, 11]), q))
+    truth = np.argsort(distances[10])[1 : q + 1]  # [0] is itself
+    assert set(from_column) == set(truth)
+    _, by_proxy = candidate_pairs._nearest_neighbour_index(useless).kneighbors(useless[[11]], q + 1)
+    assert list(from_proxy) == [i for i in by_proxy[0] if i != 11][:q]
+    # without kept columns (after drop_cache) every centre goes by the proxy
+    source.drop_cache()
+    [again] = list(source.nearest(np.array([10]), q))
+    _, by_proxy = candidate_pairs._nearest_neighbour_index(useless).kneighbors(useless[[10]], q + 1)
+    assert list(again) == [i for i in by_proxy[0] if i != 10][:q]

@@ -178,9 +178,35 @@ def test_self_tuning_scaling_is_the_local_scale_formula():
     # relative to the local scales, the tight group's members are nearer each other than to
     # the loose group
     assert scaled[0, 1:10].max() < scaled[0, 10:].min()
-    assert scale_distances(distances, "none") is distances
+    assert np.array_equal(scale_distances(distances, "none"), distances)
     with pytest.raises(ValueError, match="scaling must be one of"):
         scale_distances(distances, "log")
+
+
+@pytest.mark.parametrize("scaling", ["self-tuning", "none"])
+def test_a_negative_distance_estimate_counts_as_zero(scaling):
+    from motion.candidate_pairs import CandidatePairs, MatrixPairs
+    from motion.hmm import scale_distances
+
+    rng = np.random.default_rng(2)
+    points = rng.normal(0, 1, (12, 2))
+    distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    noisy = distances.copy()
+    noisy[3, 7] = noisy[7, 3] = -0.4  # near-identical models, one unlucky sample
+    noisy[0, 5] = noisy[5, 0] = -1e-3
+    clipped = distances.copy()
+    clipped[3, 7] = clipped[7, 3] = clipped[0, 5] = clipped[5, 0] = 0.0
+    scaled = scale_distances(noisy, scaling)
+    assert (scaled >= 0).all() and scaled[3, 7] == scaled[0, 5] == 0.0
+    assert np.array_equal(scaled, scale_distances(clipped, scaling))
+    # candidate pairs take them as 0 too (here with the clipped matrix's scales)
+    every = np.arange(12)
+    scales = None
+    if scaling == "self-tuning":
+        scales = np.sort(clipped, axis=1)[:, 7]
+    source = CandidatePairs(MatrixPairs(noisy), points, scales)
+    np.testing.assert_allclose(source.block(every, every), -scaled, rtol=1e-12)
+    assert source.pair_similarities(np.array([3, 0]), np.array([7, 5])).tolist() == [0.0, 0.0]
 
 
 def test_self_tuning_scaling_survives_duplicates_and_tiny_sets():

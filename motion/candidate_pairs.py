@@ -10,10 +10,12 @@ asked:
 - **columns** for leveraged AP (:func:`motion.leveraged_ap.leveraged_ap_on`): every segment
   against the round's candidate exemplars, n x m distances; the columns a round shares with the
   round before are copied, not computed again;
-- **nearest neighbours** by a cheap proxy under the Euclidean distance (scikit-learn's
-  ``NearestNeighbors``): the standardised trajectories of :mod:`motion.trajectory`
-  (:func:`trajectory_proxy`) for the HMM and DTW, the feature vectors themselves for the DMP
-  and trajectory models; leveraged AP takes fresh candidates near the current exemplars there;
+- **nearest neighbours**: leveraged AP takes fresh candidates near the current exemplars,
+  found in the exemplars' own columns, which the round has just computed (as on a dense S);
+  elsewhere (the refinement of big clusters, the start of the scale search below) by a cheap
+  proxy under the Euclidean distance (scikit-learn's ``NearestNeighbors``): the standardised
+  trajectories of :mod:`motion.trajectory` (:func:`trajectory_proxy`) for the HMM and DTW,
+  the feature vectors themselves for the DMP and trajectory models;
 - **blocks** (rows x columns) for the research sample, the checks, the heatmaps and the
   exemplar refinement, and **pairs** for the preference's median.
 

@@ -5,7 +5,11 @@ way ``<model>_similarity`` computes them with ``scheduler_address`` set. The mod
 fitted once, in this process; then each similarity twice, one after the other.
 
 Per size and model: seconds in-process, seconds on the cluster (its start-up not included),
-the blocks, and the largest difference between the two matrices.
+the blocks, and the largest difference between the two matrices. Then the same on candidate
+pairs, as ``<model>_similarity`` (``pairs: candidates``) and ``ap_<model>`` compute them: the
+model's candidate-pair source (the HMM's scale search), then leveraged AP at the pipeline's
+settings, in-process and with the asks of 100,000 pairs or more on the cluster
+(:class:`motion.candidate_pairs.RunnerPairs`); whether labels and exemplars are the same.
 
     .venv/bin/python benchmarks/distance_blocks.py [--segments 2400]
 
@@ -49,6 +53,63 @@ def fitted(segments: int, folder: Path):
     return found, models
 
 
+class CountingRunner:
+    """A runner that counts the tasks it passes on to another."""
+
+    def __init__(self, inner):
+        self.inner, self.tasks = inner, 0
+
+    def run(self, function, blocks, shared=()):
+        self.tasks += len(blocks)
+        return self.inner.run(function, blocks, shared)
+
+
+def candidate_pairs_here_and_there(model, fit, found, settings, runner) -> dict:
+    """Seconds of the candidate-pair source plus leveraged AP in this process and with
+    ``runner``; whether the answers are the same."""
+    from motion.candidate_pairs import pairs_preference
+    from motion.leveraged_ap import leveraged_ap_on
+    from motion.settings import (
+        LEVERAGED_CANDIDATES,
+        LEVERAGED_PER_CLUSTER,
+        LEVERAGED_ROUNDS,
+        LEVERAGED_SEED,
+    )
+
+    def clustered(on):
+        start = time.perf_counter()
+        source = model.candidate_pairs(fit, found, settings, runner=on)
+        with source.computed_by(on):
+            result, _ = leveraged_ap_on(
+                source,
+                pairs_preference(source, "median", seed=LEVERAGED_SEED),
+                n_candidates=LEVERAGED_CANDIDATES,
+                n_rounds=LEVERAGED_ROUNDS,
+                per_cluster=LEVERAGED_PER_CLUSTER,
+                rng=np.random.default_rng(LEVERAGED_SEED),
+            )
+        return source, result, time.perf_counter() - start
+
+    here, here_result, here_s = clustered(None)
+    counting = CountingRunner(runner)
+    there, there_result, there_s = clustered(counting)
+    scales = (
+        0.0
+        if here.scales is None
+        else float(np.max(np.abs(here.scales - there.scales) / here.scales))
+    )
+    return {
+        "here_s": here_s,
+        "there_s": there_s,
+        "tasks": counting.tasks,
+        "same": bool(
+            np.array_equal(here_result.labels, there_result.labels)
+            and np.array_equal(here_result.exemplars, there_result.exemplars)
+        ),
+        "scale_difference": scales,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--segments", type=int, nargs="*", default=[2400])
@@ -57,7 +118,7 @@ def main() -> None:
 
     from resources.distance_workers import DaskBlocks
 
-    rows = []
+    rows, pair_rows = [], []
     with (
         LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
@@ -85,6 +146,9 @@ def main() -> None:
                     }
                     rows.append(row)
                     print(row, flush=True)
+                    pair_row = candidate_pairs_here_and_there(model, fit, found, settings, runner)
+                    pair_rows.append({"n": len(found), "model": model_id, **pair_row})
+                    print(pair_rows[-1], flush=True)
     table = [
         "| n | model | in-process s | LocalCluster (2 workers) s | ratio | bit-equal "
         "| largest difference |",
@@ -103,6 +167,21 @@ def main() -> None:
         "one thread each, started before the timing; one run, one after the other, on a "
         "2-core machine, so the cluster has the same two cores as this process."
     ]
+    table += [
+        "",
+        "Candidate pairs (`pairs: candidates`): the source and leveraged AP, as "
+        "`<model>_similarity` and `ap_<model>` run them.",
+        "",
+        "| n | model | in-process s | LocalCluster (2 workers) s | ratio | tasks sent "
+        "| same labels and exemplars | largest relative scale difference |",
+        "|---:|---|---:|---:|---:|---:|---|---:|",
+    ]
+    for r in pair_rows:
+        table.append(
+            f"| {r['n']:,} | {r['model']} | {r['here_s']:.1f} | {r['there_s']:.1f} | "
+            f"{r['there_s'] / r['here_s']:.2f} | {r['tasks']:,} | {r['same']} "
+            f"| {r['scale_difference']:.1e} |"
+        )
     title = "The distances in blocks on a local Dask cluster"
     footer = [
         "How to read it: on one machine the cluster has no cores the process lacks. The DTW "

@@ -1,10 +1,12 @@
-"""Where a similarity's distance blocks run (:mod:`motion.parallel`): on the workers of a Dask
-cluster (``distributed``) when a scheduler address is given, else in the step's own process.
+"""Where the distance blocks of a similarity (and, on candidate pairs, of AP's columns) run
+(:mod:`motion.parallel`): on the workers of a Dask cluster (``distributed``) when a scheduler
+address is given, else in the step's own process.
 
-The address: the similarity asset's ``scheduler_address`` config, else the environment's
-``DASK_SCHEDULER_ADDRESS`` (Dask's own variable), else none. This is a cluster of its own,
-or the one the Dask executor runs the steps on (``MOTION_DASK_ADDRESS``) provided it has a
-worker free besides the one running the similarity step, which waits on the blocks.
+The address: the step's ``scheduler_address`` config (``<model>_similarity``, and ``ap_<model>``
+of a model that distributes its distances), else the environment's ``DASK_SCHEDULER_ADDRESS``
+(Dask's own variable), else none. This is a cluster of its own, or the one the Dask executor
+runs the steps on (``MOTION_DASK_ADDRESS``) provided it has a worker free besides the one
+running the step, which waits on the blocks.
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ def scheduler_address(configured: str = "") -> str:
 class DaskBlocks:
     """A :class:`motion.parallel.BlockRunner` on a ``distributed.Client``: what every block
     shares is sent to every worker once (scattered; once per runner, however many ``run``
-    calls share it: leveraged AP asks for columns round after round), each block is one task,
-    the results come back in the order of the blocks."""
+    calls share it: leveraged AP asks for columns round after round; so a shared value must
+    not change while the runner lives), each block is one task, the results come back in the
+    order of the blocks."""
 
     def __init__(self, client):
         self.client = client

@@ -189,7 +189,13 @@ def main() -> None:
         "workers beat it; the HMM scoring in-process uses numba's threads on both cores, and "
         "the cluster adds the transfer of every block's log-likelihoods (512 x n floats), so "
         "it is about even here. What the blocks are for is more machines: the pair count stays "
-        "n^2 either way."
+        "n^2 either way.",
+        "",
+        "On candidate pairs only asks of 100,000 pairs or more go to the cluster (AP's columns; "
+        "the HMM's scale search at these sizes asks for fewer per round and stays in the "
+        "process), so the rest of leveraged AP (its messages, the refinement) runs in the "
+        "process either way. The HMM's tasks run on one thread per worker where the process "
+        "uses both cores, and the answers (labels, exemplars) are the same.",
     ]
     write_results(RESULTS, title, notes, table, footer)
 

@@ -202,14 +202,11 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             else f"a seeded sample of {RESEARCH_SAMPLE} of {n} segments"
         )
         context.log.info(f"preference 'silhouette' chosen on {where}: {chosen}")
-    if similarity.dense:
-        source, where = MatrixColumns(S), nullcontext()
-    elif hasattr(config, "scheduler_address"):
+    source = MatrixColumns(S) if similarity.dense else S
+    where = nullcontext()
+    if not similarity.dense and hasattr(config, "scheduler_address"):
         # the columns' distances (HMM, DTW) on the Dask cluster of the config, where one is given
         where = _pairs_computed_by(context, config, S)
-        source = S
-    else:
-        source, where = S, nullcontext()
     with where:
         if similarity.dense:
             value = matrix_preference(S, preference, seed=LEVERAGED_SEED)

@@ -211,23 +211,21 @@ class CandidatePairs:
         """For each centre its q most similar other segments: by its column of the last
         :meth:`columns` where it is one of them (leveraged AP's exemplars are among the
         round's candidates, so their columns are at hand), else by the proxy."""
-        centres = np.asarray(centres, int)
+        centres = [int(c) for c in centres]
         q = min(q, self.n - 1)
-        known, values = self._columns if self._columns is not None else (np.zeros(0, int), None)
-        at = np.minimum(np.searchsorted(known, centres), max(len(known) - 1, 0))
-        in_columns = (known[at] == centres) if len(known) else np.zeros(len(centres), bool)
-        by_proxy = iter(())
-        if not in_columns.all():
-            _, found = self._neighbours().kneighbors(self.proxy[centres[~in_columns]], q + 1)
-            by_proxy = iter(found)
-        for centre, known_column, where in zip(centres, in_columns, at, strict=True):
-            if known_column:
-                similar = np.array(values[:, where], dtype=float)
+        known = {} if self._columns is None else {int(c): k for k, c in enumerate(self._columns[0])}
+        unknown = [c for c in centres if c not in known]
+        by_proxy = {}
+        if unknown:
+            _, found = self._neighbours().kneighbors(self.proxy[unknown], q + 1)
+            by_proxy = {c: row[row != c][:q] for c, row in zip(unknown, found, strict=True)}
+        for centre in centres:
+            if centre in known:
+                similar = np.array(self._columns[1][:, known[centre]], dtype=float)
                 similar[centre] = -np.inf  # not its own neighbour
                 yield np.argpartition(-similar, q - 1)[:q]
             else:
-                row = next(by_proxy)
-                yield row[row != centre][:q]
+                yield by_proxy[centre]
 
     def assign_and_refine(self, exemplars: np.ndarray, preference: float):
         """As :func:`motion.affinity.assign_to_exemplars` (see the module docstring for the

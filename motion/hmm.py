@@ -423,7 +423,7 @@ def scale_distances(distances: np.ndarray, scaling: str) -> np.ndarray:
     model: near-identical segments and one sampled sequence) is Monte-Carlo noise. Kept, it
     would be a similarity above a segment's own 0, and divided by a near-zero local scale a
     large one: at 2,400 scale segments 0.02 % of the pairs, similarities up to +418 against a
-    median of -5, and dense AP did not converge (with them at 0 it does). None of the shipped
+    median of -380, and dense AP did not converge (with them at 0 it does). None of the shipped
     data sets has one."""
     if scaling not in HMM_SCALINGS:
         raise ValueError(f"scaling must be one of {HMM_SCALINGS}, got {scaling!r}")

@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
-from common import write_results  # noqa: E402
+from common import pipeline_leveraged_ap, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "ap_switch.md"
 
@@ -67,11 +67,8 @@ def measure(segments: int) -> dict:
     from sklearn.metrics import adjusted_rand_score
 
     from motion.affinity import AffinityPropagationWarning, affinity_propagation
-    from motion.leveraged_ap import MatrixColumns, leveraged_ap_on, matrix_preference
+    from motion.leveraged_ap import MatrixColumns, matrix_preference
     from motion.settings import (
-        LEVERAGED_CANDIDATES,
-        LEVERAGED_PER_CLUSTER,
-        LEVERAGED_ROUNDS,
         LEVERAGED_SEED,
     )
 
@@ -87,14 +84,7 @@ def measure(segments: int) -> dict:
             # dense AP against itself at another damping: how stable the partition is at all
             other = affinity_propagation(S, preference=preference, damping=0.8)
             start = time.perf_counter()
-            ours, rounds = leveraged_ap_on(
-                MatrixColumns(S),
-                preference,
-                n_candidates=LEVERAGED_CANDIDATES,
-                n_rounds=LEVERAGED_ROUNDS,
-                per_cluster=LEVERAGED_PER_CLUSTER,
-                rng=np.random.default_rng(LEVERAGED_SEED),
-            )
+            ours, rounds = pipeline_leveraged_ap(MatrixColumns(S), preference)
             leveraged_s = time.perf_counter() - start
     return {
         "n": len(S),

@@ -37,7 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from candidate_pairs import fitted_models  # noqa: E402
-from common import write_results  # noqa: E402
+from common import pipeline_leveraged_ap, write_results  # noqa: E402
 
 from motion.candidate_pairs import CandidatePairs  # noqa: E402
 
@@ -60,9 +60,8 @@ def measure(model_id: str, models, segments, compare, seeds: int) -> list[dict]:
 
     from motion.affinity import AffinityPropagationWarning, affinity_propagation, net_similarity
     from motion.candidate_pairs import pairs_preference
-    from motion.leveraged_ap import MatrixColumns, leveraged_ap_on, matrix_preference
+    from motion.leveraged_ap import MatrixColumns, matrix_preference
     from motion.models import MODEL_BY_ID
-    from motion.settings import LEVERAGED_CANDIDATES, LEVERAGED_PER_CLUSTER, LEVERAGED_ROUNDS
 
     model = MODEL_BY_ID[model_id]
     n = len(segments)
@@ -87,14 +86,7 @@ def measure(model_id: str, models, segments, compare, seeds: int) -> list[dict]:
                 if isinstance(source, CandidatePairs):
                     source.drop_cache()
                 start = time.perf_counter()
-                found, _ = leveraged_ap_on(
-                    source,
-                    preference,
-                    n_candidates=LEVERAGED_CANDIDATES,
-                    n_rounds=LEVERAGED_ROUNDS,
-                    per_cluster=LEVERAGED_PER_CLUSTER,
-                    rng=np.random.default_rng(seed),
-                )
+                found, _ = pipeline_leveraged_ap(source, preference, seed)
                 net = net_similarity(S, dense_preference, found.labels, found.exemplars)
                 rows.append(
                     {

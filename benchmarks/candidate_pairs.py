@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
-from common import write_results  # noqa: E402
+from common import pipeline_leveraged_ap, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "candidate_pairs.md"
 
@@ -99,13 +99,10 @@ def measure(model_id: str, models, segments, compare) -> dict:
 
     from motion.affinity import AffinityPropagationWarning, affinity_propagation, net_similarity
     from motion.candidate_pairs import pairs_preference
-    from motion.leveraged_ap import leveraged_ap_on, matrix_preference
+    from motion.leveraged_ap import matrix_preference
     from motion.models import MODEL_BY_ID
     from motion.segmentation import true_labels
     from motion.settings import (
-        LEVERAGED_CANDIDATES,
-        LEVERAGED_PER_CLUSTER,
-        LEVERAGED_ROUNDS,
         LEVERAGED_SEED,
     )
 
@@ -128,14 +125,7 @@ def measure(model_id: str, models, segments, compare) -> dict:
         source_s = time.perf_counter() - start
         start = time.perf_counter()
         value = pairs_preference(source, "median", seed=LEVERAGED_SEED)
-        ours, rounds = leveraged_ap_on(
-            source,
-            value,
-            n_candidates=LEVERAGED_CANDIDATES,
-            n_rounds=LEVERAGED_ROUNDS,
-            per_cluster=LEVERAGED_PER_CLUSTER,
-            rng=np.random.default_rng(LEVERAGED_SEED),
-        )
+        ours, rounds = pipeline_leveraged_ap(source, value)
         pairs_ap_s = time.perf_counter() - start
     # AP's objective of both partitions on the dense similarity at its preference
     pref = np.full(n, preference)

@@ -43,3 +43,25 @@ def write_results(path, title: str, notes: list[str], rows: list[str], footer=()
     path.write_text(text)
     print(text)
     return text
+
+
+def pipeline_leveraged_ap(source, preference: float, seed: int | None = None):
+    """Leveraged AP on a column ``source`` with the settings ``ap_<model>`` uses (first
+    candidates, rounds, candidates per cluster; no memory cap), the random candidates drawn
+    with ``seed`` (default: the pipeline's): (result, rounds)."""
+    from motion.leveraged_ap import leveraged_ap_on
+    from motion.settings import (
+        LEVERAGED_CANDIDATES,
+        LEVERAGED_PER_CLUSTER,
+        LEVERAGED_ROUNDS,
+        LEVERAGED_SEED,
+    )
+
+    return leveraged_ap_on(
+        source,
+        preference,
+        n_candidates=LEVERAGED_CANDIDATES,
+        n_rounds=LEVERAGED_ROUNDS,
+        per_cluster=LEVERAGED_PER_CLUSTER,
+        rng=np.random.default_rng(LEVERAGED_SEED if seed is None else seed),
+    )

@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
-from common import write_results  # noqa: E402
+from common import pipeline_leveraged_ap, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "distance_blocks.md"
 
@@ -68,11 +68,7 @@ def candidate_pairs_here_and_there(model, fit, found, settings, runner) -> dict:
     """Seconds of the candidate-pair source plus leveraged AP in this process and with
     ``runner``; whether the answers are the same."""
     from motion.candidate_pairs import pairs_preference
-    from motion.leveraged_ap import leveraged_ap_on
     from motion.settings import (
-        LEVERAGED_CANDIDATES,
-        LEVERAGED_PER_CLUSTER,
-        LEVERAGED_ROUNDS,
         LEVERAGED_SEED,
     )
 
@@ -80,13 +76,8 @@ def candidate_pairs_here_and_there(model, fit, found, settings, runner) -> dict:
         start = time.perf_counter()
         source = model.candidate_pairs(fit, found, settings, runner=on)
         with source.computed_by(on):
-            result, _ = leveraged_ap_on(
-                source,
-                pairs_preference(source, "median", seed=LEVERAGED_SEED),
-                n_candidates=LEVERAGED_CANDIDATES,
-                n_rounds=LEVERAGED_ROUNDS,
-                per_cluster=LEVERAGED_PER_CLUSTER,
-                rng=np.random.default_rng(LEVERAGED_SEED),
+            result, _ = pipeline_leveraged_ap(
+                source, pairs_preference(source, "median", seed=LEVERAGED_SEED)
             )
         return source, result, time.perf_counter() - start
 

@@ -4,10 +4,17 @@ pipelines.run_all --dataset <it> --jobs 1``, default settings, a fresh Dagster i
 MLflow store per size, one size after the other.
 
 Per size: the wall seconds (or how far the run got by the deadline), the peak RSS of the run's
-process (GNU time's maximum resident set size), how many steps finished, and the slowest steps
-(seconds from the Dagster event log).
+process (GNU time's maximum resident set size), how many steps finished, the slowest steps
+(seconds from the Dagster event log) and each ``ap_<model>``'s agreement: its ARI against the
+true labels and, on the Dask cluster, against the in-process run of the same size.
 
-    .venv/bin/python benchmarks/scale.py [--segments 360 2400] [--deadline-minutes 30]
+``--dask`` runs each size a second time with ``DASK_SCHEDULER_ADDRESS`` pointing at a
+``distributed.LocalCluster`` of two worker processes of one thread each on this machine (the
+cluster started before the run and not timed), as a user with a cluster runs it: the HMM and
+DTW distances go to its workers (in blocks, or as candidate pairs). The workers' peak RSS is
+reported beside the run's.
+
+    .venv/bin/python benchmarks/scale.py [--segments 360 2400] [--deadline-minutes 30] [--dask]
 
 Writes benchmarks/results/scale.md. Issue 26's targets: 2,400 segments < 10 minutes; 10,000 <
 15 minutes and < 8 GB.
@@ -28,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 from pipeline import PROJECT, PYTHON, _steps_of, fresh_environment  # noqa: E402
+from upath import UPath  # noqa: E402
 
 from motion.blocks import write_blocks  # noqa: E402
 
@@ -47,9 +55,11 @@ def branch_assets(models: list[str]) -> list[str]:
     return names
 
 
-def run_size(segments: int, deadline: float, models: list[str] | None = None) -> dict:
+def run_size(
+    segments: int, deadline: float, models: list[str] | None = None, scheduler: str | None = None
+) -> dict:
     """One run of every asset (``models``: of those models' branches only) on ``segments`` (a
-    multiple of 24) blocks segments."""
+    multiple of 24) blocks segments; the distances on the Dask ``scheduler`` where given."""
     copies = max(1, segments // 24)
     with tempfile.TemporaryDirectory(prefix="motion-scale-") as name:
         folder = Path(name)
@@ -58,6 +68,9 @@ def run_size(segments: int, deadline: float, models: list[str] | None = None) ->
         dataset = f"blocks_x{copies}"
         write_blocks(data / dataset, copies=copies)
         env["MOTION_DATA_DIR"] = str(data)
+        env.pop("DASK_SCHEDULER_ADDRESS", None)
+        if scheduler:
+            env["DASK_SCHEDULER_ADDRESS"] = scheduler
         peak_file = folder / "peak_kb"
         command = [TIME, "-f", "%M", "-o", str(peak_file), PYTHON, "-m", "pipelines.run_all"]
         command += ["--dataset", dataset, "--jobs", "1"]
@@ -82,14 +95,16 @@ def run_size(segments: int, deadline: float, models: list[str] | None = None) ->
             finished = False
         wall = time.perf_counter() - start
         peak_kb = _peak_kb(peak_file, output)
-        steps = _all_steps(folder / "DAGSTER_HOME")
+        steps, running = _all_steps(folder / "DAGSTER_HOME")
         return {
+            "ap": _ap_runs(folder / "DAGSTER_HOME" / "storage", dataset),
             "segments": copies * 24,
             "finished": finished,
             "returncode": process.returncode,
             "wall": wall,
             "peak_gb": peak_kb / 2**20 if peak_kb else float("nan"),
             "steps": steps,
+            "running": running,
             "tail": output[-2000:],
         }
 
@@ -101,16 +116,91 @@ def _peak_kb(peak_file: Path, output: str) -> int | None:
         return None
 
 
-def _all_steps(dagster_home: Path) -> dict[str, float]:
-    """Each finished step's seconds over the instance's runs."""
+def _ap_runs(storage: Path, dataset: str) -> dict:
+    """{model: its ``ap_<model>`` value (a ClusteringRun)} of the runs that stored one."""
+    from resources.stored_values import load_value
+
+    return {
+        folder.name.removeprefix("ap_"): load_value(UPath(folder / dataset))
+        for folder in sorted(storage.glob("ap_*"))
+        if (folder / dataset).exists()
+    }
+
+
+def _agreement(found: dict, reference: dict | None) -> str:
+    """Each ``ap_<model>``'s ARI against the truth, and against ``reference``'s (the
+    in-process run of the same size) where given: "dmp 0.27 (= 1.00)"."""
+    from sklearn.metrics import adjusted_rand_score
+
+    parts = []
+    for model, run in found["ap"].items():
+        part = f"{model} {run.scores.get('ari', float('nan')):.3f}"
+        if reference is not None and model in reference["ap"]:
+            same = adjusted_rand_score(reference["ap"][model].labels, run.labels)
+            part += f" (vs in-process {same:.3f})"
+        parts.append(part)
+    return ", ".join(parts) or "–"
+
+
+def _all_steps(dagster_home: Path) -> tuple[dict[str, float], dict[str, float]]:
+    """Over the instance's runs: (each finished step's seconds, each step still running when
+    the run was stopped: the seconds from its start to now)."""
     os.environ["DAGSTER_HOME"] = str(dagster_home)
     import dagster as dg
 
     seconds: dict[str, float] = {}
+    started: dict[str, float] = {}
     with dg.DagsterInstance.get() as instance:
         for run in instance.get_runs():
             seconds.update(_steps_of(instance, run.run_id))
-    return seconds
+            for record in instance.all_logs(run.run_id, of_type=dg.DagsterEventType.STEP_START):
+                started[record.dagster_event.step_key] = record.timestamp
+    now = time.time()
+    running = {step: now - start for step, start in started.items() if step not in seconds}
+    return seconds, running
+
+
+def run_on_local_cluster(segments: int, deadline_minutes: float, models) -> tuple[dict, float]:
+    """:func:`run_size` with the distances on a fresh LocalCluster of two worker processes:
+    (its answer, the workers' largest peak RSS in GB)."""
+    import resource
+
+    from distributed import Client, LocalCluster
+
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        found = run_size(segments, deadline_minutes * 60, models, cluster.scheduler_address)
+        peaks = client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    return found, max(peaks.values()) / 2**20  # ru_maxrss: kB on Linux
+
+
+def _row(found: dict, where: str, workers_gb: float | None, reference: dict | None) -> str:
+    slowest = sorted(found["steps"].items(), key=lambda item: -item[1])[:6]
+    state = (
+        "yes"
+        if found["finished"] and found["returncode"] == 0
+        else (f"rc {found['returncode']}" if found["finished"] else "stopped at the deadline")
+    )
+    if found["running"]:
+        running = ", ".join(f"{step} {value:.0f} s" for step, value in found["running"].items())
+        state += f" (running: {running})"
+    peak = "–" if found["peak_gb"] != found["peak_gb"] else f"{found['peak_gb']:.2f}"
+    if workers_gb is not None:
+        peak += f"; {workers_gb:.2f}"
+    row = (
+        f"| {found['segments']} | {where} | {found['wall']:.0f} | {state} | {peak} | "
+        f"{len(found['steps'])} | {_agreement(found, reference)} | "
+        + ", ".join(f"{step} {value:.0f}" for step, value in slowest)
+        + " |"
+    )
+    print(row, flush=True)
+    if state != "yes":
+        print(found["tail"], flush=True)
+    return row
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -123,31 +213,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--models", nargs="+", help="only these models' branches (with capture and segments)"
     )
+    parser.add_argument(
+        "--dask", action="store_true", help="each size again with the distances on a LocalCluster"
+    )
     parser.add_argument("--results", type=Path, default=RESULTS, help="the table's file")
     args = parser.parse_args(argv)
     rows = [
-        "| segments | wall s | finished | peak RSS GB | steps done | slowest steps (s) |",
-        "|---:|---:|---|---:|---:|---|",
+        "| segments | distances | wall s | finished | peak RSS GB (run; Dask workers) | steps done "
+        "| ap_<model> ARI vs truth | slowest steps (s) |",
+        "|---:|---|---:|---|---:|---:|---|---|",
     ]
     for segments in args.segments:
         found = run_size(segments, args.deadline_minutes * 60, args.models)
-        slowest = sorted(found["steps"].items(), key=lambda item: -item[1])[:6]
-        state = (
-            "yes"
-            if found["finished"] and found["returncode"] == 0
-            else (f"rc {found['returncode']}" if found["finished"] else "stopped at the deadline")
-        )
-        peak = "–" if found["peak_gb"] != found["peak_gb"] else f"{found['peak_gb']:.2f}"
-        row = (
-            f"| {found['segments']} | {found['wall']:.0f} | {state} | {peak} | "
-            f"{len(found['steps'])} | "
-            + ", ".join(f"{step} {value:.0f}" for step, value in slowest)
-            + " |"
-        )
-        rows.append(row)
-        print(row, flush=True)
-        if state != "yes":
-            print(found["tail"], flush=True)
+        rows.append(_row(found, "in-process", None, None))
+        if args.dask:
+            on_cluster, workers_gb = run_on_local_cluster(
+                segments, args.deadline_minutes, args.models
+            )
+            rows.append(_row(on_cluster, "LocalCluster, 2 workers", workers_gb, found))
     scope = f"the {', '.join(args.models)} branches" if args.models else "the whole pipeline"
     write_results(
         args.results,
@@ -163,8 +246,11 @@ def main(argv: list[str] | None = None) -> int:
             "motion.blocks OUT --copies <segments / 24>`, default settings (the research assets "
             "on a seeded sample of 500 segments above 500), a fresh Dagster instance and MLflow "
             "store per size, one size after the other, 2 cores. Peak RSS: GNU time's maximum "
-            "resident set size of the run's process. Steps done: steps that finished"
+            "resident set size of the run's process (on the LocalCluster also the workers' "
+            "largest, from each worker's own rusage). Steps done: steps that finished"
             + ("." if args.models else " (of about 100).")
+            + " ARI vs truth: each ap_<model>'s labels against the generator's; on the "
+            "LocalCluster also against the in-process run's labels at the same size."
         ],
         rows,
     )

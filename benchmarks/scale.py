@@ -129,7 +129,7 @@ def _ap_runs(storage: Path, dataset: str) -> dict:
 
 def _agreement(found: dict, reference: dict | None) -> str:
     """Each ``ap_<model>``'s ARI against the truth, and against ``reference``'s (the
-    in-process run of the same size) where given: "dmp 0.27 (= 1.00)"."""
+    in-process run of the same size) where given: "dmp 0.131 (vs in-process 1.000), ..."."""
     from sklearn.metrics import adjusted_rand_score
 
     parts = []

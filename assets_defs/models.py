@@ -167,16 +167,19 @@ def _dense_similarity(context, model: MotionModel, config, models, segments, set
         "distance_median": round(float(np.median(distances)), 5),
         "distance_max": round(float(distances.max()), 5),
         # below 0 before the model took them as 0 (HMM: Monte-Carlo noise of eq. (4))
-        "negative_distances": int((_raw_distances(found, S) < 0).sum()),
+        "negative_distances": negative_distances(found, distances),
     }
     return found, metadata
 
 
-def _raw_distances(found: Similarities, S: np.ndarray) -> np.ndarray:
-    """The off-diagonal distances before the model's scaling (its unscaled distances where it
-    keeps them, else -S)."""
-    raw = found.unscaled_distances if found.unscaled_distances is not None else -S
-    return raw[~np.eye(len(raw), dtype=bool)]
+def negative_distances(found: Similarities, distances: np.ndarray) -> int:
+    """How many off-diagonal distances were below 0 before the model's scaling: in its
+    unscaled distances (n, n) where it keeps them, else in ``distances`` (the off-diagonal
+    -S). Counted in place, without another n x n copy."""
+    raw = found.unscaled_distances
+    if raw is None:
+        return int((distances < 0).sum())
+    return int((raw < 0).sum() - (np.diagonal(raw) < 0).sum())
 
 
 def _candidate_pairs(context, model: MotionModel, choice: str, n: int) -> bool:

@@ -68,9 +68,7 @@ def measure(segments: int) -> dict:
 
     from motion.affinity import AffinityPropagationWarning, affinity_propagation
     from motion.leveraged_ap import MatrixColumns, matrix_preference
-    from motion.settings import (
-        LEVERAGED_SEED,
-    )
+    from motion.settings import LEVERAGED_SEED
 
     with tempfile.TemporaryDirectory(prefix="motion-ap-switch-") as name:
         similarity = dmp_similarity_of(segments, Path(name))

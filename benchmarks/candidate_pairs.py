@@ -102,9 +102,7 @@ def measure(model_id: str, models, segments, compare) -> dict:
     from motion.leveraged_ap import matrix_preference
     from motion.models import MODEL_BY_ID
     from motion.segmentation import true_labels
-    from motion.settings import (
-        LEVERAGED_SEED,
-    )
+    from motion.settings import LEVERAGED_SEED
 
     model = MODEL_BY_ID[model_id]
     truth = true_labels(segments)

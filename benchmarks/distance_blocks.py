@@ -68,9 +68,7 @@ def candidate_pairs_here_and_there(model, fit, found, settings, runner) -> dict:
     """Seconds of the candidate-pair source plus leveraged AP in this process and with
     ``runner``; whether the answers are the same."""
     from motion.candidate_pairs import pairs_preference
-    from motion.settings import (
-        LEVERAGED_SEED,
-    )
+    from motion.settings import LEVERAGED_SEED
 
     def clustered(on):
         start = time.perf_counter()

@@ -128,6 +128,29 @@ def list_datasets(root: Path) -> list[str]:
     return sorted(p.name for p in root.iterdir() if p.is_dir() and is_dataset_folder(p))
 
 
+def check_inside(file: Path, folder: Path) -> None:
+    """CaptureError when ``file`` (a symbolic link, or a path with ``..``) resolves outside the
+    data set ``folder``: a data set reads only its own files, and nothing of another file
+    reaches a message or a log. A file that does not exist passes (it is optional or reported
+    where it is read)."""
+    if not (file.exists() or file.is_symlink()):
+        return
+    if not file.resolve().is_relative_to(Path(folder).resolve()):
+        raise CaptureError(
+            f"{file}: resolves outside the data set folder {folder} (a symbolic link?); a data "
+            "set reads only files inside its folder: copy the file in instead"
+        )
+
+
+def excerpt(text: str, at_most: int = 80) -> str:
+    """``text`` as a quoted excerpt of at most ``at_most`` characters, for error messages
+    (a bad cell or header of a huge line is not copied whole into a log)."""
+    text = str(text)
+    if len(text) <= at_most:
+        return repr(text)
+    return repr(text[:at_most]) + f"... ({len(text):,} characters)"
+
+
 def load_dataset(path: Path) -> Dataset:
     """Load and validate the data set in folder ``path``.
 
@@ -143,6 +166,8 @@ def load_dataset(path: Path) -> Dataset:
     recording_files = sorted((path / "recordings").glob("*.csv"))
     if not recording_files:
         raise CaptureError(f"{path / 'recordings'}: no <recording_id>.csv files found")
+    for file in [*recording_files, path / "labels.csv", path / "dataset.toml"]:
+        check_inside(file, path)
     recordings = tuple(read_recording_csv(f, fps) for f in recording_files)
 
     first = recordings[0]
@@ -245,15 +270,20 @@ def _checked_header(csv_path: Path, first_row: list[str], delimiter: str) -> lis
         other = next((d for d in (";", "\t", ",", "|") if d != delimiter and d in header[0]), None)
         if other is not None:
             raise CaptureError(
-                f"{csv_path}:1: header {header[0]!r} is one column; the file looks "
+                f"{csv_path}:1: header {excerpt(header[0])} is one column; the file looks "
                 f"{other!r}-separated, expected {delimiter!r}"
             )
     if any(name == "" for name in header):
-        raise CaptureError(f"{csv_path}:1: header has an empty column name: {first_row}")
+        raise CaptureError(
+            f"{csv_path}:1: header has an empty column name: {excerpt(','.join(first_row))}"
+        )
     if all(is_number(name) for name in header):
         raise CaptureError(f"{csv_path}:1: missing header row (first row is all numbers)")
     if len(set(header)) != len(header):
-        raise CaptureError(f"{csv_path}:1: duplicate column names in header {header}")
+        twice = sorted({name for name in header if header.count(name) > 1})
+        raise CaptureError(
+            f"{csv_path}:1: duplicate column names in the header: {excerpt(', '.join(twice))}"
+        )
     return header
 
 
@@ -275,18 +305,19 @@ def _frame_values(csv_path: Path, header: list[str], data_rows, delimiter: str) 
                 others = {";", "\t", ",", "|"} - {delimiter}
                 hint = f" (cells are separated by {delimiter!r})" if set(cell) & others else ""
                 raise CaptureError(
-                    f"{csv_path}:{line}: column {header[column]!r} holds {cell!r}, "
-                    f"not a number{hint}"
+                    f"{csv_path}:{line}: column {excerpt(header[column])} holds "
+                    f"{excerpt(cell)}, not a number{hint}"
                 ) from None
             if not math.isfinite(number):
                 raise CaptureError(
-                    f"{csv_path}:{line}: column {header[column]!r} is {cell!r} "
+                    f"{csv_path}:{line}: column {excerpt(header[column])} is {excerpt(cell)} "
                     "(NaN/Inf not allowed)"
                 )
             if abs(number) > MAX_ABS_VALUE:
                 raise CaptureError(
-                    f"{csv_path}:{line}: column {header[column]!r} is {cell!r}, above "
-                    f"{MAX_ABS_VALUE:g} in magnitude: the models' distances would overflow; "
+                    f"{csv_path}:{line}: column {excerpt(header[column])} is "
+                    f"{excerpt(cell)}, above {MAX_ABS_VALUE:g} in magnitude: the models' "
+                    "distances would overflow; "
                     "record it in other units"
                 )
             values[index, column] = number

@@ -106,7 +106,7 @@ def test_frame_times_need_t_or_fps(tmp_path):
         ("[defaults.hmm]\nsquared = 1\n", r"\[defaults.hmm\] squared = 1 is not a setting"),
         (
             "[defaults]\npreference = 'high'\n",
-            r"'high' is not 'median', 'min', 'silhouette' or a number",
+            r"'high' is not 'median', 'min', 'silhouette', 'merged' or a number",
         ),
         ("[defaults]\ndmp = 3\n", r"\[defaults.dmp\] must be a table"),
         # a text that would travel into every event log, MLflow run and the report
@@ -194,3 +194,33 @@ def test_other_encodings_are_named(tmp_path, data, what):
     (folder / "recordings" / "a.csv").write_bytes(data)
     with pytest.raises(CaptureError, match=what):
         load_dataset(folder)
+
+
+@pytest.mark.parametrize("which", ["recording", "labels"])
+def test_a_file_that_resolves_outside_the_data_set_is_refused_without_its_content(tmp_path, which):
+    secret = tmp_path / "outside" / "secret.csv"
+    secret.parent.mkdir()
+    secret.write_text("x,y\nSECRET-LINE,1\n")
+    folder = make_dataset(tmp_path, {"a.csv": GOOD})
+    link = folder / "recordings" / "b.csv" if which == "recording" else folder / "labels.csv"
+    link.symlink_to(secret)
+    with pytest.raises(CaptureError) as error:
+        load_dataset(folder)
+    message = str(error.value)
+    assert str(link) in message and "outside the data set folder" in message
+    assert "SECRET" not in message
+
+
+def test_a_link_inside_the_data_set_folder_is_read(tmp_path):
+    folder = make_dataset(tmp_path, {"a.csv": GOOD})
+    (folder / "recordings" / "b.csv").symlink_to(folder / "recordings" / "a.csv")
+    assert [r.recording_id for r in load_dataset(folder).recordings] == ["a", "b"]
+
+
+def test_a_huge_bad_cell_is_quoted_as_a_bounded_excerpt(tmp_path):
+    folder = make_dataset(tmp_path, {"a.csv": "x,y\n0,0\n1," + "z" * 100_000 + "\n"})
+    with pytest.raises(CaptureError) as error:
+        load_dataset(folder)
+    message = str(error.value)
+    assert "a.csv:3: column 'y' holds 'zzz" in message and "100,000 characters" in message
+    assert len(message) < 400

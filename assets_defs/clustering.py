@@ -45,7 +45,7 @@ from motion.settings import (
     KMeansSettings,
 )
 from motion.similarity import Similarity, research_sample
-from motion.sweep import numeric_preference
+from motion.sweep import merged_by_silhouette, numeric_preference
 from reports.clustering_runs import (
     ClusteringRun,
     features_tag,
@@ -129,6 +129,14 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"segments carried over): {result.n_iter} iterations"
         )
     _warn_about_convergence(context, result, ap.damping)
+    merged = None
+    if ap.preference == "merged":
+        merged = merged_by_silhouette(S, result)
+        result = merged.result
+        context.log.info(
+            f"preference 'merged': AP's {merged.merged_from} clusters at the median merged to "
+            f"{merged.n_clusters} (the highest silhouette, {merged.silhouette:.3f})"
+        )
     return Outcome(
         labels=result.labels,
         params={
@@ -161,6 +169,11 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
                     "silhouette_stability": choice.stability,
                 }
                 if choice is not None
+                else {}
+            ),
+            **(
+                {"silhouette": merged.silhouette, "merged_from": merged.merged_from}
+                if merged is not None
                 else {}
             ),
         },
@@ -202,6 +215,12 @@ def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             else f"a seeded sample of {RESEARCH_SAMPLE} of {n} segments"
         )
         context.log.info(f"preference 'silhouette' chosen on {where}: {chosen}")
+    if preference == "merged":
+        preference = "median"
+        context.log.warning(
+            "preference 'merged' merges clusters on every pair's similarity, which leveraged "
+            "AP does not hold: AP at the median, unmerged"
+        )
     source = MatrixColumns(S) if similarity.dense else S
     where = nullcontext()
     if not similarity.dense and hasattr(config, "scheduler_address"):

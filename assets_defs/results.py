@@ -12,6 +12,7 @@ from assets_defs.partitions import datasets
 from motion.capture import Dataset, list_datasets
 from motion.experiments import Experiments
 from motion.models import MODEL_IDS
+from motion.settings import HEADLINE_MODEL
 from motion.sweep import PreferenceSweep
 from reports import plots
 from reports.metadata import table_entry
@@ -159,12 +160,18 @@ def results_report(
         "data_sets": dg.MetadataValue.json(sorted(n for n, s in sections.items() if s.text)),
         "summary": dg.MetadataValue.md(text.split("\n## ", 2)[1] if "\n## " in text else ""),
     }
+    # the library's headline model, whatever data sets this report holds (or none with labels)
+    metadata["headline_model"] = HEADLINE_MODEL
+    context.log.info(f"headline model (the library's, motion.settings): {HEADLINE_MODEL}")
+    mlflow.tag_experiment({"headline_model": HEADLINE_MODEL})
     if len(all_rows):  # every data set side by side, shown inline on the asset page
         metadata["data_sets_side_by_side"] = table_entry(summary_table(all_rows))
-        _, headline = headline_verdict(all_rows)
-        metadata["headline_model"] = str(headline)
-        if headline:
-            context.log.info(f"headline model (docs/findings.md's rule): {headline}")
-            mlflow.tag_experiment({"headline_model": headline})
+        _, by_rule = headline_verdict(all_rows)
+        metadata["headline_by_the_rule_here"] = str(by_rule)
+        if by_rule != HEADLINE_MODEL:
+            context.log.info(
+                f"on the data sets of this report the headline rule picks {by_rule}; the "
+                f"library's headline ({HEADLINE_MODEL}) is decided on the four shared data sets"
+            )
     context.add_output_metadata(metadata)
     return text

@@ -737,15 +737,25 @@ def preference_for_k(
 def merge_clusters(
     S: np.ndarray, labels: np.ndarray, exemplars: np.ndarray, k: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Merge exemplar-based clusters down to ``k``, as R apcluster's ``aggExCluster``.
+    """Merge exemplar-based clusters down to ``k``, as R apcluster's ``aggExCluster``
+    (:func:`merging_levels`'s level of ``k`` clusters). ``labels`` (n,) index ``exemplars``
+    (K,); returns the same for k clusters, in exemplar index order."""
+    levels = list(merging_levels(S, labels, exemplars, k))
+    return levels[-1] if levels else (labels, np.asarray(exemplars))
+
+
+def merging_levels(S: np.ndarray, labels: np.ndarray, exemplars: np.ndarray, k_min: int = 1):
+    """The levels of exemplar-based agglomeration (R apcluster's ``aggExCluster``) from the
+    clusters given down to ``k_min``: yields (labels (n,), exemplars (K,)) at each of K - 1,
+    K - 2, ..., k_min clusters, labels indexing exemplars in exemplar index order.
 
     At each step the two clusters whose union has the highest mean similarity of its members
     to the union's best exemplar are joined; that exemplar (the member with the largest sum of
-    similarities to the others) becomes the joint cluster's. ``labels`` (n,) index
-    ``exemplars`` (K,); returns the same for k clusters, in exemplar index order.
+    similarities to the others) becomes the joint cluster's. Pair scores are kept between
+    steps: a step scores only the pairs with the cluster just made.
     """
     S = np.asarray(S, dtype=float)
-    members = [np.flatnonzero(labels == c) for c in range(len(exemplars))]
+    members = {c: np.flatnonzero(labels == c) for c in range(len(exemplars))}
 
     def best_exemplar(points: np.ndarray) -> tuple[float, int]:
         block = S[np.ix_(points, points)].copy()
@@ -754,19 +764,27 @@ def merge_clusters(
         best = int(np.argmax(sums))
         return float(sums[best]) / max(len(points) - 1, 1), int(points[best])
 
-    while len(members) > k:
-        score, pair = -np.inf, (0, 1)
-        for a in range(len(members)):
-            for b in range(a + 1, len(members)):
-                value = best_exemplar(np.concatenate([members[a], members[b]]))[0]
-                if value > score:
-                    score, pair = value, (a, b)
-        a, b = pair
-        members[a] = np.sort(np.concatenate([members[a], members[b]]))
-        del members[b]
-    chosen = [best_exemplar(points)[1] if len(points) > 1 else int(points[0]) for points in members]
+    def union_score(a: int, b: int) -> float:
+        return best_exemplar(np.concatenate([members[a], members[b]]))[0]
+
+    scores = {(a, b): union_score(a, b) for a in members for b in members if a < b}
+    next_id = len(exemplars)
+    while len(members) > max(k_min, 1):
+        # the highest score, ties to the first pair in the original order (as before)
+        a, b = max(scores, key=lambda pair: (scores[pair], -pair[0], -pair[1]))
+        joined = np.sort(np.concatenate([members.pop(a), members.pop(b)]))
+        scores = {pair: v for pair, v in scores.items() if a not in pair and b not in pair}
+        members[next_id] = joined
+        scores.update({(c, next_id): union_score(c, next_id) for c in members if c != next_id})
+        next_id += 1
+        yield _level(labels, members, best_exemplar)
+
+
+def _level(labels, members: dict, best_exemplar) -> tuple[np.ndarray, np.ndarray]:
+    groups = list(members.values())
+    chosen = [best_exemplar(points)[1] if len(points) > 1 else int(points[0]) for points in groups]
     order = np.argsort(chosen)
     new_labels = np.empty(len(labels), dtype=int)
     for new, old in enumerate(order):
-        new_labels[members[old]] = new
+        new_labels[groups[old]] = new
     return new_labels, np.array(chosen)[order]

@@ -2,7 +2,8 @@
 
 For a similarity matrix (and, for DMPs, the feature vectors) and the true labels:
 
-- AP at the median and at the minimum preference (the paper's two settings);
+- AP at the median and at the minimum preference (the paper's two settings), and AP at the
+  median with its clusters merged to the highest silhouette (``ap-merged``, label-free);
 - AP at the true number of clusters K (bisection over the preference, as R's apclusterK);
 - every baseline of :data:`motion.algorithms.BASELINES` at K (HAC, K-means, K-medoids,
   spectral);
@@ -24,11 +25,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from motion.affinity import affinity_propagation, preference_for_k
+from motion.affinity import APResult, affinity_propagation, preference_for_k
 from motion.algorithms import Inputs, baselines_for
 from motion.baselines import kmeans, pam_runs
 from motion.evaluation import scores
 from motion.settings import RESTART_POOL, KMeansSettings
+from motion.sweep import merged_by_silhouette
 
 
 def clustering_rows(
@@ -39,7 +41,8 @@ def clustering_rows(
     ap_options: dict | None = None,
     n_runs: int = KMeansSettings.n_runs,
 ) -> list[dict]:
-    """AP at the median, minimum and true-K preference, and every baseline at the true K.
+    """AP at the median, minimum and true-K preference, AP at the median merged by silhouette
+    (:func:`motion.sweep.merged_by_silhouette`), and every baseline at the true K.
 
     ``S`` (n, n) is the similarity (negative distance); ``features`` (n, d), when given, are
     the Euclidean vectors behind it (needed by HAC-ward and K-means, which are left out
@@ -76,13 +79,27 @@ def clustering_rows(
         )
 
     off_diagonal = S[~np.eye(len(S), dtype=bool)]
+    at_median: list[APResult] = []  # AP at the median, which the merged row starts from
     for name, value in (("median", np.median(off_diagonal)), ("min", off_diagonal.min())):
 
-        def ap(value=float(value)):
+        def ap(name=name, value=float(value)):
             result = affinity_propagation(S, preference=value, **ap_options)
+            if name == "median":
+                at_median.append(result)
             return result.labels, result.n_iter, result.converged, value
 
         row(f"ap-{name}", ap)
+
+    def ap_merged():
+        choice = merged_by_silhouette(S, at_median[0])
+        notes["ap-merged"] = (
+            f"{choice.merged_from} AP clusters merged to {choice.n_clusters} (silhouette "
+            f"{choice.silhouette:.3f})"
+        )
+        result = choice.result
+        return result.labels, result.n_iter, result.converged, float(result.preference[0])
+
+    row("ap-merged", ap_merged)
 
     def ap_at_k():
         found = preference_for_k(S, k, **ap_options)

@@ -33,6 +33,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -97,7 +98,9 @@ class LibrarySettings:
     system ``canonical`` of the clustering's DMPs (generation DMPs the paper's).
     ``model_settings`` the fit settings of the other models the library's distance uses, by
     model id (e.g. ``trajectory``: :class:`motion.settings.TrajectorySettings`); ``fusion``
-    for a fused library each component's quantiles of its training distances."""
+    for a fused library each component's quantiles of its training distances; ``transforms``
+    what the models with a :class:`motion.models.LibraryTransform` (e.g. ``rocket``: its
+    kernels, scaler and PCA) fitted on the training segments, by model id."""
 
     model: str
     channels: tuple[str, ...]
@@ -112,6 +115,7 @@ class LibrarySettings:
     fps: float | None = None  # the training data's frame rate, for recordings without times
     model_settings: dict[str, Settings] = field(default_factory=dict)
     fusion: dict[str, np.ndarray] = field(default_factory=dict)
+    transforms: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         if self.model not in MODEL_BY_ID:  # the registry's dict: a registered model counts
@@ -526,6 +530,15 @@ def check_library(library: MotionLibrary) -> None:
     if s.standardiser is not None:
         _finite(s.standardiser.mean, "settings.standardiser.mean")
         _finite(s.standardiser.scale, "settings.standardiser.scale", positive=True)
+    for model in distance_models(s.model):
+        if model.library_transform is not None and model.id not in s.transforms:
+            raise LibraryError(f"settings.transforms.{model.id}: missing (the model needs it)")
+    for model, transform in s.transforms.items():
+        if hasattr(transform, "check_channels"):
+            try:
+                transform.check_channels(channels)
+            except ValueError as error:
+                raise LibraryError(f"settings.transforms.{model}: {error}") from None
     for model, quantiles in s.fusion.items():
         _finite(quantiles, f"settings.fusion.{model}")  # eq. (4) can dip below 0 by noise
     if not library.entries:
@@ -543,6 +556,12 @@ def check_library(library: MotionLibrary) -> None:
             seen[member] = e.cluster
         for model, value in e.representations.items():
             _finite(value, f"{where}: representations.{model}")
+            wanted = getattr(s.transforms.get(model), "n_features", None)
+            if wanted is not None and np.shape(value) != (wanted,):
+                raise LibraryError(
+                    f"{where}: representations.{model} has shape {np.shape(value)}, the "
+                    f"library's {model} transform gives ({wanted},)"
+                )
         d = e.dmp
         if np.shape(d.weights) != (channels, s.n_basis):
             raise LibraryError(
@@ -573,7 +592,9 @@ def to_json_dict(library: MotionLibrary) -> dict:
     pre-segmented, else threshold/window/min_length/pad), n_basis, feature_ridge,
     canonical, generation_ridge, hmm {n_states, n_iter, tol, min_covar, seed}, standardiser {mean,
     scale} (per channel), novelty_factor, fps, model_settings {model id: {setting: value}},
-    fusion {model id: quantiles}}, ``entries`` [{cluster, exemplar, members, label,
+    fusion {model id: quantiles}, transforms {model id: the model's fitted transform as plain
+    arrays, e.g. rocket: kernels, feature_mean, feature_scale, pca_mean, components}},
+    ``entries`` [{cluster, exemplar, members, label,
     representations {model id: array}, spread, threshold, dmp {weights (C x n_basis), y0,
     goal, tau, duration, dt, ridge}, hmm {startprob, transmat, means, variances, ...}}].
     Units: the data's (DMP), standardised channels (HMM), seconds."""
@@ -600,6 +621,7 @@ def to_json_dict(library: MotionLibrary) -> dict:
             "fps": s.fps,
             "model_settings": {k: v.params() for k, v in s.model_settings.items()},
             "fusion": {k: np.asarray(v).tolist() for k, v in s.fusion.items()},
+            "transforms": {k: v.to_dict() for k, v in s.transforms.items()},
         },
         "entries": [_entry_dict(e) for e in library.entries],
     }
@@ -647,6 +669,16 @@ def _representations(entry: dict, model: str) -> dict[str, np.ndarray]:
     return {"dmp": np.asarray(entry["features"], dtype=float)} if model == "dmp" else {}
 
 
+def _load_transform(model_id: str, data: dict):
+    transform = MODEL_BY_ID[model_id].library_transform if model_id in MODEL_BY_ID else None
+    if transform is None:
+        raise LibraryError(f"settings.transforms.{model_id}: model {model_id!r} keeps none")
+    try:
+        return transform.load(data)
+    except (KeyError, TypeError, ValueError) as error:
+        raise LibraryError(f"settings.transforms.{model_id}: {error}") from None
+
+
 def from_json_dict(data: dict) -> MotionLibrary:
     """The inverse of :func:`to_json_dict`."""
     s = data["settings"]
@@ -673,6 +705,7 @@ def from_json_dict(data: dict) -> MotionLibrary:
             k: MODEL_BY_ID[k].fit_settings(**v) for k, v in s.get("model_settings", {}).items()
         },
         fusion={k: np.asarray(v, dtype=float) for k, v in s.get("fusion", {}).items()},
+        transforms={k: _load_transform(k, v) for k, v in s.get("transforms", {}).items()},
     )
     entries = []
     for e in data["entries"]:
@@ -738,7 +771,8 @@ def library_settings(
     """The settings of a ``model`` library: the fit settings of every model its distance uses
     from ``given`` {model id: settings} where there, else the data set's ``defaults``; the DMP
     features' and HMMs' settings likewise (every library stores exemplar DMPs and HMMs); the
-    standardiser fitted over ``segments``; ``options`` other :class:`LibrarySettings` fields
+    standardiser and the models' library transforms fitted over ``segments``; ``options``
+    other :class:`LibrarySettings` fields
     (``generation_ridge``, ``novelty_factor``)."""
     given = dict(given or {})
     chosen = {
@@ -746,6 +780,12 @@ def library_settings(
         for m in {*distance_models(model), MODEL_BY_ID["dmp"], MODEL_BY_ID["hmm"]}
     }
     dmp, hmm = chosen.pop("dmp"), chosen.pop("hmm")
+    standardiser = Standardiser.fit([s.values for s in segments])
+    transforms = {
+        m.id: m.library_transform.fit(segments, chosen[m.id], standardiser)
+        for m in distance_models(model)
+        if m.library_transform is not None
+    }
     return LibrarySettings(
         model=model,
         channels=tuple(channels),
@@ -754,9 +794,10 @@ def library_settings(
         feature_ridge=dmp.ridge,
         canonical=dmp.canonical,
         hmm=hmm.fit_options(),
-        standardiser=Standardiser.fit([s.values for s in segments]),
+        standardiser=standardiser,
         fps=fps,
         model_settings=chosen,
+        transforms=transforms,
         **options,
     )
 
@@ -778,7 +819,7 @@ def library_from_dataset(
     from motion.affinity import affinity_propagation
     from motion.models import fit_and_compare
     from motion.segmentation import segment_dataset
-    from motion.sweep import numeric_preference
+    from motion.sweep import merged_by_silhouette, numeric_preference
 
     if recording_ids is not None:
         keep = set(recording_ids)
@@ -795,6 +836,8 @@ def library_from_dataset(
     ap = APSettings.resolve(dataset.defaults, model, preference=preference)
     value, _ = numeric_preference(S, ap.preference, **ap.options())
     result = affinity_propagation(S, **{**ap.params(), "preference": value})
+    if ap.preference == "merged":
+        result = merged_by_silhouette(S, result).result
     hmms = fitted["hmm"][0] if "hmm" in fitted else None
     return build_library(
         dataset.name,

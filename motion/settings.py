@@ -41,7 +41,7 @@ def setting(
     return field(default=default, metadata=metadata)
 
 
-PREFERENCE_MODES = ("median", "min", "silhouette")
+PREFERENCE_MODES = ("median", "min", "silhouette", "merged")
 HMM_SCALINGS = ("self-tuning", "none")  # see motion.hmm.scale_distances
 CANONICAL_SYSTEMS = ("second-order", "first-order")  # see motion.dmp
 FUSED_NORMALISATIONS = ("median", "rank")  # see motion.models.fused
@@ -70,11 +70,33 @@ LEVERAGED_ROUNDS = 5
 LEVERAGED_SEED = 0
 
 
+# Library defaults that differ by model (every other default is one value for all models):
+# model id -> {field name: value}, each chosen by a rule stated before it was measured, on the
+# four shared data sets (docs/results.md, "Choosing the preference without labels": a label-free
+# criterion replaces the median as a model's preference when it loses on no set by more than
+# PREFERENCE_LOSS ARI and wins on at least one by at least PREFERENCE_WIN).
+PREFERENCE_LOSS, PREFERENCE_WIN = 0.01, 0.05
+MODEL_DEFAULTS: dict[str, dict[str, Any]] = {}
+# The model whose answer to believe on new data (the headline), chosen by the rule in
+# docs/results.md ("Which answer to believe"): the highest mean over the shared data sets of
+# (AP at the model's default preference + AP at the true K) / 2, among the models never more
+# than HEADLINE_MARGIN below the paper's DMP weights on any set. A library default: a data set
+# without labels, or a run of one data set, names the same one.
+HEADLINE_MODEL = "fused"
+HEADLINE_MARGIN = 0.05
+
+
+def model_default(name: str, fallback: Any, model: str | None) -> Any:
+    """The library default of field ``name`` for ``model``'s branch: :data:`MODEL_DEFAULTS`
+    where it has one, else ``fallback`` (the field's default)."""
+    return MODEL_DEFAULTS.get(model, {}).get(name, fallback) if model else fallback
+
+
 def check_preference(value: Any) -> str | float:
     """``value`` (text from a config or ``dataset.toml``, or a number) parsed, once, into what
-    AP takes: the mode 'median', 'min' or 'silhouette' (label-free: see
-    :func:`motion.sweep.numeric_preference`) as text, or a finite number as a float; else
-    ValueError."""
+    AP takes: the mode 'median', 'min', 'silhouette' or 'merged' (label-free: see
+    :func:`motion.sweep.numeric_preference` and :func:`motion.sweep.merged_by_silhouette`) as
+    text, or a finite number as a float; else ValueError."""
     text = str(value).strip()
     if text in PREFERENCE_MODES:
         return text
@@ -82,7 +104,7 @@ def check_preference(value: Any) -> str | float:
         number = float(text)
     except ValueError:
         raise ValueError(
-            f"{text!r} is not 'median', 'min', 'silhouette' or a number such as '-2.5'"
+            f"{text!r} is not 'median', 'min', 'silhouette', 'merged' or a number such as '-2.5'"
         ) from None
     if not math.isfinite(number):
         raise ValueError(f"{text!r} is not a finite number")
@@ -151,12 +173,14 @@ class Settings:
     @classmethod
     def resolve(cls, defaults: Mapping, model: str | None = None, **given):
         """Settings from ``given`` where not None, else a data set's ``defaults`` (its
-        ``[defaults]`` table: the ``model``'s sub-table first), else the library default."""
+        ``[defaults]`` table: the ``model``'s sub-table first), else the library default (the
+        model's own, :data:`MODEL_DEFAULTS`, where it has one)."""
         values = {}
         for f in fields(cls):
             value = given.get(f.name)
+            fallback = model_default(f.name, f.default, model)
             values[f.name] = (
-                value if value is not None else lookup_default(defaults, f.name, f.default, model)
+                value if value is not None else lookup_default(defaults, f.name, fallback, model)
             )
         return cls(**values)
 
@@ -248,6 +272,22 @@ class DTWSettings(Settings):
 
 
 @dataclass(frozen=True)
+class RocketSettings(Settings):
+    """MiniRocket features of the standardised trajectories; see :mod:`motion.rocket`."""
+
+    n_frames: int = setting(50, "frames each segment is resampled to", ge=9)
+    n_kernels: int = setting(
+        2000,
+        "MiniRocket kernels (features before the PCA; rounded down to a multiple of 84)",
+        ge=84,
+    )
+    n_components: float = setting(
+        20.0, "principal components kept; below 1: the share of the variance to keep", gt=0
+    )
+    rocket_seed: int = setting(0, "seed of the kernels' channel combinations and biases", ge=0)
+
+
+@dataclass(frozen=True)
 class FusedSettings(Settings):
     """How the fused model combines the other models' similarities; see motion.models.fused."""
 
@@ -256,6 +296,10 @@ class FusedSettings(Settings):
         "'median': each model's distances divided by the median of its off-diagonal ones; "
         "'rank': each replaced by its rank among them (0..1)",
         choices=FUSED_NORMALISATIONS,
+    )
+    with_rocket: bool = setting(
+        False,
+        "the rocket model's distances among the components (beside dmp, hmm, trajectory, dtw)",
     )
 
 
@@ -267,7 +311,8 @@ class APSettings(Settings):
     preference: str | float = setting(
         "median",
         "'median', 'min', 'silhouette' (the sweep's partition with the highest silhouette, "
-        "chosen without labels) or a number such as '-2.5'",
+        "chosen without labels), 'merged' (AP at the median, its clusters merged exemplar by "
+        "exemplar to the highest silhouette) or a number such as '-2.5'",
     )
     damping: float = setting(0.9, "message damping", ge=0.5, lt=1.0)
     max_iter: int = setting(1000, "iterations at most", ge=1)

@@ -19,7 +19,10 @@ from sklearn.metrics import adjusted_rand_score, silhouette_score
 
 from motion.affinity import (
     AffinityPropagationWarning,
+    APResult,
     affinity_propagation,
+    merging_levels,
+    net_similarity,
     preference_grid,
     preference_sweep,
     resolve_preference,
@@ -208,8 +211,48 @@ def numeric_preference(
     label-free choice behind it: ``"silhouette"`` becomes the preference of the sweep's
     highest-silhouette partition (:func:`silhouette_choice`, a sweep of ``n_points`` on ``S``
     with ``ap_options``; the median when no partition qualifies, e.g. n < 4); anything else
-    is passed through (choice None)."""
+    is passed through (choice None), but ``"merged"``, which starts from AP at the median
+    (:func:`merged_by_silhouette` does the rest)."""
+    if preference == "merged":
+        return "median", None
     if preference != "silhouette":
         return preference, None
     choice = sweep_preferences(S, n_points, **ap_options).silhouette
     return ("median", None) if choice is None else (choice.preference, choice)
+
+
+@dataclass(frozen=True)
+class MergedChoice:
+    """What :func:`merged_by_silhouette` chose: AP's ``result`` at the median preference with
+    its clusters merged to ``n_clusters`` (labels, exemplars and net similarity of the merged
+    partition; messages and iterations AP's), ``merged_from`` AP's own count and the merged
+    partition's ``silhouette``."""
+
+    result: APResult
+    n_clusters: int
+    merged_from: int
+    silhouette: float
+
+
+def merged_by_silhouette(S: np.ndarray, result: APResult) -> MergedChoice:
+    """Label-free: AP's clusters ``result`` (on ``S``) merged exemplar by exemplar, as R
+    apcluster's ``aggExCluster`` (:func:`motion.affinity.merging_levels`), and cut at the level
+    with the highest silhouette on the distances behind ``S`` among 2 .. n/2 clusters; AP's
+    own partition is a candidate too. The partition is AP's as it is when no level has a
+    silhouette (fewer than 2 clusters, or n < 4)."""
+    distances = similarity_distances(S)
+    labels, exemplars = result.labels, np.asarray(result.exemplars)
+    best = (partition_silhouette(distances, labels), labels, exemplars)
+    if len(exemplars) > 2:
+        for level_labels, level_exemplars in merging_levels(S, labels, exemplars, 2):
+            value = partition_silhouette(distances, level_labels)
+            if value > best[0] or (np.isnan(best[0]) and not np.isnan(value)):
+                best = (value, level_labels, level_exemplars)
+    value, labels, exemplars = best
+    merged = replace(
+        result,
+        labels=labels,
+        exemplars=exemplars,
+        net_similarity=net_similarity(S, result.preference, labels, exemplars),
+    )
+    return MergedChoice(merged, len(exemplars), result.n_clusters, float(value))

@@ -39,6 +39,7 @@ import dagster as dg  # noqa: E402
 from assets_defs.partitions import register_datasets  # noqa: E402
 from motion.capture import dataset_name_problem, list_datasets  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402
+from motion.settings import HEADLINE_MODEL  # noqa: E402
 from pipelines.definitions import ASSETS, defs, everything_job  # noqa: E402
 from pipelines.executors import step_threads  # noqa: E402
 from resources.mlflow_tracking import (
@@ -157,11 +158,10 @@ def main(argv: list[str] | None = None) -> int:
         experiment_id = None
     ui = mlflow_ui_address(default_tracking_uri())
     mlflow_page = runs_page(ui, experiment_id) if experiment_id else ui
-    report = docs_dir() / "results.md"
-    if report.exists():
-        for line in report.read_text().splitlines():
-            if line.startswith("**Headline model"):
-                print(f"\n{line.strip('*')}")
+    print(
+        f"\nHeadline model: {HEADLINE_MODEL} (the library's, chosen by the rule in "
+        "docs/results.md on the shared data sets: its answer is the one to believe)"
+    )
     print(
         "\nNext:\n"
         f"  {docs_dir() / 'results.md'}: the report\n"

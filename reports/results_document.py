@@ -19,17 +19,25 @@ import pandas as pd
 
 from motion.dmp import RIDGE
 from motion.models import MODEL_IDS
+from motion.settings import (
+    HEADLINE_MARGIN,
+    HEADLINE_MODEL,
+    PREFERENCE_LOSS,
+    PREFERENCE_WIN,
+    APSettings,
+)
 from motion.sweep import PreferenceSweep
 from resources.locks import exclusive
 
 # The ARIs a feature variant is judged on, against the paper's features on the same data set.
 VERDICT_ALGORITHMS = ("ap-median", "ap-true-k")
-# The headline rule (docs/findings.md, "The motion models"): the model with the highest mean over
-# the data sets of the mean ARI of VERDICT_ALGORITHMS on its configured similarity, among the
-# models that are on no data set more than HEADLINE_MARGIN below the reference model there
-# (the paper's DMP weights, first in the registry).
+# The headline rule (motion.settings.HEADLINE_MODEL): the model with the highest mean over the
+# data sets of the mean ARI of AP at the model's default preference and at the true K on its
+# configured similarity, among the models that are on no data set more than HEADLINE_MARGIN
+# below the reference model there (the paper's DMP weights, first in the registry).
 HEADLINE_REFERENCE = MODEL_IDS[0]
-HEADLINE_MARGIN = 0.05
+# The label-free preference criteria beside the median, each an experiment row "ap-<mode>"
+LABEL_FREE_MODES = ("silhouette", "merged")
 # An ARI difference smaller than this is a tie.
 TIE = 0.005
 COLUMNS = ["features", "algorithm", "n_clusters", "ari", "nmi", "purity", "seconds", "note"]
@@ -162,12 +170,20 @@ def variant_verdict(all_rows: pd.DataFrame, model: str) -> tuple[pd.DataFrame, l
     return table.reset_index(), recommended
 
 
+def default_row(model: str) -> str:
+    """The experiment row of AP at ``model``'s library default preference, e.g. 'ap-median'."""
+    preference = APSettings.resolve({}, model).preference
+    return f"ap-{preference}" if isinstance(preference, str) else "ap-median"
+
+
 def model_scores(all_rows: pd.DataFrame) -> pd.DataFrame:
-    """Model x data set: the mean ARI of :data:`VERDICT_ALGORITHMS` on each model's configured
-    similarity (its first ``features``)."""
+    """Model x data set: the mean ARI of AP at the model's default preference
+    (:func:`default_row`) and at the true K, on each model's configured similarity (its first
+    ``features``)."""
     first = all_rows.groupby("model", sort=False)["features"].transform("first")
     configured = all_rows[(all_rows["features"] == first)]
-    chosen = configured[configured["algorithm"].isin(VERDICT_ALGORITHMS)]
+    wanted = configured["algorithm"] == configured["model"].map(default_row)
+    chosen = configured[wanted | (configured["algorithm"] == "ap-true-k")]
     table = chosen.groupby(["model", "dataset"], sort=False)["ari"].mean().unstack("dataset")
     return table.reindex([m for m in MODEL_IDS if m in table.index])
 
@@ -267,44 +283,60 @@ def believe_table(all_rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def preference_verdict(all_rows: pd.DataFrame) -> tuple[pd.DataFrame, dict]:
-    """The label-free preference (``ap-silhouette``) against the median (``ap-median``), the
-    default, on the default features: the ARI difference per data set and model, and per
-    data set the mean over models. Returns the table and {"wins", "losses"} counted over data
-    sets (difference beyond :data:`TIE`), the rule a default must pass."""
+def preference_table(all_rows: pd.DataFrame) -> pd.DataFrame:
+    """Per data set and model, on the default features: the true K, then K and ARI of AP at
+    the median and at each label-free criterion of :data:`LABEL_FREE_MODES` (the rows
+    ``ap-<mode>``), and each criterion's ARI minus the median's."""
     paper = all_rows[
         all_rows["features"] == all_rows.groupby("model")["features"].transform("first")
     ]
-    chosen = paper[paper["algorithm"].isin(["ap-median", "ap-silhouette"])]
+    names = ["ap-median", *(f"ap-{mode}" for mode in LABEL_FREE_MODES)]
+    chosen = paper[paper["algorithm"].isin(names)]
     ari = chosen.pivot_table(index=["dataset", "model"], columns="algorithm", values="ari")
-    if "ap-silhouette" not in ari:
-        return pd.DataFrame(), {"wins": 0, "losses": 0}
     k = chosen.pivot_table(index=["dataset", "model"], columns="algorithm", values="n_clusters")
+    if "ap-median" not in ari:
+        return pd.DataFrame()
     table = pd.DataFrame(
-        {
-            "true K": paper.groupby(["dataset", "model"])["n_true_classes"].first(),
-            "median: K": k["ap-median"],
-            "median: ARI": ari["ap-median"],
-            "silhouette: K": k["ap-silhouette"],
-            "silhouette: ARI": ari["ap-silhouette"],
-            "difference": ari["ap-silhouette"] - ari["ap-median"],
-        }
-    ).dropna(subset=["difference"])
-    per_dataset = table.groupby(level="dataset", sort=False)["difference"].mean()
-    counts = {"wins": int((per_dataset > TIE).sum()), "losses": int((per_dataset < -TIE).sum())}
-    return table.reset_index(), counts
+        {"true K": paper.groupby(["dataset", "model"])["n_true_classes"].first()}
+    ).reindex(ari.index)
+    for mode in ("median", *LABEL_FREE_MODES):
+        if f"ap-{mode}" in ari:
+            table[f"{mode}: K"] = k[f"ap-{mode}"]
+            table[f"{mode}: ARI"] = ari[f"ap-{mode}"]
+    for mode in LABEL_FREE_MODES:
+        if f"ap-{mode}" in ari:
+            table[f"{mode} - median"] = ari[f"ap-{mode}"] - ari["ap-median"]
+    return table.reset_index()
 
 
 def preference_verdict_per_model(table: pd.DataFrame) -> pd.DataFrame:
-    """The same rule model by model: per model (rows of :func:`preference_verdict`'s table)
-    the data sets where the label-free preference wins and loses against the median."""
-    grouped = table.groupby("model", sort=False)["difference"]
-    verdict = pd.DataFrame(
-        {"wins": grouped.apply(lambda d: int((d > TIE).sum())),
-         "losses": grouped.apply(lambda d: int((d < -TIE).sum()))}
-    )  # fmt: skip
-    verdict["qualifies"] = (verdict["wins"] > 1) & (verdict["losses"] == 0)
-    return verdict.reset_index()
+    """The rule of :data:`motion.settings.MODEL_DEFAULTS`, model by model and criterion by
+    criterion (rows of :func:`preference_table`): the worst and the best difference against
+    the median over the data sets, whether the criterion qualifies (loses on none by more
+    than PREFERENCE_LOSS, wins on one at least by PREFERENCE_WIN), and the library's default
+    preference of the model."""
+    rows = []
+    for model, mine in table.groupby("model", sort=False):
+        for mode in LABEL_FREE_MODES:
+            column = f"{mode} - median"
+            if column not in mine or mine[column].isna().all():
+                continue
+            difference = mine[column]
+            rows.append(
+                {
+                    "model": model,
+                    "criterion": mode,
+                    "data sets": int(difference.notna().sum()),
+                    "worst": difference.min(),
+                    "best": difference.max(),
+                    "qualifies": bool(
+                        difference.min() >= -PREFERENCE_LOSS - 1e-12
+                        and difference.max() >= PREFERENCE_WIN
+                    ),
+                    "library default": str(APSettings.resolve({}, model).preference),
+                }
+            )
+    return pd.DataFrame(rows)
 
 
 @dataclass(frozen=True)
@@ -374,21 +406,25 @@ def summary_table(all_rows: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (dataset, model), table in all_rows.groupby(["dataset", "model"], sort=False):
         paper = table[table["features"] == table["features"].iloc[0]].set_index("algorithm")
-        baselines = paper.drop(
-            index=["ap-median", "ap-min", "ap-true-k", "ap-silhouette"], errors="ignore"
-        )
-        silhouette = paper["n_clusters"].get("ap-silhouette"), paper["ari"].get("ap-silhouette")
+        baselines = paper[~paper.index.str.startswith("ap-")]
+        default = default_row(model)
         rows.append(
             {
                 "dataset": dataset,
                 "model": model,
                 "true K": int(table["n_true_classes"].iloc[0]),
+                "default": default.removeprefix("ap-"),
+                "AP default: clusters": paper["n_clusters"].get(default),
+                "AP default: ARI": paper["ari"].get(default),
                 "AP median: clusters": int(paper.loc["ap-median", "n_clusters"]),
                 "AP median: ARI": paper.loc["ap-median", "ari"],
                 "AP min: clusters": int(paper.loc["ap-min", "n_clusters"]),
                 "AP min: ARI": paper.loc["ap-min", "ari"],
-                "AP silhouette: clusters": silhouette[0],
-                "AP silhouette: ARI": silhouette[1],
+                **{
+                    f"AP {mode}: {what}": paper[column].get(f"ap-{mode}")
+                    for mode in LABEL_FREE_MODES
+                    for what, column in (("clusters", "n_clusters"), ("ARI", "ari"))
+                },
                 "AP at K: ARI": paper.loc["ap-true-k", "ari"],
                 "best baseline at K": baselines["ari"].idxmax(),
                 "its ARI": baselines["ari"].max(),
@@ -404,25 +440,28 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "",
         "One row per data set and motion model, on each model's configured similarity (DMP: "
         f"the paper's weights, ridge {RIDGE:g}, the data set's n_basis; HMM: eq. (4) with the "
-        "configured scaling; trajectory, dtw, fused: their settings' defaults).",
+        "configured scaling; the other models: their settings' defaults). `default` is the "
+        "model's label-free default preference (the library's, chosen by the rule under "
+        '"Choosing the preference without labels"), and `AP default` AP there.',
         "",
         summary_table(all_rows).round(3).to_markdown(index=False),
         "",
         "## Which answer to believe: the headline model",
         "",
-        "The rule, stated before the models were measured (docs/findings.md): the headline "
-        "model is the one with the highest mean over the data sets of the mean ARI of AP at "
-        "the median preference and at the true K, among the models that are on no data set more "
-        "than "
-        f"{HEADLINE_MARGIN} below the paper's DMP weights there.",
+        "The rule, stated before the models were measured: the headline model is the one with "
+        "the highest mean over the data sets of the mean ARI of AP at the model's default "
+        "preference and at the true K, among the models that are on no data set more than "
+        f"{HEADLINE_MARGIN} below the paper's DMP weights there. The headline is a library "
+        "default (`motion.settings.HEADLINE_MODEL`), decided by this table on the four shared "
+        "data sets; every run, of any data set, names it.",
         "",
         headline_table.round(3).to_markdown(index=False) if len(headline_table) else "(none)",
         "",
-        f"**Headline model: `{headline}`.**" if headline else "No model qualifies.",
+        *_headline_lines(headline),
         "",
         "## What to believe without labels",
         "",
-        "What the pipeline answers on its own (AP at the median preference, the default), the "
+        "What the pipeline answers on its own (AP at the model's default preference), the "
         "label-free choice of the number of groups (the sweep's highest silhouette) with how "
         "sure it is (the silhouette: below "
         f"{WEAK_SILHOUETTE} the data show little group structure, and no K should be trusted; "
@@ -433,7 +472,7 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "them reads the K, silhouette and structure columns.",
         "",
         believe_table(all_rows)
-        .assign(headline=lambda table: table["model"] == headline)
+        .assign(headline=lambda table: table["model"] == HEADLINE_MODEL)
         .round(3)
         .to_markdown(index=False),
         "",
@@ -461,27 +500,42 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
     return lines
 
 
+def _headline_lines(by_rule: str | None) -> list[str]:
+    """The library's headline model, and what the rule says on the data sets of this report."""
+    lines = [f"**Headline model: `{HEADLINE_MODEL}`** (the library's default)."]
+    if by_rule is None:
+        lines.append("On the data sets of this report no model qualifies by the rule.")
+    elif by_rule != HEADLINE_MODEL:
+        lines.append(
+            f"On the data sets of this report the rule picks `{by_rule}` instead: the default "
+            "is decided on the four shared data sets, so a report of other data sets can differ."
+        )
+    return [" ".join(lines)]
+
+
 def _preference_lines(all_rows: pd.DataFrame) -> list[str]:
-    """The section comparing the label-free preference with the median (the default)."""
-    table, counts = preference_verdict(all_rows)
+    """The section comparing the label-free preference criteria with the median."""
+    table = preference_table(all_rows)
     if table.empty:
         return []
-    qualifies = counts["wins"] > 1 and counts["losses"] == 0
     return [
         "## Choosing the preference without labels",
         "",
-        "`preference: silhouette` runs AP at the preference sweep's partition with the highest "
-        "silhouette on the similarity (2 to n/2 clusters; no labels used). Against the median "
-        f"(the default), per data set and model, on the default features (ties within {TIE}):",
+        "Three label-free preferences per model: the median of the similarities (the paper's), "
+        "`silhouette` (AP at the preference sweep's partition with the highest silhouette on "
+        "the similarity, 2 to n/2 clusters) and `merged` (AP at the median, its clusters "
+        "merged exemplar by exemplar as R apcluster's aggExCluster, cut at the highest "
+        "silhouette). No labels are used by any. Per data set and model, on the default "
+        "features:",
         "",
         table.round(3).to_markdown(index=False),
         "",
-        f"Over data sets (the mean over the models): wins {counts['wins']}, losses "
-        f"{counts['losses']}; it "
-        + ("qualifies" if qualifies else "does not qualify")
-        + " as the default by the rule (wins on more than one data set, loses on none). Model "
-        "by model, by the same rule:",
+        "The rule, stated before measuring: a criterion replaces the median as a model's "
+        f"default when, over the four shared data sets, it loses on none by more than "
+        f"{PREFERENCE_LOSS} ARI and wins on at least one by at least {PREFERENCE_WIN} (of two "
+        "that qualify, the one with the higher mean). Model by model (`library default`: "
+        "`motion.settings.MODEL_DEFAULTS`):",
         "",
-        preference_verdict_per_model(table).to_markdown(index=False),
+        preference_verdict_per_model(table).round(3).to_markdown(index=False),
         "",
     ]

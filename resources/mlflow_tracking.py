@@ -548,7 +548,9 @@ def _pip_requirements() -> list[str]:
     """What a served library needs, at the versions installed here (no inference run)."""
     from importlib.metadata import version
 
-    packages = ("mlflow", "numpy", "scipy", "pandas", "scikit-learn", "hmmlearn", "numba")
+    packages = (
+        "mlflow", "numpy", "scipy", "pandas", "scikit-learn", "hmmlearn", "numba", "sktime"
+    )  # fmt: skip
     return [f"{name}=={version(name)}" for name in packages]
 
 

@@ -1,6 +1,7 @@
 """The registry of motion models: one module per kind of model a segment becomes.
 
-Each module of this package (``dmp``, ``hmm``, ``trajectory``, ``dtw``, ``fused``) declares one
+Each module of this package (``dmp``, ``hmm``, ``trajectory``, ``dtw``, ``rocket``,
+``fused``) declares one
 :class:`MotionModel` as ``MODEL``: its settings (classes of :mod:`motion.settings`, the one
 settings source), how segments become models (``fit``), how models become the similarity S
 (n, n) and, where the model has them, Euclidean feature vectors (``similarity``), the
@@ -96,6 +97,18 @@ def euclidean_recognition(
 
 
 @dataclass(frozen=True)
+class LibraryTransform:
+    """A transform fitted on a data set that a library of the model must keep to treat new
+    segments the same way (e.g. the rocket model's kernels, scaler and PCA):
+    ``fit(segments, fit_settings, standardiser)`` -> the transform (an object with
+    ``to_dict()``, plain numbers for the library file), ``load(dict)`` -> the transform again
+    (ValueError when the dict cannot be one)."""
+
+    fit: Callable[[Sequence[Segment], Any, Any], Any]
+    load: Callable[[dict], Any]
+
+
+@dataclass(frozen=True)
 class MotionModel:
     """A motion model. ``fit(segments, settings, channels, progress, upstream)`` -> its models
     (one per segment, or one object for the data set), ``settings`` a ``fit_settings``
@@ -117,7 +130,9 @@ class MotionModel:
     segments, settings, progress)`` (and ``runner=`` where it distributes) -> a
     :class:`motion.candidate_pairs.CandidatePairs`, the same similarity computed only for the
     pairs asked for (the path at sizes where every pair is too many; None: the model has only
-    the dense similarity)."""
+    the dense similarity); ``library_transform`` a :class:`LibraryTransform` when the
+    model's recognition needs one fitted on the training segments (None: it needs only the
+    library's standardiser and settings)."""
 
     id: str
     description: str
@@ -136,6 +151,7 @@ class MotionModel:
     variant_name: Callable[[Settings, Settings], str] | None = None
     distributes: bool = False
     candidate_pairs: Callable[..., Any] | None = None
+    library_transform: LibraryTransform | None = None
 
     def configured_variant(self, fit: Settings, compare: Settings) -> str:
         """The experiment rows' ``features`` name of the configured similarity (``fit``,
@@ -160,9 +176,9 @@ class MotionModel:
 
 
 def _registry() -> tuple[MotionModel, ...]:
-    from motion.models import dmp, dtw, fused, hmm, trajectory
+    from motion.models import dmp, dtw, fused, hmm, rocket, trajectory
 
-    return (dmp.MODEL, hmm.MODEL, trajectory.MODEL, dtw.MODEL, fused.MODEL)
+    return (dmp.MODEL, hmm.MODEL, trajectory.MODEL, dtw.MODEL, rocket.MODEL, fused.MODEL)
 
 
 MOTION_MODELS: tuple[MotionModel, ...] = _registry()

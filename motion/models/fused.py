@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.stats import rankdata
@@ -27,18 +27,22 @@ from motion.models import ExperimentVariant, MotionModel, Progress, Recognition,
 from motion.segmentation import Segment
 from motion.settings import FUSED_NORMALISATIONS, FusedSettings, NoSettings
 
-COMPONENTS = ("dmp", "hmm", "trajectory", "dtw")
+COMPONENTS = ("dmp", "hmm", "trajectory", "dtw")  # always fused
+OPTIONAL = ("rocket",)  # fused when the settings say so (FusedSettings.with_rocket)
 FUSION_QUANTILES = 101  # 0 %, 1 %, ..., 100 % of each component's training distances
 
 
 @dataclass(frozen=True)
 class Fusion:
     """The fused model of a data set: ``components`` the model ids, ``raw`` (n, n) each one's
-    distances as its similarity gave them, in the order of ``components``, and ``settings``."""
+    distances as its similarity gave them, in the order of ``components``, and ``settings``;
+    ``unused`` {model id: raw distances} of the optional components the settings leave out
+    (kept for the experiment variant that fuses them)."""
 
     components: tuple[str, ...]
     raw: tuple[np.ndarray, ...]
     settings: FusedSettings
+    unused: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def distances(self) -> tuple[np.ndarray, ...]:
@@ -57,7 +61,19 @@ class Fusion:
         (m, m), normalised anew on them (the median or the ranks of a random sample are
         those of the whole, up to sampling noise)."""
         square = np.ix_(indices, indices)
-        return replace(self, raw=tuple(d[square] for d in self.raw))
+        return replace(
+            self,
+            raw=tuple(d[square] for d in self.raw),
+            unused={model: d[square] for model, d in self.unused.items()},
+        )
+
+    def with_settings(self, settings: FusedSettings) -> Fusion:
+        """The same components' raw distances fused with other ``settings`` (KeyError when
+        they fuse a component whose distances this fusion does not hold)."""
+        raw = {**dict(zip(self.components, self.raw, strict=True)), **self.unused}
+        components = components_of(settings)
+        unused = {model: d for model, d in raw.items() if model not in components}
+        return Fusion(components, tuple(raw[c] for c in components), settings, unused)
 
 
 def normalised(distances: np.ndarray, normalisation: str) -> np.ndarray:
@@ -80,6 +96,11 @@ def normalised(distances: np.ndarray, normalisation: str) -> np.ndarray:
     return result
 
 
+def components_of(settings: FusedSettings) -> tuple[str, ...]:
+    """The model ids a fusion with ``settings`` averages."""
+    return COMPONENTS + (OPTIONAL if settings.with_rocket else ())
+
+
 def fit_fusion(
     segments: Sequence[Segment],
     settings: FusedSettings,
@@ -87,15 +108,19 @@ def fit_fusion(
     progress: Progress = None,
     upstream: Mapping | None = None,
 ) -> Fusion:
-    """The components' normalised distances, from ``upstream`` {model id: Similarity} (the
-    segments in the same order as ``segments``)."""
+    """The components' raw distances, from ``upstream`` {model id: Similarity} (the segments
+    in the same order as ``segments``); an optional component the settings leave out is kept
+    aside when ``upstream`` has it."""
     upstream = upstream or {}
-    missing = [c for c in COMPONENTS if c not in upstream]
+    components = components_of(settings)
+    missing = [c for c in components if c not in upstream]
     if missing:
         raise ValueError(f"the fused model needs the similarities of {list(missing)}")
     ids = [s.segment_id for s in segments]
-    parts = []
-    for component in COMPONENTS:
+    parts = {}
+    for component in [*components, *(c for c in OPTIONAL if c in upstream)]:
+        if component in parts:
+            continue
         similarity = upstream[component]
         if similarity.segment_ids != ids:
             raise ValueError(f"{component}_similarity holds other segments than `segments`")
@@ -107,8 +132,9 @@ def fit_fusion(
             )
         distances = -np.asarray(similarity.matrix, dtype=float)
         np.fill_diagonal(distances, 0.0)
-        parts.append(distances)
-    return Fusion(COMPONENTS, tuple(parts), settings)
+        parts[component] = distances
+    unused = {model: d for model, d in parts.items() if model not in components}
+    return Fusion(components, tuple(parts[c] for c in components), settings, unused)
 
 
 def fused_similarity(
@@ -118,20 +144,33 @@ def fused_similarity(
     return Similarities(-np.mean(np.stack(models.distances), axis=0))
 
 
+def variant_name(settings: FusedSettings) -> str:
+    """The experiment rows' name of a fusion with ``settings``, e.g. 'fused, median' or
+    'fused, rank, with rocket'."""
+    return f"fused, {settings.normalisation}" + (", with rocket" if settings.with_rocket else "")
+
+
 def variants(segments, similarity, models: Fusion, defaults, progress: Progress = None):
-    """The other normalisation of the same components' distances."""
+    """The other normalisation of the same components' distances, and the configured
+    normalisation with the optional components (rocket) fused or not, the other way round
+    from the settings (when the rocket distances are at hand)."""
+    others = [replace(models.settings, normalisation=n) for n in FUSED_NORMALISATIONS]
+    others.append(replace(models.settings, with_rocket=not models.settings.with_rocket))
     found = []
-    for normalisation in FUSED_NORMALISATIONS:
-        if normalisation == models.normalisation:
+    for settings in others:
+        if settings == models.settings:
             continue
         start = time.perf_counter()
-        other = Fusion(models.components, models.raw, FusedSettings(normalisation))
+        try:
+            other = models.with_settings(settings)
+        except KeyError:  # the optional component's distances are not at hand
+            continue
         found.append(
             ExperimentVariant(
-                f"fused, {normalisation}",
+                variant_name(settings),
                 fused_similarity(other, segments, NoSettings()).matrix,
                 None,
-                {"normalisation": normalisation},
+                {"normalisation": settings.normalisation, "with_rocket": settings.with_rocket},
                 time.perf_counter() - start,
             )
         )
@@ -142,10 +181,10 @@ def variants(segments, similarity, models: Fusion, defaults, progress: Progress 
 # Recognition
 
 
-def _component_models():
+def _component_models(library):
     from motion.models import MODEL_BY_ID
 
-    return [MODEL_BY_ID[c] for c in COMPONENTS]
+    return [MODEL_BY_ID[c] for c in components_of(library.settings.model_settings["fused"])]
 
 
 def normalise_distances(values: np.ndarray, quantiles: np.ndarray, normalisation: str):
@@ -162,7 +201,7 @@ def prepare(library, segments: Sequence[Segment], known: Sequence[dict]):
     """The library's settings with each component's distribution of library distances over
     the training segments (every segment to every exemplar)."""
     fusion = {}
-    for model in _component_models():
+    for model in _component_models(library):
         values = np.concatenate(
             [
                 model.recognition.distances(library, s, k)
@@ -181,7 +220,7 @@ def distances(library, segment: Segment, known: dict) -> np.ndarray:
             library.settings.fusion[model.id],
             normalisation,
         )
-        for model in _component_models()
+        for model in _component_models(library)
     ]
     return np.mean(parts, axis=0)
 
@@ -196,10 +235,10 @@ MODEL = MotionModel(
     has_features=False,
     features_tag="fused",
     recognition=Recognition(lambda settings, segment: None, distances, prepare),
-    uses=COMPONENTS,
+    uses=COMPONENTS + OPTIONAL,
     library_uses=("hmm",),
     variants=variants,
-    variant_name=lambda fit, compare: f"fused, {fit.normalisation}",
+    variant_name=lambda fit, compare: variant_name(fit),
     describe_fit=lambda models, segments: {
         "components": list(models.components),
         "normalisation": models.normalisation,

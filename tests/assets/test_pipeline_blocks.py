@@ -329,7 +329,17 @@ def test_results_report_is_written_and_logged(full_run, store):
     report = Path(os.environ["MOTION_DOCS_DIR"]) / "results.md"
     text = report.read_text()
     assert "## Summary" in text and "## blocks" in text and "## Experiment variants" in text
-    assert "**Headline model: `" in text
+    # the library's headline, even in a report of one data set (whose own rows may pick another)
+    from motion.settings import HEADLINE_MODEL
+
+    assert f"**Headline model: `{HEADLINE_MODEL}`** (the library's default)" in text
+    assert full_run.output_for_node("results_report") == text
+    experiment_tags = (
+        mlflow.tracking.MlflowClient(tracking_uri=store["uri"])
+        .get_experiment_by_name("motion-prototypes")
+        .tags
+    )
+    assert experiment_tags["headline_model"] == HEADLINE_MODEL
     assert (report.parent / "results" / "blocks_sweeps.png").stat().st_size > 1000
     section = full_run.output_for_node("results")
     assert section.text and section.text in text

@@ -275,3 +275,63 @@ def test_the_thread_count_changes_nothing_but_the_speed():
     assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS  # restored afterwards
     assert ap_threads(THREADS_MIN_N - 1) == 1
     assert ap_threads(THREADS_MIN_N) == numba.config.NUMBA_NUM_THREADS
+
+
+def _merge_from_scratch(S, members):
+    """The reference aggExCluster step: every pair's union scored anew (no cache)."""
+
+    def score(points):
+        block = S[np.ix_(points, points)].copy()
+        np.fill_diagonal(block, 0.0)
+        return block.sum(axis=0).max() / max(len(points) - 1, 1)
+
+    best = max(
+        ((a, b) for a in range(len(members)) for b in range(a + 1, len(members))),
+        key=lambda pair: score(np.concatenate([members[pair[0]], members[pair[1]]])),
+    )
+    a, b = best
+    joined = np.sort(np.concatenate([members[a], members[b]]))
+    return [m for i, m in enumerate(members) if i not in best] + [joined]
+
+
+# the start is any exemplar partition: whether AP converged there does not matter
+@pytest.mark.filterwarnings("ignore:Affinity propagation did not converge")
+@pytest.mark.parametrize("seed", range(3))
+def test_merging_levels_join_the_pair_a_from_scratch_search_joins(seed):
+    from motion.affinity import merging_levels
+
+    X, _ = blobs(seed, n_per=6, n_centres=5)
+    S = negative_euclidean(X, squared=True)
+    result = affinity_propagation(S, preference=-0.5)  # many small clusters
+    members = [np.flatnonzero(result.labels == c) for c in range(result.n_clusters)]
+    assert len(members) > 4
+    for labels, exemplars in merging_levels(S, result.labels, result.exemplars, 2):
+        members = _merge_from_scratch(S, members)
+        assert len(exemplars) == len(members)
+        as_sets = {frozenset(m.tolist()) for m in members}
+        assert {frozenset(np.flatnonzero(labels == c).tolist()) for c in range(len(exemplars))} == (
+            as_sets
+        )
+        assert all(labels[e] == c for c, e in enumerate(exemplars))
+
+
+def test_merged_by_silhouette_cuts_at_the_level_with_the_highest_silhouette():
+    from sklearn.metrics import silhouette_score
+
+    from motion.affinity import merging_levels
+    from motion.sweep import merged_by_silhouette, similarity_distances
+
+    X, truth = blobs(1, n_per=12, n_centres=4, gap=12.0)
+    S = negative_euclidean(X)
+    # a preference near 0: many small clusters inside the four blobs
+    result = affinity_propagation(S, preference=float(np.percentile(S[S < 0], 95)))
+    assert result.n_clusters > 4
+    choice = merged_by_silhouette(S, result)
+    distances = similarity_distances(S)
+    levels = [(result.labels, result.exemplars)]
+    levels += list(merging_levels(S, result.labels, result.exemplars, 2))
+    silhouettes = [silhouette_score(distances, ls, metric="precomputed") for ls, _ in levels]
+    assert choice.silhouette == pytest.approx(max(silhouettes))
+    assert choice.n_clusters == len(levels[int(np.argmax(silhouettes))][1]) == 4
+    assert adjusted_rand_score(choice.result.labels, truth) == 1.0
+    assert choice.merged_from == result.n_clusters

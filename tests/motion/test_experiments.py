@@ -102,6 +102,7 @@ def test_clustering_rows_against_scipy_and_scikit_learn():
     assert set(rows) == {
         "ap-median",
         "ap-min",
+        "ap-merged",
         "ap-true-k",
         "hac-single-true-k",
         "hac-complete-true-k",
@@ -112,6 +113,10 @@ def test_clustering_rows_against_scipy_and_scikit_learn():
         "spectral-true-k",
     }
     assert rows["ap-true-k"]["n_clusters"] == 3
+    # AP at the median splits the three blobs; merging to the best silhouette finds them
+    assert rows["ap-median"]["n_clusters"] > 3
+    assert rows["ap-merged"]["n_clusters"] == 3
+    assert rows["ap-merged"]["ari"] > rows["ap-median"]["ari"]
     assert rows["ap-median"]["preference"] == pytest.approx(np.median(S[~np.eye(45, dtype=bool)]))
     assert rows["ap-min"]["preference"] == pytest.approx(S[~np.eye(45, dtype=bool)].min())
     ward = fcluster(linkage(features, "ward"), t=3, criterion="maxclust")

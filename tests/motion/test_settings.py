@@ -26,7 +26,7 @@ from motion.settings import (
         (lambda: APSettings(damping=0.4), "damping must be >= 0.5"),
         (
             lambda: APSettings(preference="high"),
-            "preference 'high' is not 'median', 'min', 'silhouette' or a number",
+            "preference 'high' is not 'median', 'min', 'silhouette', 'merged' or a number",
         ),
         (lambda: APSettings(preference="nan"), "preference 'nan' is not a finite number"),
         (lambda: APSettings(retry_adaptive=1), "retry_adaptive must be true or false"),

@@ -84,7 +84,7 @@ def test_a_bad_value_names_the_field_and_the_bound():
     ):
         configs.APConfig(damping=1.2)
     with pytest.raises(
-        pydantic.ValidationError, match="is not 'median', 'min', 'silhouette' or a number"
+        pydantic.ValidationError, match="is not 'median', 'min', 'silhouette', 'merged' or a number"
     ):
         configs.APConfig(preference="banana")
     with pytest.raises(ValueError, match=r"kmeans_dmp.n_runs = 0: must be >= 1, got 0"):

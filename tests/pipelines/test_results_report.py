@@ -64,7 +64,7 @@ def test_report_says_which_data_sets_it_leaves_out(tmp_path):
 
 
 def test_what_to_believe_puts_the_label_free_answer_beside_the_true_k():
-    from reports.results_document import _summary, believe_table, preference_verdict
+    from reports.results_document import _summary, believe_table, preference_table
 
     rows = pd.DataFrame(_rows("a", {"paper": 0.5}) + _rows("b", {"paper": 0.4}))
     rows["n_true_classes"] = 3
@@ -85,9 +85,35 @@ def test_what_to_believe_puts_the_label_free_answer_beside_the_true_k():
     assert table.loc["b", "structure"] == "weak" and table.loc["b", "stable points"] == 1
     assert table.loc["a", "best at true K"] == "kmeans" and table.loc["a", "its ARI"] == 0.9
     assert table.loc["b", "best at true K"] == "ap"  # AP counts among the algorithms at K
-    verdict, counts = preference_verdict(all_rows)
-    assert counts == {"wins": 1, "losses": 1}  # a: 0.8 vs 0.5; b: 0.1 vs 0.4
+    verdict = preference_table(all_rows).set_index("dataset")
+    assert verdict["silhouette - median"].round(3).to_dict() == {"a": 0.3, "b": -0.3}
     assert "## What to believe without labels" in "\n".join(_summary(all_rows))
+
+
+def test_a_label_free_preference_qualifies_when_it_loses_nowhere_and_wins_somewhere():
+    """The rule of motion.settings.MODEL_DEFAULTS: a criterion qualifies for a model when it
+    loses on no data set by more than PREFERENCE_LOSS and wins on one by PREFERENCE_WIN."""
+    from motion.settings import PREFERENCE_LOSS, PREFERENCE_WIN
+    from reports.results_document import preference_table, preference_verdict_per_model
+
+    median = {"a": 0.5, "b": 0.5, "c": 0.5}
+    criteria = {
+        "silhouette": {"a": 0.5 + PREFERENCE_WIN, "b": 0.5 - PREFERENCE_LOSS, "c": 0.5},
+        "merged": {"a": 0.9, "b": 0.5 - PREFERENCE_LOSS - 0.002, "c": 0.5},  # one loss too many
+    }
+    rows = []
+    for dataset, ari in median.items():
+        for algorithm, value in [("ap-median", ari)] + [
+            (f"ap-{mode}", by_dataset[dataset]) for mode, by_dataset in criteria.items()
+        ]:
+            rows.append({"dataset": dataset, "model": "dmp", "features": "paper",
+                         "algorithm": algorithm, "ari": value, "n_clusters": 3,
+                         "n_true_classes": 3})  # fmt: skip
+    verdict = preference_verdict_per_model(preference_table(pd.DataFrame(rows)))
+    verdict = verdict.set_index("criterion")
+    assert bool(verdict.loc["silhouette", "qualifies"]) is True
+    assert bool(verdict.loc["merged", "qualifies"]) is False
+    assert verdict.loc["merged", "worst"] == pytest.approx(-PREFERENCE_LOSS - 0.002)
 
 
 def test_the_headline_model_is_the_best_mean_that_never_falls_far_below_the_reference():
@@ -95,7 +121,8 @@ def test_the_headline_model_is_the_best_mean_that_never_falls_far_below_the_refe
     the models no more than HEADLINE_MARGIN below the reference model (the registry's first)
     on any data set; a model without rows on every data set does not qualify."""
     from motion.models import MODEL_IDS
-    from reports.results_document import HEADLINE_MARGIN, headline_verdict
+    from motion.settings import HEADLINE_MARGIN
+    from reports.results_document import headline_verdict
 
     reference, good, risky, partial = MODEL_IDS[:4]
     scores = {  # model -> per data set ARI (the same at the median and at K here)

@@ -1,0 +1,116 @@
+"""Model ``rocket``: random-convolution (MiniRocket) features of the standardised trajectories,
+standardised and reduced by PCA (:mod:`motion.rocket`); similarity minus the Euclidean distance
+between those vectors, which are also the features of Ward and K-means.
+
+The trajectory model compares frame k with frame k; the kernels instead measure, at many time
+scales (dilations) and on random channel combinations, how often a local pattern (a rise, a
+dip, a bend) lies above a level learnt from the data, wherever in the motion it happens: a
+gesture recorded a little early or late gives nearly the same features. The library keeps the
+fitted transform (kernels, scaler, PCA) as arrays, so a new recording becomes the same features.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
+from motion.models import (
+    LibraryTransform,
+    MotionModel,
+    Progress,
+    Similarities,
+    euclidean_recognition,
+)
+from motion.rocket import RocketTransform, fit_rocket, series_panel
+from motion.segmentation import Segment
+from motion.settings import NoSettings, RocketSettings
+from motion.similarity import negative_euclidean
+from motion.trajectory import Standardiser
+
+
+@dataclass(frozen=True)
+class RocketFeatures:
+    """A data set's rocket vectors: ``features`` (n_segments, d), made by ``transform`` from the
+    standardised trajectories (``standardiser``), fitted with ``settings``."""
+
+    features: np.ndarray
+    transform: RocketTransform
+    standardiser: Standardiser
+    settings: RocketSettings
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+
+def fit_transform(segments: Sequence[Segment], settings: RocketSettings, standardiser=None):
+    """The transform fitted on ``segments`` with ``settings`` (the standardiser fitted over
+    them unless given), and the segments' features (n, d)."""
+    standardiser = standardiser or Standardiser.fit([s.values for s in segments])
+    panel = series_panel([s.values for s in segments], standardiser, settings.n_frames)
+    transform, features = fit_rocket(
+        panel, settings.n_kernels, settings.n_components, settings.rocket_seed
+    )
+    return transform, features, standardiser
+
+
+def fit_rocket_features(
+    segments: Sequence[Segment],
+    settings: RocketSettings,
+    channels=(),
+    progress: Progress = None,
+    upstream=None,
+) -> RocketFeatures:
+    """Each segment's rocket vector (see the module docstring)."""
+    transform, features, standardiser = fit_transform(segments, settings)
+    return RocketFeatures(features, transform, standardiser, settings)
+
+
+def rocket_similarity(
+    models: RocketFeatures, segments, settings: NoSettings, progress: Progress = None
+) -> Similarities:
+    """S: minus the Euclidean distance between the rocket vectors; the vectors."""
+    return Similarities(negative_euclidean(models.features), models.features)
+
+
+def rocket_candidate_pairs(
+    models: RocketFeatures, segments, settings: NoSettings, progress: Progress = None
+) -> CandidatePairs:
+    """The same similarity as :func:`rocket_similarity`, computed only for the pairs asked for
+    (:mod:`motion.candidate_pairs`); the vectors are their own proxy."""
+    return euclidean_candidate_pairs(models.features)
+
+
+def library_transform(segments: Sequence[Segment], settings: RocketSettings, standardiser):
+    """What a library stores to treat new recordings as the training segments were: the
+    transform fitted on them (the same, fit for fit, as the pipeline's)."""
+    return fit_transform(segments, settings, standardiser)[0]
+
+
+def represent(settings, segment: Segment) -> np.ndarray:
+    """A segment's rocket vector (d,) with the library's stored transform."""
+    n_frames = settings.model_settings["rocket"].n_frames
+    panel = series_panel([segment.values], settings.standardiser, n_frames)
+    return settings.transforms["rocket"](panel)[0]
+
+
+MODEL = MotionModel(
+    id="rocket",
+    description="MiniRocket features of the standardised trajectories (motion.rocket), "
+    "standardised, reduced by PCA; similarity: minus the Euclidean distance",
+    fit_settings=RocketSettings,
+    fit=fit_rocket_features,
+    similarity_settings=NoSettings,
+    similarity=rocket_similarity,
+    has_features=True,
+    features_tag="rocket",
+    recognition=euclidean_recognition("rocket", represent),
+    describe_fit=lambda models, segments: {
+        "features_per_model": int(models.features.shape[1]),
+        "kernel_features": models.transform.n_raw,
+    },
+    candidate_pairs=rocket_candidate_pairs,
+    library_transform=LibraryTransform(library_transform, RocketTransform.from_dict),
+)

@@ -19,12 +19,18 @@ storage:
         env: DAGSTER_PG_DB
       port: 5432
 
-# Runs queue and start at most two at a time (one per core on the reference machine).
+# Runs queue and start at most two at a time (one per core on the reference machine), and at
+# most one per data set (partition): see resources/run_guard.py.
 run_coordinator:
   module: dagster.core.run_coordinator
   class: QueuedRunCoordinator
   config:
     max_concurrent_runs: 2
+    tag_concurrency_limits:
+      - key: "dagster/partition"
+        value:
+          applyLimitPerUniqueValue: true
+        limit: 1
 
 # Asset values (the pickles of the FilesystemIOManager) stay in $DAGSTER_HOME/storage: put
 # DAGSTER_HOME on a file system every machine sees, or every machine has its own values.

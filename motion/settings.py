@@ -76,13 +76,23 @@ LEVERAGED_SEED = 0
 # criterion replaces the median as a model's preference when it loses on no set by more than
 # PREFERENCE_LOSS ARI and wins on at least one by at least PREFERENCE_WIN).
 PREFERENCE_LOSS, PREFERENCE_WIN = 0.01, 0.05
-MODEL_DEFAULTS: dict[str, dict[str, Any]] = {}
+MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
+    # silhouette against the median, worst / best over the four sets (docs/results.md):
+    "trajectory": {"preference": "silhouette"},  # 0.000 / +0.077 (merged: -0.222 / +0.059)
+    "dtw": {"preference": "silhouette"},  # 0.000 / +0.226 (merged: -0.222 / +0.034)
+    "rocket": {"preference": "silhouette"},  # 0.000 / +0.152 (merged, too: 0.000 / +0.072)
+    "fused": {"preference": "silhouette"},  # with rocket: 0.000 / +0.159 (merged 0 / +0.140)
+    # dmp (silhouette -0.040 on NATOPS) and hmm (-0.089 on blocks): the median stays
+}
 # The model whose answer to believe on new data (the headline), chosen by the rule in
 # docs/results.md ("Which answer to believe"): the highest mean over the shared data sets of
 # (AP at the model's default preference + AP at the true K) / 2, among the models never more
 # than HEADLINE_MARGIN below the paper's DMP weights on any set. A library default: a data set
 # without labels, or a run of one data set, names the same one.
-HEADLINE_MODEL = "fused"
+# Measured with the per-model preferences above (docs/results.md): rocket 0.861, fused (with
+# rocket) 0.840, dtw 0.827, trajectory 0.767, dmp 0.656; hmm 0.675 falls 0.19 below the DMP
+# weights on LASA and does not qualify.
+HEADLINE_MODEL = "rocket"
 HEADLINE_MARGIN = 0.05
 
 
@@ -282,7 +292,7 @@ class RocketSettings(Settings):
         ge=84,
     )
     n_components: float = setting(
-        20.0, "principal components kept; below 1: the share of the variance to keep", gt=0
+        50.0, "principal components kept; below 1: the share of the variance to keep", gt=0
     )
     rocket_seed: int = setting(0, "seed of the kernels' channel combinations and biases", ge=0)
 
@@ -297,8 +307,10 @@ class FusedSettings(Settings):
         "'rank': each replaced by its rank among them (0..1)",
         choices=FUSED_NORMALISATIONS,
     )
+    # True by the variant rule (docs/results.md, "Experiment variants": fused with rocket
+    # against without, AP at the median and at K: +0.047 on LASA multi, +0.020 on NATOPS, ties)
     with_rocket: bool = setting(
-        False,
+        True,
         "the rocket model's distances among the components (beside dmp, hmm, trajectory, dtw)",
     )
 

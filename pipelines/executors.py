@@ -32,6 +32,8 @@ import os
 
 import dagster as dg
 
+from resources.run_guard import claim_data_set
+
 
 def one_library_thread() -> None:
     """BLAS and OpenMP libraries on one thread in this process (threadpoolctl; numba keeps its
@@ -48,15 +50,48 @@ def step_threads(max_concurrent: int, cores: int | None = None) -> int:
     return max(1, cores // max(1, max_concurrent))
 
 
+class _OneRunPerDataSet(dg.Executor):
+    """An executor that claims the run's data set (:func:`resources.run_guard.claim_data_set`)
+    before it hands the plan to ``inner``."""
+
+    def __init__(self, inner: dg.Executor):
+        self.inner = inner
+
+    def execute(self, plan_context, execution_plan):
+        claim_data_set(plan_context.instance, plan_context.run_id)
+        yield from self.inner.execute(plan_context, execution_plan)
+
+    @property
+    def retries(self):
+        return self.inner.retries
+
+    @property
+    def step_dependency_config(self):
+        return self.inner.step_dependency_config
+
+
+def one_run_per_data_set(definition: dg.ExecutorDefinition) -> dg.ExecutorDefinition:
+    """``definition`` (an executor not yet configured) whose runs claim their data set first:
+    one run per data set at a time, whoever launches it."""
+    return dg.ExecutorDefinition(
+        name=definition.name,
+        config_schema=definition.config_schema,
+        requirements=definition.get_requirements,
+        executor_creation_fn=lambda init: _OneRunPerDataSet(definition.executor_creation_fn(init)),
+        description=definition.description,
+    )
+
+
 def executor_from_environment() -> dg.ExecutorDefinition:
     choice = os.environ.get("MOTION_EXECUTOR", "in_process").strip().lower()
     if choice == "in_process":
-        return dg.in_process_executor
+        return one_run_per_data_set(dg.in_process_executor)
     if choice == "multiprocess":
         max_concurrent = int(os.environ.get("MOTION_MAX_CONCURRENT", "2"))
         # inherited by the step processes, which import numba after they start
         os.environ.setdefault("NUMBA_NUM_THREADS", str(step_threads(max_concurrent)))
-        return dg.multiprocess_executor.configured({"max_concurrent": max_concurrent})
+        guarded = one_run_per_data_set(dg.multiprocess_executor)
+        return guarded.configured({"max_concurrent": max_concurrent})
     if choice == "dask":
         try:
             from pipelines.dask_executor import dask_executor
@@ -67,7 +102,7 @@ def executor_from_environment() -> dg.ExecutorDefinition:
             ) from None
         address = os.environ.get("MOTION_DASK_ADDRESS", "").strip()
         cluster = {"existing": {"address": address}} if address else {"local": {}}
-        return dask_executor.configured({"cluster": cluster})
+        return one_run_per_data_set(dask_executor).configured({"cluster": cluster})
     raise ValueError(
         f"MOTION_EXECUTOR must be 'in_process', 'multiprocess' or 'dask', got {choice!r}"
     )

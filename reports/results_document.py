@@ -401,8 +401,10 @@ def write_report(docs: Path, sections: dict[str, ResultsSection], expected: list
 
 def summary_table(all_rows: pd.DataFrame) -> pd.DataFrame:
     """One row per data set and model of the experiment rows ``all_rows`` (with a ``dataset``
-    column): true K, AP at the median, minimum and silhouette preference (clusters, ARI), AP
-    at the true K and the best baseline there, on the default features."""
+    column): true K, the model's default preference and AP there (clusters, ARI), AP at the
+    median (the paper's), AP at the true K and the best baseline there, on the default
+    features. The minimum and every label-free preference: :func:`preference_table` and the
+    data set's own section."""
     rows = []
     for (dataset, model), table in all_rows.groupby(["dataset", "model"], sort=False):
         paper = table[table["features"] == table["features"].iloc[0]].set_index("algorithm")
@@ -418,13 +420,6 @@ def summary_table(all_rows: pd.DataFrame) -> pd.DataFrame:
                 "AP default: ARI": paper["ari"].get(default),
                 "AP median: clusters": int(paper.loc["ap-median", "n_clusters"]),
                 "AP median: ARI": paper.loc["ap-median", "ari"],
-                "AP min: clusters": int(paper.loc["ap-min", "n_clusters"]),
-                "AP min: ARI": paper.loc["ap-min", "ari"],
-                **{
-                    f"AP {mode}: {what}": paper[column].get(f"ap-{mode}")
-                    for mode in LABEL_FREE_MODES
-                    for what, column in (("clusters", "n_clusters"), ("ARI", "ari"))
-                },
                 "AP at K: ARI": paper.loc["ap-true-k", "ari"],
                 "best baseline at K": baselines["ari"].idxmax(),
                 "its ARI": baselines["ari"].max(),
@@ -442,7 +437,8 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         f"the paper's weights, ridge {RIDGE:g}, the data set's n_basis; HMM: eq. (4) with the "
         "configured scaling; the other models: their settings' defaults). `default` is the "
         "model's label-free default preference (the library's, chosen by the rule under "
-        '"Choosing the preference without labels"), and `AP default` AP there.',
+        '"Choosing the preference without labels"), and `AP default` AP there; AP at the '
+        "other preferences is in that section and in each data set's.",
         "",
         summary_table(all_rows).round(3).to_markdown(index=False),
         "",

@@ -492,7 +492,7 @@ def _run_process_gone(tags: dict[str, str]) -> str | None:
         host, pid = tags.get(HOST_TAG), tags[PID_TAG]
     else:
         return None
-    if host != socket.gethostname() or _process_exists(pid):
+    if host != socket.gethostname() or process_exists(pid):
         return None
     return f"{pid} on {host}"
 
@@ -517,7 +517,7 @@ def _fail_orphaned_dagster_run(instance, tags: dict[str, str], reason: str) -> N
         instance.report_run_failed(dagster_run, f"the run was killed: {reason}")
 
 
-def _process_exists(pid: str) -> bool:
+def process_exists(pid: str) -> bool:
     """Whether process ``pid`` (of this host) still runs; True when that cannot be told."""
     try:
         os.kill(int(pid), 0)
@@ -536,7 +536,7 @@ def _why_abandoned(tags: dict[str, str], instance) -> str | None:
     if dagster_run is not None and dagster_run.is_finished:
         return f"its Dagster run ended ({dagster_run.status.value})"
     if tags.get(HOST_TAG) == socket.gethostname() and PID_TAG in tags:
-        if not _process_exists(tags[PID_TAG]):
+        if not process_exists(tags[PID_TAG]):
             return f"its process {tags[PID_TAG]} on {tags[HOST_TAG]} is gone"
     gone = _run_process_gone(tags)  # e.g. a step on a Dask worker, whose run was killed
     if gone is not None:

@@ -46,6 +46,8 @@ class UnreadableValue:
 
 OUT_OF_BAND_BYTES = 1 << 20  # arrays from 1 MiB on go to <file>.arrays-<token>
 _LAYOUT = "motion-stored-values/2"  # first object of a file whose big arrays lie beside it
+# the header of a file also naming the Dagster run that wrote it: (layout, arrays, spans, run)
+_LAYOUT_WITH_WRITER = "motion-stored-values/3"
 _ALIGN = 64  # each array's offset in the arrays file, so that every dtype reads aligned
 
 
@@ -60,15 +62,26 @@ def arrays_path(path) -> UPath | None:
 
 
 def _is_header(first) -> bool:
-    return isinstance(first, tuple) and len(first) == 3 and first[0] == _LAYOUT
+    return isinstance(first, tuple) and (
+        (len(first) == 3 and first[0] == _LAYOUT)
+        or (len(first) == 4 and first[0] == _LAYOUT_WITH_WRITER)
+    )
 
 
-def dump_value(obj, path: UPath) -> None:
+def stored_writer(path) -> str | None:
+    """The Dagster run id that wrote the value at ``path`` (None: a file of an older layout,
+    or written outside a run)."""
+    with UPath(path).open("rb") as file:
+        first = pickle.load(file)
+    return first[3] if _is_header(first) and len(first) == 4 else None
+
+
+def dump_value(obj, path: UPath, writer: str | None = None) -> None:
     """Pickle ``obj`` to ``path``, its arrays of :data:`OUT_OF_BAND_BYTES` or more to a file
     of their own beside it, named per write (``<file>.arrays-<token>``), so that a reader of
     the previous value never reads this one's arrays by the previous offsets. Order: the
     arrays, then the value file (written aside and renamed into place), then the previous
-    arrays file is removed."""
+    arrays file is removed. ``writer``: the Dagster run id, kept in the file's header."""
     big: list[pickle.PickleBuffer] = []
 
     def keep_in_band(buffer: pickle.PickleBuffer) -> bool:
@@ -90,7 +103,8 @@ def dump_value(obj, path: UPath) -> None:
                     spans.append((file.tell(), buffer.raw().nbytes))
                     file.write(buffer.raw())
         with staged.open("wb") as file:
-            pickle.dump((_LAYOUT, sidecar.name if sidecar else None, spans), file, 5)
+            name = sidecar.name if sidecar else None
+            pickle.dump((_LAYOUT_WITH_WRITER, name, spans, writer), file, 5)
             file.write(body)
         staged.replace(path)
     except BaseException:  # e.g. a full disk: the previous value stays, nothing half is left
@@ -110,7 +124,7 @@ def load_value(path: UPath):
         first = pickle.load(file)
         if not _is_header(first):
             return first  # the older layout: the value itself
-        _, name, spans = first
+        name, spans = first[1], first[2]
         buffers = []
         if spans:
             sidecar = path.parent / name
@@ -135,9 +149,10 @@ class _Pickles(dg.UPathIOManager):
         super().__init__(base_path=UPath(base_dir))
 
     def dump_to_path(self, context: dg.OutputContext, obj, path: UPath):
-        dump_value(obj, path)
+        dump_value(obj, path, context.run_id)
 
     def load_from_path(self, context: dg.InputContext, path: UPath):
+        check_same_run(context, path)
         try:
             return load_value(path)
         except UNREADABLE as error:
@@ -149,6 +164,32 @@ class _Pickles(dg.UPathIOManager):
                 f"read ({problem}); it was written by another version of the pipeline or cut "
                 "short. Materialize that asset again (the Dagster UI's Materialize, or make run)."
             ) from error
+
+
+def check_same_run(context: dg.InputContext, path: UPath) -> None:
+    """Fail, in one line, a step whose input this run materialized but another run has
+    written since (two runs of one data set at once): the step would otherwise build on the
+    other run's value, silently (a library from another run's clustering). An input this run
+    did not materialize (a selection, a re-execution) may come from any earlier run."""
+    try:  # outside a step (a test's build_input_context) there is no run to compare with
+        this_run = context.step_context.run_id
+        upstream_run = context.upstream_output.run_id
+    except (dg.DagsterInvariantViolationError, AttributeError):
+        return
+    if upstream_run != this_run:
+        return
+    try:
+        writer = stored_writer(path)
+    except (OSError, *UNREADABLE):
+        return  # the load reports what is wrong with the file
+    if writer is not None and writer != this_run:
+        partition = f" of {context.asset_partition_key}" if context.has_asset_partitions else ""
+        raise dg.Failure(
+            description=f"{context.asset_key.to_user_string()}{partition} was written by run "
+            f"{writer} after this run ({this_run}) wrote it: another run of the same data set "
+            "is going; this step stops rather than build on its values. Materialize again when "
+            "that run has finished."
+        )
 
 
 class StoredValues(dg.ConfigurableIOManagerFactory):

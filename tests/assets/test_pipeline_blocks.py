@@ -2,6 +2,7 @@
 store and MLflow SQLite store; the results are read back from Dagster and from MLflow."""
 
 import itertools
+from dataclasses import replace
 
 import dagster as dg
 import mlflow
@@ -15,8 +16,9 @@ from motion.algorithms import baselines_for
 from motion.dmp_features import FEATURE_VARIANTS
 from motion.evaluation import scores
 from motion.models import MODEL_IDS, MOTION_MODELS
+from motion.models.fused import variant_name
 from motion.segmentation import true_labels
-from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS
+from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS, FusedSettings
 from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
@@ -315,8 +317,12 @@ def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
         *(variant.name for variant in FEATURE_VARIANTS),  # the DMP's
         *(f"hmm, {scaling}" for scaling in HMM_SCALINGS),
         *(f"fused, {normalisation}" for normalisation in FUSED_NORMALISATIONS),
+        # the fusion with the optional component (rocket) the other way round from its setting
+        variant_name(replace(FusedSettings(), with_rocket=not FusedSettings.with_rocket)),
         *(m.features_tag for m in MOTION_MODELS if m.variants is None),
     }
+    # AP at the median merged to the highest silhouette: a label-free row of every model
+    assert set(rows[rows["algorithm"] == "ap-merged"]["model"]) == set(MODEL_IDS)
     assert set(rows["model"]) == set(MODEL_IDS)
     assert set(restarts["algorithm"]) == {"kmeans", "kmedoids"}
     assert restarts["p_best"].between(0, 1).all()

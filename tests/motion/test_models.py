@@ -101,12 +101,20 @@ def test_dtw_agrees_with_tslearn(some_segments, band):
         np.testing.assert_allclose(-found, cdist(flat, flat), atol=1e-8)
 
 
+@pytest.mark.parametrize("with_rocket", [False, True])
 @pytest.mark.parametrize("normalisation", ["median", "rank"])
-def test_fused_is_the_mean_of_the_normalised_components(some_segments, blocks, normalisation):
-    defaults = {"fused": {"normalisation": normalisation}}
+def test_fused_is_the_mean_of_the_normalised_components(
+    some_segments, blocks, normalisation, with_rocket
+):
+    defaults = {"fused": {"normalisation": normalisation, "with_rocket": with_rocket}}
     fitted = fit_and_compare(MODEL_BY_ID["fused"], some_segments, defaults, blocks.channels)
+    fusion = fitted["fused"][0]
+    assert fusion.components == COMPONENTS + (("rocket",) if with_rocket else ())
+    # the other way round, as the experiment variant computes it, is the same fusion
+    other = fusion.with_settings(replace(fusion.settings, with_rocket=not with_rocket))
+    assert other.components == COMPONENTS + (() if with_rocket else ("rocket",))
     parts = []
-    for component in COMPONENTS:
+    for component in fusion.components:
         distances = -fitted[component][1].matrix
         off = distances[~np.eye(len(distances), dtype=bool)]
         if normalisation == "median":

@@ -6,6 +6,13 @@ from dagster._core.instance.config import dagster_instance_config
 
 from tests.conftest import PROJECT_DIR
 
+# one run in progress per data set (the runs' dagster/partition tag); resources/run_guard.py
+ONE_PER_DATA_SET = {
+    "key": "dagster/partition",
+    "value": {"applyLimitPerUniqueValue": True},
+    "limit": 1,
+}
+
 
 def test_postgres_example_passes_dagsters_instance_schema(tmp_path, monkeypatch):
     shutil.copy(PROJECT_DIR / "deploy" / "dagster.postgres.yaml", tmp_path / "dagster.yaml")
@@ -20,6 +27,7 @@ def test_postgres_example_passes_dagsters_instance_schema(tmp_path, monkeypatch)
         "port",
     }
     assert config["run_coordinator"]["config"]["max_concurrent_runs"] == 2
+    assert config["run_coordinator"]["config"]["tag_concurrency_limits"] == [ONE_PER_DATA_SET]
 
 
 def test_the_project_instance_has_no_first_visit_dialog_or_telemetry(tmp_path):
@@ -29,6 +37,8 @@ def test_the_project_instance_has_no_first_visit_dialog_or_telemetry(tmp_path):
     with dg.DagsterInstance.from_config(str(tmp_path)) as instance:
         assert instance.nux_enabled is False  # the UI's "Join the Dagster community" dialog
         assert instance.telemetry_enabled is False
+        queue = instance.get_concurrency_config().run_queue_config
+        assert queue.tag_concurrency_limits == [ONE_PER_DATA_SET]
 
 
 def test_a_fresh_dagster_home_gets_the_project_config_without_a_word(tmp_path):

@@ -159,3 +159,45 @@ def test_a_full_disk_while_writing_leaves_the_previous_value_and_no_half_file(
     monkeypatch.undo()
     assert sorted(p.name for p in tmp_path.iterdir()) == before
     np.testing.assert_array_equal(load_value(path)["matrix"], np.full((400, 400), 1.0))
+
+
+def _lineage_assets(folder):
+    """source -> (interloper, which writes source's file as another run would) -> consumer."""
+
+    @dg.asset
+    def source() -> int:
+        return 1
+
+    @dg.asset(deps=[source])
+    def interloper() -> int:
+        dump_value(2, UPath(folder) / "source", writer="another-run")
+        return 0
+
+    @dg.asset(deps=[interloper])
+    def consumer(source) -> int:
+        return source
+
+    return [source, interloper, consumer]
+
+
+def test_a_step_refuses_an_input_another_run_wrote_after_this_run_did(tmp_path):
+    """Two runs of one data set at once: an input this run materialized, overwritten since by
+    another run, fails the consuming step in one line instead of being used silently."""
+    assets = _lineage_assets(tmp_path)
+    resources = {"io_manager": StoredValues(base_dir=str(tmp_path))}
+    result = dg.materialize(assets, resources=resources, raise_on_error=False)
+    assert not result.success
+    failure = next(
+        e for e in result.all_events if e.is_step_failure and e.step_key == "consumer"
+    ).step_failure_data.error
+    assert "source was written by run another-run after this run" in failure.message
+    assert "another run of the same data set is going" in failure.message
+
+
+def test_an_input_this_run_did_not_materialize_may_come_from_any_earlier_run(tmp_path):
+    source, _, consumer = _lineage_assets(tmp_path)
+    resources = {"io_manager": StoredValues(base_dir=str(tmp_path))}
+    assert dg.materialize([source], resources=resources).success
+    dump_value(5, UPath(tmp_path) / "source", writer="an-earlier-run")
+    result = dg.materialize([source, consumer], selection=[consumer], resources=resources)
+    assert result.output_for_node("consumer") == 5

@@ -220,3 +220,75 @@ def test_ctrl_c_shuts_down_in_seconds_when_the_mlflow_server_stops_answering(tmp
         assert any(said in message for message in messages), output[-3000:]
         [left] = sweep_runs(world)
         assert left.info.status == "RUNNING"  # for the next run to end (tested above)
+
+
+def _runs_of(world) -> list:
+    with DagsterInstance.from_config(str(world["home"])) as instance:
+        return instance.get_runs()
+
+
+def test_a_second_run_of_a_data_set_is_refused_in_one_line_naming_the_first(world):
+    """One run per data set at a time: while a CLI run of blocks is in progress, another CLI
+    launch on blocks stops before its first step, naming the run that holds the data set; the
+    first run goes on."""
+    process = start_a_long_sweep(world)
+    try:
+        [first] = _runs_of(world)
+        second = run_command(materialize(world, "capture", n_points=5), in_process(world["env"]))
+        output = second.stdout + second.stderr
+        assert second.returncode != 0, output[-3000:]
+        assert f"data set 'blocks' is held by run {first.run_id}" in output, output[-3000:]
+        statuses = {run.run_id: run.status.value for run in _runs_of(world)}
+        assert statuses.pop(first.run_id) == "STARTED" and process.poll() is None
+        assert list(statuses.values()) == ["FAILURE"]  # the refused one, no step of it ran
+        assert [r.info.status for r in sweep_runs(world)] == ["RUNNING"]
+    finally:
+        os.killpg(process.pid, signal.SIGINT)
+        process.wait(timeout=RUN_DEADLINE)
+
+
+def test_a_killed_run_all_is_failed_by_the_next_run(world):
+    """run_all killed outright: its Dagster run names its process in its tags, so the next
+    run of the data set fails it (and ends its MLflow parent KILLED) instead of waiting on it."""
+    with open(world["log"], "w") as log:
+        process = subprocess.Popen(
+            ["python", "-m", "pipelines.run_all", "--dataset", "blocks", "--jobs", "1"],
+            cwd=PROJECT_DIR,
+            env=in_process(world["env"]),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+
+    def has_a_parent_run() -> bool:
+        client = MlflowClient(tracking_uri=world["uri"])
+        experiment = client.get_experiment_by_name("motion-prototypes")
+        return experiment is not None and bool(client.search_runs([experiment.experiment_id]))
+
+    wait_until(
+        lambda: process.poll() is not None or has_a_parent_run(),
+        RUN_DEADLINE,
+        "run_all's MLflow parent run",
+        0.2,
+    )
+    assert process.poll() is None, world["log"].read_text()[-3000:]
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait(timeout=60)
+    [killed] = _runs_of(world)
+    assert killed.status.value == "STARTED"  # nothing could end it
+    assert killed.tags["motion.run_pid"] == str(process.pid)
+    # the next run: the sweep's step opens an MLflow run, which ends the abandoned ones
+    select = f"{UPSTREAM},preference_sweep_dmp"
+    again = run_command(materialize(world, select, n_points=5), in_process(world["env"]))
+    assert again.returncode == 0, again.stderr[-3000:]
+    with DagsterInstance.from_config(str(world["home"])) as instance:
+        assert instance.get_run_by_id(killed.run_id).status.value == "FAILURE"
+        said = [record.message for record in instance.all_logs(killed.run_id)]
+    assert any(f"its process {process.pid} on" in message for message in said), said
+    client = MlflowClient(tracking_uri=world["uri"])
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    parents = client.search_runs(
+        [experiment.experiment_id], f"tags.dagster_run_id = '{killed.run_id}'"
+    )
+    assert parents and all(r.info.status in ("KILLED", "FINISHED") for r in parents)
+    assert any(r.info.status == "KILLED" for r in parents)

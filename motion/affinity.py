@@ -291,10 +291,11 @@ def all_alike(S: np.ndarray) -> float | None:
     """The one off-diagonal similarity of ``S`` (n, n) when all are equal, else None.
 
     That is the degenerate data set whose points are all the same (all distances 0): there is
-    nothing to cluster, and the answer is one group.
+    nothing to cluster, and the answer is one group. Two points have one distance, which is
+    trivially equal to itself: None (nothing to say).
     """
     n = S.shape[0]
-    if n < 2:
+    if n < 3:
         return None
     value = S[0, 1]
     for i in range(n):  # row by row (no n x n temporary); real data stops at the first row

@@ -151,6 +151,15 @@ def excerpt(text: str, at_most: int = 80) -> str:
     return repr(text[:at_most]) + f"... ({len(text):,} characters)"
 
 
+def names(items, at_most: int = 12) -> str:
+    """A list of (channel) names for a message: all of them up to ``at_most``, else the first
+    ones and how many more (a recording of 10,000 channels must not make a 100 kB line)."""
+    items = list(items)
+    if len(items) <= at_most:
+        return str(items)
+    return str(items[:at_most])[:-1] + f", ... and {len(items) - at_most:,} more]"
+
+
 def load_dataset(path: Path) -> Dataset:
     """Load and validate the data set in folder ``path``.
 
@@ -175,7 +184,7 @@ def load_dataset(path: Path) -> Dataset:
         if recording.channels != first.channels:
             raise CaptureError(
                 f"{path / 'recordings' / (recording.recording_id + '.csv')}: channels "
-                f"{list(recording.channels)} differ from {list(first.channels)} in "
+                f"{names(recording.channels)} differ from {names(first.channels)} in "
                 f"{first.recording_id}.csv; all recordings of a data set need the same channels"
             )
     labels = _read_labels(path / "labels.csv", {r.recording_id for r in recordings})

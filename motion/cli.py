@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from motion.capture import CaptureError, read_recording_csv
+from motion.capture import MAX_ABS_VALUE, CaptureError, excerpt, names, read_recording_csv
 from motion.library import LibraryError, MotionLibrary, load_library, recognize
 
 
@@ -162,8 +162,13 @@ def _position(text: str | None, name: str, library: MotionLibrary) -> np.ndarray
         raise LibraryError(f"--{name} {text!r}: not comma-separated numbers") from None
     if values.size != len(library.channels) or not np.all(np.isfinite(values)):
         raise LibraryError(
-            f"--{name} {text!r}: needs {len(library.channels)} finite value(s), one per "
-            f"channel {list(library.channels)}"
+            f"--{name} {excerpt(text)}: needs {len(library.channels)} finite value(s), one per "
+            f"channel {names(library.channels)}"
+        )
+    if np.any(np.abs(values) > MAX_ABS_VALUE):
+        raise LibraryError(
+            f"--{name} {excerpt(text)}: above {MAX_ABS_VALUE:g} in magnitude, as a recording's "
+            "values may not be (give it in the library's units)"
         )
     return values
 
@@ -175,6 +180,11 @@ def _generate(library: MotionLibrary, args) -> int:
         times, positions = library.generate(args.cluster, start, goal, args.duration, args.dt)
     except ValueError as error:
         raise LibraryError(str(error)) from None
+    if len(times) < 2:
+        raise LibraryError(
+            f"--duration {args.duration} and --dt {args.dt} give a motion of {len(times)} "
+            "frame(s); a motion needs at least 2: give a longer duration or a smaller dt"
+        )
     output = open(args.output, "w", newline="") if args.output else sys.stdout
     try:
         writer = csv.writer(output)

@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
-from motion.capture import Dataset, Recording
+from motion.capture import Dataset, Recording, names
 from motion.dmp import DMP
 from motion.generation import GENERATION_RIDGE, exemplar_dmps, generate
 from motion.hmm import HMM, log_likelihoods
@@ -400,8 +400,8 @@ def in_library_order(library: MotionLibrary, recording: Recording) -> Recording:
         missing = [c for c in want if c not in have]
         extra = [c for c in have if c not in want]
         raise LibraryError(
-            f"recording {recording.recording_id}: channels {list(have)} are not the library's "
-            f"{list(want)} (missing {missing}, extra {extra})"
+            f"recording {recording.recording_id}: channels {names(have)} are not the library's "
+            f"{names(want)} (missing {names(missing)}, extra {names(extra)})"
         )
     order = [have.index(c) for c in want]
     return replace(recording, channels=want, values=recording.values[:, order])
@@ -413,8 +413,8 @@ def check_recording(library: MotionLibrary, recording: Recording) -> None:
     (:func:`in_library_order`)."""
     if tuple(recording.channels) != tuple(library.channels):
         raise LibraryError(
-            f"recording {recording.recording_id}: channels {list(recording.channels)} differ "
-            f"from the library's {list(library.channels)}"
+            f"recording {recording.recording_id}: channels {names(recording.channels)} differ "
+            f"from the library's {names(library.channels)}"
         )
     if not np.all(np.isfinite(recording.values)):
         frame = int(np.flatnonzero(~np.all(np.isfinite(recording.values), axis=1))[0])
@@ -427,8 +427,8 @@ def recordings_from_frames(frames: pd.DataFrame, channels: Sequence[str]) -> lis
     missing = [c for c in ("t", *channels) if c not in frames.columns]
     if missing:
         raise LibraryError(
-            f"the frame table lacks column(s) {missing}; it needs 't' (seconds) and the "
-            f"library's channels {list(channels)} (and optionally 'recording_id')"
+            f"the frame table lacks column(s) {names(missing)}; it needs 't' (seconds) and the "
+            f"library's channels {names(channels)} (and optionally 'recording_id')"
         )
     groups = (
         frames.groupby("recording_id", sort=False)
@@ -478,7 +478,13 @@ def load_library(path: Path) -> MotionLibrary:
         raise LibraryError(f"{path}: not a motion library (not JSON: {error})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise LibraryError(f'{path}: not a motion library (no "format": "{FORMAT}")')
-    if data.get("format_version") not in (1, FORMAT_VERSION):
+    version = data.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise LibraryError(
+            f"{path}: format_version must be a whole number such as {FORMAT_VERSION}, got "
+            f"{version!r} ({type(version).__name__})"
+        )
+    if version not in (1, FORMAT_VERSION):
         raise LibraryError(
             f"{path}: library format version {data.get('format_version')}; this motion package "
             f"reads version {FORMAT_VERSION} (rebuild the library with this version)"
@@ -556,11 +562,11 @@ def check_library(library: MotionLibrary) -> None:
             seen[member] = e.cluster
         for model, value in e.representations.items():
             _finite(value, f"{where}: representations.{model}")
-            wanted = getattr(s.transforms.get(model), "n_features", None)
-            if wanted is not None and np.shape(value) != (wanted,):
+            shape = MODEL_BY_ID[model].recognition.shape if model in MODEL_BY_ID else None
+            if shape is not None and np.shape(value) != tuple(shape(s)):
                 raise LibraryError(
                     f"{where}: representations.{model} has shape {np.shape(value)}, the "
-                    f"library's {model} transform gives ({wanted},)"
+                    f"library's settings give {tuple(shape(s))}"
                 )
         d = e.dmp
         if np.shape(d.weights) != (channels, s.n_basis):
@@ -575,15 +581,35 @@ def check_library(library: MotionLibrary) -> None:
             _finite(getattr(d, name), f"{where}: dmp.{name}")
         for name in ("tau", "duration", "dt"):
             _finite(getattr(d, name), f"{where}: dmp.{name}", positive=True)
-        h = e.hmm
-        for name in ("startprob", "transmat", "means"):
-            _finite(getattr(h, name), f"{where}: hmm.{name}")
-        _finite(h.variances, f"{where}: hmm.variances", positive=True)
+        _check_hmm(e.hmm, channels, f"{where}: hmm")
         if len(e.spread) != len(e.members):
             raise LibraryError(f"{where}: {len(e.spread)} spreads for {len(e.members)} members")
         _finite(e.spread, f"{where}: spread")  # an HMM distance can dip below 0 by noise
         if np.isnan(e.threshold) or e.threshold < 0:
             raise LibraryError(f"{where}: threshold must be >= 0, got {e.threshold!r}")
+
+
+def _check_hmm(h: HMM, channels: int, where: str) -> None:
+    """An exemplar HMM's arrays: S states, startprob (S,) and each row of transmat (S, S)
+    probabilities summing to 1, means and variances (S, C), variances > 0."""
+    for name in ("startprob", "transmat", "means"):
+        _finite(getattr(h, name), f"{where}.{name}")
+    _finite(h.variances, f"{where}.variances", positive=True)
+    states = np.size(h.startprob)
+    shapes = {"startprob": (states,), "transmat": (states, states),
+              "means": (states, channels), "variances": (states, channels)}  # fmt: skip
+    for name, shape in shapes.items():
+        if np.shape(getattr(h, name)) != shape:
+            raise LibraryError(
+                f"{where}.{name} has shape {np.shape(getattr(h, name))}, {states} state(s) "
+                f"and {channels} channel(s) need {shape}"
+            )
+    for name in ("startprob", "transmat"):
+        values = np.asarray(getattr(h, name), dtype=float)
+        if np.any(values < 0) or np.any(values > 1):
+            raise LibraryError(f"{where}.{name}: probabilities must lie in [0, 1]")
+        if not np.allclose(values.sum(axis=-1), 1.0, atol=1e-6):
+            raise LibraryError(f"{where}.{name}: probabilities must sum to 1 (each row)")
 
 
 def to_json_dict(library: MotionLibrary) -> dict:

@@ -23,6 +23,12 @@ def open_library(location: str) -> MotionLibrary:
     import yaml
     from mlflow.exceptions import MlflowException
 
+    store = _missing_sqlite_store(mlflow.get_tracking_uri())
+    if store is not None:  # MLflow would create an empty store there, and find nothing in it
+        raise LibraryError(
+            f"{location}: MLFLOW_TRACKING_URI names the SQLite store {store}, which does not "
+            "exist (no model is registered there); point it at the store make run logged to"
+        )
     try:
         folder = Path(mlflow.artifacts.download_artifacts(artifact_uri=location))
     except MlflowException as error:
@@ -35,6 +41,17 @@ def open_library(location: str) -> MotionLibrary:
     if flavor.get("loader_module") not in ("served_library", "motion.serving"):
         raise LibraryError(f"{location}: an MLflow model, but not a motion library")
     return load_library(folder / flavor["data"])
+
+
+def _missing_sqlite_store(tracking_uri: str) -> Path | None:
+    """The file of a ``sqlite:///`` tracking URI when it does not exist, else None."""
+    prefix = "sqlite:///"
+    if not tracking_uri.startswith(prefix):
+        return None
+    path = Path(tracking_uri[len(prefix) :].split("?", 1)[0])
+    if not path.is_absolute():
+        path = Path.cwd() / path
+    return None if path.exists() else path
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -93,6 +93,9 @@ def test_generate_and_show(library_file, tmp_path, capsys):
         (["generate", "--cluster", "9"], "no cluster 9 in the library"),
         (["generate", "--cluster", "0", "--goal", "1"], "--goal '1': needs 2 finite value"),
         (["generate", "--cluster", "0", "--start", "a,b"], "not comma-separated numbers"),
+        (["generate", "--cluster", "0", "--start", "1e300,0"], "above 1e+12 in magnitude"),
+        (["generate", "--cluster", "0", "--duration", "1e-9"], "a motion of 1 frame(s)"),
+        (["generate", "--cluster", "0", "--dt", "10"], "a motion of 1 frame(s)"),
         (["recognize", "missing.csv"], "missing.csv"),
     ],
 )
@@ -156,3 +159,22 @@ def test_a_long_recording_shows_progress(
     monkeypatch.setattr(motion.cli, "LONG_RECORDING_FRAMES", 10**9)
     assert main([*arguments, str(paths[0])]) == 0
     assert bar not in capsys.readouterr().err
+
+
+def test_a_registry_uri_against_a_missing_sqlite_store_creates_nothing(tmp_path):
+    """MLflow would create an empty store there and then find no model (issue 37)."""
+    import os
+
+    missing = tmp_path / "nowhere" / "mlflow.db"
+    done = subprocess.run(
+        [sys.executable, "-m", "resources.motion_command", "show", "--library",
+         "models:/motion-blocks-dmp/latest"],
+        capture_output=True,
+        text=True,
+        check=False,
+        env={**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{missing}"},
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert f"names the SQLite store {missing}, which does not exist" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert not missing.exists() and not missing.parent.exists()

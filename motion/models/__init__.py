@@ -72,20 +72,25 @@ class Recognition:
     exemplar, ``known`` a dict of what is already computed for this segment by model id (e.g.
     its own HMM), filled in as it goes, so that a fused library computes each part once;
     ``prepare(library, segments, known)`` -> the library's settings completed from the
-    training segments (``known`` one dict per segment), before the spreads are measured.
+    training segments (``known`` one dict per segment), before the spreads are measured;
+    ``shape(library_settings)`` -> the shape of the array ``represent`` gives (what a library
+    file's check holds an entry's stored array to; None: the model stores none).
     """
 
     represent: Callable[[Any, Segment], np.ndarray | None]
     distances: Callable[[Any, Segment, dict], np.ndarray]
     prepare: Callable[[Any, Sequence[Segment], Sequence[dict]], Any] | None = None
+    shape: Callable[[Any], tuple[int, ...]] | None = None
 
 
 def euclidean_recognition(
-    model_id: str, represent: Callable[[Any, Segment], np.ndarray]
+    model_id: str,
+    represent: Callable[[Any, Segment], np.ndarray],
+    shape: Callable[[Any], tuple[int, ...]] | None = None,
 ) -> Recognition:
     """The recognition of a model whose library compares feature vectors: each entry stores
-    ``represent(settings, exemplar)`` under ``model_id``, and a new segment's distance to it is
-    the Euclidean distance between the vectors."""
+    ``represent(settings, exemplar)`` (of ``shape(settings)``) under ``model_id``, and a new
+    segment's distance to it is the Euclidean distance between the vectors."""
 
     def distances(library, segment: Segment, known: dict) -> np.ndarray:
         if model_id not in known:
@@ -93,7 +98,7 @@ def euclidean_recognition(
         exemplars = np.stack([e.representations[model_id] for e in library.entries])
         return np.linalg.norm(exemplars - known[model_id], axis=1)
 
-    return Recognition(represent, distances)
+    return Recognition(represent, distances, shape=shape)
 
 
 @dataclass(frozen=True)

@@ -105,7 +105,9 @@ MODEL = MotionModel(
     similarity=dmp_similarity,
     has_features=True,
     features_tag="paper",
-    recognition=euclidean_recognition("dmp", represent),
+    recognition=euclidean_recognition(
+        "dmp", represent, lambda settings: (len(settings.channels) * settings.n_basis,)
+    ),
     describe_fit=describe,
     variants=variants,
     candidate_pairs=dmp_candidate_pairs,

@@ -96,7 +96,11 @@ MODEL = MotionModel(
     similarity=dtw_similarity,
     has_features=False,
     features_tag="dtw",
-    recognition=Recognition(represent, distances),
+    recognition=Recognition(
+        represent,
+        distances,
+        shape=lambda settings: (settings.model_settings["dtw"].n_frames, len(settings.channels)),
+    ),
     describe_fit=lambda models, segments: {"band_radius_frames": models.radius},
     distributes=True,
     candidate_pairs=dtw_candidate_pairs,

@@ -106,7 +106,9 @@ MODEL = MotionModel(
     similarity=rocket_similarity,
     has_features=True,
     features_tag="rocket",
-    recognition=euclidean_recognition("rocket", represent),
+    recognition=euclidean_recognition(
+        "rocket", represent, lambda settings: (settings.transforms["rocket"].n_features,)
+    ),
     describe_fit=lambda models, segments: {
         "features_per_model": int(models.features.shape[1]),
         "kernel_features": models.transform.n_raw,

@@ -77,7 +77,11 @@ MODEL = MotionModel(
     similarity=trajectory_similarity,
     has_features=True,
     features_tag="trajectory",
-    recognition=euclidean_recognition("trajectory", represent),
+    recognition=euclidean_recognition(
+        "trajectory",
+        represent,
+        lambda settings: (settings.model_settings["trajectory"].n_frames * len(settings.channels),),
+    ),
     describe_fit=lambda models, segments: {"features_per_model": int(models.features.shape[1])},
     candidate_pairs=trajectory_candidate_pairs,
 )

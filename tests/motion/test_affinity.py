@@ -333,3 +333,15 @@ def test_identical_points_are_one_group():
     assert affinity_propagation(S - 2.0, preference=-3.0).n_clusters == 1
     assert affinity_propagation(S - 2.0, preference=-1.0).n_clusters == 6  # above: all alone
     assert preference_grid(S - 2.0).tolist() == [-2.0]  # nothing to sweep
+
+
+def test_all_alike_needs_more_than_one_distance_to_say_so():
+    """Two segments have one distance, trivially equal to itself: no 'all alike' warning
+    (issue 37); three equal distances are alike, one differing is not."""
+    from motion.affinity import all_alike
+
+    assert all_alike(np.array([[0.0, -14.1], [-14.1, 0.0]])) is None
+    three = -np.ones((3, 3)) + np.eye(3)
+    assert all_alike(three) == -1.0
+    three[0, 2] = three[2, 0] = -2.0
+    assert all_alike(three) is None

@@ -237,3 +237,16 @@ def test_recognising_with_a_dmp_library_loads_neither_scikit_learn_nor_mlflow(
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+def test_a_recording_of_ten_thousand_channels_is_refused_in_a_short_line(dmp_library):
+    """The message names the first channels and how many more, not every one (issue 37)."""
+    from motion.capture import Recording
+
+    channels = tuple(f"c{i}" for i in range(10_000))
+    recording = Recording("wide", channels, np.arange(5) / 30, np.zeros((5, 10_000)))
+    with pytest.raises(LibraryError) as refused:
+        recognize(dmp_library, [recording])
+    message = str(refused.value)
+    assert "recording wide: channels ['c0', 'c1'" in message and "9,988 more" in message
+    assert len(message) < 600

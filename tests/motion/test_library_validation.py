@@ -116,6 +116,62 @@ def test_inconsistent_structure_is_refused(library_json, tmp_path):
         assert expected in refusal(data, tmp_path), expected
 
 
+def _row_dropped(data, path):
+    """``data`` with the last element of the list at ``path`` removed."""
+    data = copy.deepcopy(data)
+    target = data
+    for key in path:
+        target = target[key]
+    target.pop()
+    return data
+
+
+def test_arrays_of_the_wrong_shape_or_probabilities_that_cannot_be_are_refused(
+    library_json, tmp_path
+):
+    """What used to pass and give recognize a traceback or a silent wrong answer (issue 37):
+    a representation or HMM means of the wrong length, a negative transition probability,
+    rows that do not sum to 1, a format version given as text."""
+    transmat = library_json["entries"][0]["hmm"]["transmat"]
+    shifted = [[p - 0.1 if i == 0 else p + 0.1 if i == 1 else p for i, p in enumerate(row)]
+               for row in transmat]  # fmt: skip
+    shifted[0][0] = -0.05
+    shifted[0][1] = 1.05 - sum(shifted[0][2:])
+    cases = {
+        "representations.dmp has shape": _row_dropped(
+            library_json, ("entries", 1, "representations", "dmp")
+        ),
+        "hmm.means has shape": corrupted(
+            library_json,
+            ("entries", 0, "hmm", "means"),
+            [row[:-1] for row in library_json["entries"][0]["hmm"]["means"]],  # a channel less
+        ),
+        "hmm.transmat: probabilities must lie in [0, 1]": corrupted(
+            library_json, ("entries", 0, "hmm", "transmat"), shifted
+        ),
+        "hmm.startprob: probabilities must sum to 1": corrupted(
+            library_json,
+            ("entries", 0, "hmm", "startprob"),
+            [0.5 * p for p in library_json["entries"][0]["hmm"]["startprob"]],
+        ),
+        "format_version must be a whole number such as 2, got '2' (str)": corrupted(
+            library_json, ("format_version",), "2"
+        ),
+    }
+    for expected, data in cases.items():
+        assert expected in refusal(data, tmp_path), expected
+
+
+def test_show_runs_the_checks_recognize_runs(library_json, tmp_path, capsys):
+    file = tmp_path / "short.json"
+    file.write_text(
+        json.dumps(_row_dropped(library_json, ("entries", 0, "representations", "dmp")))
+    )
+    assert motion_cli(["show", "--library", str(file)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "entry 0" in err and "representations.dmp has shape" in err
+
+
 def test_the_intact_file_loads(library_json, tmp_path):
     file = tmp_path / "intact.json"
     file.write_text(json.dumps(library_json))

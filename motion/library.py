@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
-from motion.capture import Dataset, Recording, names
+from motion.capture import MAX_ABS_VALUE, Dataset, Recording, excerpt, names
 from motion.dmp import DMP
 from motion.generation import GENERATION_RIDGE, exemplar_dmps, generate
 from motion.hmm import HMM, log_likelihoods
@@ -408,7 +408,8 @@ def in_library_order(library: MotionLibrary, recording: Recording) -> Recording:
 
 
 def check_recording(library: MotionLibrary, recording: Recording) -> None:
-    """Refuse a recording the library cannot treat (other channels, non-finite values); one
+    """Refuse a recording the library cannot treat (other channels, non-finite values, one
+    frame, values above ``MAX_ABS_VALUE``, as a recording file is refused); one
     whose channels are the library's in another order must be put in order first
     (:func:`in_library_order`)."""
     if tuple(recording.channels) != tuple(library.channels):
@@ -419,6 +420,18 @@ def check_recording(library: MotionLibrary, recording: Recording) -> None:
     if not np.all(np.isfinite(recording.values)):
         frame = int(np.flatnonzero(~np.all(np.isfinite(recording.values), axis=1))[0])
         raise LibraryError(f"recording {recording.recording_id}: frame {frame} is not finite")
+    # what read_recording_csv refuses in a file, refused the same way in a frame table
+    if recording.n_frames < 2:
+        raise LibraryError(
+            f"recording {recording.recording_id}: only one frame; a motion needs at least two"
+        )
+    if np.any(np.abs(recording.values) > MAX_ABS_VALUE):
+        frame = int(np.flatnonzero(np.any(np.abs(recording.values) > MAX_ABS_VALUE, axis=1))[0])
+        raise LibraryError(
+            f"recording {recording.recording_id}: frame {frame} holds a value above "
+            f"{MAX_ABS_VALUE:g} in magnitude: the models' distances would overflow; record it "
+            "in other units"
+        )
 
 
 def recordings_from_frames(frames: pd.DataFrame, channels: Sequence[str]) -> list[Recording]:
@@ -437,9 +450,14 @@ def recordings_from_frames(frames: pd.DataFrame, channels: Sequence[str]) -> lis
     )
     recordings = []
     for recording_id, table in groups:
-        values = table[list(channels)].to_numpy(dtype=float)
-        times = table["t"].to_numpy(dtype=float)
-        if len(times) > 1 and not np.all(np.diff(times) > 0):
+        try:
+            values = table[list(channels)].to_numpy(dtype=float)
+            times = table["t"].to_numpy(dtype=float)
+        except (TypeError, ValueError):
+            raise LibraryError(
+                f"recording {excerpt(recording_id)}: a value of 't' or of a channel is not a number"
+            ) from None
+        if not np.all(np.diff(times) > 0):
             raise LibraryError(f"recording {recording_id}: times 't' must increase frame by frame")
         recordings.append(Recording(str(recording_id), tuple(channels), times, values))
     return recordings

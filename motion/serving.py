@@ -17,7 +17,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from motion.library import MotionLibrary, load_library, recognize, recordings_from_frames
+from motion.library import (
+    LibraryError,
+    MotionLibrary,
+    load_library,
+    recognize,
+    recordings_from_frames,
+)
 
 
 class LibraryPredictor:
@@ -27,8 +33,17 @@ class LibraryPredictor:
         self.library = library
 
     def predict(self, model_input, params: dict | None = None) -> pd.DataFrame:
+        """The recognition table of the frame table ``model_input``; LibraryError (a 400 from
+        the server) for what the CLI refuses too: too few frames, values out of range, no
+        motion found in any recording."""
         frames = pd.DataFrame(model_input)
-        table = recognize(self.library, recordings_from_frames(frames, self.library.channels))
+        recordings = recordings_from_frames(frames, self.library.channels)
+        table = recognize(self.library, recordings)
+        if table.empty:  # the CLI's "no motion found", as a refusal instead of an empty answer
+            raise LibraryError(
+                f"no motion found (no segment) in {len(recordings)} recording(s): every frame "
+                "stays within the segmentation's threshold"
+            )
         # JSON has no NaN or None-typed columns that a signature can name: unknown label = ""
         table["label"] = table["label"].fillna("").astype(str)
         return table

@@ -250,3 +250,20 @@ def test_a_recording_of_ten_thousand_channels_is_refused_in_a_short_line(dmp_lib
     message = str(refused.value)
     assert "recording wide: channels ['c0', 'c1'" in message and "9,988 more" in message
     assert len(message) < 600
+
+
+def test_the_predictor_refuses_what_the_command_refuses(dmp_library, blocks):
+    """The served model's checks are the CLI's (issue 37): values too large, one frame, no
+    motion at all, each a LibraryError (HTTP 400 from the server) in the CLI's words."""
+    frames = frame_table(blocks.recordings[:1])
+    predictor = LibraryPredictor(dmp_library)
+    huge = frames.copy()
+    huge[["y", "z"]] *= 1e300
+    with pytest.raises(LibraryError, match="above 1e\\+12 in magnitude"):
+        predictor.predict(huge)
+    with pytest.raises(LibraryError, match="only one frame; a motion needs at least two"):
+        predictor.predict(frames.iloc[:1])
+    still = frames.copy()
+    still[["y", "z"]] = 0.25
+    with pytest.raises(LibraryError, match="no motion found"):
+        predictor.predict(still)

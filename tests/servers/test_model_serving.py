@@ -111,6 +111,25 @@ def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model)
         assert error.value.code == 400
         message = json.loads(error.value.read())["message"]  # MLflow adds the frames above it
         assert message.splitlines()[-1] == "Error: recording rec01: frame 5 is not finite"
+        # what the CLI refuses, the server refuses with its words (issue 37)
+        still = frame_table(recordings[:1])
+        still[list(recordings[0].channels)] = 0.25
+        huge = frame_table(recordings[:1])
+        huge[list(recordings[0].channels)] *= 1e300
+        for frames, said in (
+            (huge, "above 1e+12 in magnitude"),
+            (frame_table(recordings[:1]).iloc[:1], "only one frame"),
+            (still, "no motion found"),
+        ):
+            request = urllib.request.Request(
+                f"http://127.0.0.1:{port}/invocations",
+                data=json.dumps({"dataframe_split": frames.to_dict(orient="split")}).encode(),
+                headers={"Content-Type": "application/json"},
+            )
+            with pytest.raises(urllib.error.HTTPError) as error:
+                urllib.request.urlopen(request, timeout=60)
+            assert error.value.code == 400, said
+            assert said in json.loads(error.value.read())["message"].splitlines()[-1]
     table = pd.DataFrame(answer["predictions"])
     truth = _truth(labels)
     assert len(table) == len(recordings)

@@ -9,7 +9,9 @@ it does not favour the few-cluster end of a log-spaced grid."""
 
 from __future__ import annotations
 
+import hashlib
 import warnings
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -95,7 +97,10 @@ def sweep_preferences(
     with the ARI against ``truth`` (n,) where given; ``ap_options`` as for
     :func:`motion.affinity.affinity_propagation`."""
     grid = preference_grid(S, n_points)
-    results = preference_sweep(S, grid, progress=progress, **ap_options)
+    results = _remembered(
+        ("sweep", _digest(S), grid.tobytes(), _options_key(ap_options)),
+        lambda: preference_sweep(S, grid, progress=progress, **ap_options),
+    )
     table = pd.DataFrame(
         {
             "preference": [p for p, _ in results],
@@ -120,8 +125,40 @@ def sweep_preferences(
         named[name] = NamedPreference(value, result.n_clusters)
     choice = silhouette_choice(table)
     if choice is not None:
-        choice = replace(choice, stability=resampling_stability(S, choice.preference, **ap_options))
+        stability = _remembered(
+            ("stability", _digest(S), choice.preference, _options_key(ap_options)),
+            lambda: resampling_stability(S, choice.preference, **ap_options),
+        )
+        choice = replace(choice, stability=stability)
     return PreferenceSweep(table, ranges, named["median"], named["min"], grid, choice)
+
+
+# The last few sweeps of this process, by the similarity's content and AP's options: ap_<model>
+# at preference 'silhouette' and preference_sweep_<model> sweep the same S on the same grid in
+# one run, and AP is deterministic, so the second reads the first's results (the same numbers;
+# a process of its own, e.g. the multiprocess executor's, computes them again).
+_REMEMBERED: OrderedDict[tuple, object] = OrderedDict()
+REMEMBERED_SWEEPS = 8
+
+
+def _digest(S: np.ndarray) -> str:
+    S = np.ascontiguousarray(S)
+    return hashlib.blake2b(S.view(np.uint8), digest_size=16).hexdigest() + str(S.shape)
+
+
+def _options_key(ap_options: dict) -> tuple:
+    return tuple(sorted((name, repr(value)) for name, value in ap_options.items()))
+
+
+def _remembered(key: tuple, compute: Callable[[], object]):
+    if key in _REMEMBERED:
+        _REMEMBERED.move_to_end(key)
+        return _REMEMBERED[key]
+    value = compute()
+    _REMEMBERED[key] = value
+    while len(_REMEMBERED) > REMEMBERED_SWEEPS:
+        _REMEMBERED.popitem(last=False)
+    return value
 
 
 def resampling_stability(

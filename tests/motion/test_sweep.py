@@ -8,6 +8,7 @@ import pytest
 from sklearn.metrics import adjusted_rand_score, silhouette_score
 
 from motion.affinity import affinity_propagation
+from motion.similarity import negative_euclidean
 from motion.sweep import (
     numeric_preference,
     partition_silhouette,
@@ -94,3 +95,36 @@ def test_resampling_stability_is_high_for_real_groups_and_lower_for_noise():
     assert noisy < 0.9  # structureless data: the partition changes with the subset
     # an independent check of one trial: the same subset, scored with scikit-learn's ARI
     assert np.isnan(resampling_stability(S[:3, :3], -1.0))
+
+
+def test_a_second_sweep_of_the_same_similarity_reads_the_first_and_gives_the_same_answer(
+    monkeypatch,
+):
+    """ap_<model> at 'silhouette' and preference_sweep_<model> sweep one S in one run: the
+    second sweep runs no AP and gives what a fresh sweep gives (AP is deterministic)."""
+    import motion.sweep as sweep_module
+    from motion.affinity import affinity_propagation as real_ap
+
+    rng = np.random.default_rng(11)
+    points = np.concatenate([rng.normal(c, 0.5, (12, 2)) for c in ((0, 0), (5, 0), (0, 5))])
+    S = negative_euclidean(points)
+    sweep_module._REMEMBERED.clear()
+    first = sweep_module.sweep_preferences(S, 12)
+    calls = []
+    monkeypatch.setattr(
+        "motion.affinity.affinity_propagation", lambda *a, **k: calls.append(1) or real_ap(*a, **k)
+    )
+    again = sweep_module.sweep_preferences(S.copy(), 12)  # equal content, another array
+    grid_calls = len(calls)
+    sweep_module._REMEMBERED.clear()
+    fresh = sweep_module.sweep_preferences(S, 12)
+    pd.testing.assert_frame_equal(again.table, first.table)
+    pd.testing.assert_frame_equal(fresh.table, first.table)
+    assert again.silhouette == fresh.silhouette
+    assert grid_calls == 2  # AP at the median and the minimum only: the 12 grid points were
+    # read back
+    other = S.copy()
+    other[0, 1] = other[1, 0] = other[0, 1] - 1e-9  # another similarity: swept anew
+    calls.clear()
+    sweep_module.sweep_preferences(other, 12)
+    assert len(calls) >= 12

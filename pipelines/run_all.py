@@ -56,6 +56,7 @@ from resources.paths import (
     docs_dir,
     mlflow_ui_address,
 )
+from resources.run_guard import DataSetBusy, check_data_set_free, process_tags  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -184,11 +185,19 @@ def run_assets(
     """Materialize ``selection`` (None: every asset) for data set ``name`` in this process and
     print the run's id, or with ``tables`` its comparison tables; returns the failures as
     (data set, step, message)."""
+    # one run per data set at a time (execute_in_process does not go through the job's
+    # executor, whose claim does the same for the CLI's runs); this process named in the tags
+    try:
+        check_data_set_free(instance, name)
+    except DataSetBusy as error:
+        print(f"run_all: {error}", flush=True)
+        return [(name, "run", str(error))]
     # the named job (not an ephemeral one), so that the run shows as "everything" on the UI's
     # Overview timeline; in-process, one step at a time
     result = defs.resolve_job_def(everything_job.name).execute_in_process(
         partition_key=name,
         instance=instance,
+        tags=process_tags(),
         asset_selection=[dg.AssetKey(key) for key in selection] if selection else None,
         run_config={"loggers": {"console": {"config": {"log_level": log_level}}}},
         raise_on_error=False,

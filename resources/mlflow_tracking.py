@@ -530,17 +530,19 @@ def process_exists(pid: str) -> bool:
 
 def _why_abandoned(tags: dict[str, str], instance) -> str | None:
     """Why a RUNNING MLflow run with these tags will never end by itself, or None."""
-    dagster_run = (
-        instance.get_run_by_id(tags["dagster_run_id"]) if "dagster_run_id" in tags else None
-    )
-    if dagster_run is not None and dagster_run.is_finished:
-        return f"its Dagster run ended ({dagster_run.status.value})"
+    # the processes first: a killed run's Dagster run may already be failed (by the next
+    # run's claim of the data set, resources/run_guard.py), and a gone process says why
     if tags.get(HOST_TAG) == socket.gethostname() and PID_TAG in tags:
         if not process_exists(tags[PID_TAG]):
             return f"its process {tags[PID_TAG]} on {tags[HOST_TAG]} is gone"
     gone = _run_process_gone(tags)  # e.g. a step on a Dask worker, whose run was killed
     if gone is not None:
         return f"its Dagster run's process {gone} is gone"
+    dagster_run = (
+        instance.get_run_by_id(tags["dagster_run_id"]) if "dagster_run_id" in tags else None
+    )
+    if dagster_run is not None and dagster_run.is_finished:
+        return f"its Dagster run ended ({dagster_run.status.value})"
     return None
 
 

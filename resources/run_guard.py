@@ -39,22 +39,38 @@ def process_gone(run: dg.DagsterRun) -> str | None:
     return f"{pid} on {host}"
 
 
+def process_tags() -> dict[str, str]:
+    """The tags that name this process as a run's own (for a run started in it)."""
+    return {RUN_HOST_TAG: socket.gethostname(), RUN_PID_TAG: str(os.getpid())}
+
+
 def claim_data_set(instance: dg.DagsterInstance, run_id: str) -> None:
     """Called by the run's executor before its first step (see the module docstring): tag the
     run with this process, fail the data set's runs whose process is gone, and raise
     :class:`DataSetBusy` when a live run of the same data set started before this one."""
-    instance.add_run_tags(
-        run_id, {RUN_HOST_TAG: socket.gethostname(), RUN_PID_TAG: str(os.getpid())}
-    )
+    instance.add_run_tags(run_id, process_tags())
     run = instance.get_run_by_id(run_id)
     partition = run.tags.get(PARTITION_TAG) if run else None
-    if not partition:
-        return
+    if partition:
+        _check_holders(instance, partition, run_id)
+
+
+def check_data_set_free(instance: dg.DagsterInstance, partition: str) -> None:
+    """Before a run of ``partition`` is started in this process outside the executors (the
+    in-process runs of ``run_all``): fail the data set's runs whose process is gone, raise
+    :class:`DataSetBusy` naming a live one."""
+    _check_holders(instance, partition, None)
+
+
+def _check_holders(instance: dg.DagsterInstance, partition: str, run_id: str | None) -> None:
+    """The runs of ``partition`` in progress other than ``run_id``: those whose process is gone
+    are failed; a live one that started before ``run_id`` (any live one when ``run_id`` is
+    None) raises :class:`DataSetBusy`."""
     records = instance.get_run_records(
         filters=dg.RunsFilter(tags={PARTITION_TAG: partition}, statuses=list(IN_PROGRESS))
     )
     mine = next((r for r in records if r.dagster_run.run_id == run_id), None)
-    if mine is None:
+    if run_id is not None and mine is None:
         return
     for record in records:
         other = record.dagster_run
@@ -64,12 +80,13 @@ def claim_data_set(instance: dg.DagsterInstance, run_id: str) -> None:
         if gone is not None:
             instance.report_run_failed(other, f"the run was killed: its process {gone} is gone")
             continue
-        first = (record.create_timestamp, other.run_id) < (mine.create_timestamp, run_id)
-        if first:
-            launched_by = other.tags.get(RUN_HOST_TAG, "another process")
+        if mine is None or (record.create_timestamp, other.run_id) < (
+            mine.create_timestamp,
+            run_id,
+        ):
             raise DataSetBusy(
                 f"data set {partition!r} is held by run {other.run_id} ({other.status.value}, "
-                f"process {other.tags.get(RUN_PID_TAG, '?')} on {launched_by}): one run per data "
-                "set at a time; run again when it has finished (or end it in the UI: Runs, "
-                "Terminate)"
+                f"process {other.tags.get(RUN_PID_TAG, '?')} on "
+                f"{other.tags.get(RUN_HOST_TAG, 'another machine')}): one run per data set at "
+                "a time; run again when it has finished (or end it in the UI: Runs, Terminate)"
             )

@@ -172,11 +172,20 @@ def check_same_run(context: dg.InputContext, path: UPath) -> None:
     other run's value, silently (a library from another run's clustering). An input this run
     did not materialize (a selection, a re-execution) may come from any earlier run."""
     try:  # outside a step (a test's build_input_context) there is no run to compare with
-        this_run = context.step_context.run_id
-        upstream_run = context.upstream_output.run_id
+        run = context.step_context.dagster_run
+        upstream_step = context.upstream_output.step_key
     except (dg.DagsterInvariantViolationError, AttributeError):
         return
-    if upstream_run != this_run:
+    this_run = run.run_id
+    # whether the upstream asset is one this run materializes (then before this step: it is
+    # upstream): the run's steps, as every executor's step process sees them; a read of several
+    # partitions (the report's) may take the others from any run
+    if run.step_keys_to_execute is not None:
+        selected = upstream_step in run.step_keys_to_execute
+    else:
+        selected = not run.asset_selection or context.asset_key in run.asset_selection
+    several = context.has_asset_partitions and len(context.asset_partition_keys) != 1
+    if not selected or several:
         return
     try:
         writer = stored_writer(path)

@@ -316,8 +316,9 @@ def test_experiments_compare_every_algorithm_at_the_true_k(full_run):
     assert set(rows["features"]) == {
         *(variant.name for variant in FEATURE_VARIANTS),  # the DMP's
         *(f"hmm, {scaling}" for scaling in HMM_SCALINGS),
-        *(f"fused, {normalisation}" for normalisation in FUSED_NORMALISATIONS),
-        # the fusion with the optional component (rocket) the other way round from its setting
+        # the fusion as configured, with the other normalisation, and with the optional
+        # component (rocket) the other way round from its setting
+        *(variant_name(replace(FusedSettings(), normalisation=n)) for n in FUSED_NORMALISATIONS),
         variant_name(replace(FusedSettings(), with_rocket=not FusedSettings.with_rocket)),
         *(m.features_tag for m in MOTION_MODELS if m.variants is None),
     }

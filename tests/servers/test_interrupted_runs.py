@@ -242,6 +242,13 @@ def test_a_second_run_of_a_data_set_is_refused_in_one_line_naming_the_first(worl
         assert statuses.pop(first.run_id) == "STARTED" and process.poll() is None
         assert list(statuses.values()) == ["FAILURE"]  # the refused one, no step of it ran
         assert [r.info.status for r in sweep_runs(world)] == ["RUNNING"]
+        # run_all refuses before it starts a run at all
+        command = ["python", "-m", "pipelines.run_all", "--dataset", "blocks", "--jobs", "1",
+                   "--select", "capture"]  # fmt: skip
+        third = run_command(command, in_process(world["env"]))
+        assert third.returncode != 0, third.stdout[-3000:]
+        assert f"run_all: data set 'blocks' is held by run {first.run_id}" in third.stdout
+        assert len(_runs_of(world)) == 2  # it started none
     finally:
         os.killpg(process.pid, signal.SIGINT)
         process.wait(timeout=RUN_DEADLINE)

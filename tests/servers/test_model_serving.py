@@ -78,6 +78,20 @@ def test_motion_recognize_takes_a_models_uri(registered, tmp_path):
     assert not table["novel"].any()
 
 
+def _refusal(port: int, frames: pd.DataFrame) -> str:
+    """POST ``frames`` to the server, which must answer 400: the last line of its message
+    (MLflow adds the frames of the error above the library's one line)."""
+    request = urllib.request.Request(
+        f"http://127.0.0.1:{port}/invocations",
+        data=json.dumps({"dataframe_split": frames.to_dict(orient="split")}).encode(),
+        headers={"Content-Type": "application/json"},
+    )
+    with pytest.raises(urllib.error.HTTPError) as error:
+        urllib.request.urlopen(request, timeout=60)
+    assert error.value.code == 400
+    return json.loads(error.value.read())["message"].splitlines()[-1]
+
+
 @pytest.mark.parametrize("model", SERVED)
 def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model):
     folder, uri = registered
@@ -101,35 +115,15 @@ def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model)
         # a frame the library refuses: HTTP 400 with the library's own one-line message
         broken = frame_table(recordings[:1])
         broken.loc[5, broken.columns[-1]] = None
-        refused = urllib.request.Request(
-            f"http://127.0.0.1:{port}/invocations",
-            data=json.dumps({"dataframe_split": broken.to_dict(orient="split")}).encode(),
-            headers={"Content-Type": "application/json"},
-        )
-        with pytest.raises(urllib.error.HTTPError) as error:
-            urllib.request.urlopen(refused, timeout=60)
-        assert error.value.code == 400
-        message = json.loads(error.value.read())["message"]  # MLflow adds the frames above it
-        assert message.splitlines()[-1] == "Error: recording rec01: frame 5 is not finite"
+        assert _refusal(port, broken) == "Error: recording rec01: frame 5 is not finite"
         # what the CLI refuses, the server refuses with its words (issue 37)
         still = frame_table(recordings[:1])
         still[list(recordings[0].channels)] = 0.25
         huge = frame_table(recordings[:1])
         huge[list(recordings[0].channels)] *= 1e300
-        for frames, said in (
-            (huge, "above 1e+12 in magnitude"),
-            (frame_table(recordings[:1]).iloc[:1], "only one frame"),
-            (still, "no motion found"),
-        ):
-            request = urllib.request.Request(
-                f"http://127.0.0.1:{port}/invocations",
-                data=json.dumps({"dataframe_split": frames.to_dict(orient="split")}).encode(),
-                headers={"Content-Type": "application/json"},
-            )
-            with pytest.raises(urllib.error.HTTPError) as error:
-                urllib.request.urlopen(request, timeout=60)
-            assert error.value.code == 400, said
-            assert said in json.loads(error.value.read())["message"].splitlines()[-1]
+        assert "above 1e+12 in magnitude" in _refusal(port, huge)
+        assert "only one frame" in _refusal(port, frame_table(recordings[:1]).iloc[:1])
+        assert "no motion found" in _refusal(port, still)
     table = pd.DataFrame(answer["predictions"])
     truth = _truth(labels)
     assert len(table) == len(recordings)

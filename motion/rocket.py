@@ -179,6 +179,11 @@ def fit_rocket(
     scale = raw.std(axis=0)
     scale = np.where(scale > 0, scale, 1.0)  # a feature constant over the data set: only shifted
     scaled = (raw - mean) / scale
+    if not np.any(scaled):  # every segment alike: no direction of variance, one zero feature
+        transform = RocketTransform(
+            kernels, mean, scale, np.zeros(len(mean)), np.zeros((1, len(mean)))
+        )
+        return transform, transform.reduce(raw)
     wanted = n_components if n_components < 1 else min(int(n_components), *scaled.shape)
     pca = PCA(n_components=wanted, svd_solver="full").fit(scaled)
     # C order: the projection then takes the same BLAS path as a transform read from a file

@@ -28,8 +28,9 @@ def expected_mlflow_runs(model) -> tuple[int, int]:
     """(asset runs, experiment rows) a motion model logs per data set: AP and every baseline
     that applies, the sweep, the subset check, the generation and the library; and per
     experiment variant (the DMP feature variants, the HMM distance scalings, the fusion's
-    normalisations, else one) AP at the median, the minimum and the true K and every baseline
-    at the true K."""
+    normalisations and its optional rocket component the other way round, else one) AP at the
+    median, the minimum, the median merged (ap-merged) and the true K and every baseline at the
+    true K."""
     from motion.algorithms import baselines_for
     from motion.dmp_features import FEATURE_VARIANTS
     from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS
@@ -37,10 +38,10 @@ def expected_mlflow_runs(model) -> tuple[int, int]:
     variants = {
         "dmp": len(FEATURE_VARIANTS),
         "hmm": len(HMM_SCALINGS),
-        "fused": len(FUSED_NORMALISATIONS),
+        "fused": len(FUSED_NORMALISATIONS) + 1,
     }.get(model.id, 1)
     clusterings = 1 + len(baselines_for(model.has_features))
-    return clusterings + 4, variants * (clusterings + 2)
+    return clusterings + 4, variants * (clusterings + 3)
 
 
 def nested_runs(uri: str):

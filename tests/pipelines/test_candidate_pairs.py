@@ -112,7 +112,7 @@ def test_the_fused_model_refuses_candidate_pairs_by_name(blocks):
     n = len(found)
     dense = Similarity("dmp", -np.ones((n, n)), found, None, ())
     pairs = CandidatePairs(MatrixPairs(np.ones((n, n))), np.zeros((n, 1)))
-    upstream = {c: dense for c in ("dmp", "trajectory", "dtw")}
+    upstream = {c: dense for c in ("dmp", "trajectory", "dtw", "rocket")}
     upstream["hmm"] = Similarity("hmm", pairs, found, None, ())
     with pytest.raises(ValueError, match=r"hmm_similarity holds candidate pairs \(n = 24\)"):
         fit_fusion(found, FusedSettings(), upstream=upstream)

@@ -4,7 +4,7 @@ completely (every run, every artifact), nothing lost, no "database is locked".
 
 The two runs materialize the DMP models, their similarity, AP (a run with its artifacts) and the
 DMP experiments (a run per variant and algorithm: the burst of concurrent writes), six assets and
-91 nested MLflow runs each, not every model: every asset logs through the same `MLflowTracking`
+100 nested MLflow runs each, not every model: every asset logs through the same `MLflowTracking`
 calls, so more assets would add minutes of CI, not another way of writing to the server. The
 whole graph from one process is covered by test_end_to_end, test_dask and test_browser (the
 daemon's sensor run)."""

@@ -84,9 +84,13 @@ def _check_holders(instance: dg.DagsterInstance, partition: str, run_id: str | N
             mine.create_timestamp,
             run_id,
         ):
+            where = (
+                f"process {other.tags[RUN_PID_TAG]} on {other.tags.get(RUN_HOST_TAG, '?')}"
+                if RUN_PID_TAG in other.tags
+                else "no process named in its tags: a run of an older version?"
+            )
             raise DataSetBusy(
                 f"data set {partition!r} is held by run {other.run_id} ({other.status.value}, "
-                f"process {other.tags.get(RUN_PID_TAG, '?')} on "
-                f"{other.tags.get(RUN_HOST_TAG, 'another machine')}): one run per data set at "
-                "a time; run again when it has finished (or end it in the UI: Runs, Terminate)"
+                f"{where}): one run per data set at a time; run again when it has finished (or "
+                "end it in the UI: Runs, Terminate)"
             )

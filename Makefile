@@ -68,15 +68,16 @@ ui: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 mlflow-ui: $(STAMP)
 	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db --port 5000
 
-# A registered exemplar library over HTTP (POST /invocations): MLflow starts uvicorn by name,
-# so .venv/bin goes on PATH here. SERVE_MODEL=motion-lasa-fused SERVE_PORT=5002 for another;
-# MLFLOW_TRACKING_URI for another store.
+# A registered exemplar library over HTTP (POST /invocations): MLflow's scoring server behind
+# the request limits of resources/library_server.py. SERVE_MODEL=motion-lasa-fused SERVE_PORT=5002
+# for another; MLFLOW_TRACKING_URI for another store; MOTION_SERVE_MAX_FRAMES, MOTION_SERVE_MAX_BYTES
+# and MLFLOW_SCORING_SERVER_REQUEST_TIMEOUT (seconds) for other limits.
 SERVE_MODEL ?= motion-blocks-dmp
 SERVE_PORT ?= 5001
 serve: $(STAMP)
-	PATH="$(CURDIR)/$(BIN):$$PATH" MLFLOW_TRACKING_URI="$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db}" \
-	  $(BIN)/mlflow models serve -m models:/$(SERVE_MODEL)/latest --env-manager local \
-	  -h 127.0.0.1 -p $(SERVE_PORT)
+	MLFLOW_TRACKING_URI="$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db}" \
+	  $(BIN)/python -m resources.library_server models:/$(SERVE_MODEL)/latest \
+	  --host 127.0.0.1 --port $(SERVE_PORT)
 
 blocks: $(STAMP)
 	$(BIN)/python -m motion.blocks data/blocks

@@ -13,8 +13,11 @@ channel and, for several recordings in one request, ``recording_id``; it returns
 
 from __future__ import annotations
 
+import os
+import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from motion.library import (
@@ -24,21 +27,77 @@ from motion.library import (
     recognize,
     recordings_from_frames,
 )
+from motion.settings import SERVE_MAX_FRAMES
+
+
+class RequestTooLarge(LibraryError):
+    """A request above the served library's frame limit (HTTP 413 from the server)."""
+
+
+class RequestTimedOut(LibraryError):
+    """Recognition stopped at its deadline (HTTP 504 from the server), between two segments."""
+
+
+def max_frames_setting() -> int:
+    """The frame limit of a request: ``MOTION_SERVE_MAX_FRAMES`` or ``SERVE_MAX_FRAMES``."""
+    text = os.environ.get("MOTION_SERVE_MAX_FRAMES", "")
+    try:
+        value = int(text) if text.strip() else SERVE_MAX_FRAMES
+    except ValueError:
+        raise LibraryError(
+            f"MOTION_SERVE_MAX_FRAMES={text[:40]!r} is not a whole number of frames"
+        ) from None
+    if value < 1:
+        raise LibraryError(f"MOTION_SERVE_MAX_FRAMES={value} must be at least 1")
+    return value
 
 
 class LibraryPredictor:
-    """Recognition with one loaded library (the object MLflow's pyfunc wrapper calls)."""
+    """Recognition with one loaded library (the object MLflow's pyfunc wrapper calls).
 
-    def __init__(self, library: MotionLibrary):
+    ``max_frames`` bounds the frames of one request (every recording in it together).
+    """
+
+    def __init__(self, library: MotionLibrary, max_frames: int = SERVE_MAX_FRAMES):
         self.library = library
+        self.max_frames = max_frames
 
-    def predict(self, model_input, params: dict | None = None) -> pd.DataFrame:
+    def predict(
+        self, model_input, params: dict | None = None, deadline: float | None = None
+    ) -> pd.DataFrame:
         """The recognition table of the frame table ``model_input``; LibraryError (a 400 from
         the server) for what the CLI refuses too: too few frames, values out of range, no
-        motion found in any recording."""
+        motion found in any recording. RequestTooLarge above ``max_frames`` frames;
+        RequestTimedOut once ``time.monotonic()`` passes ``deadline`` (checked after each
+        segment, so that no work goes on after a server's timeout).
+
+        Every number of the table is finite or ``None`` (JSON ``null``: strict JSON parsers
+        reject ``Infinity``): a ``threshold`` of ``None`` means the library learnt none (no
+        cluster with two members), so that nothing is novel.
+        """
         frames = pd.DataFrame(model_input)
+        if len(frames) > self.max_frames:
+            raise RequestTooLarge(
+                f"the request holds {len(frames):,} frames, above the limit of "
+                f"{self.max_frames:,} (MOTION_SERVE_MAX_FRAMES): send the recordings in "
+                "several requests"
+            )
         recordings = recordings_from_frames(frames, self.library.channels)
-        table = recognize(self.library, recordings)
+
+        finished = {"segments": 0, "recordings": 0}
+
+        def stop_at_deadline(done: int, total: int) -> None:
+            finished["segments"] += 1
+            finished["recordings"] += done == total
+            if deadline is not None and time.monotonic() > deadline:
+                raise RequestTimedOut(
+                    "recognition stopped at the server's timeout (MLFLOW_SCORING_SERVER_"
+                    f"REQUEST_TIMEOUT) after {finished['segments']} segment(s), "
+                    f"{finished['recordings']} of {len(recordings)} recording(s): send fewer "
+                    "frames per request"
+                )
+
+        table = recognize(self.library, recordings, progress=stop_at_deadline)
         if table.empty:  # the CLI's "no motion found", as a refusal instead of an empty answer
             raise LibraryError(
                 f"no motion found (no segment) in {len(recordings)} recording(s): every frame "
@@ -46,12 +105,22 @@ class LibraryPredictor:
             )
         # JSON has no NaN or None-typed columns that a signature can name: unknown label = ""
         table["label"] = table["label"].fillna("").astype(str)
-        return table
+        return finite_or_none(table)
+
+
+def finite_or_none(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` with every infinite or NaN float as ``None`` (those columns become objects)."""
+    table = table.copy()
+    for column in table.columns:
+        values = table[column]
+        if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
+            table[column] = values.astype(object).where(np.isfinite(values), None)
+    return table
 
 
 def _load_pyfunc(data_path: str) -> LibraryPredictor:
     """MLflow's entry point: ``data_path`` is the library file logged with the model."""
-    return LibraryPredictor(load_library(Path(data_path)))
+    return LibraryPredictor(load_library(Path(data_path)), max_frames_setting())
 
 
 def frame_table(recordings) -> pd.DataFrame:

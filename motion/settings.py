@@ -68,6 +68,14 @@ LEVERAGED_CANDIDATES = 1000
 LEVERAGED_PER_CLUSTER = 25
 LEVERAGED_ROUNDS = 5
 LEVERAGED_SEED = 0
+# The served library's request limits (`make serve`; environment MOTION_SERVE_MAX_FRAMES and
+# MOTION_SERVE_MAX_BYTES override them). Recognition costs about 20-25 us a frame on this
+# project's 2-core machine and MLflow's parsing as much again (measured on the blocks libraries,
+# 2026-12), so 500,000 frames are some 25 s of work: well inside the server's 60 s timeout, and
+# 80 minutes of a 100 Hz recording. 100 MiB of JSON hold 1.3 million frames of 3 channels or
+# about 200,000 of NATOPS' 24: the byte limit comes first for wide recordings.
+SERVE_MAX_FRAMES = 500_000
+SERVE_MAX_BYTES = 100 * 2**20
 
 
 # Library defaults that differ by model (every other default is one value for all models):

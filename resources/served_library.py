@@ -10,26 +10,60 @@ library's own one-line message instead of its generic "unexpected error".
 
 from __future__ import annotations
 
+import logging
+import time
+
+from mlflow.environment_variables import (
+    _MLFLOW_IS_IN_SERVING_ENVIRONMENT,
+    MLFLOW_SCORING_SERVER_REQUEST_TIMEOUT,
+)
 from mlflow.exceptions import MlflowException
-from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE
+from mlflow.protos.databricks_pb2 import (
+    DEADLINE_EXCEEDED,
+    INVALID_PARAMETER_VALUE,
+    REQUEST_LIMIT_EXCEEDED,
+)
 
 from motion.capture import CaptureError
 from motion.library import LibraryError
-from motion.serving import LibraryPredictor
+from motion.serving import LibraryPredictor, RequestTimedOut, RequestTooLarge
 from motion.serving import _load_pyfunc as load_predictor
 
 LOADER_MODULE = "served_library"  # the name this file has inside a model folder
+_log = logging.getLogger(LOADER_MODULE)
+
+
+class RequestTooLargeError(MlflowException):
+    """MLflow has no error code for HTTP 413 (its REQUEST_LIMIT_EXCEEDED is a 429, "try later",
+    which a request too large for any time is not): the status, set here."""
+
+    def get_http_status_code(self) -> int:
+        return 413
 
 
 class ServedLibrary:
-    """The object MLflow's pyfunc wrapper calls: recognition, refusals as MLflow errors."""
+    """The object MLflow's pyfunc wrapper calls: recognition, refusals as MLflow errors.
+
+    In a scoring server (MLflow sets ``_MLFLOW_IS_IN_SERVING_ENVIRONMENT``) recognition stops
+    at the server's request timeout, so that a request the client gave up on (HTTP 504) does
+    not keep the server busy.
+    """
 
     def __init__(self, predictor: LibraryPredictor):
         self.predictor = predictor
 
     def predict(self, model_input, params: dict | None = None):
+        deadline = None
+        if _MLFLOW_IS_IN_SERVING_ENVIRONMENT.get():
+            deadline = time.monotonic() + MLFLOW_SCORING_SERVER_REQUEST_TIMEOUT.get()
         try:
-            return self.predictor.predict(model_input, params)
+            return self.predictor.predict(model_input, params, deadline=deadline)
+        except RequestTooLarge as error:
+            raise RequestTooLargeError(str(error), error_code=REQUEST_LIMIT_EXCEEDED) from None
+        except RequestTimedOut as error:
+            # the client has had its 504 already: the server's log is where this is seen
+            _log.warning("%s", error)
+            raise MlflowException(str(error), error_code=DEADLINE_EXCEEDED) from None
         except (LibraryError, CaptureError, ValueError) as error:
             raise MlflowException(str(error), error_code=INVALID_PARAMETER_VALUE) from None
 

@@ -2,6 +2,7 @@
 and the errors a robotics user meets."""
 
 import json
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -22,7 +23,14 @@ from motion.library import (
     save_library,
 )
 from motion.segmentation import SegmentationSettings, segment_dataset
-from motion.serving import LibraryPredictor, frame_table
+from motion.serving import (
+    LibraryPredictor,
+    RequestTimedOut,
+    RequestTooLarge,
+    frame_table,
+    max_frames_setting,
+)
+from motion.settings import SERVE_MAX_FRAMES
 from motion.similarity import negative_euclidean
 
 
@@ -267,3 +275,38 @@ def test_the_predictor_refuses_what_the_command_refuses(dmp_library, blocks):
     still[["y", "z"]] = 0.25
     with pytest.raises(LibraryError, match="no motion found"):
         predictor.predict(still)
+
+
+def test_the_predictor_answers_in_strict_json(dmp_library, blocks):
+    """A library that learnt no threshold (no cluster with two members: infinity) answers
+    ``None`` there, so that its JSON has no ``Infinity`` (issue 37)."""
+    unlearnt = replace(
+        dmp_library,
+        entries=tuple(replace(e, threshold=float("inf")) for e in dmp_library.entries),
+    )
+    table = LibraryPredictor(unlearnt).predict(frame_table(blocks.recordings[:3]))
+    assert table["threshold"].isna().all() and not table["novel"].any()
+    text = json.dumps(table.to_dict(orient="records"), allow_nan=False)  # raises on Infinity
+    assert '"threshold": null' in text
+    finite = LibraryPredictor(dmp_library).predict(frame_table(blocks.recordings[:3]))
+    assert finite["threshold"].dtype.kind == "f"  # untouched where every value is finite
+
+
+def test_the_predictor_refuses_too_many_frames_and_stops_at_its_deadline(dmp_library, blocks):
+    frames = frame_table(blocks.recordings[:3])
+    with pytest.raises(RequestTooLarge, match=f"holds {len(frames):,} frames, above the limit"):
+        LibraryPredictor(dmp_library, max_frames=len(frames) - 1).predict(frames)
+    assert len(LibraryPredictor(dmp_library, max_frames=len(frames)).predict(frames)) == 3
+    # a deadline already past: recognition stops after the first segment
+    with pytest.raises(RequestTimedOut, match=r"after 1 segment\(s\), 1 of 3 recording"):
+        LibraryPredictor(dmp_library).predict(frames, deadline=time.monotonic() - 1)
+
+
+def test_the_frame_limit_setting(monkeypatch):
+    monkeypatch.setenv("MOTION_SERVE_MAX_FRAMES", "1234")
+    assert max_frames_setting() == 1234
+    monkeypatch.setenv("MOTION_SERVE_MAX_FRAMES", "")
+    assert max_frames_setting() == SERVE_MAX_FRAMES
+    monkeypatch.setenv("MOTION_SERVE_MAX_FRAMES", "lots")
+    with pytest.raises(LibraryError, match="'lots' is not a whole number"):
+        max_frames_setting()

@@ -2,10 +2,14 @@
 --library models:/...`: a pipeline run registers motion-blocks-dmp, the test serves it and POSTs
 new recordings (blocks from the generator with another seed)."""
 
+import http.client
 import json
+import os
+import re
 import time
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import dagster as dg
 import pandas as pd
@@ -110,7 +114,7 @@ def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model)
         )
         start = time.perf_counter()
         with urllib.request.urlopen(request, timeout=60) as response:
-            answer = json.loads(response.read())
+            answer = _strict_json(response.read())
         seconds = time.perf_counter() - start
         # a frame the library refuses: HTTP 400 with the library's own one-line message
         broken = frame_table(recordings[:1])
@@ -132,3 +136,138 @@ def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model)
     # whose clusters are tight (warping absorbs the timing), flagged 2 of 24 in CI
     assert table["novel"].mean() <= (0.0 if model == "dmp" else 0.1)
     print(f"{len(recordings)} recordings recognised through mlflow models serve in {seconds:.2f} s")
+
+
+def _post(port: int, body: bytes, headers: dict[str, str]) -> tuple[int, dict]:
+    """POST ``body`` to /invocations: (status, the answer's JSON, parsed strictly)."""
+    request = urllib.request.Request(
+        f"http://127.0.0.1:{port}/invocations", data=body, headers=headers
+    )
+    try:
+        with urllib.request.urlopen(request, timeout=120) as response:
+            return response.status, _strict_json(response.read())
+    except urllib.error.HTTPError as error:
+        return error.code, _strict_json(error.read())
+
+
+def _strict_json(text: bytes):
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def _large_request(recordings, n_frames: int) -> bytes:
+    """A dataframe_split body of at least ``n_frames`` frames: ``recordings`` repeated under
+    other ids."""
+    table = frame_table(recordings)
+    copies = []
+    for copy in range(-(-n_frames // len(table))):
+        renamed = table.copy()
+        renamed["recording_id"] = renamed["recording_id"] + f"-{copy}"
+        copies.append(renamed)
+    frames = pd.concat(copies, ignore_index=True)
+    return json.dumps({"dataframe_split": frames.to_dict(orient="split")}).encode()
+
+
+def _group_cpu_seconds(group: int) -> float:
+    """User + system CPU seconds of the live processes of process group ``group``."""
+    total = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == group:  # fields after the name: state, ppid, pgrp, ...
+            total += int(fields[11]) + int(fields[12])  # utime, stime (clock ticks)
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+def test_the_server_refuses_a_request_too_large_or_untyped(registered, tmp_path):
+    """Issue 37: a byte limit (413 before the body is read), a frame limit (413), an empty
+    Content-Type (415, not MLflow's 500), each one line."""
+    folder, uri = registered
+    port = free_port()
+    recordings, _ = blocks_generator.generate(12)
+    env = environment(
+        MLFLOW_TRACKING_URI=uri, MOTION_SERVE_MAX_BYTES="2000000", MOTION_SERVE_MAX_FRAMES="1000"
+    )
+    command = ["make", "serve", "SERVE_MODEL=motion-blocks-dmp", f"SERVE_PORT={port}"]
+    with server(command, tmp_path / "serve.log", env, f"http://127.0.0.1:{port}/ping"):
+        # a Content-Length above the limit: answered before a byte of the body is sent
+        connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        connection.putrequest("POST", "/invocations")
+        connection.putheader("Content-Type", "application/json")
+        connection.putheader("Content-Length", str(50 * 2**20))
+        connection.endheaders()
+        answer = connection.getresponse()
+        assert answer.status == 413
+        message = _strict_json(answer.read())["message"]
+        assert "52,428,800 bytes, above the limit of 2,000,000" in message
+        assert "\n" not in message
+        connection.close()
+        # a body without a Content-Length (chunked) that grows past the limit
+        chunks = (b"x" * 100_000 for _ in range(30))
+        connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        try:
+            connection.request(
+                "POST",
+                "/invocations",
+                body=chunks,
+                headers={"Content-Type": "application/json"},
+                encode_chunked=True,
+            )
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # the server answered and closed while the rest was still being sent
+        answer = connection.getresponse()
+        assert answer.status == 413
+        assert "more than 2,000,000 bytes" in _strict_json(answer.read())["message"]
+        connection.close()
+        # more frames than the limit, in fewer bytes than its limit
+        status, answer = _post(
+            port, _large_request(recordings[:2], 1001), {"Content-Type": "application/json"}
+        )
+        assert status == 413, answer
+        assert "above the limit of 1,000 (MOTION_SERVE_MAX_FRAMES)" in answer["message"]
+        # an empty Content-Type: MLflow alone answers 500
+        status, answer = _post(port, b"{}", {"Content-Type": ""})
+        assert status == 415
+        assert answer["message"].startswith("the request has no Content-Type")
+        # a request within the limits is answered, in strict JSON
+        status, answer = _post(
+            port, _large_request(recordings[:2], 10), {"Content-Type": "application/json"}
+        )
+        assert status == 200
+        assert len(answer["predictions"]) == 2
+
+
+def test_the_server_stops_recognising_at_its_timeout(registered, tmp_path):
+    """Issue 37: a request the client gets a 504 for does not keep the server busy: its
+    recognition stops at the next segment and says so in the server's log."""
+    folder, uri = registered
+    port = free_port()
+    recordings, _ = blocks_generator.generate(12)
+    body = _large_request(recordings, 150_000)  # about 4 s of recognition, more of parsing
+    env = environment(MLFLOW_TRACKING_URI=uri, MLFLOW_SCORING_SERVER_REQUEST_TIMEOUT="1")
+    command = ["make", "serve", "SERVE_MODEL=motion-blocks-dmp", f"SERVE_PORT={port}"]
+    log = tmp_path / "serve.log"
+    with server(command, log, env, f"http://127.0.0.1:{port}/ping") as process:
+        status, answer = _post(port, body, {"Content-Type": "application/json"})
+        assert status == 504
+        assert answer["message"].startswith("the request took longer than the server's timeout")
+        timed_out = time.monotonic()
+        # wait until the server is idle: under 0.1 s of CPU in a second
+        before = _group_cpu_seconds(process.pid)
+        while True:
+            time.sleep(1.0)
+            now = _group_cpu_seconds(process.pid)
+            if now - before < 0.1:
+                break
+            before = now
+            assert time.monotonic() - timed_out < 60, "the server is still busy after 60 s"
+        busy = time.monotonic() - timed_out
+        stopped = [line for line in log.read_text().splitlines() if "stopped at" in line]
+        assert stopped, log.read_text()[-3000:]
+        done, total = re.search(r"(\d+) of (\d+) recording", stopped[0]).groups()
+        assert int(done) < int(total)
+    print(f"server idle {busy:.1f} s after its 504; {stopped[0]}")

@@ -37,7 +37,7 @@ def fitted(segments: int, folder: Path):
     """The scale data set's segments and, per model (hmm, dtw), its fitted models and the
     similarity settings, as the pipeline makes them by default."""
     from motion.blocks import write_blocks
-    from motion.capture import load_dataset
+    from motion.datasets import load_dataset
     from motion.models import MODEL_BY_ID
     from motion.segmentation import segment_dataset, settings_for
 

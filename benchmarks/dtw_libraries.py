@@ -29,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_results  # noqa: E402
 
-from motion.capture import load_dataset
+from motion.datasets import load_dataset
 from motion.importers.uea import import_ts
 from motion.segmentation import segment_dataset, settings_for
 from motion.trajectory import Standardiser, standardised_trajectory

@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import timed, write_results  # noqa: E402
 
-from motion.capture import load_dataset
+from motion.datasets import load_dataset
 from motion.hmm import (
     HMM,
     Standardiser,

@@ -35,7 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_results  # noqa: E402
 
 from motion import blocks as blocks_generator  # noqa: E402
-from motion.capture import Dataset, load_dataset  # noqa: E402
+from motion.capture import Dataset  # noqa: E402
+from motion.datasets import load_dataset  # noqa: E402
 from motion.dmp import fit_dmp  # noqa: E402
 from motion.library import library_from_dataset, load_library, recognize, save_library  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402

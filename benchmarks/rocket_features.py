@@ -39,7 +39,7 @@ from common import write_results  # noqa: E402
 
 from motion.affinity import affinity_propagation, preference_for_k  # noqa: E402
 from motion.baselines import hac, kmeans  # noqa: E402
-from motion.capture import load_dataset  # noqa: E402
+from motion.datasets import load_dataset  # noqa: E402
 from motion.evaluation import scores  # noqa: E402
 from motion.library import segmentation_for  # noqa: E402
 from motion.segmentation import segment_dataset, true_labels  # noqa: E402

@@ -21,13 +21,12 @@ import hashlib
 import io
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from motion.settings import check_dataset_defaults, lookup_default
+from motion.settings import lookup_default
 
 TIME_COLUMN = "t"
 # Bounds that keep every later step finite: DMP fitting differentiates (values / time step), and
@@ -160,96 +159,6 @@ def names(items, at_most: int = 12) -> str:
     return str(items[:at_most])[:-1] + f", ... and {len(items) - at_most:,} more]"
 
 
-def load_dataset(path: Path) -> Dataset:
-    """Load and validate the data set in folder ``path``.
-
-    Raises :class:`CaptureError` naming the file and place of the first problem found.
-    """
-    path = Path(path)
-    if not path.is_dir():
-        raise CaptureError(f"{path}: data set folder does not exist")
-    if problem := dataset_name_problem(path.name):
-        raise CaptureError(f"{path}: {problem}")
-    settings = _read_settings(path / "dataset.toml")
-    fps = settings.get("fps")
-    recording_files = sorted((path / "recordings").glob("*.csv"))
-    if not recording_files:
-        raise CaptureError(f"{path / 'recordings'}: no <recording_id>.csv files found")
-    for file in [*recording_files, path / "labels.csv", path / "dataset.toml"]:
-        check_inside(file, path)
-    recordings = tuple(read_recording_csv(f, fps) for f in recording_files)
-
-    first = recordings[0]
-    for recording in recordings[1:]:
-        if recording.channels != first.channels:
-            raise CaptureError(
-                f"{path / 'recordings' / (recording.recording_id + '.csv')}: channels "
-                f"{names(recording.channels)} differ from {names(first.channels)} in "
-                f"{first.recording_id}.csv; all recordings of a data set need the same channels"
-            )
-    labels = _read_labels(path / "labels.csv", {r.recording_id for r in recordings})
-    return Dataset(
-        name=path.name,
-        path=path,
-        recordings=recordings,
-        labels=labels,
-        fps=fps,
-        units=settings.get("units"),
-        presegmented=bool(settings.get("presegmented", False)),
-        defaults=dict(settings.get("defaults", {})),
-        description=str(settings.get("description", "")),
-    )
-
-
-MAX_TEXT = 10_000  # characters of a dataset.toml text (description, source, units)
-
-
-def _read_settings(toml_path: Path) -> dict:
-    if not toml_path.exists():
-        return {}
-    try:
-        settings = tomllib.loads(read_text(toml_path))
-    except tomllib.TOMLDecodeError as error:
-        raise CaptureError(f"{toml_path}: not valid TOML: {error}") from error
-    known = {"fps", "units", "presegmented", "defaults", "description", "source"}
-    unknown = sorted(set(settings) - known)
-    if unknown:
-        raise CaptureError(f"{toml_path}: unknown setting(s) {unknown}; known: {sorted(known)}")
-    if "fps" in settings:
-        fps = settings["fps"]
-        if not isinstance(fps, int | float) or isinstance(fps, bool) or not fps > 0:
-            raise CaptureError(f"{toml_path}: fps must be a positive number, got {fps!r}")
-        if not fps <= MAX_FPS:
-            raise CaptureError(
-                f"{toml_path}: fps = {fps!r} is above {MAX_FPS:g} frames per second; "
-                "is it a frame period or a sample count? (fps is frames per second)"
-            )
-        settings["fps"] = float(fps)
-    if "presegmented" in settings and not isinstance(settings["presegmented"], bool):
-        raise CaptureError(f"{toml_path}: presegmented must be true or false")
-    for name in ("description", "source", "units"):
-        text = settings.get(name, "")
-        if not isinstance(text, str):
-            raise CaptureError(f"{toml_path}: {name} must be text, got {text!r}")
-        if len(text) > MAX_TEXT:  # it travels into metadata, event logs, MLflow and the report
-            raise CaptureError(
-                f"{toml_path}: {name} is {len(text):,} characters, at most {MAX_TEXT:,}; put "
-                "longer notes in a README beside dataset.toml"
-            )
-    if not isinstance(settings.get("defaults", {}), dict):
-        raise CaptureError(f"{toml_path}: [defaults] must be a table")
-    _check_defaults(toml_path, settings.get("defaults", {}))
-    return settings
-
-
-def _check_defaults(toml_path: Path, defaults: dict) -> None:
-    """Refuse a ``[defaults]`` key no setting has (a misspelling) or a value its setting
-    refuses, naming the file, the table and the key (see :mod:`motion.settings`)."""
-    problems = check_dataset_defaults(defaults)
-    if problems:
-        raise CaptureError(f"{toml_path}: " + "; ".join(problems))
-
-
 def read_recording_csv(
     csv_path: Path,
     fps: float | None,
@@ -371,7 +280,7 @@ def _split_times(csv_path: Path, header, values, fps, time_column):
     return channels, times, values
 
 
-def _read_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledInterval, ...]:
+def read_labels(labels_path: Path, recording_ids: set[str]) -> tuple[LabelledInterval, ...]:
     if not labels_path.exists():
         return ()
     return check_labels(labels_path, recording_ids)

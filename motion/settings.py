@@ -9,8 +9,8 @@ readers:
 
 - the library's functions (their keyword defaults are these fields, e.g. ``DMPSettings.n_basis``);
 - ``dataset.toml`` ``[defaults]``: every field of the stages a table covers
-  (:func:`dataset_tables`) can be given there, anything else is refused
-  (:func:`check_dataset_defaults`);
+  (:func:`motion.datasets.dataset_tables`) can be given there, anything else is refused
+  (:func:`motion.datasets.check_dataset_defaults`);
 - the Dagster configs, built from the fields by ``assets_defs.config.settings_config``.
 
 Field names are unique across the settings a table covers, except where one name means the same
@@ -20,7 +20,6 @@ key in ``[defaults]`` always says which setting it sets.
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -376,35 +375,8 @@ class NoSettings(Settings):
     """For the algorithms that take none (HAC, spectral clustering)."""
 
 
-# What each dataset.toml table can set: [defaults] applies to every branch, [defaults.<model>]
-# to one model's branch only (it wins over [defaults] there). Built from the model registry
-# (motion.models), which imports this module: hence a function.
-BRANCH_SETTINGS = (APSettings, KMedoidsSettings)  # every model's branch takes these
-
-
-def dataset_tables() -> dict[str, tuple[type[Settings], ...]]:
-    """Table name -> the settings classes whose fields it takes: ``defaults.<model>`` per
-    registered model, and ``defaults`` all of them plus the segmentation."""
-    from motion.models import MOTION_MODELS
-
-    tables = {f"defaults.{m.id}": m.settings_classes for m in MOTION_MODELS}
-    tables["defaults"] = (
-        SegmentationSettings,
-        *dict.fromkeys(c for table in tables.values() for c in table),
-    )
-    return tables
-
-
-def model_tables() -> tuple[str, ...]:
-    """The ``[defaults.<model>]`` sub-tables a ``dataset.toml`` may have: the model ids."""
-    from motion.models import MODEL_IDS
-
-    return MODEL_IDS
-
-
-def dataset_keys(table: str) -> list[str]:
-    """The keys a ``dataset.toml`` table takes, sorted."""
-    return sorted({name for cls in dataset_tables()[table] for name in cls.names()})
+# Every model's branch takes these (motion.datasets builds the dataset.toml tables from them).
+BRANCH_SETTINGS = (APSettings, KMedoidsSettings)
 
 
 def lookup_default(defaults: Mapping, key: str, fallback=None, model: str | None = None):
@@ -414,35 +386,3 @@ def lookup_default(defaults: Mapping, key: str, fallback=None, model: str | None
     if isinstance(model_defaults, Mapping) and key in model_defaults:
         return model_defaults[key]
     return defaults.get(key, fallback)
-
-
-def check_dataset_defaults(defaults: Mapping) -> list[str]:
-    """Problems with a ``dataset.toml`` ``[defaults]`` table (empty if none), each naming the
-    table and the key: a key no setting of that table has (with the closest name), or a value
-    a setting of that name refuses."""
-    models = model_tables()
-    tables = {"defaults": {k: v for k, v in defaults.items() if k not in models}}
-    problems = []
-    for model in models:
-        if model in defaults:
-            if not isinstance(defaults[model], Mapping):
-                problems.append(f"[defaults.{model}] must be a table")
-                continue
-            tables[f"defaults.{model}"] = defaults[model]
-    for table, values in tables.items():
-        keys = dataset_keys(table)
-        for key, value in values.items():
-            owners = [cls for cls in dataset_tables()[table] if key in cls.names()]
-            if not owners:
-                close = difflib.get_close_matches(key, keys, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                problems.append(
-                    f"[{table}] {key} = {value!r} is not a setting{hint}; [{table}] takes {keys}"
-                )
-            for cls in owners:
-                try:
-                    cls.checked(key, value)
-                except ValueError as error:
-                    problems.append(f"[{table}] {key} {error}")
-                    break
-    return problems

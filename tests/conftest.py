@@ -74,7 +74,7 @@ def blocks_path() -> Path:
 
 @pytest.fixture(scope="session")
 def blocks(blocks_path):
-    from motion.capture import load_dataset
+    from motion.datasets import load_dataset
 
     return load_dataset(blocks_path)
 

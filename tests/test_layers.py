@@ -70,14 +70,27 @@ def top_level_imports(path: Path) -> set[str]:
     return found
 
 
-def module_graph(root: Path) -> dict[str, set[str]]:
+def every_import(path: Path) -> set[str]:
+    """The modules a file imports anywhere, inside functions too (what it imports when they
+    run), resolved to project modules where ``from x import y`` names a submodule."""
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return found
+
+
+def module_graph(root: Path, imports=top_level_imports) -> dict[str, set[str]]:
     modules = {}
     for layer in LAYERS:
         for path in sorted((root / layer).rglob("*.py")):
             parts = path.relative_to(root).with_suffix("").parts
             name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
             modules[name] = path
-    return {name: top_level_imports(path) & set(modules) - {name} for name, path in modules.items()}
+    return {name: imports(path) & set(modules) - {name} for name, path in modules.items()}
 
 
 def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -99,9 +112,27 @@ def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_no_module_imports_itself_round_a_circle():
-    """Module-level imports form no circle (the circle capture <-> definitions is gone). A
-    registry importing its entries inside a function (motion.models' _registry) is not one."""
+    """Module-level imports form no circle (the circle capture <-> definitions is gone)."""
     assert import_cycles(module_graph(PROJECT_DIR)) == []
+
+
+def test_no_import_inside_a_function_hides_a_circle():
+    """Nor do imports inside functions (issue 38): a registry that imports its entries in a
+    function while they import it back, or a bottom module that imports the registry lazily,
+    is a circle that only works by the order things happen to load in."""
+    assert import_cycles(module_graph(PROJECT_DIR, every_import)) == []
+
+
+def test_the_cycle_check_sees_a_circle_through_a_function(tmp_path):
+    (tmp_path / "motion" / "models").mkdir(parents=True)
+    (tmp_path / "motion" / "models" / "__init__.py").write_text(
+        "def _registry():\n    from motion.models import dmp\n\n\nMODELS = _registry()\n"
+    )
+    (tmp_path / "motion" / "models" / "dmp.py").write_text("from motion.models import Base\n")
+    assert import_cycles(module_graph(tmp_path)) == []  # invisible at module level
+    assert import_cycles(module_graph(tmp_path, every_import)) == [
+        ["motion.models", "motion.models.dmp", "motion.models"]
+    ]
 
 
 def test_the_cycle_check_sees_a_circle(tmp_path):

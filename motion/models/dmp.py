@@ -12,7 +12,7 @@ import numpy as np
 from motion.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
 from motion.dmp import DMP, feature_matrix, fit_dmp, reproduction_error
 from motion.dmp_features import FEATURE_VARIANTS, variant_features, variant_fit
-from motion.models import (
+from motion.models._base import (
     ExperimentVariant,
     MotionModel,
     Progress,

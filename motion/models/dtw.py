@@ -12,7 +12,7 @@ import numpy as np
 
 from motion.candidate_pairs import CandidatePairs
 from motion.dtw import DTWPairDistances, band_radius, dtw_distance_matrix, dtw_distances_to
-from motion.models import MotionModel, Progress, Recognition, Similarities
+from motion.models._base import MotionModel, Progress, Recognition, Similarities
 from motion.parallel import BlockRunner
 from motion.segmentation import Segment
 from motion.settings import DTWSettings, NoSettings

@@ -23,12 +23,22 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.stats import rankdata
 
-from motion.models import ExperimentVariant, MotionModel, Progress, Recognition, Similarities
+from motion.models._base import ExperimentVariant, MotionModel, Progress, Recognition, Similarities
+from motion.models.dmp import MODEL as DMP_MODEL
+from motion.models.dtw import MODEL as DTW_MODEL
+from motion.models.hmm import MODEL as HMM_MODEL
+from motion.models.rocket import MODEL as ROCKET_MODEL
+from motion.models.trajectory import MODEL as TRAJECTORY_MODEL
 from motion.segmentation import Segment
 from motion.settings import FUSED_NORMALISATIONS, FusedSettings, NoSettings
 
 COMPONENTS = ("dmp", "hmm", "trajectory", "dtw")  # always fused
 OPTIONAL = ("rocket",)  # fused when the settings say so (FusedSettings.with_rocket)
+# The models it fuses, by id (imported as modules, not through the registry, which lists this
+# model too). A test checks that they are the registry's.
+COMPONENT_MODELS = {
+    model.id: model for model in (DMP_MODEL, HMM_MODEL, TRAJECTORY_MODEL, DTW_MODEL, ROCKET_MODEL)
+}
 FUSION_QUANTILES = 101  # 0 %, 1 %, ..., 100 % of each component's training distances
 
 
@@ -182,9 +192,7 @@ def variants(segments, similarity, models: Fusion, defaults, progress: Progress 
 
 
 def _component_models(library):
-    from motion.models import MODEL_BY_ID
-
-    return [MODEL_BY_ID[c] for c in components_of(library.settings.model_settings["fused"])]
+    return [COMPONENT_MODELS[c] for c in components_of(library.settings.model_settings["fused"])]
 
 
 def normalise_distances(values: np.ndarray, quantiles: np.ndarray, normalisation: str):

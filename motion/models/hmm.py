@@ -29,7 +29,7 @@ from motion.hmm import (
     scale_distances,
 )
 from motion.hmm import sample as sample_hmm
-from motion.models import (
+from motion.models._base import (
     ExperimentVariant,
     MotionModel,
     Progress,

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
-from motion.models import (
+from motion.models._base import (
     LibraryTransform,
     MotionModel,
     Progress,

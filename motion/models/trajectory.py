@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
-from motion.models import MotionModel, Progress, Similarities, euclidean_recognition
+from motion.models._base import MotionModel, Progress, Similarities, euclidean_recognition
 from motion.segmentation import Segment
 from motion.settings import NoSettings, TrajectorySettings
 from motion.similarity import negative_euclidean

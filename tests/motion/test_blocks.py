@@ -6,7 +6,7 @@ from collections import Counter
 import numpy as np
 
 from motion.blocks import DEFAULT_PREFERENCE, main, write_blocks
-from motion.capture import load_dataset
+from motion.datasets import load_dataset
 
 
 def test_committed_files_equal_a_fresh_generation(tmp_path, blocks_path):

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from motion.capture import CaptureError, load_dataset
+from motion.capture import CaptureError
+from motion.datasets import load_dataset
 from motion.importers.uea import import_ts, main, read_ts
 from tests.conftest import SHARED_DATA_DIR
 

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import scipy.io
 
-from motion.capture import CaptureError, load_dataset
+from motion.capture import CaptureError
+from motion.datasets import load_dataset
 from motion.importers import bvh_files, csv_folder, lasa
 from tests.conftest import DATA_DIR
 

@@ -111,7 +111,7 @@ def test_a_library_reloaded_in_a_fresh_process_gives_the_pipelines_features(bloc
     features = fit_rocket_features(segments, RocketSettings.resolve(blocks.defaults, "rocket"))
     code = (
         "import json, sys\n"
-        "from motion.capture import load_dataset\n"
+        "from motion.datasets import load_dataset\n"
         "from motion.library import load_library\n"
         "from motion.models.rocket import represent\n"
         "from motion.segmentation import SegmentationSettings, segment_dataset\n"

@@ -8,14 +8,13 @@ from hypothesis import strategies as st
 
 from motion import algorithms, baselines, dmp, hmm
 from motion.affinity import affinity_propagation
+from motion.datasets import check_dataset_defaults, dataset_tables
 from motion.settings import (
     APSettings,
     DMPSettings,
     HMMSettings,
     KMeansSettings,
     SegmentationSettings,
-    check_dataset_defaults,
-    dataset_tables,
 )
 
 

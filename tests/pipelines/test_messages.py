@@ -4,7 +4,7 @@ from converged runs and only for segments whose similarities are exactly the sam
 import numpy as np
 
 from motion.affinity import affinity_propagation
-from motion.capture import load_dataset
+from motion.datasets import load_dataset
 from motion.dmp import feature_matrix, fit_dmp
 from motion.importers.uea import import_ts
 from motion.segmentation import SegmentationSettings, segment_dataset

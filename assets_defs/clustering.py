@@ -11,18 +11,17 @@ clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 import time
 from collections.abc import Callable
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import dagster as dg
 import numpy as np
 
 from assets_defs.config import BASELINE_CONFIGS, APConfig, APDistanceConfig, BaselineConfig
 from assets_defs.partitions import datasets
-from motion import algorithms, baselines
+from motion import algorithms
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
 from motion.candidate_pairs import pairs_preference
-from motion.evaluation import scores
 from motion.leveraged_ap import MatrixColumns, leveraged_ap_on, matrix_preference
 from motion.memory import (
     DENSE_ARRAYS,
@@ -42,7 +41,6 @@ from motion.settings import (
     RESEARCH_SAMPLE,
     RESEARCH_SEED,
     APSettings,
-    KMeansSettings,
 )
 from motion.similarity import Similarity, research_sample
 from motion.sweep import merged_by_silhouette, numeric_preference
@@ -334,49 +332,27 @@ def _warn_about_convergence(context, result, damping: float) -> None:
         )
 
 
-KMEANS_INITS = KMeansSettings.field_info("init").metadata["choices"]
-
-
 def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
     """Run a registry baseline cut at AP's number of clusters (or ``n_clusters``), with what
-    each kind of result has to say: a HAC hierarchy whether it holds the true classes at some
-    level, K-means both initialisations side by side, the objective where there is one."""
+    its record says the result has to say (:attr:`motion.algorithms.Baseline.report`)."""
 
     def run(context, config: BaselineConfig, inputs: Inputs) -> Outcome:
         n_clusters = cut_at(config, inputs)
         chosen = config.settings(baseline.settings, inputs.similarity, inputs.model)
-        settings = chosen.params()
         similarity = inputs.similarity
         if similarity.dense:
             given = algorithms.Inputs.from_similarity(similarity.matrix, similarity.features)
-        else:  # candidate pairs: only K-means runs, on the features (_reads_features_only)
+        else:  # candidate pairs: only a baseline that reads the features alone runs
             given = algorithms.Inputs(None, similarity.features)
         clustering = baseline.cluster(given, n_clusters, chosen)
-        truth = inputs.similarity.true_labels
-        params, details, metrics = {"n_clusters": n_clusters, **settings}, {}, {}
-        if "inertia" in clustering.details:
-            details["inertia"] = metrics["inertia"] = clustering.details["inertia"]
-        if "sigma" in clustering.details:
-            params["sigma"] = clustering.details["sigma"]
-        if "linkage" in clustering.details:
-            levels = None
-            if truth is not None:
-                levels = baselines.levels_matching(clustering.details["linkage"], truth)
-            params["exact_levels"] = levels or []
-            details["exact_levels"] = levels
-            metrics["exact_level"] = None if levels is None else float(bool(levels))
-        if "init" in settings:  # K-means: the other initialisation is run and reported too
-            for init in KMEANS_INITS:
-                same = init == settings["init"]
-                other = (
-                    clustering
-                    if same
-                    else baseline.cluster(given, n_clusters, replace(chosen, init=init))
-                )
-                name = init.replace("-", "").replace("+", "p")  # kmeanspp, random
-                metrics[f"inertia_{name}"] = other.details["inertia"]
-                if truth is not None:
-                    metrics[f"ari_{name}"] = scores(other.labels, truth)["ari"]
+        report = baseline.report(
+            clustering,
+            chosen,
+            similarity.true_labels,
+            lambda other: baseline.cluster(given, n_clusters, other),
+        )
+        params = {"n_clusters": n_clusters, **chosen.params(), **report.params}
+        details, metrics = report.details, report.metrics
         return Outcome(
             labels=clustering.labels,
             params=params,
@@ -397,10 +373,11 @@ def clustering_asset(
     config_type: type[dg.Config],
     run: Callable[..., Outcome],
     description: str,
+    baseline: Baseline | None = None,
 ) -> dg.AssetsDefinition:
     """Asset ``<name>_<model>`` running ``run(context, config, inputs)`` on the model's
-    similarity and reporting it. Every clustering but AP also reads ``ap_<model>`` for its
-    cluster count."""
+    similarity and reporting it. Every clustering but AP (``baseline`` None) also reads
+    ``ap_<model>`` for its cluster count, and is held to its record's memory figure."""
     ins = {"similarity": dg.AssetIn(f"{model}_similarity")}
     if name != "ap":
         ins["ap_run"] = dg.AssetIn(f"ap_{model}")
@@ -420,12 +397,14 @@ def clustering_asset(
         similarity: Similarity,
         **ap_run,
     ) -> ClusteringRun:
-        kind = "hac" if algorithm.startswith("hac") else algorithm
         # over the memory budget AP switches to leveraged AP (run_ap), a baseline is skipped
-        too_big = None if name == "ap" else over_budget(f"{name}_{model}", kind, len(similarity))
-        if not similarity.dense and _reads_features_only(algorithm, similarity):
+        too_big = None
+        if baseline is not None:
+            too_big = over_budget(f"{name}_{model}", baseline.dense_arrays, len(similarity))
+        reads_features = baseline is not None and baseline.reads_features_only
+        if not similarity.dense and reads_features and similarity.features is not None:
             too_big = None  # K-means on the feature vectors: no dense matrix
-        elif name != "ap" and not similarity.dense:
+        elif baseline is not None and not similarity.dense:
             too_big = (
                 f"{name}_{model} needs every pair of the similarity, and {model}_similarity at "
                 f"n = {len(similarity):,} holds candidate pairs (its config's pairs 'all' makes "
@@ -491,12 +470,6 @@ def clustering_asset(
     return clustering
 
 
-def _reads_features_only(algorithm: str, similarity: Similarity) -> bool:
-    """Whether the clustering ``algorithm`` reads only the similarity's feature vectors (so it
-    runs on candidate pairs): K-means, where the model has the vectors."""
-    return algorithm == "kmeans" and similarity.features is not None
-
-
 def clustering_assets(
     model: str, has_features: bool, distributes: bool = False
 ) -> list[dg.AssetsDefinition]:
@@ -506,26 +479,23 @@ def clustering_assets(
     ``distributes`` its distances gets ``scheduler_address`` in AP's config (for the columns
     of candidate pairs).
     """
-    specs = [
-        (
-            "ap",
-            "ap",
-            APDistanceConfig if distributes else APConfig,
-            run_ap,
-            "Affinity Propagation (the project's engine) on the similarity matrix.",
+    ap = clustering_asset(
+        model,
+        "ap",
+        "ap",
+        APDistanceConfig if distributes else APConfig,
+        run_ap,
+        "Affinity Propagation (the project's engine) on the similarity matrix.",
+    )
+    return [ap] + [
+        clustering_asset(
+            model,
+            baseline.stem,
+            baseline.id,
+            BASELINE_CONFIGS[baseline.settings],
+            baseline_runner(baseline),
+            f"{baseline.description}, cut at AP's number of clusters.",
+            baseline,
         )
-    ]
-    for baseline in algorithms.baselines_for(has_features):
-        specs.append(
-            (
-                baseline.stem,
-                baseline.id,
-                BASELINE_CONFIGS[baseline.settings],
-                baseline_runner(baseline),
-                f"{baseline.description}, cut at AP's number of clusters.",
-            )
-        )
-    return [
-        clustering_asset(model, name, algorithm, config_type, run, description)
-        for name, algorithm, config_type, run, description in specs
+        for baseline in algorithms.baselines_for(has_features)
     ]

@@ -16,16 +16,9 @@ import os
 GB = 2**30
 
 # dense n x n float64 arrays a step holds at its peak (measured on the code as it is: S and
-# the distances it is made from; AP's S, R, A and one update; the condensed distances and
-# their linkage copy; spectral's affinity and its Laplacian; K-medoids' distances and S)
-DENSE_ARRAYS = {
-    "similarity": 2.0,
-    "ap": 4.0,
-    "hac": 1.5,
-    "spectral": 3.0,
-    "kmedoids": 2.0,
-    "kmeans": 1.0,  # the similarity it reads; K-means itself needs only the features
-}
+# the distances it is made from; AP's S, R, A and one update). Each baseline's figure is in its
+# record (motion.algorithms.Baseline.dense_arrays).
+DENSE_ARRAYS = {"similarity": 2.0, "ap": 4.0}
 
 
 class MemoryBudgetError(MemoryError):
@@ -56,11 +49,17 @@ def dense_bytes(n: int, arrays: float) -> int:
     return int(arrays * 8 * n * n)
 
 
-def fits(kind: str, n: int, budget: int | None = None) -> bool:
+def fits(kind: str | float, n: int, budget: int | None = None) -> bool:
     """Whether a step of ``kind`` on ``n`` segments fits in ``budget`` bytes (default
     :func:`memory_budget`)."""
     budget = memory_budget() if budget is None else budget
-    return dense_bytes(n, DENSE_ARRAYS[kind]) <= budget
+    return dense_bytes(n, dense_arrays(kind)) <= budget
+
+
+def dense_arrays(kind: str | float) -> float:
+    """The dense arrays of a step: ``kind`` a key of :data:`DENSE_ARRAYS`, or the figure itself
+    (a baseline's ``dense_arrays``)."""
+    return DENSE_ARRAYS[kind] if isinstance(kind, str) else float(kind)
 
 
 # bytes per candidate column and segment of leveraged AP: S, R and A in float32
@@ -101,19 +100,19 @@ def leveraged_candidates_cap(
     return int(min(cap, n))
 
 
-def check_fits(step: str, kind: str, n: int, budget: int | None = None) -> None:
-    """:class:`MemoryBudgetError` when ``step`` (of ``kind``, a key of :data:`DENSE_ARRAYS`)
+def check_fits(step: str, kind: str | float, n: int, budget: int | None = None) -> None:
+    """:class:`MemoryBudgetError` when ``step`` (of ``kind``, see :func:`dense_arrays`)
     on ``n`` segments needs more than ``budget`` bytes (default :func:`memory_budget`)."""
     reason = over_budget(step, kind, n, budget)
     if reason is not None:
         raise MemoryBudgetError(f"{reason}: not started")
 
 
-def over_budget(step: str, kind: str, n: int, budget: int | None = None) -> str | None:
-    """Why ``step`` (of ``kind``) on ``n`` segments does not fit in ``budget`` bytes (default
-    :func:`memory_budget`), in one line; None when it fits."""
+def over_budget(step: str, kind: str | float, n: int, budget: int | None = None) -> str | None:
+    """Why ``step`` (of ``kind``, see :func:`dense_arrays`) on ``n`` segments does not fit in
+    ``budget`` bytes (default :func:`memory_budget`), in one line; None when it fits."""
     budget = memory_budget() if budget is None else budget
-    arrays = DENSE_ARRAYS[kind]
+    arrays = dense_arrays(kind)
     needed = dense_bytes(n, arrays)
     if needed <= budget:
         return None

@@ -2,6 +2,7 @@
 
 import pytest
 
+from motion.algorithms import BY_ID
 from motion.memory import (
     GB,
     MemoryBudgetError,
@@ -42,9 +43,13 @@ def test_a_step_over_the_budget_is_stopped_naming_what_it_needs_and_the_budget()
     assert "memory budget of 8.0 GB" in message and "MOTION_MEMORY_BUDGET_GB" in message
     check_fits("ap_dmp", "ap", 10_000, budget=8 * GB)  # 3.0 GB: fits
     # exactly at the budget still fits
-    check_fits("hac_single_dmp", "hac", 100, budget=dense_bytes(100, 1.5))
+    check_fits(
+        "hac_single_dmp", BY_ID["hac-single"].dense_arrays, 100, budget=dense_bytes(100, 1.5)
+    )
     with pytest.raises(MemoryBudgetError):
-        check_fits("hac_single_dmp", "hac", 101, budget=dense_bytes(100, 1.5))
+        check_fits(
+            "hac_single_dmp", BY_ID["hac-single"].dense_arrays, 101, budget=dense_bytes(100, 1.5)
+        )
 
 
 def test_leveraged_ap_takes_as_many_candidates_as_fit_beside_the_similarity():
@@ -57,7 +62,7 @@ def test_leveraged_ap_takes_as_many_candidates_as_fit_beside_the_similarity():
     assert leveraged_candidates_cap("ap_dmp", n, budget=budget) == 1000
     with pytest.raises(MemoryBudgetError, match="ap_dmp at n = 20,000 segments: leveraged AP"):
         leveraged_candidates_cap("ap_dmp", n, budget=dense_bytes(n, 1) + 12 * n)
-    assert over_budget("hac_ward_dmp", "hac", n, budget=8 * GB) is None
-    assert over_budget("spectral_dmp", "spectral", n, budget=8 * GB).startswith(
+    assert over_budget("hac_ward_dmp", BY_ID["hac-ward"].dense_arrays, n, budget=8 * GB) is None
+    assert over_budget("spectral_dmp", BY_ID["spectral"].dense_arrays, n, budget=8 * GB).startswith(
         "spectral_dmp at n = 20,000 segments needs about 8.9 GB (3 dense 20,000 x 20,000"
     )

@@ -14,7 +14,9 @@ import pytest
 
 from assets_defs.capture import capture
 from assets_defs.segments import segments
-from motion.algorithms import baselines_for
+from motion import algorithms
+from motion.algorithms import DISTANCES, Baseline, Report, baselines_for
+from motion.baselines import Clustering
 from motion.library import load_library, recognize
 from motion.models import (
     MODEL_BY_ID,
@@ -23,7 +25,7 @@ from motion.models import (
     euclidean_recognition,
 )
 from motion.segmentation import Segment
-from motion.settings import Settings, setting
+from motion.settings import NoSettings, Settings, setting
 from motion.similarity import negative_euclidean
 from pipelines.definitions import model_assets
 from resources.ap_messages import APMessageStore
@@ -134,3 +136,92 @@ def test_the_toy_branch_logs_to_mlflow_and_recognises(toy_run):
     algorithms = {run.data.tags["algorithm"] for run in runs}
     assert {"ap", "library", "generation", "ap-sweep", "ap-median"} <= algorithms
     assert len(recognised) >= 3 and recognised["distance"].notna().all()
+
+
+# A toy baseline, registered as docs/development.md says ("Adding a baseline"): its function,
+# its record in motion.algorithms.BASELINES, this test.
+def nearest_of_the_first(inputs, n_clusters: int, settings) -> Clustering:
+    """Every segment with the nearest of the first ``n_clusters`` segments."""
+    labels = np.argmin(inputs.distances[:, :n_clusters], axis=1)
+    return Clustering(labels=labels, exemplars=np.arange(n_clusters), details={"spread": 1.5})
+
+
+def spread_report(clustering, settings, truth, rerun) -> Report:
+    return Report(metrics={"toy_spread": clustering.details["spread"]})
+
+
+TOY_BASELINE = Baseline(
+    "toy-first",
+    DISTANCES,
+    NoSettings,
+    nearest_of_the_first,
+    "Nearest of the first K segments",
+    dense_arrays=1.0,
+    report=spread_report,
+)
+
+
+@pytest.fixture(scope="module")
+def toy_baseline_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("toy-baseline")
+    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(algorithms, "BASELINES", (*algorithms.BASELINES, TOY_BASELINE))
+        patch.setitem(algorithms.BY_ID, TOY_BASELINE.id, TOY_BASELINE)
+        wanted = ("trajectory_models", "trajectory_similarity", "ap_trajectory")
+        assets = [
+            a
+            for a in model_assets(MODEL_BY_ID["trajectory"])
+            if {k.to_user_string() for k in a.keys} & {*wanted, "toy_first_trajectory"}
+        ]
+        result = dg.materialize(
+            [capture, segments, *assets],
+            partition_key="blocks",
+            resources={
+                "mlflow": MLflowTracking(tracking_uri=uri),
+                "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
+                "io_manager": StoredValues(base_dir=str(folder / "storage")),
+            },
+            instance=instance,
+        )
+    return result, uri
+
+
+def test_a_registered_baseline_gets_its_asset_run_and_row(toy_baseline_run):
+    result, uri = toy_baseline_run
+    assert result.success
+    ap = result.output_for_node("ap_trajectory")
+    toy = result.output_for_node("toy_first_trajectory")
+    assert toy.algorithm == "toy-first" and toy.n_clusters == ap.n_clusters
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name("motion-prototypes")
+    (run,) = client.search_runs([experiment.experiment_id], "tags.algorithm = 'toy-first'")
+    assert run.data.metrics["toy_spread"] == 1.5  # its report, logged
+    assert run.data.params["n_clusters"] == str(ap.n_clusters)
+
+
+def test_every_registered_baseline_has_a_memory_figure_and_a_report(blocks):
+    """A record that describes itself (issue 38): each baseline's memory figure and report
+    run on a real clustering, and what the report says reaches params, details or metrics."""
+    rng = np.random.default_rng(0)
+    features = rng.normal(size=(30, 4))
+    inputs = algorithms.Inputs.from_similarity(negative_euclidean(features), features)
+    truth = np.repeat([0, 1, 2], 10)
+    for baseline in algorithms.BASELINES:
+        assert baseline.dense_arrays > 0, baseline.id
+        settings = baseline.settings()
+        clustering = baseline.cluster(inputs, 3, settings)
+        report = baseline.report(
+            clustering, settings, truth, lambda other, b=baseline: b.cluster(inputs, 3, other)
+        )
+        assert isinstance(report, Report), baseline.id
+        if baseline.id.startswith("hac"):
+            assert "exact_level" in report.metrics
+        if baseline.id in ("kmeans", "kmedoids"):
+            assert report.metrics["inertia"] == clustering.details["inertia"]
+        if baseline.id == "kmeans":
+            assert {"ari_kmeanspp", "ari_random"} <= set(report.metrics)
+        if baseline.id == "spectral":
+            assert report.params["sigma"] == clustering.details["sigma"]

@@ -14,7 +14,7 @@ from assets_defs.config import ResearchFields, ap_options, research_subset, sett
 from assets_defs.partitions import datasets
 from motion.algorithms import Inputs
 from motion.capture import Dataset
-from motion.experiments import Experiments, clustering_rows, restart_rows
+from motion.experiments import AT_TRUE_K, Experiments, clustering_rows, restart_rows
 from motion.models import ExperimentVariant, MotionModel, models_at
 from motion.segmentation import true_labels
 from motion.settings import RESTART_POOL, APSettings, KMedoidsSettings
@@ -181,7 +181,7 @@ def _finish_experiments(
                     if record["converged"] is None
                     else float(record["converged"]),
                     "reached_target_k": float(record["n_clusters"] == k)
-                    if record["algorithm"].endswith("true-k")
+                    if record["algorithm"].endswith(AT_TRUE_K)
                     else None,
                     "seconds": record["seconds"] + record["feature_seconds"],
                 },

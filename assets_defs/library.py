@@ -21,14 +21,12 @@ from assets_defs.partitions import datasets
 from motion.capture import Dataset
 from motion.dmp import DMP
 from motion.generation import (
-    GENERATION_RIDGE,
     exemplar_dmps,
     generate_like,
     regeneration_summary,
     regeneration_table,
 )
 from motion.library import (
-    NOVELTY_FACTOR,
     LibrarySettings,
     MotionLibrary,
     build_library,
@@ -37,7 +35,7 @@ from motion.library import (
 )
 from motion.models import MODEL_BY_ID, MotionModel
 from motion.serving import frame_table
-from motion.settings import DMPSettings
+from motion.settings import GENERATION_RIDGE, NOVELTY_FACTOR, DMPSettings
 from motion.similarity import Similarity
 from reports import plots
 from reports.clustering_runs import ClusteringRun

@@ -9,12 +9,11 @@ import numpy as np
 
 from assets_defs.config import check_memory, model_configs, pairs_choice
 from assets_defs.partitions import datasets
-from motion.candidate_pairs import MEDIAN_PAIRS
 from motion.capture import Dataset
 from motion.memory import over_budget
 from motion.models import MotionModel, Similarities
 from motion.segmentation import Segmentation
-from motion.settings import Settings
+from motion.settings import MEDIAN_PAIRS, Settings
 from motion.similarity import Similarity
 from resources.distance_workers import step_distance_runner
 

@@ -282,7 +282,7 @@ def main(argv=None) -> int:
             "Library: AP exemplars only (unsupervised; a cluster's label is its members' most "
             "common label). 1-NN and nearest centroid: supervised references on the DMP "
             "features of all training segments. Novelty columns: threshold = 2 x the cluster's "
-            "reach (motion.library.NOVELTY_FACTOR); 'held-out class novel' and 'known flagged' "
+            "reach (motion.settings.NOVELTY_FACTOR); 'held-out class novel' and 'known flagged' "
             "are means over runs that each leave one class out of the library.",
             f"Run: {time.strftime('%Y-%m-%d %H:%M')}, {'--quick' if args.quick else 'full'}.",
         ],

@@ -553,6 +553,12 @@ def preference_sweep(
     return results
 
 
+def preference_midpoint(low: float, high: float) -> float:
+    """The middle of preferences ``low`` .. ``high``: geometric in magnitude when both are
+    negative (preferences spread over decades), else arithmetic."""
+    return -float(np.sqrt(low * high)) if low < 0 and high < 0 else (low + high) / 2.0
+
+
 def stable_ranges(preferences: np.ndarray, n_clusters: np.ndarray) -> list[dict]:
     """Runs of consecutive sweep points with the same number of clusters.
 
@@ -566,7 +572,7 @@ def stable_ranges(preferences: np.ndarray, n_clusters: np.ndarray) -> list[dict]
     for i in range(1, len(preferences) + 1):
         if i == len(preferences) or n_clusters[i] != n_clusters[start]:
             low, high = float(preferences[start]), float(preferences[i - 1])
-            mid = -float(np.sqrt(low * high)) if low < 0 and high < 0 else (low + high) / 2
+            mid = preference_midpoint(low, high)
             ranges.append(
                 {
                     "n_clusters": int(n_clusters[start]),
@@ -692,7 +698,7 @@ def preference_for_k(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)
         for _ in range(max_steps):
-            middle = -float(np.sqrt(low * high)) if low < 0 and high < 0 else (low + high) / 2.0
+            middle = preference_midpoint(low, high)
             result = run(middle)
             if result.n_clusters == k:
                 return ClustersForK(middle, result, "bisection")

@@ -44,6 +44,8 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from scipy.spatial.distance import cdist
 
+from motion.preference import preference_from_pairs, random_pair_indices
+from motion.settings import check_preference
 from motion.trajectory import Standardiser, standardised_trajectory
 
 if TYPE_CHECKING:
@@ -58,7 +60,6 @@ REFINE_MEMBERS = 100  # clusters up to this size are refined exactly
 REFINE_CANDIDATES = 30  # bigger ones: their exemplar and this many members near the mean
 REFINE_JUDGES = 200  # ... judged by this many random members
 PROXY_FRAMES = 20  # frames of the proxy trajectories (x channels: the proxy's dimension)
-MEDIAN_PAIRS = 20_000  # random pairs behind the "median" (and "min") preference
 ROWS_PER_BLOCK = 5_000  # rows per block of a column computation (memory: rows x m x samples)
 PAIRS_PER_TASK = 100_000  # distances per task sent to a runner (HMM: about 2 s of one core)
 
@@ -168,9 +169,7 @@ class CandidatePairs:
     def random_pairs(self, count: int, seed: int) -> np.ndarray:
         """The similarities of ``count`` random pairs of distinct segments (seeded)."""
         rng = np.random.default_rng(seed)
-        i, j = rng.integers(0, self.n, count), rng.integers(0, self.n, count)
-        keep = i != j
-        return self.pair_similarities(i[keep], j[keep])
+        return self.pair_similarities(*random_pair_indices(self.n, count, rng))
 
     # -- the ColumnSource of leveraged AP --------------------------------------------------
 
@@ -468,9 +467,9 @@ def trajectory_proxy(segments, n_frames: int = PROXY_FRAMES) -> np.ndarray:
 def pairs_preference(source: CandidatePairs, preference, seed: int = 0) -> float:
     """One preference for every point of candidate pairs: a number as it is; ``"median"`` (or
     ``"min"``) the median (the smallest) of the similarities of MEDIAN_PAIRS random pairs."""
-    if isinstance(preference, str):
-        key = preference.strip().lower()
-        if key in ("median", "min"):
-            sampled = source.random_pairs(MEDIAN_PAIRS, seed)
-            return float(np.median(sampled) if key == "median" else sampled.min())
-    return float(preference)
+    return preference_from_pairs(
+        check_preference(preference),
+        source.n,
+        source.pair_similarities,
+        np.random.default_rng(seed),
+    )

@@ -29,8 +29,28 @@ from motion.affinity import APResult, affinity_propagation, preference_for_k
 from motion.algorithms import Inputs, baselines_for
 from motion.baselines import kmeans, pam_runs
 from motion.evaluation import scores
-from motion.settings import RESTART_POOL, KMeansSettings
+from motion.settings import RESTART_POOL, RESTART_TARGET, RESTART_TRIALS, KMeansSettings
 from motion.sweep import merged_by_silhouette
+
+# The rows' algorithm names (their MLflow runs' ``algorithm`` tag and the report's rows): AP at
+# a named preference ("ap-median"), AP at the true K, and each baseline at the true K
+# ("kmeans-true-k"). Every reader builds them with these.
+AP_PREFIX = "ap-"
+AT_TRUE_K = "-true-k"
+AP_AT_TRUE_K = "ap" + AT_TRUE_K
+
+
+def ap_row(preference: str) -> str:
+    """The row of AP at the named ``preference``: 'median' -> 'ap-median'."""
+    return AP_PREFIX + preference
+
+
+def at_true_k(algorithm: str) -> str:
+    """The row of ``algorithm`` at the true K: 'kmeans' -> 'kmeans-true-k'."""
+    return algorithm + AT_TRUE_K
+
+
+AP_MEDIAN = ap_row("median")
 
 
 def clustering_rows(
@@ -63,7 +83,7 @@ def clustering_rows(
         labels, n_iter, converged, preference_used = run()
         seconds = time.perf_counter() - start
         note = [notes.pop(algorithm)] if algorithm in notes else []
-        if converged is False and algorithm.startswith("ap-"):
+        if converged is False and algorithm.startswith(AP_PREFIX):
             note.append("not converged")
         rows.append(
             {
@@ -88,28 +108,28 @@ def clustering_rows(
                 at_median.append(result)
             return result.labels, result.n_iter, result.converged, value
 
-        row(f"ap-{name}", ap)
+        row(ap_row(name), ap)
 
     def ap_merged():
         choice = merged_by_silhouette(S, at_median[0])
-        notes["ap-merged"] = (
+        notes[ap_row("merged")] = (
             f"{choice.merged_from} AP clusters merged to {choice.n_clusters} (silhouette "
             f"{choice.silhouette:.3f})"
         )
         result = choice.result
         return result.labels, result.n_iter, result.converged, float(result.preference[0])
 
-    row("ap-merged", ap_merged)
+    row(ap_row("merged"), ap_merged)
 
     def ap_at_k():
         found = preference_for_k(S, k, **ap_options)
         if found.method == "merged":
-            notes["ap-true-k"] = f"K by merging {found.merged_from} AP clusters"
+            notes[AP_AT_TRUE_K] = f"K by merging {found.merged_from} AP clusters"
         elif found.method == "closest":
-            notes["ap-true-k"] = f"reached K = {found.reached_k}, not {k}"
+            notes[AP_AT_TRUE_K] = f"reached K = {found.reached_k}, not {k}"
         return found.result.labels, found.result.n_iter, found.result.converged, found.preference
 
-    row("ap-true-k", ap_at_k)
+    row(AP_AT_TRUE_K, ap_at_k)
     for baseline in baselines_for(features is not None):
         given = {"n_runs": n_runs} if "n_runs" in baseline.settings.names() else {}
         settings = baseline.settings(**given)
@@ -118,7 +138,7 @@ def clustering_rows(
             c = baseline.cluster(inputs, k, settings)
             return c.labels, c.n_iter, c.converged, None
 
-        row(f"{baseline.id}-true-k", run_baseline)
+        row(at_true_k(baseline.id), run_baseline)
     return rows
 
 
@@ -140,8 +160,8 @@ RESTART_LADDER = (1, 2, 5, 10, 20, 50, 100)
 def restarts_needed(
     objectives: Sequence[float],
     *,
-    target: float = 0.95,
-    n_trials: int = 200,
+    target: float = RESTART_TARGET,
+    n_trials: int = RESTART_TRIALS,
     ladder: Sequence[int] = RESTART_LADDER,
     seed: int = 0,
     rel_tol: float = 1e-9,

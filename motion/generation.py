@@ -23,10 +23,8 @@ import pandas as pd
 
 from motion.dmp import DMP, fit_dmp, rollout
 from motion.segmentation import Segment
+from motion.settings import GENERATION_RIDGE
 
-# Chosen on the shared data sets (docs/library.md): the own-segment
-# reproduction error no longer improves below it, and every weight stays finite.
-GENERATION_RIDGE = 1e-3
 # the most frames one generated motion may have: refused before anything is allocated (a
 # duration of 1e9 s at 100 Hz would need hundreds of GiB)
 MAX_GENERATED_FRAMES = 1_000_000

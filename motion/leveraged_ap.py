@@ -41,9 +41,9 @@ from scipy.spatial.distance import cdist
 from motion import _ap_kernels as kernels
 from motion import affinity
 from motion.affinity import APResult, _pass_messages, ap_threads, message_array
-from motion.settings import APSettings
+from motion.preference import preference_from_pairs
+from motion.settings import APSettings, check_preference
 
-MEDIAN_PAIRS = 200_000  # random pairs behind the "median" preference
 ASSIGN_ROWS = 20_000  # points per block when assigning to the nearest exemplar
 NEAR_SHARE = 0.9  # share of a round's fresh candidates taken near the previous exemplars
 
@@ -353,12 +353,10 @@ def _nearest(points: np.ndarray, exemplars: np.ndarray) -> np.ndarray:
 
 
 def _preference(points: np.ndarray, preference, rng) -> float:
-    if isinstance(preference, str) and preference.strip().lower() == "median":
-        n = len(points)
-        i, j = rng.integers(0, n, MEDIAN_PAIRS), rng.integers(0, n, MEDIAN_PAIRS)
-        keep = i != j
-        return float(-np.median(((points[i[keep]] - points[j[keep]]) ** 2).sum(axis=1)))
-    return float(preference)
+    def similarities(i, j):
+        return -((points[i] - points[j]) ** 2).sum(axis=1)
+
+    return preference_from_pairs(preference, len(points), similarities, rng)
 
 
 def matrix_preference(S: np.ndarray, preference: str | float, seed: int = 0) -> float:
@@ -367,19 +365,20 @@ def matrix_preference(S: np.ndarray, preference: str | float, seed: int = 0) -> 
     similarities (the exact median needs a copy of all n^2); ``"min"`` the smallest
     off-diagonal similarity, read in blocks of rows."""
     n = len(S)
-    if isinstance(preference, str):
-        key = preference.strip().lower()
-        if key == "median":
-            rng = np.random.default_rng(seed)
-            i, j = rng.integers(0, n, MEDIAN_PAIRS), rng.integers(0, n, MEDIAN_PAIRS)
-            keep = i != j
-            return float(np.median(np.asarray(S[i[keep], j[keep]], dtype=float)))
-        if key == "min":
-            smallest = np.inf
-            for start in range(0, n, ASSIGN_ROWS):
-                block = np.array(S[start : start + ASSIGN_ROWS], dtype=float)
-                rows = np.arange(len(block))
-                block[rows, rows + start] = np.inf
-                smallest = min(smallest, float(block.min()))
-            return smallest
-    return float(affinity.preference_vector(preference, 1, lambda: None)[0])
+
+    def smallest() -> float:
+        found = np.inf
+        for start in range(0, n, ASSIGN_ROWS):
+            block = np.array(S[start : start + ASSIGN_ROWS], dtype=float)
+            rows = np.arange(len(block))
+            block[rows, rows + start] = np.inf
+            found = min(found, float(block.min()))
+        return found
+
+    return preference_from_pairs(
+        check_preference(preference),
+        n,
+        lambda i, j: S[i, j],
+        np.random.default_rng(seed),
+        smallest,
+    )

@@ -41,13 +41,15 @@ from threadpoolctl import threadpool_limits
 
 from motion.capture import MAX_ABS_VALUE, Dataset, Recording, excerpt, names
 from motion.dmp import DMP
-from motion.generation import GENERATION_RIDGE, exemplar_dmps, generate
+from motion.generation import exemplar_dmps, generate
 from motion.hmm import HMM, log_likelihoods
 from motion.hmm import sample as sample_hmm
 from motion.models import MODEL_BY_ID, MotionModel
 from motion.models.hmm import exemplar_sample
 from motion.segmentation import Segment, segment_recording, settings_for
 from motion.settings import (
+    GENERATION_RIDGE,
+    NOVELTY_FACTOR,
     APSettings,
     DMPSettings,
     HMMSettings,
@@ -58,7 +60,6 @@ from motion.trajectory import Standardiser
 
 FORMAT = "motion-library"
 FORMAT_VERSION = 2  # 2: entries' "representations" by model, "model_settings", "fusion"
-NOVELTY_FACTOR = 2.0
 HMM_DEFAULTS = HMMSettings().fit_options()  # fit_hmm's keyword arguments
 OWN_FIELDS = ("dmp", "hmm")  # the models whose settings are LibrarySettings fields
 

@@ -52,6 +52,12 @@ SUBSET_FRACTION = 0.7  # share of the segments in each subset of the subset-then
 SUBSET_TRIALS = 10  # random subsets of that check
 SUBSET_SEED = 0
 RESTART_POOL = 200  # single-start K-means / K-medoids runs behind the restart counts
+RESTART_TARGET = 0.95  # the share of best-of-r runs that must reach the best objective
+RESTART_TRIALS = 200  # repeated best-of-r trials behind the hit rate at r
+# the stability check of a label-free choice: AP at the chosen preference on this many random
+# subsets of this share of the segments, against the full partition
+RESAMPLING_TRIALS = 10
+RESAMPLING_FRACTION = 0.8
 # Above this many segments the research assets (experiments, restart counts, sweeps with their
 # silhouettes, subset checks) run on a seeded sample of this many, and say so: their cost grows
 # as n^2 to n^3 times their repetitions (at 2,400 segments the DMP experiments alone took 11
@@ -67,6 +73,18 @@ LEVERAGED_CANDIDATES = 1000
 LEVERAGED_PER_CLUSTER = 25
 LEVERAGED_ROUNDS = 5
 LEVERAGED_SEED = 0
+# Random pairs of distinct segments behind a "median" (or sampled "min") preference where every
+# pair is too many to read (leveraged AP, candidate pairs, a dense similarity too big to copy;
+# motion.preference). A sample median's standard error is about 1.25 / sqrt(pairs) of the
+# similarities' spread: 0.9 % at 20,000. Candidate pairs compute each sampled distance (an
+# HMM pair costs milliseconds), so more pairs would cost minutes there.
+MEDIAN_PAIRS = 20_000
+# The exemplar library: a new segment is novel above NOVELTY_FACTOR x its cluster's reach (the
+# largest distance of a member to the exemplar; docs/library.md), and the generation DMPs are
+# fitted with their own, small ridge, chosen on the shared data sets (docs/library.md): the
+# own-segment reproduction error no longer improves below it, and every weight stays finite.
+NOVELTY_FACTOR = 2.0
+GENERATION_RIDGE = 1e-3
 # The served library's request limits (`make serve`; environment MOTION_SERVE_MAX_FRAMES and
 # MOTION_SERVE_MAX_BYTES override them). Recognition costs about 20-25 us a frame on this
 # project's 2-core machine and MLflow's parsing as much again (measured on the blocks libraries,

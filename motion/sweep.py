@@ -31,13 +31,12 @@ from motion.affinity import (
     stable_ranges,
 )
 from motion.evaluation import scores
-from motion.settings import SWEEP_POINTS
+from motion.settings import RESAMPLING_FRACTION, RESAMPLING_TRIALS, SWEEP_POINTS
 
 # the silhouette choice considers partitions with 2 .. n * this many clusters: one cluster has
 # no silhouette, and near n clusters it rewards singletons
 SILHOUETTE_MAX_CLUSTERS = 0.5
 LABEL_FREE_POINTS = SWEEP_POINTS  # grid points of the sweep behind ``preference: silhouette``
-RESAMPLING_TRIALS, RESAMPLING_FRACTION = 10, 0.8  # the choice's stability check
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.ticker import FixedLocator, MaxNLocator  # noqa: E402
 
 from motion.candidate_pairs import CandidatePairs  # noqa: E402
+from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, AT_TRUE_K  # noqa: E402
 
 MAX_CLUSTERS_SHOWN = 12
 
@@ -173,7 +174,7 @@ def close(*figures) -> None:
         plt.close(fig)
 
 
-def variant_bars(rows: pd.DataFrame, title: str, algorithms=("ap-median", "ap-true-k")):
+def variant_bars(rows: pd.DataFrame, title: str, algorithms=(AP_MEDIAN, AP_AT_TRUE_K)):
     """ARI of the ``algorithms`` (grouped bars) for every experiment variant ("features") of
     every model that has more than one."""
     varied = rows.groupby("model")["features"].transform("nunique") > 1
@@ -202,9 +203,9 @@ def model_bars(rows: pd.DataFrame, title: str):
     bars = {"AP median": [], "AP at true K": [], "best baseline at K": []}
     for model in models:
         mine = configured[configured["model"] == model].set_index("algorithm")["ari"]
-        baselines = mine[mine.index.str.endswith("-true-k") & (mine.index != "ap-true-k")]
-        bars["AP median"].append(mine.get("ap-median", np.nan))
-        bars["AP at true K"].append(mine.get("ap-true-k", np.nan))
+        baselines = mine[mine.index.str.endswith(AT_TRUE_K) & (mine.index != AP_AT_TRUE_K)]
+        bars["AP median"].append(mine.get(AP_MEDIAN, np.nan))
+        bars["AP at true K"].append(mine.get(AP_AT_TRUE_K, np.nan))
         bars["best baseline at K"].append(baselines.max() if len(baselines) else np.nan)
     fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(models), 3.0))
     width = 0.8 / len(bars)

@@ -17,7 +17,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from motion import settings as defaults
 from motion.dmp import RIDGE
+from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, AP_PREFIX, AT_TRUE_K, ap_row
 from motion.models import MODEL_IDS
 from motion.settings import (
     HEADLINE_MARGIN,
@@ -30,7 +32,7 @@ from motion.sweep import PreferenceSweep
 from resources.locks import exclusive
 
 # The ARIs a feature variant is judged on, against the paper's features on the same data set.
-VERDICT_ALGORITHMS = ("ap-median", "ap-true-k")
+VERDICT_ALGORITHMS = (AP_MEDIAN, AP_AT_TRUE_K)
 # The headline rule (motion.settings.HEADLINE_MODEL): the model with the highest mean over the
 # data sets of the mean ARI of AP at the model's default preference and at the true K on its
 # configured similarity, among the models that are on no data set more than HEADLINE_MARGIN
@@ -108,11 +110,7 @@ def section(
         lines += [
             "### Restarts K-means and K-medoids need",
             "",
-            "From a pool of single-start runs (different seeds) at the true K: `p_best` is the "
-            "share of single runs that reach the lowest objective found, `restarts_for_target` "
-            "the restarts after which 95 % of best-of-r runs would reach it, and `hit_rate_at_r`"
-            " the share of 200 repeated best-of-r trials that did. With `hits` = 1 the best may"
-            " not be the optimum and the count is a lower bound.",
+            restarts_paragraph(),
             "",
             restarts.round(3).to_markdown(index=False),
             "",
@@ -122,11 +120,23 @@ def section(
     return "\n".join(lines)
 
 
+def restarts_paragraph() -> str:
+    """What the restart table's columns mean, with the counts behind them."""
+    return (
+        "From a pool of single-start runs (different seeds) at the true K: `p_best` is the "
+        "share of single runs that reach the lowest objective found, `restarts_for_target` "
+        f"the restarts after which {defaults.RESTART_TARGET * 100:g} % of best-of-r runs would"
+        " reach it, and `hit_rate_at_r` the share of "
+        f"{defaults.RESTART_TRIALS} repeated best-of-r trials that did. With `hits` = 1 the "
+        "best may not be the optimum and the count is a lower bound."
+    )
+
+
 def _headline(paper: pd.DataFrame) -> list[str]:
     by_algorithm = paper.set_index("algorithm")
-    ap_k = by_algorithm.loc["ap-true-k", "ari"]
+    ap_k = by_algorithm.loc[AP_AT_TRUE_K, "ari"]
     baselines = paper[
-        paper["algorithm"].str.endswith("-true-k") & (paper["algorithm"] != "ap-true-k")
+        paper["algorithm"].str.endswith(AT_TRUE_K) & (paper["algorithm"] != AP_AT_TRUE_K)
     ]
     best = baselines.loc[baselines["ari"].idxmax()]
 
@@ -137,9 +147,9 @@ def _headline(paper: pd.DataFrame) -> list[str]:
 
     return [
         f"With the {paper['features'].iloc[0]} features: AP at the median preference "
-        f"ARI {by_algorithm.loc['ap-median', 'ari']:.3f} "
-        f"({int(by_algorithm.loc['ap-median', 'n_clusters'])} clusters{marked('ap-median')}); "
-        f"AP at the true K ARI {ap_k:.3f}{marked('ap-true-k')}, best baseline at K "
+        f"ARI {by_algorithm.loc[AP_MEDIAN, 'ari']:.3f} "
+        f"({int(by_algorithm.loc[AP_MEDIAN, 'n_clusters'])} clusters{marked(AP_MEDIAN)}); "
+        f"AP at the true K ARI {ap_k:.3f}{marked(AP_AT_TRUE_K)}, best baseline at K "
         f"{best['algorithm']} {best['ari']:.3f} "
         f"(AP {'+' if ap_k >= best['ari'] else ''}{ap_k - best['ari']:.3f})."
     ]
@@ -173,7 +183,7 @@ def variant_verdict(all_rows: pd.DataFrame, model: str) -> tuple[pd.DataFrame, l
 def default_row(model: str) -> str:
     """The experiment row of AP at ``model``'s library default preference, e.g. 'ap-median'."""
     preference = APSettings.resolve({}, model).preference
-    return f"ap-{preference}" if isinstance(preference, str) else "ap-median"
+    return ap_row(preference) if isinstance(preference, str) else AP_MEDIAN
 
 
 def model_scores(all_rows: pd.DataFrame) -> pd.DataFrame:
@@ -183,7 +193,7 @@ def model_scores(all_rows: pd.DataFrame) -> pd.DataFrame:
     first = all_rows.groupby("model", sort=False)["features"].transform("first")
     configured = all_rows[(all_rows["features"] == first)]
     wanted = configured["algorithm"] == configured["model"].map(default_row)
-    chosen = configured[wanted | (configured["algorithm"] == "ap-true-k")]
+    chosen = configured[wanted | (configured["algorithm"] == AP_AT_TRUE_K)]
     table = chosen.groupby(["model", "dataset"], sort=False)["ari"].mean().unstack("dataset")
     return table.reindex([m for m in MODEL_IDS if m in table.index])
 
@@ -223,7 +233,7 @@ def label_free_rows(rows: pd.DataFrame, sweeps: dict[str, PreferenceSweep]) -> p
         new.append(
             {
                 **template.to_dict(),
-                "algorithm": "ap-silhouette",
+                "algorithm": ap_row("silhouette"),
                 "preference": choice.preference,
                 "n_clusters": choice.n_clusters,
                 "ari": point["ari"],
@@ -257,16 +267,16 @@ def believe_table(all_rows: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (dataset, model), table in all_rows.groupby(["dataset", "model"], sort=False):
         paper = table[table["features"] == table["features"].iloc[0]].set_index("algorithm")
-        at_k = paper[paper.index.str.endswith("-true-k")]
+        at_k = paper[paper.index.str.endswith(AT_TRUE_K)]
         best = at_k["ari"].idxmax()
-        chosen = paper.loc["ap-silhouette"] if "ap-silhouette" in paper.index else None
+        chosen = paper.loc[ap_row("silhouette")] if ap_row("silhouette") in paper.index else None
         silhouette = None if chosen is None else chosen.get("silhouette")
         rows.append(
             {
                 "dataset": dataset,
                 "model": model,
-                "median: K": int(paper.loc["ap-median", "n_clusters"]),
-                "median: ARI": paper.loc["ap-median", "ari"],
+                "median: K": int(paper.loc[AP_MEDIAN, "n_clusters"]),
+                "median: ARI": paper.loc[AP_MEDIAN, "ari"],
                 "silhouette: K": None if chosen is None else int(chosen["n_clusters"]),
                 "silhouette": silhouette,
                 "stable points": None if chosen is None else chosen.get("stable_points"),
@@ -276,7 +286,7 @@ def believe_table(all_rows: pd.DataFrame) -> pd.DataFrame:
                 else ("weak" if silhouette < WEAK_SILHOUETTE else "clear"),
                 "silhouette: ARI": None if chosen is None else chosen["ari"],
                 "true K": int(table["n_true_classes"].iloc[0]),
-                "best at true K": best.removesuffix("-true-k"),
+                "best at true K": best.removesuffix(AT_TRUE_K),
                 "its ARI": at_k.loc[best, "ari"],
             }
         )
@@ -290,22 +300,22 @@ def preference_table(all_rows: pd.DataFrame) -> pd.DataFrame:
     paper = all_rows[
         all_rows["features"] == all_rows.groupby("model")["features"].transform("first")
     ]
-    names = ["ap-median", *(f"ap-{mode}" for mode in LABEL_FREE_MODES)]
+    names = [AP_MEDIAN, *(ap_row(mode) for mode in LABEL_FREE_MODES)]
     chosen = paper[paper["algorithm"].isin(names)]
     ari = chosen.pivot_table(index=["dataset", "model"], columns="algorithm", values="ari")
     k = chosen.pivot_table(index=["dataset", "model"], columns="algorithm", values="n_clusters")
-    if "ap-median" not in ari:
+    if AP_MEDIAN not in ari:
         return pd.DataFrame()
     table = pd.DataFrame(
         {"true K": paper.groupby(["dataset", "model"])["n_true_classes"].first()}
     ).reindex(ari.index)
     for mode in ("median", *LABEL_FREE_MODES):
-        if f"ap-{mode}" in ari:
-            table[f"{mode}: K"] = k[f"ap-{mode}"]
-            table[f"{mode}: ARI"] = ari[f"ap-{mode}"]
+        if ap_row(mode) in ari:
+            table[f"{mode}: K"] = k[ap_row(mode)]
+            table[f"{mode}: ARI"] = ari[ap_row(mode)]
     for mode in LABEL_FREE_MODES:
-        if f"ap-{mode}" in ari:
-            table[f"{mode} - median"] = ari[f"ap-{mode}"] - ari["ap-median"]
+        if ap_row(mode) in ari:
+            table[f"{mode} - median"] = ari[ap_row(mode)] - ari[AP_MEDIAN]
     return table.reset_index()
 
 
@@ -408,19 +418,19 @@ def summary_table(all_rows: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (dataset, model), table in all_rows.groupby(["dataset", "model"], sort=False):
         paper = table[table["features"] == table["features"].iloc[0]].set_index("algorithm")
-        baselines = paper[~paper.index.str.startswith("ap-")]
+        baselines = paper[~paper.index.str.startswith(AP_PREFIX)]
         default = default_row(model)
         rows.append(
             {
                 "dataset": dataset,
                 "model": model,
                 "true K": int(table["n_true_classes"].iloc[0]),
-                "default": default.removeprefix("ap-"),
+                "default": default.removeprefix(AP_PREFIX),
                 "AP default: clusters": paper["n_clusters"].get(default),
                 "AP default: ARI": paper["ari"].get(default),
-                "AP median: clusters": int(paper.loc["ap-median", "n_clusters"]),
-                "AP median: ARI": paper.loc["ap-median", "ari"],
-                "AP at K: ARI": paper.loc["ap-true-k", "ari"],
+                "AP median: clusters": int(paper.loc[AP_MEDIAN, "n_clusters"]),
+                "AP median: ARI": paper.loc[AP_MEDIAN, "ari"],
+                "AP at K: ARI": paper.loc[AP_AT_TRUE_K, "ari"],
                 "best baseline at K": baselines["ari"].idxmax(),
                 "its ARI": baselines["ari"].max(),
             }
@@ -462,7 +472,9 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "sure it is (the silhouette: below "
         f"{WEAK_SILHOUETTE} the data show little group structure, and no K should be trusted; "
         "the sweep points over which the same K holds, and the resampled ARI: AP at the same "
-        "preference on 10 random 80 % subsets of the segments against the full partition, 1 = "
+        f"preference on {defaults.RESAMPLING_TRIALS} random "
+        f"{defaults.RESAMPLING_FRACTION * 100:g} % subsets of the segments against the full "
+        "partition, 1 = "
         "the groups hold), beside what the labels say: the true "
         "K and the best algorithm there. The ARI columns need the labels; a user without "
         "them reads the K, silhouette and structure columns.",

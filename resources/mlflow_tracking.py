@@ -178,19 +178,10 @@ class MLflowTracking(dg.ConfigurableResource):
         then tells the same story as Dagster. The run records its host and process id, so that
         a later run can end one whose process was killed outright (see :meth:`_reconcile`).
         """
-        dagster_run_id, dataset = context.run.run_id, context.partition_key
         run_id = parent_id = None
         try:
-            with exclusive(self.lock_name()):
-                client = self._client()
-                experiment_id = self._experiment_id(client)
-                self._reconcile(client, experiment_id, context)
-                parent_id = self._parent_run_id(client, experiment_id, dagster_run_id, dataset)
-                run_id = client.create_run(
-                    experiment_id,
-                    run_name=run_name,
-                    tags=_nested_tags(context, parent_id, tags),
-                ).info.run_id
+            with self._under_parent(context) as (client, experiment_id, parent_id):
+                run_id = _create_nested(client, experiment_id, context, parent_id, run_name, tags)
                 # from here on the run exists: an interruption even before the block starts
                 # (e.g. during this call) must end it
                 _finish_parent(client, parent_id)
@@ -204,6 +195,20 @@ class MLflowTracking(dg.ConfigurableResource):
                 self._end_in_time(run_id, "KILLED", parent_id, context.log.warning)
             raise
         self._end(run_id, "FINISHED")
+
+    @contextmanager
+    def _under_parent(self, context) -> Iterator[tuple]:
+        """Inside the store's lock: (client, experiment id, parent run id) of ``context``'s
+        Dagster run and partition, after ending the runs whose process is gone (the one way
+        every nested run is opened)."""
+        with exclusive(self.lock_name()):
+            client = self._client()
+            experiment_id = self._experiment_id(client)
+            self._reconcile(client, experiment_id, context)
+            parent_id = self._parent_run_id(
+                client, experiment_id, context.run.run_id, context.partition_key
+            )
+            yield client, experiment_id, parent_id
 
     def _end_in_time(self, run_id: str, status: str, parent_id: str | None, warn) -> None:
         """:meth:`_end`, waited for at most :data:`SHUTDOWN_WAIT` seconds: an interrupted run
@@ -264,20 +269,12 @@ class MLflowTracking(dg.ConfigurableResource):
         if not runs:
             return []
         run_ids, run_id = [], None
-        with exclusive(self.lock_name()):
-            client = self._client()
-            experiment_id = self._experiment_id(client)
-            self._reconcile(client, experiment_id, context)
-            parent_id = self._parent_run_id(
-                client, experiment_id, context.run.run_id, context.partition_key
-            )
+        with self._under_parent(context) as (client, experiment_id, parent_id):
             try:
                 for run in runs:
-                    run_id = client.create_run(
-                        experiment_id,
-                        run_name=run["run_name"],
-                        tags=_nested_tags(context, parent_id, run["tags"]),
-                    ).info.run_id
+                    run_id = _create_nested(
+                        client, experiment_id, context, parent_id, run["run_name"], run["tags"]
+                    )
                     self._log_values(client, run_id, run["params"], run["metrics"], {})
                     client.set_terminated(run_id, status="FINISHED")
                     run_ids.append(run_id)
@@ -495,6 +492,13 @@ def _run_process_gone(tags: dict[str, str]) -> str | None:
     if host != socket.gethostname() or process_exists(pid):
         return None
     return f"{pid} on {host}"
+
+
+def _create_nested(client, experiment_id: str, context, parent_id: str, run_name: str, tags):
+    """A nested run under ``parent_id`` with the run's own tags and the Dagster ones."""
+    return client.create_run(
+        experiment_id, run_name=run_name, tags=_nested_tags(context, parent_id, tags)
+    ).info.run_id
 
 
 def _finish_parent(client, parent_id: str) -> None:

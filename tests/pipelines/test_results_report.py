@@ -3,7 +3,12 @@
 import pandas as pd
 import pytest
 
-from reports.results_document import ResultsSection, variant_verdict, write_report
+from reports.results_document import (
+    ResultsSection,
+    restarts_paragraph,
+    variant_verdict,
+    write_report,
+)
 
 
 def _rows(dataset, aris, model="dmp"):
@@ -198,3 +203,19 @@ def test_separate_runs_of_two_data_sets_each_write_a_report_of_every_data_set_do
     # the other order of finishing: two's section stored, one's report written after it
     run("two", ["results"])
     assert "## two" in run("one", None)
+
+
+def test_the_report_words_follow_the_defaults(tmp_path, monkeypatch):
+    """Report prose is filled from the settings source (issue 38): changing a default there
+    changes the sentence that names it."""
+    from motion import settings
+
+    sections = {"one": _section("one")}
+    before = write_report(tmp_path, sections, ["one"]).read_text()
+    assert "preference on 10 random 80 % subsets" in before
+    monkeypatch.setattr(settings, "RESAMPLING_TRIALS", 7)
+    monkeypatch.setattr(settings, "RESAMPLING_FRACTION", 0.6)
+    after = write_report(tmp_path, sections, ["one"]).read_text()
+    assert "preference on 7 random 60 % subsets" in after and "10 random 80 %" not in after
+    monkeypatch.setattr(settings, "RESTART_TRIALS", 50)
+    assert "the share of 50 repeated best-of-r trials" in restarts_paragraph()

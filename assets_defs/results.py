@@ -18,12 +18,12 @@ from reports import plots
 from reports.metadata import table_entry
 from reports.results_document import (
     ResultsSection,
-    headline_verdict,
     label_free_rows,
     section,
     summary_table,
     write_report,
 )
+from reports.verdicts import headline_verdict
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir
 from resources.stored_values import UnreadableValue

@@ -37,7 +37,7 @@ from common import write_results  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402
 from motion.settings import APSettings  # noqa: E402
 from motion.sweep import SILHOUETTE_MAX_CLUSTERS, resampling_stability  # noqa: E402
-from reports.results_document import TIE  # noqa: E402
+from reports.verdicts import TIE  # noqa: E402
 from resources.paths import storage_dir  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "label_free_candidates.md"

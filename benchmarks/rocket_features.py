@@ -37,7 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
-from motion.affinity import affinity_propagation, preference_for_k  # noqa: E402
+from motion.affinity import affinity_propagation  # noqa: E402
+from motion.ap_for_k import preference_for_k
 from motion.baselines import hac, kmeans  # noqa: E402
 from motion.datasets import load_dataset  # noqa: E402
 from motion.evaluation import scores  # noqa: E402
@@ -47,7 +48,7 @@ from motion.settings import SegmentationSettings  # noqa: E402
 from motion.similarity import negative_euclidean  # noqa: E402
 from motion.sweep import numeric_preference  # noqa: E402
 from motion.trajectory import Standardiser, standardised_trajectory  # noqa: E402
-from reports.results_document import TIE  # noqa: E402
+from reports.verdicts import TIE  # noqa: E402
 from resources.paths import data_root  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "rocket_features.md"

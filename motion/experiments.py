@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from motion.affinity import APResult, affinity_propagation, preference_for_k
+from motion.affinity import APResult, affinity_propagation
 from motion.algorithms import Inputs, baselines_for
+from motion.ap_for_k import preference_for_k
 from motion.baselines import kmeans, pam_runs
 from motion.evaluation import scores
 from motion.settings import RESTART_POOL, RESTART_TARGET, RESTART_TRIALS, KMeansSettings
@@ -69,7 +70,7 @@ def clustering_rows(
     otherwise; see :func:`motion.algorithms.baselines_for`). Each row: algorithm, preference,
     n_clusters, ari, nmi, purity, iterations, converged, seconds, note ("not converged"; for
     ap-true-k how K was reached when bisection and the grid search did not reach it, see
-    :func:`motion.affinity.preference_for_k`).
+    :func:`motion.ap_for_k.preference_for_k`).
     """
     ap_options = dict(ap_options or {})
     k = len(set(labels_true))

@@ -23,13 +23,13 @@ from motion.affinity import (
     AffinityPropagationWarning,
     APResult,
     affinity_propagation,
-    merging_levels,
+    all_alike,
     net_similarity,
-    preference_grid,
-    preference_sweep,
+    preference_midpoint,
+    preference_range,
     resolve_preference,
-    stable_ranges,
 )
+from motion.ap_for_k import merging_levels
 from motion.evaluation import scores
 from motion.settings import RESAMPLING_FRACTION, RESAMPLING_TRIALS, SWEEP_POINTS
 
@@ -37,6 +37,72 @@ from motion.settings import RESAMPLING_FRACTION, RESAMPLING_TRIALS, SWEEP_POINTS
 # no silhouette, and near n clusters it rewards singletons
 SILHOUETTE_MAX_CLUSTERS = 0.5
 LABEL_FREE_POINTS = SWEEP_POINTS  # grid points of the sweep behind ``preference: silhouette``
+
+
+def preference_grid(S: np.ndarray, n_points: int = SWEEP_POINTS) -> np.ndarray:
+    """Preferences (n_points,), increasing, log-spaced in magnitude across the full range.
+
+    Spans from three times below ``p_min`` to just under ``p_max`` (see
+    :func:`preference_range`), for similarities that are all negative (distances negated).
+    When all similarities are equal (:func:`all_alike`: identical points) there is nothing to
+    vary: the grid is that one similarity, where AP gives one cluster.
+    """
+    alike = all_alike(np.asarray(S))
+    if alike is not None:
+        return np.array([alike])
+    p_min, p_max = preference_range(S)
+    if p_min >= 0:
+        raise ValueError("preference_grid expects negative similarities (negated distances)")
+    # p_max >= 0 happens when two points are identical (or a noisy distance came out < 0)
+    high = abs(p_max) / 2.0 if p_max < 0 else abs(p_min) * 1e-4
+    low = 3.0 * abs(p_min)
+    low = max(low, 2.0 * high)
+    return -np.geomspace(low, high, n_points)
+
+
+def preference_sweep(
+    S: np.ndarray, preferences: np.ndarray, progress=None, **ap_options
+) -> list[tuple[float, APResult]]:
+    """AP at each preference; returns ``[(preference, result), ...]`` in the given order.
+
+    ``progress`` (optional callable) gets a message after every tenth of the preferences.
+    """
+    results = []
+    step = max(1, len(preferences) // 10)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)  # reported per result
+        for number, p in enumerate(preferences, start=1):
+            results.append((float(p), affinity_propagation(S, preference=p, **ap_options)))
+            if progress is not None and (number % step == 0 or number == len(preferences)):
+                progress(f"preference sweep: {number} of {len(preferences)} preferences")
+    return results
+
+
+def stable_ranges(preferences: np.ndarray, n_clusters: np.ndarray) -> list[dict]:
+    """Runs of consecutive sweep points with the same number of clusters.
+
+    ``preferences`` (m,) increasing, ``n_clusters`` (m,). Returns one dict per run, in
+    preference order: ``n_clusters``, ``preference_low``, ``preference_high`` (the run's first
+    and last grid values), ``n_points`` and ``preference_mid`` (the geometric midpoint, the
+    value to pick as a default).
+    """
+    ranges = []
+    start = 0
+    for i in range(1, len(preferences) + 1):
+        if i == len(preferences) or n_clusters[i] != n_clusters[start]:
+            low, high = float(preferences[start]), float(preferences[i - 1])
+            mid = preference_midpoint(low, high)
+            ranges.append(
+                {
+                    "n_clusters": int(n_clusters[start]),
+                    "preference_low": low,
+                    "preference_high": high,
+                    "preference_mid": mid,
+                    "n_points": i - start,
+                }
+            )
+            start = i
+    return ranges
 
 
 @dataclass(frozen=True)
@@ -65,7 +131,7 @@ class LabelFreeChoice(NamedPreference):
 class PreferenceSweep:
     """``table``: DataFrame(preference, n_clusters, converged, iterations[, ari]) in increasing
     preference; ``ranges``: the runs of equal cluster counts
-    (:func:`motion.affinity.stable_ranges`); ``median`` and ``min``: AP at those preferences;
+    (:func:`stable_ranges`); ``median`` and ``min``: AP at those preferences;
     ``grid``: the preferences swept (n_points,); ``silhouette``: the label-free choice
     (None when no partition of the sweep has 2 .. n/2 clusters). The table's ``silhouette``
     column holds each partition's silhouette (NaN outside that range)."""
@@ -272,7 +338,7 @@ class MergedChoice:
 
 def merged_by_silhouette(S: np.ndarray, result: APResult) -> MergedChoice:
     """Label-free: AP's clusters ``result`` (on ``S``) merged exemplar by exemplar, as R
-    apcluster's ``aggExCluster`` (:func:`motion.affinity.merging_levels`), and cut at the level
+    apcluster's ``aggExCluster`` (:func:`motion.ap_for_k.merging_levels`), and cut at the level
     with the highest silhouette on the distances behind ``S`` among 2 .. n/2 clusters; AP's
     own partition is a candidate too. The partition is AP's as it is when no level has a
     silhouette (fewer than 2 clusters, or n < 4)."""

@@ -31,7 +31,7 @@ from dagster_dask.executor import (
 )
 from dagster_dask.executor import dask_executor as upstream_dask_executor
 
-from resources.mlflow_tracking import RUN_HOST_TAG, RUN_PID_TAG
+from resources.mlflow_orphans import RUN_HOST_TAG, RUN_PID_TAG
 
 
 class _Opaque:

@@ -28,6 +28,12 @@ import pandas as pd
 from pydantic import Field
 
 from resources.locks import exclusive
+from resources.mlflow_orphans import (
+    HOST_TAG,
+    PID_TAG,
+    end_abandoned_runs,
+    run_process,
+)
 from resources.paths import EXPERIMENT_NAME, default_tracking_uri, mlflow_ui_address
 
 # MLflow 3's experiment type, as its UI sets it ("Model training" vs "GenAI apps & agents").
@@ -39,13 +45,6 @@ MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with 
 # "experiment" on the experiment rows: `tags.`motion.run_level` = 'clustering'` finds exactly
 # the clusterings (the sweeps, subset checks, generation and libraries have none)
 PARENT_TAG = "motion.run_level"
-HOST_TAG, PID_TAG = "motion.host", "motion.pid"  # the process that opened a nested run
-# the process whose end ends the Dagster run (where Dagster cannot see it die, see
-# _run_process); older runs carry RUN_PROCESS_TAG "true": the step's own process was it. The
-# Dask executor (pipelines/dask_executor.py) puts the same two tags on its Dagster run.
-RUN_HOST_TAG, RUN_PID_TAG = "motion.run_host", "motion.run_pid"
-RUN_PROCESS_TAG = "motion.run_process"
-ENDED_BY_TAG = "motion.ended_by"  # why a later run ended a run left RUNNING
 _RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here
 SHUTDOWN_WAIT = 5.0  # seconds an interrupted step waits for MLflow to mark its run KILLED
 
@@ -385,33 +384,13 @@ class MLflowTracking(dg.ConfigurableResource):
                 client.set_terminated(parent_id, status=status)
 
     def _reconcile(self, client, experiment_id: str, context) -> None:
-        """End the RUNNING runs that nothing will ever end: those of a Dagster run that has
-        finished, or opened by a process of this host that no longer exists (a run killed with
-        SIGKILL, a machine that lost power). They and their parent become KILLED, tagged
-        ``motion.ended_by``; a Dagster run still STARTED whose run process was that process
-        (in-process execution) is reported failed, so that Dagster tells the same story.
-        Once per process and Dagster run."""
+        """End the RUNNING runs that nothing will ever end (:func:`end_abandoned_runs`), once
+        per process and Dagster run."""
         key = (self.resolved_uri(), context.run.run_id)
         if key in _RECONCILED:
             return
         _RECONCILED.add(key)
-        running = client.search_runs(
-            [experiment_id], "attributes.status = 'RUNNING'", max_results=1000
-        )
-        for run in running:
-            tags = run.data.tags
-            if tags.get("dagster_run_id") == context.run.run_id:
-                continue
-            reason = _why_abandoned(tags, context.instance)
-            if reason:
-                client.set_tag(run.info.run_id, ENDED_BY_TAG, reason)
-                client.set_terminated(run.info.run_id, status="KILLED")
-                parent_id = tags.get("mlflow.parentRunId")
-                killed = "SUCCESS" not in reason  # not a stray run of a run that succeeded
-                if killed and parent_id and client.get_run(parent_id).info.status != "KILLED":
-                    client.set_tag(parent_id, ENDED_BY_TAG, reason)
-                    client.set_terminated(parent_id, status="KILLED")
-                _fail_orphaned_dagster_run(context.instance, tags, reason)
+        end_abandoned_runs(client, experiment_id, context)
 
     @staticmethod
     def _log_values(
@@ -456,42 +435,9 @@ def _nested_tags(context, parent_id: str, tags: dict[str, str]) -> dict[str, str
         "dagster_run_id": context.run.run_id,
         HOST_TAG: socket.gethostname(),
         PID_TAG: str(os.getpid()),
-        **_run_process(context),
+        **run_process(context),
         **tags,
     }
-
-
-def _run_process(context) -> dict[str, str]:
-    """{RUN_HOST_TAG: host, RUN_PID_TAG: pid} of the process whose end ends the step's Dagster
-    run: the step's own process in an in-process run; in a multiprocess run the step process's
-    parent (the run's process, or the forkserver it started, which exits with it); on Dask
-    workers the run's own process, which the Dask executor names in the run's tags (a worker
-    outlives its runs). Empty when none is known."""
-    run_tags = context.run.tags
-    # first: a worker rebuilds the job from its own environment, whose executor may differ
-    if RUN_PID_TAG in run_tags and RUN_HOST_TAG in run_tags:
-        return {RUN_HOST_TAG: run_tags[RUN_HOST_TAG], RUN_PID_TAG: run_tags[RUN_PID_TAG]}
-    executor = context.job_def.executor_def.name
-    here = socket.gethostname()
-    if executor == "in_process":
-        return {RUN_HOST_TAG: here, RUN_PID_TAG: str(os.getpid())}
-    if executor == "multiprocess":
-        return {RUN_HOST_TAG: here, RUN_PID_TAG: str(os.getppid())}
-    return {}
-
-
-def _run_process_gone(tags: dict[str, str]) -> str | None:
-    """'<pid> on <host>' when the process whose end ends the run of a nested run with these
-    tags is known, on this host, and gone; else None."""
-    if RUN_PID_TAG in tags:
-        host, pid = tags.get(RUN_HOST_TAG, tags.get(HOST_TAG)), tags[RUN_PID_TAG]
-    elif tags.get(RUN_PROCESS_TAG) == "true" and PID_TAG in tags:  # an older run
-        host, pid = tags.get(HOST_TAG), tags[PID_TAG]
-    else:
-        return None
-    if host != socket.gethostname() or process_exists(pid):
-        return None
-    return f"{pid} on {host}"
 
 
 def _create_nested(client, experiment_id: str, context, parent_id: str, run_name: str, tags):
@@ -506,48 +452,6 @@ def _finish_parent(client, parent_id: str) -> None:
     interrupted (KILLED): then it stays so, whatever later steps do."""
     if client.get_run(parent_id).info.status not in ("FAILED", "KILLED"):
         client.set_terminated(parent_id, status="FINISHED")
-
-
-def _fail_orphaned_dagster_run(instance, tags: dict[str, str], reason: str) -> None:
-    """Report the Dagster run of an abandoned MLflow run failed when it is still STARTED and
-    the process whose end ends it is gone (Dagster cannot see a run process killed
-    outright)."""
-    import dagster as dg
-
-    if _run_process_gone(tags) is None:
-        return
-    dagster_run = instance.get_run_by_id(tags.get("dagster_run_id", ""))
-    if dagster_run is not None and dagster_run.status == dg.DagsterRunStatus.STARTED:
-        instance.report_run_failed(dagster_run, f"the run was killed: {reason}")
-
-
-def process_exists(pid: str) -> bool:
-    """Whether process ``pid`` (of this host) still runs; True when that cannot be told."""
-    try:
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, ValueError):
-        return True
-    return True
-
-
-def _why_abandoned(tags: dict[str, str], instance) -> str | None:
-    """Why a RUNNING MLflow run with these tags will never end by itself, or None."""
-    # the processes first: a killed run's Dagster run may already be failed (by the next
-    # run's claim of the data set, resources/run_guard.py), and a gone process says why
-    if tags.get(HOST_TAG) == socket.gethostname() and PID_TAG in tags:
-        if not process_exists(tags[PID_TAG]):
-            return f"its process {tags[PID_TAG]} on {tags[HOST_TAG]} is gone"
-    gone = _run_process_gone(tags)  # e.g. a step on a Dask worker, whose run was killed
-    if gone is not None:
-        return f"its Dagster run's process {gone} is gone"
-    dagster_run = (
-        instance.get_run_by_id(tags["dagster_run_id"]) if "dagster_run_id" in tags else None
-    )
-    if dagster_run is not None and dagster_run.is_finished:
-        return f"its Dagster run ended ({dagster_run.status.value})"
-    return None
 
 
 def _pip_requirements() -> list[str]:

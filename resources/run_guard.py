@@ -20,7 +20,7 @@ import socket
 
 import dagster as dg
 
-from resources.mlflow_tracking import RUN_HOST_TAG, RUN_PID_TAG, process_exists
+from resources.mlflow_orphans import RUN_HOST_TAG, RUN_PID_TAG, process_exists
 
 PARTITION_TAG = "dagster/partition"
 IN_PROGRESS = (dg.DagsterRunStatus.STARTING, dg.DagsterRunStatus.STARTED)

@@ -12,13 +12,12 @@ from sklearn.cluster import AffinityPropagation
 from motion.affinity import (
     AffinityPropagationWarning,
     affinity_propagation,
-    preference_grid,
     preference_range,
     resolve_preference,
-    stable_ranges,
 )
 from motion.evaluation import relabel
 from motion.similarity import negative_euclidean
+from motion.sweep import preference_grid, stable_ranges
 
 
 def reference_ap(S, preference, damping, max_iter, convergence_iter):

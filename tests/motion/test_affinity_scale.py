@@ -16,14 +16,13 @@ from motion.affinity import (
     affinity_propagation,
     carry_messages,
     extend_messages,
-    merge_clusters,
-    preference_for_k,
     preference_range,
-    sparse_affinity_propagation,
 )
+from motion.ap_for_k import merge_clusters, preference_for_k
 from motion.estimator import AffinityPropagation
 from motion.evaluation import relabel, scores
 from motion.similarity import negative_euclidean
+from motion.sparse_ap import sparse_affinity_propagation
 
 
 def blobs(seed, n_per=15, n_centres=4, dim=2, spread=1.0, gap=8.0):
@@ -298,7 +297,7 @@ def _merge_from_scratch(S, members):
 @pytest.mark.filterwarnings("ignore:Affinity propagation did not converge")
 @pytest.mark.parametrize("seed", range(3))
 def test_merging_levels_join_the_pair_a_from_scratch_search_joins(seed):
-    from motion.affinity import merging_levels
+    from motion.ap_for_k import merging_levels
 
     X, _ = blobs(seed, n_per=6, n_centres=5)
     S = negative_euclidean(X, squared=True)
@@ -318,7 +317,7 @@ def test_merging_levels_join_the_pair_a_from_scratch_search_joins(seed):
 def test_merged_by_silhouette_cuts_at_the_level_with_the_highest_silhouette():
     from sklearn.metrics import silhouette_score
 
-    from motion.affinity import merging_levels
+    from motion.ap_for_k import merging_levels
     from motion.sweep import merged_by_silhouette, similarity_distances
 
     X, truth = blobs(1, n_per=12, n_centres=4, gap=12.0)

@@ -112,7 +112,7 @@ def test_a_second_sweep_of_the_same_similarity_reads_the_first_and_gives_the_sam
     first = sweep_module.sweep_preferences(S, 12)
     calls = []
     monkeypatch.setattr(
-        "motion.affinity.affinity_propagation", lambda *a, **k: calls.append(1) or real_ap(*a, **k)
+        "motion.sweep.affinity_propagation", lambda *a, **k: calls.append(1) or real_ap(*a, **k)
     )
     again = sweep_module.sweep_preferences(S.copy(), 12)  # equal content, another array
     grid_calls = len(calls)

@@ -6,9 +6,9 @@ import pytest
 from reports.results_document import (
     ResultsSection,
     restarts_paragraph,
-    variant_verdict,
     write_report,
 )
+from reports.verdicts import variant_verdict
 
 
 def _rows(dataset, aris, model="dmp"):
@@ -69,7 +69,8 @@ def test_report_says_which_data_sets_it_leaves_out(tmp_path):
 
 
 def test_what_to_believe_puts_the_label_free_answer_beside_the_true_k():
-    from reports.results_document import _summary, believe_table, preference_table
+    from reports.results_document import _summary, believe_table
+    from reports.verdicts import preference_table
 
     rows = pd.DataFrame(_rows("a", {"paper": 0.5}) + _rows("b", {"paper": 0.4}))
     rows["n_true_classes"] = 3
@@ -99,7 +100,7 @@ def test_a_label_free_preference_qualifies_when_it_loses_nowhere_and_wins_somewh
     """The rule of motion.settings.MODEL_DEFAULTS: a criterion qualifies for a model when it
     loses on no data set by more than PREFERENCE_LOSS and wins on one by PREFERENCE_WIN."""
     from motion.settings import PREFERENCE_LOSS, PREFERENCE_WIN
-    from reports.results_document import preference_table, preference_verdict_per_model
+    from reports.verdicts import preference_table, preference_verdict_per_model
 
     median = {"a": 0.5, "b": 0.5, "c": 0.5}
     criteria = {
@@ -127,7 +128,7 @@ def test_the_headline_model_is_the_best_mean_that_never_falls_far_below_the_refe
     on any data set; a model without rows on every data set does not qualify."""
     from motion.models import MODEL_IDS
     from motion.settings import HEADLINE_MARGIN
-    from reports.results_document import headline_verdict
+    from reports.verdicts import headline_verdict
 
     reference, good, risky, partial = MODEL_IDS[:4]
     scores = {  # model -> per data set ARI (the same at the median and at K here)

@@ -318,10 +318,10 @@ def _settings_params(settings: LibrarySettings) -> dict:
     return {
         "presegmented": settings.segmentation is None,
         **segmentation,
-        "n_basis": settings.n_basis,
-        "feature_ridge": settings.feature_ridge,
+        "n_basis": settings.dmp.n_basis,
+        "feature_ridge": settings.dmp.ridge,
         "generation_ridge": settings.generation_ridge,
-        **{f"hmm_{key}": value for key, value in settings.hmm.items()},
+        **{f"hmm_{key}": value for key, value in settings.hmm.fit_options().items()},
         "novelty_factor": settings.novelty_factor,
         **{
             f"{model}_{key}": value

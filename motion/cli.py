@@ -201,7 +201,7 @@ def _show(library: MotionLibrary) -> int:
     s = library.settings
     print(f"library of {library.dataset!r} ({s.model}), channels {list(s.channels)}")
     print(f"segmentation: {s.segmentation or 'pre-segmented (one motion per recording)'}")
-    print(f"n_basis {s.n_basis}, novelty factor {s.novelty_factor}")
+    print(f"n_basis {s.dmp.n_basis}, novelty factor {s.novelty_factor}")
     print("cluster  exemplar                 label         members  threshold")
     for e in library.entries:
         print(

@@ -97,6 +97,34 @@ class DMP:
         """The stacked weights, channel by channel, shape (C * n_basis,)."""
         return self.weights.ravel()
 
+    def to_dict(self) -> dict:
+        """Plain numbers and lists (a library file's ``dmp``): weights, y0, goal, tau,
+        duration, dt, ridge. The channel names and the phase system are the library's."""
+        return {
+            "weights": self.weights.tolist(),
+            "y0": self.y0.tolist(),
+            "goal": self.goal.tolist(),
+            "tau": self.tau,
+            "duration": self.duration,
+            "dt": self.dt,
+            "ridge": self.ridge,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict, channels: tuple[str, ...] = ()) -> DMP:
+        """The inverse of :meth:`to_dict` (KeyError, TypeError or ValueError when ``data``
+        cannot be one)."""
+        return cls(
+            weights=np.asarray(data["weights"], dtype=float),
+            y0=np.asarray(data["y0"], dtype=float),
+            goal=np.asarray(data["goal"], dtype=float),
+            tau=float(data["tau"]),
+            duration=float(data["duration"]),
+            dt=float(data["dt"]),
+            channels=tuple(channels),
+            ridge=float(data["ridge"]),
+        )
+
 
 def tau_for_duration(duration: float) -> float:
     """The tau (seconds) at which the canonical phase reaches PHASE_AT_END after ``duration``."""

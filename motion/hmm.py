@@ -69,6 +69,40 @@ class HMM:
     def n_states(self) -> int:
         return int(self.means.shape[0])
 
+    def to_dict(self) -> dict:
+        """Plain numbers and lists (a library file's ``hmm``), every field by name."""
+        return {
+            "startprob": self.startprob.tolist(),
+            "transmat": self.transmat.tolist(),
+            "means": self.means.tolist(),
+            "variances": self.variances.tolist(),
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "n_frames": self.n_frames,
+            "log_likelihood": self.log_likelihood,
+            "settings": self.settings,
+            "warnings": list(self.warnings),
+            "collapsed_states": list(self.collapsed_states),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> HMM:
+        """The inverse of :meth:`to_dict` (KeyError, TypeError or ValueError when ``data``
+        cannot be one)."""
+        return cls(
+            startprob=np.asarray(data["startprob"], dtype=float),
+            transmat=np.asarray(data["transmat"], dtype=float),
+            means=np.asarray(data["means"], dtype=float),
+            variances=np.asarray(data["variances"], dtype=float),
+            iterations=int(data["iterations"]),
+            converged=bool(data["converged"]),
+            n_frames=int(data["n_frames"]),
+            log_likelihood=float(data["log_likelihood"]),
+            settings=dict(data["settings"]),
+            warnings=tuple(data["warnings"]),
+            collapsed_states=tuple(data["collapsed_states"]),
+        )
+
     def fit_settings(self) -> dict:
         """The settings the HMM was fitted with, named as in :class:`HMMSettings` (for
         logging)."""

@@ -268,10 +268,19 @@ class HMMSettings(Settings):
     hmm_seed: int = setting(0, "seed of the Baum-Welch starts", ge=0)
 
     def fit_options(self) -> dict:
-        """Keyword arguments of :func:`motion.hmm.fit_hmm` (whose seed is ``seed``)."""
+        """Keyword arguments of :func:`motion.hmm.fit_hmm` (whose seed is ``seed``; here it is
+        ``hmm_seed``, as ``seed`` is the restart baselines' in a ``[defaults]`` table)."""
         options = self.params()
         options["seed"] = options.pop("hmm_seed")
         return options
+
+    @classmethod
+    def from_fit_options(cls, options: Mapping) -> HMMSettings:
+        """The inverse of :meth:`fit_options` (a library file's ``hmm`` table)."""
+        given = dict(options)
+        if "seed" in given:
+            given["hmm_seed"] = given.pop("seed")
+        return cls(**given)
 
 
 @dataclass(frozen=True)

@@ -89,9 +89,9 @@ def represent(settings, segment: Segment) -> np.ndarray:
     return fit_dmp(
         segment.times,
         segment.values,
-        n_basis=settings.n_basis,
-        ridge=settings.feature_ridge,
-        canonical=settings.canonical,
+        n_basis=settings.dmp.n_basis,
+        ridge=settings.dmp.ridge,
+        canonical=settings.dmp.canonical,
     ).feature_vector
 
 
@@ -106,7 +106,7 @@ MODEL = MotionModel(
     has_features=True,
     features_tag="paper",
     recognition=euclidean_recognition(
-        "dmp", represent, lambda settings: (len(settings.channels) * settings.n_basis,)
+        "dmp", represent, lambda settings: (len(settings.channels) * settings.dmp.n_basis,)
     ),
     describe_fit=describe,
     variants=variants,

@@ -201,7 +201,7 @@ def exemplar_sample(hmm: HMM, cluster: int) -> np.ndarray:
 
 def own_hmm(settings, values: np.ndarray) -> HMM:
     """The HMM of a new segment (T, C), fitted as the library's settings say."""
-    return fit_hmm(settings.standardiser(values), **settings.hmm)
+    return fit_hmm(settings.standardiser(values), **settings.hmm.fit_options())
 
 
 def symmetrised_distances(

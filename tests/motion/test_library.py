@@ -194,11 +194,13 @@ def test_a_first_order_library_recognises_with_first_order_features(blocks, tmp_
     reads as the paper's second-order one)."""
     first = replace(blocks, defaults={**blocks.defaults, "dmp": {"canonical": "first-order"}})
     library = library_from_dataset(first, "dmp")
-    assert library.settings.canonical == "first-order"
+    assert library.settings.dmp.canonical == "first-order"
     segments = segment_dataset(first, SegmentationSettings())
     direct = feature_matrix(
         [
-            fit_dmp(s.times, s.values, n_basis=library.settings.n_basis, canonical="first-order")
+            fit_dmp(
+                s.times, s.values, n_basis=library.settings.dmp.n_basis, canonical="first-order"
+            )
             for s in segments
         ]
     )
@@ -206,7 +208,7 @@ def test_a_first_order_library_recognises_with_first_order_features(blocks, tmp_
     ids = [s.segment_id for s in segments]
     assert np.allclose(exemplar.representations["dmp"], direct[ids.index(exemplar.exemplar)])
     path = save_library(library, tmp_path / "first.json")
-    assert load_library(path).settings.canonical == "first-order"
+    assert load_library(path).settings.dmp.canonical == "first-order"
     recordings, _ = blocks_generator.generate(2)
     pd.testing.assert_frame_equal(
         recognize(load_library(path), recordings), recognize(library, recordings)
@@ -214,7 +216,7 @@ def test_a_first_order_library_recognises_with_first_order_features(blocks, tmp_
     data = json.loads(path.read_text())
     del data["settings"]["canonical"]
     path.write_text(json.dumps(data))
-    assert load_library(path).settings.canonical == "second-order"
+    assert load_library(path).settings.dmp.canonical == "second-order"
 
 
 def test_recognising_with_a_dmp_library_loads_neither_scikit_learn_nor_mlflow(

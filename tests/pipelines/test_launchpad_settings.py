@@ -49,8 +49,8 @@ def launched(tmp_path_factory):
 
 def test_the_library_file_holds_the_launchpad_fit(launched):
     library = load_library(library_dir() / "blocks-dmp.json")
-    assert library.settings.n_basis == GIVEN["n_basis"]
-    assert library.settings.feature_ridge == GIVEN["ridge"]
+    assert library.settings.dmp.n_basis == GIVEN["n_basis"]
+    assert library.settings.dmp.ridge == GIVEN["ridge"]
     assert library.entries[0].dmp.n_basis == GIVEN["n_basis"]  # the exemplar DMP, too
 
 

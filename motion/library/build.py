@@ -1,0 +1,238 @@
+"""Building an exemplar library: from a clustering (:func:`build_library`, what the pipeline's
+``motion_library_<model>`` assets call) or straight from a data set
+(:func:`library_from_dataset`, without the pipeline)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+
+from motion.affinity import affinity_propagation
+from motion.capture import Dataset
+from motion.dmp import DMP
+from motion.generation import exemplar_dmps
+from motion.hmm import HMM
+from motion.library.types import (
+    LibraryEntry,
+    LibraryError,
+    LibrarySettings,
+    MotionLibrary,
+    distance_models,
+)
+from motion.models import MODEL_BY_ID, fit_and_compare
+from motion.models.hmm import own_hmm
+from motion.segmentation import Segment, segment_dataset, settings_for
+from motion.settings import (
+    APSettings,
+    SegmentationSettings,
+    Settings,
+)
+from motion.trajectory import Standardiser
+
+
+def build_library(
+    dataset: str,
+    segments: Sequence[Segment],
+    labels: np.ndarray,
+    exemplars: np.ndarray,
+    settings: LibrarySettings,
+    *,
+    hmms: Sequence[HMM] | None = None,
+    representations: dict[str, Sequence[np.ndarray]] | None = None,
+    generation_dmps: Sequence[DMP] | None = None,
+    provenance: dict | None = None,
+) -> MotionLibrary:
+    """The library of a clustering: ``labels`` (n,) cluster per segment, ``exemplars`` (K,)
+    the exemplar's segment index per cluster.
+
+    ``hmms`` (n,), the segments' HMMs, and ``representations`` {model id: (n, ...)}, what the
+    model's recognition would compute for each segment (e.g. ``dmp``: the clustering weights),
+    are used when given (the pipeline has them) and computed with ``settings`` where needed
+    otherwise; so are ``generation_dmps`` (K,), the exemplars' generation DMPs in cluster order
+    (:func:`motion.generation.exemplar_dmps`, fitted with ``settings.generation_ridge``).
+    ``settings.standardiser`` None: fitted over ``segments``. The spread of each cluster is
+    measured with the library's own distance (recognition's), so the novelty thresholds are in
+    its units.
+    """
+    labels, exemplars = np.asarray(labels), np.asarray(exemplars, dtype=int)
+    if len(labels) != len(segments):
+        raise LibraryError(f"{len(labels)} labels for {len(segments)} segments")
+    if generation_dmps is None:
+        generation_dmps = exemplar_dmps(
+            segments,
+            exemplars,
+            settings.dmp.n_basis,
+            settings.channels,
+            settings.generation_ridge,
+        )
+    if len(generation_dmps) != len(exemplars):
+        raise LibraryError(f"{len(generation_dmps)} generation DMPs for {len(exemplars)} exemplars")
+    if settings.standardiser is None:
+        settings = replace(settings, standardiser=Standardiser.fit([s.values for s in segments]))
+    # what is already known of each segment, by model id (its own HMM); filled in as needed
+    known = [{} for _ in segments]
+    if hmms is not None:
+        for entry, hmm in zip(known, hmms, strict=True):
+            entry["hmm"] = hmm
+    for model_id, values in (representations or {}).items():
+        for entry, value in zip(known, values, strict=True):
+            entry[model_id] = np.asarray(value, dtype=float)
+    models = distance_models(settings.model)
+    members_of = [np.flatnonzero(labels == cluster) for cluster in range(len(exemplars))]
+    true = [s.label for s in segments]
+    entries = []
+    for cluster, exemplar in enumerate(exemplars):
+        segment = segments[int(exemplar)]
+        hmm = known[int(exemplar)].get("hmm") or own_hmm(settings, segment.values)
+        known[int(exemplar)]["hmm"] = hmm
+        stored = {}
+        for model in models:
+            value = known[int(exemplar)].get(model.id)
+            if value is None or isinstance(value, HMM):
+                value = model.recognition.represent(settings, segment)
+            if value is not None:
+                stored[model.id] = np.asarray(value, dtype=float)
+        member_labels = [true[m] for m in members_of[cluster] if true[m] is not None]
+        entries.append(
+            LibraryEntry(
+                cluster=cluster,
+                exemplar=segment.segment_id,
+                members=tuple(segments[m].segment_id for m in members_of[cluster]),
+                representations=stored,
+                dmp=generation_dmps[cluster],
+                hmm=hmm,
+                spread=np.zeros(len(members_of[cluster])),
+                threshold=np.inf,
+                label=pd.Series(member_labels).mode().iloc[0] if member_labels else None,
+            )
+        )
+    library = MotionLibrary(dataset, settings, tuple(entries), dict(provenance or {}))
+    model = MODEL_BY_ID[settings.model]
+    if model.recognition.prepare is not None:
+        library = replace(library, settings=model.recognition.prepare(library, segments, known))
+    spreads = [
+        np.array(
+            [
+                model.recognition.distances(library, segments[m], known[m])[cluster]
+                for m in members_of[cluster]
+            ]
+        )
+        for cluster in range(len(exemplars))
+    ]
+    thresholds = novelty_thresholds(spreads, settings.novelty_factor)
+    entries = tuple(
+        replace(entry, spread=spread, threshold=threshold)
+        for entry, spread, threshold in zip(library.entries, spreads, thresholds, strict=True)
+    )
+    return replace(library, entries=entries)
+
+
+def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[float]:
+    """Per cluster ``factor x reach``: reach the largest member distance to the exemplar; for
+    a cluster without other members the median reach of those that have some. When no cluster
+    has two members there is no spread to learn from: infinity (nothing is novel)."""
+    reaches = [float(np.max(s)) if len(s) > 1 else None for s in spreads]
+    known = [r for r in reaches if r is not None and r > 0]
+    fallback = float(np.median(known)) if known else np.inf
+    return [factor * (r if r is not None and r > 0 else fallback) for r in reaches]
+
+
+def segmentation_for(dataset: Dataset) -> SegmentationSettings | None:
+    """The data set's segmentation settings (its ``dataset.toml`` defaults), None if it is
+    pre-segmented."""
+    return None if dataset.presegmented else settings_for(dataset)
+
+
+def library_settings(
+    model: str,
+    channels: Sequence[str],
+    segmentation: SegmentationSettings | None,
+    defaults: dict,
+    *,
+    segments: Sequence[Segment],
+    fps: float | None = None,
+    given: dict[str, Settings] | None = None,
+    **options,
+) -> LibrarySettings:
+    """The settings of a ``model`` library: the fit settings of every model its distance uses
+    from ``given`` {model id: settings} where there, else the data set's ``defaults``; the DMP
+    features' and HMMs' settings likewise (every library stores exemplar DMPs and HMMs); the
+    standardiser and the models' library transforms fitted over ``segments``; ``options``
+    other :class:`LibrarySettings` fields
+    (``generation_ridge``, ``novelty_factor``)."""
+    given = dict(given or {})
+    chosen = {
+        m.id: given.get(m.id) or m.fit_settings.resolve(defaults, m.id)
+        for m in {*distance_models(model), MODEL_BY_ID["dmp"], MODEL_BY_ID["hmm"]}
+    }
+    dmp, hmm = chosen.pop("dmp"), chosen.pop("hmm")
+    standardiser = Standardiser.fit([s.values for s in segments])
+    transforms = {
+        m.id: m.library_transform.fit(segments, chosen[m.id], standardiser)
+        for m in distance_models(model)
+        if m.library_transform is not None
+    }
+    return LibrarySettings(
+        model=model,
+        channels=tuple(channels),
+        segmentation=segmentation,
+        dmp=dmp,
+        hmm=hmm,
+        standardiser=standardiser,
+        fps=fps,
+        model_settings=chosen,
+        transforms=transforms,
+        **options,
+    )
+
+
+def library_from_dataset(
+    dataset: Dataset,
+    model: str = "dmp",
+    *,
+    recording_ids: Sequence[str] | None = None,
+    preference: str | float | None = None,
+) -> MotionLibrary:
+    """Cluster ``dataset`` (only ``recording_ids`` if given) as the pipeline's ``ap_<model>``
+    does with the data set's defaults (every setting of :mod:`motion.settings` from its
+    ``dataset.toml``, else the library's) and build its library.
+
+    For experiments and robots without Dagster; the pipeline's ``motion_library_<model>``
+    assets build theirs from the stored assets instead (same steps, any config).
+    """
+    # here, not at the top: the sweep loads scikit-learn, which recognition never needs
+    from motion.sweep import merged_by_silhouette, numeric_preference
+
+    if recording_ids is not None:
+        keep = set(recording_ids)
+        dataset = replace(
+            dataset, recordings=tuple(r for r in dataset.recordings if r.recording_id in keep)
+        )
+    segmentation = segmentation_for(dataset)
+    segments = segment_dataset(dataset, segmentation or SegmentationSettings())
+    fitted = fit_and_compare(MODEL_BY_ID[model], segments, dataset.defaults, dataset.channels)
+    settings = library_settings(
+        model, dataset.channels, segmentation, dataset.defaults, segments=segments, fps=dataset.fps
+    )
+    S = fitted[model][1].matrix
+    ap = APSettings.resolve(dataset.defaults, model, preference=preference)
+    value, _ = numeric_preference(S, ap.preference, **ap.options())
+    result = affinity_propagation(S, **{**ap.params(), "preference": value})
+    if ap.preference == "merged":
+        result = merged_by_silhouette(S, result).result
+    hmms = fitted["hmm"][0] if "hmm" in fitted else None
+    return build_library(
+        dataset.name,
+        segments,
+        result.labels,
+        result.exemplars,
+        settings,
+        hmms=hmms,
+        provenance={
+            "built_by": "motion.library.library_from_dataset",
+            "ap_converged": result.converged,
+        },
+    )

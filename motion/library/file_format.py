@@ -1,0 +1,329 @@
+"""The library file (``FORMAT``, version ``FORMAT_VERSION``): one UTF-8 JSON object, arrays
+as nested lists of numbers (floats round-trip exactly), no pickles; documented field by field
+in :func:`to_json_dict`; every value checked on loading (:func:`check_library`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from motion.dmp import DMP
+from motion.hmm import HMM
+from motion.library.types import (
+    LibraryEntry,
+    LibraryError,
+    LibrarySettings,
+    MotionLibrary,
+    distance_models,
+)
+from motion.models import MODEL_BY_ID
+from motion.settings import (
+    DMPSettings,
+    HMMSettings,
+    SegmentationSettings,
+)
+from motion.trajectory import Standardiser
+
+FORMAT = "motion-library"
+FORMAT_VERSION = 2  # 2: entries' "representations" by model, "model_settings", "fusion"
+
+
+def save_library(library: MotionLibrary, path: Path) -> Path:
+    """Write the library as JSON (see the module docstring); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_suffix(path.suffix + ".tmp")
+    try:
+        temporary.write_text(json.dumps(to_json_dict(library), indent=1))
+        temporary.replace(path)  # a reader never sees half a file
+    except OSError as error:  # e.g. a full disk: no half-written file is left behind
+        temporary.unlink(missing_ok=True)
+        raise OSError(
+            error.errno, f"{path}: library not written ({error.strerror or error})"
+        ) from error
+    return path
+
+
+def load_library(path: Path) -> MotionLibrary:
+    """Read a library file written by :func:`save_library`; :class:`LibraryError` (one line:
+    the file, the entry, the field) if it is not one, of another format version, or holds a
+    value that would give wrong answers (:func:`check_library`)."""
+    path = Path(path)
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise LibraryError(f"{path}: no such library file") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise LibraryError(f"{path}: not a motion library (not JSON: {error})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise LibraryError(f'{path}: not a motion library (no "format": "{FORMAT}")')
+    version = data.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise LibraryError(
+            f"{path}: format_version must be a whole number such as {FORMAT_VERSION}, got "
+            f"{version!r} ({type(version).__name__})"
+        )
+    if version not in (1, FORMAT_VERSION):
+        raise LibraryError(
+            f"{path}: library format version {data.get('format_version')}; this motion package "
+            f"reads version {FORMAT_VERSION} (rebuild the library with this version)"
+        )
+    try:
+        library = from_json_dict(data)
+    except (KeyError, TypeError, ValueError) as error:
+        raise LibraryError(
+            f"{path}: damaged library file ({type(error).__name__}: {error})"
+        ) from None
+    except LibraryError as error:
+        raise LibraryError(f"{path}: {error}") from None
+    try:
+        check_library(library)
+    except LibraryError as error:
+        raise LibraryError(f"{path}: {error}") from None
+    return library
+
+
+def _finite(values, where: str, *, positive: bool = False, non_negative: bool = False):
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        raise LibraryError(f"{where}: empty")
+    if not np.all(np.isfinite(values)):
+        raise LibraryError(f"{where}: holds NaN or infinity")
+    if positive and not np.all(values > 0):
+        raise LibraryError(f"{where}: must be > 0, holds {values.min():g}")
+    if non_negative and not np.all(values >= 0):
+        raise LibraryError(f"{where}: must be >= 0, holds {values.min():g}")
+
+
+def check_library(library: MotionLibrary) -> None:
+    """Refuse a library that would give wrong answers silently: every number finite and in
+    range (features, DMP weights, start and goal, tau > 0, spreads finite, thresholds >= 0, the
+    standardiser's scales > 0, n_basis >= 1), at least one entry, clusters numbered 0..K-1, each
+    exemplar among its members, no segment in two clusters. LibraryError naming the entry and
+    the field (the caller adds the file)."""
+    s = library.settings
+    channels = len(s.channels)
+    if channels == 0 or len(set(s.channels)) != channels:
+        raise LibraryError(f"settings.channels: {list(s.channels)} (none, or a name twice)")
+    _finite(s.generation_ridge, "settings.generation_ridge", non_negative=True)
+    _finite(s.novelty_factor, "settings.novelty_factor", positive=True)
+    if s.fps is not None:
+        _finite(s.fps, "settings.fps", positive=True)
+    if s.standardiser is not None:
+        _finite(s.standardiser.mean, "settings.standardiser.mean")
+        _finite(s.standardiser.scale, "settings.standardiser.scale", positive=True)
+    for model in distance_models(s.model):
+        if model.library_transform is not None and model.id not in s.transforms:
+            raise LibraryError(f"settings.transforms.{model.id}: missing (the model needs it)")
+    for model, transform in s.transforms.items():
+        if hasattr(transform, "check_channels"):
+            try:
+                transform.check_channels(channels)
+            except ValueError as error:
+                raise LibraryError(f"settings.transforms.{model}: {error}") from None
+    for model, quantiles in s.fusion.items():
+        _finite(quantiles, f"settings.fusion.{model}")  # eq. (4) can dip below 0 by noise
+    if not library.entries:
+        raise LibraryError("no entries: a library needs at least one cluster")
+    seen: dict[str, int] = {}
+    for number, e in enumerate(library.entries):
+        where = f"entry {number} (cluster {e.cluster})"
+        if e.cluster != number:
+            raise LibraryError(f"{where}: cluster numbers must run 0..{len(library.entries) - 1}")
+        if not e.members or e.exemplar not in e.members:
+            raise LibraryError(f"{where}: exemplar {e.exemplar!r} is not among its members")
+        for member in e.members:
+            if member in seen:
+                raise LibraryError(f"{where}: member {member!r} is also in cluster {seen[member]}")
+            seen[member] = e.cluster
+        for model, value in e.representations.items():
+            _finite(value, f"{where}: representations.{model}")
+            shape = MODEL_BY_ID[model].recognition.shape if model in MODEL_BY_ID else None
+            if shape is not None and np.shape(value) != tuple(shape(s)):
+                raise LibraryError(
+                    f"{where}: representations.{model} has shape {np.shape(value)}, the "
+                    f"library's settings give {tuple(shape(s))}"
+                )
+        d = e.dmp
+        if np.shape(d.weights) != (channels, s.dmp.n_basis):
+            raise LibraryError(
+                f"{where}: dmp.weights has shape {np.shape(d.weights)}, the settings say "
+                f"({channels}, {s.dmp.n_basis})"
+            )
+        _finite(d.weights, f"{where}: dmp.weights")
+        for name in ("y0", "goal"):
+            if np.size(getattr(d, name)) != channels:
+                raise LibraryError(f"{where}: dmp.{name} needs {channels} value(s)")
+            _finite(getattr(d, name), f"{where}: dmp.{name}")
+        for name in ("tau", "duration", "dt"):
+            _finite(getattr(d, name), f"{where}: dmp.{name}", positive=True)
+        _check_hmm(e.hmm, channels, f"{where}: hmm")
+        if len(e.spread) != len(e.members):
+            raise LibraryError(f"{where}: {len(e.spread)} spreads for {len(e.members)} members")
+        _finite(e.spread, f"{where}: spread")  # an HMM distance can dip below 0 by noise
+        if np.isnan(e.threshold) or e.threshold < 0:
+            raise LibraryError(f"{where}: threshold must be >= 0, got {e.threshold!r}")
+
+
+def _check_hmm(h: HMM, channels: int, where: str) -> None:
+    """An exemplar HMM's arrays: S states, startprob (S,) and each row of transmat (S, S)
+    probabilities summing to 1, means and variances (S, C), variances > 0."""
+    for name in ("startprob", "transmat", "means"):
+        _finite(getattr(h, name), f"{where}.{name}")
+    _finite(h.variances, f"{where}.variances", positive=True)
+    states = np.size(h.startprob)
+    shapes = {"startprob": (states,), "transmat": (states, states),
+              "means": (states, channels), "variances": (states, channels)}  # fmt: skip
+    for name, shape in shapes.items():
+        if np.shape(getattr(h, name)) != shape:
+            raise LibraryError(
+                f"{where}.{name} has shape {np.shape(getattr(h, name))}, {states} state(s) "
+                f"and {channels} channel(s) need {shape}"
+            )
+    for name in ("startprob", "transmat"):
+        values = np.asarray(getattr(h, name), dtype=float)
+        if np.any(values < 0) or np.any(values > 1):
+            raise LibraryError(f"{where}.{name}: probabilities must lie in [0, 1]")
+        if not np.allclose(values.sum(axis=-1), 1.0, atol=1e-6):
+            raise LibraryError(f"{where}.{name}: probabilities must sum to 1 (each row)")
+
+
+def to_json_dict(library: MotionLibrary) -> dict:
+    """The file's content. Top level: ``format``, ``format_version``, ``dataset``,
+    ``provenance`` (free-form), ``settings`` {model, channels, segmentation (null =
+    pre-segmented, else threshold/window/min_length/pad), n_basis, feature_ridge,
+    canonical, generation_ridge, hmm {n_states, n_iter, tol, min_covar, seed}, standardiser {mean,
+    scale} (per channel), novelty_factor, fps, model_settings {model id: {setting: value}},
+    fusion {model id: quantiles}, transforms {model id: the model's fitted transform as plain
+    arrays, e.g. rocket: kernels, feature_mean, feature_scale, pca_mean, components}},
+    ``entries`` [{cluster, exemplar, members, label,
+    representations {model id: array}, spread, threshold, dmp {weights (C x n_basis), y0,
+    goal, tau, duration, dt, ridge}, hmm {startprob, transmat, means, variances, ...}}].
+    Units: the data's (DMP), standardised channels (HMM), seconds."""
+    s = library.settings
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "dataset": library.dataset,
+        "provenance": library.provenance,
+        "settings": {
+            "model": s.model,
+            "channels": list(s.channels),
+            "segmentation": None if s.segmentation is None else dict(s.segmentation.__dict__),
+            "n_basis": s.dmp.n_basis,
+            "feature_ridge": s.dmp.ridge,
+            "canonical": s.dmp.canonical,
+            "generation_ridge": s.generation_ridge,
+            "hmm": s.hmm.fit_options(),
+            "standardiser": {
+                "mean": s.standardiser.mean.tolist(),
+                "scale": s.standardiser.scale.tolist(),
+            },
+            "novelty_factor": s.novelty_factor,
+            "fps": s.fps,
+            "model_settings": {k: v.params() for k, v in s.model_settings.items()},
+            "fusion": {k: np.asarray(v).tolist() for k, v in s.fusion.items()},
+            "transforms": {k: v.to_dict() for k, v in s.transforms.items()},
+        },
+        "entries": [_entry_dict(e) for e in library.entries],
+    }
+
+
+def _entry_dict(entry: LibraryEntry) -> dict:
+    return {
+        "cluster": entry.cluster,
+        "exemplar": entry.exemplar,
+        "members": list(entry.members),
+        "label": entry.label,
+        "representations": {k: v.tolist() for k, v in entry.representations.items()},
+        "spread": entry.spread.tolist(),
+        "threshold": entry.threshold if np.isfinite(entry.threshold) else None,
+        "dmp": entry.dmp.to_dict(),
+        "hmm": entry.hmm.to_dict(),
+    }
+
+
+def _representations(entry: dict, model: str) -> dict[str, np.ndarray]:
+    """An entry's representations; a format-1 file held only the DMP weights ("features")."""
+    if "representations" in entry:
+        return {k: np.asarray(v, dtype=float) for k, v in entry["representations"].items()}
+    return {"dmp": np.asarray(entry["features"], dtype=float)} if model == "dmp" else {}
+
+
+def _load_transform(model_id: str, data: dict):
+    transform = MODEL_BY_ID[model_id].library_transform if model_id in MODEL_BY_ID else None
+    if transform is None:
+        raise LibraryError(f"settings.transforms.{model_id}: model {model_id!r} keeps none")
+    try:
+        return transform.load(data)
+    except (KeyError, TypeError, ValueError) as error:
+        raise LibraryError(f"settings.transforms.{model_id}: {error}") from None
+
+
+def _dmp_settings(s: dict) -> DMPSettings:
+    """The feature DMPs' settings from the file's ``n_basis``, ``feature_ridge`` and
+    ``canonical`` (files written before the first-order phase existed: the paper's
+    second-order one); LibraryError naming the file's key."""
+    given = {
+        "n_basis": ("n_basis", s["n_basis"]),
+        "ridge": ("feature_ridge", s["feature_ridge"]),
+        "canonical": ("canonical", s.get("canonical", "second-order")),
+    }
+    for name, (key, value) in given.items():
+        _checked_settings(
+            lambda v, name=name: DMPSettings.checked(name, v), value, f"settings.{key}"
+        )
+    return DMPSettings(**{name: value for name, (_, value) in given.items()})
+
+
+def _checked_settings(make, value, where: str):
+    """``make(value)``; LibraryError at ``where`` when the settings refuse it."""
+    try:
+        return make(value)
+    except (TypeError, ValueError) as error:
+        raise LibraryError(f"{where}: {error}") from None
+
+
+def from_json_dict(data: dict) -> MotionLibrary:
+    """The inverse of :func:`to_json_dict`."""
+    s = data["settings"]
+    channels = tuple(s["channels"])
+    settings = LibrarySettings(
+        model=s["model"],
+        channels=channels,
+        segmentation=None
+        if s["segmentation"] is None
+        else SegmentationSettings(**s["segmentation"]),
+        dmp=_dmp_settings(s),
+        generation_ridge=float(s["generation_ridge"]),
+        hmm=_checked_settings(HMMSettings.from_fit_options, s["hmm"], "settings.hmm"),
+        standardiser=Standardiser(
+            np.asarray(s["standardiser"]["mean"], dtype=float),
+            np.asarray(s["standardiser"]["scale"], dtype=float),
+        ),
+        novelty_factor=float(s["novelty_factor"]),
+        fps=None if s["fps"] is None else float(s["fps"]),
+        model_settings={
+            k: MODEL_BY_ID[k].fit_settings(**v) for k, v in s.get("model_settings", {}).items()
+        },
+        fusion={k: np.asarray(v, dtype=float) for k, v in s.get("fusion", {}).items()},
+        transforms={k: _load_transform(k, v) for k, v in s.get("transforms", {}).items()},
+    )
+    entries = []
+    for e in data["entries"]:
+        entries.append(
+            LibraryEntry(
+                cluster=int(e["cluster"]),
+                exemplar=str(e["exemplar"]),
+                members=tuple(e["members"]),
+                representations=_representations(e, settings.model),
+                dmp=DMP.from_dict(e["dmp"], channels),
+                hmm=HMM.from_dict(e["hmm"]),
+                spread=np.asarray(e["spread"], dtype=float),
+                threshold=np.inf if e["threshold"] is None else float(e["threshold"]),
+                label=e["label"],
+            )
+        )
+    return MotionLibrary(str(data["dataset"]), settings, tuple(entries), dict(data["provenance"]))

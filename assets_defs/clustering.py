@@ -21,28 +21,19 @@ from assets_defs.partitions import datasets
 from motion import algorithms
 from motion.affinity import affinity_propagation, all_alike
 from motion.algorithms import Baseline
-from motion.candidate_pairs import pairs_preference
-from motion.leveraged_ap import MatrixColumns, leveraged_ap_on, matrix_preference
+from motion.leveraged_plan import plan_leveraged_ap
+from motion.leveraged_plan import run_leveraged_ap as leveraged_run
 from motion.memory import (
-    DENSE_ARRAYS,
     MemoryBudgetError,
-    dense_bytes,
     fits,
-    leveraged_candidates_cap,
-    memory_budget,
     over_budget,
-    size_text,
 )
 from motion.settings import (
-    LEVERAGED_CANDIDATES,
     LEVERAGED_PER_CLUSTER,
-    LEVERAGED_ROUNDS,
     LEVERAGED_SEED,
-    RESEARCH_SAMPLE,
-    RESEARCH_SEED,
     APSettings,
 )
-from motion.similarity import Similarity, research_sample
+from motion.similarity import Similarity
 from motion.sweep import merged_by_silhouette, numeric_preference
 from reports.clustering_runs import (
     ClusteringRun,
@@ -179,101 +170,44 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
 
 
 def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
-    """Leveraged AP (:func:`motion.leveraged_ap.leveraged_ap_on`) on the columns of the
-    similarity, for a data set whose dense AP (four n x n float64 arrays) exceeds the memory
-    budget, or whose similarity holds candidate pairs (:mod:`motion.candidate_pairs`, the
-    columns computed as they are asked for): LEVERAGED_CANDIDATES candidate exemplars in the
-    first round, then LEVERAGED_PER_CLUSTER per cluster found, as many as the budget allows;
-    the preference from the similarity without an n x n copy (of candidate pairs: of
-    MEDIAN_PAIRS random pairs; ``"silhouette"``: chosen on the research sample). Says so in the
-    log, the params (``ap_engine``: leveraged) and the note. No warm start: the saved messages
-    are dense AP's."""
+    """Leveraged AP (:mod:`motion.leveraged_plan`) for a data set whose dense AP exceeds the
+    memory budget, or whose similarity holds candidate pairs: planned and run in ``motion/``,
+    logged here, and said in the params (``ap_engine``: leveraged) and the note. No warm
+    start: the saved messages are dense AP's."""
     similarity = inputs.similarity
     ap = config.settings(APSettings, similarity, inputs.model)
-    n, step = len(similarity), f"ap_{inputs.model}"
     try:
-        cap = leveraged_candidates_cap(step, n, dense_beside=similarity.dense)
+        plan = plan_leveraged_ap(similarity, ap, f"ap_{inputs.model}")
     except MemoryBudgetError as error:
         raise dg.Failure(description=str(error)) from None
-    S = similarity.matrix
-    params = ap.params()
-    options = {key: params[key] for key in ("damping", "max_iter", "convergence_iter")}
-    preference = ap.preference
-    if preference == "silhouette":
-        sample = research_sample(n, RESEARCH_SAMPLE, RESEARCH_SEED)
-        if similarity.dense:
-            sampled = S if sample is None else S[np.ix_(sample, sample)]
-        else:
-            sampled = similarity.subset(np.arange(n) if sample is None else sample).matrix
-        preference, choice = numeric_preference(np.asarray(sampled, dtype=float), preference)
-        chosen = "none qualifies, the median" if choice is None else f"{choice.preference:.4g}"
-        where = (
-            f"all {n} segments"
-            if sample is None
-            else f"a seeded sample of {RESEARCH_SAMPLE} of {n} segments"
-        )
-        context.log.info(f"preference 'silhouette' chosen on {where}: {chosen}")
-    if preference == "merged":
-        preference = "median"
-        context.log.warning(
-            "preference 'merged' merges clusters on every pair's similarity, which leveraged "
-            "AP does not hold: AP at the median, unmerged"
-        )
-    source = MatrixColumns(S) if similarity.dense else S
+    for level, line in plan.log:
+        getattr(context.log, level)(line)
     where = nullcontext()
     if not similarity.dense and hasattr(config, "scheduler_address"):
         # the columns' distances (HMM, DTW) on the Dask cluster of the config, where one is given
-        where = _pairs_computed_by(context, config, S)
+        where = _pairs_computed_by(context, config, similarity.matrix)
     with where:
-        if similarity.dense:
-            value = matrix_preference(S, preference, seed=LEVERAGED_SEED)
-            dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
-            why = (
-                f"dense AP at n = {n:,} needs about {dense}, over the memory budget of "
-                f"{size_text(memory_budget())} per step"
-            )
-        else:
-            value = pairs_preference(S, preference, seed=LEVERAGED_SEED)
-            why = f"{inputs.model}_similarity holds candidate pairs (n = {n:,})"
-        context.log.info(
-            f"{why}: leveraged AP instead, at least {LEVERAGED_PER_CLUSTER} candidate exemplars "
-            f"per cluster, at most {cap:,} (the budget)"
-        )
-        start = time.perf_counter()
-        result, rounds = leveraged_ap_on(
-            source,
-            value,
-            n_candidates=min(LEVERAGED_CANDIDATES, cap),
-            n_rounds=LEVERAGED_ROUNDS,
-            per_cluster=LEVERAGED_PER_CLUSTER,
-            max_candidates=cap,
-            rng=np.random.default_rng(LEVERAGED_SEED),
-            **options,
-        )
-    candidates = max(r.n_candidates for r in rounds)
-    note = f"leveraged AP ({candidates:,} candidates, {len(rounds)} rounds)"
-    if not similarity.dense:
-        note += " on candidate pairs"
-        source.drop_cache()  # its last columns: n x m values the report does not need
-    context.log.info(f"{note} in {time.perf_counter() - start:.1f} s")
+        run = leveraged_run(similarity, plan, ap)
+    result, note = run.result, run.note
+    context.log.info(f"{note} in {run.seconds:.1f} s")
     context.log.info(
         f"{note}: candidates and exemplars per round "
-        + ", ".join(f"{r.n_candidates}/{r.n_exemplars}" for r in rounds)
+        + ", ".join(f"{r.n_candidates}/{r.n_exemplars}" for r in run.rounds)
     )
     _warn_about_convergence(context, result, ap.damping)
     return Outcome(
         labels=result.labels,
         params={
-            **options,
-            "preference_value": value,
+            **{key: ap.params()[key] for key in ("damping", "max_iter", "convergence_iter")},
+            "preference_value": run.preference,
             "preference_mode": ap.preference_mode,
             "warm_start": False,
             "incremental": config.incremental,
             "retried_adaptive": False,
             "final_damping": ap.damping,
             "ap_engine": "leveraged",
-            "leveraged_candidates": candidates,
-            "leveraged_rounds": len(rounds),
+            "leveraged_candidates": run.candidates,
+            "leveraged_rounds": len(run.rounds),
             "leveraged_per_cluster": LEVERAGED_PER_CLUSTER,
             "leveraged_seed": LEVERAGED_SEED,
         },

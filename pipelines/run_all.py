@@ -59,7 +59,12 @@ from resources.paths import (
 from resources.run_guard import DataSetBusy, check_data_set_free, process_tags  # noqa: E402
 
 
-def main(argv: list[str] | None = None) -> int:
+class Refused(Exception):
+    """run_all cannot start: the one line to print (exit status 2)."""
+
+
+def parse_arguments(argv: list[str] | None) -> argparse.Namespace:
+    """The command line; ``--report`` adds the report's assets to ``--select``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", action="append", help="only this data set (repeatable)")
     parser.add_argument("--log-level", default="INFO", help="Dagster console log level")
@@ -89,70 +94,81 @@ def main(argv: list[str] | None = None) -> int:
         args.select = [*(args.select or []), *report]
     if args.jobs < 0:
         parser.error(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
+    return args
+
+
+def chosen_datasets(named: list[str] | None) -> list[str]:
+    """The data sets to run: those ``named`` on the command line (a bad name refused), else
+    every folder under the data root (a folder with a bad name left out, with one line)."""
     known = list_datasets(data_root())
-    problems = {name: dataset_name_problem(name) for name in args.dataset or known}
-    if args.dataset and any(problems.values()):  # named on the command line: refused
-        print(f"{data_root()}: {next(p for p in problems.values() if p)}")
-        return 2
+    problems = {name: dataset_name_problem(name) for name in named or known}
+    if named and any(problems.values()):  # named on the command line: refused
+        raise Refused(f"{data_root()}: {next(p for p in problems.values() if p)}")
     for name, problem in problems.items():  # listed from the data root: left out
         if problem:
             print(f"left out {data_root() / name}: {problem}")
     names = [name for name, problem in problems.items() if not problem]
     unknown = sorted(set(names) - set(known))
     if unknown:
-        print(f"unknown data set(s) {unknown}; under {data_root()} there are {known}")
-        return 2
+        raise Refused(f"unknown data set(s) {unknown}; under {data_root()} there are {known}")
     if not names:
-        print(f"no data sets under {data_root()} (folders with recordings/*.csv)")
-        return 2
-    asset_names = {asset.key.to_user_string() for asset in ASSETS}
-    unknown_assets = sorted(set(args.select or []) - asset_names)
-    if unknown_assets:
-        print(f"unknown asset(s) {unknown_assets}; the assets are {sorted(asset_names)}")
-        return 2
+        raise Refused(f"no data sets under {data_root()} (folders with recordings/*.csv)")
+    return names
 
-    # Both stores answer before anything runs: one line naming the one that does not.
+
+def check_selection(selection: list[str] | None) -> None:
+    """Refuse an asset name the definitions do not have, listing the ones they do."""
+    asset_names = {asset.key.to_user_string() for asset in ASSETS}
+    unknown_assets = sorted(set(selection or []) - asset_names)
+    if unknown_assets:
+        raise Refused(f"unknown asset(s) {unknown_assets}; the assets are {sorted(asset_names)}")
+
+
+def ready_instance() -> dg.DagsterInstance:
+    """Both stores answer before anything runs (one line naming the one that does not); the
+    same Dagster instance as `make ui` and the CLI, so the runs show in the UI."""
     bound_mlflow_requests()
     try:
         MLflowTracking().check_reachable()
     except MLflowUnreachable as error:
-        print(f"run_all: {error}")
-        return 2
-    # The same instance as `make ui` and the CLI, so the runs show in the UI.
+        raise Refused(f"run_all: {error}") from None
     try:
         home = dagster_home()
         probe = home / ".write-probe"
         probe.write_text("")
         probe.unlink()
-        instance = dg.DagsterInstance.get()
+        return dg.DagsterInstance.get()
     except OSError as error:
-        print(
+        raise Refused(
             f"run_all: DAGSTER_HOME {os.environ.get('DAGSTER_HOME')}: cannot be used "
             f"({error.strerror or error}); point it at a folder this user can write"
-        )
-        return 2
-    register_datasets(instance, names)
+        ) from None
+
+
+def run_everything(instance, names: list[str], args: argparse.Namespace) -> list:
+    """Every data set's run (side by side in processes, or one after the other here), then
+    the report unless left out; returns the failures as (data set, step, message)."""
     jobs = min(args.jobs or os.cpu_count() or 1, len(names))
     if jobs > 1 and not args.select:
         failures = run_side_by_side(names, jobs, args.log_level)
         if not args.without_report:
             print("\n=== results_report: docs/results.md from every data set ===", flush=True)
             failures += run_assets(instance, names[0], ["results_report"], args.log_level)
-    else:
-        failures = []
-        for name in names:
-            selection = args.select or (
-                sorted(asset_names - {"results_report"}) if args.without_report else None
-            )
-            count = len(selection) if selection else len(ASSETS)
-            print(f"\n=== {name}: materializing {count} assets ===", flush=True)
-            failures += run_assets(
-                instance, name, selection, args.log_level, tables=not args.select
-            )
-    if args.without_report:  # a data set of a parallel run: the caller sums up, line by line
-        for name, step, message in failures:
-            print(f"FAILED {name} · {step}: {' / '.join(message.splitlines())}")
-        return 1 if failures else 0
+        return failures
+    asset_names = {asset.key.to_user_string() for asset in ASSETS}
+    failures = []
+    for name in names:
+        selection = args.select or (
+            sorted(asset_names - {"results_report"}) if args.without_report else None
+        )
+        count = len(selection) if selection else len(ASSETS)
+        print(f"\n=== {name}: materializing {count} assets ===", flush=True)
+        failures += run_assets(instance, name, selection, args.log_level, tables=not args.select)
+    return failures
+
+
+def print_next_steps() -> None:
+    """The headline model and where to look next (the report, the Dagster UI, MLflow)."""
     try:
         experiment_id = experiment_id_of(default_tracking_uri())
     except Exception:  # noqa: BLE001 - only for the hint below; the run itself is done
@@ -170,6 +186,24 @@ def main(argv: list[str] | None = None) -> int:
         f"  make mlflow-ui: every clustering in MLflow, {mlflow_page} "
         f"(store {default_tracking_uri()}, experiment motion-prototypes)"
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_arguments(argv)
+    try:
+        names = chosen_datasets(args.dataset)
+        check_selection(args.select)
+        instance = ready_instance()
+    except Refused as refusal:
+        print(refusal)
+        return 2
+    register_datasets(instance, names)
+    failures = run_everything(instance, names, args)
+    if args.without_report:  # a data set of a parallel run: the caller sums up, line by line
+        for name, step, message in failures:
+            print(f"FAILED {name} · {step}: {' / '.join(message.splitlines())}")
+        return 1 if failures else 0
+    print_next_steps()
     if failures:
         # last, so that the cause is what a user sees at the end of a long log
         print(f"\n{len(failures)} step(s) failed; the other branches' results are above:")

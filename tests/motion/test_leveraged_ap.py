@@ -148,3 +148,30 @@ def test_the_candidates_grow_to_a_number_per_cluster_up_to_the_cap():
 def test_a_matrix_that_is_not_square_is_refused():
     with pytest.raises(ValueError, match=r"similarity must be \(n >= 2, n\), got shape \(3, 4\)"):
         MatrixColumns(np.zeros((3, 4)))
+
+
+def test_the_plan_of_leveraged_ap_fits_the_budget_and_resolves_the_label_free_modes():
+    """The planning the ap_<model> asset used to hold (issue 38), on its own: the candidate
+    cap from the budget, 'merged' run at the median with a warning, 'silhouette' a number."""
+    from motion.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
+    from motion.memory import GB, dense_bytes
+    from motion.settings import APSettings
+    from motion.similarity import Similarity
+
+    rng = np.random.default_rng(3)
+    points = np.concatenate([rng.normal(c, 0.3, (40, 2)) for c in ((0, 0), (4, 0), (0, 4))])
+    S = -((points[:, None] - points[None]) ** 2).sum(-1)
+    np.fill_diagonal(S, 0.0)
+    similarity = Similarity("toy", S, (), None, ())
+    budget = dense_bytes(120, 1) + 30 * 12 * 120  # the similarity and 30 candidate columns
+    plan = plan_leveraged_ap(similarity, APSettings(preference="merged"), "ap_toy", budget)
+    assert plan.max_candidates == 30 and plan.n_candidates == 30
+    assert plan.preference == "median"
+    assert [level for level, _ in plan.log] == ["warning", "info"]
+    assert "dense AP at n = 120" in plan.why and "at most 30 (the budget)" in plan.log[-1][1]
+    chosen = plan_leveraged_ap(similarity, APSettings(preference="silhouette"), "ap_toy", GB)
+    assert isinstance(chosen.preference, float) and chosen.log[0][1].startswith(
+        "preference 'silhouette' chosen on all 120 segments"
+    )
+    run = run_leveraged_ap(similarity, plan, APSettings())
+    assert run.result.n_clusters == 3 and run.candidates <= 30

@@ -126,10 +126,17 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"preference 'merged': AP's {merged.merged_from} clusters at the median merged to "
             f"{merged.n_clusters} (the highest silhouette, {merged.silhouette:.3f})"
         )
+    return _dense_outcome(result, ap, config, warm, choice, merged)
+
+
+def _dense_outcome(result, ap: APSettings, config: APConfig, warm, choice, merged) -> Outcome:
+    """Dense AP's outcome: its settings and how the preference was chosen (``choice`` the
+    silhouette choice, ``merged`` the merging, where those modes ran), the warm start and
+    the adaptive retry, in params, details and metrics."""
     return Outcome(
         labels=result.labels,
         params={
-            **options,
+            **ap.params(),
             "preference_value": float(result.preference[0]),
             # which rule chose the value: the mode ('median', 'silhouette', ...) or 'given'
             "preference_mode": ap.preference_mode,
@@ -331,19 +338,7 @@ def clustering_asset(
         similarity: Similarity,
         **ap_run,
     ) -> ClusteringRun:
-        # over the memory budget AP switches to leveraged AP (run_ap), a baseline is skipped
-        too_big = None
-        if baseline is not None:
-            too_big = over_budget(f"{name}_{model}", baseline.dense_arrays, len(similarity))
-        reads_features = baseline is not None and baseline.reads_features_only
-        if not similarity.dense and reads_features and similarity.features is not None:
-            too_big = None  # K-means on the feature vectors: no dense matrix
-        elif baseline is not None and not similarity.dense:
-            too_big = (
-                f"{name}_{model} needs every pair of the similarity, and {model}_similarity at "
-                f"n = {len(similarity):,} holds candidate pairs (its config's pairs 'all' makes "
-                "the dense one)"
-            )
+        too_big = _why_skipped(f"{name}_{model}", baseline, similarity)
         inputs = Inputs(similarity, ap_run.get("ap_run"), ap_messages if name == "ap" else None)
         tags = {
             "model": model,
@@ -369,25 +364,13 @@ def clustering_asset(
             start = time.perf_counter()
             outcome = run(context, config, inputs)
             seconds = time.perf_counter() - start
-            notes = ["not converged"] if outcome.converged is False else []
-            if "note" in outcome.details:
-                notes.insert(0, outcome.details.pop("note"))
-            ap = inputs.ap_run
-            if ap is not None and not ap.converged and getattr(config, "n_clusters", 1) == 0:
-                notes.append("K from a non-converged AP")
-                context.log.warning(f"cut at the {ap.n_clusters} clusters of a non-converged AP")
-            params = {
-                **outcome.params,
-                **similarity.settings,
-                "n_segments": len(similarity),
-            }
             return report_clustering(
                 context,
                 mlflow,
                 run_id=run_id,
                 model=model,
                 algorithm=algorithm,
-                params=params,
+                params={**outcome.params, **similarity.settings, "n_segments": len(similarity)},
                 labels=outcome.labels,
                 exemplars=outcome.exemplars,
                 n_iter=outcome.n_iter,
@@ -398,10 +381,42 @@ def clustering_asset(
                 similarity=similarity.matrix,
                 details=outcome.details,
                 extra_metrics=outcome.metrics,
-                note="; ".join(notes),
+                note=_note(context, config, inputs, outcome),
             )
 
     return clustering
+
+
+def _why_skipped(step: str, baseline: Baseline | None, similarity: Similarity) -> str | None:
+    """Why a baseline's ``step`` does not run, in one line (None: it runs; AP always runs,
+    switching to leveraged AP over the budget, see :func:`run_ap`): its dense arrays over the
+    memory budget, or a similarity of candidate pairs it cannot read."""
+    if baseline is None:
+        return None
+    reads_features = baseline.reads_features_only and similarity.features is not None
+    if not similarity.dense:
+        if reads_features:  # K-means on the feature vectors: no dense matrix
+            return None
+        model = similarity.model
+        return (
+            f"{step} needs every pair of the similarity, and {model}_similarity at "
+            f"n = {len(similarity):,} holds candidate pairs (its config's pairs 'all' makes "
+            "the dense one)"
+        )
+    return over_budget(step, baseline.dense_arrays, len(similarity))
+
+
+def _note(context, config, inputs: Inputs, outcome: Outcome) -> str:
+    """The report's note of a clustering: the engine's own note, non-convergence, and a K
+    taken from a non-converged AP (which is also logged)."""
+    notes = ["not converged"] if outcome.converged is False else []
+    if "note" in outcome.details:
+        notes.insert(0, outcome.details.pop("note"))
+    ap = inputs.ap_run
+    if ap is not None and not ap.converged and getattr(config, "n_clusters", 1) == 0:
+        notes.append("K from a non-converged AP")
+        context.log.warning(f"cut at the {ap.n_clusters} clusters of a non-converged AP")
+    return "; ".join(notes)
 
 
 def clustering_assets(

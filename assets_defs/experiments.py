@@ -87,35 +87,8 @@ def experiments_asset(model: MotionModel) -> dg.AssetsDefinition:
         options = ap_options(config, capture, model.id)
         n_runs = config.settings(KMedoidsSettings, capture, model.id).n_runs
         start = time.perf_counter()
-        configured = ExperimentVariant(
-            model.configured_variant(similarity.fit, similarity.compare),
-            similarity.matrix,
-            similarity.features,
-        )
-        variants = [configured]
-        if with_variants:
-            variants += model.variants(
-                segments, similarity, models, capture.defaults, context.log.info
-            )
-        rows = []
-        for number, variant in enumerate(variants, start=1):
-            context.log.info(f"{model.id} {number}/{len(variants)} {variant.name}: AP, baselines")
-            for row in clustering_rows(
-                variant.matrix,
-                truth,
-                features=variant.features,
-                ap_options=options,
-                n_runs=n_runs,
-            ):
-                rows.append(
-                    {
-                        "model": model.id,
-                        "features": variant.name,
-                        "feature_seconds": variant.seconds,
-                        **variant.params,
-                        **row,
-                    }
-                )
+        variants = _variants(context, model, similarity, models, capture, with_variants)
+        rows = _variant_rows(context, model.id, variants, truth, options, n_runs)
         distances = Inputs.from_similarity(similarity.matrix).distances
         restarts = restart_rows(
             distances,
@@ -125,12 +98,7 @@ def experiments_asset(model: MotionModel) -> dg.AssetsDefinition:
             progress=context.log.info,
         )
         notes = [f"{model.id} experiments {sample.note}"] if sample.note else []
-        if warnings:
-            notes.append(
-                f"{len(warnings)} of {n_models} {model.id} models are not fitted as "
-                f"configured: {', '.join(list(warnings)[:10])}"
-                + (" ..." if len(warnings) > 10 else "")
-            )
+        notes += _fit_notes(model.id, warnings, n_models)
         shaped_by = {**similarity.settings, **options, **sample.params}
         varied = sorted({key for variant in variants for key in variant.params})
         return _finish_experiments(
@@ -138,6 +106,52 @@ def experiments_asset(model: MotionModel) -> dg.AssetsDefinition:
         )
 
     return experiments
+
+
+def _variants(context, model: MotionModel, similarity, models, capture, with_variants: bool):
+    """The configured similarity as the first :class:`ExperimentVariant`, then the model's
+    variants (when asked for and the model has them)."""
+    configured = ExperimentVariant(
+        model.configured_variant(similarity.fit, similarity.compare),
+        similarity.matrix,
+        similarity.features,
+    )
+    if not with_variants:
+        return [configured]
+    progress = context.log.info
+    others = model.variants(similarity.segments, similarity, models, capture.defaults, progress)
+    return [configured, *others]
+
+
+def _variant_rows(context, model: str, variants, truth, options: dict, n_runs: int) -> list:
+    """Every algorithm's row on every variant (:func:`motion.experiments.clustering_rows`),
+    with the variant's name, feature seconds and params."""
+    rows = []
+    for number, variant in enumerate(variants, start=1):
+        context.log.info(f"{model} {number}/{len(variants)} {variant.name}: AP, baselines")
+        for row in clustering_rows(
+            variant.matrix, truth, features=variant.features, ap_options=options, n_runs=n_runs
+        ):
+            rows.append(
+                {
+                    "model": model,
+                    "features": variant.name,
+                    "feature_seconds": variant.seconds,
+                    **variant.params,
+                    **row,
+                }
+            )
+    return rows
+
+
+def _fit_notes(model: str, warnings: dict, n_models: int) -> list[str]:
+    """A note naming (the first ten of) the models not fitted as configured, if any."""
+    if not warnings:
+        return []
+    return [
+        f"{len(warnings)} of {n_models} {model} models are not fitted as configured: "
+        f"{', '.join(list(warnings)[:10])}" + (" ..." if len(warnings) > 10 else "")
+    ]
 
 
 def _finish_experiments(

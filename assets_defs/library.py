@@ -194,32 +194,21 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
         spread, novelty threshold) with the settings to treat new recordings the same way;
         written as JSON under the library folder and registered in MLflow as
         ``motion-<dataset>-<model>`` (a new version per run)."""
-        exemplars = _exemplars_of(ap_run, "store")
-        ids = tuple(similarity.segments[int(e)].segment_id for e in exemplars)
-        if generation.exemplars != ids:
-            raise dg.Failure(
-                f"generated_{model} holds the DMPs of other exemplars than ap_{model} "
-                f"({len(generation.exemplars)} vs {len(ids)}; it is older): materialize "
-                f"generated_{model} again, then motion_library_{model}"
-            )
+        exemplars = _checked_exemplars(model, ap_run, similarity, generation)
         fitted = {name.removesuffix("_models"): value for name, value in models.items()}
-        hmms = fitted.get("hmm")
         settings = _library_settings(
             motion_model, capture, similarity, fitted, config, generation.ridge
         )
         dataset = context.partition_key
-        with mlflow.nested_run(
-            context,
-            run_name=f"library · {model}",
-            tags={"model": model, "algorithm": "library", "features": motion_model.features_tag},
-        ) as run_id:
+        tags = {"model": model, "algorithm": "library", "features": motion_model.features_tag}
+        with mlflow.nested_run(context, run_name=f"library · {model}", tags=tags) as run_id:
             library = build_library(
                 dataset,
                 list(similarity.segments),
                 ap_run.labels,
                 exemplars,
                 settings,
-                hmms=hmms,
+                hmms=fitted.get("hmm"),
                 generation_dmps=generation.dmps,
                 # a model whose features are its recognition's representation gives them
                 representations={model: similarity.features}
@@ -232,35 +221,9 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
                     "ap_converged": ap_run.converged,
                 },
             )
-            # written beside its place first, and moved there (atomically) only when the MLflow
-            # record and then the registration succeeded: a failed or killed step leaves the
-            # previous library file as it was, and registers no version
-            path = library_path(dataset, model)
-            staging = path.parent / f".staging-{run_id}"  # the same file system: rename works
-            try:
-                staged = save_library(library, staging / path.name)  # named as in MLflow
-                entries = _entries_table(library)
-                mlflow.log_values(
-                    run_id,
-                    params=_settings_params(settings),
-                    metrics={
-                        "n_clusters": len(library.entries),
-                        "reach_median": float(entries["reach"].median()),
-                    },
-                    artifacts={"entries.csv": entries},
-                )
-                version = None
-                if config.register_model:  # last: a version only for a step that succeeded
-                    version = mlflow.log_library_model(
-                        run_id,
-                        library_file=staged,
-                        registered_model_name=f"motion-{dataset}-{model}",
-                        input_example=frame_table([capture.recordings[0]]),
-                        dagster_run_id=context.run.run_id,
-                    )
-                staged.replace(path)
-            finally:  # nothing of a failed step is left beside the library
-                shutil.rmtree(staging, ignore_errors=True)
+            path, version, entries = _publish(
+                context, mlflow, run_id, library, config.register_model, capture
+            )
         context.add_output_metadata(
             {
                 "library_file": dg.MetadataValue.path(str(path)),
@@ -274,6 +237,57 @@ def motion_library_asset(motion_model: MotionModel) -> dg.AssetsDefinition:
         return library
 
     return motion_library
+
+
+def _checked_exemplars(
+    model: str, ap_run: ClusteringRun, similarity: Similarity, generation: Generation
+) -> np.ndarray:
+    """AP's exemplars (K,), refused when ``generated_<model>`` holds other exemplars' DMPs
+    (it is older than the clustering)."""
+    exemplars = _exemplars_of(ap_run, "store")
+    ids = tuple(similarity.segments[int(e)].segment_id for e in exemplars)
+    if generation.exemplars != ids:
+        raise dg.Failure(
+            f"generated_{model} holds the DMPs of other exemplars than ap_{model} "
+            f"({len(generation.exemplars)} vs {len(ids)}; it is older): materialize "
+            f"generated_{model} again, then motion_library_{model}"
+        )
+    return exemplars
+
+
+def _publish(context, mlflow, run_id: str, library: MotionLibrary, register: bool, capture):
+    """The library file, its MLflow record and (``register``) its registered version: written
+    beside its place first, and moved there (atomically) only when the MLflow record and then
+    the registration succeeded, so that a failed or killed step leaves the previous library
+    file as it was and registers no version. Returns (path, version or None, entries)."""
+    dataset, model = context.partition_key, library.model
+    path = library_path(dataset, model)
+    staging = path.parent / f".staging-{run_id}"  # the same file system: rename works
+    try:
+        staged = save_library(library, staging / path.name)  # named as in MLflow
+        entries = _entries_table(library)
+        mlflow.log_values(
+            run_id,
+            params=_settings_params(library.settings),
+            metrics={
+                "n_clusters": len(library.entries),
+                "reach_median": float(entries["reach"].median()),
+            },
+            artifacts={"entries.csv": entries},
+        )
+        version = None
+        if register:  # last: a version only for a step that succeeded
+            version = mlflow.log_library_model(
+                run_id,
+                library_file=staged,
+                registered_model_name=f"motion-{dataset}-{model}",
+                input_example=frame_table([capture.recordings[0]]),
+                dagster_run_id=context.run.run_id,
+            )
+        staged.replace(path)
+    finally:  # nothing of a failed step is left beside the library
+        shutil.rmtree(staging, ignore_errors=True)
+    return path, version, entries
 
 
 def _library_settings(

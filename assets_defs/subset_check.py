@@ -27,6 +27,22 @@ class _SubsetFields(ResearchFields):
 SubsetConfig = settings_config("SubsetConfig", APSettings, base=_SubsetFields)
 
 
+def trials_table(trials, full_clusters: int) -> pd.DataFrame:
+    """One row per subset trial: its size, its clusters and the full run's, its ARI with the
+    full run's labels, and whether its clusters survived (or only merged) on the full set."""
+    return pd.DataFrame(
+        {
+            "trial": range(len(trials)),
+            "subset_size": [len(t.subset) for t in trials],
+            "subset_clusters": [t.subset_result.n_clusters for t in trials],
+            "full_clusters": full_clusters,
+            "ari_with_full": [t.ari_with_full for t in trials],
+            "survived": [t.survived for t in trials],
+            "nested": [t.nested for t in trials],
+        }
+    )
+
+
 def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
     @dg.asset(
         name=f"subset_then_full_{model}",
@@ -63,17 +79,7 @@ def subset_then_full_asset(model: str) -> dg.AssetsDefinition:
                 seed=config.seed,
                 **options,
             )
-            table = pd.DataFrame(
-                {
-                    "trial": range(len(trials)),
-                    "subset_size": [len(t.subset) for t in trials],
-                    "subset_clusters": [t.subset_result.n_clusters for t in trials],
-                    "full_clusters": ap_run.n_clusters,
-                    "ari_with_full": [t.ari_with_full for t in trials],
-                    "survived": [t.survived for t in trials],
-                    "nested": [t.nested for t in trials],
-                }
-            )
+            table = trials_table(trials, ap_run.n_clusters)
             survived = float(table["survived"].mean())
             mlflow.log_values(
                 run_id,

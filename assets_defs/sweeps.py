@@ -66,51 +66,19 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             )
             seconds = time.perf_counter() - start
             context.log.info(f"swept {len(result.grid)} preferences in {seconds:.1f} s")
-            table, ranges, grid = result.table, result.ranges, result.grid
             fig = plots.sweep_curve(
-                table["preference"].to_numpy(),
-                table["n_clusters"].to_numpy(),
+                result.table["preference"].to_numpy(),
+                result.table["n_clusters"].to_numpy(),
                 f"preference sweep · {model} · {context.partition_key}",
                 marks=[(name, info.preference) for name, info in result.named.items()]
                 + _default_mark(similarity, model),
             )
-            mlflow.log_values(
-                run_id,
-                params={
-                    **options,
-                    **similarity.settings,
-                    **sample.params,
-                    "n_points": config.n_points,
-                    "grid_low": float(grid[0]),
-                    "grid_high": float(grid[-1]),
-                },
-                metrics={
-                    "seconds": seconds,
-                    "n_ranges": len(ranges),
-                    "median_n_clusters": result.median.n_clusters,
-                    "min_n_clusters": result.min.n_clusters,
-                    **(
-                        {
-                            "silhouette_n_clusters": result.silhouette.n_clusters,
-                            "silhouette_preference": result.silhouette.preference,
-                            "silhouette": result.silhouette.silhouette,
-                            "silhouette_stability": result.silhouette.stability,
-                        }
-                        if result.silhouette is not None
-                        else {}
-                    ),
-                },
-                artifacts={"sweep.csv": table, "ranges.csv": ranges, "sweep.png": fig},
-            )
+            params = {**options, **similarity.settings, **sample.params}
+            params["n_points"] = config.n_points
+            _log_sweep(mlflow, run_id, result, fig, seconds, params)
             context.add_output_metadata(
                 {
-                    "stable_ranges": dg.MetadataValue.md(ranges.to_markdown(index=False)),
-                    "median_preference": dg.MetadataValue.json(asdict(result.median)),
-                    "min_preference": dg.MetadataValue.json(asdict(result.min)),
-                    "silhouette_preference": dg.MetadataValue.json(
-                        asdict(result.silhouette) if result.silhouette is not None else None
-                    ),
-                    "seconds": round(seconds, 3),
+                    **_sweep_metadata(result, seconds),
                     **sample.metadata,
                     "mlflow_run_id": run_id,
                     **run_link(mlflow, run_id),
@@ -121,6 +89,47 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         return result
 
     return sweep
+
+
+def _log_sweep(mlflow, run_id: str, result: PreferenceSweep, fig, seconds: float, params: dict):
+    """The sweep's MLflow run: its settings and grid, the counts at the named preferences and
+    the label-free choice, the tables and the curve."""
+    grid = result.grid
+    choice = result.silhouette
+    mlflow.log_values(
+        run_id,
+        params={**params, "grid_low": float(grid[0]), "grid_high": float(grid[-1])},
+        metrics={
+            "seconds": seconds,
+            "n_ranges": len(result.ranges),
+            "median_n_clusters": result.median.n_clusters,
+            "min_n_clusters": result.min.n_clusters,
+            **(
+                {
+                    "silhouette_n_clusters": choice.n_clusters,
+                    "silhouette_preference": choice.preference,
+                    "silhouette": choice.silhouette,
+                    "silhouette_stability": choice.stability,
+                }
+                if choice is not None
+                else {}
+            ),
+        },
+        artifacts={"sweep.csv": result.table, "ranges.csv": result.ranges, "sweep.png": fig},
+    )
+
+
+def _sweep_metadata(result: PreferenceSweep, seconds: float) -> dict:
+    """The sweep asset's metadata: the stable ranges and the named and label-free choices."""
+    return {
+        "stable_ranges": dg.MetadataValue.md(result.ranges.to_markdown(index=False)),
+        "median_preference": dg.MetadataValue.json(asdict(result.median)),
+        "min_preference": dg.MetadataValue.json(asdict(result.min)),
+        "silhouette_preference": dg.MetadataValue.json(
+            asdict(result.silhouette) if result.silhouette is not None else None
+        ),
+        "seconds": round(seconds, 3),
+    }
 
 
 def _default_mark(similarity: Similarity, model: str) -> list[tuple[str, float]]:

@@ -130,29 +130,57 @@ def affinity_propagation(
     retry_adaptive: bool = False,
     threads: int | None = None,
 ) -> APResult:
-    """Cluster n points given their pairwise similarities ``S`` (n, n), larger = more similar.
+    """Cluster n points given their pairwise similarities (Frey & Dueck 2007).
 
-    The diagonal of ``S`` is ignored; ``preference`` (see :func:`resolve_preference`) takes its
-    place. Defaults are those of Frey & Dueck's reference implementation (damping 0.9, 1000
-    iterations at most, stop after 100 unchanged ones).
+    Defaults are those of Frey & Dueck's reference implementation (damping 0.9, 1000 iterations
+    at most, stop after 100 unchanged ones).
 
-    - ``noise_seed``: add tiny seeded noise to S to break exact ties (as scikit-learn always
-      does); off by default, keeping runs exactly reproducible. Costs a copy of S.
-    - ``dtype``: ``np.float64`` or ``np.float32`` (half the memory; S is converted once).
-    - ``adaptive_damping``: when the exemplar sets start cycling (detected in any case and
-      reported as ``oscillation_period``), raise damping by 0.05 (up to 0.99) and go on, as
-      adaptive AP (Wang et al. 2007) does.
-    - ``init_messages``: (R, A) to start from instead of zeros, e.g. a previous run's
-      ``messages`` extended by :func:`extend_messages` (incremental AP).
-    - ``return_messages``: keep the final (R, A) in the result.
-    - ``retry_adaptive``: when the run does not converge (and ``adaptive_damping`` is off), run
-      again from the same start with adaptive damping; the repeat's result is returned if it
-      converged (``retried`` is set either way). Costs at most one more run.
-    - ``threads``: numba threads for the message passing; None: :func:`ap_threads` (one
-      below ``THREADS_MIN_N`` points, where parallel overhead dominates, else every thread
-      numba has: ``NUMBA_NUM_THREADS``, which the pipeline's executor sets to cores per
-      concurrent step).
+    Parameters
+    ----------
+    S : ndarray, shape (n, n)
+        Similarities, larger = more similar (e.g. minus a distance). The diagonal is ignored;
+        ``preference`` takes its place.
+    preference : str, float or ndarray of shape (n,), default "median"
+        Each point's suitability as an exemplar: 'median' or 'min' of the off-diagonal
+        similarities, a number, or one per point (see :func:`resolve_preference`).
+    damping : float, default 0.9
+        ``new = damping * old + (1 - damping) * update``, in [0.5, 1).
+    max_iter : int, default 1000
+        Iterations at most.
+    convergence_iter : int, default 100
+        Stop once the exemplar set has stayed the same for this many iterations.
+    noise_seed : int, optional
+        Add tiny seeded noise to S to break exact ties (as scikit-learn always does); off by
+        default, keeping runs exactly reproducible. Costs a copy of S.
+    dtype : type, default numpy.float64
+        ``np.float64`` or ``np.float32`` (half the memory; S is converted once).
+    adaptive_damping : bool, default False
+        When the exemplar sets start cycling (detected in any case and reported as
+        ``oscillation_period``), raise damping by 0.05 (up to 0.99) and go on, as adaptive AP
+        (Wang et al. 2007) does.
+    init_messages : tuple of ndarray, optional
+        (R, A), each (n, n), to start from instead of zeros, e.g. a previous run's ``messages``
+        extended by :func:`extend_messages` (incremental AP).
+    return_messages : bool, default False
+        Keep the final (R, A) in the result.
+    retry_adaptive : bool, default False
+        When the run does not converge (and ``adaptive_damping`` is off), run again from the
+        same start with adaptive damping; the repeat's result is returned if it converged
+        (``retried`` is set either way). Costs at most one more run.
+    threads : int, optional
+        Numba threads for the message passing; None: :func:`ap_threads` (one below
+        ``THREADS_MIN_N`` points, where parallel overhead dominates, else every thread numba
+        has: ``NUMBA_NUM_THREADS``, which the pipeline's executor sets to cores per concurrent
+        step).
 
+    Returns
+    -------
+    APResult
+        Labels (n,), exemplars (K,), the iterations run, whether it converged (else also an
+        :class:`AffinityPropagationWarning`), the net similarity and the preference used.
+
+    Notes
+    -----
     Memory: R and A, n x n each, beside S itself (not copied when it is already of ``dtype``
     and C-ordered).
     """

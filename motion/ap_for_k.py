@@ -47,11 +47,29 @@ def preference_for_k(
     1. Bisection within the exact preference range (the bounds that give 1 and n clusters), as
        R's ``apclusterK``: geometric in the preference's magnitude when the range is negative.
     2. AP's cluster count is not monotone in the preference, so where bisection jumps over k,
-       ``grid_points`` preferences log-spaced across the last bracket (widened 2x each way),
-       at the given damping and then at damping 0.95.
+       ``grid_points`` preferences log-spaced across the last bracket (widened 2x each way), at
+       the given damping and then at damping 0.95.
     3. Else the closest result with more than k clusters, merged down to k
        (:func:`merge_clusters`).
-    Warns unless bisection or the grid found k.
+
+    Parameters
+    ----------
+    S : ndarray, shape (n, n)
+        The similarity.
+    k : int
+        The number of clusters, 1..n.
+    max_steps : int, default 40
+        Bisection steps at most.
+    grid_points : int, default 16
+        Preferences of the grid of step 2.
+    **ap_options
+        As for :func:`motion.affinity.affinity_propagation`.
+
+    Returns
+    -------
+    ClustersForK
+        The preference, AP's result there and how k was reached ('bisection', 'grid',
+        'merged', 'closest'). Warns unless bisection or the grid found k.
     """
     n = S.shape[0]
     if not 1 <= k <= n:

@@ -168,8 +168,26 @@ def read_recording_csv(
 ) -> Recording:
     """One recording from a CSV file: a header of channel names, one row per frame.
 
-    The ``time_column`` (seconds), when present, gives the frame times; otherwise ``fps`` does.
-    The capture format itself is ``delimiter=","``, ``time_column="t"``; importers pass others.
+    Parameters
+    ----------
+    csv_path : pathlib.Path
+        The file; its stem is the recording id.
+    fps : float or None
+        Frames per second, for a file without a ``time_column``.
+    delimiter : str, default ","
+        The capture format's; importers pass others.
+    time_column : str, default "t"
+        The column of frame times (seconds), when present.
+
+    Returns
+    -------
+    Recording
+        Times (T,) in seconds and values (T, C) in the data's units.
+
+    Raises
+    ------
+    CaptureError
+        Naming the file, the line and what is wrong (quoting at most a bounded excerpt).
     """
     csv_path = Path(csv_path)
     rows = list(csv.reader(io.StringIO(read_text(csv_path), newline=""), delimiter=delimiter))

@@ -29,9 +29,24 @@ from motion.settings import SegmentationSettings, Settings
 
 
 def load_dataset(path: Path) -> Dataset:
-    """Load and validate the data set in folder ``path``.
+    """Load and validate the data set in a folder (the capture format, DESIGN.md).
 
-    Raises :class:`CaptureError` naming the file and place of the first problem found.
+    Parameters
+    ----------
+    path : pathlib.Path
+        The data set's folder: ``recordings/*.csv``, optionally ``labels.csv`` and
+        ``dataset.toml``.
+
+    Returns
+    -------
+    Dataset
+        Its recordings (all with the same channels), labels, frame rate, units and
+        ``[defaults]``, checked against the registered models' settings.
+
+    Raises
+    ------
+    CaptureError
+        Naming the file and the place of the first problem found.
     """
     path = Path(path)
     if not path.is_dir():

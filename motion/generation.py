@@ -61,10 +61,33 @@ def generate(
     dt: float | None = None,
     max_frames: int = MAX_GENERATED_FRAMES,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The DMP rolled out from ``start`` (C,) to ``goal`` (C,) in ``duration`` seconds,
-    sampled every ``dt`` seconds. Defaults: the demonstration's own start, goal, duration and
-    sample interval. Returns times (T,) from 0 and positions (T, C) in the data's units.
-    ValueError, before allocating, for more than ``max_frames`` frames."""
+    """A DMP rolled out towards a new goal.
+
+    Parameters
+    ----------
+    dmp : DMP
+        A DMP fitted for generation (e.g. a library entry's).
+    start, goal : ndarray of shape (C,), optional
+        Start and goal positions in the data's units; default the demonstration's own.
+    duration : float, optional
+        Seconds; default the demonstration's.
+    dt : float, optional
+        Sample interval in seconds; default the demonstration's.
+    max_frames : int, default 1,000,000
+        The most frames a motion may have.
+
+    Returns
+    -------
+    times : ndarray, shape (T,)
+        Seconds from 0.
+    positions : ndarray, shape (T, C)
+        In the data's units.
+
+    Raises
+    ------
+    ValueError
+        Before allocating, for more than ``max_frames`` frames.
+    """
     duration = dmp.duration if duration is None else float(duration)
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be a finite number > 0 seconds, got {duration}")

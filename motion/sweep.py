@@ -158,9 +158,29 @@ def sweep_preferences(
     progress: Callable[[str], None] | None = None,
     **ap_options,
 ) -> PreferenceSweep:
-    """AP on similarity ``S`` (n, n) at ``n_points`` preferences (:func:`preference_grid`),
-    with the ARI against ``truth`` (n,) where given; ``ap_options`` as for
-    :func:`motion.affinity.affinity_propagation`."""
+    """AP over a grid of preferences, with the named and the label-free choices.
+
+    Parameters
+    ----------
+    S : ndarray, shape (n, n)
+        The similarity.
+    n_points : int
+        Preferences in the log-spaced grid (:func:`preference_grid`).
+    truth : ndarray, shape (n,), optional
+        True labels: the ARI of each point of the sweep.
+    progress : callable, optional
+        Called with a message after every tenth of the grid.
+    **ap_options
+        As for :func:`motion.affinity.affinity_propagation`.
+
+    Returns
+    -------
+    PreferenceSweep
+        The table (one row per preference), the stable ranges of the number of clusters, AP at
+        the named preferences ('median', 'min') and the silhouette choice (None when no
+        partition qualifies). A sweep of the same S and options in this process is read back,
+        not run again.
+    """
     grid = preference_grid(S, n_points)
     results = _remembered(
         ("sweep", _digest(S), grid.tobytes(), _options_key(ap_options)),
@@ -309,12 +329,30 @@ def silhouette_choice(table: pd.DataFrame) -> LabelFreeChoice | None:
 def numeric_preference(
     S: np.ndarray, preference: str | float, n_points: int = LABEL_FREE_POINTS, **ap_options
 ) -> tuple[str | float, LabelFreeChoice | None]:
-    """``preference`` as :func:`motion.affinity.affinity_propagation` takes it, and the
-    label-free choice behind it: ``"silhouette"`` becomes the preference of the sweep's
-    highest-silhouette partition (:func:`silhouette_choice`, a sweep of ``n_points`` on ``S``
-    with ``ap_options``; the median when no partition qualifies, e.g. n < 4); anything else
-    is passed through (choice None), but ``"merged"``, which starts from AP at the median
-    (:func:`merged_by_silhouette` does the rest)."""
+    """A preference as :func:`motion.affinity.affinity_propagation` takes it, and the label-free
+    choice behind it.
+
+    Parameters
+    ----------
+    S : ndarray, shape (n, n)
+        The similarity.
+    preference : str or float
+        As :func:`motion.settings.check_preference` gives it.
+    n_points : int, default SWEEP_POINTS
+        Preferences of the sweep behind ``"silhouette"``.
+    **ap_options
+        As for :func:`motion.affinity.affinity_propagation`.
+
+    Returns
+    -------
+    preference : str or float
+        ``"silhouette"`` becomes the preference of the sweep's highest-silhouette partition
+        (:func:`silhouette_choice`; the median when no partition qualifies, e.g. n < 4);
+        ``"merged"`` becomes the median, where AP starts before :func:`merged_by_silhouette`
+        merges; anything else is passed through.
+    choice : LabelFreeChoice or None
+        The silhouette choice, where ``"silhouette"`` made one.
+    """
     if preference == "merged":
         return "median", None
     if preference != "silhouette":

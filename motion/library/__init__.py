@@ -36,7 +36,6 @@ from motion.library.build import (
     library_from_dataset,
     library_settings,
     novelty_thresholds,
-    own_hmm,
     segmentation_for,
 )
 from motion.library.file_format import (
@@ -84,7 +83,6 @@ __all__ = [
     "library_settings",
     "load_library",
     "novelty_thresholds",
-    "own_hmm",
     "recognize",
     "recognize_segment",
     "recordings_from_frames",

@@ -45,17 +45,38 @@ def build_library(
     generation_dmps: Sequence[DMP] | None = None,
     provenance: dict | None = None,
 ) -> MotionLibrary:
-    """The library of a clustering: ``labels`` (n,) cluster per segment, ``exemplars`` (K,)
-    the exemplar's segment index per cluster.
+    """The exemplar library of a clustering.
 
-    ``hmms`` (n,), the segments' HMMs, and ``representations`` {model id: (n, ...)}, what the
-    model's recognition would compute for each segment (e.g. ``dmp``: the clustering weights),
-    are used when given (the pipeline has them) and computed with ``settings`` where needed
-    otherwise; so are ``generation_dmps`` (K,), the exemplars' generation DMPs in cluster order
-    (:func:`motion.generation.exemplar_dmps`, fitted with ``settings.generation_ridge``).
-    ``settings.standardiser`` None: fitted over ``segments``. The spread of each cluster is
-    measured with the library's own distance (recognition's), so the novelty thresholds are in
-    its units.
+    Parameters
+    ----------
+    dataset : str
+        The data set's name (the library's ``dataset``).
+    segments : sequence of Segment, length n
+        The clustered segments.
+    labels : ndarray of int, shape (n,)
+        The cluster of each segment, 0..K-1.
+    exemplars : ndarray of int, shape (K,)
+        The exemplar's segment index per cluster.
+    settings : LibrarySettings
+        How new data is treated; ``settings.standardiser`` None: fitted over ``segments``.
+    hmms : sequence of HMM, length n, optional
+        The segments' HMMs (the pipeline has them); fitted with ``settings`` where needed
+        otherwise.
+    representations : dict of str to sequence of ndarray, optional
+        What the model's recognition would compute for each segment, by model id (e.g. ``dmp``:
+        the clustering weights, each (C * n_basis,)); computed where not given.
+    generation_dmps : sequence of DMP, length K, optional
+        The exemplars' generation DMPs in cluster order
+        (:func:`motion.generation.exemplar_dmps`, fitted with ``settings.generation_ridge``
+        where not given).
+    provenance : dict, optional
+        Where the library came from (data set, Dagster run, ...), kept as it is.
+
+    Returns
+    -------
+    MotionLibrary
+        One entry per cluster. Each cluster's spread is measured with the library's own distance
+        (recognition's), so the novelty thresholds are in its units.
     """
     labels, exemplars = np.asarray(labels), np.asarray(exemplars, dtype=int)
     if len(labels) != len(segments):
@@ -131,9 +152,22 @@ def build_library(
 
 
 def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[float]:
-    """Per cluster ``factor x reach``: reach the largest member distance to the exemplar; for
-    a cluster without other members the median reach of those that have some. When no cluster
-    has two members there is no spread to learn from: infinity (nothing is novel)."""
+    """The novelty threshold of each cluster: ``factor`` x its reach.
+
+    Parameters
+    ----------
+    spreads : sequence of ndarray, length K
+        Per cluster, each member's distance to the exemplar (the exemplar's own 0 among them).
+    factor : float
+        The novelty factor (``motion.settings.NOVELTY_FACTOR`` by default).
+
+    Returns
+    -------
+    list of float, length K
+        ``factor`` x reach, the reach the largest member distance; for a cluster without other
+        members the median reach of those that have some. When no cluster has two members there
+        is no spread to learn from: infinity (nothing is novel).
+    """
     reaches = [float(np.max(s)) if len(s) > 1 else None for s in spreads]
     known = [r for r in reaches if r is not None and r > 0]
     fallback = float(np.median(known)) if known else np.inf
@@ -141,8 +175,18 @@ def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[flo
 
 
 def segmentation_for(dataset: Dataset) -> SegmentationSettings | None:
-    """The data set's segmentation settings (its ``dataset.toml`` defaults), None if it is
-    pre-segmented."""
+    """The segmentation settings of a data set.
+
+    Parameters
+    ----------
+    dataset : Dataset
+        A loaded data set.
+
+    Returns
+    -------
+    SegmentationSettings or None
+        Its ``dataset.toml`` defaults; None when it is pre-segmented.
+    """
     return None if dataset.presegmented else settings_for(dataset)
 
 
@@ -157,12 +201,36 @@ def library_settings(
     given: dict[str, Settings] | None = None,
     **options,
 ) -> LibrarySettings:
-    """The settings of a ``model`` library: the fit settings of every model its distance uses
-    from ``given`` {model id: settings} where there, else the data set's ``defaults``; the DMP
-    features' and HMMs' settings likewise (every library stores exemplar DMPs and HMMs); the
-    standardiser and the models' library transforms fitted over ``segments``; ``options``
-    other :class:`LibrarySettings` fields
-    (``generation_ridge``, ``novelty_factor``)."""
+    """The settings of a ``model`` library, from a data set's defaults and fitted segments.
+
+    Parameters
+    ----------
+    model : str
+        The library's model id (a key of :data:`motion.models.MODEL_BY_ID`).
+    channels : sequence of str, length C
+        The channel names.
+    segmentation : SegmentationSettings or None
+        How new recordings are segmented (None: each recording is one motion).
+    defaults : dict
+        The data set's ``dataset.toml`` ``[defaults]`` table.
+    segments : sequence of Segment
+        The training segments: the standardiser and the models' library transforms are fitted
+        over them.
+    fps : float, optional
+        The training recordings' frame rate (None: they had times).
+    given : dict of str to Settings, optional
+        Fit settings by model id that win over ``defaults`` (the pipeline's, as they shaped the
+        similarity).
+    **options
+        Other :class:`LibrarySettings` fields (``generation_ridge``, ``novelty_factor``).
+
+    Returns
+    -------
+    LibrarySettings
+        The fit settings of every model the library's distance uses, the DMP features' and the
+        HMMs' settings (every library stores exemplar DMPs and HMMs), the standardiser and the
+        transforms.
+    """
     given = dict(given or {})
     chosen = {
         m.id: given.get(m.id) or m.fit_settings.resolve(defaults, m.id)
@@ -196,12 +264,27 @@ def library_from_dataset(
     recording_ids: Sequence[str] | None = None,
     preference: str | float | None = None,
 ) -> MotionLibrary:
-    """Cluster ``dataset`` (only ``recording_ids`` if given) as the pipeline's ``ap_<model>``
-    does with the data set's defaults (every setting of :mod:`motion.settings` from its
-    ``dataset.toml``, else the library's) and build its library.
+    """Cluster a data set as the pipeline's ``ap_<model>`` does and build its library.
 
-    For experiments and robots without Dagster; the pipeline's ``motion_library_<model>``
-    assets build theirs from the stored assets instead (same steps, any config).
+    For experiments and robots without Dagster; the pipeline's ``motion_library_<model>`` assets
+    build theirs from the stored assets instead (same steps, any config).
+
+    Parameters
+    ----------
+    dataset : Dataset
+        A loaded data set (:func:`motion.datasets.load_dataset`); every setting from its
+        ``dataset.toml``, else the library's defaults.
+    model : str, default "dmp"
+        The motion model whose similarity is clustered.
+    recording_ids : sequence of str, optional
+        Only these recordings.
+    preference : str or float, optional
+        AP's preference (a mode such as "median" or a number); default the model's.
+
+    Returns
+    -------
+    MotionLibrary
+        One entry per AP cluster.
     """
     # here, not at the top: the sweep loads scikit-learn, which recognition never needs
     from motion.sweep import merged_by_silhouette, numeric_preference

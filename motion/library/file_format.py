@@ -31,7 +31,25 @@ FORMAT_VERSION = 2  # 2: entries' "representations" by model, "model_settings", 
 
 
 def save_library(library: MotionLibrary, path: Path) -> Path:
-    """Write the library as JSON (see the module docstring); returns the path."""
+    """Write a library file (JSON, see :func:`to_json_dict`), atomically.
+
+    Parameters
+    ----------
+    library : MotionLibrary
+        The library.
+    path : pathlib.Path
+        The file; its folder is created. A reader never sees half a file.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    OSError
+        Naming the file when it cannot be written (nothing half-written is left).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_suffix(path.suffix + ".tmp")
@@ -47,9 +65,24 @@ def save_library(library: MotionLibrary, path: Path) -> Path:
 
 
 def load_library(path: Path) -> MotionLibrary:
-    """Read a library file written by :func:`save_library`; :class:`LibraryError` (one line:
-    the file, the entry, the field) if it is not one, of another format version, or holds a
-    value that would give wrong answers (:func:`check_library`)."""
+    """Read a library file written by :func:`save_library`.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The library file.
+
+    Returns
+    -------
+    MotionLibrary
+        The library, checked (:func:`check_library`).
+
+    Raises
+    ------
+    LibraryError
+        One line naming the file, the entry and the field: not a library, another format
+        version, or a value that would give wrong answers.
+    """
     path = Path(path)
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -98,11 +131,24 @@ def _finite(values, where: str, *, positive: bool = False, non_negative: bool = 
 
 
 def check_library(library: MotionLibrary) -> None:
-    """Refuse a library that would give wrong answers silently: every number finite and in
-    range (features, DMP weights, start and goal, tau > 0, spreads finite, thresholds >= 0, the
-    standardiser's scales > 0, n_basis >= 1), at least one entry, clusters numbered 0..K-1, each
-    exemplar among its members, no segment in two clusters. LibraryError naming the entry and
-    the field (the caller adds the file)."""
+    """Refuse a library that would give wrong answers silently.
+
+    Every number finite and in range (features, DMP weights, start and goal, tau > 0, spreads
+    finite, thresholds >= 0, the standardiser's scales > 0), every array's shape the one the
+    entry's model and settings give, HMM probabilities in [0, 1] with rows summing to 1, at
+    least one entry, clusters numbered 0..K-1, each exemplar among its members, no segment in
+    two clusters.
+
+    Parameters
+    ----------
+    library : MotionLibrary
+        The library to check.
+
+    Raises
+    ------
+    LibraryError
+        Naming the entry and the field (the caller adds the file).
+    """
     s = library.settings
     channels = len(s.channels)
     if channels == 0 or len(set(s.channels)) != channels:
@@ -191,17 +237,28 @@ def _check_hmm(h: HMM, channels: int, where: str) -> None:
 
 
 def to_json_dict(library: MotionLibrary) -> dict:
-    """The file's content. Top level: ``format``, ``format_version``, ``dataset``,
-    ``provenance`` (free-form), ``settings`` {model, channels, segmentation (null =
-    pre-segmented, else threshold/window/min_length/pad), n_basis, feature_ridge,
-    canonical, generation_ridge, hmm {n_states, n_iter, tol, min_covar, seed}, standardiser {mean,
-    scale} (per channel), novelty_factor, fps, model_settings {model id: {setting: value}},
-    fusion {model id: quantiles}, transforms {model id: the model's fitted transform as plain
-    arrays, e.g. rocket: kernels, feature_mean, feature_scale, pca_mean, components}},
-    ``entries`` [{cluster, exemplar, members, label,
-    representations {model id: array}, spread, threshold, dmp {weights (C x n_basis), y0,
-    goal, tau, duration, dt, ridge}, hmm {startprob, transmat, means, variances, ...}}].
-    Units: the data's (DMP), standardised channels (HMM), seconds."""
+    """The library file's content.
+
+    Parameters
+    ----------
+    library : MotionLibrary
+        The library.
+
+    Returns
+    -------
+    dict
+        Top level: ``format``, ``format_version``, ``dataset``, ``provenance`` (free-form),
+        ``settings`` {model, channels, segmentation (null = pre-segmented, else
+        threshold/window/min_length/pad), n_basis, feature_ridge, canonical, generation_ridge,
+        hmm {n_states, n_iter, tol, min_covar, seed}, standardiser {mean, scale} (per channel),
+        novelty_factor, fps, model_settings {model id: {setting: value}}, fusion {model id:
+        quantiles}, transforms {model id: the model's fitted transform as plain arrays, e.g.
+        rocket: kernels, feature_mean, feature_scale, pca_mean, components}}, ``entries``
+        [{cluster, exemplar, members, label, representations {model id: array}, spread,
+        threshold, dmp {weights (C x n_basis), y0, goal, tau, duration, dt, ridge}, hmm
+        {startprob, transmat, means, variances, ...}}]. Units: the data's (DMP), standardised
+        channels (HMM), seconds.
+    """
     s = library.settings
     return {
         "format": FORMAT,
@@ -287,7 +344,24 @@ def _checked_settings(make, value, where: str):
 
 
 def from_json_dict(data: dict) -> MotionLibrary:
-    """The inverse of :func:`to_json_dict`."""
+    """The inverse of :func:`to_json_dict`.
+
+    Parameters
+    ----------
+    data : dict
+        A library file's content (format version 1 or 2).
+
+    Returns
+    -------
+    MotionLibrary
+        The library, not yet checked (:func:`load_library` checks it).
+
+    Raises
+    ------
+    LibraryError
+        A setting the settings classes refuse, naming it; KeyError, TypeError or ValueError for
+        a damaged structure.
+    """
     s = data["settings"]
     channels = tuple(s["channels"])
     settings = LibrarySettings(

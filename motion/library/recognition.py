@@ -42,15 +42,33 @@ def recognize(
     recordings: Sequence[Recording],
     progress: Callable[[int, int], None] | None = None,
 ) -> pd.DataFrame:
-    """One row per segment of ``recordings``, segmented and modelled as the library says;
-    channels named as the library's in another order are reordered. ``progress(done, total)``
-    is called after each segment of a recording (for a progress bar on long inputs).
+    """Recognise every segment of new recordings with a library.
 
-    Columns: ``RECOGNITION_COLUMNS`` (``cluster``/``exemplar`` the nearest exemplar by the
-    library's distance, ``label`` that cluster's label if known, ``novel`` distance >
-    threshold, ``hmm_cluster`` the exemplar HMM under which the segment is most likely), then
-    ``log_likelihood_<k>``: log P(segment | cluster k's exemplar HMM) per frame (nats). A
-    recording in which the segmentation finds no motion gives no row.
+    Parameters
+    ----------
+    library : MotionLibrary
+        The exemplar library.
+    recordings : sequence of Recording
+        New recordings with the library's channels (in any order: they are reordered).
+        Segmented and modelled as the library says.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each segment of a recording (for a progress
+        bar on long inputs).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per segment; columns ``RECOGNITION_COLUMNS``: ``cluster``/``exemplar`` the
+        nearest exemplar by the library's distance, ``label`` that cluster's label if known,
+        ``distance`` (the distance's units), ``threshold``, ``novel`` (distance > threshold),
+        ``hmm_cluster`` the exemplar HMM under which the segment is most likely; then
+        ``log_likelihood_<k>``: log P(segment | cluster k's exemplar HMM) per frame (nats). A
+        recording in which the segmentation finds no motion gives no row.
+
+    Raises
+    ------
+    LibraryError
+        For a recording the library refuses (:func:`check_recording`).
     """
     rows = []
     # One segment's algebra is tiny (a 10 x 10 solve, K small forward passes): BLAS threads
@@ -72,7 +90,20 @@ def recognize(
 
 
 def recognize_segment(library: MotionLibrary, segment: Segment) -> dict:
-    """The row of :func:`recognize` for one segment."""
+    """The row of :func:`recognize` for one segment.
+
+    Parameters
+    ----------
+    library : MotionLibrary
+        The exemplar library.
+    segment : Segment
+        A segment of at least 3 frames, channels in the library's order.
+
+    Returns
+    -------
+    dict
+        The row's values by column (see :func:`recognize`).
+    """
     settings = library.settings
     if segment.n_frames < 3:
         raise LibraryError(
@@ -108,8 +139,25 @@ def recognize_segment(library: MotionLibrary, segment: Segment) -> dict:
 
 
 def in_library_order(library: MotionLibrary, recording: Recording) -> Recording:
-    """``recording`` with its channels in the library's order (the same names in another
-    order are reordered); LibraryError naming the missing and extra channels otherwise."""
+    """A recording with its channels in the library's order.
+
+    Parameters
+    ----------
+    library : MotionLibrary
+        The exemplar library.
+    recording : Recording
+        A recording whose channels are the library's, in any order.
+
+    Returns
+    -------
+    Recording
+        The same recording, channels (and value columns) reordered.
+
+    Raises
+    ------
+    LibraryError
+        Naming the missing and extra channels when the names differ.
+    """
     have, want = tuple(recording.channels), tuple(library.channels)
     if have == want:
         return recording
@@ -125,10 +173,21 @@ def in_library_order(library: MotionLibrary, recording: Recording) -> Recording:
 
 
 def check_recording(library: MotionLibrary, recording: Recording) -> None:
-    """Refuse a recording the library cannot treat (other channels, non-finite values, one
-    frame, values above ``MAX_ABS_VALUE``, as a recording file is refused); one
-    whose channels are the library's in another order must be put in order first
-    (:func:`in_library_order`)."""
+    """Refuse a recording the library cannot treat, as a recording file is refused.
+
+    Parameters
+    ----------
+    library : MotionLibrary
+        The exemplar library.
+    recording : Recording
+        A recording whose channels are in the library's order (:func:`in_library_order`).
+
+    Raises
+    ------
+    LibraryError
+        Other channels, non-finite values, one frame, or values above ``MAX_ABS_VALUE`` in
+        magnitude; the message names the recording and the frame.
+    """
     if tuple(recording.channels) != tuple(library.channels):
         raise LibraryError(
             f"recording {recording.recording_id}: channels {names(recording.channels)} differ "
@@ -152,8 +211,26 @@ def check_recording(library: MotionLibrary, recording: Recording) -> None:
 
 
 def recordings_from_frames(frames: pd.DataFrame, channels: Sequence[str]) -> list[Recording]:
-    """Recordings from a frame table: one row per frame, the library's ``channels`` as columns,
-    ``t`` (seconds) and optionally ``recording_id`` (several recordings in one table)."""
+    """Recordings from a frame table (the served model's input).
+
+    Parameters
+    ----------
+    frames : pandas.DataFrame
+        One row per frame: ``t`` (seconds), the library's ``channels`` as columns and optionally
+        ``recording_id`` (several recordings in one table).
+    channels : sequence of str
+        The library's channels.
+
+    Returns
+    -------
+    list of Recording
+        One per ``recording_id`` (one when the column is absent), in order of appearance.
+
+    Raises
+    ------
+    LibraryError
+        A missing column, a value that is not a number, or times that do not increase.
+    """
     missing = [c for c in ("t", *channels) if c not in frames.columns]
     if missing:
         raise LibraryError(

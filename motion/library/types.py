@@ -146,8 +146,18 @@ class MotionLibrary:
 
 
 def distance_models(model_id: str) -> list[MotionModel]:
-    """The model ``model_id`` and every model its distance uses (a fused model's components),
-    each once."""
+    """The models a library's distance uses.
+
+    Parameters
+    ----------
+    model_id : str
+        The library's model id.
+
+    Returns
+    -------
+    list of MotionModel
+        ``model_id``'s model and every model it uses (a fused model's components), each once.
+    """
     model = MODEL_BY_ID[model_id]
     found = [MODEL_BY_ID[used] for used in model.uses]
     return [*dict.fromkeys([*found, model])]

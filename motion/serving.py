@@ -13,7 +13,6 @@ channel and, for several recordings in one request, ``recording_id``; it returns
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from motion.library import (
     recognize,
     recordings_from_frames,
 )
-from motion.settings import SERVE_MAX_FRAMES
+from motion.settings import SERVE_MAX_FRAMES, limit_from_environment
 
 
 class RequestTooLarge(LibraryError):
@@ -40,16 +39,10 @@ class RequestTimedOut(LibraryError):
 
 def max_frames_setting() -> int:
     """The frame limit of a request: ``MOTION_SERVE_MAX_FRAMES`` or ``SERVE_MAX_FRAMES``."""
-    text = os.environ.get("MOTION_SERVE_MAX_FRAMES", "")
     try:
-        value = int(text) if text.strip() else SERVE_MAX_FRAMES
-    except ValueError:
-        raise LibraryError(
-            f"MOTION_SERVE_MAX_FRAMES={text[:40]!r} is not a whole number of frames"
-        ) from None
-    if value < 1:
-        raise LibraryError(f"MOTION_SERVE_MAX_FRAMES={value} must be at least 1")
-    return value
+        return limit_from_environment("MOTION_SERVE_MAX_FRAMES", SERVE_MAX_FRAMES, "frames")
+    except ValueError as error:
+        raise LibraryError(str(error)) from None
 
 
 class LibraryPredictor:

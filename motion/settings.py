@@ -21,6 +21,7 @@ key in ``[defaults]`` always says which setting it sets.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -93,6 +94,21 @@ GENERATION_RIDGE = 1e-3
 # about 200,000 of NATOPS' 24: the byte limit comes first for wide recordings.
 SERVE_MAX_FRAMES = 500_000
 SERVE_MAX_BYTES = 100 * 2**20
+
+
+def limit_from_environment(name: str, default: int, unit: str) -> int:
+    """The whole number >= 1 in environment variable ``name`` (blank or unset: ``default``);
+    ValueError naming the variable and ``unit`` (e.g. 'frames') otherwise."""
+    text = os.environ.get(name, "")
+    if not text.strip():
+        return default
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"{name}={text[:40]!r} is not a whole number of {unit}") from None
+    if value < 1:
+        raise ValueError(f"{name}={value} must be at least 1")
+    return value
 
 
 # Library defaults that differ by model (every other default is one value for all models):

@@ -19,9 +19,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 
-from motion.settings import SERVE_MAX_BYTES
+from motion.settings import SERVE_MAX_BYTES, limit_from_environment
 
 CONTENT_TYPES = "application/json, text/csv or application/vnd.apache.parquet"
 TIMEOUT_MESSAGE = (
@@ -39,16 +38,10 @@ def request_timeout() -> int:
 
 def max_bytes_setting() -> int:
     """The byte limit of a request body: ``MOTION_SERVE_MAX_BYTES`` or ``SERVE_MAX_BYTES``."""
-    text = os.environ.get("MOTION_SERVE_MAX_BYTES", "")
     try:
-        value = int(text) if text.strip() else SERVE_MAX_BYTES
-    except ValueError:
-        raise SystemExit(
-            f"MOTION_SERVE_MAX_BYTES={text[:40]!r} is not a whole number of bytes"
-        ) from None
-    if value < 1:
-        raise SystemExit(f"MOTION_SERVE_MAX_BYTES={value} must be at least 1")
-    return value
+        return limit_from_environment("MOTION_SERVE_MAX_BYTES", SERVE_MAX_BYTES, "bytes")
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
 
 
 class RequestLimits:

@@ -32,6 +32,7 @@ from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import library_dir
 from resources.stored_values import StoredValues
+from tests.conftest import throwaway_resources
 
 
 @dataclass(frozen=True)
@@ -179,11 +180,7 @@ def toy_baseline_run(tmp_path_factory):
         result = dg.materialize(
             [capture, segments, *assets],
             partition_key="blocks",
-            resources={
-                "mlflow": MLflowTracking(tracking_uri=uri),
-                "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
-                "io_manager": StoredValues(base_dir=str(folder / "storage")),
-            },
+            resources=throwaway_resources(folder),
             instance=instance,
         )
     return result, uri

@@ -149,7 +149,7 @@ class CandidatePairs:
 
     def similarities(self, d: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """The similarities (R, C) of the unscaled distances ``d`` (R, C) of ``rows`` and
-        ``cols``; a distance below 0 (sampling noise: :func:`motion.hmm.scale_distances`)
+        ``cols``; a distance below 0 (sampling noise: :func:`motion.hmm_distance.scale_distances`)
         counts as 0."""
         d = np.maximum(d, 0.0)
         if self.scales is not None:
@@ -288,7 +288,7 @@ def local_scales(
 ) -> np.ndarray:
     """(n,) each segment's distance to its ``neighbour``-th nearest other segment, as found by
     :func:`nearest_by_distance` (see the module docstring). As
-    :func:`motion.hmm.scale_distances`: a scale of 0 (a duplicate) becomes the smallest
+    :func:`motion.hmm_distance.scale_distances`: a scale of 0 (a duplicate) becomes the smallest
     positive one."""
     neighbour = min(neighbour, pairs.n - 1)
     _, distances = nearest_by_distance(pairs, proxy, neighbour, candidates, rounds)

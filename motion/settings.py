@@ -42,7 +42,7 @@ def setting(
 
 
 PREFERENCE_MODES = ("median", "min", "silhouette", "merged")
-HMM_SCALINGS = ("self-tuning", "none")  # see motion.hmm.scale_distances
+HMM_SCALINGS = ("self-tuning", "none")  # see motion.hmm_distance.scale_distances
 CANONICAL_SYSTEMS = ("second-order", "first-order")  # see motion.dmp
 FUSED_NORMALISATIONS = ("median", "rank")  # see motion.models.fused
 
@@ -301,7 +301,7 @@ class HMMSettings(Settings):
 
 @dataclass(frozen=True)
 class HMMDistanceSettings(Settings):
-    """The Monte-Carlo HMM distance (eq. 4); see :func:`motion.hmm.distance_matrix`."""
+    """The Monte-Carlo HMM distance (eq. 4); see :func:`motion.hmm_distance.distance_matrix`."""
 
     n_samples: int = setting(1, "sequences sampled per model", ge=1)
     sample_length: int = setting(0, "frames per sampled sequence; 0 = the segment's", ge=0)

@@ -19,16 +19,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from motion.candidate_pairs import CandidatePairs, RunnerPairs, local_scales, trajectory_proxy
-from motion.hmm import (
-    HMM,
+from motion.hmm import HMM, fit_hmm, log_likelihoods
+from motion.hmm import sample as sample_hmm
+from motion.hmm_distance import (
     SELF_TUNING_NEIGHBOUR,
     HMMPairDistances,
-    fit_hmm,
     hmm_distances,
-    log_likelihoods,
     scale_distances,
 )
-from motion.hmm import sample as sample_hmm
 from motion.models._base import (
     ExperimentVariant,
     MotionModel,
@@ -94,8 +92,8 @@ def hmm_similarity(
     runner: BlockRunner | None = None,
 ) -> Similarities:
     """S: minus the symmetrised Monte-Carlo distance of eq. (4) after ``settings.scaling``
-    (:func:`motion.hmm.scale_distances`); no feature vectors; the unscaled distances beside.
-    ``runner``: where the blocks of the distances' scoring run (default: here)."""
+    (:func:`motion.hmm_distance.scale_distances`); no feature vectors; the unscaled distances
+    beside. ``runner``: where the blocks of the distances' scoring run (default: here)."""
     start = time.perf_counter()
     unscaled = hmm_unscaled_distances(models, segments, settings, progress, runner)
     if progress is not None:

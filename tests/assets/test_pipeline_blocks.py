@@ -469,7 +469,7 @@ def test_hmm_similarity_keeps_the_unscaled_distances_for_the_other_scaling(full_
     gives the matrix the clusterings used."""
     from dataclasses import replace
 
-    from motion.hmm import scale_distances
+    from motion.hmm_distance import scale_distances
     from motion.models import MODEL_BY_ID
     from motion.settings import HMMDistanceSettings
 

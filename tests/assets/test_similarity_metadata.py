@@ -4,7 +4,7 @@
 import numpy as np
 
 from assets_defs.models import negative_distances
-from motion.hmm import scale_distances
+from motion.hmm_distance import scale_distances
 from motion.models import Similarities
 
 

@@ -14,7 +14,8 @@ from motion import candidate_pairs
 from motion.affinity import affinity_propagation
 from motion.candidate_pairs import CandidatePairs, MatrixPairs, local_scales, trajectory_proxy
 from motion.dtw import DTWPairDistances, band_radius, dtw_distance_matrix
-from motion.hmm import HMMPairDistances, fit_hmm, hmm_distances, scale_distances
+from motion.hmm import fit_hmm
+from motion.hmm_distance import HMMPairDistances, hmm_distances, scale_distances
 from motion.leveraged_ap import MatrixColumns, leveraged_ap_on
 from motion.models import MODEL_BY_ID
 from motion.segmentation import SegmentationSettings, segment_dataset
@@ -63,7 +64,7 @@ def test_dtw_pair_distances_are_the_dense_distances_bit_for_bit(blocks_segments)
 
 def test_local_scales_among_every_segment_are_the_self_tuning_scales(blocks_segments, blocks_hmms):
     """With every other segment a proxy neighbour, the scales and so the scaled similarity
-    are those of motion.hmm.scale_distances."""
+    are those of motion.hmm_distance.scale_distances."""
     lengths = [s.n_frames for s in blocks_segments]
     dense = hmm_distances(blocks_hmms, lengths, n_samples=1, seed=0)
     pairs = HMMPairDistances(blocks_hmms, lengths, n_samples=1, seed=0)

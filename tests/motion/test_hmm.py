@@ -9,18 +9,13 @@ from hmmlearn.hmm import GaussianHMM
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from motion.hmm import (
-    Standardiser,
+from motion.hmm import Standardiser, fit_hmm, free_parameters, log_likelihoods, sample, to_hmmlearn
+from motion.hmm_distance import (
     distance_matrix,
     draw_samples,
-    fit_hmm,
-    free_parameters,
     hmm_distances,
     hmm_distances_naive,
-    log_likelihoods,
-    sample,
     score_samples,
-    to_hmmlearn,
 )
 from motion.segmentation import SegmentationSettings, segment_dataset
 
@@ -167,7 +162,7 @@ def _self_tuning_reference(distances, neighbour=7):
 
 
 def test_self_tuning_scaling_is_the_local_scale_formula():
-    from motion.hmm import scale_distances
+    from motion.hmm_distance import scale_distances
 
     rng = np.random.default_rng(5)
     points = np.concatenate([rng.normal(0, 1, (10, 2)), rng.normal(8, 4, (10, 2))])
@@ -186,7 +181,7 @@ def test_self_tuning_scaling_is_the_local_scale_formula():
 @pytest.mark.parametrize("scaling", ["self-tuning", "none"])
 def test_a_negative_distance_estimate_counts_as_zero(scaling):
     from motion.candidate_pairs import CandidatePairs, MatrixPairs
-    from motion.hmm import scale_distances
+    from motion.hmm_distance import scale_distances
 
     rng = np.random.default_rng(2)
     points = rng.normal(0, 1, (12, 2))
@@ -210,7 +205,7 @@ def test_a_negative_distance_estimate_counts_as_zero(scaling):
 
 
 def test_self_tuning_scaling_survives_duplicates_and_tiny_sets():
-    from motion.hmm import scale_distances
+    from motion.hmm_distance import scale_distances
 
     distances = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 2.0], [2.0, 2.0, 0.0]])
     scaled = scale_distances(distances, "self-tuning")  # scales 0 take the smallest positive
@@ -221,7 +216,7 @@ def test_self_tuning_scaling_survives_duplicates_and_tiny_sets():
 @settings(max_examples=25, deadline=None)
 @given(st.integers(min_value=9, max_value=14), st.randoms(use_true_random=False))
 def test_self_tuning_scaling_commutes_with_reordering_the_segments(n, random):
-    from motion.hmm import scale_distances
+    from motion.hmm_distance import scale_distances
 
     rng = np.random.default_rng(random.randint(0, 2**32 - 1))
     points = rng.normal(size=(n, 3))
@@ -240,7 +235,7 @@ def test_distances_scored_in_blocks_by_a_runner_are_the_distances(
     """The blocks a runner gets (motion.parallel) cover every sampled sequence once, in order,
     and give the distances of the one-piece scoring (within rounding of the emission
     products)."""
-    import motion.hmm
+    import motion.hmm_distance
     from motion.parallel import InProcess
 
     segments, models = blocks_models
@@ -254,7 +249,7 @@ def test_distances_scored_in_blocks_by_a_runner_are_the_distances(
             assert shared == (models,)
             return super().run(function, blocks, shared)
 
-    monkeypatch.setattr(motion.hmm, "SEQUENCES_PER_BLOCK", per_block)
+    monkeypatch.setattr(motion.hmm_distance, "SEQUENCES_PER_BLOCK", per_block)
     blocked = hmm_distances(models, lengths, n_samples=2, seed=4, runner=Counting())
     assert sum(sum(sizes) for sizes in seen) == 2 * len(models)  # each sequence once
     assert all(max(sizes) <= per_block for sizes in seen)

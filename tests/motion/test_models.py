@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.distance import cdist
 
-from motion.hmm import hmm_distances, scale_distances
+from motion.hmm_distance import hmm_distances, scale_distances
 from motion.models import (
     MODEL_BY_ID,
     MOTION_MODELS,

@@ -16,7 +16,7 @@ from distributed import Client, LocalCluster
 
 import motion.candidate_pairs
 import motion.dtw
-import motion.hmm
+import motion.hmm_distance
 import resources.distance_workers
 from assets_defs.capture import capture
 from assets_defs.segments import segments
@@ -67,7 +67,7 @@ def scored_blocks(client: Client, task: str = "_scored_block") -> dict[str, int]
 
 
 def test_the_distances_scored_on_the_cluster_are_those_scored_here(cluster, tmp_path, monkeypatch):
-    monkeypatch.setattr(motion.hmm, "SEQUENCES_PER_BLOCK", 4)  # blocks has 24 sequences
+    monkeypatch.setattr(motion.hmm_distance, "SEQUENCES_PER_BLOCK", 4)  # blocks has 24 sequences
     here, _ = similarity_of(tmp_path / "here")
     assert here.success
     address = cluster.scheduler_address
@@ -110,7 +110,7 @@ def test_the_dtw_distances_on_the_cluster_are_those_computed_here_bit_for_bit(
 
 
 def test_the_address_can_come_from_dask_scheduler_address(cluster, tmp_path, monkeypatch):
-    monkeypatch.setattr(motion.hmm, "SEQUENCES_PER_BLOCK", 6)
+    monkeypatch.setattr(motion.hmm_distance, "SEQUENCES_PER_BLOCK", 6)
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)
     result, instance = similarity_of(tmp_path)
     assert result.success

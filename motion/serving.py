@@ -14,6 +14,7 @@ channel and, for several recordings in one request, ``recording_id``; it returns
 from __future__ import annotations
 
 import time
+from contextvars import ContextVar
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,11 @@ from motion.library import (
     recordings_from_frames,
 )
 from motion.settings import SERVE_MAX_FRAMES, limit_from_environment
+
+# When the request being served arrived (time.monotonic()), set by a server that knows it
+# (resources/library_server.py) and read by the predictor's deadline: the server's timeout
+# runs from the request's arrival, not from the end of its parsing. Unset: from predict's start.
+REQUEST_ARRIVED: ContextVar[float | None] = ContextVar("motion_request_arrived", default=None)
 
 
 class RequestTooLarge(LibraryError):

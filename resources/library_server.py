@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 
+from motion.serving import REQUEST_ARRIVED
 from motion.settings import SERVE_MAX_BYTES, limit_from_environment
 
 CONTENT_TYPES = "application/json, text/csv or application/vnd.apache.parquet"
@@ -57,6 +59,9 @@ class RequestLimits:
         if scope["type"] != "http" or scope["path"] != "/invocations":
             await self.app(scope, receive, send)
             return
+        # the model's deadline runs from here (MLflow runs predict in a thread, which gets a
+        # copy of this context)
+        REQUEST_ARRIVED.set(time.monotonic())
         headers = {
             name.decode("latin-1").lower(): value.decode("latin-1")
             for name, value in scope["headers"]

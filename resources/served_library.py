@@ -26,7 +26,7 @@ from mlflow.protos.databricks_pb2 import (
 
 from motion.capture import CaptureError
 from motion.library import LibraryError
-from motion.serving import LibraryPredictor, RequestTimedOut, RequestTooLarge
+from motion.serving import REQUEST_ARRIVED, LibraryPredictor, RequestTimedOut, RequestTooLarge
 from motion.serving import _load_pyfunc as load_predictor
 
 LOADER_MODULE = "served_library"  # the name this file has inside a model folder
@@ -46,7 +46,9 @@ class ServedLibrary:
 
     In a scoring server (MLflow sets ``_MLFLOW_IS_IN_SERVING_ENVIRONMENT``) recognition stops
     at the server's request timeout, so that a request the client gave up on (HTTP 504) does
-    not keep the server busy.
+    not keep the server busy: counted from the request's arrival under ``make serve``
+    (``motion.serving.REQUEST_ARRIVED``), from the start of recognition under plain ``mlflow
+    models serve``.
     """
 
     def __init__(self, predictor: LibraryPredictor):
@@ -55,7 +57,9 @@ class ServedLibrary:
     def predict(self, model_input, params: dict | None = None):
         deadline = None
         if _MLFLOW_IS_IN_SERVING_ENVIRONMENT.get():
-            deadline = time.monotonic() + MLFLOW_SCORING_SERVER_REQUEST_TIMEOUT.get()
+            arrived = REQUEST_ARRIVED.get()  # make serve's wrapper knows; else: from now
+            start = time.monotonic() if arrived is None else arrived
+            deadline = start + MLFLOW_SCORING_SERVER_REQUEST_TIMEOUT.get()
         try:
             return self.predictor.predict(model_input, params, deadline=deadline)
         except RequestTooLarge as error:

@@ -271,3 +271,33 @@ def test_the_server_stops_recognising_at_its_timeout(registered, tmp_path):
         done, total = re.search(r"(\d+) of (\d+) recording", stopped[0]).groups()
         assert int(done) < int(total)
     print(f"server idle {busy:.1f} s after its 504; {stopped[0]}")
+
+
+def test_the_served_models_deadline_runs_from_the_requests_arrival(blocks, monkeypatch):
+    """Under make serve the wrapper records when a request arrived, and the model's deadline
+    runs from then (MLflow parses and checks the payload before the model sees it): a request
+    that arrived a timeout ago stops after its first segment; one that just arrived, or whose
+    arrival is unknown (plain mlflow models serve), is recognised."""
+    import contextvars
+
+    from mlflow.exceptions import MlflowException
+
+    from motion.library import library_from_dataset
+    from motion.serving import REQUEST_ARRIVED, LibraryPredictor
+    from resources.served_library import ServedLibrary
+
+    monkeypatch.setenv("_MLFLOW_IS_IN_SERVING_ENVIRONMENT", "true")
+    monkeypatch.setenv("MLFLOW_SCORING_SERVER_REQUEST_TIMEOUT", "60")
+    served = ServedLibrary(LibraryPredictor(library_from_dataset(blocks, "dmp")))
+    frames = frame_table(blocks.recordings[:3])
+
+    def arrived(seconds_ago):
+        context = contextvars.copy_context()
+        if seconds_ago is not None:
+            context.run(REQUEST_ARRIVED.set, time.monotonic() - seconds_ago)
+        return context
+
+    with pytest.raises(MlflowException, match=r"after 1 segment\(s\), 1 of 3 recording"):
+        arrived(61).run(served.predict, frames)
+    assert len(arrived(0).run(served.predict, frames)) == 3
+    assert len(arrived(None).run(served.predict, frames)) == 3

@@ -26,15 +26,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import timed, write_results  # noqa: E402
 
 from motion.datasets import load_dataset
-from motion.hmm import (
-    HMM,
-    Standardiser,
+from motion.hmm import HMM, Standardiser, fit_hmm, to_hmmlearn
+from motion.hmm_distance import (
     distance_matrix,
     draw_samples,
-    fit_hmm,
     hmm_distances_naive,
     score_samples,
-    to_hmmlearn,
 )
 from motion.importers.uea import import_ts
 

@@ -20,7 +20,10 @@ import csv
 import hashlib
 import io
 import math
+import os
 import re
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -401,33 +404,65 @@ def write_dataset(
 ) -> None:
     """Write recordings (and labels, and a ``dataset.toml`` text) as a capture-format folder.
 
-    Values are written with 6 decimals (micrometres for positions in metres).
+    Values are written with 6 decimals (micrometres for positions in metres). Into a folder
+    that already holds a data set, the new recordings are written beside the old ones and
+    swapped in only when all are written, and an old ``labels.csv`` the new set does not have is
+    removed: a failed write leaves the earlier data set whole, and a shorter set never keeps
+    stale recordings or labels of the earlier one.
     """
     path = Path(path)
-    (path / "recordings").mkdir(parents=True, exist_ok=True)
-    for recording in recordings:
-        with open(path / "recordings" / f"{recording.recording_id}.csv", "w", newline="") as f:
-            writer = csv.writer(f)
-            header = list(recording.channels)
-            if write_times:
-                header = [TIME_COLUMN, *header]
-            writer.writerow(header)
-            for k in range(recording.n_frames):
-                row = [f"{v:.6f}" for v in recording.values[k]]
-                if write_times:
-                    row = [f"{recording.times[k]:.6f}", *row]
-                writer.writerow(row)
+    path.mkdir(parents=True, exist_ok=True)
+    new_recordings = Path(tempfile.mkdtemp(prefix=".recordings.new-", dir=path))
+    try:
+        for recording in recordings:
+            _write_recording_csv(
+                new_recordings / f"{recording.recording_id}.csv", recording, write_times
+            )
+        new_labels = path / ".labels.csv.new"
+        if labels:
+            _write_labels_csv(new_labels, labels)
+    except BaseException:
+        shutil.rmtree(new_recordings, ignore_errors=True)
+        raise
+    old_recordings = path / "recordings"
+    if old_recordings.exists():
+        retired = Path(tempfile.mkdtemp(prefix=".recordings.old-", dir=path))
+        old_recordings.rename(retired / "recordings")
+        new_recordings.rename(old_recordings)
+        shutil.rmtree(retired, ignore_errors=True)
+    else:
+        new_recordings.rename(old_recordings)
     if labels:
-        with_interval = any(label.start is not None for label in labels)
-        with open(path / "labels.csv", "w", newline="") as f:
-            writer = csv.writer(f)
-            if with_interval:
-                writer.writerow(["recording_id", "start", "end", "label"])
-                for label in labels:
-                    writer.writerow([label.recording_id, label.start, label.end, label.label])
-            else:
-                writer.writerow(["recording_id", "label"])
-                for label in labels:
-                    writer.writerow([label.recording_id, label.label])
+        os.replace(new_labels, path / "labels.csv")
+    else:
+        (path / "labels.csv").unlink(missing_ok=True)
     if settings_toml is not None:
         (path / "dataset.toml").write_text(settings_toml)
+
+
+def _write_recording_csv(csv_path: Path, recording: Recording, write_times: bool) -> None:
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.writer(f)
+        header = list(recording.channels)
+        if write_times:
+            header = [TIME_COLUMN, *header]
+        writer.writerow(header)
+        for k in range(recording.n_frames):
+            row = [f"{v:.6f}" for v in recording.values[k]]
+            if write_times:
+                row = [f"{recording.times[k]:.6f}", *row]
+            writer.writerow(row)
+
+
+def _write_labels_csv(csv_path: Path, labels: list[LabelledInterval]) -> None:
+    with_interval = any(label.start is not None for label in labels)
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.writer(f)
+        if with_interval:
+            writer.writerow(["recording_id", "start", "end", "label"])
+            for label in labels:
+                writer.writerow([label.recording_id, label.start, label.end, label.label])
+        else:
+            writer.writerow(["recording_id", "label"])
+            for label in labels:
+                writer.writerow([label.recording_id, label.label])

@@ -19,15 +19,14 @@ from __future__ import annotations
 import argparse
 import math
 import re
-import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
 from bvh import Bvh
 
-from motion.capture import CaptureError, Recording, check_labels, is_number, write_dataset
-from motion.importers import run_import
+from motion.capture import CaptureError, Recording, is_number
+from motion.importers import read_input_bytes, run_import, write_imported
 
 ROTATION = re.compile(r"^[XYZ]rotation$")
 
@@ -35,7 +34,7 @@ ROTATION = re.compile(r"^[XYZ]rotation$")
 def read_bvh(path: Path, *, positions: bool = False) -> Recording:
     """The joint angles (degrees, unwrapped) of one BVH file as a recording."""
     path = Path(path)
-    text = path.read_text(errors="replace")
+    text = read_input_bytes(path).decode(errors="replace")
     lines = text.splitlines()
     if not any(line.strip() for line in lines):
         raise CaptureError(f"{path}: file is empty")
@@ -131,26 +130,12 @@ def import_bvh(
     if not files:
         raise CaptureError("no .bvh files given")
     recordings = [read_bvh(Path(f), positions=positions) for f in files]
-    first = recordings[0]
-    for path, recording in zip(files, recordings, strict=True):
-        if recording.channels != first.channels:
-            raise CaptureError(
-                f"{path}: joints/channels differ from {Path(files[0]).name}; all recordings of "
-                "a data set need the same skeleton"
-            )
-    ids = [r.recording_id for r in recordings]
-    if len(set(ids)) != len(ids):
-        raise CaptureError(f"two files share a name: {sorted(i for i in ids if ids.count(i) > 1)}")
-    if labels is not None:
-        check_labels(Path(labels), set(ids))
     settings = (
         f'description = "imported from {len(files)} BVH file(s): joint angles"\n'
         'source = "python -m motion.importers.bvh_files"\n'
         'units = "deg"\npresegmented = true\n'
     )
-    write_dataset(out, recordings, settings_toml=settings, write_times=True)
-    if labels is not None:
-        shutil.copyfile(labels, Path(out) / "labels.csv")
+    write_imported(out, recordings, settings, sources=list(files), labels=labels)
     return len(recordings)
 
 

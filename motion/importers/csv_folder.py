@@ -16,18 +16,15 @@ half-written data set; errors name the file, the line and the problem.
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
 from motion.capture import (
     CaptureError,
     Recording,
-    check_labels,
     read_recording_csv,
-    write_dataset,
 )
-from motion.importers import run_import
+from motion.importers import run_import, write_imported
 
 LABELS_FILE = "labels.csv"
 
@@ -80,16 +77,14 @@ def import_csv_folder(
     labels_path = Path(labels) if labels else folder / LABELS_FILE
     if labels and not labels_path.exists():
         raise CaptureError(f"{labels_path}: labels file does not exist")
-    if labels_path.exists():
-        check_labels(labels_path, {r.recording_id for r in recordings})
     settings = f'description = "imported from {folder.name}/*.csv"\n'
     settings += f'source = "{folder} (python -m motion.importers.csv_folder)"\n'
     if units:
         settings += f'units = "{units}"\n'
     settings += f"presegmented = {'true' if presegmented else 'false'}\n"
-    write_dataset(out, recordings, settings_toml=settings, write_times=True)
-    if labels_path.exists():
-        shutil.copyfile(labels_path, Path(out) / LABELS_FILE)
+    sources = [folder / f"{r.recording_id}.csv" for r in recordings]
+    labels_found = labels_path if labels_path.exists() else None
+    write_imported(out, recordings, settings, sources=sources, labels=labels_found)
     return len(recordings)
 
 

@@ -30,7 +30,7 @@ import scipy.io
 from scipy.cluster.hierarchy import fcluster, linkage
 
 from motion.capture import CaptureError, LabelledInterval, Recording, write_dataset
-from motion.importers import run_import
+from motion.importers import check_input_file, run_import
 
 CHANNELS = ("x", "y")
 MULTI_MODELS_PREFIX = "Multi_Models_"
@@ -50,6 +50,7 @@ def read_lasa_mat(path: Path) -> list[Recording]:
     Each recording has channels ``x``, ``y`` (mm) and the file's own time stamps (seconds).
     """
     path = Path(path)
+    check_input_file(path)
     try:
         contents = scipy.io.loadmat(path)
     except Exception as error:  # scipy raises ValueError, TypeError, OSError ... on bad files
@@ -111,6 +112,8 @@ def import_lasa(mat_folder: Path, out: Path, multi_models_out: Path | None = Non
     written to ``out``.
     """
     mat_folder = Path(mat_folder)
+    if not mat_folder.is_dir():
+        raise CaptureError(f"{mat_folder}: no such folder (expected the LASA .mat files' folder)")
     files = sorted(mat_folder.glob("*.mat"))
     if not files:
         raise CaptureError(f"{mat_folder}: no .mat files found")

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from motion.capture import CaptureError, LabelledInterval, Recording, is_number, write_dataset
-from motion.importers import run_import
+from motion.importers import read_input_bytes, run_import
 
 NUMBERED_COMMENT = re.compile(r"^#\s*(\d+)\.\s+(.+?)\s*$")
 
@@ -37,7 +37,7 @@ class UEACase:
 def read_ts(path: Path) -> tuple[list[UEACase], list[str]]:
     """The cases of one ``.ts`` file and the channel names found in its comments (may be [])."""
     path = Path(path)
-    lines = path.read_text(errors="replace").splitlines()
+    lines = read_input_bytes(path).decode(errors="replace").splitlines()
     if not any(line.strip() for line in lines):
         raise CaptureError(f"{path}: file is empty")
     header: dict[str, str] = {}

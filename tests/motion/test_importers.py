@@ -1,8 +1,13 @@
 """The UEA .ts importer: the real NATOPS files, and malformed files that get a clear error."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from motion import importers
 from motion.capture import CaptureError
 from motion.datasets import load_dataset
 from motion.importers.uea import import_ts, main, read_ts
@@ -71,3 +76,36 @@ def test_command_line_reports_errors_without_a_traceback(tmp_path, capsys):
     dataset = load_dataset(tmp_path / "out")
     assert dataset.channels == ("p", "q") and dataset.fps == 10
     assert [label.label for label in dataset.labels] == ["a", "b"]
+
+
+IMPORTERS_ON_A_MISSING_INPUT = {
+    "csv_folder": lambda out, missing: [out, missing],
+    "uea": lambda out, missing: [out, missing],
+    "bvh_files": lambda out, missing: [out, missing],
+    "lasa": lambda out, missing: [out, missing],
+    "c3d_files": lambda out, missing: [out, missing],
+    "ros_bags": lambda out, missing: [out, missing, "--topic", "/joint_states"],
+    "lerobot": lambda out, missing: [out, missing],
+}
+
+
+@pytest.mark.parametrize("name", sorted(IMPORTERS_ON_A_MISSING_INPUT))
+def test_every_importer_names_a_missing_input_in_one_line(tmp_path, name):
+    """In a fresh process, as a user runs it: exit 1, one line on stderr naming the input,
+    no traceback, nothing written."""
+    missing, out = tmp_path / "not-there.input", tmp_path / "out"
+    argv = IMPORTERS_ON_A_MISSING_INPUT[name](str(out), str(missing))
+    done = subprocess.run(
+        [sys.executable, "-m", f"motion.importers.{name}", *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.count("\n") == 1 and str(missing) in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr and not out.exists()
+
+
+def test_every_importer_module_is_in_the_missing_input_test():
+    modules = {p.stem for p in Path(importers.__file__).parent.glob("*.py")} - {"__init__"}
+    assert modules == set(IMPORTERS_ON_A_MISSING_INPUT)

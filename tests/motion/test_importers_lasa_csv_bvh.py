@@ -275,5 +275,6 @@ def test_bvh_files_of_different_skeletons_are_refused(tmp_path, capsys):
     (tmp_path / "b.bvh").write_text(BVH.replace("LeftArm", "RightArm"))
     code = bvh_files.main([str(tmp_path / "out"), str(tmp_path / "a.bvh"), str(tmp_path / "b.bvh")])
     assert code == 1
-    assert "b.bvh: joints/channels differ from a.bvh" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "b.bvh: channels" in err and "differ from" in err and "in a.bvh" in err
     assert not (tmp_path / "out").exists()

@@ -382,6 +382,7 @@ def clustering_asset(
                 details=outcome.details,
                 extra_metrics=outcome.metrics,
                 note=_note(context, config, inputs, outcome),
+                with_map=name == "ap",
             )
 
     return clustering

@@ -15,6 +15,7 @@ from motion.models import MODEL_IDS
 from motion.settings import HEADLINE_MODEL
 from motion.sweep import PreferenceSweep
 from reports import plots
+from reports.clustering_runs import ClusteringRun
 from reports.metadata import table_entry
 from reports.results_document import (
     ResultsSection,
@@ -39,20 +40,25 @@ _PER_MODEL = {
     partitions_def=datasets,
     group_name="report",
     ins={
-        f"{kind}__{model}": dg.AssetIn(name.format(model))
-        for model in MODEL_IDS
-        for kind, name in _PER_MODEL.items()
+        **{
+            f"{kind}__{model}": dg.AssetIn(name.format(model))
+            for model in MODEL_IDS
+            for kind, name in _PER_MODEL.items()
+        },
+        "headline_ap": dg.AssetIn(f"ap_{HEADLINE_MODEL}"),
     },
 )
 def results(
     context: dg.AssetExecutionContext,
     mlflow: MLflowTracking,
     capture: Dataset,
+    headline_ap: ClusteringRun,
     **inputs,
 ) -> ResultsSection:
     """This data set's section of docs/results.md: its tables and plots (written by the
     ``results_report`` asset), also logged to the data set's MLflow parent run; every motion
-    model's experiments, preference sweep and subset check."""
+    model's experiments, preference sweep and subset check, and the map of the segments of the
+    headline model's AP clustering."""
     name = context.partition_key
     per_model = {
         kind: {model: inputs[f"{kind}__{model}"] for model in MODEL_IDS} for kind in _PER_MODEL
@@ -91,13 +97,17 @@ def results(
     }
     images = {file_name: plots.png_bytes(fig) for file_name, fig in figures.values()}
     plots.close(*(fig for _, fig in figures.values()))
+    captions = {caption: file_name for caption, (file_name, _) in figures.items()}
+    if getattr(headline_ap, "map_image", None) is not None:  # values stored before maps: none
+        captions[f"map of the segments, AP on {HEADLINE_MODEL}, {name}"] = f"{name}_map.png"
+        images[f"{name}_map.png"] = headline_ap.map_image
     text = section(
         name,
         rows,
         restarts,
         sweeps,
         per_model["subset"],
-        {caption: file_name for caption, (file_name, _) in figures.items()},
+        captions,
         description=capture.description,
         notes=notes,
     )

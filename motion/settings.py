@@ -94,6 +94,11 @@ GENERATION_RIDGE = 1e-3
 # about 200,000 of NATOPS' 24: the byte limit comes first for wide recordings.
 SERVE_MAX_FRAMES = 500_000
 SERVE_MAX_BYTES = 100 * 2**20
+# The segment map of an AP clustering (motion.segment_map): classical MDS of at most this many
+# segments (a seeded sample, exemplars always in it, above it). A picture holds no more points
+# that one can tell apart, and the eigenvectors of 2,000 x 2,000 take well under a second.
+MAP_SEGMENTS = 2000
+MAP_SEED = 0
 
 
 def limit_from_environment(name: str, default: int, unit: str) -> int:

@@ -12,6 +12,7 @@ import pandas as pd
 
 from motion.evaluation import confusion_table, scores
 from motion.models import MODEL_BY_ID
+from motion.segment_map import segment_map
 from motion.segmentation import Segmentation, true_labels
 from reports import plots
 from reports.metadata import plot_entries, run_link
@@ -40,6 +41,7 @@ class ClusteringRun:
     scores: dict = field(default_factory=dict)
     mlflow_run_id: str | None = None
     details: dict = field(default_factory=dict)
+    map_image: bytes | None = None  # the segment map's PNG (AP clusterings of dense similarities)
 
     @property
     def n_clusters(self) -> int:
@@ -83,12 +85,14 @@ def report_clustering(
     details: dict | None = None,
     extra_metrics: dict | None = None,
     note: str = "",
+    with_map: bool = False,
 ) -> ClusteringRun:
     """Score, plot and log one clustering to the open MLflow run ``run_id`` (see
     :meth:`MLflowTracking.nested_run`); attach the Dagster metadata; return its value.
 
     ``note`` is what a reader of any table must know about the result (e.g. "not
-    converged"): an MLflow tag, a metadata entry and ``details["note"]``.
+    converged"): an MLflow tag, a metadata entry and ``details["note"]``. ``with_map`` adds the
+    segment map (motion.segment_map) to the plots, where the similarity is a dense matrix.
     """
     dataset = context.partition_key
     truth = true_labels(segments)
@@ -100,6 +104,11 @@ def report_clustering(
     artifacts, images, confusion = _artifacts(
         segments, labels, exemplars, truth if run_scores else None, channels, similarity, title
     )
+    if with_map and isinstance(similarity, np.ndarray) and valid.all():
+        table, images["segment_map.png"] = _segment_map(
+            segments, labels, exemplars, similarity, title
+        )
+        artifacts["segment_map.csv"] = table
     # ari first: MLflow's compare view plots the first metric the runs share
     metrics = {
         **run_scores,
@@ -122,6 +131,7 @@ def report_clustering(
     for image, name, alt in (
         ("clusters.png", "clusters_plot", "segments per cluster"),
         ("confusion.png", "confusion_plot", "confusion matrix"),
+        ("segment_map.png", "segment_map", "map of the segments"),
     ):
         if image in images:
             metadata.update(plot_entries(mlflow, run_id, name, image, images[image], alt))
@@ -141,7 +151,37 @@ def report_clustering(
         scores=run_scores,
         mlflow_run_id=run_id,
         details={**(details or {}), "note": note},
+        map_image=images.get("segment_map.png"),
     )
+
+
+def _segment_map(segments, labels, exemplars, similarity, title) -> tuple[pd.DataFrame, bytes]:
+    """The segment map's table (segment_id, x, y, cluster, is_exemplar) and PNG."""
+    found = segment_map(similarity, exemplars)
+    shown = found.indices
+    is_exemplar = np.zeros(len(segments), dtype=bool)
+    if exemplars is not None:
+        is_exemplar[np.asarray(exemplars, dtype=int)] = True
+    classes = [segments[int(i)].label for i in shown]
+    has_classes = all(label is not None for label in classes)
+    if found.sampled:
+        title += f" · {len(shown):,} of {found.n_segments:,} segments"
+    title += f" · axes hold {found.explained:.0%} of the spread"
+    fig = plots.segment_map(
+        found.coords, labels[shown], is_exemplar[shown], classes if has_classes else None, title
+    )
+    image = plots.png_bytes(fig)
+    plots.close(fig)
+    table = pd.DataFrame(
+        {
+            "segment_id": [segments[int(i)].segment_id for i in shown],
+            "x": found.coords[:, 0],
+            "y": found.coords[:, 1],
+            "cluster": labels[shown],
+            "is_exemplar": is_exemplar[shown],
+        }
+    )
+    return table, image
 
 
 def report_skipped(

@@ -327,3 +327,67 @@ def regenerated_overlays(segments, labels: np.ndarray, exemplars, regenerate, ch
     )
     fig.tight_layout()
     return fig
+
+
+MAP_MARKERS = "o^sDvP*Xh<>p"  # one shape per true class (cycling beyond 12 classes)
+
+
+def segment_map(
+    coords: np.ndarray, clusters: np.ndarray, is_exemplar: np.ndarray, classes, title: str
+):
+    """The segments as points in two dimensions (motion.segment_map): coloured by cluster,
+    exemplars as large black-edged markers, and, where the data set has labels, one marker
+    shape per true class (``classes`` (m,) strings, or None)."""
+    fig, ax = plt.subplots(figsize=(5.6, 4.6))
+    palette = plt.get_cmap("tab20")
+    colours = [palette(int(k) % 20) for k in clusters]
+    shapes = (
+        {name: MAP_MARKERS[k % len(MAP_MARKERS)] for k, name in enumerate(sorted(set(classes)))}
+        if classes is not None
+        else {}
+    )
+    groups = sorted(shapes) if shapes else [None]
+    for name in groups:
+        rows = np.ones(len(coords), bool) if name is None else np.asarray(classes) == name
+        marker = shapes.get(name, "o")
+        plain = rows & ~is_exemplar
+        ax.scatter(
+            coords[plain, 0],
+            coords[plain, 1],
+            s=14,
+            marker=marker,
+            linewidths=0,
+            c=[colours[i] for i in np.flatnonzero(plain)],
+            alpha=0.8,
+            label=name if name is not None else None,
+        )
+        chosen = rows & is_exemplar
+        ax.scatter(
+            coords[chosen, 0],
+            coords[chosen, 1],
+            s=90,
+            marker=marker,
+            linewidths=1.2,
+            edgecolors="black",
+            c=[colours[i] for i in np.flatnonzero(chosen)],
+            zorder=3,
+        )
+    if shapes:
+        handles = [
+            plt.Line2D([], [], ls="", marker=shapes[name], color="0.4", label=name)
+            for name in groups[:MAX_CLUSTERS_SHOWN]
+        ]
+        ax.legend(
+            handles=handles,
+            title="true class",
+            fontsize=7,
+            title_fontsize=7,
+            loc="best",
+            framealpha=0.8,
+        )
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_xlabel("map axis 1 (classical MDS of the similarity)", fontsize=8)
+    ax.set_ylabel("map axis 2", fontsize=8)
+    ax.set_title(title + " · colour: cluster, black edge: exemplar", fontsize=9)
+    return fig

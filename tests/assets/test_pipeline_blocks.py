@@ -175,7 +175,11 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
         "confusion.png",
         "similarity_by_cluster.png",
         "clusters.png",
+        "segment_map.png",
+        "segment_map.csv",
     } <= artifacts
+    kmeans_artifacts = {a.path for a in client.list_artifacts(kmeans["run_id"])}
+    assert "clusters.png" in kmeans_artifacts and "segment_map.png" not in kmeans_artifacts
     assert {a.path for a in client.list_artifacts(parent_id)} >= {
         "evaluation_dmp.csv",
         "evaluation_dmp.md",
@@ -197,6 +201,10 @@ def test_asset_metadata_is_attached(full_run):
     assert len(plot) < 1000 and f"path=clusters.png&run_uuid={run_id}" in plot
     assert metadata["clusters_plot_embedded"].value.startswith(
         "![segments per cluster](data:image/png"
+    )
+    assert f"path=segment_map.png&run_uuid={run_id}" in metadata["segment_map"].value
+    assert metadata["segment_map_embedded"].value.startswith(
+        "![map of the segments](data:image/png"
     )
     assert metadata["mlflow_run"].value.endswith(f"/#/runs/{run_id}")
     evaluation = next(iter(full_run.asset_materializations_for_node("evaluation_dmp"))).metadata
@@ -348,6 +356,10 @@ def test_results_report_is_written_and_logged(full_run, store):
     )
     assert experiment_tags["headline_model"] == HEADLINE_MODEL
     assert (report.parent / "results" / "blocks_sweeps.png").stat().st_size > 1000
+    # the map of the headline model's AP clustering, as its asset logged it
+    headline_map = report.parent / "results" / "blocks_map.png"
+    assert headline_map.read_bytes() == full_run.output_for_node(f"ap_{HEADLINE_MODEL}").map_image
+    assert "(results/blocks_map.png)" in text
     section = full_run.output_for_node("results")
     assert section.text and section.text in text
     assert full_run.output_for_node("results_report") == text  # the report is its value

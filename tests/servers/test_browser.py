@@ -252,7 +252,8 @@ def test_the_asset_page_shows_its_plot_and_every_data_set(stack, launched_run, b
         return widths if widths and min(widths) > 0 else None
 
     widths = wait_until(all_loaded, 60, "the plots to load from MLflow", 0.5)
-    assert len(widths) >= 2  # the clusters and the confusion matrix
+    assert len(widths) >= 3  # the clusters, the confusion matrix and the map of the segments
+    page.get_by_text("segment_map", exact=True).first.wait_for(timeout=UI_DEADLINE_MS)
     page.screenshot(path=str(ARTIFACTS / "dagster-asset-plot.png"), full_page=True)
     page.goto(f"{stack['dagster']}/assets/results_report", wait_until="load")
     page.get_by_text("data_sets_side_by_side", exact=True).first.wait_for(timeout=UI_DEADLINE_MS)

@@ -39,7 +39,7 @@ def make_targets() -> set[str]:
 
 
 def modules_shown() -> set[str]:
-    return shown(r"python -m ([a-z_][a-z_.]*[a-z_])")
+    return shown(r"python -m ([a-z_][a-z0-9_.]*[a-z0-9_])")
 
 
 def scripts_shown() -> set[str]:

@@ -292,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Import one topic of ROS bags (ROS 1 and 2).")
     parser.add_argument("out", type=Path, help="data-set folder to write, e.g. data/robot")
     parser.add_argument("bags", type=Path, nargs="+", help="rosbag2 folders or ROS 1 .bag files")
-    parser.add_argument("--topic", required=True, help="e.g. /joint_states or /ee_pose")
+    parser.add_argument("--topic", help="the topic to read (needed), e.g. /joint_states")
     parser.add_argument("--labels", type=Path, help="labels CSV: recording_id,label")
     parser.add_argument("--velocities", action="store_true", help="JointState velocities too")
     parser.add_argument("--cut-topic", help="cut a bag into recordings at this topic's messages")
@@ -303,6 +303,8 @@ def main(argv: list[str] | None = None) -> int:
         help=f"seconds a channel may be missing, interpolated (default {ROS_MAX_GAP_SECONDS})",
     )
     args = parser.parse_args(argv)
+    if not args.topic:
+        parser.error("--topic is needed: the topic to read, e.g. --topic /joint_states")
     return run_import(
         lambda: import_ros_bags(
             args.bags,

@@ -34,7 +34,7 @@ from motion.settings import (
     APSettings,
 )
 from motion.similarity import Similarity
-from motion.sweep import merged_by_silhouette, numeric_preference
+from motion.sweep import merged_by_silhouette, preference_for_size
 from reports.clustering_runs import (
     ClusteringRun,
     features_tag,
@@ -95,7 +95,12 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"all {len(ids)} segments are alike (every distance is {-alike:g}): one group at "
             f"any preference up to {alike:g}"
         )
-    value, choice = numeric_preference(S, ap.preference, **ap.options())
+    sized = preference_for_size(
+        len(S), lambda idx: S if idx is None else S[np.ix_(idx, idx)], ap.preference, **ap.options()
+    )
+    value, choice = sized.value, sized.choice
+    if sized.sample is not None:
+        context.log.info(sized.describe(ap.preference))
     if choice is not None:
         context.log.info(
             f"preference 'silhouette': {choice.preference:.4g} ({choice.n_clusters} clusters, "
@@ -126,13 +131,16 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"preference 'merged': AP's {merged.merged_from} clusters at the median merged to "
             f"{merged.n_clusters} (the highest silhouette, {merged.silhouette:.3f})"
         )
-    return _dense_outcome(result, ap, config, warm, choice, merged)
+    return _dense_outcome(result, ap, config, warm, choice, merged, sized.scale)
 
 
-def _dense_outcome(result, ap: APSettings, config: APConfig, warm, choice, merged) -> Outcome:
+def _dense_outcome(
+    result, ap: APSettings, config: APConfig, warm, choice, merged, scale: float = 1.0
+) -> Outcome:
     """Dense AP's outcome: its settings and how the preference was chosen (``choice`` the
-    silhouette choice, ``merged`` the merging, where those modes ran), the warm start and
-    the adaptive retry, in params, details and metrics."""
+    silhouette choice, ``merged`` the merging, where those modes ran; ``scale`` the size
+    factor of a preference chosen on a sample), the warm start and the adaptive retry, in
+    params, details and metrics."""
     return Outcome(
         labels=result.labels,
         params={
@@ -140,6 +148,8 @@ def _dense_outcome(result, ap: APSettings, config: APConfig, warm, choice, merge
             "preference_value": float(result.preference[0]),
             # which rule chose the value: the mode ('median', 'silhouette', ...) or 'given'
             "preference_mode": ap.preference_mode,
+            # n / the sample the label-free rule saw above PREFERENCE_SAMPLE segments, else 1
+            "preference_scale": round(scale, 6),
             "warm_start": bool(warm),
             "incremental": config.incremental,
             "retried_adaptive": result.retried,

@@ -55,6 +55,8 @@ pad = 3
 
 [defaults.dmp]
 n_basis = 10
+"""
+DMP_PREFERENCE_LINES = f"""\
 # inside the stable 4-cluster range of preference_sweep_dmp (LR, LRt, RL, RLt)
 preference = "{DEFAULT_PREFERENCE:g}"
 """
@@ -158,13 +160,15 @@ def write_blocks(path: Path, seed: int = SEED, copies: int = 1) -> int:
         recordings, labels = generate(seed)
     else:
         recordings, labels = generate_copies(copies, seed)
-    settings = DATASET_TOML
+    settings = DATASET_TOML + DMP_PREFERENCE_LINES
     if seed != SEED or copies != 1:
         how = f"--seed {seed}" + (f" --copies {copies}" if copies != 1 else "")
         settings = settings.replace(
             f"(seed {SEED}); python -m motion.blocks data/blocks",
             f"(seed {seed}); python -m motion.blocks {how}",
         )
+    if copies != 1:  # a number chosen at 24 segments; the copies take dmp's size-free rule
+        settings = settings.replace(DMP_PREFERENCE_LINES, "")
     write_dataset(Path(path), recordings, labels, settings)
     return len(recordings)
 

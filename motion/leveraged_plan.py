@@ -35,11 +35,10 @@ from motion.settings import (
     LEVERAGED_PER_CLUSTER,
     LEVERAGED_ROUNDS,
     LEVERAGED_SEED,
-    RESEARCH_SAMPLE,
-    RESEARCH_SEED,
+    PREFERENCE_SAMPLE,
     APSettings,
 )
-from motion.similarity import Similarity, research_sample
+from motion.similarity import Similarity
 
 
 @dataclass(frozen=True)
@@ -67,32 +66,18 @@ def plan_leveraged_ap(
     """The plan of leveraged AP for ``step`` (e.g. ``ap_dmp``) on ``similarity`` with the AP
     settings ``ap``, within ``budget`` bytes (default :func:`motion.memory.memory_budget`).
 
-    ``preference: silhouette`` is chosen on the research sample (RESEARCH_SAMPLE segments,
-    seeded); ``merged`` merges clusters on every pair's similarity, which leveraged AP does
-    not hold, so it runs at the median, unmerged, and says so.
+    A label-free preference is chosen as :func:`motion.sweep.preference_for_size` chooses it
+    (above PREFERENCE_SAMPLE segments on a seeded sample, scaled by n / PREFERENCE_SAMPLE);
+    ``merged`` merges clusters on every pair's similarity, which leveraged AP does not hold,
+    so it runs at the median, unmerged, and says so.
     :class:`motion.memory.MemoryBudgetError` when not even two candidates fit.
     """
-    from motion.sweep import numeric_preference  # the sweep loads scikit-learn
+    from motion.sweep import preference_for_size  # the sweep loads scikit-learn
 
     n = len(similarity)
     cap = leveraged_candidates_cap(step, n, budget, dense_beside=similarity.dense)
     log = []
     preference = ap.preference
-    if preference == "silhouette":
-        sample = research_sample(n, RESEARCH_SAMPLE, RESEARCH_SEED)
-        if similarity.dense:
-            S = similarity.matrix
-            sampled = S if sample is None else S[np.ix_(sample, sample)]
-        else:
-            sampled = similarity.subset(np.arange(n) if sample is None else sample).matrix
-        preference, choice = numeric_preference(np.asarray(sampled, dtype=float), preference)
-        chosen = "none qualifies, the median" if choice is None else f"{choice.preference:.4g}"
-        where = (
-            f"all {n} segments"
-            if sample is None
-            else f"a seeded sample of {RESEARCH_SAMPLE} of {n} segments"
-        )
-        log.append(("info", f"preference 'silhouette' chosen on {where}: {chosen}"))
     if preference == "merged":
         preference = "median"
         text = (
@@ -100,6 +85,28 @@ def plan_leveraged_ap(
             "AP does not hold: AP at the median, unmerged"
         )
         log.append(("warning", text))
+    if isinstance(preference, str) and (preference == "silhouette" or n > PREFERENCE_SAMPLE):
+
+        def block(indices):
+            chosen = np.arange(n) if indices is None else indices
+            if similarity.dense:
+                S = similarity.matrix
+                return S if indices is None else S[np.ix_(indices, indices)]
+            return similarity.subset(chosen).matrix
+
+        mode = preference
+        sized = preference_for_size(n, block, mode)
+        preference = "median" if isinstance(sized.value, str) else sized.value
+        if sized.sample is not None:
+            log.append(("info", sized.describe(mode)))
+        elif sized.choice is not None:
+            log.append(
+                (
+                    "info",
+                    f"preference 'silhouette' chosen on all {n} segments: "
+                    f"{sized.choice.preference:.4g}",
+                )
+            )
     if similarity.dense:
         dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
         budget_text = size_text(memory_budget() if budget is None else budget)

@@ -66,6 +66,16 @@ RESAMPLING_FRACTION = 0.8
 # their results; the main clusterings always see every segment.
 RESEARCH_SAMPLE = 500
 RESEARCH_SEED = 0
+# A label-free preference (median, min, silhouette) that does not grow the number of groups
+# with the number of segments (motion.sweep.preference_for_size): above PREFERENCE_SAMPLE
+# segments the model's own rule chooses it on a seeded sample of that many, and the value is
+# scaled by n / PREFERENCE_SAMPLE. AP's net similarity gains, from splitting a group, about as
+# much per member as the split improves, while an exemplar costs the preference once: at a
+# fixed preference the count of groups grows with n (blocks x 100, 4 types: 19 groups at the
+# median), scaled with n it keeps the sample's balance (benchmarks/results/
+# size_invariant_preference.md). Every shared data set (at most 360 segments) lies below it.
+PREFERENCE_SAMPLE = 500
+PREFERENCE_SEED = 0
 # Leveraged AP, which ap_<model> runs instead of dense AP when dense AP's n x n arrays exceed
 # the memory budget (motion.memory): the first round's candidate exemplars, then at least this
 # many per cluster found (the rule measured in benchmarks/results/ap_leveraged.md: about 25

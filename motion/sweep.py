@@ -31,7 +31,14 @@ from motion.affinity import (
 )
 from motion.ap_for_k import merging_levels
 from motion.evaluation import scores
-from motion.settings import RESAMPLING_FRACTION, RESAMPLING_TRIALS, SWEEP_POINTS
+from motion.settings import (
+    PREFERENCE_SAMPLE,
+    PREFERENCE_SEED,
+    RESAMPLING_FRACTION,
+    RESAMPLING_TRIALS,
+    SWEEP_POINTS,
+)
+from motion.similarity import research_sample
 
 # the silhouette choice considers partitions with 2 .. n * this many clusters: one cluster has
 # no silhouette, and near n clusters it rewards singletons
@@ -359,6 +366,84 @@ def numeric_preference(
         return preference, None
     choice = sweep_preferences(S, n_points, **ap_options).silhouette
     return ("median", None) if choice is None else (choice.preference, choice)
+
+
+@dataclass(frozen=True)
+class SizedPreference:
+    """A preference for all ``n`` segments (:func:`preference_for_size`): ``value`` what AP
+    takes (a mode as text, or a number); ``choice`` the silhouette choice behind it, if one;
+    ``sample`` the segments the rule saw (None: all) and ``scale`` the factor n / len(sample)
+    its value was multiplied by (1.0 with no sample)."""
+
+    value: str | float
+    choice: LabelFreeChoice | None
+    sample: np.ndarray | None
+    scale: float
+
+    def describe(self, mode: str) -> str:
+        """One line for the log, e.g. "preference 'median' chosen on a seeded sample of 500 of
+        9,600 segments (-1.2) and scaled by 19.2: -23.04"."""
+        if self.sample is None:
+            return f"preference {mode!r} chosen on all segments"
+        return (
+            f"preference {mode!r} chosen on a seeded sample of {len(self.sample):,} of "
+            f"{int(round(len(self.sample) * self.scale)):,} segments "
+            f"({float(self.value) / self.scale:.4g}) and scaled by n/m = {self.scale:.4g}: "
+            f"{float(self.value):.4g}"
+        )
+
+
+def preference_for_size(
+    n: int,
+    block: Callable[[np.ndarray], np.ndarray],
+    preference: str | float,
+    sample_size: int = PREFERENCE_SAMPLE,
+    seed: int = PREFERENCE_SEED,
+    **ap_options,
+) -> SizedPreference:
+    """A label-free preference that gives the same groups at any number of segments.
+
+    Parameters
+    ----------
+    n : int
+        The number of segments AP clusters.
+    block : callable
+        ``block(indices)`` -> the similarity (m, m) among the segments ``indices`` (sorted;
+        None: all n, without a copy).
+    preference : str or float
+        As :func:`motion.settings.check_preference` gives it. A number is the user's own and
+        is used as it is.
+    sample_size, seed : int
+        At most ``n <= sample_size`` the rule sees every segment and nothing changes
+        (:func:`numeric_preference`); above, it sees a seeded sample of ``sample_size``.
+    **ap_options
+        As for :func:`motion.affinity.affinity_propagation` (the silhouette sweep's AP).
+
+    Returns
+    -------
+    SizedPreference
+        Above ``sample_size`` segments the mode's value on the sample (``median``, ``min``:
+        of the sample's similarities; ``silhouette``: the sample's sweep; ``merged``: the
+        median, merged later on all) times n / sample_size: AP's gain from a split grows with
+        the members it improves, its cost per exemplar is the preference, so scaling the
+        preference with n keeps the number of groups the sample has.
+    """
+    if not isinstance(preference, str):
+        return SizedPreference(preference, None, None, 1.0)
+    if n <= sample_size:
+        if preference != "silhouette":  # 'median', 'min' as they are; 'merged' starts there
+            return SizedPreference(
+                "median" if preference == "merged" else preference, None, None, 1.0
+            )
+        value, choice = numeric_preference(block(None), preference, **ap_options)
+        return SizedPreference(value, choice, None, 1.0)
+    sample = research_sample(n, sample_size, seed)
+    S = np.asarray(block(sample), dtype=float)
+    value, choice = numeric_preference(S, preference, **ap_options)
+    if isinstance(value, str):  # median or min of the sample's similarities
+        value = float(resolve_preference(S, value)[0])
+    scale = n / len(sample)
+    return SizedPreference(float(value) * scale, choice, sample, scale)
 
 
 @dataclass(frozen=True)

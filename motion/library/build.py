@@ -287,7 +287,7 @@ def library_from_dataset(
         One entry per AP cluster.
     """
     # here, not at the top: the sweep loads scikit-learn, which recognition never needs
-    from motion.sweep import merged_by_silhouette, numeric_preference
+    from motion.sweep import merged_by_silhouette, preference_for_size
 
     if recording_ids is not None:
         keep = set(recording_ids)
@@ -302,7 +302,9 @@ def library_from_dataset(
     )
     S = fitted[model][1].matrix
     ap = APSettings.resolve(dataset.defaults, model, preference=preference)
-    value, _ = numeric_preference(S, ap.preference, **ap.options())
+    value = preference_for_size(
+        len(S), lambda idx: S if idx is None else S[np.ix_(idx, idx)], ap.preference, **ap.options()
+    ).value
     result = affinity_propagation(S, **{**ap.params(), "preference": value})
     if ap.preference == "merged":
         result = merged_by_silhouette(S, result).result

@@ -175,3 +175,28 @@ def test_the_plan_of_leveraged_ap_fits_the_budget_and_resolves_the_label_free_mo
     )
     run = run_leveraged_ap(similarity, plan, APSettings())
     assert run.result.n_clusters == 3 and run.candidates <= 30
+
+
+def test_leveraged_ap_above_the_preference_sample_takes_the_scaled_rule():
+    """Above PREFERENCE_SAMPLE segments the plan's median is the seeded sample's, scaled by
+    n / PREFERENCE_SAMPLE (motion.sweep.preference_for_size), and the log says so; on three
+    well-apart groups leveraged AP still finds three."""
+    from motion.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
+    from motion.memory import GB
+    from motion.settings import PREFERENCE_SAMPLE, APSettings
+    from motion.similarity import Similarity, research_sample
+
+    n_per = PREFERENCE_SAMPLE // 3 + 40
+    rng = np.random.default_rng(5)
+    points = np.concatenate([rng.normal(c, 0.3, (n_per, 2)) for c in ((0, 0), (6, 0), (0, 6))])
+    S = -((points[:, None] - points[None]) ** 2).sum(-1)
+    np.fill_diagonal(S, 0.0)
+    n = len(S)
+    plan = plan_leveraged_ap(Similarity("toy", S, (), None, ()), APSettings(), "ap_toy", GB)
+    sample = research_sample(n, PREFERENCE_SAMPLE, 0)
+    block = S[np.ix_(sample, sample)]
+    off_diagonal = block[~np.eye(len(sample), dtype=bool)]
+    assert plan.preference == pytest.approx(np.median(off_diagonal) * n / PREFERENCE_SAMPLE)
+    assert any("scaled by n/m" in text for _, text in plan.log)
+    run = run_leveraged_ap(Similarity("toy", S, (), None, ()), plan, APSettings())
+    assert run.result.n_clusters == 3

@@ -39,6 +39,11 @@ def run_import(write: Callable[[], int], out: Path) -> int:
     return 0
 
 
+def warn_on_stderr(line: str) -> None:
+    """How the command lines pass an importer's warnings on: one line each, on stderr."""
+    print(line, file=sys.stderr)
+
+
 def read_input_bytes(path: Path) -> bytes:
     """The bytes of an input file; CaptureError naming it when it is missing or a folder."""
     check_input_file(path)

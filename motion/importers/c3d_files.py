@@ -34,7 +34,13 @@ import c3d
 import numpy as np
 
 from motion.capture import CaptureError, Recording
-from motion.importers import fill_gaps_or_leave_out, read_input_bytes, run_import, write_imported
+from motion.importers import (
+    fill_gaps_or_leave_out,
+    read_input_bytes,
+    run_import,
+    warn_on_stderr,
+    write_imported,
+)
 
 C3D_MAX_GAP_SECONDS = 0.1  # seconds of occlusion filled by interpolation; longer drops a marker
 METRES_PER_UNIT = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
@@ -132,7 +138,7 @@ def import_c3d(
     analog: bool = False,
     max_gap_s: float = C3D_MAX_GAP_SECONDS,
     presegmented: bool = False,
-    warn=print,
+    warn=warn_on_stderr,
 ) -> int:
     """Write the C3D ``files`` as data set ``out``; returns the count of recordings.
 
@@ -235,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
             analog=args.analog,
             max_gap_s=args.max_gap,
             presegmented=args.presegmented,
-            warn=lambda line: print(line, file=sys.stderr),
+            warn=warn_on_stderr,
         ),
         args.out,
     )

@@ -39,7 +39,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from motion.capture import CaptureError, Recording
-from motion.importers import fill_gaps_or_leave_out, run_import, write_imported
+from motion.importers import fill_gaps_or_leave_out, run_import, warn_on_stderr, write_imported
 
 ROS_MAX_GAP_SECONDS = 0.1  # seconds a channel may be missing and still be interpolated
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -71,7 +71,12 @@ def bag_name(bag: Path) -> str:
 
 
 def read_topic(
-    bag: Path, topic: str, *, velocities: bool = False, cut_topic: str | None = None, warn=print
+    bag: Path,
+    topic: str,
+    *,
+    velocities: bool = False,
+    cut_topic: str | None = None,
+    warn=warn_on_stderr,
 ) -> TopicSamples:
     """The samples of ``topic`` in one bag (a rosbag2 folder or a ROS 1 ``.bag`` file)."""
     bag = Path(bag)
@@ -219,7 +224,7 @@ def import_ros_bags(
     velocities: bool = False,
     cut_topic: str | None = None,
     max_gap_s: float = ROS_MAX_GAP_SECONDS,
-    warn=print,
+    warn=warn_on_stderr,
 ) -> int:
     """Write ``topic`` of every bag as data set ``out``; returns the count of recordings."""
     if not bags:
@@ -314,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
             velocities=args.velocities,
             cut_topic=args.cut_topic,
             max_gap_s=args.max_gap,
-            warn=lambda line: print(line, file=sys.stderr),
+            warn=warn_on_stderr,
         ),
         args.out,
     )

@@ -172,8 +172,11 @@ def main(argv=None) -> int:
     command = (
         f"`python benchmarks/size_invariant_preference.py --copies "
         f"{' '.join(map(str, args.copies))} --models {' '.join(args.models)} --sample "
-        f"{args.sample} --shared-sample {args.shared_sample}` (one run, this project's 2-core "
-        "machine)."
+        f"{args.sample} --shared-sample {args.shared_sample} --full-up-to {args.full_up_to}` "
+        "(one run, this project's 2-core machine). `full` is left out above --full-up-to "
+        "segments: the silhouette sweep on every segment is 80 dense AP runs (at 2,400 "
+        "segments more than 10 minutes a model). At most `--sample` segments `sample` is the "
+        "rule on every segment (its sweep remembered from `full`, hence its short time)."
     )
     write_results(
         RESULTS,

@@ -73,7 +73,9 @@ RESEARCH_SEED = 0
 # much per member as the split improves, while an exemplar costs the preference once: at a
 # fixed preference the count of groups grows with n (blocks x 100, 4 types: 19 groups at the
 # median), scaled with n it keeps the sample's balance (benchmarks/results/
-# size_invariant_preference.md). Every shared data set (at most 360 segments) lies below it.
+# size_invariant_preference.md: rocket 4 groups at 24 .. 9,600 blocks segments; losses there,
+# too: trajectory's dense AP at 9,600 did not converge, dmp on a LASA sample of small groups
+# merged some). Every shared data set (at most 360 segments) lies below it.
 PREFERENCE_SAMPLE = 500
 PREFERENCE_SEED = 0
 # Leveraged AP, which ap_<model> runs instead of dense AP when dense AP's n x n arrays exceed

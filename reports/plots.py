@@ -339,8 +339,10 @@ def segment_map(
     exemplars as large black-edged markers, and, where the data set has labels, one marker
     shape per true class (``classes`` (m,) strings, or None)."""
     fig, ax = plt.subplots(figsize=(5.6, 4.6))
-    palette = plt.get_cmap("tab20")
-    colours = [palette(int(k) % 20) for k in clusters]
+    # tab10's ten distinct hues while they suffice (tab20 pairs light and dark of one hue)
+    size = 10 if len(clusters) == 0 or int(np.max(clusters)) < 10 else 20
+    palette = plt.get_cmap(f"tab{size}")
+    colours = [palette(int(k) % size) for k in clusters]
     shapes = (
         {name: MAP_MARKERS[k % len(MAP_MARKERS)] for k, name in enumerate(sorted(set(classes)))}
         if classes is not None

@@ -23,7 +23,7 @@ import math
 import os
 import re
 import shutil
-import tempfile
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -412,22 +412,25 @@ def write_dataset(
     """
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
-    new_recordings = Path(tempfile.mkdtemp(prefix=".recordings.new-", dir=path))
+    # a name of our own (mkdir honours the umask; tempfile.mkdtemp would make it private)
+    new_recordings = path / f".recordings.new-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    new_recordings.mkdir()
+    new_labels = path / f".labels.csv.new-{os.getpid()}"
     try:
         for recording in recordings:
             _write_recording_csv(
                 new_recordings / f"{recording.recording_id}.csv", recording, write_times
             )
-        new_labels = path / ".labels.csv.new"
         if labels:
             _write_labels_csv(new_labels, labels)
     except BaseException:
         shutil.rmtree(new_recordings, ignore_errors=True)
+        new_labels.unlink(missing_ok=True)
         raise
     old_recordings = path / "recordings"
     if old_recordings.exists():
-        retired = Path(tempfile.mkdtemp(prefix=".recordings.old-", dir=path))
-        old_recordings.rename(retired / "recordings")
+        retired = path / f".recordings.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        old_recordings.rename(retired)
         new_recordings.rename(old_recordings)
         shutil.rmtree(retired, ignore_errors=True)
     else:

@@ -186,3 +186,6 @@ def test_a_new_import_replaces_the_old_set_whole(tmp_path):
     data = load_dataset(tmp_path / "out")
     assert [r.recording_id for r in data.recordings] == ["t0"] and not data.labels
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["dataset.toml", "recordings"]
+    probe = tmp_path / "probe"
+    probe.mkdir()  # the recordings folder has the permissions any new folder gets (the umask)
+    assert (tmp_path / "out" / "recordings").stat().st_mode == probe.stat().st_mode

@@ -143,12 +143,13 @@ def fill_gaps_or_leave_out(
     longest: dict[str, tuple[float, Path]] = {}
     for path, step, tracks in sources:
         max_gap_frames = int(round(max_gap_s / step))
+        n_frames = max((len(values) for values, _ in tracks.values()), default=0)
         kept = {}
         for name in wanted:
             if name in tracks:
                 values, gap = fill_short_gaps(*tracks[name], max_gap_frames)
             else:
-                values, gap = None, len(next(iter(tracks.values()))[0]) if tracks else 0
+                values, gap = None, n_frames  # missing throughout
             if values is not None:
                 kept[name] = values
             elif name not in longest or gap * step > longest[name][0]:

@@ -71,8 +71,10 @@ def read_c3d(path: Path, *, analog: bool = False) -> C3DTrial:
     data = read_input_bytes(path)
     if len(data) < 512:
         raise CaptureError(f"{path}: {len(data)} bytes, not a C3D file (its header is 512 bytes)")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with warnings.catch_warnings():
+        # the reader's notes (optional parameters missing, end of file) are not errors: a
+        # truncated file is told by the frames it holds, below
+        warnings.simplefilter("ignore")
         try:
             reader = c3d.Reader(io.BytesIO(data))
             markers = tuple(str(label).strip() for label in reader.point_labels)
@@ -88,7 +90,6 @@ def read_c3d(path: Path, *, analog: bool = False) -> C3DTrial:
             f"{path}: truncated: the header announces {expected} frames, the file holds "
             f"{len(frames)}"
         )
-    del caught  # the reader's other warnings (optional parameters missing) are not errors
     if not rate > 0 or not np.isfinite(rate):
         raise CaptureError(f"{path}: POINT:RATE is {rate}; a frame rate must be positive")
     if len(frames) < 2:

@@ -122,6 +122,21 @@ class PAMRun:
 PAM_MAX_ITER = 300  # swaps; scikit-learn-extra's limit as configured before
 
 
+def pam_matrix(distances) -> np.ndarray:
+    """``distances`` (n, n) as PAM reads them: :func:`non_negative`, in column-major (Fortran)
+    order; ``distances`` itself when it already is that (no copy).
+
+    The same values, laid out so that FastPAM1's inner loop, which runs down a column, reads
+    memory in order: 2.7x faster at n = 10,008 (benchmarks/results/kmedoids_layout.md), with
+    the same medoids, as the arithmetic is the same."""
+    given = np.asarray(distances)
+    if given.dtype == np.float64 and given.flags.f_contiguous and not (given < 0).any():
+        return given
+    out = np.empty(given.shape, dtype=float, order="F")
+    np.maximum(given, 0.0, out=out)
+    return out
+
+
 def pam_runs(distances, n_clusters: int, seeds) -> list[PAMRun]:
     """One PAM run per seed on ``distances`` (n, n, made non-negative), in seed order: the
     k-medoids++ start of scikit-learn-extra's ``KMedoids(init="k-medoids++",
@@ -134,7 +149,7 @@ def pam_runs(distances, n_clusters: int, seeds) -> list[PAMRun]:
     s for 20 seeds at each of their K), where scikit-learn-extra's swap step was O(K n^2)."""
     import kmedoids as fast_kmedoids
 
-    distances = non_negative(distances)
+    distances = pam_matrix(distances)
     if not 1 <= n_clusters <= len(distances):
         raise ValueError(f"K-medoids needs 1 .. {len(distances)} clusters, got {n_clusters}")
     runs = []
@@ -170,7 +185,7 @@ def kmedoids(
 
     Returns the exemplars (medoids) ordered so that ``labels[exemplars[k]] == k``.
     """
-    distances = non_negative(distances)
+    distances = pam_matrix(distances)
     best = None
     for run in pam_runs(distances, n_clusters, range(seed, seed + n_runs)):
         if best is None or run.inertia < best.inertia - 1e-12:

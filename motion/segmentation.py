@@ -136,20 +136,23 @@ def segment_dataset(dataset: Dataset, settings: SegmentationSettings) -> list[Se
     A segment of a recording with a whole-recording label gets that label; with interval labels,
     it gets the label of the interval it overlaps most (None if it overlaps none).
     """
+    by_recording: dict[str, list] = {}  # one pass over the labels, not one per segment
+    for interval in dataset.labels:
+        by_recording.setdefault(interval.recording_id, []).append(interval)
     segments = []
     for recording in dataset.recordings:
+        intervals = by_recording.get(recording.recording_id, [])
         for segment in segment_recording(recording, settings, dataset.presegmented):
-            label = _label_for(segment, dataset)
+            label = _label_for(segment, intervals)
             segments.append(replace(segment, label=label))
     return segments
 
 
-def _label_for(segment: Segment, dataset: Dataset) -> str | None:
+def _label_for(segment: Segment, intervals) -> str | None:
+    """The label of ``segment`` among its recording's label ``intervals`` (in file order)."""
     best_label, best_overlap = None, 0.0
     t0, t1 = float(segment.times[0]), float(segment.times[-1])
-    for interval in dataset.labels:
-        if interval.recording_id != segment.recording_id:
-            continue
+    for interval in intervals:
         if interval.start is None:
             return interval.label
         overlap = min(t1, interval.end) - max(t0, interval.start)

@@ -115,3 +115,29 @@ def test_pam_runs_make_scikit_learn_extras_swaps(n_clusters):
         assert run.n_iter == reference.n_iter_
     with pytest.raises(ValueError, match="1 .. 60 clusters"):
         pam_runs(distances, 61, [0])
+
+
+def test_pam_reads_a_column_major_copy_with_the_same_values():
+    """pam_matrix changes the layout, never a value (negatives become 0): PAM on it makes the
+    swaps FastPAM1 makes on the row-major matrix, even on a matrix that is not symmetric."""
+    import kmedoids as fast_kmedoids
+    from sklearn_extra.cluster import KMedoids
+
+    from motion.baselines import pam_matrix, pam_runs
+
+    rng = np.random.default_rng(3)
+    points = np.concatenate([rng.normal(c, 0.8, size=(15, 3)) for c in range(4)])
+    distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    distances += rng.uniform(-0.05, 0.05, distances.shape)  # asymmetric, a few below 0
+    laid_out = pam_matrix(distances)
+    assert laid_out.flags.f_contiguous and not distances.flags.f_contiguous
+    assert np.array_equal(laid_out, np.maximum(distances, 0.0))
+    assert pam_matrix(laid_out) is laid_out  # already PAM's layout: no copy
+    row_major = np.ascontiguousarray(np.maximum(distances, 0.0))
+    for seed, run in zip(range(5), pam_runs(distances, 4, range(5)), strict=True):
+        start = KMedoids(4, metric="precomputed", init="k-medoids++")._initialize_medoids(
+            row_major, 4, np.random.RandomState(seed)
+        )
+        direct = fast_kmedoids.fastpam1(row_major, np.asarray(start), max_iter=300)
+        assert np.array_equal(run.medoids, np.asarray(direct.medoids))
+        assert run.n_iter == int(direct.n_swap)

@@ -55,6 +55,32 @@ def test_presegmented_passes_through_and_interval_labels_apply():
     assert [s.label for s in found] == ["first", "second"]
 
 
+def test_labels_of_many_recordings_in_any_order_go_to_their_own_segments():
+    """Whole-recording and interval labels of several recordings, interleaved in the file:
+    each segment gets its own recording's (and not a label of the same times elsewhere)."""
+    two = ramp_recording([(30, 60), (120, 150)])
+    times = np.arange(200) / 10.0
+    recordings = tuple(Recording(name, ("x", "y"), times, two) for name in ("a", "b", "c"))
+    labels = (
+        LabelledInterval("b", "b-second", 11.0, 16.0),
+        LabelledInterval("c", "c-whole"),
+        LabelledInterval("a", "a-first", 2.5, 6.5),
+        LabelledInterval("b", "b-first", 2.5, 6.5),
+        LabelledInterval("a", "a-second", 11.0, 16.0),
+    )
+    found = segment_dataset(
+        Dataset("d", None, recordings, labels), SegmentationSettings(0.05, 4, 5, 2)
+    )
+    assert [(s.recording_id, s.label) for s in found] == [
+        ("a", "a-first"),
+        ("a", "a-second"),
+        ("b", "b-first"),
+        ("b", "b-second"),
+        ("c", "c-whole"),
+        ("c", "c-whole"),
+    ]
+
+
 def test_blocks_one_segment_per_recording_covering_the_move(blocks):
     d = blocks.defaults
     settings = SegmentationSettings(d["threshold"], d["window"], d["min_length"], d["pad"])

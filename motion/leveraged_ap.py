@@ -1,18 +1,18 @@
 """Leveraged Affinity Propagation (Bodenhofer, Kothmeier & Hochreiter 2011; R apcluster's
 ``apclusterL``) for data sets too large for the n x n matrices of :func:`affinity_propagation`.
 
-Each round, AP runs on the similarities of all n points to m candidate exemplars only (an
-(n, m) matrix: S, R and A take 3 n m values instead of 3 n^2), the candidates being the
-previous round's exemplars, their nearest neighbours and a random sample of the other points;
-the round whose partition has the highest net similarity wins. The neighbours are our addition
-to apclusterL (whose fresh candidates are all random): AP's exemplars move only a little from
+Each round, AP runs on the similarities of all n points to m candidate exemplars only (an (n,
+m) matrix: S, R and A take 3 n m values instead of 3 n^2), the candidates being the exemplars
+of the best round so far, their nearest neighbours and a random sample of the other points; the
+round whose partition has the highest net similarity wins. The neighbours are our addition to
+apclusterL (whose fresh candidates are all random): AP's exemplars move only a little from
 round to round, and a point's responsibilities compare its candidates with the best of the
-others, so the candidates that matter are the ones near the current exemplars. With 90 % of
-the fresh candidates drawn from those neighbourhoods, the partition agrees with dense AP's at
-the same (median) preference at n = 10,000 with ARI 0.90 (0.86 with random candidates only;
-dense AP against itself at another damping 0.93); at a fine preference (about 130 clusters),
-0.65 (0.31), and 0.93 with 3000 candidates: what counts is the candidates per cluster (about 25
-or more for dense-quality answers; 1000 candidates are 34 per cluster at the median preference
+others, so the candidates that matter are the ones near the current exemplars. With 90 % of the
+fresh candidates drawn from those neighbourhoods, the partition agrees with dense AP's at the
+same (median) preference at n = 10,000 with ARI 0.90 (0.86 with random candidates only; dense
+AP against itself at another damping 0.93); at a fine preference (about 130 clusters), 0.65
+(0.31), and 0.93 with 3000 candidates: what counts is the candidates per cluster (about 25 or
+more for dense-quality answers; 1000 candidates are 34 per cluster at the median preference
 there, 8 at the fine one).
 
 The message updates are the dense ones with the candidate columns standing in for all (with
@@ -149,7 +149,7 @@ def leveraged_affinity_propagation(
     """AP on ``points`` (n, d) with s(i, k) = -||x_i - x_k||^2 and one ``preference`` for all
     (a number, or ``"median"``: the median similarity of MEDIAN_PAIRS random pairs), over
     ``n_rounds`` rounds of ``n_candidates`` candidate exemplars each (all points when n is
-    smaller): the previous round's exemplars, then ``near_share`` of the rest from the nearest
+    smaller): the best round's exemplars so far, then ``near_share`` of the rest from the nearest
     neighbours of those exemplars (as many per exemplar), then random points. Returns the best
     round's result (labels (n,), exemplars, net similarity; its ``n_iter`` and ``converged``
     those of that round's AP run) and every round's summary.
@@ -223,11 +223,15 @@ def leveraged_ap_on(
         rounds.append(LeveragedRound(len(columns), len(refined), n_iter, converged, net))
         if best is None or net > best.net_similarity:
             best = APResult(labels, refined, n_iter, converged, net, np.full(n, pref))
-        exemplars = refined
+        # The next round starts from the best partition so far, not from this round's: a
+        # round can end worse (at a preference far below the similarities, AP on candidates
+        # near the exemplars can make every candidate one: blocks x 4,167 with rocket, 1,000 of
+        # 1,000), and its exemplars would then drive the candidates to the memory cap.
+        exemplars = best.exemplars
         if m == n:  # every point was a candidate: another round would repeat this one
             break
         if per_cluster is not None:
-            m = min(ceiling, max(m, per_cluster * len(refined)))
+            m = min(ceiling, max(m, per_cluster * len(exemplars)))
     if best is None:
         best = APResult(
             np.full(n, -1), np.zeros(0, dtype=int), 0, False, float("nan"), np.full(n, pref)

@@ -1,7 +1,7 @@
 """Leveraged AP: with every point a candidate it is dense AP exactly; with a tenth of the points
 as candidates it finds the dense partition on well-separated data; each round's candidates are
-the last exemplars, their nearest neighbours and random points; on a dense matrix's columns
-(any similarity) the same holds."""
+the best round's exemplars, their nearest neighbours and random points; on a dense matrix's
+columns (any similarity) the same holds."""
 
 import warnings
 
@@ -138,11 +138,45 @@ def test_the_candidates_grow_to_a_number_per_cluster_up_to_the_cap():
     _, rounds = leveraged_ap_on(S, preference, n_candidates=100, per_cluster=8, n_rounds=3)
     grown = [r.n_candidates for r in rounds]
     assert grown[0] == 100 and grown[1] == max(100, 8 * rounds[0].n_exemplars)
-    assert grown[2] == max(grown[1], 8 * rounds[1].n_exemplars)
+    best = max(rounds[:2], key=lambda r: r.net_similarity)  # the next round starts from it
+    assert grown[2] == max(grown[1], 8 * best.n_exemplars)
     _, capped = leveraged_ap_on(
         S, preference, n_candidates=100, per_cluster=8, max_candidates=150, n_rounds=3
     )
     assert [r.n_candidates for r in capped][1:] == [150, 150]  # more clusters than 150 / 8
+
+
+def test_a_round_worse_than_the_best_does_not_steer_the_next(monkeypatch):
+    """A round that makes every candidate an exemplar (what AP on candidates near the
+    exemplars did at a preference far below the similarities, blocks x 4,167 with rocket) ends
+    with a worse net similarity: the next round starts from the best round's exemplars, its
+    candidates sized by the best round's clusters, not grown to the cap by the bad one's."""
+    import motion.leveraged_ap as leveraged
+
+    points = blobs(2000, 4, 7, spread=0.5)
+    S = MatrixColumns(negative_euclidean(points, squared=True))
+    preference = float(np.median(S.columns(np.arange(0, 2000, 7), np.float64)))
+    honest = leveraged.columns_affinity_propagation
+    asked = []
+
+    def second_round_takes_every_candidate(S_columns, columns, *args):
+        asked.append(np.asarray(columns))
+        if len(asked) == 2:
+            return np.asarray(columns), 1, True
+        return honest(S_columns, columns, *args)
+
+    monkeypatch.setattr(
+        leveraged, "columns_affinity_propagation", second_round_takes_every_candidate
+    )
+    ours, rounds = leveraged_ap_on(
+        S, preference, n_candidates=200, per_cluster=25, max_candidates=1500, n_rounds=3
+    )
+    first, bad, third = rounds
+    assert bad.n_exemplars == 200 and bad.net_similarity < first.net_similarity
+    assert third.n_candidates == max(200, 25 * first.n_exemplars) < 1500
+    assert ours.net_similarity >= first.net_similarity and ours.n_clusters < 200
+    best_after_first = leveraged_ap_on(S, preference, n_candidates=200, n_rounds=1)[0]
+    assert set(best_after_first.exemplars) <= set(asked[2])  # started from the first round
 
 
 def test_a_matrix_that_is_not_square_is_refused():

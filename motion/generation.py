@@ -23,7 +23,13 @@ import pandas as pd
 
 from motion.dmp import DMP, fit_dmp, rollout
 from motion.segmentation import Segment
-from motion.settings import GENERATION_RIDGE
+from motion.settings import GENERATION_RIDGE, RESEARCH_SAMPLE
+
+# The most members of one cluster the regeneration table rolls a generator out towards: above
+# it a seeded sample of that many (a rollout per member and generator: 200,000 rollouts took
+# minutes at 100,008 segments, and the table's medians are as well estimated from 500). Every
+# shared data set (at most 360 segments) lies below it.
+GENERATION_MEMBERS = RESEARCH_SAMPLE
 
 # the most frames one generated motion may have: refused before anything is allocated (a
 # duration of 1e9 s at 100 Hz would need hundreds of GiB)
@@ -141,8 +147,10 @@ def regeneration_table(
     dmps: Sequence[DMP],
     ridge: float = GENERATION_RIDGE,
     seed: int = 0,
+    at_most_members: int = GENERATION_MEMBERS,
 ) -> pd.DataFrame:
-    """Every cluster's exemplar regenerated towards each member's start, goal and duration.
+    """Every cluster's exemplar regenerated towards each member's start, goal and duration
+    (a cluster of more than ``at_most_members``: towards a seeded sample of that many).
 
     ``labels`` (n,) cluster of each segment, ``exemplars`` (K,) the exemplar's segment index
     per cluster, ``dmps`` (K,) their generation DMPs (:func:`exemplar_dmps`). For comparison,
@@ -158,6 +166,7 @@ def regeneration_table(
         raise ValueError(f"{len(dmps)} exemplar DMPs for {len(exemplars)} exemplars")
     ranges = channel_ranges(segments)
     rng = np.random.default_rng(seed)
+    sampler = np.random.default_rng([seed, 1])  # its own stream: rng's draws stay as they were
     rows = []
     for cluster, exemplar in enumerate(exemplars):
         members = np.flatnonzero(labels == cluster)
@@ -165,6 +174,8 @@ def regeneration_table(
         others = members[members != exemplar]
         if others.size:
             generators.append(("random member", int(rng.choice(others))))
+        if len(members) > at_most_members:
+            members = np.sort(sampler.choice(members, size=at_most_members, replace=False))
         for role, source in generators:
             dmp = dmps[cluster]
             if role != "exemplar":

@@ -2,6 +2,7 @@
 exemplar regenerates its cluster's members."""
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from motion.affinity import affinity_propagation
@@ -89,3 +90,49 @@ def test_blocks_exemplars_regenerate_their_members_within_a_few_per_cent(blocks_
     assert row["rmse_y"] == pytest.approx(
         np.sqrt(np.mean((generated[:, 0] - member.values[:, 0]) ** 2))
     )
+
+
+def test_a_big_cluster_is_regenerated_towards_a_seeded_sample_of_its_members(blocks_clusters):
+    """Above at_most_members a cluster's rows are a seeded sample of its members (the same
+    sample each time, rows equal to the full table's), the generators as without the cap."""
+    segments, result = blocks_clusters
+    dmps = exemplar_dmps(segments, result.exemplars, 10, ("y", "z"))
+    full = regeneration_table(segments, result.labels, result.exemplars, dmps)
+    capped = regeneration_table(segments, result.labels, result.exemplars, dmps, at_most_members=3)
+    again = regeneration_table(segments, result.labels, result.exemplars, dmps, at_most_members=3)
+    pd.testing.assert_frame_equal(capped, again)
+    sizes = np.bincount(result.labels)
+    for (cluster, generator), rows in capped.groupby(["cluster", "generator"]):
+        assert len(rows) == min(3, sizes[cluster])
+        same = full[(full["cluster"] == cluster) & (full["generator"] == generator)]
+        assert set(rows["source"]) == set(same["source"])  # the same random member
+        assert set(rows["member"]) <= set(same["member"])
+        expected = same.set_index("member").loc[rows["member"], "nrmse"].to_numpy()
+        assert np.array_equal(rows["nrmse"].to_numpy(), expected)
+
+
+def test_the_overlays_draw_a_big_cluster_by_a_sample_of_its_members(blocks_clusters, monkeypatch):
+    """The picture of the regenerated exemplars draws at most GENERATION_MEMBERS members of
+    a cluster (two lines each: the member and its regeneration), every member below it."""
+    from reports import plots
+
+    segments, result = blocks_clusters
+    dmps = exemplar_dmps(segments, result.exemplars, 10, ("y", "z"))
+
+    def lines_per_panel():
+        fig = plots.regenerated_overlays(
+            segments,
+            result.labels,
+            result.exemplars,
+            lambda k, segment: generate_like(dmps[k], segment),
+            ("y", "z"),
+            "overlays",
+        )
+        counts = [len(ax.lines) for ax in fig.axes]
+        plots.close(fig)
+        return counts
+
+    sizes = np.bincount(result.labels)
+    assert lines_per_panel() == [2 * size for size in sizes]
+    monkeypatch.setattr(plots, "GENERATION_MEMBERS", 3)
+    assert lines_per_panel() == [2 * min(3, size) for size in sizes]

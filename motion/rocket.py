@@ -178,15 +178,21 @@ def fit_rocket(
     mean = raw.mean(axis=0)
     scale = raw.std(axis=0)
     scale = np.where(scale > 0, scale, 1.0)  # a feature constant over the data set: only shifted
-    scaled = (raw - mean) / scale
+    # The steps of RocketTransform.reduce, in place where they can be (the same operations on
+    # the same numbers, so the same features): at 100,008 segments each (n, n_raw) copy is
+    # 1.5 GB, and the copies (raw, scaled, PCA's centred one) took the fit to 9.9 GB.
+    scaled = raw - mean
+    del raw
+    scaled /= scale
     if not np.any(scaled):  # every segment alike: no direction of variance, one zero feature
         transform = RocketTransform(
             kernels, mean, scale, np.zeros(len(mean)), np.zeros((1, len(mean)))
         )
-        return transform, transform.reduce(raw)
+        return transform, (scaled - transform.pca_mean) @ transform.components.T
     wanted = n_components if n_components < 1 else min(int(n_components), *scaled.shape)
-    pca = PCA(n_components=wanted, svd_solver="full").fit(scaled)
+    # copy=False: PCA centres `scaled` itself, by its mean (pca.mean_), as reduce would
+    pca = PCA(n_components=wanted, svd_solver="full", copy=False).fit(scaled)
     # C order: the projection then takes the same BLAS path as a transform read from a file
     components = np.ascontiguousarray(pca.components_)
     transform = RocketTransform(kernels, mean, scale, np.ascontiguousarray(pca.mean_), components)
-    return transform, transform.reduce(raw)
+    return transform, scaled @ components.T

@@ -52,7 +52,10 @@ def test_the_features_are_scikit_learns_scaler_then_pca(panel):
     reference = make_pipeline(StandardScaler(), PCA(5, svd_solver="full")).fit_transform(raw)
     assert features.shape == (40, 5)
     assert np.allclose(features, reference, atol=1e-9)
-    assert np.allclose(transform(panel), features, atol=1e-9)  # the stored transform, again
+    # the stored transform gives the fit's features to the last bit (the fit computes them in
+    # place, the transform afresh)
+    assert np.array_equal(transform(panel), features)
+    assert np.array_equal(transform.reduce(raw), features)
 
 
 def test_a_variance_share_keeps_the_fewest_components_that_explain_it(panel):

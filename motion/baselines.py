@@ -127,8 +127,8 @@ def pam_matrix(distances) -> np.ndarray:
     order; ``distances`` itself when it already is that (no copy).
 
     The same values, laid out so that FastPAM1's inner loop, which runs down a column, reads
-    memory in order: 2.7x faster at n = 10,008 (benchmarks/results/kmedoids_layout.md), with
-    the same medoids, as the arithmetic is the same."""
+    memory in order: 1.7x faster per restart at n = 10,008, 1.3x at 2,400, the same medoids
+    and objective (benchmarks/results/kmedoids_layout.md), as the arithmetic is the same."""
     given = np.asarray(distances)
     if given.dtype == np.float64 and given.flags.f_contiguous and not (given < 0).any():
         return given

@@ -122,6 +122,17 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"warm start from the last run's messages ({warm[1]} of {len(ids)} "
             f"segments carried over): {result.n_iter} iterations"
         )
+    if sized.sample is not None and (not result.converged or result.n_clusters == len(S)):
+        # A preference scaled far below every similarity can leave AP with every segment its
+        # own exemplar, oscillating (dtw at 10,008 blocks segments: 10,008 "groups" after both
+        # runs); leveraged AP keeps the best of its rounds (docs/usage.md, "The same groups
+        # at any size").
+        state = "did not converge" if not result.converged else "made every segment an exemplar"
+        context.log.warning(
+            f"dense AP at the size-scaled preference {value:.4g} {state} ({result.n_clusters} "
+            f"exemplars of {len(S):,} segments): leveraged AP instead, the best of its rounds"
+        )
+        return run_leveraged_ap(context, config, inputs, why=f"dense AP {state}")
     _warn_about_convergence(context, result, ap.damping)
     merged = None
     if ap.preference == "merged":
@@ -186,15 +197,16 @@ def _dense_outcome(
     )
 
 
-def run_leveraged_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
+def run_leveraged_ap(context, config: APConfig, inputs: Inputs, why: str | None = None) -> Outcome:
     """Leveraged AP (:mod:`motion.leveraged_plan`) for a data set whose dense AP exceeds the
-    memory budget, or whose similarity holds candidate pairs: planned and run in ``motion/``,
-    logged here, and said in the params (``ap_engine``: leveraged) and the note. No warm
-    start: the saved messages are dense AP's."""
+    memory budget, or whose similarity holds candidate pairs, or (``why``) where dense AP at a
+    size-scaled preference failed: planned and run in ``motion/``, logged here, and said in
+    the params (``ap_engine``: leveraged) and the note. No warm start: the saved messages are
+    dense AP's."""
     similarity = inputs.similarity
     ap = config.settings(APSettings, similarity, inputs.model)
     try:
-        plan = plan_leveraged_ap(similarity, ap, f"ap_{inputs.model}")
+        plan = plan_leveraged_ap(similarity, ap, f"ap_{inputs.model}", why=why)
     except MemoryBudgetError as error:
         raise dg.Failure(description=str(error)) from None
     for level, line in plan.log:

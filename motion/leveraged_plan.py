@@ -61,10 +61,15 @@ class LeveragedPlan:
 
 
 def plan_leveraged_ap(
-    similarity: Similarity, ap: APSettings, step: str, budget: int | None = None
+    similarity: Similarity,
+    ap: APSettings,
+    step: str,
+    budget: int | None = None,
+    why: str | None = None,
 ) -> LeveragedPlan:
     """The plan of leveraged AP for ``step`` (e.g. ``ap_dmp``) on ``similarity`` with the AP
-    settings ``ap``, within ``budget`` bytes (default :func:`motion.memory.memory_budget`).
+    settings ``ap``, within ``budget`` bytes (default :func:`motion.memory.memory_budget`);
+    ``why`` the reason to give when it is not the budget or candidate pairs.
 
     A label-free preference is chosen as :func:`motion.sweep.preference_for_size` chooses it
     (above PREFERENCE_SAMPLE segments on a seeded sample, scaled by n / PREFERENCE_SAMPLE);
@@ -107,14 +112,14 @@ def plan_leveraged_ap(
                     f"{sized.choice.preference:.4g}",
                 )
             )
-    if similarity.dense:
+    if why is None and similarity.dense:
         dense = size_text(dense_bytes(n, DENSE_ARRAYS["ap"]))
         budget_text = size_text(memory_budget() if budget is None else budget)
         why = (
             f"dense AP at n = {n:,} needs about {dense}, over the memory budget of "
             f"{budget_text} per step"
         )
-    else:
+    elif why is None:
         why = f"{step.removeprefix('ap_')}_similarity holds candidate pairs (n = {n:,})"
     text = (
         f"{why}: leveraged AP instead, at least {LEVERAGED_PER_CLUSTER} candidate exemplars "

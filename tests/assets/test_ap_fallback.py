@@ -1,0 +1,80 @@
+"""ap_<model>'s dense AP at a size-scaled preference that fails (does not converge, or makes
+every segment an exemplar) is replaced by leveraged AP, with a warning that says so; a dense AP
+that converges, or one at a preference the user gave, is kept."""
+
+import numpy as np
+import pytest
+
+from assets_defs import clustering
+from assets_defs.config import APConfig
+from motion.affinity import APResult
+from motion.settings import PREFERENCE_SAMPLE
+from motion.similarity import Similarity
+
+
+class Log:
+    def __init__(self):
+        self.lines = []
+
+    def info(self, text):
+        self.lines.append(("info", text))
+
+    def warning(self, text):
+        self.lines.append(("warning", text))
+
+
+class Context:
+    partition_key = "toy"
+
+    def __init__(self):
+        self.log = Log()
+
+
+@pytest.fixture(scope="module")
+def three_groups():
+    """Three well-apart groups of more than PREFERENCE_SAMPLE segments in all (s = -d^2)."""
+    n_per = PREFERENCE_SAMPLE // 3 + 40
+    rng = np.random.default_rng(5)
+    points = np.concatenate([rng.normal(c, 0.3, (n_per, 2)) for c in ((0, 0), (6, 0), (0, 6))])
+    S = -((points[:, None] - points[None]) ** 2).sum(-1)
+    np.fill_diagonal(S, 0.0)
+    return Similarity("toy", S, (), None, ())
+
+
+def every_segment_alone(converged):
+    def fake(store, asset, partition, settings, ids, S, options, incremental):
+        n = len(S)
+        preference = np.full(n, options["preference"])
+        return APResult(np.arange(n), np.arange(n), 1000, converged, 0.0, preference), None
+
+    return fake
+
+
+@pytest.mark.parametrize("converged", [False, True])
+def test_a_failed_dense_ap_at_a_scaled_preference_becomes_leveraged(
+    three_groups, monkeypatch, converged
+):
+    monkeypatch.setattr(clustering, "_ap_with_saved_messages", every_segment_alone(converged))
+    context = Context()
+    outcome = clustering.run_ap(context, APConfig(), clustering.Inputs(three_groups, None))
+    assert outcome.params["ap_engine"] == "leveraged"
+    assert len(np.unique(outcome.labels)) == 3
+    warnings = [text for level, text in context.log.lines if level == "warning"]
+    state = "made every segment an exemplar" if converged else "did not converge"
+    assert any("dense AP at the size-scaled preference" in w and state in w for w in warnings)
+    assert any(f"dense AP {state}: leveraged AP instead" in t for _, t in context.log.lines)
+
+
+def test_a_dense_ap_that_converges_is_kept(three_groups):
+    context = Context()
+    outcome = clustering.run_ap(context, APConfig(), clustering.Inputs(three_groups, None))
+    assert outcome.params["ap_engine"] == "dense" and outcome.converged
+    assert len(np.unique(outcome.labels)) == 3
+
+
+def test_a_given_preference_is_not_second_guessed(three_groups, monkeypatch):
+    monkeypatch.setattr(clustering, "_ap_with_saved_messages", every_segment_alone(False))
+    outcome = clustering.run_ap(
+        Context(), APConfig(preference="-5.0"), clustering.Inputs(three_groups, None)
+    )
+    assert outcome.params["ap_engine"] == "dense" and outcome.converged is False

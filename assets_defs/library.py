@@ -138,6 +138,7 @@ def _generated(context, config, mlflow, model, similarity, ap) -> Generation:
             lambda k, segment: generate_like(dmps[k], segment),
             channels,
             f"exemplars regenerated · {context.partition_key}",
+            config.seed,
         )
         image = plots.png_bytes(fig)
         plots.close(fig)

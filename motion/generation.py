@@ -140,6 +140,20 @@ def channel_ranges(segments: Sequence[Segment]) -> np.ndarray:
     return np.where(ranges > 0, ranges, 1.0)
 
 
+def members_for_generation(
+    labels: np.ndarray, cluster: int, at_most: int = GENERATION_MEMBERS, seed: int = 0
+) -> np.ndarray:
+    """The members (segment indices, increasing) of ``cluster`` in ``labels`` (n,) that a
+    generator is rolled out towards: all of them up to ``at_most``, else a seeded sample of
+    that many, the same for the same labels, cluster and seed (the regeneration table and its
+    picture show the same members)."""
+    members = np.flatnonzero(np.asarray(labels) == cluster)
+    if len(members) <= at_most:
+        return members
+    rng = np.random.default_rng([seed, cluster])  # its own stream: the table's draws stay
+    return np.sort(rng.choice(members, size=at_most, replace=False))
+
+
 def regeneration_table(
     segments: Sequence[Segment],
     labels: np.ndarray,
@@ -166,7 +180,6 @@ def regeneration_table(
         raise ValueError(f"{len(dmps)} exemplar DMPs for {len(exemplars)} exemplars")
     ranges = channel_ranges(segments)
     rng = np.random.default_rng(seed)
-    sampler = np.random.default_rng([seed, 1])  # its own stream: rng's draws stay as they were
     rows = []
     for cluster, exemplar in enumerate(exemplars):
         members = np.flatnonzero(labels == cluster)
@@ -174,8 +187,7 @@ def regeneration_table(
         others = members[members != exemplar]
         if others.size:
             generators.append(("random member", int(rng.choice(others))))
-        if len(members) > at_most_members:
-            members = np.sort(sampler.choice(members, size=at_most_members, replace=False))
+        members = members_for_generation(labels, cluster, at_most_members, seed)
         for role, source in generators:
             dmp = dmps[cluster]
             if role != "exemplar":

@@ -16,7 +16,7 @@ from matplotlib.ticker import FixedLocator, MaxNLocator  # noqa: E402
 
 from motion.candidate_pairs import CandidatePairs  # noqa: E402
 from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, AT_TRUE_K  # noqa: E402
-from motion.generation import GENERATION_MEMBERS  # noqa: E402
+from motion.generation import GENERATION_MEMBERS, members_for_generation  # noqa: E402
 
 MAX_CLUSTERS_SHOWN = 12
 
@@ -281,10 +281,13 @@ def restart_curves(restarts: pd.DataFrame, title: str):
     return fig
 
 
-def regenerated_overlays(segments, labels: np.ndarray, exemplars, regenerate, channels, title: str):
+def regenerated_overlays(
+    segments, labels: np.ndarray, exemplars, regenerate, channels, title: str, seed: int = 0
+):
     """Each cluster's members (grey) and its exemplar regenerated towards each member's own
     start, goal and duration (colour): one panel per cluster (the MAX_CLUSTERS_SHOWN largest;
-    a cluster of more than GENERATION_MEMBERS: a seeded sample of that many members).
+    a cluster of more than GENERATION_MEMBERS: the regeneration table's sample of its members,
+    by ``seed``).
     Planar data (two channels) are drawn as paths in the plane; other data as one row per
     channel (at most 3) over normalised time. ``regenerate(cluster, segment)`` gives the
     regenerated positions (T, C) at the segment's frames."""
@@ -298,12 +301,8 @@ def regenerated_overlays(segments, labels: np.ndarray, exemplars, regenerate, ch
         squeeze=False,
         figsize=(2.4 * len(clusters) + 0.6, (2.4 if planar else 1.7) * rows + 0.6),
     )
-    sampler = np.random.default_rng(0)
     for column, k in enumerate(clusters):
-        members = np.flatnonzero(labels == k)
-        if len(members) > GENERATION_MEMBERS:  # as the regeneration table: a seeded sample
-            members = np.sort(sampler.choice(members, size=GENERATION_MEMBERS, replace=False))
-        for i in members:
+        for i in members_for_generation(labels, k, GENERATION_MEMBERS, seed):
             segment = segments[int(i)]
             generated = regenerate(k, segment)
             time = np.linspace(0, 1, segment.n_frames)

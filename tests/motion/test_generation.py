@@ -13,6 +13,7 @@ from motion.generation import (
     fit_for_generation,
     generate,
     generate_like,
+    members_for_generation,
     regeneration_summary,
     regeneration_table,
     rmse_per_channel,
@@ -107,6 +108,8 @@ def test_a_big_cluster_is_regenerated_towards_a_seeded_sample_of_its_members(blo
         same = full[(full["cluster"] == cluster) & (full["generator"] == generator)]
         assert set(rows["source"]) == set(same["source"])  # the same random member
         assert set(rows["member"]) <= set(same["member"])
+        shown = members_for_generation(result.labels, cluster, 3)  # what the picture draws
+        assert set(rows["member"]) == {segments[int(i)].segment_id for i in shown}
         expected = same.set_index("member").loc[rows["member"], "nrmse"].to_numpy()
         assert np.array_equal(rows["nrmse"].to_numpy(), expected)
 

@@ -298,10 +298,14 @@ def _library_settings(
     data set's defaults for the other models the library uses (every library also stores
     exemplar DMPs and HMMs; an HMM library the HMMs' own settings)."""
     given = {motion_model.id: similarity.fit}
+    transforms = {}
     for used, models in fitted.items():  # the models the library reuses: their own settings
         recorded = getattr(models[0], "fit_settings", None) if isinstance(models, list) else None
         if callable(recorded):
             given[used] = MODEL_BY_ID[used].fit_settings(**recorded())
+        library_transform = MODEL_BY_ID[used].library_transform
+        if library_transform is not None and library_transform.of_models is not None:
+            transforms[used] = library_transform.of_models(models)  # fitted once, not again
     return library_settings(
         motion_model.id,
         similarity.channels,
@@ -310,6 +314,7 @@ def _library_settings(
         segments=similarity.segments,
         fps=capture.fps,
         given=given,
+        fitted_transforms=transforms,
         generation_ridge=generation_ridge,
         novelty_factor=config.novelty_factor,
     )

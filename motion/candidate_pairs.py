@@ -62,6 +62,9 @@ REFINE_JUDGES = 200  # ... judged by this many random members
 PROXY_FRAMES = 20  # frames of the proxy trajectories (x channels: the proxy's dimension)
 ROWS_PER_BLOCK = 5_000  # rows per block of a column computation (memory: rows x m x samples)
 PAIRS_PER_TASK = 100_000  # distances per task sent to a runner (HMM: about 2 s of one core)
+# query-segment pairs per nearest-neighbour task (proxy_neighbours): at 100,000 segments 200
+# queries, a fraction of a second against a 50-dimensional proxy
+NEIGHBOUR_PAIRS_PER_TASK = 20_000_000
 
 
 class PairDistances(Protocol):
@@ -216,7 +219,11 @@ class CandidatePairs:
         unknown = [c for c in centres if c not in known]
         by_proxy = {}
         if unknown:
-            _, found = self._neighbours().kneighbors(self.proxy[unknown], q + 1)
+            runner = getattr(self.pairs_source, "runner", None)  # RunnerPairs: the tasks' runner
+            if runner is not None and len(unknown) * self.n >= NEIGHBOUR_PAIRS_PER_TASK:
+                found = proxy_neighbours(self.proxy, np.array(unknown), q + 1, runner)
+            else:
+                _, found = self._neighbours().kneighbors(self.proxy[unknown], q + 1)
             by_proxy = {c: row[row != c][:q] for c, row in zip(unknown, found, strict=True)}
         for centre in centres:
             if centre in known:
@@ -321,7 +328,7 @@ def nearest_by_distance(
     n = pairs.n
     width = min(max(k, DESCENT_NEIGHBOURS), n - 1)
     start = min(max(candidates, width), n - 1)
-    _, found = _nearest_neighbour_index(proxy).kneighbors(proxy, start + 1)
+    found = proxy_neighbours(proxy, np.arange(n), start + 1, getattr(pairs, "runner", None))
     rows, cols = np.repeat(np.arange(n), start + 1), found.ravel()
     seen = np.zeros(0, dtype=np.int64)  # the pairs computed, as codes min * n + max
     indices = np.zeros((n, 0), dtype=int)
@@ -444,6 +451,29 @@ def _pairs_task(task: tuple[np.ndarray, np.ndarray], inner: PairDistances) -> np
     """One runner task: ``inner``'s distances (P,) of the task's pairs."""
     i, j = task
     return inner.pairs(i, j)
+
+
+def proxy_neighbours(
+    proxy: np.ndarray, queries: np.ndarray, k: int, runner: BlockRunner | None = None
+) -> np.ndarray:
+    """(len(queries), k) the indices of each query segment's ``k`` nearest segments by the
+    ``proxy`` (n, p), nearest first (the segment itself among them), by scikit-learn's
+    nearest-neighbour index. ``runner`` (e.g. Dask workers, :mod:`motion.parallel`): blocks of
+    about NEIGHBOUR_PAIRS_PER_TASK query-segment pairs as tasks, each on the same index of the
+    same proxy (scattered once), so the same neighbours as here; asks of fewer pairs run
+    here (a task's round trip and index would cost more)."""
+    queries = np.asarray(queries, int)
+    n = len(proxy)
+    if runner is None or len(queries) * n < NEIGHBOUR_PAIRS_PER_TASK:
+        return _nearest_neighbour_index(proxy).kneighbors(proxy[queries], k)[1]
+    per_task = max(1, NEIGHBOUR_PAIRS_PER_TASK // n)
+    tasks = [queries[start : start + per_task] for start in range(0, len(queries), per_task)]
+    return np.vstack(runner.run(_neighbours_task, tasks, (proxy, k)))
+
+
+def _neighbours_task(queries: np.ndarray, proxy: np.ndarray, k: int) -> np.ndarray:
+    """One runner task of :func:`proxy_neighbours`."""
+    return _nearest_neighbour_index(proxy).kneighbors(proxy[queries], k)[1]
 
 
 def _nearest_neighbour_index(points: np.ndarray) -> NearestNeighbors:

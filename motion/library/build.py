@@ -199,6 +199,7 @@ def library_settings(
     segments: Sequence[Segment],
     fps: float | None = None,
     given: dict[str, Settings] | None = None,
+    fitted_transforms: dict | None = None,
     **options,
 ) -> LibrarySettings:
     """The settings of a ``model`` library, from a data set's defaults and fitted segments.
@@ -221,6 +222,10 @@ def library_settings(
     given : dict of str to Settings, optional
         Fit settings by model id that win over ``defaults`` (the pipeline's, as they shaped the
         similarity).
+    fitted_transforms : dict, optional
+        Library transforms by model id already fitted on ``segments`` with the same settings
+        and standardiser (the pipeline's ``<id>_models``, see
+        :attr:`motion.models.LibraryTransform.of_models`): taken instead of fitting again.
     **options
         Other :class:`LibrarySettings` fields (``generation_ridge``, ``novelty_factor``).
 
@@ -238,8 +243,11 @@ def library_settings(
     }
     dmp, hmm = chosen.pop("dmp"), chosen.pop("hmm")
     standardiser = Standardiser.fit([s.values for s in segments])
+    fitted_transforms = fitted_transforms or {}
     transforms = {
-        m.id: m.library_transform.fit(segments, chosen[m.id], standardiser)
+        m.id: fitted_transforms[m.id]
+        if m.id in fitted_transforms
+        else m.library_transform.fit(segments, chosen[m.id], standardiser)
         for m in distance_models(model)
         if m.library_transform is not None
     }

@@ -88,10 +88,13 @@ class LibraryTransform:
     segments the same way (e.g. the rocket model's kernels, scaler and PCA):
     ``fit(segments, fit_settings, standardiser)`` -> the transform (an object with
     ``to_dict()``, plain numbers for the library file), ``load(dict)`` -> the transform again
-    (ValueError when the dict cannot be one)."""
+    (ValueError when the dict cannot be one); ``of_models(models)`` -> the transform the
+    model's fitted models (``<id>_models``) already hold, fitted as ``fit`` would fit it (the
+    library takes it instead of fitting again), or None."""
 
     fit: Callable[[Sequence[Segment], Any, Any], Any]
     load: Callable[[dict], Any]
+    of_models: Callable[[Any], Any] | None = None
 
 
 @dataclass(frozen=True)

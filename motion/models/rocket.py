@@ -16,7 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
+from motion.candidate_pairs import (
+    CandidatePairs,
+    EuclideanPairs,
+    RunnerPairs,
+    euclidean_candidate_pairs,
+)
 from motion.models._base import (
     LibraryTransform,
     MotionModel,
@@ -24,6 +29,7 @@ from motion.models._base import (
     Similarities,
     euclidean_recognition,
 )
+from motion.parallel import BlockRunner
 from motion.rocket import RocketTransform, fit_rocket, series_panel
 from motion.segmentation import Segment
 from motion.settings import NoSettings, RocketSettings
@@ -69,17 +75,37 @@ def fit_rocket_features(
 
 
 def rocket_similarity(
-    models: RocketFeatures, segments, settings: NoSettings, progress: Progress = None
+    models: RocketFeatures,
+    segments,
+    settings: NoSettings,
+    progress: Progress = None,
+    runner: BlockRunner | None = None,
 ) -> Similarities:
-    """S: minus the Euclidean distance between the rocket vectors; the vectors."""
-    return Similarities(negative_euclidean(models.features), models.features)
+    """S: minus the Euclidean distance between the rocket vectors; the vectors. ``runner``
+    (e.g. Dask workers, :mod:`motion.parallel`): the distances in blocks of rows as its tasks,
+    the same values bit for bit (each pair is the same cdist call)."""
+    if runner is None:
+        return Similarities(negative_euclidean(models.features), models.features)
+    everything = np.arange(len(models.features))
+    distances = RunnerPairs(EuclideanPairs(models.features), runner).distances(
+        everything, everything
+    )
+    np.fill_diagonal(distances, 0.0)
+    np.negative(distances, out=distances)
+    return Similarities(distances, models.features)
 
 
 def rocket_candidate_pairs(
-    models: RocketFeatures, segments, settings: NoSettings, progress: Progress = None
+    models: RocketFeatures,
+    segments,
+    settings: NoSettings,
+    progress: Progress = None,
+    runner: BlockRunner | None = None,
 ) -> CandidatePairs:
     """The same similarity as :func:`rocket_similarity`, computed only for the pairs asked for
-    (:mod:`motion.candidate_pairs`); the vectors are their own proxy."""
+    (:mod:`motion.candidate_pairs`); the vectors are their own proxy. ``runner``: unused here
+    (nothing is computed before it is asked for; :meth:`CandidatePairs.computed_by` sends
+    leveraged AP's columns and the neighbour searches to it)."""
     return euclidean_candidate_pairs(models.features)
 
 
@@ -113,6 +139,11 @@ MODEL = MotionModel(
         "features_per_model": int(models.features.shape[1]),
         "kernel_features": models.transform.n_raw,
     },
+    distributes=True,
     candidate_pairs=rocket_candidate_pairs,
-    library_transform=LibraryTransform(library_transform, RocketTransform.from_dict),
+    # the library reuses rocket_models' transform (the MiniRocket + PCA fit: 80 s at 100,000)
+    library_uses=("rocket",),
+    library_transform=LibraryTransform(
+        library_transform, RocketTransform.from_dict, of_models=lambda models: models.transform
+    ),
 )

@@ -446,6 +446,40 @@ def test_the_library_is_registered_and_recognises_new_recordings(full_run, store
         assert right >= 0.75, (model, right)
 
 
+def test_the_rocket_library_keeps_the_transform_of_rocket_models_equal_to_a_fresh_fit(full_run):
+    """motion_library_rocket takes rocket_models' MiniRocket + PCA transform instead of fitting
+    it again (it reads rocket_models; library_settings takes a given transform as it is), and
+    that transform is what the library's own fit would give, array for array."""
+    from motion.library.build import library_settings
+
+    library = full_run.output_for_node("motion_library_rocket")
+    features = full_run.output_for_node("rocket_models")
+    assert library.settings.transforms["rocket"].to_dict() == features.transform.to_dict()
+    capture = full_run.output_for_node("capture")
+    segments = full_run.output_for_node("segments")
+    fresh = library_settings(
+        "rocket",
+        capture.channels,
+        segments.settings,
+        capture.defaults,
+        segments=segments,
+        given={"rocket": features.settings},
+    ).transforms["rocket"]
+    given = library_settings(
+        "rocket",
+        capture.channels,
+        segments.settings,
+        capture.defaults,
+        segments=segments,
+        given={"rocket": features.settings},
+        fitted_transforms={"rocket": features.transform},
+    ).transforms["rocket"]
+    assert given is features.transform and fresh is not features.transform
+    stored, refitted = features.transform.to_dict(), fresh.to_dict()
+    assert stored == refitted  # every kernel, scale, mean and component, exactly
+    assert len(stored["components"]) > 0
+
+
 def test_preference_silhouette_runs_ap_at_the_sweeps_label_free_choice(tmp_path, store):
     """`preference: silhouette` in the run config: AP at the preference of the sweep's
     highest-silhouette partition, and its MLflow run says which mode chose it."""

@@ -12,7 +12,7 @@ from collections import Counter
 import dagster as dg
 import numpy as np
 import pytest
-from distributed import Client, LocalCluster
+from distributed import Client, LocalCluster, get_task_stream
 
 import motion.candidate_pairs
 import motion.dtw
@@ -133,8 +133,10 @@ def test_a_scheduler_that_does_not_answer_fails_the_step_in_one_line(tmp_path, m
 def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
     cluster, tmp_path, monkeypatch
 ):
-    # 24 segments: tasks of 40 pairs, so that the scale search and AP's columns are many tasks
+    # 24 segments: tasks of 40 pairs, so that the scale search and AP's columns are many tasks,
+    # and nearest-neighbour tasks of 100 query-segment pairs (the scale search's start)
     monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    monkeypatch.setattr(motion.candidate_pairs, "NEIGHBOUR_PAIRS_PER_TASK", 100)
     address = cluster.scheduler_address
     selection = [*HMM, "ap_hmm"]
 
@@ -160,18 +162,14 @@ def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
         return result, [record.message for record in instance.all_logs(result.run_id)]
 
     here, _ = branch(tmp_path / "here", on_cluster=False)
-    with Client(address) as client:
-        before = Counter(
-            {task: sum(scored_blocks(client, task).values()) for task in TASKS_OF_PAIRS}
-        )
-    there, messages = branch(tmp_path / "there", on_cluster=True)
-    with Client(address) as client:
-        ran = {
-            task: sum(scored_blocks(client, task).values()) - before[task]
-            for task in TASKS_OF_PAIRS
-        }
+    with Client(address) as client, get_task_stream(client) as stream:
+        # the scheduler's record of every task in the block (a worker's own log keeps only
+        # its last transitions, too few for the thousands of tasks of 40 pairs)
+        there, messages = branch(tmp_path / "there", on_cluster=True)
+    ran = {task: tasks_ran(stream, task) for task in TASKS_OF_PAIRS}
     assert ran["_pairs_task"] > 0  # the scale search's pairs (the 20,000 random pairs too)
     assert ran["_distances_task"] > 0  # AP's columns, the exemplar refinement
+    assert ran["_neighbours_task"] > 0  # the scale search's start: the proxy's neighbours
     for step in ("candidate-pair distances computed", "candidate-pair columns computed"):
         assert any(f"{step} by the Dask cluster at {address}" in m for m in messages)
     S_here = here.output_for_node("hmm_similarity").matrix
@@ -185,4 +183,95 @@ def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
     )
 
 
-TASKS_OF_PAIRS = ("_pairs_task", "_distances_task")
+TASKS_OF_PAIRS = ("_pairs_task", "_distances_task", "_neighbours_task")
+
+
+def tasks_ran(stream, task: str) -> int:
+    """How many ``task`` tasks the scheduler's task stream recorded (every worker's)."""
+    return sum(task in str(record["key"]) for record in stream.data)
+
+
+def rocket_branch(folder, selection, config: dict):
+    """Materialize the rocket branch's ``selection`` on blocks with the ops' ``config``."""
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    result = dg.materialize(
+        [capture, segments, *model_assets(MODEL_BY_ID["rocket"])],
+        selection=selection,
+        partition_key="blocks",
+        resources=throwaway_resources(folder),
+        instance=instance,
+        run_config={"ops": {op: {"config": c} for op, c in config.items()}},
+        raise_on_error=False,
+    )
+    assert result.success
+    return result, [record.message for record in instance.all_logs(result.run_id)]
+
+
+def test_the_rocket_distances_on_the_cluster_are_those_computed_here_bit_for_bit(
+    cluster, tmp_path, monkeypatch
+):
+    # blocks: 24 x 24 distances in tasks of at most 40 pairs: one row of 24 per task
+    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    address = cluster.scheduler_address
+    selection = ["capture", "segments", "rocket_models", "rocket_similarity"]
+    here, _ = rocket_branch(tmp_path / "here", selection, {})
+    with Client(address) as client, get_task_stream(client) as stream:
+        there, messages = rocket_branch(
+            tmp_path / "there", selection, {"rocket_similarity": {"scheduler_address": address}}
+        )
+    S_here = here.output_for_node("rocket_similarity").matrix
+    assert np.array_equal(there.output_for_node("rocket_similarity").matrix, S_here)
+    assert tasks_ran(stream, "_distances_task") == len(S_here)  # one row of 24 per task
+    assert any(
+        f"distances scored in blocks by the Dask cluster at {address}" in m for m in messages
+    )
+
+
+def test_rocket_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
+    cluster, tmp_path, monkeypatch
+):
+    """ap_rocket on candidate pairs (the path at 100,000 segments): its columns as tasks on the
+    cluster, the labels, exemplars and preference those of the run in the step's process."""
+    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    address = cluster.scheduler_address
+    selection = ["capture", "segments", "rocket_models", "rocket_similarity", "ap_rocket"]
+    pairs = {"pairs": "candidates"}
+    here, _ = rocket_branch(tmp_path / "here", selection, {"rocket_similarity": pairs})
+    where = {"scheduler_address": address}
+    with Client(address) as client, get_task_stream(client) as stream:
+        there, messages = rocket_branch(
+            tmp_path / "there",
+            selection,
+            {"rocket_similarity": {**pairs, **where}, "ap_rocket": where},
+        )
+    assert tasks_ran(stream, "_distances_task") > 1  # AP's columns, the refinement
+    assert any(
+        f"candidate-pair columns computed by the Dask cluster at {address}" in m for m in messages
+    )
+    ap_here, ap_there = here.output_for_node("ap_rocket"), there.output_for_node("ap_rocket")
+    assert ap_here.params["ap_engine"] == ap_there.params["ap_engine"] == "leveraged"
+    assert np.array_equal(ap_there.labels, ap_here.labels)
+    assert np.array_equal(ap_there.exemplars, ap_here.exemplars)
+    assert ap_there.params["preference_value"] == ap_here.params["preference_value"]
+
+
+def test_the_proxy_neighbours_found_by_tasks_are_those_found_here(cluster, monkeypatch):
+    """The nearest-neighbour search in blocks of queries on the workers: the same neighbours,
+    in the same order, as one index here; an ask below a task's size runs here."""
+    monkeypatch.setattr(motion.candidate_pairs, "NEIGHBOUR_PAIRS_PER_TASK", 500)
+    rng = np.random.default_rng(0)
+    proxy = rng.normal(size=(100, 5))
+    queries = rng.choice(100, 30, replace=False)
+    here = motion.candidate_pairs.proxy_neighbours(proxy, queries, 7)
+    with Client(cluster.scheduler_address) as client:
+        runner = resources.distance_workers.DaskBlocks(client)
+        with get_task_stream(client) as stream:
+            there = motion.candidate_pairs.proxy_neighbours(proxy, queries, 7, runner)
+        assert tasks_ran(stream, "_neighbours_task") == 6  # 500 pairs per task: 5 queries
+        with get_task_stream(client) as stream:
+            few = motion.candidate_pairs.proxy_neighbours(proxy, queries[:4], 7, runner)
+        assert tasks_ran(stream, "_neighbours_task") == 0  # 400 pairs: here
+    assert np.array_equal(there, here)
+    assert np.array_equal(few, here[:4])
+    assert (here[:, 0] == queries).all()  # each query is its own nearest

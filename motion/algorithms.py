@@ -20,7 +20,13 @@ import numpy as np
 from motion import baselines
 from motion.baselines import Clustering
 from motion.evaluation import scores
-from motion.settings import KMeansSettings, KMedoidsSettings, NoSettings, Settings
+from motion.settings import (
+    KMEDOIDS_FULL_RESTARTS_UP_TO,
+    KMeansSettings,
+    KMedoidsSettings,
+    NoSettings,
+    Settings,
+)
 
 FEATURES = "features"  # Euclidean vectors (n, d): Ward, K-means
 DISTANCES = "distances"  # any precomputed distance matrix (n, n)
@@ -102,7 +108,10 @@ def _kmeans(inputs: Inputs, n_clusters: int, settings: KMeansSettings) -> Cluste
 
 
 def _kmedoids(inputs: Inputs, n_clusters: int, settings: KMedoidsSettings) -> Clustering:
-    return baselines.kmedoids(inputs.distances, n_clusters, **settings.params())
+    """Best of the setting's restarts, cut by :func:`motion.baselines.restarts_for_size` above
+    KMEDOIDS_FULL_RESTARTS_UP_TO segments (the restarts run are in the result's details)."""
+    restarts = baselines.restarts_for_size(settings.n_runs, len(inputs.distances))
+    return baselines.kmedoids(inputs.distances, n_clusters, n_runs=restarts, seed=settings.seed)
 
 
 def _spectral(inputs: Inputs, n_clusters: int, settings: NoSettings) -> Clustering:
@@ -113,6 +122,21 @@ def objective_report(clustering: Clustering, settings, truth, rerun) -> Report:
     """The objective the restarts minimised (K-medoids: the sum of distances to medoids)."""
     inertia = clustering.details["inertia"]
     return Report(details={"inertia": inertia}, metrics={"inertia": inertia})
+
+
+def kmedoids_report(clustering: Clustering, settings: KMedoidsSettings, truth, rerun) -> Report:
+    """The objective, and the restarts run (fewer than ``n_runs`` above
+    KMEDOIDS_FULL_RESTARTS_UP_TO segments, :func:`motion.baselines.restarts_for_size`)."""
+    report = objective_report(clustering, settings, truth, rerun)
+    restarts = clustering.details["restarts"]
+    report.params["restarts_run"] = restarts
+    report.details["restarts_run"] = restarts
+    if restarts < settings.n_runs:
+        report.details["note"] = (
+            f"{restarts} of the {settings.n_runs} restarts (n_runs), the restarts cut to the "
+            f"cost of {settings.n_runs} at {KMEDOIDS_FULL_RESTARTS_UP_TO:,} segments"
+        )
+    return report
 
 
 KMEANS_INITS = KMeansSettings.field_info("init").metadata["choices"]
@@ -182,7 +206,7 @@ BASELINES: tuple[Baseline, ...] = (
         _kmedoids,
         "K-medoids (PAM) on the distances, best of n_runs restarts",
         KMEDOIDS_ARRAYS,
-        objective_report,
+        kmedoids_report,
     ),
     Baseline(
         "spectral",

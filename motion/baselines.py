@@ -22,7 +22,12 @@ from sklearn.cluster import KMeans, SpectralClustering
 from sklearn_extra.cluster import KMedoids
 
 from motion.evaluation import relabel
-from motion.settings import KMeansSettings, KMedoidsSettings
+from motion.settings import (
+    KMEDOIDS_FULL_RESTARTS_UP_TO,
+    KMEDOIDS_MIN_RESTARTS,
+    KMeansSettings,
+    KMedoidsSettings,
+)
 
 HAC_METHODS = ("single", "complete", "average", "ward")
 
@@ -78,15 +83,16 @@ def hac(method: str, n_clusters: int, *, features=None, distances=None) -> Clust
 
 
 def levels_matching(tree: np.ndarray, true_labels) -> list[int]:
-    """The numbers of clusters k at which cutting the hierarchy reproduces ``true_labels``."""
+    """The numbers of clusters k at which cutting the hierarchy reproduces ``true_labels``:
+    [C] or [], C the number of true classes, as a cut into k clusters has k groups. One cut
+    (O(n)), not every level's (an n x n array: 800 MB and 9 s at 10,000 segments)."""
     true_codes = relabel(np.unique(np.asarray(true_labels), return_inverse=True)[1])
     n = tree.shape[0] + 1
-    cuts = cut_tree(tree)  # (n, n): column j is the cut into n - j clusters
-    matches = []
-    for column in range(n):
-        if np.array_equal(relabel(cuts[:, column]), true_codes):
-            matches.append(n - column)
-    return sorted(matches)
+    n_classes = int(true_codes.max()) + 1
+    if n_classes > n:
+        return []
+    cut = cut_tree(tree, n_clusters=[n_classes])[:, 0]
+    return [n_classes] if np.array_equal(relabel(cut), true_codes) else []
 
 
 def kmeans(
@@ -172,6 +178,17 @@ def pam_runs(distances, n_clusters: int, seeds) -> list[PAMRun]:
     return runs
 
 
+def restarts_for_size(n_runs: int, n: int) -> int:
+    """The K-medoids restarts to run on ``n`` segments when the setting asks for ``n_runs``:
+    all of them up to KMEDOIDS_FULL_RESTARTS_UP_TO segments; above, as many as cost what
+    ``n_runs`` cost there (a restart costs about n^2), at least KMEDOIDS_MIN_RESTARTS (never
+    more than ``n_runs``). 50 restarts: 50 at 2,500 segments, 5 at 10,000 and above."""
+    if n <= KMEDOIDS_FULL_RESTARTS_UP_TO:
+        return n_runs
+    affordable = int(n_runs * (KMEDOIDS_FULL_RESTARTS_UP_TO / n) ** 2)
+    return min(n_runs, max(KMEDOIDS_MIN_RESTARTS, affordable))
+
+
 def kmedoids(
     distances,
     n_clusters: int,
@@ -198,7 +215,7 @@ def kmedoids(
         exemplars=medoids,
         n_iter=best.n_iter,
         converged=best.n_iter < PAM_MAX_ITER,
-        details={"inertia": best.inertia},
+        details={"inertia": best.inertia, "restarts": n_runs},
     )
 
 

@@ -86,6 +86,13 @@ LEVERAGED_CANDIDATES = 1000
 LEVERAGED_PER_CLUSTER = 25
 LEVERAGED_ROUNDS = 5
 LEVERAGED_SEED = 0
+# K-medoids' restarts at size (motion.baselines.restarts_for_size): one PAM restart costs about
+# n^2 (FastPAM1 reads the whole distance matrix per swap), so above KMEDOIDS_FULL_RESTARTS_UP_TO
+# segments the restarts are cut to cost what the setting's restarts cost there, but never fewer
+# than KMEDOIDS_MIN_RESTARTS (benchmarks/results/size_rules.md). Every shared data set (at most
+# 360 segments) lies below it.
+KMEDOIDS_FULL_RESTARTS_UP_TO = 2_500
+KMEDOIDS_MIN_RESTARTS = 5
 # Random pairs of distinct segments behind a "median" (or sampled "min") preference where every
 # pair is too many to read (leveraged AP, candidate pairs, a dense similarity too big to copy;
 # motion.preference). A sample median's standard error is about 1.25 / sqrt(pairs) of the
@@ -424,9 +431,15 @@ class KMeansSettings(Settings):
 
 @dataclass(frozen=True)
 class KMedoidsSettings(Settings):
-    """K-medoids (PAM) on the distances, best of ``n_runs`` k-medoids++ starts."""
+    """K-medoids (PAM) on the distances, best of ``n_runs`` k-medoids++ starts (fewer above
+    KMEDOIDS_FULL_RESTARTS_UP_TO segments: motion.baselines.restarts_for_size)."""
 
-    n_runs: int = setting(50, "random restarts; the best one is kept", ge=1)
+    n_runs: int = setting(
+        50,
+        "random restarts; the best one is kept (above 2,500 segments cut to the same cost, "
+        "at least 5)",
+        ge=1,
+    )
     seed: int = setting(0, "seed of the restarts", ge=0)
 
 

@@ -5,6 +5,9 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.cluster.hierarchy import cut_tree
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial.distance import cdist
 from sklearn.cluster import KMeans, SpectralClustering
@@ -51,6 +54,34 @@ def test_levels_matching_finds_the_level_that_reproduces_the_classes():
     shuffled = truth.copy()
     shuffled[[0, 6]] = shuffled[[6, 0]]  # two points swap classes: no level can match
     assert baselines.levels_matching(tree, shuffled) == []
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(2, 14),
+    n_classes=st.integers(1, 5),
+    method=st.sampled_from(["single", "complete", "average", "ward"]),
+    from_tree=st.booleans(),
+)
+def test_levels_matching_equals_every_level_compared(seed, n, n_classes, method, from_tree):
+    """The one cut at the class count finds what comparing every level of the hierarchy finds
+    (the old construction, kept here as the reference), whether or not one matches."""
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(n, 2))
+    tree = baselines.hac_linkage(method, features=X)
+    if from_tree:  # the truth is some level of the tree itself: a match exists
+        truth = cut_tree(tree, n_clusters=[min(n_classes, n)])[:, 0]
+    else:
+        truth = rng.integers(0, n_classes, n)
+    true_codes = relabel(np.unique(truth, return_inverse=True)[1])
+    cuts = cut_tree(tree)
+    every_level = sorted(
+        n - column for column in range(n) if np.array_equal(relabel(cuts[:, column]), true_codes)
+    )
+    assert baselines.levels_matching(tree, truth) == every_level
+    if from_tree:
+        assert every_level  # the check compared a real match
 
 
 def test_kmedoids_finds_the_brute_force_optimum():
@@ -141,3 +172,41 @@ def test_pam_reads_a_column_major_copy_with_the_same_values():
         direct = fast_kmedoids.fastpam1(row_major, np.asarray(start), max_iter=300)
         assert np.array_equal(run.medoids, np.asarray(direct.medoids))
         assert run.n_iter == int(direct.n_swap)
+
+
+@settings(max_examples=50, deadline=None)
+@given(n_runs=st.integers(1, 200), n=st.integers(1, 200_000))
+def test_restarts_at_size_cost_at_most_the_setting_at_the_threshold(n_runs, n):
+    """All restarts up to the threshold; above, never more than n_runs, at least the minimum
+    (or n_runs if fewer), and within the cost of n_runs at the threshold unless the minimum
+    is what it is."""
+    runs = baselines.restarts_for_size(n_runs, n)
+    limit = baselines.KMEDOIDS_FULL_RESTARTS_UP_TO
+    if n <= limit:
+        assert runs == n_runs
+        return
+    assert 1 <= runs <= n_runs
+    assert runs >= min(n_runs, baselines.KMEDOIDS_MIN_RESTARTS)
+    if runs > baselines.KMEDOIDS_MIN_RESTARTS:
+        assert runs * n**2 <= n_runs * limit**2
+    assert baselines.restarts_for_size(n_runs, n + 1000) <= runs  # fewer as n grows
+
+
+def test_the_pipelines_kmedoids_runs_and_reports_the_restarts_of_its_size(monkeypatch):
+    from motion import algorithms
+    from motion.settings import KMedoidsSettings
+
+    monkeypatch.setattr(baselines, "KMEDOIDS_FULL_RESTARTS_UP_TO", 20)
+    monkeypatch.setattr(algorithms, "KMEDOIDS_FULL_RESTARTS_UP_TO", 20)
+    X = np.concatenate([points(7, n_per=10), points(8, n_per=4)])  # 42 points
+    D = cdist(X, X)
+    kmedoids = algorithms.BY_ID["kmedoids"]
+    chosen = KMedoidsSettings(n_runs=50, seed=0)
+    found = kmedoids.cluster(algorithms.Inputs(D), 3, chosen)
+    expected = int(50 * (20 / 42) ** 2)  # 11
+    assert found.details["restarts"] == expected
+    same = baselines.kmedoids(D, 3, n_runs=expected, seed=0)
+    assert np.array_equal(found.labels, same.labels)
+    report = kmedoids.report(found, chosen, None, None)
+    assert report.params["restarts_run"] == expected
+    assert f"{expected} of the 50 restarts" in report.details["note"]

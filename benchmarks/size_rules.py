@@ -1,0 +1,276 @@
+"""Benchmark: the size rules of the whole pipeline at 10,000 segments (issue 39, item 3).
+
+On the blocks scale data set (``python -m motion.blocks OUT --copies N``, 4 true motion types),
+for each size and model, with the model's library AP settings and the size-scaled preference
+``ap_<model>`` takes (:func:`motion.sweep.preference_for_size`):
+
+- **dense or leveraged AP**: dense AP (the engine of ``ap_<model>`` below the memory budget)
+  and leveraged AP (``motion.leveraged_plan``, as ``ap_<model>`` runs it) at the same
+  preference value: seconds, clusters, convergence, ARI vs the truth, ARI of one against the
+  other;
+- **K-medoids' restarts**: best of the setting's 50 k-medoids++ restarts against best of the
+  size rule's (:func:`motion.baselines.restarts_for_size`), cut at leveraged AP's cluster count:
+  seconds, objective, ARI;
+- **the other distance baselines' cost**: HAC single, complete, average and spectral clustering,
+  seconds each.
+
+The rules, stated before the run (issue 39; the four shared data sets have at most 360 segments,
+below every threshold, so they cannot change there):
+
+1. Above ``LEVERAGED_ABOVE`` segments with a size-scaled preference, ``ap_<model>`` runs
+   leveraged AP without trying dense AP, if at the sizes above it leveraged AP's ARI vs the
+   truth is nowhere more than 0.01 below dense AP's and it is faster.
+2. K-medoids takes the size rule's restarts, if its best objective is within 1 % of the best of
+   50 and its ARI nowhere more than 0.01 below, on every model measured.
+
+Rule 1 failed at 10,008 (dmp: leveraged ARI 0.577 against dense AP's 0.598) and was not
+adopted. In its place, stated before its own run (``--guard-only``):
+
+3. Dense AP at a size-scaled preference is abandoned in the degenerate state (more than half
+   of the points exemplars in 50 iterations, at a preference below every point's best
+   similarity; ``affinity_propagation(abandon_degenerate=True)``), and ``ap_<model>`` then runs
+   leveraged AP at the same value, if the guard stops no run at 2,400 segments and none at
+   10,008 where dense AP found groups (so those answers are the unguarded ones), and it stops
+   the runs that went degenerate at 10,008 (trajectory, dtw) early.
+
+    .venv/bin/python benchmarks/size_rules.py [--copies 100 417] [--models rocket dmp ...]
+        [--skip-dense dtw:10008] [--results benchmarks/results/size_rules.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
+from common import write_results  # noqa: E402
+
+from motion import baselines  # noqa: E402
+from motion.affinity import affinity_propagation  # noqa: E402
+from motion.blocks import write_blocks  # noqa: E402
+from motion.datasets import load_dataset  # noqa: E402
+from motion.evaluation import scores  # noqa: E402
+from motion.leveraged_plan import plan_leveraged_ap, run_leveraged_ap  # noqa: E402
+from motion.library.build import segmentation_for  # noqa: E402
+from motion.models import MODEL_BY_ID, fit_and_compare  # noqa: E402
+from motion.segmentation import SegmentationSettings, segment_dataset, true_labels  # noqa: E402
+from motion.settings import APSettings, KMedoidsSettings  # noqa: E402
+from motion.similarity import Similarity  # noqa: E402
+from motion.sweep import preference_for_size  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results" / "size_rules.md"
+
+
+def fitted_similarity(folder: Path, model: str):
+    """(dense similarity (n, n), segments, true labels, seconds to fit and compare)."""
+    dataset = load_dataset(folder)
+    segments = segment_dataset(dataset, segmentation_for(dataset) or SegmentationSettings())
+    start = time.perf_counter()
+    fitted = fit_and_compare(MODEL_BY_ID[model], segments, dataset.defaults, dataset.channels)
+    seconds = time.perf_counter() - start
+    return fitted[model][1].matrix, segments, true_labels(segments), seconds
+
+
+def ari(labels, truth) -> float:
+    return float(scores(labels, truth)["ari"])
+
+
+def measure(model: str, S, segments, truth, with_dense: bool) -> dict:
+    n = len(S)
+    ap = APSettings.resolve({}, model)
+    start = time.perf_counter()
+    sized = preference_for_size(
+        n, lambda idx: S if idx is None else S[np.ix_(idx, idx)], ap.preference, **ap.options()
+    )
+    value = float(sized.value)
+    row = {"model": model, "n": n, "preference": value, "choose_s": time.perf_counter() - start}
+
+    similarity = Similarity(model, S, segments, None, ())
+    at_value = replace(ap, preference=value)
+    plan = plan_leveraged_ap(similarity, at_value, f"ap_{model}")
+    start = time.perf_counter()
+    leveraged = run_leveraged_ap(similarity, plan, at_value).result
+    row.update(
+        leveraged_s=time.perf_counter() - start,
+        leveraged_clusters=leveraged.n_clusters,
+        leveraged_ari=ari(leveraged.labels, truth),
+    )
+    if with_dense:
+        start = time.perf_counter()
+        dense = affinity_propagation(S, **{**ap.params(), "preference": value})
+        row.update(
+            dense_s=time.perf_counter() - start,
+            dense_clusters=dense.n_clusters,
+            dense_converged=dense.converged,
+            dense_ari=ari(dense.labels, truth),
+            leveraged_vs_dense=ari(leveraged.labels, dense.labels),
+        )
+
+    distances = -np.asarray(S, dtype=float)
+    np.fill_diagonal(distances, 0.0)
+    k = max(leveraged.n_clusters, 1)
+    full_runs = KMedoidsSettings().n_runs
+    sized_runs = baselines.restarts_for_size(full_runs, n)
+    for label, runs in (("kmedoids_50", full_runs), ("kmedoids_rule", sized_runs)):
+        start = time.perf_counter()
+        found = baselines.kmedoids(distances, k, n_runs=runs, seed=0)
+        row[f"{label}_s"] = time.perf_counter() - start
+        row[f"{label}_inertia"] = found.details["inertia"]
+        row[f"{label}_ari"] = ari(found.labels, truth)
+    row["kmedoids_rule_runs"] = sized_runs
+    for method in ("single", "complete", "average"):
+        start = time.perf_counter()
+        baselines.hac(method, k, distances=distances)
+        row[f"hac_{method}_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    baselines.spectral(distances, k)
+    row["spectral_s"] = time.perf_counter() - start
+    return row
+
+
+def measure_guard(model: str, S, truth) -> dict:
+    """Dense AP at the size-scaled preference with the degenerate-state guard
+    (``abandon_degenerate``, as ``ap_<model>`` runs it): seconds, clusters, whether it was
+    abandoned. A run the guard does not stop is the unguarded run itself (the guard only reads
+    the exemplar set): compare its row with the dense row of the same model and size."""
+    n = len(S)
+    ap = APSettings.resolve({}, model)
+    sized = preference_for_size(
+        n, lambda idx: S if idx is None else S[np.ix_(idx, idx)], ap.preference, **ap.options()
+    )
+    start = time.perf_counter()
+    guarded = affinity_propagation(
+        S, **{**ap.params(), "preference": float(sized.value), "abandon_degenerate": True}
+    )
+    return {
+        "model": model,
+        "n": n,
+        "preference": float(sized.value),
+        "guarded_s": time.perf_counter() - start,
+        "guarded_iterations": guarded.n_iter,
+        "guarded_clusters": guarded.n_clusters,
+        "guarded_converged": guarded.converged,
+        "guarded_abandoned": guarded.abandoned,
+        "guarded_ari": ari(guarded.labels, truth),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--copies", type=int, nargs="+", default=[100, 417])
+    parser.add_argument("--models", nargs="+", default=["rocket", "trajectory", "dmp", "dtw"])
+    parser.add_argument(
+        "--skip-dense", nargs="*", default=[], help="MODEL:N pairs whose dense AP is left out"
+    )
+    parser.add_argument(
+        "--guard-only",
+        action="store_true",
+        help="only dense AP with the degenerate-state guard (rule 3 of the docstring)",
+    )
+    parser.add_argument("--results", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    if args.guard_only:
+        return guard_main(args)
+    skip = {tuple(item.split(":")) for item in args.skip_dense}
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for copies in args.copies:
+            folder = Path(tmp) / f"blocks_x{copies}"
+            write_blocks(folder, copies=copies)
+            for model in args.models:
+                S, segments, truth, fit_s = fitted_similarity(folder, model)
+                with_dense = (model, str(len(S))) not in skip
+                row = {**measure(model, S, segments, truth, with_dense), "similarity_s": fit_s}
+                print(row, flush=True)
+                rows.append(row)
+                del S
+    table = pd.DataFrame(rows)
+    ap_columns = [
+        "model",
+        "n",
+        "preference",
+        "similarity_s",
+        "dense_s",
+        "dense_clusters",
+        "dense_converged",
+        "dense_ari",
+        "leveraged_s",
+        "leveraged_clusters",
+        "leveraged_ari",
+        "leveraged_vs_dense",
+    ]
+    kmedoids_columns = [
+        "model",
+        "n",
+        "kmedoids_50_s",
+        "kmedoids_50_inertia",
+        "kmedoids_50_ari",
+        "kmedoids_rule_runs",
+        "kmedoids_rule_s",
+        "kmedoids_rule_inertia",
+        "kmedoids_rule_ari",
+    ]
+    other_columns = ["model", "n", "hac_single_s", "hac_complete_s", "hac_average_s", "spectral_s"]
+    command = (
+        f"`python benchmarks/size_rules.py --copies {' '.join(map(str, args.copies))} --models "
+        f"{' '.join(args.models)}"
+        + (f" --skip-dense {' '.join(args.skip_dense)}" if args.skip_dense else "")
+        + "` (one run, one thing after the other, this project's 2-core machine). The rules are "
+        "in the script's docstring, stated before the run."
+    )
+    write_results(
+        args.results,
+        "Size rules: dense or leveraged AP, K-medoids' restarts, the baselines' cost",
+        [command, "", "## Dense or leveraged AP at the size-scaled preference"],
+        [table.reindex(columns=ap_columns).round(4).to_markdown(index=False)],
+        [
+            "## K-medoids: 50 restarts or the size rule's",
+            "",
+            table.reindex(columns=kmedoids_columns).round(4).to_markdown(index=False),
+            "",
+            "## The other distance baselines (seconds)",
+            "",
+            table.reindex(columns=other_columns).round(2).to_markdown(index=False),
+        ],
+    )
+    return 0
+
+
+def guard_main(args) -> int:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for copies in args.copies:
+            folder = Path(tmp) / f"blocks_x{copies}"
+            write_blocks(folder, copies=copies)
+            for model in args.models:
+                S, _, truth, _ = fitted_similarity(folder, model)
+                row = measure_guard(model, S, truth)
+                print(row, flush=True)
+                rows.append(row)
+                del S
+    command = (
+        f"`python benchmarks/size_rules.py --guard-only --copies "
+        f"{' '.join(map(str, args.copies))} --models {' '.join(args.models)}` (one run, one "
+        "thing after the other, this project's 2-core machine). Rule 3 is in the script's "
+        "docstring, stated before the run."
+    )
+    write_results(
+        args.results,
+        "Size rules: dense AP with the degenerate-state guard",
+        [command],
+        [pd.DataFrame(rows).round(4).to_markdown(index=False)],
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -11,7 +11,7 @@ clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 import time
 from collections.abc import Callable
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import dagster as dg
 import numpy as np
@@ -81,7 +81,9 @@ def cut_at(config: BaselineConfig, inputs: Inputs) -> int:
 def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     """AP, warm-started from the last run's messages when the settings are the same (only
     segments that are new start from zero: incremental AP); leveraged AP
-    (:func:`run_leveraged_ap`) when dense AP's arrays exceed the memory budget."""
+    (:func:`run_leveraged_ap`) when dense AP's arrays exceed the memory budget, or when dense
+    AP at a size-scaled preference fails (does not converge, or makes every segment an
+    exemplar)."""
     similarity = inputs.similarity
     if not similarity.dense or not fits("ap", len(similarity)):
         return run_leveraged_ap(context, config, inputs)
@@ -125,14 +127,14 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     if sized.sample is not None and (not result.converged or result.n_clusters == len(S)):
         # A preference scaled far below every similarity can leave AP with every segment its
         # own exemplar, oscillating (dtw at 10,008 blocks segments: 10,008 "groups" after both
-        # runs); leveraged AP keeps the best of its rounds (docs/usage.md, "The same groups
-        # at any size").
+        # runs; trajectory: 818 s); leveraged AP keeps the best of its rounds (docs/usage.md,
+        # "The same groups at any size").
         state = "did not converge" if not result.converged else "made every segment an exemplar"
         context.log.warning(
             f"dense AP at the size-scaled preference {value:.4g} {state} ({result.n_clusters} "
             f"exemplars of {len(S):,} segments): leveraged AP instead, the best of its rounds"
         )
-        return run_leveraged_ap(context, config, inputs, why=f"dense AP {state}")
+        return run_leveraged_ap(context, config, inputs, why=f"dense AP {state}", chosen=value)
     _warn_about_convergence(context, result, ap.damping)
     merged = None
     if ap.preference == "merged":
@@ -197,16 +199,19 @@ def _dense_outcome(
     )
 
 
-def run_leveraged_ap(context, config: APConfig, inputs: Inputs, why: str | None = None) -> Outcome:
+def run_leveraged_ap(
+    context, config: APConfig, inputs: Inputs, why: str | None = None, chosen: float | None = None
+) -> Outcome:
     """Leveraged AP (:mod:`motion.leveraged_plan`) for a data set whose dense AP exceeds the
     memory budget, or whose similarity holds candidate pairs, or (``why``) where dense AP at a
-    size-scaled preference failed: planned and run in ``motion/``, logged here, and said in
-    the params (``ap_engine``: leveraged) and the note. No warm start: the saved messages are
-    dense AP's."""
+    size-scaled preference failed (``chosen``: that preference's value, not chosen again):
+    planned and run in ``motion/``, logged here, and said in the params (``ap_engine``:
+    leveraged) and the note. No warm start: the saved messages are dense AP's."""
     similarity = inputs.similarity
     ap = config.settings(APSettings, similarity, inputs.model)
+    at = ap if chosen is None else replace(ap, preference=chosen)
     try:
-        plan = plan_leveraged_ap(similarity, ap, f"ap_{inputs.model}", why=why)
+        plan = plan_leveraged_ap(similarity, at, f"ap_{inputs.model}", why=why)
     except MemoryBudgetError as error:
         raise dg.Failure(description=str(error)) from None
     for level, line in plan.log:

@@ -33,6 +33,9 @@ adopted. In its place, stated before its own run (``--guard-only``):
    10,008 where dense AP found groups (so those answers are the unguarded ones), and it stops
    the runs that went degenerate at 10,008 (trajectory, dtw) early.
 
+Rule 3 failed as well (benchmarks/results/size_rules_guard.md: the guard stopped dtw at 2,400
+and rocket at 10,008, runs that leave that state for the 4 types): the guard stays off.
+
     .venv/bin/python benchmarks/size_rules.py [--copies 100 417] [--models rocket dmp ...]
         [--skip-dense dtw:10008] [--results benchmarks/results/size_rules.md]
 """

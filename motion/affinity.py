@@ -46,7 +46,8 @@ class APResult:
     to its exemplar plus the exemplars' preferences; ``preference`` (n,) the diagonal used;
     ``oscillation_period`` the length of the last cycle of exemplar sets detected (None if
     none); ``damping`` the damping at the end (higher than asked when adaptive damping raised
-    it); ``messages`` the final (R, A) when asked for (to warm-start a later run).
+    it); ``messages`` the final (R, A) when asked for (to warm-start a later run);
+    ``abandoned`` whether the run was stopped in the degenerate state (``abandon_degenerate``).
     """
 
     labels: np.ndarray
@@ -59,6 +60,7 @@ class APResult:
     damping: float | None = None
     messages: tuple[np.ndarray, np.ndarray] | None = None
     retried: bool = False
+    abandoned: bool = False
 
     @property
     def n_clusters(self) -> int:
@@ -129,6 +131,7 @@ def affinity_propagation(
     return_messages: bool = False,
     retry_adaptive: bool = False,
     threads: int | None = None,
+    abandon_degenerate: bool = False,
 ) -> APResult:
     """Cluster n points given their pairwise similarities (Frey & Dueck 2007).
 
@@ -172,6 +175,16 @@ def affinity_propagation(
         ``THREADS_MIN_N`` points, where parallel overhead dominates, else every thread numba
         has: ``NUMBA_NUM_THREADS``, which the pipeline's executor sets to cores per concurrent
         step).
+    abandon_degenerate : bool, default False
+        Stop, not converged and ``abandoned``, once more than half of the points have been
+        exemplars in DEGENERATE_ITERATIONS iterations (50) while every point's preference
+        is below its largest similarity to another point. Such a set is never the answer
+        (each exemplar alone in its cluster would gain by joining its nearest point's), and a
+        preference far below every similarity (a size-scaled one) can hold AP there for
+        thousands of iterations (trajectory at 10,008 blocks segments: 818 s, then every
+        segment its own exemplar). No adaptive retry follows an abandoned run. Off in the
+        pipeline: runs also pass through that state and leave it for the right answer (dtw
+        at 2,400 blocks segments, rocket at 10,008: benchmarks/results/size_rules_guard.md).
 
     Returns
     -------
@@ -195,6 +208,7 @@ def affinity_propagation(
             "init_messages": init_messages,
             "return_messages": return_messages,
             "threads": threads,
+            "abandon_degenerate": abandon_degenerate,
         }
         return _with_one_adaptive_retry(S, options)
     dtype = np.dtype(dtype)
@@ -229,11 +243,14 @@ def affinity_propagation(
     def exemplar_mask() -> np.ndarray:
         return (np.diagonal(A) + np.diagonal(R)) > 0
 
+    give_up = None
+    if abandon_degenerate and np.all(pref < _best_other_similarity(S)):
+        give_up = _degenerate_watch(n)
     previous = numba.get_num_threads()
     numba.set_num_threads(min(threads or ap_threads(n), numba.config.NUMBA_NUM_THREADS))
     try:
         run = _pass_messages(
-            step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping
+            step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping, give_up
         )
     finally:
         numba.set_num_threads(previous)
@@ -252,7 +269,47 @@ def affinity_propagation(
         run.period,
         run.damping,
         messages,
+        abandoned=run.abandoned,
     )
+
+
+DEGENERATE_ITERATIONS = 50  # iterations with most points exemplars: abandoned
+
+
+def _best_other_similarity(S: np.ndarray, rows_per_block: int = 1024) -> np.ndarray:
+    """(n,) each point's largest similarity to another point, block by block of rows (no
+    n x n copy)."""
+    n = S.shape[0]
+    best = np.empty(n)
+    for start in range(0, n, rows_per_block):
+        block = np.array(S[start : start + rows_per_block], dtype=float)
+        rows = np.arange(len(block))
+        block[rows, start + rows] = -np.inf
+        best[start : start + len(block)] = block.max(axis=1)
+    return best
+
+
+def _abandoned_text(n_iter: int) -> str:
+    return (
+        f"Affinity propagation abandoned after {n_iter} iterations: more than half of the "
+        f"points exemplars in {DEGENERATE_ITERATIONS} of them at a preference "
+        "below every point's best similarity to another (a degenerate state, never the "
+        "answer); the result is that iteration's exemplar set"
+    )
+
+
+def _degenerate_watch(n: int):
+    """``give_up(mask)`` for :func:`_pass_messages`: True once more than half of the n points
+    have been exemplars in DEGENERATE_ITERATIONS iterations (not necessarily in a row: the
+    state can flicker, 1,600 points held it for 1,000 iterations with dips below half)."""
+    iterations = 0
+
+    def give_up(mask: np.ndarray) -> bool:
+        nonlocal iterations
+        iterations += 2 * int(mask.sum()) > n
+        return iterations >= DEGENERATE_ITERATIONS
+
+    return give_up
 
 
 def message_array(shape: tuple[int, ...], dtype) -> np.ndarray:
@@ -301,7 +358,11 @@ def _with_one_adaptive_retry(S: np.ndarray, options: dict) -> APResult:
         first = affinity_propagation(S, **options)
         if first.converged:
             return first
-        again = affinity_propagation(S, adaptive_damping=True, **options)
+        if not first.abandoned:
+            again = affinity_propagation(S, adaptive_damping=True, **options)
+    if first.abandoned:  # no retry: the state is left, not waited out
+        warnings.warn(_abandoned_text(first.n_iter), AffinityPropagationWarning, stacklevel=3)
+        return first
     if again.converged:
         return replace(again, retried=True)
     cycling = f" (exemplar sets cycling with period {first.oscillation_period})"
@@ -344,11 +405,15 @@ class _Run:
     converged: bool
     period: int | None
     damping: float
+    abandoned: bool = False
 
 
-def _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, adaptive) -> _Run:
+def _pass_messages(
+    step, exemplar_mask, damping, max_iter, convergence_iter, adaptive, give_up=None
+) -> _Run:
     """Iterate ``step(damping)`` until the exemplar set has been unchanged for
-    ``convergence_iter`` iterations, watching for cycles of exemplar sets."""
+    ``convergence_iter`` iterations, watching for cycles of exemplar sets; stop, abandoned,
+    when ``give_up(mask)`` (None: never) says so."""
     mask = np.zeros(0, dtype=bool)
     unchanged, n_iter, period, revisits = 0, 0, None, 0
     last_seen: dict[int, int] = {}
@@ -356,6 +421,8 @@ def _pass_messages(step, exemplar_mask, damping, max_iter, convergence_iter, ada
         n_iter = iteration
         step(damping)
         new_mask = exemplar_mask()
+        if give_up is not None and give_up(new_mask):
+            return _Run(new_mask, n_iter, False, period, damping, abandoned=True)
         if np.array_equal(new_mask, mask):
             unchanged += 1
         else:
@@ -392,6 +459,9 @@ def _report(run: _Run, max_iter: int) -> bool:
             stacklevel=3,
         )
         return True
+    if run.abandoned:
+        warnings.warn(_abandoned_text(run.n_iter), AffinityPropagationWarning, stacklevel=3)
+        return False
     if not run.converged:
         warnings.warn(
             f"Affinity propagation did not converge in {max_iter} iterations{cycling}; the "

@@ -1,6 +1,7 @@
 """ap_<model>'s dense AP at a size-scaled preference that fails (does not converge, or makes
-every segment an exemplar) is replaced by leveraged AP, with a warning that says so; a dense AP
-that converges, or one at a preference the user gave, is kept."""
+every segment an exemplar) is replaced by leveraged AP at the same preference value, with a
+warning that says so; a dense AP that converges, or one at a preference the user gave, is
+kept."""
 
 import numpy as np
 import pytest
@@ -78,3 +79,23 @@ def test_a_given_preference_is_not_second_guessed(three_groups, monkeypatch):
         Context(), APConfig(preference="-5.0"), clustering.Inputs(three_groups, None)
     )
     assert outcome.params["ap_engine"] == "dense" and outcome.converged is False
+
+
+def test_the_fallback_takes_the_preference_chosen_for_dense_ap(three_groups, monkeypatch):
+    """Leveraged AP after a failed dense AP runs at the value dense AP had: the sample's
+    label-free rule is not run a second time (a silhouette sweep: about a minute at 10,008)."""
+    monkeypatch.setattr(clustering, "_ap_with_saved_messages", every_segment_alone(False))
+    chosen = []
+    sized = clustering.preference_for_size
+
+    def counted(*args, **kwargs):
+        chosen.append(sized(*args, **kwargs))
+        return chosen[-1]
+
+    monkeypatch.setattr(clustering, "preference_for_size", counted)
+    monkeypatch.setattr("motion.sweep.preference_for_size", counted)
+    outcome = clustering.run_ap(Context(), APConfig(), clustering.Inputs(three_groups, None))
+    assert outcome.params["ap_engine"] == "leveraged"
+    assert len(chosen) == 1
+    assert outcome.params["preference_value"] == pytest.approx(float(chosen[0].value))
+    assert outcome.params["preference_mode"] == "median"  # the mode, not "given"

@@ -344,3 +344,48 @@ def test_all_alike_needs_more_than_one_distance_to_say_so():
     assert all_alike(three) == -1.0
     three[0, 2] = three[2, 0] = -2.0
     assert all_alike(three) is None
+
+
+def four_blobs_far_below(n=600):
+    """Four blobs of n points (s = -d) and a preference 10,000 x their median similarity, at
+    which dense AP makes every point an exemplar and holds it until it counts as converged
+    (the state a size-scaled preference met at 10,008 blocks segments)."""
+    rng = np.random.default_rng(0)
+    centres = ((0, 0, 0), (3, 0, 0), (0, 3, 0), (0, 0, 3))
+    X = np.concatenate([rng.normal(c, 0.3, (n // 4, 3)) for c in centres])
+    S = negative_euclidean(X)
+    return S, float(np.median(S[~np.eye(n, dtype=bool)])) * 1e4
+
+
+def test_the_degenerate_state_is_abandoned_early_and_not_retried():
+    S, preference = four_blobs_far_below()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        held = affinity_propagation(S, preference=preference)
+    assert held.n_clusters == len(S) and held.converged  # the hazard: "converged", n groups
+    with pytest.warns(AffinityPropagationWarning, match="abandoned after"):
+        stopped = affinity_propagation(
+            S, preference=preference, abandon_degenerate=True, retry_adaptive=True
+        )
+    assert stopped.abandoned and not stopped.converged and not stopped.retried
+    assert stopped.n_iter < held.n_iter / 4
+    assert 2 * stopped.n_clusters > len(S)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 1000), factor=st.sampled_from([0.5, 1.0, 10.0, 100.0]))
+def test_the_guard_changes_nothing_where_ap_does_not_go_degenerate(seed, factor):
+    """At the preferences AP finds groups at (median x 0.5 .. 100), the same run with and
+    without the guard; at a preference above a point's best similarity it is off."""
+    rng = np.random.default_rng(seed)
+    X = np.concatenate([rng.normal(c, 0.5, (15, 2)) for c in ((0, 0), (4, 0), (0, 4))])
+    S = negative_euclidean(X)
+    preference = float(np.median(S[~np.eye(len(S), dtype=bool)])) * factor
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        plain = affinity_propagation(S, preference=preference)
+        guarded = affinity_propagation(S, preference=preference, abandon_degenerate=True)
+        high = affinity_propagation(S, preference=0.0, abandon_degenerate=True)
+    assert np.array_equal(guarded.labels, plain.labels) and not guarded.abandoned
+    assert guarded.n_iter == plain.n_iter
+    assert high.n_clusters == len(S) and not high.abandoned  # every point alone is right here

@@ -10,11 +10,16 @@ true labels and, on the Dask cluster, against the in-process run of the same siz
 
 ``--dask`` runs each size a second time with ``DASK_SCHEDULER_ADDRESS`` pointing at a
 ``distributed.LocalCluster`` of two worker processes of one thread each on this machine (the
-cluster started before the run and not timed), as a user with a cluster runs it: the HMM and
-DTW distances go to its workers (in blocks, or as candidate pairs). The workers' peak RSS is
+cluster started before the run and not timed), as a user with a cluster runs it: the HMM, DTW
+and rocket distances go to its workers (in blocks, or as candidate pairs), and the neighbour
+searches big enough for tasks. The workers' peak RSS is
 reported beside the run's.
 
     .venv/bin/python benchmarks/scale.py [--segments 360 2400] [--deadline-minutes 30] [--dask]
+        [--separate-processes] [--models rocket]
+
+``--separate-processes`` runs each size once more on a scheduler and two workers started as
+their own commands (``dask scheduler``, ``dask worker``), as on other machines.
 
 Writes benchmarks/results/scale.md. Issue 26's targets: 2,400 segments < 10 minutes; 10,000 <
 15 minutes and < 8 GB.
@@ -178,6 +183,55 @@ def run_on_local_cluster(segments: int, deadline_minutes: float, models) -> tupl
     return found, max(peaks.values()) / 2**20  # ru_maxrss: kB on Linux
 
 
+def run_on_separate_processes(segments: int, deadline_minutes: float, models) -> tuple[dict, float]:
+    """:func:`run_size` with the distances on a scheduler and two worker processes started as
+    their own commands (``dask scheduler``, ``dask worker ADDRESS --nworkers 2 --nthreads 1``),
+    as a user starts them on other machines (here all on 127.0.0.1): (its answer, the workers'
+    largest peak RSS in GB)."""
+    import resource
+    import socket
+
+    from distributed import Client
+
+    with socket.socket() as probe:  # a free port for the scheduler
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    dask = str(Path(PYTHON).parent / "dask")
+    quiet = {"cwd": PROJECT, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    started = [
+        subprocess.Popen(
+            [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+            **quiet,
+        )
+    ]
+    try:
+        with Client(address, timeout=60) as client:
+            started.append(
+                subprocess.Popen(
+                    [
+                        dask,
+                        "worker",
+                        address,
+                        "--nworkers",
+                        "2",
+                        "--nthreads",
+                        "1",
+                        "--no-dashboard",
+                    ],
+                    **quiet,
+                )
+            )
+            client.wait_for_workers(2, timeout=120)
+            found = run_size(segments, deadline_minutes * 60, models, address)
+            peaks = client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    finally:
+        for process in reversed(started):
+            process.terminate()
+            process.wait(timeout=60)
+    return found, max(peaks.values()) / 2**20  # ru_maxrss: kB on Linux
+
+
 def _row(found: dict, where: str, workers_gb: float | None, reference: dict | None) -> str:
     slowest = sorted(found["steps"].items(), key=lambda item: -item[1])[:6]
     state = (
@@ -216,6 +270,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--dask", action="store_true", help="each size again with the distances on a LocalCluster"
     )
+    parser.add_argument(
+        "--separate-processes",
+        action="store_true",
+        help="each size again with the distances on a `dask scheduler` and `dask worker` "
+        "started as their own processes",
+    )
     parser.add_argument("--results", type=Path, default=RESULTS, help="the table's file")
     args = parser.parse_args(argv)
     rows = [
@@ -231,6 +291,12 @@ def main(argv: list[str] | None = None) -> int:
                 segments, args.deadline_minutes, args.models
             )
             rows.append(_row(on_cluster, "LocalCluster, 2 workers", workers_gb, found))
+        if args.separate_processes:
+            on_cluster, workers_gb = run_on_separate_processes(
+                segments, args.deadline_minutes, args.models
+            )
+            where = "`dask scheduler` + `dask worker` (2 processes)"
+            rows.append(_row(on_cluster, where, workers_gb, found))
     scope = f"the {', '.join(args.models)} branches" if args.models else "the whole pipeline"
     write_results(
         args.results,
@@ -246,11 +312,11 @@ def main(argv: list[str] | None = None) -> int:
             "motion.blocks OUT --copies <segments / 24>`, default settings (the research assets "
             "on a seeded sample of 500 segments above 500), a fresh Dagster instance and MLflow "
             "store per size, one size after the other, 2 cores. Peak RSS: GNU time's maximum "
-            "resident set size of the run's process (on the LocalCluster also the workers' "
+            "resident set size of the run's process (on a Dask cluster also the workers' "
             "largest, from each worker's own rusage). Steps done: steps that finished"
             + ("." if args.models else " (of about 100).")
-            + " ARI vs truth: each ap_<model>'s labels against the generator's; on the "
-            "LocalCluster also against the in-process run's labels at the same size."
+            + " ARI vs truth: each ap_<model>'s labels against the generator's; on a Dask "
+            "cluster also against the in-process run's labels at the same size."
         ],
         rows,
     )

@@ -38,6 +38,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
+import numpy as np  # noqa: E402
 from common import write_results  # noqa: E402
 from pipeline import PROJECT, PYTHON, _steps_of, fresh_environment  # noqa: E402
 from upath import UPath  # noqa: E402
@@ -141,8 +142,12 @@ def _agreement(found: dict, reference: dict | None) -> str:
     for model, run in found["ap"].items():
         part = f"{model} {run.scores.get('ari', float('nan')):.3f}"
         if reference is not None and model in reference["ap"]:
-            same = adjusted_rand_score(reference["ap"][model].labels, run.labels)
-            part += f" (vs in-process {same:.3f})"
+            other = reference["ap"][model]
+            same = adjusted_rand_score(other.labels, run.labels)
+            identical = np.array_equal(other.labels, run.labels) and np.array_equal(
+                other.exemplars, run.exemplars
+            )
+            part += f" (vs in-process {same:.3f}{', identical' if identical else ''})"
         parts.append(part)
     return ", ".join(parts) or "–"
 

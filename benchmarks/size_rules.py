@@ -82,6 +82,17 @@ def fitted_similarity(folder: Path, model: str):
     return fitted[model][1].matrix, segments, true_labels(segments), seconds
 
 
+def similarities(copies_list, models):
+    """For each size (blocks x copies) and model: (model, S, segments, truth, fit seconds),
+    the data set written to a temporary folder, each S let go before the next is made."""
+    with tempfile.TemporaryDirectory() as tmp:
+        for copies in copies_list:
+            folder = Path(tmp) / f"blocks_x{copies}"
+            write_blocks(folder, copies=copies)
+            for model in models:
+                yield (model, *fitted_similarity(folder, model))
+
+
 def ari(labels, truth) -> float:
     return float(scores(labels, truth)["ari"])
 
@@ -185,17 +196,11 @@ def main(argv=None) -> int:
     skip = {tuple(item.split(":")) for item in args.skip_dense}
 
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for copies in args.copies:
-            folder = Path(tmp) / f"blocks_x{copies}"
-            write_blocks(folder, copies=copies)
-            for model in args.models:
-                S, segments, truth, fit_s = fitted_similarity(folder, model)
-                with_dense = (model, str(len(S))) not in skip
-                row = {**measure(model, S, segments, truth, with_dense), "similarity_s": fit_s}
-                print(row, flush=True)
-                rows.append(row)
-                del S
+    for model, S, segments, truth, fit_s in similarities(args.copies, args.models):
+        with_dense = (model, str(len(S))) not in skip
+        row = {**measure(model, S, segments, truth, with_dense), "similarity_s": fit_s}
+        print(row, flush=True)
+        rows.append(row)
     table = pd.DataFrame(rows)
     ap_columns = [
         "model",
@@ -250,16 +255,10 @@ def main(argv=None) -> int:
 
 def guard_main(args) -> int:
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for copies in args.copies:
-            folder = Path(tmp) / f"blocks_x{copies}"
-            write_blocks(folder, copies=copies)
-            for model in args.models:
-                S, _, truth, _ = fitted_similarity(folder, model)
-                row = measure_guard(model, S, truth)
-                print(row, flush=True)
-                rows.append(row)
-                del S
+    for model, S, _, truth, _ in similarities(args.copies, args.models):
+        row = measure_guard(model, S, truth)
+        print(row, flush=True)
+        rows.append(row)
     command = (
         f"`python benchmarks/size_rules.py --guard-only --copies "
         f"{' '.join(map(str, args.copies))} --models {' '.join(args.models)}` (one run, one "

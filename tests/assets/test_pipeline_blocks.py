@@ -457,23 +457,21 @@ def test_the_rocket_library_keeps_the_transform_of_rocket_models_equal_to_a_fres
     assert library.settings.transforms["rocket"].to_dict() == features.transform.to_dict()
     capture = full_run.output_for_node("capture")
     segments = full_run.output_for_node("segments")
-    fresh = library_settings(
-        "rocket",
-        capture.channels,
-        segments.settings,
-        capture.defaults,
-        segments=segments,
-        given={"rocket": features.settings},
-    ).transforms["rocket"]
-    given = library_settings(
-        "rocket",
-        capture.channels,
-        segments.settings,
-        capture.defaults,
-        segments=segments,
-        given={"rocket": features.settings},
-        fitted_transforms={"rocket": features.transform},
-    ).transforms["rocket"]
+
+    def transform(**fitted):
+        settings = library_settings(
+            "rocket",
+            capture.channels,
+            segments.settings,
+            capture.defaults,
+            segments=segments,
+            given={"rocket": features.settings},
+            **fitted,
+        )
+        return settings.transforms["rocket"]
+
+    fresh = transform()
+    given = transform(fitted_transforms={"rocket": features.transform})
     assert given is features.transform and fresh is not features.transform
     stored, refitted = features.transform.to_dict(), fresh.to_dict()
     assert stored == refitted  # every kernel, scale, mean and component, exactly

@@ -142,24 +142,8 @@ def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
 
     def branch(folder, on_cluster: bool):
         where = {"scheduler_address": address} if on_cluster else {}
-        instance = dg.DagsterInstance.ephemeral()
-        instance.add_dynamic_partitions("datasets", ["blocks"])
-        result = dg.materialize(
-            [capture, segments, *model_assets(MODEL_BY_ID["hmm"])],
-            selection=selection,
-            partition_key="blocks",
-            resources=throwaway_resources(folder),
-            instance=instance,
-            run_config={
-                "ops": {
-                    "hmm_similarity": {"config": {"pairs": "candidates", **where}},
-                    "ap_hmm": {"config": where},
-                }
-            },
-            raise_on_error=False,
-        )
-        assert result.success
-        return result, [record.message for record in instance.all_logs(result.run_id)]
+        config = {"hmm_similarity": {"pairs": "candidates", **where}, "ap_hmm": where}
+        return branch_run("hmm", folder, selection, config)
 
     here, _ = branch(tmp_path / "here", on_cluster=False)
     with Client(address) as client, get_task_stream(client) as stream:
@@ -192,11 +176,16 @@ def tasks_ran(stream, task: str) -> int:
 
 
 def rocket_branch(folder, selection, config: dict):
-    """Materialize the rocket branch's ``selection`` on blocks with the ops' ``config``."""
+    return branch_run("rocket", folder, selection, config)
+
+
+def branch_run(model: str, folder, selection, config: dict):
+    """Materialize ``model``'s branch's ``selection`` on blocks with the ops' ``config``
+    ({op: config}): (the run, its log messages)."""
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     result = dg.materialize(
-        [capture, segments, *model_assets(MODEL_BY_ID["rocket"])],
+        [capture, segments, *model_assets(MODEL_BY_ID[model])],
         selection=selection,
         partition_key="blocks",
         resources=throwaway_resources(folder),

@@ -134,7 +134,9 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"dense AP at the size-scaled preference {value:.4g} {state} ({result.n_clusters} "
             f"exemplars of {len(S):,} segments): leveraged AP instead, the best of its rounds"
         )
-        return run_leveraged_ap(context, config, inputs, why=f"dense AP {state}", chosen=value)
+        # the value dense AP had, not chosen again ('merged': leveraged AP says it runs unmerged)
+        chosen = None if ap.preference == "merged" else value
+        return run_leveraged_ap(context, config, inputs, why=f"dense AP {state}", chosen=chosen)
     _warn_about_convergence(context, result, ap.damping)
     merged = None
     if ap.preference == "merged":

@@ -99,3 +99,17 @@ def test_the_fallback_takes_the_preference_chosen_for_dense_ap(three_groups, mon
     assert len(chosen) == 1
     assert outcome.params["preference_value"] == pytest.approx(float(chosen[0].value))
     assert outcome.params["preference_mode"] == "median"  # the mode, not "given"
+
+
+def test_the_fallback_of_merged_says_it_runs_unmerged(three_groups, monkeypatch):
+    """'merged' needs every pair, which leveraged AP does not hold: after a failed dense AP the
+    fallback runs at the median, unmerged, and says so (it is not handed a bare number)."""
+    monkeypatch.setattr(clustering, "_ap_with_saved_messages", every_segment_alone(False))
+    context = Context()
+    outcome = clustering.run_ap(
+        context, APConfig(preference="merged"), clustering.Inputs(three_groups, None)
+    )
+    assert outcome.params["ap_engine"] == "leveraged"
+    assert outcome.params["preference_mode"] == "merged"
+    warnings = [text for level, text in context.log.lines if level == "warning"]
+    assert any("AP at the median, unmerged" in w for w in warnings)

@@ -36,6 +36,22 @@ adopted. In its place, stated before its own run (``--guard-only``):
 Rule 3 failed as well (benchmarks/results/size_rules_guard.md: the guard stopped dtw at 2,400
 and rocket at 10,008, runs that leave that state for the 4 types): the guard stays off.
 
+A first look (2026-12-23, one run, not a rule): dense AP whose preference starts at the
+sample's value (value / scale) and moves geometrically to the scaled value over its first 100
+iterations, convergence counted from there, found the 4 types at 10,008 on trajectory (64 s
+against 818 s degenerate), dtw (53 s) and rocket (73 s against 123 s), but the DMP weights' ARI
+fell to 0.575 against 0.598: ramping every run would lose on dmp. Stated before its own run
+(``--ramp-only``):
+
+4. Dense AP at a size-scaled preference runs with the guard of rule 3, and a run the guard
+   abandons starts again from zero messages with that ramp (``ramp_scale`` = the preference's
+   size factor, over ``RAMP_ITERATIONS`` = 100 iterations, the convergence window; not tuned:
+   the first look tried only 50, 100 and 200, the first and last at 2,400 alone); leveraged AP
+   only when the restart fails too. A run the guard does not stop is the unguarded run itself.
+   Adopted if at 2,400 and 10,008 on rocket, trajectory, dmp and dtw its ARI vs the truth is
+   nowhere more than 0.01 below ``ap_<model>``'s answer now (dense AP, then leveraged AP where
+   dense AP fails: ``size_rules.md``) and the eight runs take less time in total.
+
     .venv/bin/python benchmarks/size_rules.py [--copies 100 417] [--models rocket dmp ...]
         [--skip-dense dtw:10008] [--results benchmarks/results/size_rules.md]
 """

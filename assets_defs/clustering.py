@@ -19,7 +19,7 @@ import numpy as np
 from assets_defs.config import BASELINE_CONFIGS, APConfig, APDistanceConfig, BaselineConfig
 from assets_defs.partitions import datasets
 from motion import algorithms
-from motion.affinity import affinity_propagation, all_alike
+from motion.affinity import RAMP_ITERATIONS, affinity_propagation_for_size, all_alike
 from motion.algorithms import Baseline
 from motion.leveraged_plan import plan_leveraged_ap
 from motion.leveraged_plan import run_leveraged_ap as leveraged_run
@@ -83,7 +83,8 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     segments that are new start from zero: incremental AP); leveraged AP
     (:func:`run_leveraged_ap`) when dense AP's arrays exceed the memory budget, or when dense
     AP at a size-scaled preference fails (does not converge, or makes every segment an
-    exemplar)."""
+    exemplar). Dense AP at a size-scaled preference that goes degenerate starts again with a
+    ramped preference first (:func:`motion.affinity.affinity_propagation_for_size`)."""
     similarity = inputs.similarity
     if not similarity.dense or not fits("ap", len(similarity)):
         return run_leveraged_ap(context, config, inputs)
@@ -118,7 +119,16 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         S,
         {**options, "preference": value},
         config.incremental,
+        sized.scale,
     )
+    if result.restarted_after is not None:
+        context.log.info(
+            f"dense AP at the size-scaled preference {value:.4g} went degenerate (most "
+            f"segments exemplars in its first {result.restarted_after} iterations): started "
+            f"again with the preference ramped from the sample's {value / sized.scale:.4g} to "
+            f"{value:.4g} over {RAMP_ITERATIONS} iterations: {result.n_iter} iterations, "
+            f"{result.n_clusters} clusters"
+        )
     if warm:
         context.log.info(
             f"warm start from the last run's messages ({warm[1]} of {len(ids)} "
@@ -170,6 +180,8 @@ def _dense_outcome(
             "retried_adaptive": result.retried,
             "final_damping": result.damping,
             "ap_engine": "dense",
+            # dense AP went degenerate and started again with a ramped preference
+            "ramped_restart": result.restarted_after is not None,
         },
         exemplars=result.exemplars,
         n_iter=result.n_iter,
@@ -242,6 +254,7 @@ def run_leveraged_ap(
             "retried_adaptive": False,
             "final_damping": ap.damping,
             "ap_engine": "leveraged",
+            "ramped_restart": False,
             "leveraged_candidates": run.candidates,
             "leveraged_rounds": len(run.rounds),
             "leveraged_per_cluster": LEVERAGED_PER_CLUSTER,
@@ -266,15 +279,20 @@ def _pairs_computed_by(context, config: APDistanceConfig, source):
             yield
 
 
-def _ap_with_saved_messages(store, asset, partition, settings, ids, S, options, incremental):
+def _ap_with_saved_messages(
+    store, asset, partition, settings, ids, S, options, incremental, scale: float = 1.0
+):
     """AP on ``S``, warm-started from ``store``'s messages of the last run with the same
     ``settings`` (the settings behind S are among them, so a change never reuses a file; the
-    store also compares S itself), saving this run's. Returns (result, warm start or None)."""
+    store also compares S itself), saving this run's; ``scale`` the size factor of a preference
+    chosen on a sample (:func:`motion.affinity.affinity_propagation_for_size`). Returns
+    (result, warm start or None)."""
     warm = None
     if store is not None:
         warm = store.warm_start(asset, partition, settings, ids, S, incremental)
-    result = affinity_propagation(
+    result = affinity_propagation_for_size(
         S,
+        scale=scale,
         **options,
         init_messages=warm[0] if warm else None,
         return_messages=store is not None,

@@ -52,8 +52,14 @@ fell to 0.575 against 0.598: ramping every run would lose on dmp. Stated before 
    nowhere more than 0.01 below ``ap_<model>``'s answer now (dense AP, then leveraged AP where
    dense AP fails: ``size_rules.md``) and the eight runs take less time in total.
 
+Rule 4 holds and is adopted (benchmarks/results/size_rules_ramp.md): the same ARI on all eight
+runs, 380 s for them against about 1,700 s for trajectory and dtw at 10,008 alone before; the
+cost is the abandoned iterations where a run would have left the state by itself (rocket at
+10,008: 87 s against 57 s).
+
     .venv/bin/python benchmarks/size_rules.py [--copies 100 417] [--models rocket dmp ...]
-        [--skip-dense dtw:10008] [--results benchmarks/results/size_rules.md]
+        [--skip-dense dtw:10008] [--guard-only | --ramp-only]
+        [--results benchmarks/results/size_rules.md]
 """
 
 from __future__ import annotations
@@ -73,7 +79,7 @@ sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
 from motion import baselines  # noqa: E402
-from motion.affinity import affinity_propagation  # noqa: E402
+from motion.affinity import affinity_propagation, affinity_propagation_for_size  # noqa: E402
 from motion.blocks import write_blocks  # noqa: E402
 from motion.datasets import load_dataset  # noqa: E402
 from motion.evaluation import scores  # noqa: E402
@@ -193,6 +199,64 @@ def measure_guard(model: str, S, truth) -> dict:
     }
 
 
+def fails(result, n: int) -> bool:
+    """Whether ``ap_<model>`` falls back to leveraged AP after this dense run."""
+    return not result.converged or result.n_clusters == n
+
+
+def measure_ramp(model: str, S, segments, truth, with_unguarded: bool) -> dict:
+    """Rule 4: dense AP at the size-scaled preference as ``ap_<model>`` would run it with the
+    rule (:func:`motion.affinity.affinity_propagation_for_size`), then leveraged AP where it
+    fails; and, unless left out, the unguarded dense AP (then leveraged AP where it fails) that
+    ``ap_<model>`` runs now. Seconds include the fallback."""
+    n = len(S)
+    ap = APSettings.resolve({}, model)
+    sized = preference_for_size(
+        n, lambda idx: S if idx is None else S[np.ix_(idx, idx)], ap.preference, **ap.options()
+    )
+    value = float(sized.value)
+    similarity = Similarity(model, S, segments, None, ())
+    at_value = replace(ap, preference=value)
+
+    def with_fallback(result, seconds: float) -> tuple[np.ndarray, float, bool]:
+        if not fails(result, n):
+            return result.labels, seconds, False
+        start = time.perf_counter()
+        plan = plan_leveraged_ap(similarity, at_value, f"ap_{model}")
+        leveraged = run_leveraged_ap(similarity, plan, at_value).result
+        return leveraged.labels, seconds + time.perf_counter() - start, True
+
+    row = {"model": model, "n": n, "preference": value, "scale": sized.scale}
+    start = time.perf_counter()
+    ruled = affinity_propagation_for_size(
+        S, scale=sized.scale, **{**ap.params(), "preference": value}
+    )
+    labels, seconds, fell_back = with_fallback(ruled, time.perf_counter() - start)
+    row.update(
+        rule_s=seconds,
+        rule_iterations=ruled.n_iter,
+        rule_restarted_after=ruled.restarted_after,
+        rule_dense_clusters=ruled.n_clusters,
+        rule_dense_converged=ruled.converged,
+        rule_fallback=fell_back,
+        rule_clusters=len(np.unique(labels)),
+        rule_ari=ari(labels, truth),
+    )
+    if with_unguarded:
+        start = time.perf_counter()
+        now = affinity_propagation(S, **{**ap.params(), "preference": value})
+        now_labels, seconds, fell_back = with_fallback(now, time.perf_counter() - start)
+        row.update(
+            now_s=seconds,
+            now_iterations=now.n_iter,
+            now_fallback=fell_back,
+            now_clusters=len(np.unique(now_labels)),
+            now_ari=ari(now_labels, truth),
+            rule_vs_now=ari(labels, now_labels),
+        )
+    return row
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--copies", type=int, nargs="+", default=[100, 417])
@@ -205,10 +269,17 @@ def main(argv=None) -> int:
         action="store_true",
         help="only dense AP with the degenerate-state guard (rule 3 of the docstring)",
     )
+    parser.add_argument(
+        "--ramp-only",
+        action="store_true",
+        help="only dense AP with the guard and the ramped restart (rule 4 of the docstring)",
+    )
     parser.add_argument("--results", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     if args.guard_only:
         return guard_main(args)
+    if args.ramp_only:
+        return ramp_main(args)
     skip = {tuple(item.split(":")) for item in args.skip_dense}
 
     rows = []
@@ -284,6 +355,31 @@ def guard_main(args) -> int:
     write_results(
         args.results,
         "Size rules: dense AP with the degenerate-state guard",
+        [command],
+        [pd.DataFrame(rows).round(4).to_markdown(index=False)],
+    )
+    return 0
+
+
+def ramp_main(args) -> int:
+    skip = {tuple(item.split(":")) for item in args.skip_dense}
+    rows = []
+    for model, S, segments, truth, _ in similarities(args.copies, args.models):
+        row = measure_ramp(model, S, segments, truth, (model, str(len(S))) not in skip)
+        print(row, flush=True)
+        rows.append(row)
+    command = (
+        f"`python benchmarks/size_rules.py --ramp-only --copies "
+        f"{' '.join(map(str, args.copies))} --models {' '.join(args.models)}"
+        + (f" --skip-dense {' '.join(args.skip_dense)}" if args.skip_dense else "")
+        + "` (one run, one thing after the other, this project's 2-core machine). Rule 4 is in "
+        "the script's docstring, stated before the run. `rule_*`: with the rule; `now_*`: "
+        "ap_<model> before it (unguarded dense AP); seconds include leveraged AP where the "
+        "dense run fails."
+    )
+    write_results(
+        args.results,
+        "Size rules: a guarded dense AP restarts with a ramped preference",
         [command],
         [pd.DataFrame(rows).round(4).to_markdown(index=False)],
     )

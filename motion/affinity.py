@@ -47,7 +47,9 @@ class APResult:
     ``oscillation_period`` the length of the last cycle of exemplar sets detected (None if
     none); ``damping`` the damping at the end (higher than asked when adaptive damping raised
     it); ``messages`` the final (R, A) when asked for (to warm-start a later run);
-    ``abandoned`` whether the run was stopped in the degenerate state (``abandon_degenerate``).
+    ``abandoned`` whether the run was stopped in the degenerate state (``abandon_degenerate``);
+    ``restarted_after`` the iterations of an abandoned first run before this one, a restart
+    with a ramped preference (:func:`affinity_propagation_for_size`; None: no restart).
     """
 
     labels: np.ndarray
@@ -61,6 +63,7 @@ class APResult:
     messages: tuple[np.ndarray, np.ndarray] | None = None
     retried: bool = False
     abandoned: bool = False
+    restarted_after: int | None = None
 
     @property
     def n_clusters(self) -> int:
@@ -132,6 +135,7 @@ def affinity_propagation(
     retry_adaptive: bool = False,
     threads: int | None = None,
     abandon_degenerate: bool = False,
+    ramp_scale: float = 1.0,
 ) -> APResult:
     """Cluster n points given their pairwise similarities (Frey & Dueck 2007).
 
@@ -182,9 +186,19 @@ def affinity_propagation(
         (each exemplar alone in its cluster would gain by joining its nearest point's), and a
         preference far below every similarity (a size-scaled one) can hold AP there for
         thousands of iterations (trajectory at 10,008 blocks segments: 818 s, then every
-        segment its own exemplar). No adaptive retry follows an abandoned run. Off in the
-        pipeline: runs also pass through that state and leave it for the right answer (dtw
-        at 2,400 blocks segments, rocket at 10,008: benchmarks/results/size_rules_guard.md).
+        segment its own exemplar). No adaptive retry follows an abandoned run. Runs also
+        pass through that state and leave it for the right answer (dtw at 2,400 blocks
+        segments, rocket at 10,008: benchmarks/results/size_rules_guard.md), so alone it is
+        not enough: :func:`affinity_propagation_for_size`, the pipeline's dense AP at a
+        size-scaled preference, restarts the runs it abandons with a ramped preference.
+    ramp_scale : float, default 1.0
+        Above 1, and starting from zero messages: the preference starts at ``preference /
+        ramp_scale`` and moves geometrically to ``preference`` over the first
+        RAMP_ITERATIONS iterations (100); convergence and cycles count from there. For a
+        preference scaled up from a sample's by that factor: groups form at the sample's
+        balance first and then merge as the preference falls, instead of AP starting where
+        every responsibility is positive (the degenerate state). Ignored with
+        ``init_messages``.
 
     Returns
     -------
@@ -209,11 +223,14 @@ def affinity_propagation(
             "return_messages": return_messages,
             "threads": threads,
             "abandon_degenerate": abandon_degenerate,
+            "ramp_scale": ramp_scale,
         }
         return _with_one_adaptive_retry(S, options)
     dtype = np.dtype(dtype)
     if dtype not in (np.float32, np.float64):
         raise ValueError(f"dtype must be float32 or float64, got {dtype}")
+    if not (np.isfinite(ramp_scale) and ramp_scale >= 1.0):
+        raise ValueError(f"ramp_scale must be a finite number >= 1, got {ramp_scale!r}")
     S = _validated(S, damping, max_iter, convergence_iter, dtype)
     n = S.shape[0]
     pref = resolve_preference(S, preference)
@@ -246,12 +263,25 @@ def affinity_propagation(
     give_up = None
     if abandon_degenerate and np.all(pref < _best_other_similarity(S)):
         give_up = _degenerate_watch(n)
+    ramp = RAMP_ITERATIONS if ramp_scale > 1.0 and init_messages is None else 0
+    ramp = min(ramp, max_iter - 1)
     previous = numba.get_num_threads()
     numba.set_num_threads(min(threads or ap_threads(n), numba.config.NUMBA_NUM_THREADS))
     try:
+        for iteration in range(1, ramp + 1):
+            pref_typed[:] = pref * ramp_scale ** (iteration / ramp - 1.0)
+            step(damping)
+        pref_typed[:] = pref
         run = _pass_messages(
-            step, exemplar_mask, damping, max_iter, convergence_iter, adaptive_damping, give_up
+            step,
+            exemplar_mask,
+            damping,
+            max_iter - ramp,
+            convergence_iter,
+            adaptive_damping,
+            give_up,
         )
+        run.n_iter += ramp
     finally:
         numba.set_num_threads(previous)
     messages = (R, A) if return_messages else None
@@ -274,6 +304,36 @@ def affinity_propagation(
 
 
 DEGENERATE_ITERATIONS = 50  # iterations with most points exemplars: abandoned
+RAMP_ITERATIONS = 100  # a ramped preference reaches its value after this many iterations
+
+
+def affinity_propagation_for_size(S: np.ndarray, *, scale: float = 1.0, **options) -> APResult:
+    """Dense AP at a preference chosen on a sample and scaled by ``scale`` = n / the
+    sample's size (:func:`motion.sweep.preference_for_size`), kept out of the degenerate state.
+
+    At ``scale`` 1 this is :func:`affinity_propagation` itself. Above, it runs with
+    ``abandon_degenerate``; a run stopped in that state starts again from zero messages with the
+    preference ramped from the sample's value (``ramp_scale=scale``), and that run is returned
+    with ``restarted_after`` set. A run the guard does not stop is the unguarded run itself.
+    Rule 4 of benchmarks/size_rules.py, measured in benchmarks/results/size_rules_ramp.md: at
+    10,008 blocks segments trajectory and dtw found the 4 types in about a minute where the
+    unguarded run spent 12-14 minutes and ended with every segment an exemplar.
+
+    ``S`` (n, n) and ``options`` as for :func:`affinity_propagation` (not ``ramp_scale`` or
+    ``abandon_degenerate``, which this sets).
+    """
+    if scale <= 1.0:
+        return affinity_propagation(S, **options)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", AffinityPropagationWarning)
+        first = affinity_propagation(S, abandon_degenerate=True, **options)
+    if not first.abandoned:
+        for warning in caught:  # the unguarded run's own warnings, passed on
+            warnings.warn(warning.message, warning.category, stacklevel=2)
+        return first
+    restart = {**options, "init_messages": None}
+    again = affinity_propagation(S, ramp_scale=scale, **restart)
+    return replace(again, restarted_after=first.n_iter)
 
 
 def _best_other_similarity(S: np.ndarray, rows_per_block: int = 1024) -> np.ndarray:

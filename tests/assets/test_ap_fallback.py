@@ -43,7 +43,7 @@ def three_groups():
 
 
 def every_segment_alone(converged):
-    def fake(store, asset, partition, settings, ids, S, options, incremental):
+    def fake(store, asset, partition, settings, ids, S, options, incremental, scale=1.0):
         n = len(S)
         preference = np.full(n, options["preference"])
         return APResult(np.arange(n), np.arange(n), 1000, converged, 0.0, preference), None
@@ -113,3 +113,25 @@ def test_the_fallback_of_merged_says_it_runs_unmerged(three_groups, monkeypatch)
     assert outcome.params["preference_mode"] == "merged"
     warnings = [text for level, text in context.log.lines if level == "warning"]
     assert any("AP at the median, unmerged" in w for w in warnings)
+
+
+def test_a_degenerate_dense_ap_starts_again_with_a_ramp_before_any_fallback(monkeypatch):
+    """Dense AP whose size-scaled preference holds every segment an exemplar is abandoned and
+    run again with the preference ramped from the sample's value (not leveraged AP): dense,
+    converged, one group at this far-below preference, and the log and params say so."""
+    from motion.sweep import SizedPreference
+    from tests.motion.test_affinity import four_blobs_far_below
+
+    S, preference = four_blobs_far_below()
+    scale = 1e4  # the preference as if chosen on a sample (the median) and scaled up
+    sized = SizedPreference(preference, None, np.arange(len(S) // 2), scale)
+    monkeypatch.setattr(clustering, "preference_for_size", lambda *a, **k: sized)
+    context = Context()
+    similarity = Similarity("toy", S, (), None, ())
+    outcome = clustering.run_ap(context, APConfig(), clustering.Inputs(similarity, None))
+    assert outcome.params["ap_engine"] == "dense" and outcome.params["ramped_restart"]
+    assert outcome.converged and len(np.unique(outcome.labels)) == 1
+    assert any(
+        "went degenerate" in text and f"ramped from the sample's {preference / scale:.4g}" in text
+        for _, text in context.log.lines
+    )

@@ -10,12 +10,15 @@ from hypothesis import strategies as st
 from sklearn.cluster import AffinityPropagation
 
 from motion.affinity import (
+    RAMP_ITERATIONS,
     AffinityPropagationWarning,
     affinity_propagation,
+    affinity_propagation_for_size,
     preference_range,
     resolve_preference,
 )
 from motion.evaluation import relabel
+from motion.settings import APSettings
 from motion.similarity import negative_euclidean
 from motion.sweep import preference_grid, stable_ranges
 
@@ -389,3 +392,66 @@ def test_the_guard_changes_nothing_where_ap_does_not_go_degenerate(seed, factor)
     assert np.array_equal(guarded.labels, plain.labels) and not guarded.abandoned
     assert guarded.n_iter == plain.n_iter
     assert high.n_clusters == len(S) and not high.abandoned  # every point alone is right here
+
+
+def test_a_degenerate_run_at_a_scaled_preference_starts_again_with_a_ramp():
+    """Where dense AP at a preference scaled from a sample's holds every point an exemplar,
+    affinity_propagation_for_size abandons it and starts again with the preference ramped from
+    the sample's value: one group here, the best one-exemplar partition found directly."""
+    S, preference = four_blobs_far_below()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        held = affinity_propagation(S, preference=preference)
+    ramped = affinity_propagation_for_size(S, scale=1e4, preference=preference)
+    assert held.n_clusters == len(S)
+    assert ramped.restarted_after is not None and ramped.restarted_after < held.n_iter / 4
+    assert ramped.converged and not ramped.abandoned
+    assert ramped.n_iter >= RAMP_ITERATIONS + APSettings.convergence_iter
+    np.testing.assert_allclose(ramped.preference, preference)  # the scaled value, not the start
+    off = S.copy()
+    np.fill_diagonal(off, 0.0)
+    best_single = (off.sum(axis=0) + preference).max()  # one exemplar, chosen by brute force
+    assert ramped.n_clusters == 1
+    assert ramped.net_similarity == pytest.approx(best_single)
+    assert ramped.net_similarity > held.net_similarity
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    seed=st.integers(0, 1000),
+    factor=st.sampled_from([0.5, 1.0, 10.0]),
+    scale=st.sampled_from([1.0, 2.0, 20.0]),
+)
+def test_a_run_that_does_not_go_degenerate_is_the_plain_run(seed, factor, scale):
+    """At scale 1, or where the guard does not stop it, affinity_propagation_for_size is
+    affinity_propagation itself, iteration for iteration, with no restart."""
+    rng = np.random.default_rng(seed)
+    X = np.concatenate([rng.normal(c, 0.5, (15, 2)) for c in ((0, 0), (4, 0), (0, 4))])
+    S = negative_euclidean(X)
+    preference = float(np.median(S[~np.eye(len(S), dtype=bool)])) * factor
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AffinityPropagationWarning)
+        plain = affinity_propagation(S, preference=preference)
+        sized = affinity_propagation_for_size(S, scale=scale, preference=preference)
+    assert np.array_equal(sized.labels, plain.labels)
+    assert np.array_equal(sized.exemplars, plain.exemplars)
+    assert sized.n_iter == plain.n_iter and sized.restarted_after is None
+
+
+def test_the_ramp_counts_convergence_from_its_end_and_skips_warm_starts():
+    rng = np.random.default_rng(3)
+    X = np.concatenate([rng.normal(c, 0.4, (20, 2)) for c in ((0, 0), (5, 0), (0, 5))])
+    S = negative_euclidean(X)
+    preference = float(np.median(S[~np.eye(len(S), dtype=bool)])) * 5
+    ramped = affinity_propagation(S, preference=preference, ramp_scale=5.0)
+    assert ramped.converged and ramped.n_iter >= RAMP_ITERATIONS + APSettings.convergence_iter
+    np.testing.assert_allclose(ramped.preference, preference)
+    plain = affinity_propagation(S, preference=preference, return_messages=True)
+    warm = {"preference": preference, "init_messages": plain.messages}
+    # from given messages the ramp is off: the same run as without ramp_scale
+    with_ramp = affinity_propagation(S, ramp_scale=5.0, **warm)
+    without = affinity_propagation(S, **warm)
+    assert np.array_equal(with_ramp.labels, without.labels)
+    assert with_ramp.n_iter == without.n_iter
+    with pytest.raises(ValueError, match="ramp_scale"):
+        affinity_propagation(S, preference=preference, ramp_scale=0.5)

@@ -39,6 +39,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
 from common import write_results  # noqa: E402
 from pipeline import PROJECT, PYTHON, _steps_of, fresh_environment  # noqa: E402
 from upath import UPath  # noqa: E402
@@ -288,9 +289,14 @@ def main(argv: list[str] | None = None) -> int:
         "| ap_<model> ARI vs truth | slowest steps (s) |",
         "|---:|---|---:|---|---:|---:|---|---|",
     ]
+    profile = []  # every step's seconds, beside the table (the table names the slowest six)
     for segments in args.segments:
         found = run_size(segments, args.deadline_minutes * 60, args.models)
         rows.append(_row(found, "in-process", None, None))
+        profile += [
+            {"segments": found["segments"], "step": step, "seconds": round(value, 1)}
+            for step, value in sorted(found["steps"].items(), key=lambda item: -item[1])
+        ]
         if args.dask:
             on_cluster, workers_gb = run_on_local_cluster(
                 segments, args.deadline_minutes, args.models
@@ -325,6 +331,9 @@ def main(argv: list[str] | None = None) -> int:
         ],
         rows,
     )
+    steps_file = args.results.with_name(args.results.stem + "_steps.csv")
+    pd.DataFrame(profile, columns=["segments", "step", "seconds"]).to_csv(steps_file, index=False)
+    print(f"every in-process step's seconds: {steps_file}", flush=True)
     return 0
 
 

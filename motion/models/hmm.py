@@ -13,6 +13,7 @@ what stops a broad exemplar HMM, which explains any O fairly well, from attracti
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 
@@ -42,24 +43,66 @@ from motion.trajectory import Standardiser
 EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of the HMM distance
 
 
+# At least this many segments: the fits run in fit_workers() processes (joblib), in chunks of
+# FIT_CHUNK. Each fit is one process's work (hmmlearn's Baum-Welch), so in the one-step-at-a-time
+# run the other core sat idle (hmm_models at 10,008 blocks segments: 315 s). Below it a worker
+# pool's start (about a second) costs more than it saves; every shared data set (at most 360
+# segments) lies below it.
+PARALLEL_FITS_FROM = 1_000
+FIT_CHUNK = 100
+
+
+def fit_workers() -> int:
+    """Processes for the HMM fits: the threads a step may use (``NUMBA_NUM_THREADS``, which the
+    pipeline's executor sets to cores per concurrent step), at most the machine's cores."""
+    import numba
+
+    return max(1, min(numba.config.NUMBA_NUM_THREADS, os.cpu_count() or 1))
+
+
 def fit_hmms(
     segments: Sequence[Segment],
     settings: HMMSettings,
     channels=(),
     progress: Progress = None,
     upstream=None,
+    workers: int | None = None,
 ) -> list[HMM]:
     """A diagonal Gaussian HMM per segment, on values standardised per channel over all the
-    segments; a fit that cannot be made names its segment."""
+    segments; a fit that cannot be made names its segment. ``workers``: processes for the fits
+    (None: :func:`fit_workers` from PARALLEL_FITS_FROM segments on, else this one); each fit
+    depends only on its segment and the settings, so the models are the same either way."""
     standardise = Standardiser.fit([s.values for s in segments])
+    options = settings.fit_options()
+    if workers is None:
+        workers = fit_workers() if len(segments) >= PARALLEL_FITS_FROM else 1
+    chunks = [
+        ([s.segment_id for s in part], [standardise(s.values) for s in part])
+        for part in (segments[i : i + FIT_CHUNK] for i in range(0, len(segments), FIT_CHUNK))
+    ]
+    if workers > 1:
+        from joblib import Parallel, delayed
+
+        fitted = Parallel(n_jobs=workers, return_as="generator")(
+            delayed(_fit_chunk)(ids, values, options) for ids, values in chunks
+        )
+    else:
+        fitted = (_fit_chunk(ids, values, options) for ids, values in chunks)
+    models: list[HMM] = []
+    for chunk_models in fitted:
+        models.extend(chunk_models)
+        if progress is not None:
+            progress(f"fitted {len(models)} of {len(segments)} HMMs")
+    return models
+
+
+def _fit_chunk(ids: list[str], values: list[np.ndarray], options: dict) -> list[HMM]:
     models = []
-    for number, segment in enumerate(segments):
+    for segment_id, segment_values in zip(ids, values, strict=True):
         try:
-            models.append(fit_hmm(standardise(segment.values), **settings.fit_options()))
+            models.append(fit_hmm(segment_values, **options))
         except ValueError as error:
-            raise ValueError(f"segment {segment.segment_id}: {error}") from error
-        if progress is not None and ((number + 1) % 50 == 0 or number + 1 == len(segments)):
-            progress(f"fitted {number + 1} of {len(segments)} HMMs")
+            raise ValueError(f"segment {segment_id}: {error}") from error
     return models
 
 

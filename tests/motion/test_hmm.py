@@ -263,3 +263,40 @@ def test_row_blocks_cover_the_rows_once_in_order(n, size):
     blocks = row_blocks(n, size)
     assert [i for a, b in blocks for i in range(a, b)] == list(range(n))
     assert all(0 < b - a <= size for a, b in blocks)
+
+
+def test_fits_in_worker_processes_are_the_fits_here(blocks_models):
+    """fit_hmms in two joblib processes (chunks smaller than the data set, so several tasks)
+    gives the models of the fits in this process, array for array and in segment order."""
+    from motion.models import hmm as hmm_model
+    from motion.settings import HMMSettings
+
+    segments = blocks_models[0] * 3  # 72 segments: chunks of 100 would be one task
+    settings = HMMSettings(n_states=4)
+    here = hmm_model.fit_hmms(segments, settings, workers=1)
+    progress = []
+    old_chunk = hmm_model.FIT_CHUNK
+    hmm_model.FIT_CHUNK = 10
+    try:
+        there = hmm_model.fit_hmms(segments, settings, progress=progress.append, workers=2)
+    finally:
+        hmm_model.FIT_CHUNK = old_chunk
+    assert len(there) == len(here) == len(segments)
+    for ours, theirs in zip(here, there, strict=True):
+        for field in ("startprob", "transmat", "means", "variances"):
+            np.testing.assert_array_equal(getattr(ours, field), getattr(theirs, field))
+        assert (ours.iterations, ours.log_likelihood) == (theirs.iterations, theirs.log_likelihood)
+    assert progress[-1] == f"fitted {len(segments)} of {len(segments)} HMMs"
+    assert len(progress) == 8  # one line per chunk of 10
+
+
+def test_a_fit_that_fails_in_a_worker_names_its_segment(blocks_models):
+    from dataclasses import replace
+
+    from motion.models import hmm as hmm_model
+    from motion.settings import HMMSettings
+
+    segments = list(blocks_models[0][:4])
+    segments[2] = replace(segments[2], values=segments[2].values[:1])  # one frame: no HMM
+    with pytest.raises(ValueError, match=f"segment {segments[2].segment_id}: .*2 frames"):
+        hmm_model.fit_hmms(segments, HMMSettings(n_states=3), workers=2)

@@ -352,13 +352,9 @@ def guard_main(args) -> int:
         "thing after the other, this project's 2-core machine). Rule 3 is in the script's "
         "docstring, stated before the run."
     )
-    write_results(
-        args.results,
-        "Size rules: dense AP with the degenerate-state guard",
-        [command],
-        [pd.DataFrame(rows).round(4).to_markdown(index=False)],
+    return write_table(
+        args.results, "Size rules: dense AP with the degenerate-state guard", command, rows
     )
-    return 0
 
 
 def ramp_main(args) -> int:
@@ -377,12 +373,13 @@ def ramp_main(args) -> int:
         "ap_<model> before it (unguarded dense AP); seconds include leveraged AP where the "
         "dense run fails."
     )
-    write_results(
-        args.results,
-        "Size rules: a guarded dense AP restarts with a ramped preference",
-        [command],
-        [pd.DataFrame(rows).round(4).to_markdown(index=False)],
-    )
+    title = "Size rules: a guarded dense AP restarts with a ramped preference"
+    return write_table(args.results, title, command, rows)
+
+
+def write_table(results: Path, title: str, command: str, rows: list[dict]) -> int:
+    """The rows as one table under ``title`` and ``command``, in ``results``; returns 0."""
+    write_results(results, title, [command], [pd.DataFrame(rows).round(4).to_markdown(index=False)])
     return 0
 
 

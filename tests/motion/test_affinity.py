@@ -375,15 +375,21 @@ def test_the_degenerate_state_is_abandoned_early_and_not_retried():
     assert 2 * stopped.n_clusters > len(S)
 
 
+def three_blobs_at(seed: int, factor: float):
+    """Three blobs of 15 points (s = -d) and a preference of ``factor`` x their median
+    similarity."""
+    rng = np.random.default_rng(seed)
+    X = np.concatenate([rng.normal(c, 0.5, (15, 2)) for c in ((0, 0), (4, 0), (0, 4))])
+    S = negative_euclidean(X)
+    return S, float(np.median(S[~np.eye(len(S), dtype=bool)])) * factor
+
+
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 1000), factor=st.sampled_from([0.5, 1.0, 10.0, 100.0]))
 def test_the_guard_changes_nothing_where_ap_does_not_go_degenerate(seed, factor):
     """At the preferences AP finds groups at (median x 0.5 .. 100), the same run with and
     without the guard; at a preference above a point's best similarity it is off."""
-    rng = np.random.default_rng(seed)
-    X = np.concatenate([rng.normal(c, 0.5, (15, 2)) for c in ((0, 0), (4, 0), (0, 4))])
-    S = negative_euclidean(X)
-    preference = float(np.median(S[~np.eye(len(S), dtype=bool)])) * factor
+    S, preference = three_blobs_at(seed, factor)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)
         plain = affinity_propagation(S, preference=preference)
@@ -425,10 +431,7 @@ def test_a_degenerate_run_at_a_scaled_preference_starts_again_with_a_ramp():
 def test_a_run_that_does_not_go_degenerate_is_the_plain_run(seed, factor, scale):
     """At scale 1, or where the guard does not stop it, affinity_propagation_for_size is
     affinity_propagation itself, iteration for iteration, with no restart."""
-    rng = np.random.default_rng(seed)
-    X = np.concatenate([rng.normal(c, 0.5, (15, 2)) for c in ((0, 0), (4, 0), (0, 4))])
-    S = negative_euclidean(X)
-    preference = float(np.median(S[~np.eye(len(S), dtype=bool)])) * factor
+    S, preference = three_blobs_at(seed, factor)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)
         plain = affinity_propagation(S, preference=preference)

@@ -129,6 +129,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
             f"{value:.4g} over {RAMP_ITERATIONS} iterations: {result.n_iter} iterations, "
             f"{result.n_clusters} clusters"
         )
+        warm = None  # the restart began from zero messages: the answer owes nothing to them
     if warm:
         context.log.info(
             f"warm start from the last run's messages ({warm[1]} of {len(ids)} "

@@ -331,9 +331,11 @@ def affinity_propagation_for_size(S: np.ndarray, *, scale: float = 1.0, **option
         for warning in caught:  # the unguarded run's own warnings, passed on
             warnings.warn(warning.message, warning.category, stacklevel=2)
         return first
+    abandoned_after = first.n_iter
+    del first  # its messages (two n x n arrays) are not kept through the restart
     restart = {**options, "init_messages": None}
     again = affinity_propagation(S, ramp_scale=scale, **restart)
-    return replace(again, restarted_after=first.n_iter)
+    return replace(again, restarted_after=abandoned_after)
 
 
 def _best_other_similarity(S: np.ndarray, rows_per_block: int = 1024) -> np.ndarray:

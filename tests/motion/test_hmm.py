@@ -265,7 +265,7 @@ def test_row_blocks_cover_the_rows_once_in_order(n, size):
     assert all(0 < b - a <= size for a, b in blocks)
 
 
-def test_fits_in_worker_processes_are_the_fits_here(blocks_models):
+def test_fits_in_worker_processes_are_the_fits_here(blocks_models, monkeypatch):
     """fit_hmms in two joblib processes (chunks smaller than the data set, so several tasks)
     gives the models of the fits in this process, array for array and in segment order."""
     from motion.models import hmm as hmm_model
@@ -275,12 +275,8 @@ def test_fits_in_worker_processes_are_the_fits_here(blocks_models):
     settings = HMMSettings(n_states=4)
     here = hmm_model.fit_hmms(segments, settings, workers=1)
     progress = []
-    old_chunk = hmm_model.FIT_CHUNK
-    hmm_model.FIT_CHUNK = 10
-    try:
-        there = hmm_model.fit_hmms(segments, settings, progress=progress.append, workers=2)
-    finally:
-        hmm_model.FIT_CHUNK = old_chunk
+    monkeypatch.setattr(hmm_model, "FIT_CHUNK", 10)
+    there = hmm_model.fit_hmms(segments, settings, progress=progress.append, workers=2)
     assert len(there) == len(here) == len(segments)
     for ours, theirs in zip(here, there, strict=True):
         for field in ("startprob", "transmat", "means", "variances"):

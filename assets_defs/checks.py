@@ -9,10 +9,10 @@ import dagster as dg
 import numpy as np
 
 from assets_defs.partitions import datasets
-from motion.capture import Dataset, duplicate_recordings
+from motion.capture import Dataset, duplicate_recordings, names
 from motion.models import MODEL_IDS, MOTION_MODELS, MotionModel
 from motion.segmentation import Segmentation
-from motion.settings import RESEARCH_SAMPLE, RESEARCH_SEED
+from motion.settings import RESEARCH_SAMPLE, RESEARCH_SEED, CaptureSettings
 from motion.similarity import Similarity, identical_pairs, research_sample
 from reports.clustering_runs import ClusteringRun
 
@@ -21,9 +21,6 @@ from reports.clustering_runs import ClusteringRun
 warnings.filterwarnings(
     "ignore", message="Specifying a partitions_def on an AssetCheckSpec", category=dg.PreviewWarning
 )
-
-# A DMP of fewer frames is fitted but barely determined (10 basis functions per channel).
-MIN_FRAMES = 10
 
 
 @dg.asset_check(
@@ -44,19 +41,51 @@ def recordings_are_distinct(capture: Dataset) -> dg.AssetCheckResult:
     )
 
 
+def frames_needed(dataset: Dataset) -> tuple[int, str]:
+    """The fewest frames every recording of ``dataset`` must have, and why: its ``min_frames``
+    setting (``dataset.toml`` ``[defaults]``, else the library default) or, where more, the
+    frames a registered model's fit takes."""
+    setting = CaptureSettings.resolve(dataset.defaults).min_frames
+    needing = max(MOTION_MODELS, key=lambda m: m.min_frames)
+    if needing.min_frames > setting:
+        return needing.min_frames, f"the {needing.id} model's fit needs {needing.min_frames}"
+    where = "dataset.toml" if "min_frames" in dataset.defaults else "the library default"
+    why = CaptureSettings.field_info("min_frames").metadata["description"]
+    return setting, f"min_frames = {setting} ({where}: {why})"
+
+
+def short_recordings_text(dataset: Dataset) -> str | None:
+    """One line naming the recordings with too few frames and the minimum with its reason;
+    None when every recording has enough."""
+    needed, reason = frames_needed(dataset)
+    short = [r for r in dataset.recordings if r.n_frames < needed]
+    if not short:
+        return None
+    listed = names([f"{r.recording_id} ({r.n_frames})" for r in short])
+    return (
+        f"{len(short)} of {len(dataset.recordings)} recordings of {dataset.name} have fewer "
+        f"than {needed} frames: {listed}; the minimum is {reason}"
+    )
+
+
 @dg.asset_check(
     asset="capture",
     blocking=True,
     partitions_def=datasets,
-    description=f"every recording has at least {MIN_FRAMES} frames",
+    description="every recording has the frames the data set's min_frames setting and the "
+    "models' fits need",
 )
 def recordings_have_enough_frames(capture: Dataset) -> dg.AssetCheckResult:
-    short = {r.recording_id: r.n_frames for r in capture.recordings if r.n_frames < MIN_FRAMES}
+    needed, reason = frames_needed(capture)
+    problem = short_recordings_text(capture)
     return dg.AssetCheckResult(
-        passed=not short,
+        passed=problem is None,
+        description=problem,
         metadata={
             "shortest": min(r.n_frames for r in capture.recordings),
-            "too_short": ", ".join(f"{k} ({v})" for k, v in short.items()) or "none",
+            "minimum": needed,
+            "minimum_reason": reason,
+            "too_short": problem or "none",
         },
     )
 

@@ -443,12 +443,15 @@ def all_alike(S: np.ndarray) -> float | None:
 
     That is the degenerate data set whose points are all the same (all distances 0): there is
     nothing to cluster, and the answer is one group. Two points have one distance, which is
-    trivially equal to itself: None (nothing to say).
+    trivially equal to itself: only a distance of 0 (two identical segments) says they are
+    alike; any other is None (nothing to say).
     """
     n = S.shape[0]
-    if n < 3:
+    if n < 2:
         return None
     value = S[0, 1]
+    if n == 2:
+        return float(value) if value == 0 and S[1, 0] == 0 else None
     for i in range(n):  # row by row (no n x n temporary); real data stops at the first row
         row = S[i]
         if (row[:i] != value).any() or (row[i + 1 :] != value).any():

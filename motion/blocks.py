@@ -169,6 +169,8 @@ def write_blocks(path: Path, seed: int = SEED, copies: int = 1) -> int:
         )
     if copies != 1:  # a number chosen at 24 segments; the copies take dmp's size-free rule
         settings = settings.replace(DMP_PREFERENCE_LINES, "")
+    # micrometres, as the files have always held (the writer keeps every digit it is given)
+    recordings = [replace(r, values=np.round(r.values, 6)) for r in recordings]
     write_dataset(Path(path), recordings, labels, settings)
     return len(recordings)
 

@@ -25,7 +25,7 @@ from motion.capture import (
     read_text,
 )
 from motion.models import MODEL_IDS, MOTION_MODELS
-from motion.settings import SegmentationSettings, Settings
+from motion.settings import CaptureSettings, SegmentationSettings, Settings
 
 
 def load_dataset(path: Path) -> Dataset:
@@ -139,9 +139,11 @@ def _check_defaults(toml_path: Path, defaults: dict) -> None:
 
 def dataset_tables() -> dict[str, tuple[type[Settings], ...]]:
     """Table name -> the settings classes whose fields it takes: ``defaults.<model>`` per
-    registered model, and ``defaults`` all of them plus the segmentation."""
+    registered model, and ``defaults`` all of them plus the capture check and the
+    segmentation."""
     tables = {f"defaults.{m.id}": m.settings_classes for m in MOTION_MODELS}
     tables["defaults"] = (
+        CaptureSettings,
         SegmentationSettings,
         *dict.fromkeys(c for table in tables.values() for c in table),
     )

@@ -56,6 +56,7 @@ from motion.settings import CANONICAL_SYSTEMS, DMPSettings
 ALPHA_Z = 25.0
 BETA_Z = ALPHA_Z / 4.0
 PHASE_AT_END = 0.99
+MIN_FRAMES = 3  # the velocity and acceleration of a fit need three frames
 SUBSTEPS = 10  # Euler sub-steps per sample interval, in fitting and rollout alike
 RIDGE = DMPSettings.ridge  # default relative ridge penalty; see fit_dmp
 
@@ -209,7 +210,7 @@ def fit_dmp(
         positions = positions[:, None]
     times = np.asarray(times, dtype=float) - float(times[0])
     if positions.shape[0] < 3:
-        raise ValueError(f"a DMP needs at least 3 frames, got {positions.shape[0]}")
+        raise ValueError(f"a DMP needs at least {MIN_FRAMES} frames, got {positions.shape[0]}")
     duration = float(times[-1])
     tau = tau_for_duration(duration)
     y0, goal = positions[0].copy(), positions[-1].copy()

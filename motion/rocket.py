@@ -63,6 +63,15 @@ class RocketTransform:
     feature_scale: np.ndarray
     pca_mean: np.ndarray
     components: np.ndarray
+    # the series length the kernels were fitted on (None in libraries written before it was
+    # kept: then only the dilations' consistency with the library's n_frames is checked)
+    n_frames: int | None = None
+
+    @property
+    def has_variance(self) -> bool:
+        """False for the transform of identical training segments (no principal direction:
+        every input would map to the same feature vector)."""
+        return bool(np.any(self.components))
 
     @property
     def n_raw(self) -> int:
@@ -97,6 +106,7 @@ class RocketTransform:
             "feature_scale": self.feature_scale.tolist(),
             "pca_mean": self.pca_mean.tolist(),
             "components": self.components.tolist(),
+            **({} if self.n_frames is None else {"n_frames": int(self.n_frames)}),
         }
 
     @classmethod
@@ -110,15 +120,63 @@ class RocketTransform:
             kernels,
             *(_array(data, name, float) for name in ("feature_mean", "feature_scale", "pca_mean")),
             _array(data, "components", float),
+            int(_array(data, "n_frames", np.int32)) if "n_frames" in data else None,
         )
         transform.check()
         return transform
 
     def check_channels(self, n_channels: int) -> None:
-        """ValueError when a kernel reads a channel a recording of ``n_channels`` lacks."""
-        highest = int(np.max(self.kernels["channel_indices"], initial=-1))
+        """ValueError when a kernel reads a channel a recording of ``n_channels`` lacks, or a
+        combination holds more channels than MiniRocket draws (min(n_channels, 9)) or one
+        channel twice."""
+        k = self.kernels
+        highest = int(np.max(k["channel_indices"], initial=-1))
         if highest >= n_channels:
             raise ValueError(f"kernels read channel {highest}, the library has {n_channels}")
+        widest = min(n_channels, 9)
+        if np.any(k["channels_per_combination"] < 1) or np.any(
+            k["channels_per_combination"] > widest
+        ):
+            raise ValueError(
+                f"kernels.channels_per_combination: each must be 1 .. {widest} "
+                f"(min(channels, 9)), found {int(k['channels_per_combination'].min())} .. "
+                f"{int(k['channels_per_combination'].max())}"
+            )
+        ends = np.cumsum(k["channels_per_combination"])
+        for number, (end, width) in enumerate(
+            zip(ends, k["channels_per_combination"], strict=True)
+        ):
+            chosen = k["channel_indices"][end - width : end]
+            if len(np.unique(chosen)) != len(chosen):
+                raise ValueError(f"kernels.channel_indices: combination {number} repeats a channel")
+
+    def check_frames(self, n_frames: int) -> None:
+        """ValueError unless the dilations and features per dilation are the ones MiniRocket
+        fits for series of ``n_frames`` (sktime's ``_fit_dilations``): a dilation too wide for
+        the series, or counts that do not fit the biases, would make the compiled transform
+        read outside its arrays."""
+        if n_frames < MIN_FRAMES:
+            raise ValueError(f"n_frames {n_frames}: MiniRocket needs at least {MIN_FRAMES}")
+        if self.n_frames is not None and self.n_frames != n_frames:
+            raise ValueError(
+                f"the kernels were fitted on {self.n_frames} frames, model_settings.rocket."
+                f"n_frames is {n_frames}"
+            )
+        from sktime.transformations.rocket._minirocket_multi_numba import _fit_dilations
+
+        n_raw = len(self.kernels["biases"])
+        dilations, per_dilation = _fit_dilations(n_frames, n_raw, MAX_DILATIONS_PER_KERNEL)
+        k = self.kernels
+        if not (
+            np.array_equal(k["dilations"], dilations)
+            and np.array_equal(k["features_per_dilation"], per_dilation)
+        ):
+            raise ValueError(
+                f"kernels.dilations {k['dilations'].tolist()} with features_per_dilation "
+                f"{k['features_per_dilation'].tolist()} are not MiniRocket's for {n_frames} "
+                f"frames and {n_raw} features ({dilations.tolist()}, {per_dilation.tolist()}): "
+                "model_settings.rocket.n_frames or the kernels were changed"
+            )
 
     def check(self) -> None:
         """ValueError naming the array whose shape or values cannot belong to one transform."""
@@ -138,6 +196,10 @@ class RocketTransform:
             raise ValueError(f"kernels.biases: {len(k['biases'])} values for {n_raw} features")
         if np.any(k["channel_indices"] < 0) or np.any(k["dilations"] < 1):
             raise ValueError("kernels: a negative channel index or a dilation below 1")
+        if np.any(k["features_per_dilation"] < 1):
+            raise ValueError("kernels.features_per_dilation: a count below 1")
+        if not np.all(np.isfinite(k["biases"])):
+            raise ValueError("kernels.biases: a value is not finite (in float32)")
         if self.components.ndim != 2 or self.components.shape[1] != n_raw:
             raise ValueError(f"components has shape {self.components.shape}, needs (d, {n_raw})")
         for name, size in (("feature_mean", n_raw), ("feature_scale", n_raw), ("pca_mean", n_raw)):
@@ -149,12 +211,49 @@ class RocketTransform:
 
 
 def _array(data: dict, name: str, dtype, prefix: str = "") -> np.ndarray:
-    if name not in data:
+    """``data[name]`` as an array of ``dtype``: whole numbers (JSON integers, within the
+    type's range) for an integer type, numbers for a float type; never booleans or text, and
+    nothing truncated or rounded on the way."""
+    if not isinstance(data, dict) or name not in data:
         raise ValueError(f"{prefix}{name}: missing")
     try:
-        return np.asarray(data[name], dtype=dtype)
+        found = np.asarray(data[name])
     except (TypeError, ValueError):
-        raise ValueError(f"{prefix}{name}: not an array of numbers of one shape") from None
+        found = None
+    if found is None or found.dtype == object:
+        raise ValueError(f"{prefix}{name}: not an array of numbers of one shape")
+    if found.dtype.kind in "iuf" and _holds_a_boolean(data[name]):
+        raise ValueError(f"{prefix}{name}: holds true/false, not numbers")
+    wanted = np.dtype(dtype)
+    allowed = "iu" if wanted.kind in "iu" else "iuf"
+    if found.size and found.dtype.kind not in allowed:
+        what = "whole numbers" if wanted.kind in "iu" else "numbers"
+        raise ValueError(f"{prefix}{name}: holds {found.dtype.kind!r}-type values, not {what}")
+    if wanted.kind in "iu" and found.size:
+        bounds = np.iinfo(wanted)
+        if found.min() < bounds.min or found.max() > bounds.max:
+            raise ValueError(f"{prefix}{name}: a value outside {wanted.name}'s range")
+    with np.errstate(over="ignore"):  # a double beyond float32 becomes inf: checked after
+        return found.astype(wanted)
+
+
+def _holds_a_boolean(value) -> bool:
+    """Whether nested lists ``value`` hold a bool (numpy would read True as 1)."""
+    if isinstance(value, bool | np.bool_):
+        return True
+    if isinstance(value, list | tuple):
+        return any(_holds_a_boolean(v) for v in value)
+    return False
+
+
+def compile_kernels() -> None:
+    """Compile sktime's MiniRocket kernels once, on a tiny panel, so that numba's on-disk cache
+    (``cache=True``, beside sktime's modules) holds them: ``make install`` calls it, and every
+    later process (the data sets' processes of ``make run``, the test workers) loads them in
+    about a second instead of compiling for 35-60 s each."""
+    panel = np.random.default_rng(0).normal(size=(6, 2, 20)).astype(np.float32)
+    transform, _ = fit_rocket(panel, KERNELS_PER_SET, 2, seed=0)
+    transform(panel)
 
 
 def fit_rocket(
@@ -186,7 +285,7 @@ def fit_rocket(
     scaled /= scale
     if not np.any(scaled):  # every segment alike: no direction of variance, one zero feature
         transform = RocketTransform(
-            kernels, mean, scale, np.zeros(len(mean)), np.zeros((1, len(mean)))
+            kernels, mean, scale, np.zeros(len(mean)), np.zeros((1, len(mean))), panel.shape[2]
         )
         return transform, (scaled - transform.pca_mean) @ transform.components.T
     wanted = n_components if n_components < 1 else min(int(n_components), *scaled.shape)
@@ -194,5 +293,7 @@ def fit_rocket(
     pca = PCA(n_components=wanted, svd_solver="full", copy=False).fit(scaled)
     # C order: the projection then takes the same BLAS path as a transform read from a file
     components = np.ascontiguousarray(pca.components_)
-    transform = RocketTransform(kernels, mean, scale, np.ascontiguousarray(pca.mean_), components)
+    transform = RocketTransform(
+        kernels, mean, scale, np.ascontiguousarray(pca.mean_), components, panel.shape[2]
+    )
     return transform, scaled @ components.T

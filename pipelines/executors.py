@@ -58,8 +58,8 @@ class _OneRunPerDataSet(dg.Executor):
         self.inner = inner
 
     def execute(self, plan_context, execution_plan):
-        claim_data_set(plan_context.instance, plan_context.run_id)
-        yield from self.inner.execute(plan_context, execution_plan)
+        with claim_data_set(plan_context.instance, plan_context.run_id):
+            yield from self.inner.execute(plan_context, execution_plan)
 
     @property
     def retries(self):

@@ -56,7 +56,12 @@ from resources.paths import (
     docs_dir,
     mlflow_ui_address,
 )
-from resources.run_guard import DataSetBusy, check_data_set_free, process_tags  # noqa: E402
+from resources.run_guard import (  # noqa: E402
+    DataSetBusy,
+    check_data_set_free,
+    holding_data_set,
+    process_tags,
+)
 
 
 class Refused(Exception):
@@ -222,20 +227,21 @@ def run_assets(
     # one run per data set at a time (execute_in_process does not go through the job's
     # executor, whose claim does the same for the CLI's runs); this process named in the tags
     try:
-        check_data_set_free(instance, name)
+        with holding_data_set(instance, name, "a run_all run"):  # before its run exists
+            check_data_set_free(instance, name)
+            # the named job (not an ephemeral one), so that the run shows as "everything" on
+            # the UI's Overview timeline; in-process, one step at a time
+            result = defs.resolve_job_def(everything_job.name).execute_in_process(
+                partition_key=name,
+                instance=instance,
+                tags=process_tags(),
+                asset_selection=[dg.AssetKey(key) for key in selection] if selection else None,
+                run_config={"loggers": {"console": {"config": {"log_level": log_level}}}},
+                raise_on_error=False,
+            )
     except DataSetBusy as error:
         print(f"run_all: {error}", flush=True)
         return [(name, "run", str(error))]
-    # the named job (not an ephemeral one), so that the run shows as "everything" on the UI's
-    # Overview timeline; in-process, one step at a time
-    result = defs.resolve_job_def(everything_job.name).execute_in_process(
-        partition_key=name,
-        instance=instance,
-        tags=process_tags(),
-        asset_selection=[dg.AssetKey(key) for key in selection] if selection else None,
-        run_config={"loggers": {"console": {"config": {"log_level": log_level}}}},
-        raise_on_error=False,
-    )
     failures = [(name, step, message) for step, message in step_failures(result)]
     if not result.success and not failures:
         failures.append((name, "run", f"failed without a step error; see run {result.run_id}"))

@@ -9,14 +9,21 @@ value. A run started outside the queue (``dagster job execute``, ``dagster asset
 ``run_all``) passes :func:`claim_data_set` when its executor starts: it names its own process
 in its tags (so a killed run can be told from a live one), fails the runs of the data set whose
 process is gone (killed outright: Dagster cannot see it), and refuses, in one line naming it, to
-run beside a live run of the same data set that started first. The stored values' writer check
-(:func:`resources.stored_values.check_same_run`) is the second line of defence.
+run beside a live run of the same data set that started first. The claim itself is atomic: it
+takes an exclusive lock on ``<DAGSTER_HOME>/locks/<data set>.lock`` (``flock``, released when the
+run ends or its process dies, even by SIGKILL), which ``run_all`` takes too before its
+in-process run exists; so two launches at the same moment cannot both pass. The stored values'
+writer check (:func:`resources.stored_values.check_same_run`) is the second line of defence.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
 import socket
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 import dagster as dg
 
@@ -44,15 +51,61 @@ def process_tags() -> dict[str, str]:
     return {RUN_HOST_TAG: socket.gethostname(), RUN_PID_TAG: str(os.getpid())}
 
 
-def claim_data_set(instance: dg.DagsterInstance, run_id: str) -> None:
-    """Called by the run's executor before its first step (see the module docstring): tag the
-    run with this process, fail the data set's runs whose process is gone, and raise
-    :class:`DataSetBusy` when a live run of the same data set started before this one."""
+# the locks this process holds: data set -> (file descriptor, how many holds)
+_HELD: dict[str, list[int]] = {}
+
+
+def _lock_file(instance: dg.DagsterInstance, partition: str) -> Path:
+    folder = Path(instance.root_directory) / "locks"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder / f"{partition}.lock"
+
+
+@contextmanager
+def holding_data_set(instance: dg.DagsterInstance, partition: str, holder: str) -> Iterator[None]:
+    """The data set's lock for the body (see the module docstring); :class:`DataSetBusy`
+    naming the holder (what its ``holder`` text said) when another process has it. A process
+    may hold its own lock again (runs one after another in one process)."""
+    key = str(_lock_file(instance, partition))
+    if key in _HELD:
+        _HELD[key][1] += 1
+    else:
+        fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            held_by = os.pread(fd, 1000, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise DataSetBusy(
+                f"data set {partition!r} is held by {held_by}: one run per data set at a time; "
+                "run again when it has finished (or end it in the UI: Runs, Terminate)"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{holder} (process {os.getpid()} on {socket.gethostname()})".encode(), 0)
+        _HELD[key] = [fd, 1]
+    try:
+        yield
+    finally:
+        _HELD[key][1] -= 1
+        if _HELD[key][1] == 0:
+            os.close(_HELD.pop(key)[0])  # closing the descriptor releases the lock
+
+
+@contextmanager
+def claim_data_set(instance: dg.DagsterInstance, run_id: str) -> Iterator[None]:
+    """Held by the run's executor around its steps (see the module docstring): tag the run with
+    this process, take the data set's lock, fail the data set's runs whose process is gone, and
+    raise :class:`DataSetBusy` when a live run of the same data set holds it or started before
+    this one."""
     instance.add_run_tags(run_id, process_tags())
     run = instance.get_run_by_id(run_id)
     partition = run.tags.get(PARTITION_TAG) if run else None
-    if partition:
+    if not partition:
+        yield
+        return
+    with holding_data_set(instance, partition, f"run {run_id}"):
         _check_holders(instance, partition, run_id)
+        yield
 
 
 def check_data_set_free(instance: dg.DagsterInstance, partition: str) -> None:

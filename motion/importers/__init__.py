@@ -39,6 +39,47 @@ def run_import(write: Callable[[], int], out: Path) -> int:
     return 0
 
 
+def loads_as(out: Path):
+    """The ``check`` of :func:`motion.capture.write_dataset` every importer passes: the staged
+    data set must load with the pipeline's own loader (:func:`motion.datasets.load_dataset`),
+    else CaptureError naming ``out`` and saying that nothing was written."""
+
+    def check(staged: Path) -> None:
+        from motion.datasets import load_dataset  # the loader imports the model registry
+
+        try:
+            load_dataset(staged)
+        except CaptureError as error:
+            text = str(error).replace(str(staged), str(out))
+            raise CaptureError(
+                f"{text} (the pipeline would refuse it; nothing was written)"
+            ) from None
+
+    return check
+
+
+def write_whole(
+    out: Path,
+    recordings: list[Recording],
+    labels: list[LabelledInterval] | None,
+    settings_toml: str,
+    *,
+    write_times: bool = False,
+    extra_files: dict[str, str] | None = None,
+) -> None:
+    """An importer's :func:`motion.capture.write_dataset`: whole or not at all, and only what
+    the pipeline's loader accepts (:func:`loads_as`)."""
+    write_dataset(
+        out,
+        recordings,
+        labels,
+        settings_toml,
+        write_times=write_times,
+        check=loads_as(Path(out)),
+        extra_files=extra_files,
+    )
+
+
 def warn_on_stderr(line: str) -> None:
     """How the command lines pass an importer's warnings on: one line each, on stderr."""
     print(line, file=sys.stderr)
@@ -117,7 +158,7 @@ def write_imported(
     if isinstance(labels, (str, Path)):
         check_input_file(labels)
         checked = check_labels(Path(labels), set(ids))
-    write_dataset(
+    write_whole(
         out, recordings, list(checked) if checked else None, settings_toml, write_times=True
     )
 

@@ -147,8 +147,8 @@ def import_c3d(
     """
     if not files:
         raise CaptureError("no .c3d files given")
-    if not max_gap_s >= 0:
-        raise CaptureError(f"--max-gap must be >= 0 seconds, got {max_gap_s}")
+    if not 0 <= max_gap_s < float("inf"):
+        raise CaptureError(f"--max-gap must be a finite number of seconds >= 0, got {max_gap_s}")
     trials = [read_c3d(Path(f), analog=analog) for f in files]
     first = trials[0]
     wanted = list(markers) if markers else list(first.markers)

@@ -20,8 +20,10 @@ import sys
 from pathlib import Path
 
 from motion.capture import (
+    MAX_FPS,
     CaptureError,
     Recording,
+    is_frame_rate,
     read_recording_csv,
 )
 from motion.importers import run_import, write_imported
@@ -72,6 +74,10 @@ def import_csv_folder(
     units: str | None = None,
 ) -> int:
     """Write the CSV recordings of ``folder`` as data set ``out``; returns the count."""
+    if fps is not None and not is_frame_rate(fps):
+        raise CaptureError(
+            f"--fps {fps:g}: must be a number of frames per second in (0, {MAX_FPS:g}]"
+        )
     folder = Path(folder)
     recordings = read_csv_folder(folder, fps=fps, time_column=time_column, delimiter=delimiter)
     labels_path = Path(labels) if labels else folder / LABELS_FILE

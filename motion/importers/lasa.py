@@ -29,8 +29,8 @@ import numpy as np
 import scipy.io
 from scipy.cluster.hierarchy import fcluster, linkage
 
-from motion.capture import CaptureError, LabelledInterval, Recording, write_dataset
-from motion.importers import check_input_file, run_import
+from motion.capture import CaptureError, LabelledInterval, Recording
+from motion.importers import check_input_file, run_import, write_whole
 
 CHANNELS = ("x", "y")
 MULTI_MODELS_PREFIX = "Multi_Models_"
@@ -138,16 +138,22 @@ def import_lasa(mat_folder: Path, out: Path, multi_models_out: Path | None = Non
                     LabelledInterval(recording.recording_id, f"{path.stem}.{letter}")
                 )
 
-    write_dataset(out, recordings, labels, _settings(len(single), multi=False), write_times=True)
-    _write_provenance(Path(out), single, multi=False)
+    written = [(out, recordings, labels, single, False)]
     if multi_recordings:
-        settings = _settings(len(multi), multi=True)
-        write_dataset(multi_models_out, multi_recordings, multi_labels, settings, write_times=True)
-        _write_provenance(Path(multi_models_out), multi, multi=True)
+        written.append((multi_models_out, multi_recordings, multi_labels, multi, True))
+    for folder, found, their_labels, sources, is_multi in written:
+        write_whole(
+            folder,
+            found,
+            their_labels,
+            _settings(len(sources), multi=is_multi),
+            write_times=True,
+            extra_files={"PROVENANCE.md": _provenance(sources, multi=is_multi)},
+        )
     return len(recordings)
 
 
-def _write_provenance(out: Path, files: list[Path], *, multi: bool) -> None:
+def _provenance(files: list[Path], *, multi: bool) -> str:
     what = (
         "the four Multi_Models files. Each holds 2-3 different patterns; the labels are the "
         "file name plus a letter for the group of demonstrations that start together (single "
@@ -157,7 +163,7 @@ def _write_provenance(out: Path, files: list[Path], *, multi: bool) -> None:
         else "the 26 single-shape files; the label of a demonstration is its file's shape name. "
         "The four Multi_Models files are in data/lasa_multi."
     )
-    (out / "PROVENANCE.md").write_text(
+    return (
         "# Provenance\n\n"
         f"Source: {SOURCE}.\n\n"
         "Original: https://bitbucket.org/khansari/lasahandwritingdataset (S. M. Khansari-Zadeh "

@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
-from motion.capture import CaptureError, LabelledInterval, Recording
+from motion.capture import MAX_FPS, CaptureError, LabelledInterval, Recording, is_frame_rate
 from motion.importers import run_import, write_imported
 
 SUPPORTED_VERSIONS = ("v2.0", "v2.1", "v3.0")
@@ -61,6 +61,12 @@ def read_info(dataset_dir: Path) -> dict:
         )
     if not isinstance(info.get("features"), dict) or not info.get("fps"):
         raise CaptureError(f"{info_path}: needs 'features' and 'fps'")
+    fps = info["fps"]
+    if not is_frame_rate(fps):
+        raise CaptureError(
+            f"{info_path}: 'fps' must be a number of frames per second in (0, {MAX_FPS:g}], "
+            f"got {fps!r}"
+        )
     return info
 
 

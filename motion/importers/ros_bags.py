@@ -17,8 +17,15 @@ interpolated; a channel missing longer in any bag is left out of every recording
 warning naming it.
 
 One recording per bag (its folder or file name), or, with ``--cut-topic``, one per stretch
-between consecutive messages of that topic (``<bag>_001``, ``<bag>_002``, ...; the data set is
-then pre-segmented: each stretch is one motion).
+that starts at a message of that topic: demonstration k, after the k-th cut, is
+``<bag>_00k`` (``<bag>_001``, ``<bag>_002``, ...), and the stretch before the first cut, if it
+holds messages, ``<bag>_000``; the data set is then pre-segmented (each stretch is one motion).
+A cut topic whose messages all lie outside the recorded topic's time span is on another clock
+(its receive times against simulated header stamps): refused, naming both.
+
+Some header stamps zero (not set, or set only later): every message's receive time is used,
+with a warning counting them; stamps spanning more than ten times the recording (different
+clocks) are refused; messages arriving out of stamp order are put in order, with a count.
 
 The bags are read by the ``rosbags`` package (pure Python; no ROS installation). Every bag is
 read and checked before anything is written.
@@ -105,7 +112,7 @@ def read_topic(
                 stamp = _stamp(message)
                 if connection.topic == cut_topic:
                     # a marker without a header stamp (std_msgs/String, ...) cuts at its arrival
-                    cut_times.append((stamp or log_time * 1e-9, log_time * 1e-9))
+                    cut_times.append((stamp or log_time * 1e-9, log_time * 1e-9, bool(stamp)))
                     continue
                 where = f"{bag}: topic {topic!r}, message {number}"
                 samples.append(_sample(message, msgtype, velocities, where))
@@ -123,14 +130,31 @@ def read_topic(
         )
 
     times = np.array(stamps, dtype=float)
+    received = np.array(received, dtype=float)
     cuts = np.array([c[0] for c in cut_times], dtype=float)
-    if not np.any(times):
+    clock = "header stamps"
+    unset = int(np.sum(times == 0))
+    if unset:
         warn(
-            f"warning: {bag}: every header stamp on {topic!r} is zero (the publisher does not set "
-            "them); using the times the recorder received the messages"
+            f"warning: {bag}: {unset} of {len(times)} header stamp(s) on {topic!r} are zero (the "
+            "publisher does not set them"
+            + ("" if unset == len(times) else ", or not from the start")
+            + "); using the times the recorder received every message instead"
         )
-        times = np.array(received)
+        times, clock = received, "receive times"
         cuts = np.array([c[1] for c in cut_times], dtype=float)
+    stamp_span, receive_span = np.ptp(times), np.ptp(received)
+    if stamp_span > 10 * receive_span + 1.0:
+        raise CaptureError(
+            f"{bag}: the header stamps on {topic!r} span {stamp_span:.4g} s, the recording "
+            f"{receive_span:.4g} s: stamps from different clocks (fix the publisher's stamps)"
+        )
+    backwards = int(np.sum(np.diff(times) < 0))
+    if backwards:
+        warn(
+            f"warning: {bag}: {backwards} message(s) on {topic!r} arrive with an earlier stamp "
+            "than the one before; put in stamp order"
+        )
     order = np.argsort(times, kind="stable")
     times, samples = times[order], [samples[k] for k in order]
     repeated = np.flatnonzero(np.diff(times) <= 0) + 1
@@ -141,6 +165,14 @@ def read_topic(
         )
         keep = np.setdiff1d(np.arange(len(times)), repeated)
         times, samples = times[keep], [samples[k] for k in keep]
+    if len(cuts) and (cuts.max() < times[0] or cuts.min() > times[-1]):
+        cut_clock = "header stamps" if all(c[2] for c in cut_times) else "receive times"
+        raise CaptureError(
+            f"{bag}: the cut topic {cut_topic!r}'s {len(cuts)} message(s) lie at "
+            f"{cuts.min():.6g} .. {cuts.max():.6g} s ({cut_clock}), {topic!r}'s at "
+            f"{times[0]:.6g} .. {times[-1]:.6g} s ({clock}): not one clock (simulated time?), "
+            "so no cut falls inside the recording"
+        )
 
     channels: dict[str, None] = {}
     for sample in samples:
@@ -229,8 +261,8 @@ def import_ros_bags(
     """Write ``topic`` of every bag as data set ``out``; returns the count of recordings."""
     if not bags:
         raise CaptureError("no bags given")
-    if not max_gap_s >= 0:
-        raise CaptureError(f"--max-gap must be >= 0 seconds, got {max_gap_s}")
+    if not 0 <= max_gap_s < float("inf"):
+        raise CaptureError(f"--max-gap must be a finite number of seconds >= 0, got {max_gap_s}")
     read = [
         read_topic(Path(b), topic, velocities=velocities, cut_topic=cut_topic, warn=warn)
         for b in bags
@@ -279,17 +311,16 @@ def _pieces(samples: TopicSamples, channels, values, cut_topic, warn) -> list[Re
         return [Recording(name, channels, samples.times, values)]
     if len(samples.cuts) == 0:
         raise CaptureError(f"{samples.bag}: no message on the cut topic {cut_topic!r}")
+    # piece k: after the k-th cut (demonstration k, <bag>_00k); 0: before the first cut
     piece = np.searchsorted(samples.cuts, samples.times, side="right")
     recordings = []
-    for number, k in enumerate(np.unique(piece), 1):
+    for k in np.unique(piece):
         rows = piece == k
         if rows.sum() < 2:
-            warn(f"warning: {samples.bag}: stretch {number} holds one message; left out")
+            warn(f"warning: {samples.bag}: stretch {k} holds one message; left out")
             continue
         times = samples.times[rows]
-        recordings.append(
-            Recording(f"{name}_{number:03d}", channels, times - times[0], values[rows])
-        )
+        recordings.append(Recording(f"{name}_{k:03d}", channels, times - times[0], values[rows]))
     return recordings
 
 

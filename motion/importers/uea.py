@@ -7,6 +7,11 @@ the header (``#1. Hand tip left, X coordinate``) when there is one per dimension
 accepted; anything else is refused with the file, the line and the reason.
 
     python -m motion.importers.uea OUT_FOLDER FILE.ts [FILE.ts ...] [--fps 30] [--channels a,b]
+        [--per-class N [--seed 0]]
+
+``--per-class N`` keeps a seeded sample of N cases of each class (numpy ``default_rng(seed)``,
+the classes in sorted order, each class's cases drawn without replacement and kept in file
+order), e.g. the 300-case PenDigits sample of ../shared/data/pendigits/README.md.
 """
 
 from __future__ import annotations
@@ -20,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.capture import CaptureError, LabelledInterval, Recording, is_number, write_dataset
-from motion.importers import read_input_bytes, run_import
+from motion.capture import CaptureError, LabelledInterval, Recording, is_number
+from motion.importers import read_input_bytes, run_import, write_whole
 
 NUMBERED_COMMENT = re.compile(r"^#\s*(\d+)\.\s+(.+?)\s*$")
 
@@ -117,10 +122,14 @@ def import_ts(
     fps: float = 30.0,
     channels: list[str] | None = None,
     description: str = "",
+    per_class: int | None = None,
+    seed: int = 0,
 ) -> int:
     """Write the cases of ``files`` as one pre-segmented data set in ``out``; returns the count.
 
-    Recording ids are ``<file stem>_<case number>`` (e.g. ``NATOPS_TRAIN_001``).
+    Recording ids are ``<file stem>_<case number>`` (e.g. ``NATOPS_TRAIN_001``; the number is
+    the case's line in its file, also in a sample). ``per_class``: keep a seeded sample of that
+    many cases per class (see the module's docstring).
     """
     recordings, labels = [], []
     found_names: list[str] = []
@@ -133,6 +142,8 @@ def import_ts(
             recordings.append(Recording(recording_id, (), times, case.values))
             if case.label:
                 labels.append(LabelledInterval(recording_id, case.label))
+    if per_class is not None:
+        recordings, labels = _per_class_sample(files, recordings, labels, per_class, seed)
     n_dims = recordings[0].values.shape[1]
     if any(r.values.shape[1] != n_dims for r in recordings):
         raise CaptureError(f"{files}: the files have different numbers of dimensions")
@@ -147,8 +158,29 @@ def import_ts(
         f'source = "{sources} (python -m motion.importers.uea)"\n'
         f"fps = {fps:g}\npresegmented = true\n"
     )
-    write_dataset(out, recordings, labels, settings)
+    write_whole(out, recordings, labels, settings)
     return len(recordings)
+
+
+def _per_class_sample(files, recordings, labels, per_class: int, seed: int):
+    """``per_class`` seeded cases of each class (see the module's docstring), in file order."""
+    if per_class < 1:
+        raise CaptureError(f"--per-class must be at least 1, got {per_class}")
+    if len(labels) != len(recordings):
+        raise CaptureError(f"{files}: --per-class needs a class label on every case")
+    rng = np.random.default_rng(seed)
+    label_of = [interval.label for interval in labels]
+    kept: list[int] = []
+    for label in sorted(set(label_of)):
+        cases = [i for i, found in enumerate(label_of) if found == label]
+        if len(cases) < per_class:
+            raise CaptureError(
+                f"{files}: class {label!r} has {len(cases)} cases, fewer than --per-class "
+                f"{per_class}"
+            )
+        kept.extend(int(i) for i in rng.choice(cases, size=per_class, replace=False))
+    kept.sort()
+    return [recordings[i] for i in kept], [labels[i] for i in kept]
 
 
 def _channel_name(text: str) -> str:
@@ -164,6 +196,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
     parser.add_argument("--channels", help="comma-separated channel names")
     parser.add_argument("--description", default="")
+    parser.add_argument(
+        "--per-class", type=int, help="keep a seeded sample of this many cases per class"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of --per-class (default 0)")
     args = parser.parse_args(argv)
     return run_import(
         lambda: import_ts(
@@ -172,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
             fps=args.fps,
             channels=args.channels.split(",") if args.channels else None,
             description=args.description,
+            per_class=args.per_class,
+            seed=args.seed,
         ),
         args.out,
     )

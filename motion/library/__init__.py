@@ -49,11 +49,14 @@ from motion.library.file_format import (
 )
 from motion.library.recognition import (
     RECOGNITION_COLUMNS,
+    RecognitionWarning,
+    at_library_rate,
     check_recording,
     in_library_order,
     recognize,
     recognize_segment,
     recordings_from_frames,
+    unable_to_recognise,
 )
 from motion.library.types import (
     EXEMPLAR_MODELS,
@@ -73,6 +76,8 @@ __all__ = [
     "LibrarySettings",
     "MotionLibrary",
     "RECOGNITION_COLUMNS",
+    "RecognitionWarning",
+    "at_library_rate",
     "build_library",
     "check_library",
     "check_recording",
@@ -89,4 +94,5 @@ __all__ = [
     "save_library",
     "segmentation_for",
     "to_json_dict",
+    "unable_to_recognise",
 ]

@@ -4,6 +4,7 @@ in :func:`to_json_dict`; every value checked on loading (:func:`check_library`).
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -160,13 +161,20 @@ def check_library(library: MotionLibrary) -> None:
     if s.standardiser is not None:
         _finite(s.standardiser.mean, "settings.standardiser.mean")
         _finite(s.standardiser.scale, "settings.standardiser.scale", positive=True)
+        for name in ("mean", "scale"):
+            if np.shape(getattr(s.standardiser, name)) != (channels,):
+                raise LibraryError(
+                    f"settings.standardiser.{name}: shape {np.shape(getattr(s.standardiser, name))}"
+                    f", the library has {channels} channels"
+                )
     for model in distance_models(s.model):
         if model.library_transform is not None and model.id not in s.transforms:
             raise LibraryError(f"settings.transforms.{model.id}: missing (the model needs it)")
     for model, transform in s.transforms.items():
-        if hasattr(transform, "check_channels"):
+        check = MODEL_BY_ID[model].library_transform.check
+        if check is not None:
             try:
-                transform.check_channels(channels)
+                check(transform, s)
             except ValueError as error:
                 raise LibraryError(f"settings.transforms.{model}: {error}") from None
     for model, quantiles in s.fusion.items():
@@ -282,7 +290,11 @@ def to_json_dict(library: MotionLibrary) -> dict:
             "fps": s.fps,
             "model_settings": {k: v.params() for k, v in s.model_settings.items()},
             "fusion": {k: np.asarray(v).tolist() for k, v in s.fusion.items()},
-            "transforms": {k: v.to_dict() for k, v in s.transforms.items()},
+            "transforms": (transforms := {k: v.to_dict() for k, v in s.transforms.items()}),
+            # a digest per stored transform: an array changed after the file was written (a
+            # swapped kernel channel, an edited bias) still has a valid shape, and would
+            # otherwise give other answers silently
+            "transform_digests": {k: transform_digest(v) for k, v in transforms.items()},
         },
         "entries": [_entry_dict(e) for e in library.entries],
     }
@@ -309,10 +321,24 @@ def _representations(entry: dict, model: str) -> dict[str, np.ndarray]:
     return {"dmp": np.asarray(entry["features"], dtype=float)} if model == "dmp" else {}
 
 
-def _load_transform(model_id: str, data: dict):
+def transform_digest(data: dict) -> str:
+    """The BLAKE2b digest of a stored transform's plain arrays (canonical JSON)."""
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
+
+
+def _load_transform(model_id: str, data: dict, digests: dict | None):
     transform = MODEL_BY_ID[model_id].library_transform if model_id in MODEL_BY_ID else None
     if transform is None:
         raise LibraryError(f"settings.transforms.{model_id}: model {model_id!r} keeps none")
+    # files written before digests were kept (no transform_digests) are checked field by field
+    if digests is not None and not isinstance(digests, dict):
+        raise LibraryError("settings.transform_digests: must be a table of digests by model")
+    if digests is not None and digests.get(model_id) != transform_digest(data):
+        raise LibraryError(
+            f"settings.transforms.{model_id}: does not match its digest in "
+            "settings.transform_digests (the transform was changed after the file was written)"
+        )
     try:
         return transform.load(data)
     except (KeyError, TypeError, ValueError) as error:
@@ -383,7 +409,10 @@ def from_json_dict(data: dict) -> MotionLibrary:
             k: MODEL_BY_ID[k].fit_settings(**v) for k, v in s.get("model_settings", {}).items()
         },
         fusion={k: np.asarray(v, dtype=float) for k, v in s.get("fusion", {}).items()},
-        transforms={k: _load_transform(k, v) for k, v in s.get("transforms", {}).items()},
+        transforms={
+            k: _load_transform(k, v, s.get("transform_digests"))
+            for k, v in s.get("transforms", {}).items()
+        },
     )
     entries = []
     for e in data["entries"]:

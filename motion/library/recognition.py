@@ -3,6 +3,7 @@ exemplar, with the novelty rule and the exemplar HMMs' likelihoods (see :mod:`mo
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
@@ -78,15 +79,113 @@ def recognize(
         for recording in recordings:
             recording = in_library_order(library, recording)
             check_recording(library, recording)
+            original_times = recording.times
+            recording = at_library_rate(library, recording)
             presegmented = library.settings.segmentation is None
             settings = library.settings.segmentation or SegmentationSettings()
             segments = segment_recording(recording, settings, presegmented)
             for done, segment in enumerate(segments, start=1):
-                rows.append(recognize_segment(library, segment))
+                row = recognize_segment(library, segment)
+                if recording.times is not original_times:  # frames of the recording as given
+                    row["start_frame"], row["stop_frame"] = original_frames(
+                        original_times, recording.times, segment.start, segment.stop
+                    )
+                rows.append(row)
                 if progress is not None:
                     progress(done, len(segments))
     columns = list(RECOGNITION_COLUMNS) + [f"log_likelihood_{e.cluster}" for e in library.entries]
     return pd.DataFrame(rows, columns=columns)
+
+
+# A recording whose frame rate differs from the library's data by more than this share is
+# resampled to the library's rate: the segmentation's window and lengths, the DMP's time step
+# and the HMMs' per-frame likelihoods are all in the library's frames.
+FPS_TOLERANCE = 0.01
+
+
+class RecognitionWarning(UserWarning):
+    """Something recognition changed in a recording to treat it (e.g. its frame rate)."""
+
+
+def at_library_rate(library: MotionLibrary, recording: Recording) -> Recording:
+    """A recording at the library's frame rate.
+
+    Parameters
+    ----------
+    library : MotionLibrary
+        The exemplar library (its ``settings.fps``, the training data's frame rate).
+    recording : Recording
+        A recording of T frames, times in seconds.
+
+    Returns
+    -------
+    Recording
+        ``recording`` itself when its rate (frames over its duration) is within FPS_TOLERANCE
+        of the library's (or the library has none); else linearly resampled to the library's
+        rate, with a RecognitionWarning naming both rates.
+
+    Raises
+    ------
+    LibraryError
+        When the recording is too short to hold two frames at the library's rate.
+    """
+    fps = library.settings.fps
+    duration = float(recording.times[-1] - recording.times[0])
+    if fps is None or duration <= 0:
+        return recording
+    rate = (recording.n_frames - 1) / duration
+    if abs(rate / fps - 1) <= FPS_TOLERANCE:
+        return recording
+    count = int(np.floor(duration * fps + 1e-9)) + 1
+    if count < 2:
+        raise LibraryError(
+            f"recording {recording.recording_id}: {duration:g} s at {rate:.4g} fps is less than "
+            f"one frame step of the library's {fps:g} fps"
+        )
+    times = recording.times[0] + np.arange(count) / fps
+    values = np.column_stack(
+        [np.interp(times, recording.times, column) for column in recording.values.T]
+    )
+    warnings.warn(
+        f"recording {recording.recording_id}: {rate:.4g} fps, the library's data were "
+        f"{fps:g} fps: resampled to {fps:g} fps ({recording.n_frames} -> {count} frames)",
+        RecognitionWarning,
+        stacklevel=3,
+    )
+    return replace(recording, times=times, values=values)
+
+
+def original_frames(original_times, times, start: int, stop: int) -> tuple[int, int]:
+    """Frames ``start:stop`` of a resampled recording (``times``) as frames of the recording
+    as given (``original_times``): the nearest frames at or after their times."""
+    first = int(np.searchsorted(original_times, times[start] - 1e-9))
+    last = int(np.searchsorted(original_times, times[stop - 1] - 1e-9))
+    return first, min(last + 1, len(original_times))
+
+
+def unable_to_recognise(library: MotionLibrary) -> str | None:
+    """Why a library can recognise nothing.
+
+    Parameters
+    ----------
+    library : MotionLibrary
+        The exemplar library.
+
+    Returns
+    -------
+    str or None
+        One line saying why, for a stored transform without a direction of variance (a
+        rocket library of identical training segments, whose every input would match); None
+        when the library can recognise.
+    """
+    for model, transform in library.settings.transforms.items():
+        if not getattr(transform, "has_variance", True):
+            return (
+                f"this {model} library cannot recognise: its training segments were identical, "
+                "so its features have no direction of variance and every input would match; "
+                "build it from segments that differ"
+            )
+    return None
 
 
 def recognize_segment(library: MotionLibrary, segment: Segment) -> dict:
@@ -110,6 +209,8 @@ def recognize_segment(library: MotionLibrary, segment: Segment) -> dict:
             f"recording {segment.recording_id}: segment of {segment.n_frames} frame(s); "
             "a motion model needs at least 3"
         )
+    if (unable := unable_to_recognise(library)) is not None:
+        raise LibraryError(unable)
     exemplar_hmms = [e.hmm for e in library.entries]
     sequence = settings.standardiser(segment.values)[None]
     per_frame = log_likelihoods(exemplar_hmms, sequence)[0] / segment.n_frames
@@ -236,6 +337,12 @@ def recordings_from_frames(frames: pd.DataFrame, channels: Sequence[str]) -> lis
         raise LibraryError(
             f"the frame table lacks column(s) {names(missing)}; it needs 't' (seconds) and the "
             f"library's channels {names(channels)} (and optionally 'recording_id')"
+        )
+    if "recording_id" in frames and frames["recording_id"].isna().any():
+        rows = np.flatnonzero(frames["recording_id"].isna().to_numpy())
+        raise LibraryError(
+            f"{len(rows):,} frame(s) have no recording_id (null), the first at row {rows[0]}: "
+            "give every frame its recording's id, or leave the column out for one recording"
         )
     groups = (
         frames.groupby("recording_id", sort=False)

@@ -90,11 +90,14 @@ class LibraryTransform:
     ``to_dict()``, plain numbers for the library file), ``load(dict)`` -> the transform again
     (ValueError when the dict cannot be one); ``of_models(models)`` -> the transform the
     model's fitted models (``<id>_models``) already hold, fitted as ``fit`` would fit it (the
-    library takes it instead of fitting again), or None."""
+    library takes it instead of fitting again), or None; ``check(transform, library_settings)``
+    -> ValueError when a loaded transform does not fit the library's other settings (its
+    channels, the frames the model resamples to), before any compiled kernel sees it."""
 
     fit: Callable[[Sequence[Segment], Any, Any], Any]
     load: Callable[[dict], Any]
     of_models: Callable[[Any], Any] | None = None
+    check: Callable[[Any, Any], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -121,7 +124,8 @@ class MotionModel:
     pairs asked for (the path at sizes where every pair is too many; None: the model has only
     the dense similarity); ``library_transform`` a :class:`LibraryTransform` when the
     model's recognition needs one fitted on the training segments (None: it needs only the
-    library's standardiser and settings)."""
+    library's standardiser and settings); ``min_frames`` the fewest frames its fit takes (a
+    recording with fewer is refused by the capture check, which names the model)."""
 
     id: str
     description: str
@@ -141,6 +145,7 @@ class MotionModel:
     distributes: bool = False
     candidate_pairs: Callable[..., Any] | None = None
     library_transform: LibraryTransform | None = None
+    min_frames: int = 2  # the fewest frames a segment's fit takes (the capture check names it)
 
     def configured_variant(self, fit: Settings, compare: Settings) -> str:
         """The experiment rows' ``features`` name of the configured similarity (``fit``,

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from motion.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
-from motion.dmp import DMP, feature_matrix, fit_dmp, reproduction_error
+from motion.dmp import DMP, MIN_FRAMES, feature_matrix, fit_dmp, reproduction_error
 from motion.dmp_features import FEATURE_VARIANTS, variant_features, variant_fit
 from motion.models._base import (
     ExperimentVariant,
@@ -111,4 +111,5 @@ MODEL = MotionModel(
     describe_fit=describe,
     variants=variants,
     candidate_pairs=dmp_candidate_pairs,
+    min_frames=MIN_FRAMES,
 )

@@ -115,6 +115,15 @@ def library_transform(segments: Sequence[Segment], settings: RocketSettings, sta
     return fit_transform(segments, settings, standardiser)[0]
 
 
+def check_transform(transform: RocketTransform, settings) -> None:
+    """ValueError when the stored transform does not fit the library's channels and
+    ``model_settings.rocket.n_frames`` (see RocketTransform.check_channels, check_frames)."""
+    transform.check_channels(len(settings.channels))
+    if "rocket" not in settings.model_settings:
+        raise ValueError("model_settings.rocket: missing (the transform needs its n_frames)")
+    transform.check_frames(settings.model_settings["rocket"].n_frames)
+
+
 def represent(settings, segment: Segment) -> np.ndarray:
     """A segment's rocket vector (d,) with the library's stored transform."""
     n_frames = settings.model_settings["rocket"].n_frames
@@ -144,6 +153,9 @@ MODEL = MotionModel(
     # the library reuses rocket_models' transform (the MiniRocket + PCA fit: 80 s at 100,000)
     library_uses=("rocket",),
     library_transform=LibraryTransform(
-        library_transform, RocketTransform.from_dict, of_models=lambda models: models.transform
+        library_transform,
+        RocketTransform.from_dict,
+        of_models=lambda models: models.transform,
+        check=check_transform,
     ),
 )

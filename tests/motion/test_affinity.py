@@ -339,10 +339,12 @@ def test_identical_points_are_one_group():
 
 def test_all_alike_needs_more_than_one_distance_to_say_so():
     """Two segments have one distance, trivially equal to itself: no 'all alike' warning
-    (issue 37); three equal distances are alike, one differing is not."""
+    (issue 37) unless it is 0, two identical segments (issue 49); three equal distances are
+    alike, one differing is not."""
     from motion.affinity import all_alike
 
     assert all_alike(np.array([[0.0, -14.1], [-14.1, 0.0]])) is None
+    assert all_alike(np.array([[0.0, -0.0], [-0.0, 0.0]])) == 0.0
     three = -np.ones((3, 3)) + np.eye(3)
     assert all_alike(three) == -1.0
     three[0, 2] = three[2, 0] = -2.0

@@ -109,3 +109,37 @@ def test_every_importer_names_a_missing_input_in_one_line(tmp_path, name):
 def test_every_importer_module_is_in_the_missing_input_test():
     modules = {p.stem for p in Path(importers.__file__).parent.glob("*.py")} - {"__init__"}
     assert modules == set(IMPORTERS_ON_A_MISSING_INPUT)
+
+
+@pytest.mark.parametrize(
+    "name, files, fps, n, n_frames, n_classes",
+    [
+        ("racketsports", ["RacketSports_TRAIN.ts", "RacketSports_TEST.ts"], 10, 303, 30, 4),
+        ("gunpoint", ["GunPoint_TRAIN.ts", "GunPoint_TEST.ts"], 30, 200, 150, 2),
+    ],
+)
+def test_the_other_shared_uea_sets_import_whole(tmp_path, name, files, fps, n, n_frames, n_classes):
+    paths = [SHARED_DATA_DIR / name / f for f in files]
+    assert import_ts(paths, tmp_path / name, fps=fps) == n
+    dataset = load_dataset(tmp_path / name)
+    assert {r.n_frames for r in dataset.recordings} == {n_frames}
+    assert len({label.label for label in dataset.labels}) == n_classes
+    assert dataset.fps == fps
+
+
+def test_a_per_class_sample_is_seeded_and_balanced(tmp_path):
+    """The PenDigits sample of its README: 30 cases of each digit, numpy default_rng(0)."""
+    source = [SHARED_DATA_DIR / "pendigits" / "PenDigits.ts"]
+    assert import_ts(source, tmp_path / "a", fps=8, per_class=30, seed=0) == 300
+    import_ts(source, tmp_path / "b", fps=8, per_class=30, seed=0)
+    import_ts(source, tmp_path / "c", fps=8, per_class=30, seed=1)
+    ids = {k: (tmp_path / k / "labels.csv").read_text() for k in "abc"}
+    assert ids["a"] == ids["b"] != ids["c"]
+    dataset = load_dataset(tmp_path / "a")
+    classes = [label.label for label in dataset.labels]
+    assert sorted(set(classes)) == [str(d) for d in range(10)]
+    assert all(classes.count(c) == 30 for c in set(classes))
+    assert {r.n_frames for r in dataset.recordings} == {8}
+    with pytest.raises(CaptureError, match="class '0' has .* fewer than --per-class 5000"):
+        import_ts(source, tmp_path / "d", fps=8, per_class=5000)
+    assert not (tmp_path / "d").exists()

@@ -172,6 +172,11 @@ def test_broken_truncated_and_missing_files_are_one_line_and_write_nothing(tmp_p
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and str(bad) in err and message in err, err
         assert not out.exists()
+    for gap in ("inf", "nan", "-1"):  # an OverflowError's traceback on fd983e9
+        assert c3d_files.main([str(out), str(good), "--max-gap", gap]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--max-gap must be a finite number" in err, err
+        assert not out.exists()
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")

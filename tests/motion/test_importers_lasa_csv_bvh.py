@@ -1,6 +1,8 @@
 """The LASA, CSV-folder and BVH importers: real files where we have them, and malformed files
 that must get a clear error naming the file and the line (or the place in a .mat file)."""
 
+import re
+
 import numpy as np
 import pytest
 import scipy.io
@@ -278,3 +280,29 @@ def test_bvh_files_of_different_skeletons_are_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "b.bvh: channels" in err and "differ from" in err and "in a.bvh" in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "body, fps, what",
+    [
+        ("x,y\n" + "0,0\n1,1e13\n" * 6, 30, "above 1e+12 in magnitude"),
+        ("x,y\n" + "0,0\n1,1\n" * 6, float("nan"), "--fps nan: must be a number of frames"),
+        ("x,y\n" + "0,0\n1,1\n" * 6, 1e9, "--fps 1e+09: must be a number of frames"),
+        ("x,\n" + "0,0\n1,1\n" * 6, 30, "a.csv"),  # an empty channel name
+    ],
+)
+def test_an_import_the_pipeline_would_refuse_keeps_the_good_set(tmp_path, body, fps, what):
+    """Issue 49: importers succeeded on what the pipeline then refused, and replaced a good
+    data set with an unusable one. Now the staged set is loaded by the pipeline's loader first."""
+    good, bad = tmp_path / "good", tmp_path / "bad"
+    good.mkdir()
+    bad.mkdir()
+    (good / "a.csv").write_text("x,y\n" + "0,0\n1,1\n" * 6)
+    (bad / "a.csv").write_text(body)
+    out = tmp_path / "out"
+    csv_folder.import_csv_folder(good, out, fps=30)
+    before = sorted((p.name, p.read_bytes()) for p in out.rglob("*") if p.is_file())
+    with pytest.raises(CaptureError, match=re.escape(what)):
+        csv_folder.import_csv_folder(bad, out, fps=fps)
+    assert sorted((p.name, p.read_bytes()) for p in out.rglob("*") if p.is_file()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "good", "out"]

@@ -120,10 +120,14 @@ def test_what_is_not_supported_is_one_line_naming_it(tmp_path, capsys):
     old = tmp_path / "old"
     (old / "meta").mkdir(parents=True)
     (old / "meta" / "info.json").write_text(json.dumps({"codebase_version": "v1.6", "fps": 10}))
+    thirty = write_v21(tmp_path / "thirty")
+    info = json.loads((thirty / "meta" / "info.json").read_text())
+    (thirty / "meta" / "info.json").write_text(json.dumps({**info, "fps": "thirty"}))
     broken = write_v21(tmp_path / "broken")
     (broken / "data" / "chunk-000" / "episode_000001.parquet").write_bytes(b"PAR1 not really")
     cases = {
         old: "codebase_version v1.6; supported: v2.0, v2.1, v3.0",
+        thirty: "'fps' must be a number of frames per second in (0, 100000], got 'thirty'",
         broken: "episode_000001.parquet: not a readable parquet file",
         tmp_path / "nothing": "no such folder",
         tmp_path: "meta/info.json: missing; not a LeRobot data set",

@@ -157,6 +157,72 @@ def test_poses_keep_the_quaternion_sign_continuous_and_cut_at_a_marker_topic(tmp
     assert (q[:, 3] > 0).all()
 
 
+def test_the_stretch_before_the_first_cut_is_000_and_demonstration_1_is_001(tmp_path):
+    """Issue 49: the stretch before the first cut was `_001`, so demonstration 1 was `_002`."""
+    string = ROS2.types["std_msgs/msg/String"]
+    messages = [
+        ("/ee_pose", k / 30, pose(ROS2, k / 30, (k, 0, 1), (0, 0, 0, 1))) for k in range(60)
+    ]
+    for start in (0.5, 1.2):
+        messages.append(("/demo", start, string(data="start")))
+    bag = write_bag(tmp_path / "demos", messages)
+    ros_bags.import_ros_bags([bag], tmp_path / "out", topic="/ee_pose", cut_topic="/demo")
+    data = load_dataset(tmp_path / "out")
+    ids = [r.recording_id for r in data.recordings]
+    assert ids == ["demos_000", "demos_001", "demos_002"]
+    assert data.recording("demos_001").values[0, 0] == 15  # the first pose after the cut at 0.5 s
+
+
+def test_a_cut_topic_on_another_clock_is_refused_naming_both(tmp_path):
+    """Header stamps in simulated time (from 0 s) and a cut topic without stamps (its receive
+    times, 1.7e9 s): every cut outside the recording, which gave one piece silently."""
+    string = ROS2.types["std_msgs/msg/String"]
+    wall = 1.7e9
+    messages = [
+        ("/joint_states", wall + k / 50, joint_state(ROS2, 1 + k / 50, ["a"], [k]))
+        for k in range(50)
+    ]
+    messages.append(("/demo", wall + 0.5, string(data="start")))
+    bag = write_bag(tmp_path / "sim", messages)
+    with pytest.raises(
+        CaptureError,
+        match=r"cut topic '/demo'.*\(receive times\).*\(header stamps\): not one clock",
+    ):
+        ros_bags.import_ros_bags([bag], tmp_path / "out", topic="/joint_states", cut_topic="/demo")
+    assert not (tmp_path / "out").exists()
+
+
+def test_zero_header_stamps_at_the_start_use_the_receive_times_with_a_count(tmp_path):
+    """Issue 49: the first messages' stamps were 0, the recording spanned 0 .. 1.7e9 s, and
+    dmp_models asked for 633 GiB."""
+    wall = 1.7e9
+    messages = [
+        (
+            "/joint_states",
+            wall + k / 50,
+            joint_state(ROS2, 0.0 if k < 3 else wall + k / 50, ["a"], [np.sin(k / 9)]),
+        )
+        for k in range(50)
+    ]
+    bag = write_bag(tmp_path / "arm", messages)
+    said = []
+    ros_bags.import_ros_bags([bag], tmp_path / "out", topic="/joint_states", warn=said.append)
+    recording = load_dataset(tmp_path / "out").recording("arm")
+    assert recording.times[-1] == pytest.approx(49 / 50, abs=1e-6)
+    assert any("3 of 50 header stamp(s) on '/joint_states' are zero" in w for w in said)
+
+
+def test_stamps_of_different_clocks_are_refused(tmp_path):
+    stamps = [1.0 + k / 50 for k in range(25)] + [1.7e9 + k / 50 for k in range(25)]
+    messages = [
+        ("/joint_states", 100 + k / 50, joint_state(ROS2, t, ["a"], [k]))
+        for k, t in enumerate(stamps)
+    ]
+    bag = write_bag(tmp_path / "mixed", messages)
+    with pytest.raises(CaptureError, match="stamps from different clocks"):
+        ros_bags.import_ros_bags([bag], tmp_path / "out", topic="/joint_states")
+
+
 def test_bad_bags_are_one_line_naming_the_bag_and_write_nothing(tmp_path, capsys):
     good = write_bag(tmp_path / "good", arm_messages(ROS2))
     not_a_bag = tmp_path / "notes.bag"
@@ -177,6 +243,9 @@ def test_bad_bags_are_one_line_naming_the_bag_and_write_nothing(tmp_path, capsys
         err = capsys.readouterr().err
         assert code == 1 and err.count("\n") == 1 and message in err, err
         assert not out.exists()
+    code = ros_bags.main([str(out), str(good), "--topic", "/joint_states", "--max-gap", "inf"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1 and "--max-gap must be a finite number" in err
     with pytest.raises(CaptureError, match="supported: sensor_msgs/msg/JointState"):
         string = ROS2.types["std_msgs/msg/String"]
         bag = write_bag(tmp_path / "text", [("/say", t, string(data="hi")) for t in (0, 1)])

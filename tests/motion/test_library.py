@@ -150,6 +150,13 @@ def test_recordings_the_library_cannot_treat_are_refused_by_name(dmp_library, bl
     frames = frame_table([recording]).drop(columns=["z"])
     with pytest.raises(LibraryError, match=r"lacks column\(s\) \['z'\]"):
         recordings_from_frames(frames, dmp_library.channels)
+    # frames without their recording's id were dropped by pandas' groupby (issue 49)
+    frames = frame_table([recording, replace(recording, recording_id="second")])
+    frames.loc[[5, 7], "recording_id"] = None
+    with pytest.raises(
+        LibraryError, match="2 frame.s. have no recording_id .null., the first at row 5"
+    ):
+        recordings_from_frames(frames, dmp_library.channels)
 
 
 def test_a_recording_without_motion_gives_no_row(dmp_library, blocks):

@@ -253,6 +253,8 @@ def test_a_failing_blocking_check_stops_the_downstream_assets(world, mine):
     failed = evaluations["recordings_have_enough_frames"]
     assert not failed.passed and failed.severity == dg.AssetCheckSeverity.ERROR
     assert "rec05 (5)" in failed.metadata["too_short"].value
+    assert failed.metadata["minimum"].value == 10
+    assert "min_frames = 10" in failed.metadata["minimum_reason"].value
     materialized = {
         e.asset_key.to_user_string()
         for e in result.all_events

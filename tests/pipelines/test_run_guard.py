@@ -44,8 +44,10 @@ def test_the_later_of_two_live_runs_is_refused_naming_the_earlier(instance):
     _started(instance, "earlier", os.getpid())
     _started(instance, "later", os.getpid())
     with pytest.raises(DataSetBusy, match="data set 'blocks' is held by run earlier"):
-        claim_data_set(instance, "later")
-    claim_data_set(instance, "earlier")  # the earlier goes on
+        with claim_data_set(instance, "later"):
+            pass
+    with claim_data_set(instance, "earlier"):  # the earlier goes on
+        pass
     assert instance.get_run_by_id("earlier").tags["motion.run_pid"] == str(os.getpid())
 
 
@@ -53,7 +55,8 @@ def test_a_run_whose_process_is_gone_is_failed_not_waited_for(instance):
     gone = _a_gone_pid()
     _started(instance, "killed", gone)
     _started(instance, "next", os.getpid())
-    claim_data_set(instance, "next")
+    with claim_data_set(instance, "next"):
+        pass
     assert instance.get_run_by_id("killed").status == dg.DagsterRunStatus.FAILURE
     said = [record.message for record in instance.all_logs("killed")]
     assert any(f"its process {gone} on" in message for message in said), said
@@ -62,5 +65,51 @@ def test_a_run_whose_process_is_gone_is_failed_not_waited_for(instance):
 def test_runs_of_other_data_sets_do_not_count(instance):
     _started(instance, "lasa run", os.getpid(), partition="lasa")
     _started(instance, "blocks run", os.getpid())
-    claim_data_set(instance, "blocks run")
+    with claim_data_set(instance, "blocks run"):
+        pass
     assert instance.get_run_by_id("lasa run").status == dg.DagsterRunStatus.STARTED
+
+
+def test_the_claim_is_atomic_between_processes(instance, tmp_path):
+    """Issue 49: run_all checked before its run existed and never claimed, so a CLI run and
+    run_all started together both passed. The data set's lock: while one process holds it, a
+    claim from another process is refused in one line naming the holder, before any run of the
+    other exists; once it is released (or its process dies), the next claim goes through."""
+    from resources.run_guard import holding_data_set
+
+    root = instance.root_directory
+    ready, release = tmp_path / "ready", tmp_path / "release"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import pathlib, time, dagster as dg\n"
+            "from resources.run_guard import holding_data_set\n"
+            f"instance = dg.DagsterInstance.local_temp({root!r})\n"
+            "with holding_data_set(instance, 'blocks', 'a run_all run'):\n"
+            f"    pathlib.Path({str(ready)!r}).touch()\n"
+            f"    while not pathlib.Path({str(release)!r}).exists(): time.sleep(0.05)\n",
+        ],
+        cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))),
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not ready.exists():
+            assert holder.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        _started(instance, "cli run", os.getpid())
+        with pytest.raises(DataSetBusy) as refused:
+            with claim_data_set(instance, "cli run"):
+                pass
+        text = str(refused.value)
+        assert "held by a run_all run (process" in text and "\n" not in text
+        with pytest.raises(DataSetBusy):
+            with holding_data_set(instance, "blocks", "a second run_all"):
+                pass
+        with holding_data_set(instance, "lasa", "another data set"):  # not this data set's
+            pass
+    finally:
+        release.touch()
+        holder.wait(timeout=60)
+    with claim_data_set(instance, "cli run"):  # released: free again
+        pass

@@ -24,7 +24,7 @@ from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
 from tests.servers.processes import environment, free_port, run_command, server
 
-SERVED = ("dmp", "dtw", "rocket")  # the paper's model, one beside it, the headline
+SERVED = ("dmp", "dtw", "rocket")  # the paper's model, the headline, the rocket transform
 LIBRARY_STEPS = ["capture", "segments"] + [
     f"{step}_{model}" if step.startswith(("ap", "generated", "motion")) else f"{model}_{step}"
     for model in SERVED

@@ -23,6 +23,7 @@ from motion.affinity import RAMP_ITERATIONS, affinity_propagation_for_size, all_
 from motion.algorithms import Baseline
 from motion.leveraged_plan import plan_leveraged_ap
 from motion.leveraged_plan import run_leveraged_ap as leveraged_run
+from motion.library.build import level_preference
 from motion.memory import (
     MemoryBudgetError,
     fits,
@@ -87,8 +88,25 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     ramped preference first (:func:`motion.affinity.affinity_propagation_for_size`)."""
     similarity = inputs.similarity
     if not similarity.dense or not fits("ap", len(similarity)):
+        if config.level:
+            raise dg.Failure(
+                f"ap_{inputs.model}: level {config.level} needs the dense similarity and a "
+                f"sweep of it; at {len(similarity):,} segments AP runs leveraged: give a "
+                "preference instead"
+            )
         return run_leveraged_ap(context, config, inputs)
     ap = config.settings(APSettings, similarity, inputs.model)
+    if config.level:
+        if not 1 <= config.level <= len(similarity):
+            raise dg.Failure(
+                f"ap_{inputs.model}: level {config.level}: the data set has "
+                f"{len(similarity)} segments"
+            )
+        value = level_preference(similarity.matrix, config.level, ap)
+        context.log.info(
+            f"level {config.level}: preference {value:.4g} (its widest run in the sweep)"
+        )
+        ap = replace(ap, preference=value)
     options = ap.params()
     ids = similarity.segment_ids
     S = similarity.matrix
@@ -173,7 +191,8 @@ def _dense_outcome(
             **ap.params(),
             "preference_value": float(result.preference[0]),
             # which rule chose the value: the mode ('median', 'silhouette', ...) or 'given'
-            "preference_mode": ap.preference_mode,
+            "preference_mode": "level" if config.level else ap.preference_mode,
+            "level": config.level,
             # n / the sample the label-free rule saw above PREFERENCE_SAMPLE segments, else 1
             "preference_scale": round(scale, 6),
             "warm_start": bool(warm),

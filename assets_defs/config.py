@@ -179,6 +179,13 @@ class _APAssetFields(dg.Config):
         description="ap_* assets: warm-start from the last run's messages also when segments "
         "were added or removed (fewer iterations, but the answer can differ from a cold run's)",
     )
+    level: int = Field(
+        default=0,
+        ge=0,
+        description="a level instead of the preference: AP where it gives this many clusters "
+        "(the middle of the preference sweep's widest run of that count; `motion levels "
+        "DATASET` and preference_sweep_<model> list them); 0: the preference decides",
+    )
 
 
 APConfig = settings_config("APConfig", APSettings, base=_APAssetFields)

@@ -32,6 +32,7 @@ from motion.library import (
     build_library,
     library_settings,
     save_library,
+    unable_to_recognise,
 )
 from motion.models import MODEL_BY_ID, MotionModel
 from motion.serving import frame_table
@@ -277,7 +278,10 @@ def _publish(context, mlflow, run_id: str, library: MotionLibrary, register: boo
             artifacts={"entries.csv": entries},
         )
         version = None
-        if register:  # last: a version only for a step that succeeded
+        unable = unable_to_recognise(library)
+        if register and unable:  # a model that would refuse every request: file only
+            context.log.warning(f"{unable}: written to {path.name}, not registered in MLflow")
+        elif register:  # last: a version only for a step that succeeded
             version = mlflow.log_library_model(
                 run_id,
                 library_file=staged,

@@ -4,16 +4,19 @@ import time
 from dataclasses import asdict
 
 import dagster as dg
+import numpy as np
 from pydantic import Field
 
 from assets_defs.config import ResearchFields, ap_options, research_subset, settings_config
 from assets_defs.partitions import datasets
-from motion.affinity import all_alike
+from motion.affinity import affinity_propagation, all_alike
+from motion.ap_for_k import merge_tree
+from motion.label_free import exemplars_of, levels
 from motion.settings import SWEEP_POINTS, APSettings
 from motion.similarity import Similarity
 from motion.sweep import PreferenceSweep, sweep_preferences
 from reports import plots
-from reports.clustering_runs import features_tag
+from reports.clustering_runs import features_tag, segment_map_figure
 from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
 
@@ -75,10 +78,21 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             )
             params = {**options, **similarity.settings, **sample.params}
             params["n_points"] = config.n_points
-            _log_sweep(mlflow, run_id, result, fig, seconds, params)
+            found = levels(result)
+            maps = _level_maps(similarity, result, found, f"{model} · {context.partition_key}")
+            merging = _merging_dendrogram(similarity, result, options, model, context.partition_key)
+            if merging is not None:
+                maps["merging.png"] = merging
+            _log_sweep(mlflow, run_id, result, fig, seconds, params, found, maps)
+            map_entries = {}
+            for artifact, image in maps.items():
+                name = artifact.removesuffix(".png")
+                map_entries.update(plot_entries(mlflow, run_id, name, artifact, image, name))
             context.add_output_metadata(
                 {
                     **_sweep_metadata(result, seconds),
+                    "levels": dg.MetadataValue.md(_levels_markdown(found)),
+                    **map_entries,
                     **sample.metadata,
                     "mlflow_run_id": run_id,
                     **run_link(mlflow, run_id),
@@ -91,9 +105,69 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
     return sweep
 
 
-def _log_sweep(mlflow, run_id: str, result: PreferenceSweep, fig, seconds: float, params: dict):
+# the widest levels drawn as maps of the segments (sweep asset and MLflow run)
+LEVEL_MAPS = 3
+MERGING_MAX_LEAVES = 80  # exemplars a dendrogram of their merging can show legibly
+
+
+def _levels_markdown(found, at_most: int = 10) -> str:
+    """The ``at_most`` widest levels as a Markdown table."""
+    if found.empty:
+        return "no level with 2 .. n/2 clusters"
+    return found.head(at_most).to_markdown(index=False, floatfmt=".4g")
+
+
+def _level_maps(similarity: Similarity, result: PreferenceSweep, found, title: str) -> dict:
+    """{"level_<K>_map.png": PNG} for the LEVEL_MAPS widest levels: the map of the segments
+    (classical MDS of S) coloured by AP's clusters at that level."""
+    if result.labels is None or not similarity.dense:
+        return {}
+    S = similarity.matrix
+    preferences = result.table["preference"].to_numpy()
+    maps = {}
+    for level in found.head(LEVEL_MAPS).to_dict("records"):
+        point = int(np.searchsorted(preferences, level["preference"]))
+        labels = np.asarray(result.labels[point])
+        k = int(level["n_clusters"])
+        _, image = segment_map_figure(
+            similarity.segments,
+            labels,
+            exemplars_of(S, labels),
+            S,
+            f"level {k} ({level['grid_points']} grid points) · {title}",
+        )
+        maps[f"level_{k}_map.png"] = image
+    return maps
+
+
+def _merging_dendrogram(similarity: Similarity, result, options, model: str, dataset: str):
+    """The merging of AP's exemplars at the median preference down to one group (R apcluster's
+    aggExCluster, motion.ap_for_k.merge_tree) as a dendrogram (PNG), where there are 2 .. 80
+    exemplars to draw; else None."""
+    if not similarity.dense or not 2 <= result.median.n_clusters <= MERGING_MAX_LEAVES:
+        return None
+    S = similarity.matrix
+    ap = affinity_propagation(S, preference=result.median.preference, **options)
+    tree = merge_tree(S, ap.labels, ap.exemplars)
+    sizes = np.bincount(ap.labels, minlength=len(ap.exemplars))
+    names = []
+    for k, e in enumerate(ap.exemplars):  # id (members[, the exemplar's true label])
+        segment = similarity.segments[int(e)]
+        label = "" if segment.label is None else f", {segment.label}"
+        names.append(f"{segment.segment_id} ({sizes[k]}{label})")
+    title = f"AP's {len(names)} exemplars at the median, merged · {model} · {dataset}"
+    fig = plots.exemplar_dendrogram(tree, names, title)
+    image = plots.png_bytes(fig)
+    plots.close(fig)
+    return image
+
+
+def _log_sweep(
+    mlflow, run_id: str, result: PreferenceSweep, fig, seconds: float, params: dict, found, maps
+):
     """The sweep's MLflow run: its settings and grid, the counts at the named preferences and
-    the label-free choice, the tables and the curve."""
+    the label-free choice, the tables (the levels among them), the curve and the levels'
+    maps."""
     grid = result.grid
     choice = result.silhouette
     mlflow.log_values(
@@ -115,7 +189,13 @@ def _log_sweep(mlflow, run_id: str, result: PreferenceSweep, fig, seconds: float
                 else {}
             ),
         },
-        artifacts={"sweep.csv": result.table, "ranges.csv": result.ranges, "sweep.png": fig},
+        artifacts={
+            "sweep.csv": result.table,
+            "ranges.csv": result.ranges,
+            "levels.csv": found,
+            "sweep.png": fig,
+            **maps,
+        },
     )
 
 

@@ -149,6 +149,28 @@ def merging_levels(S: np.ndarray, labels: np.ndarray, exemplars: np.ndarray, k_m
     similarities to the others) becomes the joint cluster's. Pair scores are kept between
     steps: a step scores only the pairs with the cluster just made.
     """
+    for _, members, best_exemplar in _merges(S, labels, exemplars, k_min):
+        yield _level(labels, members, best_exemplar)
+
+
+def merge_tree(S: np.ndarray, labels: np.ndarray, exemplars: np.ndarray) -> np.ndarray:
+    """The merging of :func:`merging_levels` down to one cluster as a SciPy linkage matrix
+    (K - 1, 4): the two clusters joined (0..K-1 the given ones in exemplar order, K, K+1, ...
+    the joined ones), the height (minus the joined cluster's mean similarity to its exemplar,
+    never below an earlier merge's, so that the tree draws as a dendrogram) and how many of
+    the given clusters it holds."""
+    rows, height = [], -np.inf
+    leaves = dict.fromkeys(range(len(exemplars)), 1)
+    for (a, b, score, _), _, _ in _merges(S, labels, exemplars, 1):
+        height = max(height, -score)
+        leaves[len(exemplars) + len(rows)] = leaves[a] + leaves[b]
+        rows.append([a, b, height, leaves[a] + leaves[b]])
+    return np.array(rows, dtype=float).reshape(-1, 4)
+
+
+def _merges(S: np.ndarray, labels: np.ndarray, exemplars: np.ndarray, k_min: int):
+    """Each merge of the agglomeration: ((a, b, score, size), members after it, the exemplar
+    rule)."""
     S = np.asarray(S, dtype=float)
     members = {c: np.flatnonzero(labels == c) for c in range(len(exemplars))}
 
@@ -167,12 +189,13 @@ def merging_levels(S: np.ndarray, labels: np.ndarray, exemplars: np.ndarray, k_m
     while len(members) > max(k_min, 1):
         # the highest score, ties to the first pair in the original order (as before)
         a, b = max(scores, key=lambda pair: (scores[pair], -pair[0], -pair[1]))
+        score = scores[(a, b)]
         joined = np.sort(np.concatenate([members.pop(a), members.pop(b)]))
         scores = {pair: v for pair, v in scores.items() if a not in pair and b not in pair}
         members[next_id] = joined
         scores.update({(c, next_id): union_score(c, next_id) for c in members if c != next_id})
         next_id += 1
-        yield _level(labels, members, best_exemplar)
+        yield (a, b, score, len(joined)), members, best_exemplar
 
 
 def _level(labels, members: dict, best_exemplar) -> tuple[np.ndarray, np.ndarray]:

@@ -5,6 +5,13 @@ from it, show what it holds.
     motion generate  --library LIB --cluster K [--start y,z] [--goal y,z] [--duration S]
                      --output motion.csv
     motion show      --library LIB
+    motion levels    DATASET --model rocket [--top 10]
+    motion build     DATASET --model rocket (--clusters K | --preference P) --output LIB
+
+``levels`` lists the numbers of groups (levels) the data set's preference sweep finds stable,
+widest first (real motion often has several: families, gestures, variants); ``build`` makes the
+library at the one you choose (DATASET a capture-format folder; the models are fitted again,
+without Dagster).
 
 LIB is a library file (``libraries/<dataset>-<model>.json``, written by the
 ``motion_library_<model>`` assets) or an MLflow model URI (``models:/motion-blocks-dmp/latest``,
@@ -24,14 +31,29 @@ from __future__ import annotations
 import argparse
 import csv
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from motion.capture import MAX_ABS_VALUE, CaptureError, excerpt, names, read_recording_csv
-from motion.library import LibraryError, MotionLibrary, load_library, recognize
+from motion.capture import (
+    MAX_ABS_VALUE,
+    MAX_FPS,
+    CaptureError,
+    excerpt,
+    is_frame_rate,
+    names,
+    read_recording_csv,
+)
+from motion.library import (
+    LibraryError,
+    MotionLibrary,
+    RecognitionWarning,
+    load_library,
+    recognize,
+)
 
 
 def is_uri(location: str) -> bool:
@@ -82,7 +104,28 @@ def main(
     show = commands.add_parser("show", help="the library's clusters and settings")
     show.add_argument("--library", required=True, help="library file or models:/ URI")
 
+    lev = commands.add_parser(
+        "levels", help="the numbers of groups a data set's preference sweep finds stable"
+    )
+    lev.add_argument("dataset", type=Path, help="data-set folder (capture format)")
+    lev.add_argument("--model", default="dmp", help="motion model id (default dmp)")
+    lev.add_argument("--top", type=int, default=10, help="levels to show, widest first")
+
+    build = commands.add_parser("build", help="a data set's library at a chosen level")
+    build.add_argument("dataset", type=Path, help="data-set folder (capture format)")
+    build.add_argument("--model", default="dmp", help="motion model id (default dmp)")
+    level = build.add_mutually_exclusive_group()
+    level.add_argument("--clusters", type=int, help="the level: this many clusters")
+    level.add_argument("--preference", help="AP's preference: a mode or a number")
+    build.add_argument("--output", type=Path, required=True, help="library file to write")
+
     args = parser.parse_args(argv)
+    if args.command in ("levels", "build"):
+        try:
+            return _levels(args) if args.command == "levels" else _build(args)
+        except (LibraryError, CaptureError, OSError, ValueError) as error:
+            print(f"motion {args.command}: error: {' '.join(str(error).split())}", file=sys.stderr)
+            return 2
     try:
         library = open_library(args.library)
         if args.command == "recognize":
@@ -98,6 +141,11 @@ def main(
 
 
 def _recognize(library: MotionLibrary, args) -> int:
+    if args.fps is not None and not is_frame_rate(args.fps):
+        raise CaptureError(
+            f"--fps {args.fps:g}: a frame rate must be a finite number of frames per second in "
+            f"(0, {MAX_FPS:g}]"
+        )
     recordings = []
     for path in args.recordings:
         recording = read_recording_csv(path, args.fps or library.settings.fps)
@@ -106,12 +154,16 @@ def _recognize(library: MotionLibrary, args) -> int:
     for path, recording in zip(args.recordings, recordings, strict=True):
         bar = _progress_bar(path, recording.n_frames)
         try:
-            table = recognize(library, [recording], bar and bar.step)
+            with warnings.catch_warnings(record=True) as said:
+                warnings.simplefilter("always", RecognitionWarning)
+                table = recognize(library, [recording], bar and bar.step)
         except LibraryError as error:
             raise LibraryError(f"{path}: {error}") from None
         finally:
             if bar is not None:
                 bar.close()
+        for warning in said:  # e.g. resampled to the library's frame rate: one line each
+            print(f"motion recognize: {path}: {warning.message}", file=sys.stderr)
         if table.empty:
             print(f"motion recognize: {path}: no motion found (no segment)", file=sys.stderr)
         rows.append(table)
@@ -194,6 +246,38 @@ def _generate(library: MotionLibrary, args) -> int:
     finally:
         if args.output:
             output.close()
+    return 0
+
+
+def _dataset_and_model(args):
+    from motion.datasets import load_dataset
+    from motion.models import MODEL_IDS
+
+    if args.model not in MODEL_IDS:
+        raise LibraryError(f"--model {args.model!r}: one of {', '.join(MODEL_IDS)}")
+    return load_dataset(args.dataset)
+
+
+def _levels(args) -> int:
+    from motion.library.build import dataset_levels
+
+    dataset = _dataset_and_model(args)
+    found, n = dataset_levels(dataset, args.model)
+    print(f"{dataset.name} · {args.model}: {n} segments, {len(found)} levels (widest first)")
+    print(found.head(args.top).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print("build one: motion build DATASET --model MODEL --clusters K --output FILE")
+    return 0
+
+
+def _build(args) -> int:
+    from motion.library import library_from_dataset, save_library
+
+    dataset = _dataset_and_model(args)
+    library = library_from_dataset(
+        dataset, args.model, preference=args.preference, clusters=args.clusters
+    )
+    path = save_library(library, args.output)
+    print(f"library of {len(library.entries)} clusters ({dataset.name}, {args.model}) -> {path}")
     return 0
 
 

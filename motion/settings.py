@@ -136,28 +136,31 @@ def limit_from_environment(name: str, default: int, unit: str) -> int:
 
 
 # Library defaults that differ by model (every other default is one value for all models):
-# model id -> {field name: value}, each chosen by a rule stated before it was measured, on the
-# four shared data sets (docs/results.md, "Choosing the preference without labels": a label-free
-# criterion replaces the median as a model's preference when it loses on no set by more than
-# PREFERENCE_LOSS ARI and wins on at least one by at least PREFERENCE_WIN).
+# model id -> {field name: value}, each chosen by a rule stated before it was measured. Since
+# issue 48 the rule runs on the seven shared data sets (blocks, LASA, LASA multi, NATOPS,
+# RacketSports, GunPoint, the PenDigits sample; benchmarks/results/label_free.md): per model the
+# label-free criterion with the smallest mean shortfall against the best ARI at the true K,
+# among those never more than 0.05 below the median on any set (reports.verdicts.
+# label_free_rule). Issue 36's rule (PREFERENCE_LOSS, PREFERENCE_WIN, on the four sets of
+# `make run`) chose silhouette for dtw, rocket and fused too; on the three sets added since, the
+# silhouette collapses to a few groups where the median keeps more (dtw -0.133 on GunPoint,
+# rocket -0.156 and fused -0.119 on PenDigits), so the median is back for them.
 PREFERENCE_LOSS, PREFERENCE_WIN = 0.01, 0.05
 MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
-    # silhouette against the median, worst / best over the four sets (docs/results.md):
-    "trajectory": {"preference": "silhouette"},  # 0.000 / +0.077 (merged: -0.222 / +0.059)
-    "dtw": {"preference": "silhouette"},  # 0.000 / +0.226 (merged: -0.222 / +0.034)
-    "rocket": {"preference": "silhouette"},  # 0.000 / +0.152 (merged, too: 0.000 / +0.072)
-    "fused": {"preference": "silhouette"},  # with rocket: 0.000 / +0.159 (merged 0 / +0.140)
-    # dmp (silhouette -0.040 on NATOPS) and hmm (-0.089 on blocks): the median stays
+    # mean shortfall 0.070 (median 0.117); worst against the median -0.043 on RacketSports
+    "trajectory": {"preference": "silhouette"},
+    # dmp, hmm, dtw, rocket, fused: the median (every other criterion loses > 0.05 somewhere)
 }
 # The model whose answer to believe on new data (the headline), chosen by the rule in
 # docs/results.md ("Which answer to believe"): the highest mean over the shared data sets of
 # (AP at the model's default preference + AP at the true K) / 2, among the models never more
 # than HEADLINE_MARGIN below the paper's DMP weights on any set. A library default: a data set
 # without labels, or a run of one data set, names the same one.
-# Measured with the per-model preferences above (docs/results.md): rocket 0.861, fused (with
-# rocket) 0.840, dtw 0.827, trajectory 0.767, dmp 0.656; hmm 0.675 falls 0.19 below the DMP
-# weights on LASA and does not qualify.
-HEADLINE_MODEL = "rocket"
+# Measured on the seven shared sets with the per-model preferences above (benchmarks/results/
+# label_free.md): dtw 0.573, rocket 0.571, fused 0.551, trajectory 0.542, dmp 0.445; hmm 0.403
+# falls 0.29 below the DMP weights on PenDigits and does not qualify. dtw leads rocket by 0.002:
+# the rule's answer, by a margin no wider than the measurement's noise.
+HEADLINE_MODEL = "dtw"
 HEADLINE_MARGIN = 0.05
 
 
@@ -262,6 +265,19 @@ class Settings:
     def params(self) -> dict:
         """Every field by name (for logging and for keyword arguments)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class CaptureSettings(Settings):
+    """What the blocking capture check (``recordings_have_enough_frames``) holds every
+    recording to, beside the frames each model needs (``MotionModel.min_frames``)."""
+
+    min_frames: int = setting(
+        10,
+        "fewest frames a recording may have: a DMP of 10 basis functions per channel fitted on "
+        "fewer is barely determined (lower it for short series, e.g. PenDigits' 8 points)",
+        ge=2,
+    )
 
 
 @dataclass(frozen=True)

@@ -149,6 +149,9 @@ class PreferenceSweep:
     min: NamedPreference
     grid: np.ndarray
     silhouette: LabelFreeChoice | None = None  # None also in sweeps stored before it existed
+    # AP's labels at each grid point (m, n) int32, in the table's order (None in sweeps stored
+    # before they were kept): the partitions the label-free criteria choose among
+    labels: np.ndarray | None = None
 
     @property
     def named(self) -> dict[str, NamedPreference]:
@@ -222,7 +225,8 @@ def sweep_preferences(
             lambda: resampling_stability(S, choice.preference, **ap_options),
         )
         choice = replace(choice, stability=stability)
-    return PreferenceSweep(table, ranges, named["median"], named["min"], grid, choice)
+    labels = np.stack([r.labels for _, r in results]).astype(np.int32)
+    return PreferenceSweep(table, ranges, named["median"], named["min"], grid, choice, labels)
 
 
 # The last few sweeps of this process, by the similarity's content and AP's options: ap_<model>

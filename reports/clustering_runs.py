@@ -105,7 +105,7 @@ def report_clustering(
         segments, labels, exemplars, truth if run_scores else None, channels, similarity, title
     )
     if with_map and isinstance(similarity, np.ndarray) and valid.all():
-        table, images["segment_map.png"] = _segment_map(
+        table, images["segment_map.png"] = segment_map_figure(
             segments, labels, exemplars, similarity, title
         )
         artifacts["segment_map.csv"] = table
@@ -155,7 +155,9 @@ def report_clustering(
     )
 
 
-def _segment_map(segments, labels, exemplars, similarity, title) -> tuple[pd.DataFrame, bytes]:
+def segment_map_figure(
+    segments, labels, exemplars, similarity, title
+) -> tuple[pd.DataFrame, bytes]:
     """The segment map's table (segment_id, x, y, cluster, is_exemplar) and PNG."""
     found = segment_map(similarity, exemplars)
     shown = found.indices

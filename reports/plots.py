@@ -398,3 +398,17 @@ def segment_map(
     ax.set_ylabel("map axis 2", fontsize=8)
     ax.set_title(title + " · colour: cluster, black edge: exemplar", fontsize=9)
     return fig
+
+
+def exemplar_dendrogram(tree: np.ndarray, names: list[str], title: str):
+    """The merging of AP's exemplars (motion.ap_for_k.merge_tree: a SciPy linkage over the
+    clusters), one leaf per exemplar named ``names[k]`` (its segment id and cluster size)."""
+    from scipy.cluster.hierarchy import dendrogram
+
+    fig, ax = plt.subplots(figsize=(7.0, 0.9 + 0.22 * max(len(names), 2)))
+    if len(tree):
+        dendrogram(tree, labels=names, orientation="left", ax=ax, color_threshold=0)
+    ax.set_xlabel("minus the merged cluster's mean similarity to its exemplar")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig

@@ -20,6 +20,7 @@ import pandas as pd
 from motion import settings as defaults
 from motion.dmp import RIDGE
 from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, AP_PREFIX, AT_TRUE_K, ap_row
+from motion.label_free import CRITERIA, levels
 from motion.settings import (
     HEADLINE_MARGIN,
     HEADLINE_MODEL,
@@ -28,15 +29,19 @@ from motion.settings import (
 )
 from motion.sweep import PreferenceSweep
 from reports.verdicts import (
+    LABEL_FREE_LOSS,
     TIE,
     default_row,
     headline_verdict,
+    label_free_headline,
+    label_free_rule,
     preference_table,
     preference_verdict_per_model,
     variant_verdict,
 )
 from resources.locks import exclusive
 
+LEVELS_SHOWN = 6  # the widest levels of each sweep in a data set's section
 COLUMNS = ["features", "algorithm", "n_clusters", "ari", "nmi", "purity", "seconds", "note"]
 
 
@@ -90,6 +95,11 @@ def section(
                 + " Stable ranges (2 or more grid points):",
                 "",
                 stable.round(4).to_markdown(index=False) if len(stable) else "(none)",
+                "",
+                "The levels, widest first (each K's widest run; `motion levels` prints them, "
+                "`level: K` on the launchpad or `motion build --clusters K` builds one):",
+                "",
+                levels(sweep).head(LEVELS_SHOWN).round(4).to_markdown(index=False),
                 "",
             ]
         subset = subsets.get(model)
@@ -334,8 +344,9 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         "the highest mean over the data sets of the mean ARI of AP at the model's default "
         "preference and at the true K, among the models that are on no data set more than "
         f"{HEADLINE_MARGIN} below the paper's DMP weights there. The headline is a library "
-        "default (`motion.settings.HEADLINE_MODEL`), decided by this table on the four shared "
-        "data sets; every run, of any data set, names it.",
+        "default (`motion.settings.HEADLINE_MODEL`), decided by this rule on the seven shared "
+        'data sets (section "Label-free criteria on the seven shared data sets"); this table '
+        "applies it to the data sets of this report. Every run, of any data set, names it.",
         "",
         headline_table.round(3).to_markdown(index=False) if len(headline_table) else "(none)",
         "",
@@ -361,6 +372,7 @@ def _summary(all_rows: pd.DataFrame) -> list[str]:
         .to_markdown(index=False),
         "",
         *_preference_lines(all_rows),
+        *label_free_lines(),
         "## Experiment variants",
         "",
         "Per model with variants (DMP feature variants, HMM distance scalings): mean ARI of AP "
@@ -392,9 +404,63 @@ def _headline_lines(by_rule: str | None) -> list[str]:
     elif by_rule != HEADLINE_MODEL:
         lines.append(
             f"On the data sets of this report the rule picks `{by_rule}` instead: the default "
-            "is decided on the four shared data sets, so a report of other data sets can differ."
+            "is decided on the seven shared data sets, so a report of fewer can differ."
         )
     return [" ".join(lines)]
+
+
+# benchmarks/label_free.py's table: every model x label-free criterion on the seven shared sets
+LABEL_FREE_RESULTS = Path(__file__).resolve().parents[1] / "benchmarks/results/label_free.csv"
+
+
+def label_free_lines(path: Path = LABEL_FREE_RESULTS) -> list[str]:
+    """The section of issue 48's label-free rule, from the benchmark's stored table (which
+    ``make run`` does not recompute: ``benchmarks/label_free.py`` does): every model x
+    criterion x shared set as K / ARI, and both rules' tables."""
+    if not path.exists():
+        return []
+    table = pd.read_csv(path)
+    measured = table[table["model"] != "consensus partition"]
+    cells = measured.assign(
+        cell=[f"{k:.0f} / {a:.3f}" for k, a in zip(measured["K"], measured["ARI"], strict=True)]
+    )
+    wide = cells.pivot_table(
+        index=["dataset", "model"], columns="criterion", values="cell", aggfunc="first", sort=False
+    )[[c for c in CRITERIA if c in set(measured["criterion"])]]
+    best = measured.groupby(["dataset", "model"], sort=False)[
+        ["true K", "AP at K", "best at K"]
+    ].first()
+    verdict = label_free_rule(measured)
+    headline = label_free_headline(measured, verdict)
+    consensus = table[table["model"] == "consensus partition"][["dataset", "true K", "K", "ARI"]]
+    return [
+        "## Label-free criteria on the seven shared data sets",
+        "",
+        f"From `benchmarks/label_free.py` ({len(measured['dataset'].unique())} data sets: blocks, "
+        "LASA, LASA multi, NATOPS, RacketSports, GunPoint and the PenDigits sample), every model "
+        "(and, `<model>²`, the feature models with minus the squared distance) at every "
+        "criterion of `motion/label_free.py`, each cell K / ARI; `best at K` is the highest of "
+        "AP and every baseline told the true K. The defaults are chosen here, by the rule stated "
+        f"in issue 48 before it ran: per model the criterion with the smallest mean shortfall "
+        f"(best at K - ARI), among those never more than {LABEL_FREE_LOSS} below the median.",
+        "",
+        best.join(wide).reset_index().round(3).to_markdown(index=False),
+        "",
+        "The rule, criterion by criterion (`chosen`: the model's default):",
+        "",
+        verdict.round(3).to_markdown(index=False),
+        "",
+        "The headline by issue 36's rule on these sets ((ARI at the default + AP at K) / 2, "
+        f"never more than {HEADLINE_MARGIN} below dmp):",
+        "",
+        headline.round(3).to_markdown(index=False),
+        "",
+        "The consensus partition itself (evidence accumulation over every model's sweep "
+        "partitions, cut at the longest lifetime; not one model's preference, so no default):",
+        "",
+        consensus.round(3).to_markdown(index=False),
+        "",
+    ]
 
 
 def _preference_lines(all_rows: pd.DataFrame) -> list[str]:
@@ -414,11 +480,12 @@ def _preference_lines(all_rows: pd.DataFrame) -> list[str]:
         "",
         table.round(3).to_markdown(index=False),
         "",
-        "The rule, stated before measuring: a criterion replaces the median as a model's "
-        f"default when, over the four shared data sets, it loses on none by more than "
-        f"{PREFERENCE_LOSS} ARI and wins on at least one by at least {PREFERENCE_WIN} (of two "
-        "that qualify, the one with the higher mean). Model by model (`library default`: "
-        "`motion.settings.MODEL_DEFAULTS`):",
+        "Issue 36's rule on the data sets of this report (it chose the defaults until issue "
+        "48): a criterion replaces the median as a model's default when it loses on none by "
+        f"more than {PREFERENCE_LOSS} ARI and wins on at least one by at least "
+        f"{PREFERENCE_WIN}. The library's defaults (`library default`: "
+        "`motion.settings.MODEL_DEFAULTS`) are now chosen on seven shared data sets, by the "
+        "rule of the next section:",
         "",
         preference_verdict_per_model(table).round(3).to_markdown(index=False),
         "",

@@ -12,6 +12,7 @@ from __future__ import annotations
 import pandas as pd
 
 from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, ap_row
+from motion.label_free import CRITERIA
 from motion.models import MODEL_IDS
 from motion.settings import HEADLINE_MARGIN, PREFERENCE_LOSS, PREFERENCE_WIN, APSettings
 
@@ -26,6 +27,9 @@ HEADLINE_REFERENCE = MODEL_IDS[0]
 LABEL_FREE_MODES = ("silhouette", "merged")
 # An ARI difference smaller than this is a tie.
 TIE = 0.005
+# Issue 48's rule (benchmarks/label_free.py): a label-free criterion may be a model's default
+# only when it is on no shared data set more than this below the median.
+LABEL_FREE_LOSS = 0.05
 
 
 def variant_verdict(all_rows: pd.DataFrame, model: str) -> tuple[pd.DataFrame, list[str]]:
@@ -145,3 +149,57 @@ def preference_verdict_per_model(table: pd.DataFrame) -> pd.DataFrame:
                 }
             )
     return pd.DataFrame(rows)
+
+
+def label_free_rule(table: pd.DataFrame) -> pd.DataFrame:
+    """Issue 48's rule 1 on ``table`` (benchmarks/label_free.py's rows: dataset, model,
+    criterion, ARI, best at K, ...): per model and criterion the mean shortfall against the best
+    ARI at the true K, the worst difference to the median, whether it qualifies (never more
+    than LABEL_FREE_LOSS below the median) and which is chosen (the qualifying one with the
+    smallest mean shortfall)."""
+    rows = []
+    models = [m for m in table["model"].unique() if m != "consensus partition"]
+    for model in models:
+        mine = table[table["model"] == model]
+        ari = mine.pivot_table(index="dataset", columns="criterion", values="ARI")
+        best = mine.groupby("dataset")["best at K"].first()
+        for criterion in CRITERIA:
+            against = ari[criterion] - ari["median"]
+            rows.append(
+                {
+                    "model": model,
+                    "criterion": criterion,
+                    "sets": int(ari[criterion].notna().sum()),
+                    "mean ARI": ari[criterion].mean(),
+                    "mean shortfall": (best - ari[criterion]).mean(),
+                    "worst vs median": against.min(),
+                    "worst set": against.idxmin(),
+                    "qualifies": bool(against.min() >= -LABEL_FREE_LOSS - 1e-12),
+                }
+            )
+    verdict = pd.DataFrame(rows)
+    verdict["chosen"] = False
+    for _, mine in verdict.groupby("model", sort=False):
+        qualified = mine[mine["qualifies"]]
+        verdict.loc[qualified["mean shortfall"].idxmin(), "chosen"] = True
+    return verdict
+
+
+def label_free_headline(table: pd.DataFrame, verdict: pd.DataFrame) -> pd.DataFrame:
+    """Issue 48's rule 2 (issue 36's headline rule on the seven sets) over the configured
+    models (not the squared forms): per model and set (ARI at its chosen default + AP at the
+    true K) / 2, their mean, the worst difference to dmp, whether it qualifies, the headline."""
+    chosen = verdict[verdict["chosen"]].set_index("model")["criterion"]
+    score = {}
+    for model in MODEL_IDS:
+        mine = table[(table["model"] == model) & (table["criterion"] == chosen[model])]
+        score[model] = ((mine["ARI"] + mine["AP at K"]) / 2).set_axis(mine["dataset"])
+    scores_table = pd.DataFrame(score).T
+    result = scores_table.copy()
+    result["default"] = chosen.reindex(result.index)
+    result["mean"] = scores_table.mean(axis=1)
+    result["worst vs dmp"] = (scores_table - scores_table.loc["dmp"]).min(axis=1)
+    result["qualifies"] = result["worst vs dmp"] >= -HEADLINE_MARGIN - 1e-12
+    qualified = result[result["qualifies"]]
+    result["headline"] = result.index == qualified["mean"].idxmax()
+    return result.reset_index(names="model")

@@ -4,6 +4,7 @@ one-line errors it gives instead of tracebacks."""
 import subprocess
 import sys
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -97,6 +98,9 @@ def test_generate_and_show(library_file, tmp_path, capsys):
         (["generate", "--cluster", "0", "--duration", "1e-9"], "a motion of 1 frame(s)"),
         (["generate", "--cluster", "0", "--dt", "10"], "a motion of 1 frame(s)"),
         (["recognize", "missing.csv"], "missing.csv"),
+        (["recognize", "x.csv", "--fps", "nan"], "--fps nan: a frame rate must be a finite"),
+        (["recognize", "x.csv", "--fps", "-30"], "--fps -30: a frame rate must be a finite"),
+        (["recognize", "x.csv", "--fps", "inf"], "--fps inf: a frame rate must be a finite"),
     ],
 )
 def test_errors_are_one_line_naming_the_problem(library_file, arguments, message, capsys):
@@ -178,3 +182,51 @@ def test_a_registry_uri_against_a_missing_sqlite_store_creates_nothing(tmp_path)
     assert f"names the SQLite store {missing}, which does not exist" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
     assert not missing.exists() and not missing.parent.exists()
+
+
+def test_a_recording_at_another_frame_rate_is_resampled_and_said(
+    library_file, new_recordings, tmp_path, capsys
+):
+    """Issue 49: the same motion at 300 fps (the library's data: 30) gave 'no motion found' or
+    another cluster, silently. Now it is resampled to 30 fps, in one line on stderr, and gets
+    the 30 fps recording's answer, its frames counted in the recording as given."""
+    from motion.capture import read_recording_csv
+    from motion.library import load_library
+
+    source = new_recordings[0][0]
+    library = load_library(library_file)
+    at_30 = read_recording_csv(source, library.settings.fps)
+    fine_times = np.arange(0, at_30.times[-1] + 1e-9, 1 / 300)
+    fine = np.column_stack([np.interp(fine_times, at_30.times, c) for c in at_30.values.T])
+    fast = tmp_path / "fast.csv"
+    pd.DataFrame({"t": fine_times, "y": fine[:, 0], "z": fine[:, 1]}).to_csv(fast, index=False)
+
+    same, other = tmp_path / "same.csv", tmp_path / "other.csv"
+    assert (
+        main(["recognize", "--library", str(library_file), "--output", str(same), str(source)]) == 0
+    )
+    assert (
+        main(["recognize", "--library", str(library_file), "--output", str(other), str(fast)]) == 0
+    )
+    err = capsys.readouterr().err
+    assert "fast.csv: recording fast: 300 fps, the library's data were 30 fps: resampled" in err
+    expected, found = pd.read_csv(same), pd.read_csv(other)
+    assert found["cluster"].tolist() == expected["cluster"].tolist()
+    assert np.allclose(found["start_frame"], expected["start_frame"] * 10, atol=10)
+
+
+def test_levels_and_a_library_built_at_a_chosen_level(blocks, tmp_path, capsys):
+    """Issue 48: the levels a data set's sweep finds stable, and its library at one of them
+    (`motion build --clusters K`), without the pipeline."""
+    assert main(["levels", str(blocks.path), "--model", "trajectory", "--top", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "blocks · trajectory: 24 segments" in out and "n_clusters" in out
+    rows = [line.split() for line in out.splitlines()[2:5]]
+    assert rows[0][0] == "4"  # the four motion types: the widest level
+    library_file = tmp_path / "two.json"
+    command = ["build", str(blocks.path), "--model", "trajectory", "--clusters", "2"]
+    assert main([*command, "--output", str(library_file)]) == 0
+    assert "library of 2 clusters (blocks, trajectory)" in capsys.readouterr().out
+    assert main(["show", "--library", str(library_file)]) == 0
+    assert main([*command[:-2], "--clusters", "99", "--output", str(library_file)]) == 2
+    assert "--clusters 99: the data set has 24 segments" in capsys.readouterr().err

@@ -164,14 +164,15 @@ def novelty_thresholds(spreads: Sequence[np.ndarray], factor: float) -> list[flo
     Returns
     -------
     list of float, length K
-        ``factor`` x reach, the reach the largest member distance; for a cluster without other
-        members the median reach of those that have some. When no cluster has two members there
-        is no spread to learn from: infinity (nothing is novel).
+        ``factor`` x reach, the reach the largest member distance (0 for a cluster of identical
+        members: anything that differs from them is novel); for a cluster without other
+        members the median reach of those that have a positive one. When no cluster has that
+        there is no spread to learn from: infinity (nothing is novel).
     """
     reaches = [float(np.max(s)) if len(s) > 1 else None for s in spreads]
     known = [r for r in reaches if r is not None and r > 0]
     fallback = float(np.median(known)) if known else np.inf
-    return [factor * (r if r is not None and r > 0 else fallback) for r in reaches]
+    return [factor * (r if r is not None else fallback) for r in reaches]
 
 
 def segmentation_for(dataset: Dataset) -> SegmentationSettings | None:
@@ -265,12 +266,46 @@ def library_settings(
     )
 
 
+def level_preference(S: np.ndarray, clusters: int, ap: APSettings) -> float:
+    """The preference of the level of ``clusters`` clusters on S (see library_from_dataset)."""
+    from motion.label_free import preference_for_level
+    from motion.sweep import LABEL_FREE_POINTS, sweep_preferences
+
+    sweep = sweep_preferences(S, LABEL_FREE_POINTS, **ap.options())
+    return preference_for_level(S, sweep, clusters, **ap.options())
+
+
+def _fitted(dataset: Dataset, model: str):
+    """A data set's segments and ``model`` (with the models it uses) fitted on them:
+    (segments, :func:`motion.models.fit_and_compare`'s result)."""
+    segments = segment_dataset(dataset, segmentation_for(dataset) or SegmentationSettings())
+    return segments, fit_and_compare(
+        MODEL_BY_ID[model], segments, dataset.defaults, dataset.channels
+    )
+
+
+def dataset_levels(dataset: Dataset, model: str = "dmp"):
+    """The stable levels of a data set's ``model`` similarity (:func:`motion.label_free.levels`
+    of its preference sweep, with the ARI where the data set has labels), widest first, and the
+    number of segments."""
+    from motion.label_free import levels
+    from motion.segmentation import true_labels
+    from motion.sweep import LABEL_FREE_POINTS, sweep_preferences
+
+    segments, fitted = _fitted(dataset, model)
+    ap = APSettings.resolve(dataset.defaults, model)
+    S = fitted[model][1].matrix
+    sweep = sweep_preferences(S, LABEL_FREE_POINTS, true_labels(segments), **ap.options())
+    return levels(sweep), len(segments)
+
+
 def library_from_dataset(
     dataset: Dataset,
     model: str = "dmp",
     *,
     recording_ids: Sequence[str] | None = None,
     preference: str | float | None = None,
+    clusters: int | None = None,
 ) -> MotionLibrary:
     """Cluster a data set as the pipeline's ``ap_<model>`` does and build its library.
 
@@ -288,6 +323,10 @@ def library_from_dataset(
         Only these recordings.
     preference : str or float, optional
         AP's preference (a mode such as "median" or a number); default the model's.
+    clusters : int, optional
+        Instead of a preference, a level: AP where it gives this many clusters (the middle of
+        the preference sweep's widest run of that count, :func:`motion.label_free.levels`;
+        where the sweep never gives it, the preference that does, found by bisection).
 
     Returns
     -------
@@ -303,13 +342,18 @@ def library_from_dataset(
             dataset, recordings=tuple(r for r in dataset.recordings if r.recording_id in keep)
         )
     segmentation = segmentation_for(dataset)
-    segments = segment_dataset(dataset, segmentation or SegmentationSettings())
-    fitted = fit_and_compare(MODEL_BY_ID[model], segments, dataset.defaults, dataset.channels)
+    segments, fitted = _fitted(dataset, model)
     settings = library_settings(
         model, dataset.channels, segmentation, dataset.defaults, segments=segments, fps=dataset.fps
     )
     S = fitted[model][1].matrix
     ap = APSettings.resolve(dataset.defaults, model, preference=preference)
+    if clusters is not None:
+        if preference is not None:
+            raise LibraryError("give a preference or a number of clusters, not both")
+        if not 1 <= clusters <= len(S):
+            raise LibraryError(f"--clusters {clusters}: the data set has {len(S)} segments")
+        ap = replace(ap, preference=level_preference(S, clusters, ap))
     value = preference_for_size(
         len(S), lambda idx: S if idx is None else S[np.ix_(idx, idx)], ap.preference, **ap.options()
     ).value

@@ -15,6 +15,7 @@ from motion.affinity import affinity_propagation
 from motion.algorithms import baselines_for
 from motion.dmp_features import FEATURE_VARIANTS
 from motion.evaluation import scores
+from motion.label_free import levels
 from motion.models import MODEL_IDS, MOTION_MODELS
 from motion.models.fused import variant_name
 from motion.segmentation import true_labels
@@ -256,6 +257,24 @@ def test_hmm_branch_on_blocks(full_run):
     assert (not_applicable["asset"].str.contains("not applicable")).all()
 
 
+def test_the_sweep_shows_its_stable_levels_with_a_map_each(full_run, store):
+    """Issue 48: the levels the sweep finds stable (K, preference range, width, silhouette, ARI)
+    in the sweep asset's metadata and MLflow run, with a map of the segments per widest level."""
+    sweep = full_run.output_for_node("preference_sweep_rocket")
+    metadata = next(iter(full_run.asset_materializations_for_node("preference_sweep_rocket")))
+    table = metadata.metadata["levels"].value
+    assert "n_clusters" in table and "grid_points" in table and "silhouette" in table
+    widest = levels(sweep)
+    assert widest["grid_points"].is_monotonic_decreasing
+    assert widest["n_clusters"].iloc[0] == 4  # blocks' four motion types are the widest level
+    assert f"level_{widest['n_clusters'].iloc[0]}_map" in metadata.metadata
+    mlflow.set_tracking_uri(store["uri"])
+    run_id = metadata.metadata["mlflow_run_id"].value
+    files = {f.path for f in mlflow.MlflowClient().list_artifacts(run_id)}
+    assert {"levels.csv", "level_4_map.png", "merging.png"} <= files
+    assert "merging" in metadata.metadata  # the dendrogram of the median's exemplars merging
+
+
 def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
     mlflow.set_tracking_uri(store["uri"])
     runs = mlflow.search_runs(
@@ -492,9 +511,17 @@ def test_preference_silhouette_runs_ap_at_the_sweeps_label_free_choice(tmp_path,
         resources=resources,
         instance=store["instance"],
         selection=["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
-        + ["preference_sweep_dmp"],
-        run_config={"ops": {"ap_dmp": {"config": {"preference": "silhouette"}}}},
+        + ["preference_sweep_dmp", "trajectory_models", "trajectory_similarity", "ap_trajectory"],
+        run_config={
+            "ops": {
+                "ap_dmp": {"config": {"preference": "silhouette"}},
+                "ap_trajectory": {"config": {"level": 2}},  # issue 48: a level picked
+            }
+        },
     )
+    at_level = result.output_for_node("ap_trajectory")
+    assert at_level.n_clusters == 2 and at_level.params["preference_mode"] == "level"
+    assert at_level.params["level"] == 2
     ap = result.output_for_node("ap_dmp")
     choice = result.output_for_node("preference_sweep_dmp").silhouette
     assert ap.params["preference"] == "silhouette"

@@ -54,7 +54,7 @@ def test_every_setting_field_of_an_asset_config_comes_from_its_settings_class():
 
 def test_the_configs_of_ap_and_kmeans_have_the_settings_fields():
     ap = dict(asset_configs())["ap_dmp"]
-    assert set(APSettings.names()) | {"incremental"} == set(ap.model_fields)
+    assert set(APSettings.names()) | {"incremental", "level"} == set(ap.model_fields)
     # the models whose distances go to a Dask cluster: their AP's columns of candidate pairs too
     for model in ("hmm", "dtw", "rocket"):
         fields = set(dict(asset_configs())[f"ap_{model}"].model_fields)

@@ -122,6 +122,48 @@ def test_a_label_free_preference_qualifies_when_it_loses_nowhere_and_wins_somewh
     assert verdict.loc["merged", "worst"] == pytest.approx(-PREFERENCE_LOSS - 0.002)
 
 
+def test_issue_48s_rule_takes_the_smallest_shortfall_among_criteria_that_never_lose_much():
+    """Per model: the criterion with the smallest mean shortfall against the best ARI at the
+    true K, among those never more than LABEL_FREE_LOSS below the median on any set; then the
+    headline among the models never more than HEADLINE_MARGIN below dmp."""
+    from motion.label_free import CRITERIA
+    from reports.verdicts import LABEL_FREE_LOSS, label_free_headline, label_free_rule
+
+    def rows_of(model, by_criterion, best=1.0, at_k=0.8):
+        found = []
+        for criterion in CRITERIA:
+            for dataset, ari in by_criterion.get(criterion, by_criterion["median"]).items():
+                found.append({"dataset": dataset, "model": model, "criterion": criterion,
+                              "ARI": ari, "best at K": best, "AP at K": at_k})  # fmt: skip
+        return found
+
+    median = {"a": 0.5, "b": 0.5}
+    table = pd.DataFrame(
+        rows_of("dmp", {"median": median})
+        + rows_of(
+            "rocket",
+            {
+                "median": median,
+                "silhouette": {"a": 0.9, "b": 0.5 - LABEL_FREE_LOSS - 0.01},  # best mean, a loss
+                "gap": {"a": 0.7, "b": 0.5 - LABEL_FREE_LOSS + 0.01},
+            },
+        )
+        + [
+            row
+            for model in ("hmm", "trajectory", "dtw", "fused")
+            for row in rows_of(model, {"median": {"a": 0.1, "b": 0.1}})
+        ]  # fmt: skip
+    )
+    verdict = label_free_rule(table).set_index(["model", "criterion"])
+    assert not verdict.loc[("rocket", "silhouette"), "qualifies"]
+    assert verdict.loc[("rocket", "gap"), "chosen"]
+    assert verdict.loc[("rocket", "gap"), "mean shortfall"] == pytest.approx(1 - (0.7 + 0.46) / 2)
+    assert verdict.loc[("dmp", "median"), "chosen"]
+    headline = label_free_headline(table, verdict.reset_index()).set_index("model")
+    assert headline.loc["rocket", "default"] == "gap" and headline.loc["rocket", "headline"]
+    assert not headline.loc["hmm", "qualifies"]  # 0.45 - 0.65 below dmp
+
+
 def test_the_headline_model_is_the_best_mean_that_never_falls_far_below_the_reference():
     """The README's rule: highest mean of AP's ARI (median, true K) over the data sets, among
     the models no more than HEADLINE_MARGIN below the reference model (the registry's first)

@@ -17,6 +17,8 @@ $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.lock
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -e .
+	@# MiniRocket's numba kernels compiled once here, not in every process that fits rocket
+	$(BIN)/python -c 'from motion.rocket import compile_kernels; compile_kernels()'
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -28,8 +28,9 @@ $(DAGSTER_HOME)/dagster.yaml:
 	mkdir -p $(DAGSTER_HOME)
 	cp deploy/dagster.yaml $@
 
+# `make run MODELS=dmp,hmm`: those motion models' branches only (resources/model_choice.py)
 run: $(STAMP) natops $(DAGSTER_HOME)/dagster.yaml
-	$(BIN)/python -m pipelines.run_all
+	$(BIN)/python -m pipelines.run_all $(if $(MODELS),--models $(MODELS))
 
 # docs/results.md again from the stored values of the last `make run` (experiments + results).
 results: $(STAMP)

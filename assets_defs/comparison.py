@@ -16,12 +16,16 @@ from reports import plots
 from reports.clustering_runs import ClusteringRun
 from reports.metadata import plot_entries, run_link, table_entry
 from resources.mlflow_tracking import MLflowTracking
+from resources.stored_values import MODEL_INPUT
 
 
 @dg.asset(
     partitions_def=datasets,
     group_name="comparison",
-    ins={f"ap_{model}": dg.AssetIn(f"ap_{model}") for model in MODEL_IDS},
+    ins={
+        f"ap_{model}": dg.AssetIn(f"ap_{model}", metadata={MODEL_INPUT: model})
+        for model in MODEL_IDS
+    },
 )
 def model_agreement(
     context: dg.AssetExecutionContext,
@@ -30,9 +34,12 @@ def model_agreement(
     **runs: ClusteringRun,
 ) -> pd.DataFrame:
     """One row per pair of motion models: their AP clusterings' ARI, clusters, the segments
-    grouped differently and the exemplars in common; a heatmap of the ARIs."""
+    grouped differently and the exemplars in common; a heatmap of the ARIs. The models this
+    run materializes only (a run of some models: see resources/model_choice.py)."""
     ids = [s.segment_id for s in segments]
-    by_model = {model: runs[f"ap_{model}"] for model in MODEL_IDS}  # in registry order
+    by_model = {  # in registry order; None: the run leaves the model out
+        model: runs[f"ap_{model}"] for model in MODEL_IDS if runs[f"ap_{model}"] is not None
+    }
     rows, contingencies = [], {}
     agreement = pd.DataFrame(np.eye(len(by_model)), index=list(by_model), columns=list(by_model))
     for (a, run_a), (b, run_b) in itertools.combinations(by_model.items(), 2):
@@ -51,14 +58,15 @@ def model_agreement(
                 "exemplars_in_common": len(comparison.exemplars_in_common),
             }
         )
-    table = pd.DataFrame(rows)
+    columns = ["models", "ari", "grouped_differently", "exemplars_in_common"]
+    table = pd.DataFrame(rows) if rows else pd.DataFrame(columns=columns)
     fig = plots.confusion_heatmap(
         agreement, f"ARI between the models' AP clusterings · {context.partition_key}"
     )
-    summary = (
-        f"# The models' AP clusterings of `{context.partition_key}`\n\n"
-        + table.round(3).to_markdown(index=False)
-        + "\n"
+    summary = f"# The models' AP clusterings of `{context.partition_key}`\n\n" + (
+        table.round(3).to_markdown(index=False) + "\n"
+        if rows
+        else f"This run materializes one model ({', '.join(by_model)}): nothing to compare.\n"
     )
     parent_id = mlflow.log_to_parent(
         context,

@@ -296,7 +296,10 @@ BASELINE_CONFIGS: dict[type[Settings], type[dg.Config]] = {
 
 
 def config_class(asset: dg.AssetsDefinition) -> type[dg.Config] | None:
-    """The ``dagster.Config`` class of an asset's ``config`` argument, if it has one."""
+    """The ``dagster.Config`` class of an asset's ``config`` argument, if it has one (None for
+    an asset a run's selection leaves out, which its job holds without its op)."""
+    if not asset.is_executable:
+        return None
     parameter = inspect.signature(asset.op.compute_fn.decorated_fn).parameters.get("config")
     if parameter is None or not isinstance(parameter.annotation, type):
         return None

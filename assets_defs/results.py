@@ -27,7 +27,7 @@ from reports.results_document import (
 from reports.verdicts import headline_verdict
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir
-from resources.stored_values import UnreadableValue
+from resources.stored_values import MODEL_INPUT, UnreadableValue
 
 _PER_MODEL = {
     "experiments": "experiments_{}",
@@ -41,18 +41,18 @@ _PER_MODEL = {
     group_name="report",
     ins={
         **{
-            f"{kind}__{model}": dg.AssetIn(name.format(model))
+            f"{kind}__{model}": dg.AssetIn(name.format(model), metadata={MODEL_INPUT: model})
             for model in MODEL_IDS
             for kind, name in _PER_MODEL.items()
         },
-        "headline_ap": dg.AssetIn(f"ap_{HEADLINE_MODEL}"),
+        "headline_ap": dg.AssetIn(f"ap_{HEADLINE_MODEL}", metadata={MODEL_INPUT: HEADLINE_MODEL}),
     },
 )
 def results(
     context: dg.AssetExecutionContext,
     mlflow: MLflowTracking,
     capture: Dataset,
-    headline_ap: ClusteringRun,
+    headline_ap: ClusteringRun | None,
     **inputs,
 ) -> ResultsSection:
     """This data set's section of docs/results.md: its tables and plots (written by the
@@ -60,9 +60,9 @@ def results(
     model's experiments, preference sweep and subset check, and the map of the segments of the
     headline model's AP clustering."""
     name = context.partition_key
-    per_model = {
-        kind: {model: inputs[f"{kind}__{model}"] for model in MODEL_IDS} for kind in _PER_MODEL
-    }
+    # the models this run materializes (None: the run leaves the model out)
+    ran = [model for model in MODEL_IDS if inputs[f"experiments__{model}"] is not None]
+    per_model = {kind: {model: inputs[f"{kind}__{model}"] for model in ran} for kind in _PER_MODEL}
     experiments: dict[str, Experiments] = per_model["experiments"]
     sweeps: dict[str, PreferenceSweep] = per_model["sweep"]
     rows = pd.concat([e.rows for e in experiments.values()], ignore_index=True)
@@ -98,7 +98,7 @@ def results(
     images = {file_name: plots.png_bytes(fig) for file_name, fig in figures.values()}
     plots.close(*(fig for _, fig in figures.values()))
     captions = {caption: file_name for caption, (file_name, _) in figures.items()}
-    if getattr(headline_ap, "map_image", None) is not None:  # values stored before maps: none
+    if getattr(headline_ap, "map_image", None) is not None:  # not in the run, or no map
         captions[f"map of the segments, AP on {HEADLINE_MODEL}, {name}"] = f"{name}_map.png"
         images[f"{name}_map.png"] = headline_ap.map_image
     text = section(
@@ -110,6 +110,7 @@ def results(
         captions,
         description=capture.description,
         notes=notes,
+        models=ran,
     )
     mlflow.log_to_parent(
         context,

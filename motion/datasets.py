@@ -94,7 +94,7 @@ def _read_settings(toml_path: Path) -> dict:
         settings = tomllib.loads(read_text(toml_path))
     except tomllib.TOMLDecodeError as error:
         raise CaptureError(f"{toml_path}: not valid TOML: {error}") from error
-    known = {"fps", "units", "presegmented", "defaults", "description", "source"}
+    known = {"fps", "units", "presegmented", "defaults", "description", "source", "models"}
     unknown = sorted(set(settings) - known)
     if unknown:
         raise CaptureError(f"{toml_path}: unknown setting(s) {unknown}; known: {sorted(known)}")
@@ -119,10 +119,34 @@ def _read_settings(toml_path: Path) -> dict:
                 f"{toml_path}: {name} is {len(text):,} characters, at most {MAX_TEXT:,}; put "
                 "longer notes in a README beside dataset.toml"
             )
+    if "models" in settings:
+        _check_models(toml_path, settings["models"])
     if not isinstance(settings.get("defaults", {}), dict):
         raise CaptureError(f"{toml_path}: [defaults] must be a table")
     _check_defaults(toml_path, settings.get("defaults", {}))
     return settings
+
+
+def _check_models(toml_path: Path, models) -> None:
+    """``models = ["dmp", "hmm"]``: a non-empty list of registered model ids."""
+    if not isinstance(models, list) or not models or not all(isinstance(m, str) for m in models):
+        raise CaptureError(
+            f'{toml_path}: models must be a list of model ids, e.g. models = ["dmp", '
+            f'"hmm"]; got {models!r} (the models are {", ".join(MODEL_IDS)})'
+        )
+    unknown = [m for m in models if m not in MODEL_IDS]
+    if unknown:
+        raise CaptureError(
+            f"{toml_path}: models: unknown model(s) {unknown}; the models are "
+            f"{', '.join(MODEL_IDS)}"
+        )
+
+
+def dataset_models(path: Path) -> tuple[str, ...] | None:
+    """The ``models = [...]`` of the data set folder ``path``'s ``dataset.toml`` (which motion
+    models its runs materialize), None when it names none; CaptureError for a bad file."""
+    models = _read_settings(Path(path) / "dataset.toml").get("models")
+    return None if models is None else tuple(models)
 
 
 def _check_defaults(toml_path: Path, defaults: dict) -> None:

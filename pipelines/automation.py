@@ -11,6 +11,10 @@ one; ``dagster-daemon run`` alone does too).
   differs from the one recorded at its last ``capture`` materialization. The run key is the
   data set and hash, so one version is requested once, even if its run fails (a broken file
   is not retried until it changes).
+
+Each run materializes the models its data set chooses (``$MOTION_MODELS``, else ``models =
+[...]`` in its ``dataset.toml``, else every model: resources/model_choice.py),
+named in the run's ``motion.models`` tag.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ import os
 import dagster as dg
 
 from assets_defs.partitions import HASH_KEY, PARTITIONS_NAME, dataset_fingerprint, datasets
-from motion.capture import list_datasets
+from motion.capture import CaptureError, list_datasets
+from resources.model_choice import model_choice
 from resources.paths import data_root
 
 SCHEDULE_CRON = os.environ.get("MOTION_SCHEDULE_CRON", "0 2 * * *")
@@ -39,7 +44,24 @@ def recorded_fingerprint(instance: dg.DagsterInstance, name: str) -> str | None:
     return None if entry is None else str(entry.value)
 
 
-def sensor_and_schedule(job: dg.JobDefinition):
+def chosen_run(name: str, selection_for, **request) -> dg.RunRequest:
+    """The run request for data set ``name`` with its models' assets (``selection_for`` from
+    pipelines/definitions.py); a data set whose choice cannot be read runs every asset (its
+    ``capture`` then fails, naming the file and the problem)."""
+    try:
+        choice = model_choice(data_root() / name)
+    except (ValueError, CaptureError):
+        selection, models = None, "every model"
+    else:
+        selection, models = selection_for(choice.models), ",".join(choice.models)
+    tags = {**request.pop("tags", {}), "motion.models": models}
+    return dg.RunRequest(partition_key=name, asset_selection=selection, tags=tags, **request)
+
+
+def sensor_and_schedule(job: dg.JobDefinition, selection_for):
+    """The data-root sensor and the nightly schedule of ``job``, each run of a data set with
+    the assets ``selection_for(models)`` gives for the models it chooses."""
+
     @dg.sensor(
         name="dataset_sensor",
         job=job,
@@ -60,8 +82,9 @@ def sensor_and_schedule(job: dg.JobDefinition):
             reason = "new data set" if recorded is None else "content changed"
             context.log.info(f"{name}: {reason} ({digest[:12]}), requesting a run")
             requests.append(
-                dg.RunRequest(
-                    partition_key=name,
+                chosen_run(
+                    name,
+                    selection_for,
                     run_key=f"{name}:{digest}",
                     tags={"motion.reason": reason, "motion.content_hash": digest},
                 )
@@ -83,7 +106,7 @@ def sensor_and_schedule(job: dg.JobDefinition):
         registered = set(context.instance.get_dynamic_partitions(PARTITIONS_NAME))
         when = context.scheduled_execution_time.isoformat()
         return [
-            dg.RunRequest(partition_key=name, run_key=f"{name}:{when}")
+            chosen_run(name, selection_for, run_key=f"{name}:{when}")
             for name in list_datasets(data_root())
             if name in registered
         ]

@@ -1,5 +1,7 @@
 """The Dagster code location: every asset, the MLflow resource, IO and the executor."""
 
+from collections.abc import Sequence
+
 import dagster as dg
 
 from assets_defs.capture import capture
@@ -20,6 +22,7 @@ from pipelines.automation import sensor_and_schedule
 from pipelines.executors import executor_from_environment, one_library_thread
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
+from resources.model_choice import environment_models
 from resources.paths import storage_dir
 from resources.stored_values import StoredValues
 
@@ -43,10 +46,13 @@ def model_assets(model: MotionModel) -> list[dg.AssetsDefinition]:
     ]
 
 
+# model id -> its branch's assets
+MODEL_ASSETS = {model.id: model_assets(model) for model in MOTION_MODELS}
+
 ASSETS = [
     capture,
     segments,
-    *(asset for model in MOTION_MODELS for asset in model_assets(model)),
+    *(asset for assets in MODEL_ASSETS.values() for asset in assets),
     model_agreement,
     results,
     results_report,
@@ -58,8 +64,27 @@ RESOURCES = {
     "io_manager": StoredValues(base_dir=str(storage_dir())),
 }
 
-everything_job = dg.define_asset_job("everything", selection=dg.AssetSelection.all())
-dataset_sensor, nightly_reprocessing = sensor_and_schedule(everything_job)
+
+def asset_selection_for(models: Sequence[str]) -> list[dg.AssetKey] | None:
+    """The assets a run of ``models`` (model ids, with the models they use: see
+    resources/model_choice.py) materializes: every asset but the other models' branches; None
+    when that is every asset."""
+    left_out = {
+        key for model, assets in MODEL_ASSETS.items() if model not in models
+        for asset in assets for key in asset.keys
+    }  # fmt: skip
+    if not left_out:
+        return None
+    return [key for asset in ASSETS for key in asset.keys if key not in left_out]
+
+
+# $MOTION_MODELS (e.g. dmp,hmm) restricts the job to those models' branches wherever the
+# definitions load: the CLI's `dagster job execute -j everything`, the UI's launchpad, workers
+everything_job = dg.define_asset_job(
+    "everything",
+    selection=asset_selection_for(environment_models()) or dg.AssetSelection.all(),
+)
+dataset_sensor, nightly_reprocessing = sensor_and_schedule(everything_job, asset_selection_for)
 
 defs = dg.Definitions(
     assets=ASSETS,

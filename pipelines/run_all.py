@@ -2,7 +2,8 @@
 comparison tables. Runs are recorded in the Dagster instance at $DAGSTER_HOME (so they show in
 the UI) and logged to MLflow.
 
-    python -m pipelines.run_all [--dataset NAME ...] [--select ASSET ...] [--jobs N]
+    python -m pipelines.run_all [--dataset NAME ...] [--models dmp,hmm] [--select ASSET ...]
+                                [--jobs N]
 
 Several data sets run at once, each in its own process (``--jobs``, default one per core):
 every step of a data set is small, so the cores are best used by whole data sets side by side
@@ -12,6 +13,10 @@ its Dagster log goes to ``$DAGSTER_HOME/logs/run_all-<data set>.log`` (the UI sh
 live), its tables to this output when it ends; ``results_report`` (docs/results.md) runs once
 at the end, from every data set's stored section. ``--jobs 1`` runs the data sets one after
 the other in this process with the log on the console, as a single data set always does.
+
+``--models`` (else ``$MOTION_MODELS``, else the data set's ``models = [...]`` in its
+``dataset.toml``) runs those motion models' branches only, with the models they use
+(resources/model_choice.py).
 
 With ``--select`` only those assets are materialized (one data set after the other), their
 inputs read from the last run's stored values; ``--report`` selects every model's experiments,
@@ -37,11 +42,12 @@ os.environ.setdefault("DAGSTER_HOME", str(PROJECT_DIR / ".dagster"))
 import dagster as dg  # noqa: E402
 
 from assets_defs.partitions import register_datasets  # noqa: E402
-from motion.capture import dataset_name_problem, list_datasets  # noqa: E402
+from motion.capture import CaptureError, dataset_name_problem, list_datasets  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402
 from motion.settings import HEADLINE_MODEL  # noqa: E402
-from pipelines.definitions import ASSETS, defs, everything_job  # noqa: E402
+from pipelines.definitions import ASSETS, asset_selection_for, defs, everything_job  # noqa: E402
 from pipelines.executors import step_threads  # noqa: E402
+from pipelines.progress import ProgressLines  # noqa: E402
 from resources.mlflow_tracking import (
     MLflowTracking,
     MLflowUnreachable,
@@ -49,6 +55,7 @@ from resources.mlflow_tracking import (
     experiment_id_of,
     runs_page,
 )
+from resources.model_choice import ENVIRONMENT, ModelChoice, model_choice  # noqa: E402
 from resources.paths import (
     dagster_home,
     data_root,
@@ -72,6 +79,12 @@ def parse_arguments(argv: list[str] | None) -> argparse.Namespace:
     """The command line; ``--report`` adds the report's assets to ``--select``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", action="append", help="only this data set (repeatable)")
+    parser.add_argument(
+        "--models",
+        help="only these motion models' branches, comma-separated (e.g. dmp,hmm; default: "
+        f"${ENVIRONMENT}, else the data set's dataset.toml models, else every model: "
+        f"{','.join(MODEL_IDS)})",
+    )
     parser.add_argument("--log-level", default="INFO", help="Dagster console log level")
     parser.add_argument(
         "--select", action="append", help="only this asset (repeatable); inputs from storage"
@@ -121,6 +134,15 @@ def chosen_datasets(named: list[str] | None) -> list[str]:
     return names
 
 
+def chosen_models(names: list[str], given: str | None) -> dict[str, ModelChoice]:
+    """Each data set's choice of motion models; Refused (one line) for an unknown model id or a
+    bad ``dataset.toml``."""
+    try:
+        return {name: model_choice(data_root() / name, given) for name in names}
+    except (ValueError, CaptureError) as error:
+        raise Refused(f"run_all: {error}") from None
+
+
 def check_selection(selection: list[str] | None) -> None:
     """Refuse an asset name the definitions do not have, listing the ones they do."""
     asset_names = {asset.key.to_user_string() for asset in ASSETS}
@@ -150,25 +172,34 @@ def ready_instance() -> dg.DagsterInstance:
         ) from None
 
 
-def run_everything(instance, names: list[str], args: argparse.Namespace) -> list:
-    """Every data set's run (side by side in processes, or one after the other here), then
-    the report unless left out; returns the failures as (data set, step, message)."""
+def run_everything(instance, choices: dict[str, ModelChoice], args: argparse.Namespace) -> list:
+    """Every data set's run of its models (``choices``: data set -> its models; side by side in
+    processes, or one after the other here), then the report unless left out; returns the
+    failures as (data set, step, message)."""
+    names = list(choices)
     jobs = min(args.jobs or os.cpu_count() or 1, len(names))
     if jobs > 1 and not args.select:
-        failures = run_side_by_side(names, jobs, args.log_level)
+        failures = run_side_by_side(instance, names, jobs, args.log_level, args.models)
         if not args.without_report:
             print("\n=== results_report: docs/results.md from every data set ===", flush=True)
             failures += run_assets(instance, names[0], ["results_report"], args.log_level)
         return failures
     asset_names = {asset.key.to_user_string() for asset in ASSETS}
     failures = []
-    for name in names:
-        selection = args.select or (
-            sorted(asset_names - {"results_report"}) if args.without_report else None
-        )
+    for name, choice in choices.items():
+        selection = args.select
+        if not selection:
+            keys = asset_selection_for(choice.models)
+            chosen = {key.to_user_string() for key in keys} if keys else asset_names
+            if args.without_report:
+                chosen = chosen - {"results_report"}
+            selection = None if chosen == asset_names else sorted(chosen)
         count = len(selection) if selection else len(ASSETS)
-        print(f"\n=== {name}: materializing {count} assets ===", flush=True)
-        failures += run_assets(instance, name, selection, args.log_level, tables=not args.select)
+        models = "" if args.select else f", {choice.describe()}"
+        print(f"\n=== {name}: materializing {count} assets{models} ===", flush=True)
+        failures += run_assets(
+            instance, name, selection, args.log_level, not args.select, choice.models
+        )
     return failures
 
 
@@ -197,13 +228,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_arguments(argv)
     try:
         names = chosen_datasets(args.dataset)
+        choices = chosen_models(names, args.models)
         check_selection(args.select)
         instance = ready_instance()
     except Refused as refusal:
         print(refusal)
         return 2
     register_datasets(instance, names)
-    failures = run_everything(instance, names, args)
+    failures = run_everything(instance, choices, args)
     if args.without_report:  # a data set of a parallel run: the caller sums up, line by line
         for name, step, message in failures:
             print(f"FAILED {name} · {step}: {' / '.join(message.splitlines())}")
@@ -219,7 +251,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run_assets(
-    instance, name: str, selection: list[str] | None, log_level: str, tables: bool = False
+    instance,
+    name: str,
+    selection: list[str] | None,
+    log_level: str,
+    tables: bool = False,
+    models: tuple[str, ...] = MODEL_IDS,
 ) -> list:
     """Materialize ``selection`` (None: every asset) for data set ``name`` in this process and
     print the run's id, or with ``tables`` its comparison tables; returns the failures as
@@ -246,17 +283,20 @@ def run_assets(
     if not result.success and not failures:
         failures.append((name, "run", f"failed without a step error; see run {result.run_id}"))
     if tables:
-        print_tables(result, name)
+        print_tables(result, name, models)
     else:
         print(f"Dagster run {result.run_id}")
     return failures
 
 
-def run_side_by_side(names: list[str], jobs: int, log_level: str) -> list:
+def run_side_by_side(
+    instance, names: list[str], jobs: int, log_level: str, models: str | None = None
+) -> list:
     """Every asset but ``results_report`` for each data set of ``names``, ``jobs`` data sets at
     once, each in a ``python -m pipelines.run_all --dataset NAME --jobs 1 --without-report``
     process (the largest data sets first, so that the small ones fill the gaps). Prints each
-    one's tables when it ends; returns the failures as (data set, step, message)."""
+    one's tables when it ends, and meanwhile each one's progress (pipelines/progress.py);
+    returns the failures as (data set, step, message)."""
     logs = dagster_home() / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
@@ -270,6 +310,8 @@ def run_side_by_side(names: list[str], jobs: int, log_level: str) -> list:
     )
     running: dict[str, tuple[subprocess.Popen, float, object]] = {}
     failures = []
+    progress = ProgressLines(instance)
+    shown = 0.0
     try:
         while pending or running:
             while pending and len(running) < jobs:
@@ -278,11 +320,16 @@ def run_side_by_side(names: list[str], jobs: int, log_level: str) -> list:
                 output = tempfile.TemporaryFile(mode="w+")
                 command = [sys.executable, "-m", "pipelines.run_all", "--dataset", name]
                 command += ["--jobs", "1", "--without-report", "--log-level", log_level]
+                command += ["--models", models] if models is not None else []
                 with open(log, "w") as log_file:
                     process = subprocess.Popen(command, stdout=output, stderr=log_file, env=env)
                 running[name] = (process, time.perf_counter(), output)
+                progress.clear()
                 print(f"started {name} (log {log})", flush=True)
             time.sleep(0.2)
+            if time.monotonic() - shown >= 1.0:
+                progress.show({name: process.pid for name, (process, _, _) in running.items()})
+                shown = time.monotonic()
             for name, (process, start, output) in list(running.items()):
                 if process.poll() is None:
                     continue
@@ -291,6 +338,7 @@ def run_side_by_side(names: list[str], jobs: int, log_level: str) -> list:
                 text = output.read()
                 output.close()
                 seconds = time.perf_counter() - start
+                progress.clear()
                 print(f"\n=== {name}: finished in {seconds:.0f} s ===", flush=True)
                 lines = text.splitlines()
                 print("\n".join(line for line in lines if not line.startswith("FAILED ")))
@@ -300,6 +348,7 @@ def run_side_by_side(names: list[str], jobs: int, log_level: str) -> list:
                     mine = [(name, "run", f"exit code {process.returncode}; see {log}")]
                 failures += mine
     finally:  # Ctrl-C or an error here: no data set goes on running unseen
+        progress.clear()
         for process, _, _ in running.values():
             process.send_signal(signal.SIGINT)  # as Ctrl-C: Dagster and MLflow end the runs
         for process, _, _ in running.values():
@@ -339,14 +388,15 @@ def step_failures(result) -> list[tuple[str, str]]:
     return failures
 
 
-def print_tables(result, name: str) -> None:
-    """The evaluation table and sweep summary of every model whose branch materialized."""
+def print_tables(result, name: str, models: tuple[str, ...] = MODEL_IDS) -> None:
+    """The evaluation table and sweep summary of every model of ``models`` whose branch
+    materialized."""
     done = {
         event.asset_key.to_user_string()
         for event in result.all_events
         if event.event_type_value == "ASSET_MATERIALIZATION"
     }
-    for model in MODEL_IDS:
+    for model in models:
         if f"evaluation_{model}" not in done:
             print(f"\n{name} · {model.upper()} models: not materialized (see FAILED below)")
             continue

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from motion import settings as defaults
 from motion.dmp import RIDGE
 from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, AP_PREFIX, AT_TRUE_K, ap_row
 from motion.label_free import CRITERIA, levels
+from motion.models import MODEL_IDS
 from motion.settings import (
     HEADLINE_MARGIN,
     HEADLINE_MODEL,
@@ -54,8 +56,10 @@ def section(
     images: dict[str, str],
     description: str = "",
     notes: list[str] = (),
+    models: Sequence[str] = (),
 ) -> str:
-    """The Markdown section of one data set. ``rows``: the experiment rows (model, features,
+    """The Markdown section of one data set, ``models`` the ids of the motion models its run
+    materialized (said in the section when given). ``rows``: the experiment rows (model, features,
     algorithm, n_clusters, ari, ...); ``sweeps``/``subsets`` per model as the sweep and
     subset assets return them; ``images`` maps a caption to a file name beside the report;
     ``notes`` what a reader must know about the data set's run (e.g. fallback HMM fits)."""
@@ -64,6 +68,13 @@ def section(
     if description:
         lines += [f"{description}.", ""]
     lines += [f"{int(rows['n_segments'].iloc[0])} segments, {k} true classes.", ""]
+    if models:
+        left_out = [model for model in MODEL_IDS if model not in models]
+        lines += [
+            f"Motion models in this run: {', '.join(models)}"
+            + (f" (left out: {', '.join(left_out)})." if left_out else " (every model)."),
+            "",
+        ]
     lines += [line for note in notes for line in (f"**Note:** {note}.", "")]
     for model, table in rows.groupby("model", sort=False):
         lines += [f"### {model.upper()}", ""]

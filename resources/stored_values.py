@@ -27,6 +27,9 @@ from dataclasses import dataclass
 import dagster as dg
 from upath import UPath
 
+from motion.models import MODEL_IDS
+from resources.model_choice import environment_models
+
 # what unpickling a value of another version, or a file cut short, raises
 UNREADABLE = (ImportError, AttributeError, EOFError, pickle.UnpicklingError, TypeError)
 
@@ -142,11 +145,45 @@ def load_value(path: UPath):
         return pickle.load(file, buffers=buffers)
 
 
+# The metadata key of an input (dg.AssetIn(metadata={MODEL_INPUT: model id})) that belongs to
+# one motion model's branch, in an asset that compares models: when the run materializes some
+# models only, the others' inputs load as None (not last week's values beside today's).
+MODEL_INPUT = "motion/model"
+
+
+def models_in_run(run) -> frozenset[str] | None:
+    """The motion models whose assets ``run`` (a DagsterRun) materializes: those of its asset
+    selection, else those of ``$MOTION_MODELS`` (the job's own selection); None for every
+    model (a selection of no model's asset, e.g. the report alone, reads every model's stored
+    values)."""
+    if run.asset_selection is None:
+        models = environment_models()
+        return None if models == MODEL_IDS else frozenset(models)
+    names = {key.to_user_string() for key in run.asset_selection}
+    found = frozenset(
+        model
+        for model in MODEL_IDS
+        if any(name.endswith(f"_{model}") or name.startswith(f"{model}_") for name in names)
+    )
+    return found or None
+
+
 class _Pickles(dg.UPathIOManager):
     extension = ""  # as Dagster's FilesystemIOManager names its files
 
     def __init__(self, base_dir: str):
         super().__init__(base_path=UPath(base_dir))
+
+    def load_input(self, context: dg.InputContext):
+        model = (context.definition_metadata or {}).get(MODEL_INPUT)
+        if model is not None:
+            try:
+                chosen = models_in_run(context.step_context.dagster_run)
+            except (dg.DagsterInvariantViolationError, AttributeError):
+                chosen = None  # outside a step: every model
+            if chosen is not None and model not in chosen:
+                return None
+        return super().load_input(context)
 
     def dump_to_path(self, context: dg.OutputContext, obj, path: UPath):
         dump_value(obj, path, context.run_id)

@@ -45,6 +45,7 @@ __all__ = [
     "Similarities",
     "euclidean_recognition",
     "fit_and_compare",
+    "chosen_models",
     "in_dependency_order",
     "models_at",
 ]
@@ -96,6 +97,26 @@ def in_dependency_order(models: Sequence[MotionModel]) -> list[MotionModel]:
     for model in models:
         visit(model, ())
     return ordered
+
+
+def chosen_models(names: Sequence[str]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The models a run of ``names`` (model ids) materializes, in registry order, and those of
+    them added because a named model uses them (the fusion fits on its components'
+    similarities). ValueError naming the unknown ids and the registered ones."""
+    unknown = [name for name in names if name not in MODEL_BY_ID]
+    if unknown:
+        raise ValueError(f"unknown model(s) {unknown}; the models are {', '.join(MODEL_IDS)}")
+    if not names:
+        raise ValueError(f"no model named; the models are {', '.join(MODEL_IDS)}")
+    needed: set[str] = set()
+    pending = list(names)
+    while pending:  # the models they use, and whose fitted models their libraries reuse
+        name = pending.pop()
+        if name not in needed:
+            needed.add(name)
+            pending += [*MODEL_BY_ID[name].uses, *MODEL_BY_ID[name].library_uses]
+    chosen = tuple(m for m in MODEL_IDS if m in needed)
+    return chosen, tuple(m for m in chosen if m not in names)
 
 
 def fit_and_compare(

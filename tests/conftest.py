@@ -53,6 +53,25 @@ def nested_runs(uri: str):
     return runs[runs["tags.mlflow.parentRunId"].notna()]
 
 
+_MLFLOW_TEMPLATE: list[Path] = []  # one empty store per test process, made on first use
+
+
+def mlflow_store(folder: Path) -> str:
+    """The URI of a new, empty MLflow SQLite store ``folder/mlflow.db``: a copy of one store
+    made once per test process (creating a store runs every MLflow migration, 2-3 s)."""
+    import shutil
+
+    from mlflow.tracking import MlflowClient
+
+    if not _MLFLOW_TEMPLATE:
+        template = Path(tempfile.mkdtemp(prefix="motion-mlflow-template-")) / "mlflow.db"
+        MlflowClient(tracking_uri=f"sqlite:///{template}").search_experiments()
+        _MLFLOW_TEMPLATE.append(template)
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(_MLFLOW_TEMPLATE[0], folder / "mlflow.db")
+    return f"sqlite:///{folder / 'mlflow.db'}"
+
+
 def throwaway_resources(folder: Path) -> dict:
     """The pipeline's resources on stores under ``folder``: an MLflow SQLite store, the AP
     message store and the stored values."""
@@ -61,7 +80,7 @@ def throwaway_resources(folder: Path) -> dict:
     from resources.stored_values import StoredValues
 
     return {
-        "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{folder / 'mlflow.db'}"),
+        "mlflow": MLflowTracking(tracking_uri=mlflow_store(folder)),
         "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
         "io_manager": StoredValues(base_dir=str(folder / "storage")),
     }

@@ -24,14 +24,14 @@ from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
-from tests.conftest import CLUSTERING_ALGORITHMS
+from tests.conftest import CLUSTERING_ALGORITHMS, mlflow_store
 
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     folder = tmp_path_factory.mktemp("pipeline")
     return {
-        "uri": f"sqlite:///{folder / 'mlflow.db'}",
+        "uri": mlflow_store(folder),
         "resources": {
             "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{folder / 'mlflow.db'}"),
             "ap_messages": APMessageStore(base_dir=str(folder / "messages")),

@@ -14,6 +14,7 @@ from assets_defs.partitions import dataset_fingerprint
 from pipelines.definitions import dataset_sensor, nightly_reprocessing
 from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
+from tests.conftest import mlflow_store
 
 KEEP_OPEN = []
 
@@ -41,7 +42,7 @@ def capture_materialized(instance, name, tmp_path):
         instance=instance,
         resources={
             "io_manager": StoredValues(base_dir=str(tmp_path / "storage")),
-            "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}"),
+            "mlflow": MLflowTracking(tracking_uri=mlflow_store(tmp_path)),
         },
     )
     assert result.success

@@ -14,6 +14,7 @@ from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
+from tests.conftest import mlflow_store
 
 SELECTION = ["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
 NAME = "mine"
@@ -29,7 +30,7 @@ def world(tmp_path_factory, blocks_path):
     shutil.copytree(blocks_path, pristine)
     previous = os.environ.get("MOTION_DATA_DIR")
     os.environ["MOTION_DATA_DIR"] = str(root)
-    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    uri = mlflow_store(folder)
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", [NAME])
     resources = {

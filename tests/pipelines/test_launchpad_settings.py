@@ -16,6 +16,7 @@ from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import library_dir
 from resources.stored_values import StoredValues
+from tests.conftest import mlflow_store
 
 GIVEN = {"n_basis": 7, "ridge": 0.05}
 
@@ -24,7 +25,7 @@ GIVEN = {"n_basis": 7, "ridge": 0.05}
 def launched(tmp_path_factory):
     assert GIVEN["n_basis"] != DMPSettings.n_basis and GIVEN["ridge"] != DMPSettings.ridge
     folder = tmp_path_factory.mktemp("launchpad")
-    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    uri = mlflow_store(folder)
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     wanted = {"dmp_models", "dmp_similarity", "ap_dmp", "experiments_dmp", "generated_dmp"}

@@ -17,6 +17,7 @@ from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import library_dir
 from resources.stored_values import StoredValues
+from tests.conftest import mlflow_store
 
 WANTED = {"dmp_models", "dmp_similarity", "ap_dmp", "generated_dmp", "motion_library_dmp"}
 
@@ -30,7 +31,7 @@ def branch(tmp_path_factory):
         a for a in model_assets(MODEL_BY_ID["dmp"]) if {k.to_user_string() for k in a.keys} & WANTED
     ]
     resources = {
-        "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{folder / 'mlflow.db'}"),
+        "mlflow": MLflowTracking(tracking_uri=mlflow_store(folder)),
         "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
         "io_manager": StoredValues(base_dir=str(folder / "storage")),
     }

@@ -12,6 +12,7 @@ from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
+from tests.conftest import mlflow_store
 
 N_CHANNELS = 55  # joint angles of a mocap skeleton
 N_FRAMES = 30
@@ -45,7 +46,7 @@ def run_on(tmp_path, recordings, labels, selection, run_config=None):
             selection=selection,
             partition_key="mocap",
             resources={
-                "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}"),
+                "mlflow": MLflowTracking(tracking_uri=mlflow_store(tmp_path)),
                 "ap_messages": APMessageStore(base_dir=str(tmp_path / "messages")),
                 "io_manager": StoredValues(base_dir=str(tmp_path / "storage")),
             },

@@ -15,7 +15,7 @@ from motion.settings import RESEARCH_SEED, SWEEP_POINTS, APSettings
 from motion.similarity import research_sample
 from motion.sweep import sweep_preferences
 from pipelines.definitions import model_assets
-from tests.conftest import throwaway_resources
+from tests.conftest import mlflow_store, throwaway_resources
 
 SAMPLE = 12
 # 12 of the 24 blocks segments are too few for AP to reach exactly the 4 true classes on every
@@ -30,7 +30,7 @@ NOTE = f"on a seeded sample of {SAMPLE} of 24 segments (research_sample {SAMPLE}
 @pytest.fixture(scope="module")
 def sampled(tmp_path_factory):
     folder = tmp_path_factory.mktemp("research-sample")
-    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    uri = mlflow_store(folder)
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     wanted = {"dmp_models", "dmp_similarity", "ap_dmp", *RESEARCH}

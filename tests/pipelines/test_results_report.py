@@ -9,6 +9,7 @@ from reports.results_document import (
     write_report,
 )
 from reports.verdicts import variant_verdict
+from tests.conftest import mlflow_store
 
 
 def _rows(dataset, aris, model="dmp"):
@@ -224,7 +225,7 @@ def test_separate_runs_of_two_data_sets_each_write_a_report_of_every_data_set_do
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["one", "two"])
     resources = {
-        "mlflow": MLflowTracking(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}"),
+        "mlflow": MLflowTracking(tracking_uri=mlflow_store(tmp_path)),
         "io_manager": StoredValues(base_dir=str(tmp_path / "storage")),
     }
 

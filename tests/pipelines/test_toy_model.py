@@ -32,7 +32,7 @@ from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import library_dir
 from resources.stored_values import StoredValues
-from tests.conftest import throwaway_resources
+from tests.conftest import mlflow_store, throwaway_resources
 
 
 @dataclass(frozen=True)
@@ -72,7 +72,7 @@ TOY = MotionModel(
 @pytest.fixture(scope="module")
 def toy_run(tmp_path_factory, blocks):
     folder = tmp_path_factory.mktemp("toy")
-    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    uri = mlflow_store(folder)
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     with pytest.MonkeyPatch.context() as patch:
@@ -165,7 +165,7 @@ TOY_BASELINE = Baseline(
 @pytest.fixture(scope="module")
 def toy_baseline_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("toy-baseline")
-    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    uri = mlflow_store(folder)
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     with pytest.MonkeyPatch.context() as patch:

@@ -6,7 +6,9 @@ too. Then the asset graph in headless Chromium, and the MLflow UI's comparison o
 runs. Screenshots go to tests/artifacts/ (git-ignored) so that CI keeps them.
 
 The sensor's run is the one whole run of this file: `make ui` starts the same `dagster-daemon`
-a deployment runs (one whole run fewer in CI than a daemon of its own)."""
+a deployment runs (one whole run fewer in CI than a daemon of its own). The data set's
+dataset.toml chooses the paper's two models (`models = ["dmp", "hmm"]`), which the sensor's
+run request honours; the whole graph runs in process in test_pipeline_blocks."""
 
 import json
 import shutil
@@ -35,6 +37,7 @@ from tests.servers.processes import (
 ARTIFACTS = PROJECT_DIR / "tests" / "artifacts"
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]
+MODELS = ["dmp", "hmm"]  # the data set's choice of models (the paper's two)
 STAGE_ASSETS = ["capture", "segments", "dmp_models", "dmp_similarity", "ap_dmp"]
 # every baseline of the DMP branch, from the algorithm registry
 BASELINE_ASSETS = [f"{baseline.stem}_dmp" for baseline in baselines_for(has_features=True)]
@@ -93,6 +96,8 @@ def sensor_runs(stack, blocks_path):
         "a first tick of dataset_sensor in the log of make ui",
     )
     shutil.copytree(blocks_path, stack["data"] / "blocks")
+    toml = stack["data"] / "blocks" / "dataset.toml"
+    toml.write_text(f"models = {json.dumps(MODELS)}\n" + toml.read_text())
     with DagsterInstance.from_config(str(stack["home"])) as instance:
 
         def finished_runs():
@@ -121,6 +126,9 @@ def test_the_sensor_registers_the_new_folder_and_its_run_succeeds(stack, sensor_
     assert run.tags["motion.reason"] == "new data set"
     assert run.tags["dagster/sensor_name"] == "dataset_sensor"
     assert run.job_name == "everything"
+    assert run.tags["motion.models"] == ",".join(MODELS)
+    chosen = {key.to_user_string() for key in run.asset_selection}
+    assert {"ap_dmp", "ap_hmm", "results"} <= chosen and "ap_rocket" not in chosen
 
 
 def test_a_run_launched_through_the_webserver_succeeds(stack, launched_run):

@@ -1,7 +1,9 @@
 """The distributed executor end to end: a `distributed` scheduler and two workers on 127.0.0.1,
 and the README's CLI command (the job `everything` for `blocks`, its console at INFO) with
 MOTION_EXECUTOR=dask pointing at that scheduler. The workers, not the CLI process, ran the
-steps; every asset's MLflow runs arrived under one parent run.
+steps; every asset's MLflow runs arrived under one parent run. The job runs the paper's two
+models (``$MOTION_MODELS=dmp,hmm``, which restricts the job wherever the definitions load, the
+workers too); the whole graph runs in process in test_pipeline_blocks.
 
 This is also the test of the README's CLI command itself: with the default in-process
 executor the same command runs the same steps in one process, which the daemon's and the
@@ -14,8 +16,8 @@ import pytest
 from dagster import DagsterInstance, DagsterRunStatus
 from distributed import Client
 
-from motion.models import MOTION_MODELS
-from tests.conftest import expected_mlflow_runs, nested_runs
+from motion.models import MODEL_BY_ID
+from tests.conftest import expected_mlflow_runs, mlflow_store, nested_runs
 from tests.servers.processes import environment, free_port, run_command, server
 
 # the README's CLI command
@@ -23,6 +25,7 @@ CLI_COMMAND = [
     "dagster", "job", "execute", "-m", "pipelines.definitions", "-j", "everything",
     "--tags", '{"dagster/partition": "blocks"}', "-c", "deploy/console_info.yaml",
 ]  # fmt: skip
+MODELS = [MODEL_BY_ID["dmp"], MODEL_BY_ID["hmm"]]
 
 
 @pytest.fixture(scope="module")
@@ -36,10 +39,11 @@ def dask_run(tmp_path_factory, blocks_path):
     address = f"tcp://127.0.0.1:{port}"
     env = environment(
         DAGSTER_HOME=str(folder / "home"),
-        MLFLOW_TRACKING_URI=f"sqlite:///{folder / 'mlflow.db'}",
+        MLFLOW_TRACKING_URI=mlflow_store(folder),
         MOTION_DATA_DIR=str(folder / "data"),
         MOTION_EXECUTOR="dask",
         MOTION_DASK_ADDRESS=address,
+        MOTION_MODELS=",".join(model.id for model in MODELS),
     )
     with ExitStack() as stack:
         stack.enter_context(
@@ -111,6 +115,7 @@ def test_the_cli_materializes_everything_on_the_dask_workers(dask_run):
         "results",
         "results_report",
     } <= steps
+    assert not any(step.endswith(("_rocket", "_dtw", "_fused")) for step in steps)
     assert all(keys for keys in ran.values()), ran  # and both did some of the work
 
 
@@ -136,11 +141,11 @@ def test_every_assets_runs_from_the_workers_reach_mlflow_under_one_parent(dask_r
     assert runs["tags.mlflow.parentRunId"].nunique() == 1  # from separate processes
     assert set(runs["tags.dataset"]) == {"blocks"}  # the run touched its own partition only
     experiment_rows = runs[runs["tags.experiment"] == "results"]
-    expected = [expected_mlflow_runs(model) for model in MOTION_MODELS]
+    expected = [expected_mlflow_runs(model) for model in MODELS]
     assert len(experiment_rows) == sum(rows for _, rows in expected)
     runs = runs[runs["tags.experiment"] != "results"]
     assert len(runs) == sum(asset_runs for asset_runs, _ in expected)
-    assert set(runs["tags.model"]) == {model.id for model in MOTION_MODELS}
+    assert set(runs["tags.model"]) == {model.id for model in MODELS}
     assert set(runs["tags.algorithm"]) >= {"generation", "library"}
     ap = runs[(runs["tags.algorithm"] == "ap") & (runs["tags.model"] == "dmp")]
     assert len(ap) == 1

@@ -15,7 +15,7 @@ import pytest
 from dagster import DagsterInstance
 from mlflow.tracking import MlflowClient
 
-from tests.conftest import PROJECT_DIR
+from tests.conftest import PROJECT_DIR, mlflow_store
 from tests.servers.processes import (
     RUN_DEADLINE,
     environment,
@@ -33,7 +33,7 @@ UPSTREAM = "capture,segments,dmp_models,dmp_similarity"
 def world(tmp_path, blocks_path):
     shutil.copytree(blocks_path, tmp_path / "data" / "blocks")
     (tmp_path / "home").mkdir()
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = mlflow_store(tmp_path)
     env = environment(
         DAGSTER_HOME=str(tmp_path / "home"),
         MOTION_DATA_DIR=str(tmp_path / "data"),

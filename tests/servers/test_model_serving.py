@@ -22,6 +22,7 @@ from pipelines.definitions import ASSETS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
+from tests.conftest import mlflow_store
 from tests.servers.processes import environment, free_port, run_command, server
 
 SERVED = ("dmp", "dtw", "rocket")  # the paper's model, the headline, the rocket transform
@@ -35,7 +36,7 @@ LIBRARY_STEPS = ["capture", "segments"] + [
 @pytest.fixture(scope="module")
 def registered(tmp_path_factory):
     folder = tmp_path_factory.mktemp("serving")
-    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    uri = mlflow_store(folder)
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     result = dg.materialize(

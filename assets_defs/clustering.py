@@ -450,6 +450,7 @@ def clustering_asset(
                 extra_metrics=outcome.metrics,
                 note=_note(context, config, inputs, outcome),
                 with_map=name == "ap",
+                every_plot=name == "ap",  # the baselines: one plot each
             )
 
     return clustering

@@ -86,6 +86,7 @@ def report_clustering(
     extra_metrics: dict | None = None,
     note: str = "",
     with_map: bool = False,
+    every_plot: bool = True,
 ) -> ClusteringRun:
     """Score, plot and log one clustering to the open MLflow run ``run_id`` (see
     :meth:`MLflowTracking.nested_run`); attach the Dagster metadata; return its value.
@@ -93,6 +94,8 @@ def report_clustering(
     ``note`` is what a reader of any table must know about the result (e.g. "not
     converged"): an MLflow tag, a metadata entry and ``details["note"]``. ``with_map`` adds the
     segment map (motion.segment_map) to the plots, where the similarity is a dense matrix.
+    Without ``every_plot`` (the baselines) one plot only: the confusion matrix, or without
+    labels the segments per cluster (rendering is most of a small data set's step time).
     """
     dataset = context.partition_key
     truth = true_labels(segments)
@@ -102,7 +105,14 @@ def report_clustering(
 
     title = f"{algorithm} on {model} · {dataset} · {n_clusters} clusters"
     artifacts, images, confusion = _artifacts(
-        segments, labels, exemplars, truth if run_scores else None, channels, similarity, title
+        segments,
+        labels,
+        exemplars,
+        truth if run_scores else None,
+        channels,
+        similarity,
+        title,
+        every_plot,
     )
     if with_map and isinstance(similarity, np.ndarray) and valid.all():
         table, images["segment_map.png"] = segment_map_figure(
@@ -230,10 +240,11 @@ def summary_line(algorithm, model, dataset, n_clusters, run_scores, converged) -
     return f"{algorithm} on {model} · {dataset}: " + ", ".join(parts)
 
 
-def _artifacts(segments, labels, exemplars, truth, channels, similarity, title):
+def _artifacts(segments, labels, exemplars, truth, channels, similarity, title, every_plot=True):
     """The MLflow artifacts of a clustering: tables (labels, exemplars, confusion when
-    ``truth`` is given), and PNG images; and the confusion table (None without truth or when
-    some segment has no cluster)."""
+    ``truth`` is given), and PNG images (without ``every_plot`` the first of confusion and
+    segments per cluster only); and the confusion table (None without truth or when some
+    segment has no cluster)."""
     valid = labels >= 0
     figures, artifacts = {}, {"labels.csv": segment_table(segments, labels, exemplars)}
     if exemplars is not None:
@@ -250,10 +261,11 @@ def _artifacts(segments, labels, exemplars, truth, channels, similarity, title):
         confusion = confusion_table(labels, truth, exemplars, ids)
         artifacts["confusion.csv"] = confusion
         figures["confusion.png"] = plots.confusion_heatmap(confusion, title)
-    if valid.all():
+    if valid.all() and every_plot:
         figures["similarity_by_cluster.png"] = plots.similarity_by_cluster(
             similarity, labels, title
         )
+    if valid.all() and (every_plot or not figures):
         figures["clusters.png"] = plots.cluster_overlays(
             segments, labels, exemplars, channels, title
         )

@@ -180,7 +180,8 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
         "segment_map.csv",
     } <= artifacts
     kmeans_artifacts = {a.path for a in client.list_artifacts(kmeans["run_id"])}
-    assert "clusters.png" in kmeans_artifacts and "segment_map.png" not in kmeans_artifacts
+    assert "confusion.png" in kmeans_artifacts  # a baseline's one plot, with labels
+    assert not {"clusters.png", "similarity_by_cluster.png", "segment_map.png"} & kmeans_artifacts
     assert {a.path for a in client.list_artifacts(parent_id)} >= {
         "evaluation_dmp.csv",
         "evaluation_dmp.md",

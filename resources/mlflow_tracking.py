@@ -45,8 +45,6 @@ MOTION_PACKAGE = Path(__file__).resolve().parents[1] / "motion"  # bundled with 
 # "experiment" on the experiment rows: `tags.`motion.run_level` = 'clustering'` finds exactly
 # the clusterings (the sweeps, subset checks, generation and libraries have none)
 PARENT_TAG = "motion.run_level"
-# (store, experiment) and (store, experiment, Dagster run, data set) -> MLflow id
-_KNOWN_IDS: dict[tuple, str] = {}
 _RECONCILED: set[tuple[str, str]] = set()  # (store, Dagster run) already reconciled here
 SHUTDOWN_WAIT = 5.0  # seconds an interrupted step waits for MLflow to mark its run KILLED
 
@@ -135,14 +133,7 @@ class MLflowTracking(dg.ConfigurableResource):
     def _experiment_id(self, client) -> str:
         """The experiment's id, created as a model-training experiment when it is new (MLflow
         3 otherwise opens an experiment without that tag in its GenAI view, "Send your first
-        trace", hiding the runs); an existing experiment without the tag gets it. Asked of
-        the store once per process and store."""
-        key = (self.resolved_uri(), self.experiment_name)
-        if key not in _KNOWN_IDS:
-            _KNOWN_IDS[key] = self._find_or_create_experiment(client)
-        return _KNOWN_IDS[key]
-
-    def _find_or_create_experiment(self, client) -> str:
+        trace", hiding the runs); an existing experiment without the tag gets it."""
         experiment = client.get_experiment_by_name(self.experiment_name)
         if experiment is not None:
             if experiment.tags.get(EXPERIMENT_KIND_TAG) is None:
@@ -157,19 +148,6 @@ class MLflowTracking(dg.ConfigurableResource):
         )
 
     def _parent_run_id(self, client, experiment_id: str, dagster_run_id: str, dataset: str) -> str:
-        """The parent run of (Dagster run, data set), created when there is none yet; asked of
-        the store once per process (a step process of a multiprocess run finds the one the
-        first step created: the lookup and the creation hold the store's lock)."""
-        key = (self.resolved_uri(), experiment_id, dagster_run_id, dataset)
-        if key not in _KNOWN_IDS:
-            _KNOWN_IDS[key] = self._find_or_create_parent(
-                client, experiment_id, dagster_run_id, dataset
-            )
-        return _KNOWN_IDS[key]
-
-    def _find_or_create_parent(
-        self, client, experiment_id: str, dagster_run_id: str, dataset: str
-    ) -> str:
         # the data set is compared here, not in the filter: no name reaches a filter string
         found = client.search_runs(
             [experiment_id],

@@ -57,8 +57,9 @@ _MLFLOW_TEMPLATE: list[Path] = []  # one empty store per test process, made on f
 
 
 def mlflow_store(folder: Path) -> str:
-    """The URI of a new, empty MLflow SQLite store ``folder/mlflow.db``: a copy of one store
-    made once per test process (creating a store runs every MLflow migration, 2-3 s)."""
+    """The URI of the MLflow SQLite store ``folder/mlflow.db``; when there is none yet, a new,
+    empty one: a copy of one store made once per test process (creating a store runs every
+    MLflow migration, 2-3 s)."""
     import shutil
 
     from mlflow.tracking import MlflowClient
@@ -68,7 +69,8 @@ def mlflow_store(folder: Path) -> str:
         MlflowClient(tracking_uri=f"sqlite:///{template}").search_experiments()
         _MLFLOW_TEMPLATE.append(template)
     folder.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(_MLFLOW_TEMPLATE[0], folder / "mlflow.db")
+    if not (folder / "mlflow.db").exists():  # a second run in the folder logs to the same store
+        shutil.copyfile(_MLFLOW_TEMPLATE[0], folder / "mlflow.db")
     return f"sqlite:///{folder / 'mlflow.db'}"
 
 

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import dagster as dg
 
+from resources.mlflow_orphans import RUN_PID_TAG
+
 PLAIN_INTERVAL = 10.0  # seconds between two plain lines of one data set
 EVENTS = {
     dg.DagsterEventType.ASSET_MATERIALIZATION_PLANNED,
@@ -46,7 +48,7 @@ class Status:
 
 def status_of(instance: dg.DagsterInstance, pid: int) -> Status | None:
     """The status of the run whose ``motion.run_pid`` tag is ``pid``; None before it exists."""
-    runs = instance.get_runs(dg.RunsFilter(tags={"motion.run_pid": str(pid)}), limit=1)
+    runs = instance.get_runs(dg.RunsFilter(tags={RUN_PID_TAG: str(pid)}), limit=1)
     if not runs:
         return None
     planned = done = 0

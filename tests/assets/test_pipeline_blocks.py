@@ -24,7 +24,7 @@ from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import StoredValues
-from tests.conftest import CLUSTERING_ALGORITHMS, mlflow_store
+from tests.conftest import CLUSTERING_ALGORITHMS, expected_mlflow_runs, mlflow_store
 
 
 @pytest.fixture(scope="module")
@@ -152,6 +152,13 @@ def test_mlflow_holds_one_nested_run_per_clustering(full_run, store):
     assert (clusterings["tags.dataset"] == "blocks").all()
     assert (clusterings["tags.model"] == "dmp").all()
     assert (clusterings["tags.features"] == "paper").all()
+    # every model's runs, counted: its assets' and its experiment rows (tests/conftest.py)
+    nested = runs[runs["tags.mlflow.parentRunId"] == parent_id]
+    for model in MOTION_MODELS:
+        asset_runs, experiment_rows = expected_mlflow_runs(model)
+        mine = nested[nested["tags.model"] == model.id]
+        assert (mine["tags.experiment"] == "results").sum() == experiment_rows, model.id
+        assert (mine["tags.experiment"] != "results").sum() == asset_runs, model.id
     hmm = runs[(runs["tags.model"] == "hmm") & (runs["tags.experiment"] != "results")]
     assert len(hmm) and (hmm["tags.features"] == "hmm").all()  # not the DMP's "paper"
     assert (runs["status"] == "FINISHED").all()  # every run opened by a step was closed

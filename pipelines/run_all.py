@@ -110,6 +110,11 @@ def parse_arguments(argv: list[str] | None) -> argparse.Namespace:
     if args.report:
         report = [f"experiments_{model}" for model in MODEL_IDS] + ["results", "results_report"]
         args.select = [*(args.select or []), *report]
+    if args.models is not None and args.select:
+        parser.error(
+            "--models chooses the branches of a whole run; with --select (or --report) "
+            "name the assets instead"
+        )
     if args.jobs < 0:
         parser.error(f"--jobs must be 0 (one per core) or more, got {args.jobs}")
     return args
@@ -135,12 +140,18 @@ def chosen_datasets(named: list[str] | None) -> list[str]:
 
 
 def chosen_models(names: list[str], given: str | None) -> dict[str, ModelChoice]:
-    """Each data set's choice of motion models; Refused (one line) for an unknown model id or a
-    bad ``dataset.toml``."""
-    try:
-        return {name: model_choice(data_root() / name, given) for name in names}
-    except (ValueError, CaptureError) as error:
-        raise Refused(f"run_all: {error}") from None
+    """Each data set's choice of motion models; Refused (one line) for an unknown model id of
+    ``--models`` or ``$MOTION_MODELS``. A data set whose ``dataset.toml`` cannot be read runs
+    every model: its ``capture`` fails naming the file and the problem, the others go on."""
+    choices = {}
+    for name in names:
+        try:
+            choices[name] = model_choice(data_root() / name, given)
+        except CaptureError:
+            choices[name] = ModelChoice(MODEL_IDS, source="its dataset.toml cannot be read")
+        except ValueError as error:
+            raise Refused(f"run_all: {error}") from None
+    return choices
 
 
 def check_selection(selection: list[str] | None) -> None:

@@ -105,3 +105,19 @@ def test_the_models_of_a_run_are_those_its_selection_touches(monkeypatch):
     assert models_in_run(run_of(["results", "results_report"])) is None  # stored values, all
     monkeypatch.setenv(ENVIRONMENT, "rocket")
     assert models_in_run(run_of(None)) == {"rocket"}  # the job as $MOTION_MODELS restricts it
+
+
+def test_run_all_refuses_a_bad_choice_but_not_a_data_set_with_a_bad_toml(tmp_path, monkeypatch):
+    from pipelines.run_all import Refused, chosen_models, parse_arguments
+
+    monkeypatch.delenv(ENVIRONMENT, raising=False)
+    monkeypatch.setenv("MOTION_DATA_DIR", str(tmp_path))
+    write_toml(tmp_path / "good", 'models = ["hmm"]\n')
+    write_toml(tmp_path / "bad", 'models = ["hmm"]\n[defaults]\nno_such_setting = 1\n')
+    choices = chosen_models(["good", "bad"], None)
+    assert choices["good"].models == ("hmm",)
+    assert choices["bad"].models == MODEL_IDS  # its capture names the problem; the rest runs
+    with pytest.raises(Refused, match="run_all: --models: unknown model"):
+        chosen_models(["good"], "hmm,rockets")
+    with pytest.raises(SystemExit):  # --models with --select: name the assets instead
+        parse_arguments(["--models", "dmp", "--select", "ap_dmp"])

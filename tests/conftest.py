@@ -112,26 +112,3 @@ def pytest_collection_modifyitems(config, items):
         spawns = function is not None and "subprocess." in inspect.getsource(function)
         if "servers" in path.parts or path.name in launching or spawns:
             item.add_marker(pytest.mark.launcher)
-    # the longest files first: `make test` hands whole files to its two workers in this order,
-    # so that the suite does not end on one worker running a long file while the other waits
-    items.sort(key=_file_rank)
-
-
-def _file_rank(item) -> int:
-    """Where ``item``'s file comes in :data:`SLOWEST_FILES` (the others after them)."""
-    name = Path(str(item.fspath)).name
-    return SLOWEST_FILES.index(name) if name in SLOWEST_FILES else len(SLOWEST_FILES)
-
-
-# the files that take longest in CI (its log's slowest-25 list), longest first
-SLOWEST_FILES = [
-    "test_interrupted_runs.py",
-    "test_browser.py",
-    "test_mlflow_server.py",
-    "test_dask.py",
-    "test_distance_blocks.py",
-    "test_end_to_end.py",
-    "test_model_serving.py",
-    "test_pipeline_blocks.py",
-    "test_partial_failures.py",
-]

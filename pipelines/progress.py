@@ -11,6 +11,7 @@ have passed since its last one::
 
 from __future__ import annotations
 
+import datetime
 import shutil
 import sys
 import time
@@ -46,9 +47,13 @@ class Status:
         return f"progress {name}: {self.done}/{self.planned} assets{running}"
 
 
-def status_of(instance: dg.DagsterInstance, pid: int) -> Status | None:
-    """The status of the run whose ``motion.run_pid`` tag is ``pid``; None before it exists."""
-    runs = instance.get_runs(dg.RunsFilter(tags={RUN_PID_TAG: str(pid)}), limit=1)
+def status_of(
+    instance: dg.DagsterInstance, pid: int, since: datetime.datetime | None = None
+) -> Status | None:
+    """The status of the run whose ``motion.run_pid`` tag is ``pid`` (created after ``since``:
+    an old run of a process with the same id does not count); None before it exists."""
+    found = dg.RunsFilter(tags={RUN_PID_TAG: str(pid)}, created_after=since)
+    runs = instance.get_runs(found, limit=1)
     if not runs:
         return None
     planned = done = 0
@@ -76,13 +81,14 @@ class ProgressLines:
         self.live = self.stream.isatty()
         self.drawn = 0  # live lines on the screen, to redraw or clear
         self.last: dict[str, tuple[float, Status]] = {}
+        self.since = datetime.datetime.now(datetime.UTC)  # the runs of this run_all only
 
     def show(self, running: dict[str, int]) -> None:
         """Show each data set of ``running`` {name: its process id}."""
         statuses = {}
         for name, pid in running.items():
             try:
-                status = status_of(self.instance, pid)
+                status = status_of(self.instance, pid, self.since)
             except Exception:  # noqa: BLE001 - progress is a courtesy; the run goes on
                 status = None
             statuses[name] = status or Status(0, 0, ())

@@ -25,6 +25,8 @@ def test_a_runs_status_counts_its_planned_and_materialized_assets(tmp_path):
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     assert status_of(instance, PID) is None  # no run yet
+    plain, terminal = io.StringIO(), Terminal()
+    plain_lines, live_lines = ProgressLines(instance, plain), ProgressLines(instance, terminal)
     result = dg.materialize(
         [capture, segments],
         partition_key="blocks",
@@ -37,20 +39,21 @@ def test_a_runs_status_counts_its_planned_and_materialized_assets(tmp_path):
     assert (status.done, status.planned, status.running) == (2, 2, ())
     assert status.line("blocks") == "progress blocks: 2/2 assets"
 
-    plain = io.StringIO()
-    ProgressLines(instance, plain).show({"blocks": PID})
+    plain_lines.show({"blocks": PID})
     assert plain.getvalue() == "progress blocks: 2/2 assets\n"
-    ProgressLines(instance, plain).show({"blocks": PID, "later": 1})
+    plain_lines.show({"blocks": PID, "later": 1})
     assert plain.getvalue().splitlines()[-1] == "progress later: starting"
+    # a run_all started after that run does not take it for its child's (a reused process id)
+    later = io.StringIO()
+    ProgressLines(instance, later).show({"blocks": PID})
+    assert later.getvalue() == "progress blocks: starting\n"
 
-    terminal = Terminal()
-    lines = ProgressLines(instance, terminal)
-    lines.show({"blocks": PID})
-    lines.show({"blocks": PID})  # redrawn over the first
+    live_lines.show({"blocks": PID})
+    live_lines.show({"blocks": PID})  # redrawn over the first
     assert terminal.getvalue().count("progress blocks: 2/2 assets\n") == 2
     assert "\x1b[1F\x1b[J" in terminal.getvalue()  # one line up, cleared
-    lines.clear()
-    assert terminal.getvalue().endswith("\x1b[1F\x1b[J") and lines.drawn == 0
+    live_lines.clear()
+    assert terminal.getvalue().endswith("\x1b[1F\x1b[J") and live_lines.drawn == 0
 
 
 def test_the_step_running_is_named():

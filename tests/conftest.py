@@ -16,6 +16,8 @@ os.environ["MOTION_DOCS_DIR"] = tempfile.mkdtemp(prefix="motion-docs-")
 # the Makefile points at the developer's own .dagster: tests use a throw-away one.
 os.environ["DAGSTER_HOME"] = tempfile.mkdtemp(prefix="motion-dagster-home-")
 os.environ["MOTION_LIBRARY_DIR"] = tempfile.mkdtemp(prefix="motion-libraries-")
+# the suite's own choices of models, whatever the developer's shell chooses
+os.environ.pop("MOTION_MODELS", None)
 
 PROJECT_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = PROJECT_DIR / "data"

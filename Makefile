@@ -15,8 +15,11 @@ NATOPS ?= $(CURDIR)/../shared/data/natops
 $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.lock
+	@# the lock is a whole `pip freeze`: installed as it is, without resolving again (25 s of
+	@# CI); `pip check` fails the install if a requirement (the project's too) is missing from it
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -r requirements.lock
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -e .
+	$(BIN)/pip check
 	@# MiniRocket's numba kernels compiled once here, not in every process that fits rocket
 	$(BIN)/python -c 'from motion.rocket import compile_kernels; compile_kernels()'
 	touch $(STAMP)

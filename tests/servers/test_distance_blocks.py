@@ -133,9 +133,10 @@ def test_a_scheduler_that_does_not_answer_fails_the_step_in_one_line(tmp_path, m
 def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
     cluster, tmp_path, monkeypatch
 ):
-    # 24 segments: tasks of 40 pairs, so that the scale search and AP's columns are many tasks,
-    # and nearest-neighbour tasks of 100 query-segment pairs (the scale search's start)
-    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    # 24 segments: tasks of 400 pairs, so that the scale search and AP's columns are several
+    # tasks (40 pairs made thousands, a minute of Dask's overhead for the same check), and
+    # nearest-neighbour tasks of 100 query-segment pairs (the scale search's start)
+    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 400)
     monkeypatch.setattr(motion.candidate_pairs, "NEIGHBOUR_PAIRS_PER_TASK", 100)
     address = cluster.scheduler_address
     selection = [*HMM, "ap_hmm"]
@@ -148,7 +149,7 @@ def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
     here, _ = branch(tmp_path / "here", on_cluster=False)
     with Client(address) as client, get_task_stream(client) as stream:
         # the scheduler's record of every task in the block (a worker's own log keeps only
-        # its last transitions, too few for the thousands of tasks of 40 pairs)
+        # its last transitions, too few for the tasks of a whole branch)
         there, messages = branch(tmp_path / "there", on_cluster=True)
     ran = {task: tasks_ran(stream, task) for task in TASKS_OF_PAIRS}
     assert ran["_pairs_task"] > 0  # the scale search's pairs (the 20,000 random pairs too)
@@ -201,7 +202,7 @@ def test_the_rocket_distances_on_the_cluster_are_those_computed_here_bit_for_bit
     cluster, tmp_path, monkeypatch
 ):
     # blocks: 24 x 24 distances in tasks of at most 40 pairs: one row of 24 per task
-    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 400)
     address = cluster.scheduler_address
     selection = ["capture", "segments", "rocket_models", "rocket_similarity"]
     here, _ = rocket_branch(tmp_path / "here", selection, {})
@@ -222,7 +223,7 @@ def test_rocket_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
 ):
     """ap_rocket on candidate pairs (the path at 100,000 segments): its columns as tasks on the
     cluster, the labels, exemplars and preference those of the run in the step's process."""
-    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 400)
     address = cluster.scheduler_address
     selection = ["capture", "segments", "rocket_models", "rocket_similarity", "ap_rocket"]
     pairs = {"pairs": "candidates"}

@@ -202,7 +202,7 @@ def test_the_rocket_distances_on_the_cluster_are_those_computed_here_bit_for_bit
     cluster, tmp_path, monkeypatch
 ):
     # blocks: 24 x 24 distances in tasks of at most 40 pairs: one row of 24 per task
-    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 400)
+    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
     address = cluster.scheduler_address
     selection = ["capture", "segments", "rocket_models", "rocket_similarity"]
     here, _ = rocket_branch(tmp_path / "here", selection, {})
@@ -223,7 +223,7 @@ def test_rocket_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
 ):
     """ap_rocket on candidate pairs (the path at 100,000 segments): its columns as tasks on the
     cluster, the labels, exemplars and preference those of the run in the step's process."""
-    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 400)
+    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
     address = cluster.scheduler_address
     selection = ["capture", "segments", "rocket_models", "rocket_similarity", "ap_rocket"]
     pairs = {"pairs": "candidates"}

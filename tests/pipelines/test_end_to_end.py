@@ -55,7 +55,7 @@ def test_make_run_prints_the_tables_and_sums_up_the_failures(isolated_env, tmp_p
     # its progress while it ran, in the plain form of a pipe: assets done of those planned
     progress = re.findall(r"^progress blocks: (\d+)/(\d+) assets", done.stdout, re.MULTILINE)
     assert progress, done.stdout[:3000]
-    assert all(0 <= int(k) < int(n) for k, n in progress)
+    assert all(0 <= int(k) <= int(n) > 0 for k, n in progress)  # n of n: done, not yet exited
     table_lines = [line for line in done.stdout.splitlines() if line.startswith("| ")]
     rows = {line.split("|")[1].strip(): line for line in table_lines}
     for algorithm in CLUSTERING_ALGORITHMS:

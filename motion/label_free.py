@@ -25,7 +25,8 @@ nearest K (ties: the wider run).
 - ``consensus``: evidence accumulation (Fred & Jain 2005) over every model's candidates of one
   data set: the co-association of two segments is the share of those partitions that put them
   together; average linkage on 1 - co-association, cut at the K with the longest lifetime (the
-  widest span of merge heights) among 2 .. n/2 (:func:`consensus_k`).
+  widest span of merge heights) among 2 .. n/2 (:func:`consensus_k`). The model_consensus
+  asset's partition is the same over every grid point of the sweeps (:func:`model_consensus`).
 - ``silhouette+plateau``: each candidate ranked by silhouette and by run width (1 = best); the
   smallest sum of the two ranks wins, ties to the higher silhouette.
 
@@ -37,7 +38,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -225,23 +226,111 @@ def strength_choice(
     return max(found, key=lambda c: (strength[c.k], -c.k)), strength
 
 
-def consensus_k(partitions: Sequence[np.ndarray]) -> tuple[int, np.ndarray]:
-    """Evidence accumulation (Fred & Jain 2005) over ``partitions`` (each (n,) labels of the
-    same segments): the K in 2 .. n/2 with the longest lifetime in the average-linkage tree of
-    1 - co-association, and that cut's labels (n,)."""
+@dataclass(frozen=True)
+class Consensus:
+    """Evidence accumulation (Fred & Jain 2005) over ``n_partitions`` partitions of the same n
+    segments. ``together`` (n, n): the share of the partitions that put two segments in one
+    group (1 on the diagonal); ``tree``: scipy's average-linkage matrix (n - 1, 4) of
+    1 - together; ``n_clusters`` and ``labels`` (n,): the cut of the longest lifetime (the
+    widest span of merge heights) among 2 .. n/2 clusters; ``lifetimes``:
+    DataFrame(n_clusters, lifetime) for those K, longest first (the consensus's levels)."""
+
+    together: np.ndarray
+    tree: np.ndarray
+    n_clusters: int
+    labels: np.ndarray
+    lifetimes: pd.DataFrame
+    n_partitions: int
+
+    @classmethod
+    def one_group(cls, n: int) -> Consensus:
+        """All n segments in one group: the answer when there is no partition to combine."""
+        return cls(
+            np.ones((n, n)),
+            np.empty((0, 4)),
+            1,
+            np.zeros(n, dtype=int),
+            pd.DataFrame({"n_clusters": [1], "lifetime": [0.0]}),
+            0,
+        )
+
+    def cut(self, k: int) -> np.ndarray:
+        """The tree's labels (n,), 0..k-1, cut at ``k`` clusters (one group without a tree)."""
+        if not len(self.tree):
+            return np.zeros(len(self.labels), dtype=int)
+        return fcluster(self.tree, k, criterion="maxclust") - 1
+
+    @property
+    def exemplars(self) -> np.ndarray:
+        """One exemplar per cluster: the member the partitions group most often with the
+        cluster's other members (:func:`exemplars_of` on ``together``)."""
+        return exemplars_of(self.together, self.labels)
+
+
+def consensus(partitions: Sequence[np.ndarray]) -> Consensus:
+    """The :class:`Consensus` of ``partitions`` (each (n,) labels of the same segments)."""
     labels = np.stack([np.asarray(p) for p in partitions])
     n = labels.shape[1]
     together = np.zeros((n, n))
     for row in labels:
         together += row[:, None] == row[None, :]
-    distance = 1.0 - together / len(labels)
+    together /= len(labels)
+    distance = 1.0 - together
     np.fill_diagonal(distance, 0.0)
     tree = linkage(squareform(distance, checks=False), method="average")
     heights = tree[:, 2]  # n - 1 merges, increasing; K clusters live in [h[n-K-1], h[n-K])
     top = max(2, int(n * SILHOUETTE_MAX_CLUSTERS))
     lifetimes = {k: heights[n - k] - heights[n - k - 1] for k in range(2, min(top, n - 1) + 1)}
+    if not lifetimes:  # two or three segments: the only cut is every segment apart or one group
+        lifetimes = {min(2, n): 0.0}
     best = max(lifetimes, key=lambda k: (lifetimes[k], -k))
-    return best, fcluster(tree, best, criterion="maxclust") - 1
+    table = pd.DataFrame({"n_clusters": list(lifetimes), "lifetime": list(lifetimes.values())})
+    table = table.sort_values(["lifetime", "n_clusters"], ascending=[False, True])
+    found = Consensus(
+        together, tree, best, np.zeros(n, dtype=int), table.reset_index(drop=True), len(labels)
+    )
+    return replace(found, labels=found.cut(best))
+
+
+def consensus_k(partitions: Sequence[np.ndarray]) -> tuple[int, np.ndarray]:
+    """The K and labels (n,) of :func:`consensus` over ``partitions``."""
+    found = consensus(partitions)
+    return found.n_clusters, found.labels
+
+
+def sweep_partitions(sweep: PreferenceSweep, by_width: bool = True) -> list[np.ndarray]:
+    """The partitions (each (n,) labels) of ``sweep`` with 2 .. n/2 clusters that a consensus
+    combines: with ``by_width``, AP's partition at every grid point (a level counts as often as
+    its run is wide: a wide level is a stable one); without, one per level
+    (:func:`candidates`)."""
+    if not by_width:
+        return [c.labels for c in candidates(sweep)]
+    if sweep.labels is None:
+        raise ValueError("this sweep was stored without its labels: run the sweep again")
+    n = sweep.labels.shape[1]
+    counts = sweep.table["n_clusters"].to_numpy()
+    return [
+        np.asarray(labels)
+        for labels, k in zip(sweep.labels, counts, strict=True)
+        if 2 <= k <= n * SILHOUETTE_MAX_CLUSTERS
+    ]
+
+
+def model_consensus(sweeps: dict[str, PreferenceSweep], by_width: bool = True) -> Consensus | None:
+    """The :func:`consensus` of every model's sweep partitions (:func:`sweep_partitions`), the
+    models' sweeps of the same segments in the same order; None when no sweep found a
+    partition of 2 .. n/2 clusters (too few segments, or all alike).
+
+    ``by_width`` (the default) counts each sweep's partition at every grid point, so a level
+    weighs by its width: on four well-separated blobs (tests/motion/test_label_free.py) one
+    partition per level gives 11 groups, since the sweep's many fine levels outnumber its few
+    coarse ones; every grid point gives the four. ``by_width=False`` is the form issue 48's
+    first benchmark measured (benchmarks/results/label_free.md)."""
+    widths = {m: s.labels.shape[1] for m, s in sweeps.items() if s.labels is not None}
+    if len(set(widths.values())) > 1:
+        raise ValueError(f"the sweeps hold partitions of different segments: {widths}")
+    partitions = [p for sweep in sweeps.values() for p in sweep_partitions(sweep, by_width)]
+    return consensus(partitions) if partitions else None
 
 
 def choose(

@@ -1,6 +1,8 @@
 """The label-free criteria (motion/label_free.py) on data whose answer is known, and the levels
 of a sweep against its stable ranges."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
@@ -9,10 +11,12 @@ from motion.label_free import (
     CRITERIA,
     candidates,
     choose,
+    consensus,
     consensus_k,
     exemplars_of,
     gap_k,
     levels,
+    model_consensus,
     prediction_strength,
 )
 from motion.sweep import similarity_distances, sweep_preferences
@@ -75,6 +79,63 @@ def test_consensus_of_agreeing_partitions_is_that_partition():
     noisy[0] = 1
     k, labels = consensus_k([truth, truth, noisy, np.repeat(np.arange(6), 5)])
     assert k == 3 and adjusted_rand_score(truth, labels) == 1.0
+
+
+def test_the_consensus_is_the_share_of_partitions_grouping_two_segments():
+    rng = np.random.default_rng(1)
+    partitions = [rng.integers(0, k, 12) for k in (2, 3, 3, 4, 6)]
+    found = consensus(partitions)
+    for i in range(12):
+        for j in range(12):
+            share = np.mean([p[i] == p[j] for p in partitions])
+            assert found.together[i, j] == pytest.approx(share)
+    assert found.n_partitions == 5
+    lifetimes = found.lifetimes["lifetime"].to_numpy()
+    assert (np.diff(lifetimes) <= 0).all() and set(found.lifetimes["n_clusters"]) == set(
+        range(2, 7)
+    )
+    assert found.n_clusters == found.lifetimes["n_clusters"].iloc[0]
+    assert len(np.unique(found.labels)) == found.n_clusters
+    assert [len(np.unique(found.cut(k))) for k in (2, 5)] == [2, 5]
+
+
+def test_the_models_consensus_of_two_blob_sweeps_finds_the_blobs_with_permuted_inputs(blobs):
+    """Two models that each see the four blobs (one with noise added) agree on them; the
+    consensus of both sweeps' partitions at every grid point finds the four, and permuting the
+    segments (the sweeps' partitions) permutes its labels, exemplars and co-association."""
+    S, truth, sweep = blobs
+    rng = np.random.default_rng(2)
+    noisy = S - np.abs(rng.normal(0, 0.3, S.shape))
+    noisy = (noisy + noisy.T) / 2
+    np.fill_diagonal(noisy, 0.0)
+    sweeps = {"a": sweep, "b": sweep_preferences(noisy, 40, truth)}
+    found = model_consensus(sweeps)
+    every_point = [
+        labels
+        for s in sweeps.values()
+        for labels, k in zip(s.labels, s.table["n_clusters"], strict=True)
+        if 2 <= k <= len(S) / 2
+    ]
+    assert found.n_partitions == len(every_point) > 40
+    np.testing.assert_array_equal(found.together, consensus(every_point).together)
+    assert found.n_clusters == 4 and adjusted_rand_score(truth, found.labels) == 1.0
+    assert sorted(truth[found.exemplars]) == [0, 1, 2, 3]
+    order = rng.permutation(len(S))
+    moved = {name: replace(s, labels=s.labels[:, order]) for name, s in sweeps.items()}
+    again = model_consensus(moved)
+    np.testing.assert_allclose(again.together, found.together[np.ix_(order, order)])
+    assert adjusted_rand_score(found.labels[order], again.labels) == 1.0
+
+    # the same exemplars up to ties (members grouped with theirs equally often)
+    def weight(exemplars):
+        return sorted(found.together[e, found.labels == found.labels[e]].sum() for e in exemplars)
+
+    np.testing.assert_allclose(weight(order[again.exemplars]), weight(found.exemplars))
+
+
+def test_no_level_to_combine_is_one_group():
+    tiny = sweep_preferences(-np.array([[0.0, 1.0], [1.0, 0.0]]), 5)
+    assert model_consensus({"a": tiny}) is None
 
 
 def test_an_exemplar_is_the_member_most_similar_to_its_cluster(blobs):

@@ -21,6 +21,7 @@ from assets_defs.partitions import datasets
 from motion import algorithms
 from motion.affinity import RAMP_ITERATIONS, affinity_propagation_for_size, all_alike
 from motion.algorithms import Baseline
+from motion.label_free import levels
 from motion.leveraged_plan import plan_leveraged_ap
 from motion.leveraged_plan import run_leveraged_ap as leveraged_run
 from motion.library.build import level_preference
@@ -45,6 +46,7 @@ from reports.clustering_runs import (
 from resources.ap_messages import APMessageStore
 from resources.distance_workers import step_distance_runner
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
+from resources.stored_values import OPTIONAL_INPUT
 
 
 @dataclass
@@ -389,6 +391,8 @@ def clustering_asset(
     ins = {"similarity": dg.AssetIn(f"{model}_similarity")}
     if name != "ap":
         ins["ap_run"] = dg.AssetIn(f"ap_{model}")
+    else:  # the levels the sweep finds stable, shown beside AP's answer when it is stored
+        ins["sweep"] = dg.AssetIn(f"preference_sweep_{model}", metadata={OPTIONAL_INPUT: True})
 
     @dg.asset(
         name=f"{name}_{model}",
@@ -403,10 +407,10 @@ def clustering_asset(
         mlflow: MLflowTracking,
         ap_messages: APMessageStore,
         similarity: Similarity,
-        **ap_run,
+        **upstream,
     ) -> ClusteringRun:
         too_big = _why_skipped(f"{name}_{model}", baseline, similarity)
-        inputs = Inputs(similarity, ap_run.get("ap_run"), ap_messages if name == "ap" else None)
+        inputs = Inputs(similarity, upstream.get("ap_run"), ap_messages if name == "ap" else None)
         tags = {
             "model": model,
             "algorithm": algorithm,
@@ -431,6 +435,7 @@ def clustering_asset(
             start = time.perf_counter()
             outcome = run(context, config, inputs)
             seconds = time.perf_counter() - start
+            shown = sweep_levels(upstream.get("sweep"), similarity, outcome.labels, model)
             return report_clustering(
                 context,
                 mlflow,
@@ -451,9 +456,44 @@ def clustering_asset(
                 note=_note(context, config, inputs, outcome),
                 with_map=name == "ap",
                 every_plot=name == "ap",  # the baselines: one plot each
+                extra_metadata=shown.metadata,
+                extra_artifacts=shown.artifacts,
             )
 
     return clustering
+
+
+@dataclass
+class SweepLevels:
+    """What AP's asset shows of its sweep's levels: Dagster ``metadata`` and MLflow
+    ``artifacts`` (both empty without a sweep of this similarity)."""
+
+    metadata: dict = field(default_factory=dict)
+    artifacts: dict = field(default_factory=dict)
+
+
+LEVELS_SHOWN = 10  # the widest levels in ap_<model>'s metadata (levels.csv holds them all)
+
+
+def sweep_levels(sweep, similarity: Similarity, labels: np.ndarray, model: str) -> SweepLevels:
+    """The stable levels of ``sweep`` (preference_sweep_<model>'s value, or None when it is not
+    stored), each marked whether it is AP's answer (``labels``, (n,)): when the sweep is of
+    this very similarity; a sweep of a research sample or of an older similarity says so."""
+    if sweep is None:
+        return SweepLevels()
+    where = f"preference_sweep_{model}"
+    if not similarity.dense or not sweep.is_of(similarity.matrix):
+        why = "a research sample" if sweep.segment_indices is not None else "another similarity"
+        return SweepLevels({"levels": f"{where} holds the levels of {why}: see that asset"})
+    found = levels(sweep)
+    k = len(np.unique(labels[labels >= 0]))
+    found.insert(1, "this_answer", found["n_clusters"] == k)
+    text = (
+        f"The levels {where} finds stable, widest first (K's widest run of grid points; maps "
+        f"of the widest on that asset; `level` in this asset's config runs AP at one):\n\n"
+        + found.head(LEVELS_SHOWN).to_markdown(index=False, floatfmt=".4g")
+    )
+    return SweepLevels({"levels": dg.MetadataValue.md(text)}, {"levels.csv": found})
 
 
 def _why_skipped(step: str, baseline: Baseline | None, similarity: Similarity) -> str | None:

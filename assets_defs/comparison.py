@@ -1,19 +1,24 @@
-"""model_agreement: the motion models' AP clusterings side by side, as the paper compares its
-two: for every pair of models, how far they agree (ARI), which segments they group
-differently, and whether they choose the same exemplars."""
+"""The motion models side by side. model_agreement: their AP clusterings, as the paper compares
+its two: for every pair of models, how far they agree (ARI), which segments they group
+differently, and whether they choose the same exemplars. model_consensus: one label-free
+partition from every model's stable levels (evidence accumulation)."""
 
 import itertools
+import time
 
 import dagster as dg
 import numpy as np
 import pandas as pd
 
 from assets_defs.partitions import datasets
-from motion.evaluation import compare_partitions
+from motion.evaluation import compare_partitions, scores
+from motion.label_free import Consensus
+from motion.label_free import model_consensus as model_consensus_of
 from motion.models import MODEL_IDS
-from motion.segmentation import Segmentation
+from motion.segmentation import Segmentation, true_labels
+from motion.sweep import PreferenceSweep
 from reports import plots
-from reports.clustering_runs import ClusteringRun
+from reports.clustering_runs import ClusteringRun, segment_map_figure, segment_table
 from reports.metadata import plot_entries, run_link, table_entry
 from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import MODEL_INPUT
@@ -89,3 +94,118 @@ def model_agreement(
     )
     plots.close(fig)
     return table
+
+
+@dg.asset(
+    partitions_def=datasets,
+    group_name="comparison",
+    ins={
+        f"sweep_{model}": dg.AssetIn(f"preference_sweep_{model}", metadata={MODEL_INPUT: model})
+        for model in MODEL_IDS
+    },
+)
+def model_consensus(
+    context: dg.AssetExecutionContext,
+    mlflow: MLflowTracking,
+    segments: Segmentation,
+    **sweeps: PreferenceSweep,
+) -> ClusteringRun:
+    """A label-free partition that no single model gives: evidence accumulation (Fred & Jain
+    2005) over the stable levels of every model's preference sweep (each model's one partition
+    per number of clusters it found stable). Two segments are close when most of those
+    partitions put them together; the average-linkage tree of that is cut where it lives
+    longest (:func:`motion.label_free.model_consensus`). Its exemplar per group: the member the
+    partitions group most often with the others. The models this run materializes only; on the
+    sweeps' research sample above that size (the other segments' labels are -1)."""
+    start = time.perf_counter()
+    by_model = {  # in registry order; None: the run leaves the model out
+        model: sweeps[f"sweep_{model}"]
+        for model in MODEL_IDS
+        if sweeps[f"sweep_{model}"] is not None
+    }
+    indices = next(iter(by_model.values())).segment_indices
+    if any(not np.array_equal(s.segment_indices, indices) for s in by_model.values()):
+        raise dg.Failure(
+            "model_consensus: the models' sweeps ran on different segments (research samples "
+            "of different sizes or seeds): sweep every model with the same research_sample"
+        )
+    try:
+        found = model_consensus_of(by_model)
+    except ValueError as error:
+        raise dg.Failure(f"model_consensus of {context.partition_key}: {error}") from None
+    every = list(segments.segments)
+    swept = every if indices is None else [every[int(i)] for i in indices]
+    if found is None:
+        context.log.warning(
+            f"no model's sweep found a stable level of 2 .. {len(swept) // 2} groups among "
+            f"{len(swept)} segments: the consensus is one group"
+        )
+        found = Consensus.one_group(len(swept))
+    labels = np.full(len(every), -1, dtype=int)
+    chosen = np.arange(len(every)) if indices is None else np.asarray(indices, dtype=int)
+    labels[chosen] = found.labels
+    exemplars = chosen[found.exemplars]
+    truth = true_labels(swept)
+    measured = {} if truth is None else scores(found.labels, truth)
+    at_true_k = None
+    if truth is not None and len(np.unique(truth)) >= 2:
+        at_true_k = scores(found.cut(len(np.unique(truth))), truth)["ari"]
+    seconds = time.perf_counter() - start
+    models = ", ".join(by_model)
+    title = f"consensus of {models} · {context.partition_key}"
+    # the map of the consensus's own distances: 1 - the share of partitions grouping two
+    _, image = segment_map_figure(swept, found.labels, found.exemplars, found.together - 1, title)
+    lifetimes = found.lifetimes
+    params = {
+        "models": models,
+        "n_partitions": found.n_partitions,
+        "linkage": "average",
+        "cut": "longest lifetime, 2 .. n/2 clusters",
+        **({} if indices is None else {"research_sample": len(indices)}),
+    }
+    metrics = {
+        "n_clusters": found.n_clusters,
+        "lifetime": float(lifetimes["lifetime"].iloc[0]),
+        "seconds": seconds,
+        **measured,
+        **({} if at_true_k is None else {"ari_at_true_k": at_true_k}),
+    }
+    table = segment_table(segments, labels, exemplars)
+    run_id = mlflow.log_run(
+        context,
+        run_name=f"consensus · {models}",
+        tags={"model": "consensus", "algorithm": "consensus", "models": models},
+        params=params,
+        metrics=metrics,
+        artifacts={"labels.csv": table, "lifetimes.csv": lifetimes, "map.png": image},
+    )
+    ari = f", ARI {measured['ari']:.3f}" if measured else ""
+    context.log.info(
+        f"consensus of {found.n_partitions} partitions ({models}): {found.n_clusters} groups{ari}"
+    )
+    context.add_output_metadata(
+        {
+            "n_clusters": found.n_clusters,
+            "models": models,
+            "n_partitions": found.n_partitions,
+            **({} if not measured else {"ari": round(measured["ari"], 4)}),
+            **({} if at_true_k is None else {"ari_at_true_k": round(at_true_k, 4)}),
+            "levels": table_entry(lifetimes.head(10), digits=4),
+            **plot_entries(mlflow, run_id, "map", "map.png", image, "map of the consensus"),
+            **run_link(mlflow, run_id),
+        }
+    )
+    return ClusteringRun(
+        model="consensus",
+        algorithm="consensus",
+        params=params,
+        labels=labels,
+        exemplars=exemplars,
+        n_iter=None,
+        converged=None,
+        seconds=seconds,
+        scores=measured,
+        mlflow_run_id=run_id,
+        details={"lifetimes": lifetimes, "ari_at_true_k": at_true_k, "models": list(by_model)},
+        map_image=image,
+    )

@@ -46,6 +46,7 @@ _PER_MODEL = {
             for kind, name in _PER_MODEL.items()
         },
         "headline_ap": dg.AssetIn(f"ap_{HEADLINE_MODEL}", metadata={MODEL_INPUT: HEADLINE_MODEL}),
+        "consensus": dg.AssetIn("model_consensus"),
     },
 )
 def results(
@@ -53,12 +54,13 @@ def results(
     mlflow: MLflowTracking,
     capture: Dataset,
     headline_ap: ClusteringRun | None,
+    consensus: ClusteringRun,
     **inputs,
 ) -> ResultsSection:
     """This data set's section of docs/results.md: its tables and plots (written by the
     ``results_report`` asset), also logged to the data set's MLflow parent run; every motion
-    model's experiments, preference sweep and subset check, and the map of the segments of the
-    headline model's AP clustering."""
+    model's experiments, preference sweep and subset check, the map of the segments of the
+    headline model's AP clustering, and the models' consensus (its groups, levels and map)."""
     name = context.partition_key
     # the models this run materializes (None: the run leaves the model out)
     ran = [model for model in MODEL_IDS if inputs[f"experiments__{model}"] is not None]
@@ -101,6 +103,9 @@ def results(
     if getattr(headline_ap, "map_image", None) is not None:  # not in the run, or no map
         captions[f"map of the segments, AP on {HEADLINE_MODEL}, {name}"] = f"{name}_map.png"
         images[f"{name}_map.png"] = headline_ap.map_image
+    if getattr(consensus, "map_image", None) is not None:
+        captions[f"map of the models' consensus, {name}"] = f"{name}_consensus_map.png"
+        images[f"{name}_consensus_map.png"] = consensus.map_image
     text = section(
         name,
         rows,
@@ -111,6 +116,7 @@ def results(
         description=capture.description,
         notes=notes,
         models=ran,
+        consensus=consensus if isinstance(consensus, ClusteringRun) else None,
     )
     mlflow.log_to_parent(
         context,

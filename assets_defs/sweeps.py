@@ -1,7 +1,7 @@
 """preference_sweep_<model>: how AP's answer depends on the preference (the paper's sweep)."""
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import dagster as dg
 import numpy as np
@@ -67,6 +67,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             result = sweep_preferences(
                 S, config.n_points, similarity.true_labels, context.log.info, **options
             )
+            result = replace(result, segment_indices=sample.indices)
             seconds = time.perf_counter() - start
             context.log.info(f"swept {len(result.grid)} preferences in {seconds:.1f} s")
             fig = plots.sweep_curve(

@@ -4,7 +4,7 @@ without labels, its tree cut at the true K, and whether it beats the headline mo
 
 The consensus is evidence accumulation (Fred & Jain 2005) over every configured model's
 preference sweep (:func:`motion.label_free.model_consensus`), cut where its average-linkage
-tree lives longest. Two forms are measured: ``by width`` (the asset's: AP's partition at every
+tree lives longest. Two forms are measured: ``by width`` (AP's partition at every
 grid point of every sweep, so a level counts as often as it is wide) and ``by level`` (one
 partition per stable level: the form of benchmarks/label_free.py, whose consensus numbers were
 measured in the session before this benchmark was written).
@@ -105,7 +105,7 @@ def rule(consensus: pd.DataFrame, models: pd.DataFrame) -> tuple[pd.DataFrame, l
     table["dmp score"] = headline.loc["dmp", sets].astype(float)
     table[f"{HEADLINE_MODEL} score"] = headline.loc[HEADLINE_MODEL, sets].astype(float)
     table[f"{HEADLINE_MODEL} at median"] = median.reindex(sets)
-    lines = []
+    lines, means = [], {}
     for form in FORMS:
         mine = consensus[consensus["form"] == form].set_index("dataset").reindex(sets)
         score = (mine["ARI"] + mine["ARI at true K"]) / 2
@@ -115,6 +115,7 @@ def rule(consensus: pd.DataFrame, models: pd.DataFrame) -> tuple[pd.DataFrame, l
         below_median = float((mine["ARI"] - table[f"{HEADLINE_MODEL} at median"]).min())
         qualifies = worst >= -HEADLINE_MARGIN - 1e-12
         wins = qualifies and score.mean() > headline.loc[HEADLINE_MODEL, "mean"]
+        means[form] = (qualifies, float(score.mean()))
         lines.append(
             f"- consensus {form}: mean score {score.mean():.3f} against {HEADLINE_MODEL}'s "
             f"{headline.loc[HEADLINE_MODEL, 'mean']:.3f}; worst against dmp {worst:+.3f} "
@@ -123,6 +124,11 @@ def rule(consensus: pd.DataFrame, models: pd.DataFrame) -> tuple[pd.DataFrame, l
             f". Worst against {HEADLINE_MODEL} at the median (issue 48's target, -0.05): "
             f"{below_median:+.3f}."
         )
+    chosen = max(means, key=lambda form: means[form])  # qualifying first, then the mean
+    lines.append(
+        f"- The form the asset uses, by the rule: **{chosen}** "
+        f"(motion.settings.CONSENSUS_BY_WIDTH = {FORMS[chosen]})."
+    )
     return table.reset_index(names="dataset"), lines
 
 

@@ -49,6 +49,7 @@ from sklearn.manifold import ClassicalMDS
 
 from motion.affinity import AffinityPropagationWarning, affinity_propagation
 from motion.ap_for_k import preference_for_k
+from motion.settings import CONSENSUS_BY_WIDTH
 from motion.sweep import SILHOUETTE_MAX_CLUSTERS, PreferenceSweep, similarity_distances
 
 CRITERIA = (
@@ -316,16 +317,20 @@ def sweep_partitions(sweep: PreferenceSweep, by_width: bool = True) -> list[np.n
     ]
 
 
-def model_consensus(sweeps: dict[str, PreferenceSweep], by_width: bool = True) -> Consensus | None:
+def model_consensus(
+    sweeps: dict[str, PreferenceSweep], by_width: bool = CONSENSUS_BY_WIDTH
+) -> Consensus | None:
     """The :func:`consensus` of every model's sweep partitions (:func:`sweep_partitions`), the
     models' sweeps of the same segments in the same order; None when no sweep found a
     partition of 2 .. n/2 clusters (too few segments, or all alike).
 
-    ``by_width`` (the default) counts each sweep's partition at every grid point, so a level
-    weighs by its width: on four well-separated blobs (tests/motion/test_label_free.py) one
-    partition per level gives 11 groups, since the sweep's many fine levels outnumber its few
-    coarse ones; every grid point gives the four. ``by_width=False`` is the form issue 48's
-    first benchmark measured (benchmarks/results/label_free.md)."""
+    ``by_width`` counts each sweep's partition at every grid point, so a level weighs by its
+    width; without it (the library default, :data:`motion.settings.CONSENSUS_BY_WIDTH`, chosen
+    by a stated rule in benchmarks/results/consensus.md) one partition per level counts. Each
+    form fails where the other holds: one sweep of four well-separated blobs gives 11 groups
+    by level (the sweep's many fine levels outnumber its few coarse ones) and 4 by grid point;
+    LASA multi and PenDigits give 2 groups by grid point (their coarse levels are wide) and
+    10 and 25 by level."""
     widths = {m: s.labels.shape[1] for m, s in sweeps.items() if s.labels is not None}
     if len(set(widths.values())) > 1:
         raise ValueError(f"the sweeps hold partitions of different segments: {widths}")

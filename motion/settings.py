@@ -162,6 +162,13 @@ MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
 # the rule's answer, by a margin no wider than the measurement's noise.
 HEADLINE_MODEL = "dtw"
 HEADLINE_MARGIN = 0.05
+# The models' consensus (model_consensus; motion.label_free.model_consensus): one partition per
+# stable level of each sweep (False) or every grid point's (True), chosen by the rule stated in
+# benchmarks/consensus.py before its seven-set run (benchmarks/results/consensus.md): by level
+# qualifies (worst against dmp -0.034) with mean 0.624 (dtw's 0.573); by grid point falls 0.247
+# below dmp on LASA multi (2 groups for 9). By grid point finds four clean blobs that by level
+# splits into 5 by a lifetime margin of 1e-5 (tests/motion/test_label_free.py).
+CONSENSUS_BY_WIDTH = False
 
 
 def model_default(name: str, fallback: Any, model: str | None) -> Any:

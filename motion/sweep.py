@@ -152,6 +152,17 @@ class PreferenceSweep:
     # AP's labels at each grid point (m, n) int32, in the table's order (None in sweeps stored
     # before they were kept): the partitions the label-free criteria choose among
     labels: np.ndarray | None = None
+    # the swept segments' indices (m,) among the data set's (a research sample); None: every
+    # segment, in the data set's order
+    segment_indices: np.ndarray | None = None
+    # a digest of the S swept (None in sweeps stored before it was kept): see :meth:`is_of`
+    digest: str | None = None
+
+    def is_of(self, S: np.ndarray) -> bool:
+        """Whether this sweep is of S (n, n) itself: the same matrix, every segment."""
+        return (
+            self.digest is not None and self.segment_indices is None and self.digest == _digest(S)
+        )
 
     @property
     def named(self) -> dict[str, NamedPreference]:
@@ -226,7 +237,9 @@ def sweep_preferences(
         )
         choice = replace(choice, stability=stability)
     labels = np.stack([r.labels for _, r in results]).astype(np.int32)
-    return PreferenceSweep(table, ranges, named["median"], named["min"], grid, choice, labels)
+    return PreferenceSweep(
+        table, ranges, named["median"], named["min"], grid, choice, labels, digest=_digest(S)
+    )
 
 
 # The last few sweeps of this process, by the similarity's content and AP's options: ap_<model>

@@ -7,7 +7,7 @@ import dagster as dg
 from assets_defs.capture import capture
 from assets_defs.checks import CHECKS
 from assets_defs.clustering import clustering_assets
-from assets_defs.comparison import model_agreement
+from assets_defs.comparison import model_agreement, model_consensus
 from assets_defs.evaluation import evaluation_asset
 from assets_defs.experiments import experiments_asset
 from assets_defs.library import generation_asset, motion_library_asset
@@ -54,6 +54,7 @@ ASSETS = [
     segments,
     *(asset for assets in MODEL_ASSETS.values() for asset in assets),
     model_agreement,
+    model_consensus,
     results,
     results_report,
 ]

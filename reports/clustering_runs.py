@@ -87,6 +87,8 @@ def report_clustering(
     note: str = "",
     with_map: bool = False,
     every_plot: bool = True,
+    extra_metadata: dict | None = None,
+    extra_artifacts: dict | None = None,
 ) -> ClusteringRun:
     """Score, plot and log one clustering to the open MLflow run ``run_id`` (see
     :meth:`MLflowTracking.nested_run`); attach the Dagster metadata; return its value.
@@ -96,6 +98,7 @@ def report_clustering(
     segment map (motion.segment_map) to the plots, where the similarity is a dense matrix.
     Without ``every_plot`` (the baselines) one plot only: the confusion matrix, or without
     labels the segments per cluster (rendering is most of a small data set's step time).
+    ``extra_metadata`` / ``extra_artifacts``: the asset's own entries and files beside these.
     """
     dataset = context.partition_key
     truth = true_labels(segments)
@@ -132,7 +135,7 @@ def report_clustering(
         run_id,
         params=params,
         metrics=metrics,
-        artifacts={**artifacts, **images},
+        artifacts={**artifacts, **images, **(extra_artifacts or {})},
         tags={"note": note} if note else {},
     )
 
@@ -147,7 +150,7 @@ def report_clustering(
             metadata.update(plot_entries(mlflow, run_id, name, image, images[image], alt))
     if confusion is not None:
         metadata["confusion"] = dg.MetadataValue.md(confusion.round(2).to_markdown())
-    context.add_output_metadata(metadata)
+    context.add_output_metadata({**metadata, **(extra_metadata or {})})
     context.log.info(summary_line(algorithm, model, dataset, n_clusters, run_scores, converged))
     return ClusteringRun(
         model=model,

@@ -57,12 +57,14 @@ def section(
     description: str = "",
     notes: list[str] = (),
     models: Sequence[str] = (),
+    consensus=None,
 ) -> str:
     """The Markdown section of one data set, ``models`` the ids of the motion models its run
     materialized (said in the section when given). ``rows``: the experiment rows (model, features,
     algorithm, n_clusters, ari, ...); ``sweeps``/``subsets`` per model as the sweep and
     subset assets return them; ``images`` maps a caption to a file name beside the report;
-    ``notes`` what a reader must know about the data set's run (e.g. fallback HMM fits)."""
+    ``notes`` what a reader must know about the data set's run (e.g. fallback HMM fits);
+    ``consensus`` the model_consensus asset's ClusteringRun (None: not in the run)."""
     k = int(rows["n_true_classes"].iloc[0])
     lines = [f"## {dataset}", ""]
     if description:
@@ -122,6 +124,8 @@ def section(
                 "clusters.",
                 "",
             ]
+    if consensus is not None:
+        lines += [*consensus_paragraph(consensus, k), ""]
     if len(restarts):
         lines += [
             "### Restarts K-means and K-medoids need",
@@ -134,6 +138,27 @@ def section(
     for caption, name in images.items():
         lines += [f"![{caption}](results/{name})", ""]
     return "\n".join(lines)
+
+
+def consensus_paragraph(consensus, k: int) -> list[str]:
+    """The models' consensus (the model_consensus asset's ClusteringRun) for a data set of
+    ``k`` true classes: its groups, ARI and the ARI of its tree cut at K, and its levels."""
+    details = consensus.details
+    ari = consensus.scores.get("ari")
+    at_k = details.get("ari_at_true_k")
+    found = f"{consensus.n_clusters} groups" + ("" if ari is None else f", ARI {ari:.3f}")
+    cut = "" if at_k is None else f"; its tree cut at the true K ({k}): ARI {at_k:.3f}"
+    lifetimes = details["lifetimes"].head(LEVELS_SHOWN)
+    return [
+        "### The models' consensus",
+        "",
+        f"Evidence accumulation over the stable levels of every model's sweep "
+        f"({', '.join(details['models'])}; {consensus.params['n_partitions']} partitions), cut "
+        f"where its tree lives longest: {found}{cut}. Its levels, longest-lived first "
+        "(the lifetime: the span of merge heights over which the tree holds that many groups):",
+        "",
+        lifetimes.round(4).to_markdown(index=False),
+    ]
 
 
 def restarts_paragraph() -> str:

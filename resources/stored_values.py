@@ -151,6 +151,12 @@ def load_value(path: UPath):
 MODEL_INPUT = "motion/model"
 
 
+# The metadata key of an input (dg.AssetIn(metadata={OPTIONAL_INPUT: True})) that a step reads
+# when it is stored and does without when it is not (never materialized for that data set): the
+# input loads as None then.
+OPTIONAL_INPUT = "motion/optional"
+
+
 def models_in_run(run) -> frozenset[str] | None:
     """The motion models whose assets ``run`` (a DagsterRun) materializes: those of its asset
     selection, else those of ``$MOTION_MODELS`` (the job's own selection); None for every
@@ -182,6 +188,11 @@ class _Pickles(dg.UPathIOManager):
             except (dg.DagsterInvariantViolationError, AttributeError):
                 chosen = None  # outside a step: every model
             if chosen is not None and model not in chosen:
+                return None
+        if (context.definition_metadata or {}).get(OPTIONAL_INPUT):
+            try:
+                return super().load_input(context)
+            except FileNotFoundError:
                 return None
         return super().load_input(context)
 

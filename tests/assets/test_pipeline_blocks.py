@@ -15,7 +15,7 @@ from motion.affinity import affinity_propagation
 from motion.algorithms import baselines_for
 from motion.dmp_features import FEATURE_VARIANTS
 from motion.evaluation import scores
-from motion.label_free import levels
+from motion.label_free import levels, model_consensus
 from motion.models import MODEL_IDS, MOTION_MODELS
 from motion.models.fused import variant_name
 from motion.segmentation import true_labels
@@ -281,6 +281,16 @@ def test_the_sweep_shows_its_stable_levels_with_a_map_each(full_run, store):
     files = {f.path for f in mlflow.MlflowClient().list_artifacts(run_id)}
     assert {"levels.csv", "level_4_map.png", "merging.png"} <= files
     assert "merging" in metadata.metadata  # the dendrogram of the median's exemplars merging
+    # the same levels on ap_rocket, its answer marked, in its metadata and MLflow run
+    ap = full_run.output_for_node("ap_rocket")
+    ap_metadata = next(iter(full_run.asset_materializations_for_node("ap_rocket"))).metadata
+    shown = ap_metadata["levels"].value
+    assert "this_answer" in shown and "preference_sweep_rocket" in shown
+    logged = pd.read_csv(
+        mlflow.artifacts.download_artifacts(f"runs:/{ap.mlflow_run_id}/levels.csv")
+    )
+    assert list(logged["n_clusters"]) == list(widest["n_clusters"])
+    assert list(logged.loc[logged["this_answer"], "n_clusters"]) == [ap.n_clusters]
 
 
 def test_hmm_runs_are_logged_beside_the_dmp_ones(full_run, store):
@@ -318,6 +328,28 @@ def test_model_agreement_compares_every_pair_of_models(full_run):
         assert row[f"clusters_{a}"] == runs[a].n_clusters
         common = set(runs[a].exemplars) & set(runs[b].exemplars)
         assert row["exemplars_in_common"] == len(common)
+
+
+def test_the_models_consensus_combines_every_models_sweep(full_run, store):
+    """model_consensus: the consensus of the stored sweeps of every model (recomputed here from
+    them), blocks' four types, its MLflow run and its part of the results section."""
+    found = full_run.output_for_node("model_consensus")
+    sweeps = {m: full_run.output_for_node(f"preference_sweep_{m}") for m in MODEL_IDS}
+    again = model_consensus(sweeps)
+    np.testing.assert_array_equal(found.labels, again.labels)
+    assert found.details["models"] == list(MODEL_IDS)
+    assert found.n_clusters == 4 and found.scores["ari"] == 1.0
+    segments = full_run.output_for_node("segments").segments
+    assert sorted(segments[int(e)].label for e in found.exemplars) == sorted(
+        {s.label for s in segments}
+    )  # one exemplar of each type
+    mlflow.set_tracking_uri(store["uri"])
+    run = mlflow.get_run(found.mlflow_run_id)
+    assert run.data.tags["algorithm"] == "consensus" and run.data.metrics["n_clusters"] == 4
+    files = {f.path for f in mlflow.MlflowClient().list_artifacts(found.mlflow_run_id)}
+    assert {"labels.csv", "lifetimes.csv", "map.png"} <= files
+    text = full_run.output_for_node("results").text
+    assert "### The models' consensus" in text and "blocks_consensus_map.png" in text
 
 
 def test_rematerializing_ap_warm_starts_from_the_saved_messages(full_run, store):

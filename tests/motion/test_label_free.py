@@ -99,38 +99,47 @@ def test_the_consensus_is_the_share_of_partitions_grouping_two_segments():
     assert [len(np.unique(found.cut(k))) for k in (2, 5)] == [2, 5]
 
 
-def test_the_models_consensus_of_two_blob_sweeps_finds_the_blobs_with_permuted_inputs(blobs):
-    """Two models that each see the four blobs (one with noise added) agree on them; the
-    consensus of both sweeps' partitions at every grid point finds the four, and permuting the
-    segments (the sweeps' partitions) permutes its labels, exemplars and co-association."""
+def test_the_models_consensus_of_two_blob_sweeps_with_permuted_inputs(blobs):
+    """Two models that each see the four blobs (one with noise added): the consensus of both
+    sweeps' partitions at every grid point finds the four; the default form combines one
+    partition per level; permuting the segments (the sweeps' partitions) permutes its labels,
+    exemplars and co-association."""
     S, truth, sweep = blobs
     rng = np.random.default_rng(2)
     noisy = S - np.abs(rng.normal(0, 0.3, S.shape))
     noisy = (noisy + noisy.T) / 2
     np.fill_diagonal(noisy, 0.0)
     sweeps = {"a": sweep, "b": sweep_preferences(noisy, 40, truth)}
-    found = model_consensus(sweeps)
     every_point = [
         labels
         for s in sweeps.values()
         for labels, k in zip(s.labels, s.table["n_clusters"], strict=True)
         if 2 <= k <= len(S) / 2
     ]
-    assert found.n_partitions == len(every_point) > 40
-    np.testing.assert_array_equal(found.together, consensus(every_point).together)
-    assert found.n_clusters == 4 and adjusted_rand_score(truth, found.labels) == 1.0
-    assert sorted(truth[found.exemplars]) == [0, 1, 2, 3]
+    by_width = model_consensus(sweeps, by_width=True)
+    assert by_width.n_partitions == len(every_point) > 40
+    np.testing.assert_array_equal(by_width.together, consensus(every_point).together)
+    assert by_width.n_clusters == 4 and adjusted_rand_score(truth, by_width.labels) == 1.0
+    assert sorted(truth[by_width.exemplars]) == [0, 1, 2, 3]
+    found = model_consensus(sweeps)  # the default: one partition per level
+    every_level = [c.labels for s in sweeps.values() for c in candidates(s)]
+    assert found.n_partitions == len(every_level)
+    np.testing.assert_array_equal(found.together, consensus(every_level).together)
+    # the blobs are still its levels: four groups or one blob split once (a near tie of lifetimes)
+    assert adjusted_rand_score(truth, found.cut(4)) == 1.0 and found.n_clusters in (4, 5)
     order = rng.permutation(len(S))
     moved = {name: replace(s, labels=s.labels[:, order]) for name, s in sweeps.items()}
-    again = model_consensus(moved)
-    np.testing.assert_allclose(again.together, found.together[np.ix_(order, order)])
-    assert adjusted_rand_score(found.labels[order], again.labels) == 1.0
+    for by in (True, False):
+        before, again = model_consensus(sweeps, by), model_consensus(moved, by)
+        np.testing.assert_allclose(again.together, before.together[np.ix_(order, order)])
+        assert adjusted_rand_score(before.labels[order], again.labels) == 1.0
 
-    # the same exemplars up to ties (members grouped with theirs equally often)
-    def weight(exemplars):
-        return sorted(found.together[e, found.labels == found.labels[e]].sum() for e in exemplars)
+        # the same exemplars up to ties (members grouped with theirs equally often)
+        def weight(exemplars, before=before):
+            labels = before.labels
+            return sorted(before.together[e, labels == labels[e]].sum() for e in exemplars)
 
-    np.testing.assert_allclose(weight(order[again.exemplars]), weight(found.exemplars))
+        np.testing.assert_allclose(weight(order[again.exemplars]), weight(before.exemplars))
 
 
 def test_no_level_to_combine_is_one_group():

@@ -70,7 +70,14 @@ def test_definitions_load_with_the_contract_asset_names():
     keys = {key.to_user_string() for key in defs.resolve_asset_graph().get_all_asset_keys()}
     # the design's contract names of the paper's two models, and every model's whole branch
     assert DMP_ASSETS | HMM_ASSETS | REPORT_ASSETS <= keys
-    expected = {"capture", "segments", "model_agreement", "results", "results_report"}
+    expected = {
+        "capture",
+        "segments",
+        "model_agreement",
+        "model_consensus",
+        "results",
+        "results_report",
+    }
     expected |= {name for model in MOTION_MODELS for name in branch(model)}
     assert keys == expected
     assert DMP_ASSETS | {"experiments_dmp"} == branch(MODEL_BY_ID["dmp"])
@@ -85,16 +92,16 @@ def test_definitions_load_with_the_contract_asset_names():
 
 
 def test_clusterings_read_the_similarity_and_baselines_run_beside_each_other():
-    """The lineage reads like the data flow: AP depends on its model's similarity alone (which
-    carries segments, features and settings), each baseline on it and on AP (for K), never on
-    another baseline."""
+    """The lineage reads like the data flow: AP depends on its model's similarity (which
+    carries segments, features and settings) and on its sweep (read when stored, for the levels
+    it shows), each baseline on the similarity and on AP (for K), never on another baseline."""
     graph = defs.resolve_asset_graph()
 
     def parents(name):
         return {p.to_user_string() for p in graph.get(dg.AssetKey(name)).parent_keys}
 
     for model in ("dmp", "hmm"):
-        assert parents(f"ap_{model}") == {f"{model}_similarity"}
+        assert parents(f"ap_{model}") == {f"{model}_similarity", f"preference_sweep_{model}"}
         for baseline in baselines_for(has_features=model == "dmp"):
             assert parents(f"{baseline.stem}_{model}") == {f"{model}_similarity", f"ap_{model}"}
         assert parents(f"preference_sweep_{model}") == {f"{model}_similarity"}

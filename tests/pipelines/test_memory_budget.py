@@ -56,6 +56,7 @@ def test_ap_over_the_budget_runs_leveraged_ap_and_says_so(tmp_path, monkeypatch)
     assert ap.details["note"].startswith("leveraged AP (10 candidates, ")
     [event] = result.get_asset_materialization_events()
     assert event.materialization.metadata["note"].value == ap.details["note"]
+    assert "levels" not in event.materialization.metadata  # no sweep stored: no levels shown
     messages = [record.message for record in instance.all_logs(result.run_id)]
     assert any(
         "dense AP at n = 24 needs about 18.0 kB, over the memory budget" in m for m in messages

@@ -70,7 +70,14 @@ def test_the_selection_leaves_out_the_other_models_branches_only():
     names = {key.to_user_string() for key in asset_selection_for(("dmp", "hmm"))}
     every = {key.to_user_string() for asset in ASSETS for key in asset.keys}
     left_out = every - names
-    assert {"capture", "segments", "model_agreement", "results", "results_report"} <= names
+    assert {
+        "capture",
+        "segments",
+        "model_agreement",
+        "model_consensus",
+        "results",
+        "results_report",
+    } <= names
     assert {"ap_dmp", "experiments_hmm", "motion_library_hmm"} <= names
     assert {"rocket_models", "ap_rocket", "experiments_fused", "generated_dtw"} <= left_out
     assert all(not name.endswith(("_dmp", "_hmm")) for name in left_out)

@@ -1,6 +1,9 @@
 """The registered library behind `mlflow models serve` on 127.0.0.1 and `motion recognize
---library models:/...`: a pipeline run registers motion-blocks-dmp, the test serves it and POSTs
-new recordings (blocks from the generator with another seed)."""
+--library models:/...`: a pipeline run registers motion-blocks-dmp (and the dtw and rocket
+libraries), the tests serve it and POST new recordings (blocks from the generator with another
+seed). Two server starts in all: one with low request limits shared by the answer and limit
+tests, one with a one-second timeout; the dtw and rocket libraries go through MLflow's scoring
+functions in process."""
 
 import http.client
 import json
@@ -97,46 +100,85 @@ def _refusal(port: int, frames: pd.DataFrame) -> str:
     return json.loads(error.value.read())["message"].splitlines()[-1]
 
 
-@pytest.mark.parametrize("model", SERVED)
-def test_mlflow_models_serve_answers_a_real_request(registered, tmp_path, model):
-    folder, uri = registered
+# the limits of the one `make serve` of motion-blocks-dmp that the request and limit tests share:
+# above a request of 24 blocks recordings (about 2,000 frames), low enough to reach in a test
+LIMIT_BYTES, LIMIT_FRAMES = 2_000_000, 5_000
+
+
+@pytest.fixture(scope="module")
+def served_dmp(registered, tmp_path_factory):
+    """`make serve` of motion-blocks-dmp, the README's command exactly, in a shell whose PATH
+    has no .venv/bin, with request limits low enough to reach: its port. One server start for
+    the tests of its answers and of its limits."""
+    _, uri = registered
     port = free_port()
-    recordings, labels = blocks_generator.generate(12)
-    body = json.dumps({"dataframe_split": frame_table(recordings).to_dict(orient="split")})
-    # the README's command exactly, in a shell whose PATH has no .venv/bin
-    command = ["make", "serve", f"SERVE_MODEL=motion-blocks-{model}", f"SERVE_PORT={port}"]
     bare = {k: v for k, v in environment(MLFLOW_TRACKING_URI=uri).items() if k != "VIRTUAL_ENV"}
     bare["PATH"] = "/usr/local/bin:/usr/bin:/bin"
-    with server(command, tmp_path / "serve.log", bare, f"http://127.0.0.1:{port}/ping"):
-        request = urllib.request.Request(
-            f"http://127.0.0.1:{port}/invocations",
-            data=body.encode(),
-            headers={"Content-Type": "application/json"},
-        )
-        start = time.perf_counter()
-        with urllib.request.urlopen(request, timeout=60) as response:
-            answer = _strict_json(response.read())
-        seconds = time.perf_counter() - start
-        # a frame the library refuses: HTTP 400 with the library's own one-line message
-        broken = frame_table(recordings[:1])
-        broken.loc[5, broken.columns[-1]] = None
-        assert _refusal(port, broken) == "Error: recording rec01: frame 5 is not finite"
-        # what the CLI refuses, the server refuses with its words (issue 37)
-        still = frame_table(recordings[:1])
-        still[list(recordings[0].channels)] = 0.25
-        huge = frame_table(recordings[:1])
-        huge[list(recordings[0].channels)] *= 1e300
-        assert "above 1e+12 in magnitude" in _refusal(port, huge)
-        assert "only one frame" in _refusal(port, frame_table(recordings[:1]).iloc[:1])
-        assert "no motion found" in _refusal(port, still)
+    bare["MOTION_SERVE_MAX_BYTES"] = str(LIMIT_BYTES)
+    bare["MOTION_SERVE_MAX_FRAMES"] = str(LIMIT_FRAMES)
+    command = ["make", "serve", "SERVE_MODEL=motion-blocks-dmp", f"SERVE_PORT={port}"]
+    log = tmp_path_factory.mktemp("serve") / "serve.log"
+    with server(command, log, bare, f"http://127.0.0.1:{port}/ping"):
+        yield port
+
+
+def test_mlflow_models_serve_answers_a_real_request(served_dmp):
+    port = served_dmp
+    recordings, labels = blocks_generator.generate(12)
+    body = json.dumps({"dataframe_split": frame_table(recordings).to_dict(orient="split")})
+    request = urllib.request.Request(
+        f"http://127.0.0.1:{port}/invocations",
+        data=body.encode(),
+        headers={"Content-Type": "application/json"},
+    )
+    start = time.perf_counter()
+    with urllib.request.urlopen(request, timeout=60) as response:
+        answer = _strict_json(response.read())
+    seconds = time.perf_counter() - start
+    # a frame the library refuses: HTTP 400 with the library's own one-line message
+    broken = frame_table(recordings[:1])
+    broken.loc[5, broken.columns[-1]] = None
+    assert _refusal(port, broken) == "Error: recording rec01: frame 5 is not finite"
+    # what the CLI refuses, the server refuses with its words (issue 37)
+    still = frame_table(recordings[:1])
+    still[list(recordings[0].channels)] = 0.25
+    huge = frame_table(recordings[:1])
+    huge[list(recordings[0].channels)] *= 1e300
+    assert "above 1e+12 in magnitude" in _refusal(port, huge)
+    assert "only one frame" in _refusal(port, frame_table(recordings[:1]).iloc[:1])
+    assert "no motion found" in _refusal(port, still)
+    _check_answer(answer, recordings, labels, "dmp")
+    print(f"{len(recordings)} recordings recognised through mlflow models serve in {seconds:.2f} s")
+
+
+def _check_answer(answer: dict, recordings, labels, model: str) -> None:
+    """One row per recording, each its true motion; new recordings of known motions: the DMP
+    library flags none as novel; a DTW library, whose clusters are tight (warping absorbs the
+    timing), flagged 2 of 24 in CI."""
     table = pd.DataFrame(answer["predictions"])
     truth = _truth(labels)
     assert len(table) == len(recordings)
     assert list(table["label"]) == [truth[r] for r in table["recording_id"]]
-    # new recordings of known motions: the DMP library flags none as novel; a DTW library,
-    # whose clusters are tight (warping absorbs the timing), flagged 2 of 24 in CI
     assert table["novel"].mean() <= (0.0 if model == "dmp" else 0.1)
-    print(f"{len(recordings)} recordings recognised through mlflow models serve in {seconds:.2f} s")
+
+
+@pytest.mark.parametrize("model", [m for m in SERVED if m != "dmp"])
+def test_the_other_registered_libraries_answer_as_the_server_would(registered, model):
+    """The dtw and rocket libraries as `make serve` runs them, without a server start each:
+    the registered pyfunc loaded from the registry and the request answered by MLflow's own
+    scoring-server handler (`invocations`: parsing, predicting, strict JSON)."""
+    import mlflow
+    from mlflow.pyfunc import scoring_server
+
+    _, uri = registered
+    mlflow.set_tracking_uri(uri)
+    loaded = mlflow.pyfunc.load_model(f"models:/motion-blocks-{model}/latest")
+    recordings, labels = blocks_generator.generate(12)
+    body = json.dumps({"dataframe_split": frame_table(recordings).to_dict(orient="split")})
+    schema = loaded.metadata.get_input_schema()
+    answer = scoring_server.invocations(body, "application/json", loaded, schema)
+    assert answer.status == 200, answer.response
+    _check_answer(_strict_json(answer.response.encode()), recordings, labels, model)
 
 
 def _post(port: int, body: bytes, headers: dict[str, str]) -> tuple[int, dict]:
@@ -184,62 +226,58 @@ def _group_cpu_seconds(group: int) -> float:
     return total / os.sysconf("SC_CLK_TCK")
 
 
-def test_the_server_refuses_a_request_too_large_or_untyped(registered, tmp_path):
+def test_the_server_refuses_a_request_too_large_or_untyped(served_dmp):
     """Issue 37: a byte limit (413 before the body is read), a frame limit (413), an empty
     Content-Type (415, not MLflow's 500), each one line."""
-    folder, uri = registered
-    port = free_port()
+    port = served_dmp
     recordings, _ = blocks_generator.generate(12)
-    env = environment(
-        MLFLOW_TRACKING_URI=uri, MOTION_SERVE_MAX_BYTES="2000000", MOTION_SERVE_MAX_FRAMES="1000"
+    # a Content-Length above the limit: answered before a byte of the body is sent
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+    connection.putrequest("POST", "/invocations")
+    connection.putheader("Content-Type", "application/json")
+    connection.putheader("Content-Length", str(50 * 2**20))
+    connection.endheaders()
+    answer = connection.getresponse()
+    assert answer.status == 413
+    message = _strict_json(answer.read())["message"]
+    assert f"52,428,800 bytes, above the limit of {LIMIT_BYTES:,}" in message
+    assert "\n" not in message
+    connection.close()
+    # a body without a Content-Length (chunked) that grows past the limit
+    chunks = (b"x" * 100_000 for _ in range(30))
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+    try:
+        connection.request(
+            "POST",
+            "/invocations",
+            body=chunks,
+            headers={"Content-Type": "application/json"},
+            encode_chunked=True,
+        )
+    except (BrokenPipeError, ConnectionResetError):
+        pass  # the server answered and closed while the rest was still being sent
+    answer = connection.getresponse()
+    assert answer.status == 413
+    assert f"more than {LIMIT_BYTES:,} bytes" in _strict_json(answer.read())["message"]
+    connection.close()
+    # more frames than the limit, in fewer bytes than its limit
+    status, answer = _post(
+        port,
+        _large_request(recordings[:2], LIMIT_FRAMES + 1),
+        {"Content-Type": "application/json"},
     )
-    command = ["make", "serve", "SERVE_MODEL=motion-blocks-dmp", f"SERVE_PORT={port}"]
-    with server(command, tmp_path / "serve.log", env, f"http://127.0.0.1:{port}/ping"):
-        # a Content-Length above the limit: answered before a byte of the body is sent
-        connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
-        connection.putrequest("POST", "/invocations")
-        connection.putheader("Content-Type", "application/json")
-        connection.putheader("Content-Length", str(50 * 2**20))
-        connection.endheaders()
-        answer = connection.getresponse()
-        assert answer.status == 413
-        message = _strict_json(answer.read())["message"]
-        assert "52,428,800 bytes, above the limit of 2,000,000" in message
-        assert "\n" not in message
-        connection.close()
-        # a body without a Content-Length (chunked) that grows past the limit
-        chunks = (b"x" * 100_000 for _ in range(30))
-        connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
-        try:
-            connection.request(
-                "POST",
-                "/invocations",
-                body=chunks,
-                headers={"Content-Type": "application/json"},
-                encode_chunked=True,
-            )
-        except (BrokenPipeError, ConnectionResetError):
-            pass  # the server answered and closed while the rest was still being sent
-        answer = connection.getresponse()
-        assert answer.status == 413
-        assert "more than 2,000,000 bytes" in _strict_json(answer.read())["message"]
-        connection.close()
-        # more frames than the limit, in fewer bytes than its limit
-        status, answer = _post(
-            port, _large_request(recordings[:2], 1001), {"Content-Type": "application/json"}
-        )
-        assert status == 413, answer
-        assert "above the limit of 1,000 (MOTION_SERVE_MAX_FRAMES)" in answer["message"]
-        # an empty Content-Type: MLflow alone answers 500
-        status, answer = _post(port, b"{}", {"Content-Type": ""})
-        assert status == 415
-        assert answer["message"].startswith("the request has no Content-Type")
-        # a request within the limits is answered, in strict JSON
-        status, answer = _post(
-            port, _large_request(recordings[:2], 10), {"Content-Type": "application/json"}
-        )
-        assert status == 200
-        assert len(answer["predictions"]) == 2
+    assert status == 413, answer
+    assert f"above the limit of {LIMIT_FRAMES:,} (MOTION_SERVE_MAX_FRAMES)" in answer["message"]
+    # an empty Content-Type: MLflow alone answers 500
+    status, answer = _post(port, b"{}", {"Content-Type": ""})
+    assert status == 415
+    assert answer["message"].startswith("the request has no Content-Type")
+    # a request within the limits is answered, in strict JSON
+    status, answer = _post(
+        port, _large_request(recordings[:2], 10), {"Content-Type": "application/json"}
+    )
+    assert status == 200
+    assert len(answer["predictions"]) == 2
 
 
 def test_the_server_stops_recognising_at_its_timeout(registered, tmp_path):

@@ -71,5 +71,7 @@ def test_make_run_prints_the_tables_and_sums_up_the_failures(isolated_env, tmp_p
     assert "Motion models in this run: dmp, hmm (left out: trajectory, dtw, rocket" in report
     runs = nested_runs(uri)
     assert set(runs["tags.dataset"]) == {"blocks"}
-    assert set(runs["tags.model"].dropna()) == {"dmp", "hmm"}
+    assert set(runs["tags.model"].dropna()) == {"dmp", "hmm", "consensus"}
+    # the models' consensus combines the run's two models only
+    assert list(runs.loc[runs["tags.model"] == "consensus", "tags.models"]) == ["dmp, hmm"]
     assert set(runs["tags.algorithm"]) >= {"ap", "kmeans", "kmedoids", "hac-ward"}

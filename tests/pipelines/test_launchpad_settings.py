@@ -30,11 +30,11 @@ def launched(tmp_path_factory):
     instance.add_dynamic_partitions("datasets", ["blocks"])
     wanted = {"dmp_models", "dmp_similarity", "ap_dmp", "experiments_dmp", "generated_dmp"}
     wanted.add("motion_library_dmp")
-    assets = [
-        a for a in model_assets(MODEL_BY_ID["dmp"]) if {k.to_user_string() for k in a.keys} & wanted
-    ]
+    assets = model_assets(MODEL_BY_ID["dmp"])  # the branch; ``wanted`` of it run
+    chosen = [key for a in assets for key in a.keys if key.to_user_string() in wanted]
     result = dg.materialize(
         [capture, segments, *assets],
+        selection=[capture.key, segments.key, *chosen],
         partition_key="blocks",
         run_config={"ops": {"dmp_models": {"config": GIVEN}}},
         resources={

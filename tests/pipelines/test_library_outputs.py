@@ -27,16 +27,19 @@ def branch(tmp_path_factory):
     folder = tmp_path_factory.mktemp("library-outputs")
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
-    assets = [
-        a for a in model_assets(MODEL_BY_ID["dmp"]) if {k.to_user_string() for k in a.keys} & WANTED
-    ]
+    assets = model_assets(MODEL_BY_ID["dmp"])  # the branch; WANTED of it run
+    chosen = [key for a in assets for key in a.keys if key.to_user_string() in WANTED]
     resources = {
         "mlflow": MLflowTracking(tracking_uri=mlflow_store(folder)),
         "ap_messages": APMessageStore(base_dir=str(folder / "messages")),
         "io_manager": StoredValues(base_dir=str(folder / "storage")),
     }
     first = dg.materialize(
-        [capture, segments, *assets], partition_key="blocks", resources=resources, instance=instance
+        [capture, segments, *assets],
+        selection=[capture.key, segments.key, *chosen],
+        partition_key="blocks",
+        resources=resources,
+        instance=instance,
     )
     assert first.success
     return [capture, segments, *assets], resources, instance

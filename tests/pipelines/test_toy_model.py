@@ -172,13 +172,16 @@ def toy_baseline_run(tmp_path_factory):
         patch.setattr(algorithms, "BASELINES", (*algorithms.BASELINES, TOY_BASELINE))
         patch.setitem(algorithms.BY_ID, TOY_BASELINE.id, TOY_BASELINE)
         wanted = ("trajectory_models", "trajectory_similarity", "ap_trajectory")
-        assets = [
-            a
-            for a in model_assets(MODEL_BY_ID["trajectory"])
-            if {k.to_user_string() for k in a.keys} & {*wanted, "toy_first_trajectory"}
+        assets = model_assets(MODEL_BY_ID["trajectory"])  # the branch; ``wanted`` of it run
+        chosen = [
+            key
+            for a in assets
+            for key in a.keys
+            if key.to_user_string() in {*wanted, "toy_first_trajectory"}
         ]
         result = dg.materialize(
             [capture, segments, *assets],
+            selection=[capture.key, segments.key, *chosen],
             partition_key="blocks",
             resources=throwaway_resources(folder),
             instance=instance,

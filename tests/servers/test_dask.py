@@ -144,8 +144,8 @@ def test_every_assets_runs_from_the_workers_reach_mlflow_under_one_parent(dask_r
     expected = [expected_mlflow_runs(model) for model in MODELS]
     assert len(experiment_rows) == sum(rows for _, rows in expected)
     runs = runs[runs["tags.experiment"] != "results"]
-    assert len(runs) == sum(asset_runs for asset_runs, _ in expected)
-    assert set(runs["tags.model"]) == {model.id for model in MODELS}
+    assert len(runs) == sum(asset_runs for asset_runs, _ in expected) + 1  # + model_consensus
+    assert set(runs["tags.model"]) == {model.id for model in MODELS} | {"consensus"}
     assert set(runs["tags.algorithm"]) >= {"generation", "library"}
     ap = runs[(runs["tags.algorithm"] == "ap") & (runs["tags.model"] == "dmp")]
     assert len(ap) == 1

@@ -24,8 +24,8 @@ import os
 import dagster as dg
 
 from assets_defs.partitions import HASH_KEY, PARTITIONS_NAME, dataset_fingerprint, datasets
-from motion.capture import CaptureError, list_datasets
-from resources.model_choice import model_choice
+from motion.capture import list_datasets
+from resources.model_choice import run_choice
 from resources.paths import data_root
 
 SCHEDULE_CRON = os.environ.get("MOTION_SCHEDULE_CRON", "0 2 * * *")
@@ -49,8 +49,8 @@ def chosen_run(name: str, selection_for, **request) -> dg.RunRequest:
     pipelines/definitions.py); a data set whose choice cannot be read runs every asset (its
     ``capture`` then fails, naming the file and the problem)."""
     try:
-        choice = model_choice(data_root() / name)
-    except (ValueError, CaptureError):
+        choice = run_choice(data_root() / name)
+    except ValueError:  # an unknown id in $MOTION_MODELS (the definitions refuse it at load)
         selection, models = None, "every model"
     else:
         selection, models = selection_for(choice.models), ",".join(choice.models)

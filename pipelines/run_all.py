@@ -42,7 +42,7 @@ os.environ.setdefault("DAGSTER_HOME", str(PROJECT_DIR / ".dagster"))
 import dagster as dg  # noqa: E402
 
 from assets_defs.partitions import register_datasets  # noqa: E402
-from motion.capture import CaptureError, dataset_name_problem, list_datasets  # noqa: E402
+from motion.capture import dataset_name_problem, list_datasets  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402
 from motion.settings import HEADLINE_MODEL  # noqa: E402
 from pipelines.definitions import ASSETS, asset_selection_for, defs, everything_job  # noqa: E402
@@ -55,7 +55,7 @@ from resources.mlflow_tracking import (
     experiment_id_of,
     runs_page,
 )
-from resources.model_choice import ENVIRONMENT, ModelChoice, model_choice  # noqa: E402
+from resources.model_choice import ENVIRONMENT, ModelChoice, run_choice  # noqa: E402
 from resources.paths import (
     dagster_home,
     data_root,
@@ -146,9 +146,7 @@ def chosen_models(names: list[str], given: str | None) -> dict[str, ModelChoice]
     choices = {}
     for name in names:
         try:
-            choices[name] = model_choice(data_root() / name, given)
-        except CaptureError:
-            choices[name] = ModelChoice(MODEL_IDS, source="its dataset.toml cannot be read")
+            choices[name] = run_choice(data_root() / name, given)
         except ValueError as error:
             raise Refused(f"run_all: {error}") from None
     return choices

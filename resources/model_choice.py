@@ -25,6 +25,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from motion.capture import CaptureError
 from motion.datasets import dataset_models
 from motion.models import MODEL_IDS, chosen_models
 
@@ -90,3 +91,17 @@ def model_choice(dataset_path: Path | None = None, given: str | None = None) -> 
     except ValueError as error:
         raise ValueError(f"{source}: {error}") from None
     return ModelChoice(models, added, source)
+
+
+UNREADABLE_TOML = "its dataset.toml cannot be read"
+
+
+def run_choice(dataset_path: Path, given: str | None = None) -> ModelChoice:
+    """:func:`model_choice` for launching a run of the data set at ``dataset_path``: one whose
+    ``dataset.toml`` cannot be read runs every model (source :data:`UNREADABLE_TOML`), so that
+    its ``capture`` fails naming the file and the problem while other data sets go on.
+    ValueError as model_choice's for an unknown model id."""
+    try:
+        return model_choice(dataset_path, given)
+    except CaptureError:
+        return ModelChoice(MODEL_IDS, source=UNREADABLE_TOML)

@@ -91,6 +91,8 @@ def test_the_sensor_requests_the_models_of_the_data_sets_toml(tmp_path, blocks_p
     shutil.copytree(blocks_path, tmp_path / "data" / "chosen")
     toml = tmp_path / "data" / "chosen" / "dataset.toml"
     toml.write_text('models = ["hmm"]\n' + toml.read_text())
+    shutil.copytree(blocks_path, tmp_path / "data" / "broken")  # a toml that cannot be read
+    (tmp_path / "data" / "broken" / "dataset.toml").write_text("models = [\n")
     result = dataset_sensor(dg.build_sensor_context(instance=dg.DagsterInstance.ephemeral()))
     requests = {request.partition_key: request for request in result.run_requests}
     assert requests["blocks"].asset_selection is None
@@ -98,6 +100,9 @@ def test_the_sensor_requests_the_models_of_the_data_sets_toml(tmp_path, blocks_p
     chosen = {key.to_user_string() for key in requests["chosen"].asset_selection}
     assert "ap_hmm" in chosen and "ap_dmp" not in chosen and "results" in chosen
     assert requests["chosen"].tags["motion.models"] == "hmm"
+    # every model, as run_all does: its capture fails naming the file (resources.model_choice)
+    assert requests["broken"].asset_selection is None
+    assert requests["broken"].tags["motion.models"] == ",".join(MODEL_IDS)
 
 
 def run_of(names):

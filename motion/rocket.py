@@ -15,6 +15,12 @@ PCA) is kept as plain arrays in :class:`RocketTransform`, so that an exemplar li
 without pickles and turns a new recording into the same features (:meth:`RocketTransform.to_dict`,
 :meth:`RocketTransform.from_dict`). Fitting needs sktime and scikit-learn; applying a stored
 transform needs only sktime's compiled MiniRocket kernel and numpy.
+
+That kernel is private to sktime: ``_fit_multi``, ``_transform_multi`` and ``_fit_dilations``
+of ``sktime.transformations.rocket._minirocket_multi_numba``, used here only (sktime's
+``MiniRocketMultivariate`` estimator cannot be rebuilt from plain arrays, so a stored transform
+calls the kernels itself); tests/pipelines/test_private_library_names.py fails if an upgrade
+moves them.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ tags are dagster-dask's code path.
 The two private Dagster names imported here (``raise_execution_interrupts``,
 ``iterate_with_context``) are the ones dagster-dask's own loop uses to turn Ctrl-C into a clean
 interruption while it waits on the futures; this module is their only user, and
-tests/pipelines/test_private_dagster_names.py fails if an upgrade moves them.
+tests/pipelines/test_private_library_names.py fails if an upgrade moves them.
 """
 
 from __future__ import annotations

@@ -6,6 +6,11 @@ It is :mod:`motion.serving`'s predictor with one addition that needs MLflow, whi
 never imports: a recording the library refuses (NaN, times that go back, other channels) is
 raised as an ``MlflowException``, so that ``mlflow models serve`` answers HTTP 400 with the
 library's own one-line message instead of its generic "unexpected error".
+
+Whether it runs inside the scoring server (where the request deadline applies) is MLflow's
+private ``_MLFLOW_IS_IN_SERVING_ENVIRONMENT``, which ``mlflow models serve`` sets; this module
+is its only user, and tests/pipelines/test_private_library_names.py fails if an upgrade moves
+it.
 """
 
 from __future__ import annotations

@@ -88,3 +88,34 @@ def test_the_checks_see_a_missing_target(tmp_path, monkeypatch):
     monkeypatch.setattr("tests.test_docs.PAGES", [page])
     assert shown(r"\bmake ([a-z][a-z-]*)") - make_targets() == {"no-such-target"}
     assert modules_shown() == {"no.such.module"}
+
+
+LAYERS = ("motion", "resources", "reports", "assets_defs", "pipelines")
+
+
+def modules_not_in_the_map(text: str) -> list[str]:
+    """The modules and subpackages of the layers that the map of docs/development.md
+    ("Where things are": ``text``) does not name, as ``layer/name``."""
+    missing = []
+    for layer in LAYERS:
+        for path in sorted((PROJECT_DIR / layer).iterdir()):
+            if path.name == "__init__.py" or path.name.startswith("__"):
+                continue
+            if path.suffix == ".py":
+                shown = (f"`{path.name}`", f"`{path.stem}`", f"`{layer}/{path.name}`")
+            elif path.is_dir() and (path / "__init__.py").exists():
+                shown = (f"`{path.name}/`", f"`{layer}/{path.name}/`")
+            else:
+                continue
+            if not any(name in text for name in shown):
+                missing.append(f"{layer}/{path.name}")
+    return missing
+
+
+def test_the_development_map_names_every_module():
+    """docs/development.md's map of the code matches the tree: a module added, moved or
+    renamed and not said there fails here (the test sees one left out: below)."""
+    text = (PROJECT_DIR / "docs" / "development.md").read_text()
+    where = text.split("## Where things are", 1)[1].split("\n## ", 1)[0]
+    assert modules_not_in_the_map(where) == []
+    assert modules_not_in_the_map(where.replace("`rocket.py`", "")) == ["motion/rocket.py"]

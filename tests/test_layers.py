@@ -1,6 +1,7 @@
-"""The layers import downwards only (DESIGN.md): pipelines/ -> assets_defs/ -> reports/ ->
-resources/ -> motion/; motion/ imports neither Dagster nor MLflow nor the layers above it. An
-ast check of every import statement (module level and inside functions)."""
+"""The layers import downwards only (../shared/DESIGN.md, "Rules of the house"): pipelines/ ->
+assets_defs/ -> reports/ -> resources/ -> motion/; motion/ imports neither Dagster nor MLflow
+nor the layers above it. An ast check of every import statement (module level and inside
+functions)."""
 
 import ast
 from pathlib import Path

@@ -29,7 +29,8 @@ from motion.settings import CaptureSettings, SegmentationSettings, Settings
 
 
 def load_dataset(path: Path) -> Dataset:
-    """Load and validate the data set in a folder (the capture format: README.md, "Bring your own recordings").
+    """Load and validate the data set in a folder (the capture format: README.md, "Bring your
+    own recordings").
 
     Parameters
     ----------

@@ -24,14 +24,16 @@ from resources.mlflow_tracking import MLflowTracking
 from resources.stored_values import MODEL_INPUT
 
 
-@dg.asset(
-    partitions_def=datasets,
-    group_name="comparison",
-    ins={
-        f"ap_{model}": dg.AssetIn(f"ap_{model}", metadata={MODEL_INPUT: model})
+def each_models(asset: str, name: str) -> dict[str, dg.AssetIn]:
+    """One input per motion model: the asset ``asset.format(model)`` as argument
+    ``name.format(model)``, loaded as None when the run leaves the model out (MODEL_INPUT)."""
+    return {
+        name.format(model): dg.AssetIn(asset.format(model), metadata={MODEL_INPUT: model})
         for model in MODEL_IDS
-    },
-)
+    }
+
+
+@dg.asset(partitions_def=datasets, group_name="comparison", ins=each_models("ap_{}", "ap_{}"))
 def model_agreement(
     context: dg.AssetExecutionContext,
     mlflow: MLflowTracking,
@@ -99,10 +101,7 @@ def model_agreement(
 @dg.asset(
     partitions_def=datasets,
     group_name="comparison",
-    ins={
-        f"sweep_{model}": dg.AssetIn(f"preference_sweep_{model}", metadata={MODEL_INPUT: model})
-        for model in MODEL_IDS
-    },
+    ins=each_models("preference_sweep_{}", "sweep_{}"),
 )
 def model_consensus(
     context: dg.AssetExecutionContext,

@@ -26,6 +26,17 @@ SHARED_DATA_DIR = PROJECT_DIR.parent / "shared" / "data"
 CLUSTERING_ALGORITHMS = set(ALGORITHM_IDS)
 
 
+# the assets outside every model's branch
+SHARED_ASSETS = {
+    "capture",
+    "segments",
+    "model_agreement",
+    "model_consensus",
+    "results",
+    "results_report",
+}
+
+
 def expected_mlflow_runs(model) -> tuple[int, int]:
     """(asset runs, experiment rows) a motion model logs per data set: AP and every baseline
     that applies, the sweep, the subset check, the generation and the library; and per

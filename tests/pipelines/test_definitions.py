@@ -11,7 +11,7 @@ import dagster as dg
 from motion.algorithms import baselines_for
 from motion.models import MODEL_BY_ID, MOTION_MODELS
 from pipelines.definitions import defs
-from tests.conftest import PROJECT_DIR
+from tests.conftest import PROJECT_DIR, SHARED_ASSETS
 
 DMP_ASSETS = {
     "dmp_models",
@@ -70,15 +70,7 @@ def test_definitions_load_with_the_contract_asset_names():
     keys = {key.to_user_string() for key in defs.resolve_asset_graph().get_all_asset_keys()}
     # the design's contract names of the paper's two models, and every model's whole branch
     assert DMP_ASSETS | HMM_ASSETS | REPORT_ASSETS <= keys
-    expected = {
-        "capture",
-        "segments",
-        "model_agreement",
-        "model_consensus",
-        "results",
-        "results_report",
-    }
-    expected |= {name for model in MOTION_MODELS for name in branch(model)}
+    expected = SHARED_ASSETS | {name for model in MOTION_MODELS for name in branch(model)}
     assert keys == expected
     assert DMP_ASSETS | {"experiments_dmp"} == branch(MODEL_BY_ID["dmp"])
     assert HMM_ASSETS | {"experiments_hmm"} == branch(MODEL_BY_ID["hmm"])

@@ -16,6 +16,7 @@ from motion.models import MODEL_BY_ID, MODEL_IDS, chosen_models
 from pipelines.definitions import ASSETS, asset_selection_for, dataset_sensor
 from resources.model_choice import ENVIRONMENT, environment_models, model_choice
 from resources.stored_values import models_in_run
+from tests.conftest import SHARED_ASSETS
 
 
 def test_a_model_brings_the_models_it_uses():
@@ -70,14 +71,7 @@ def test_the_selection_leaves_out_the_other_models_branches_only():
     names = {key.to_user_string() for key in asset_selection_for(("dmp", "hmm"))}
     every = {key.to_user_string() for asset in ASSETS for key in asset.keys}
     left_out = every - names
-    assert {
-        "capture",
-        "segments",
-        "model_agreement",
-        "model_consensus",
-        "results",
-        "results_report",
-    } <= names
+    assert SHARED_ASSETS <= names
     assert {"ap_dmp", "experiments_hmm", "motion_library_hmm"} <= names
     assert {"rocket_models", "ap_rocket", "experiments_fused", "generated_dtw"} <= left_out
     assert all(not name.endswith(("_dmp", "_hmm")) for name in left_out)

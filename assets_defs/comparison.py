@@ -123,11 +123,14 @@ def model_consensus(
         if sweeps[f"sweep_{model}"] is not None
     }
     indices = next(iter(by_model.values())).segment_indices
-    if any(not np.array_equal(s.segment_indices, indices) for s in by_model.values()):
-        raise dg.Failure(
-            "model_consensus: the models' sweeps ran on different segments (research samples "
-            "of different sizes or seeds): sweep every model with the same research_sample"
+    others = [m for m, s in by_model.items() if not np.array_equal(s.segment_indices, indices)]
+    if others:  # a sweep config with another research_sample or seed
+        context.log.warning(
+            f"the sweeps of {', '.join(others)} ran on other segments than "
+            f"{next(iter(by_model))}'s (another research_sample or seed): left out of the "
+            "consensus"
         )
+        by_model = {m: s for m, s in by_model.items() if m not in others}
     try:
         found = model_consensus_of(by_model)
     except ValueError as error:

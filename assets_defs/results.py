@@ -27,7 +27,7 @@ from reports.results_document import (
 from reports.verdicts import headline_verdict
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir
-from resources.stored_values import MODEL_INPUT, UnreadableValue
+from resources.stored_values import MODEL_INPUT, OPTIONAL_INPUT, UnreadableValue
 
 _PER_MODEL = {
     "experiments": "experiments_{}",
@@ -46,7 +46,8 @@ _PER_MODEL = {
             for kind, name in _PER_MODEL.items()
         },
         "headline_ap": dg.AssetIn(f"ap_{HEADLINE_MODEL}", metadata={MODEL_INPUT: HEADLINE_MODEL}),
-        "consensus": dg.AssetIn("model_consensus"),
+        # read when stored (a report from a store older than the asset goes without it)
+        "consensus": dg.AssetIn("model_consensus", metadata={OPTIONAL_INPUT: True}),
     },
 )
 def results(
@@ -54,7 +55,7 @@ def results(
     mlflow: MLflowTracking,
     capture: Dataset,
     headline_ap: ClusteringRun | None,
-    consensus: ClusteringRun,
+    consensus: ClusteringRun | None,
     **inputs,
 ) -> ResultsSection:
     """This data set's section of docs/results.md: its tables and plots (written by the

@@ -162,7 +162,7 @@ def models_in_run(run) -> frozenset[str] | None:
     selection, else those of ``$MOTION_MODELS`` (the job's own selection); None for every
     model (a selection of no model's asset, e.g. the report alone, reads every model's stored
     values)."""
-    if run.asset_selection is None:
+    if not run.asset_selection:  # the job's own selection (an in-process materialize: empty)
         models = environment_models()
         return None if models == MODEL_IDS else frozenset(models)
     names = {key.to_user_string() for key in run.asset_selection}

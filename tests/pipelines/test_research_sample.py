@@ -97,3 +97,33 @@ def test_the_sweep_on_the_sample_is_the_sweep_of_the_sampled_matrix(sampled):
     stored = result.output_for_node("preference_sweep_dmp")
     np.testing.assert_array_equal(stored.grid, direct.grid)
     assert stored.table["n_clusters"].tolist() == direct.table["n_clusters"].tolist()
+
+
+def test_the_consensus_and_the_levels_of_a_sampled_sweep(tmp_path, monkeypatch):
+    """A sweep on the research sample: model_consensus groups the sampled segments (the others
+    -1) from the run's one model, and ap_dmp, which saw every segment, names the sample instead
+    of showing levels that are not of its similarity. (An in-process materialize of a selection
+    says its models by $MOTION_MODELS: its run carries no asset selection.)"""
+    from pipelines.definitions import ASSETS
+
+    monkeypatch.setenv("MOTION_MODELS", "dmp")
+
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    selection = ["capture", "segments", "dmp_models", "dmp_similarity", "preference_sweep_dmp"]
+    result = dg.materialize(
+        ASSETS,
+        selection=[*selection, "ap_dmp", "model_consensus"],
+        partition_key="blocks",
+        run_config={"ops": {"preference_sweep_dmp": {"config": {"research_sample": SAMPLE}}}},
+        resources=throwaway_resources(tmp_path),
+        instance=instance,
+    )
+    assert result.success
+    found = result.output_for_node("model_consensus")
+    assert found.details["models"] == ["dmp"] and found.params["research_sample"] == SAMPLE
+    chosen = research_sample(24, SAMPLE, RESEARCH_SEED)
+    np.testing.assert_array_equal(np.flatnonzero(found.labels >= 0), np.sort(chosen))
+    assert set(found.exemplars) <= set(chosen)
+    levels = _metadata(result, "ap_dmp")["levels"].value
+    assert "preference_sweep_dmp holds the levels of a research sample" in levels

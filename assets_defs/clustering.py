@@ -22,8 +22,7 @@ from motion import algorithms
 from motion.affinity import RAMP_ITERATIONS, affinity_propagation_for_size, all_alike
 from motion.algorithms import Baseline
 from motion.label_free import levels
-from motion.leveraged_plan import plan_leveraged_ap
-from motion.leveraged_plan import run_leveraged_ap as leveraged_run
+from motion.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
 from motion.library.build import level_preference
 from motion.memory import (
     MemoryBudgetError,
@@ -84,7 +83,7 @@ def cut_at(config: BaselineConfig, inputs: Inputs) -> int:
 def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     """AP, warm-started from the last run's messages when the settings are the same (only
     segments that are new start from zero: incremental AP); leveraged AP
-    (:func:`run_leveraged_ap`) when dense AP's arrays exceed the memory budget, or when dense
+    (:func:`leveraged_ap_outcome`) when dense AP's arrays exceed the memory budget, or when dense
     AP at a size-scaled preference fails (does not converge, or makes every segment an
     exemplar). Dense AP at a size-scaled preference that goes degenerate starts again with a
     ramped preference first (:func:`motion.affinity.affinity_propagation_for_size`)."""
@@ -96,7 +95,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
                 f"sweep of it; at {len(similarity):,} segments AP runs leveraged: give a "
                 "preference instead"
             )
-        return run_leveraged_ap(context, config, inputs)
+        return leveraged_ap_outcome(context, config, inputs)
     ap = config.settings(APSettings, similarity, inputs.model)
     if config.level:
         if not 1 <= config.level <= len(similarity):
@@ -167,7 +166,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
         )
         # the value dense AP had, not chosen again ('merged': leveraged AP says it runs unmerged)
         chosen = None if ap.preference == "merged" else value
-        return run_leveraged_ap(context, config, inputs, why=f"dense AP {state}", chosen=chosen)
+        return leveraged_ap_outcome(context, config, inputs, why=f"dense AP {state}", chosen=chosen)
     _warn_about_convergence(context, result, ap.damping)
     merged = None
     if ap.preference == "merged":
@@ -235,7 +234,7 @@ def _dense_outcome(
     )
 
 
-def run_leveraged_ap(
+def leveraged_ap_outcome(
     context, config: APConfig, inputs: Inputs, why: str | None = None, chosen: float | None = None
 ) -> Outcome:
     """Leveraged AP (:mod:`motion.leveraged_plan`) for a data set whose dense AP exceeds the
@@ -257,7 +256,7 @@ def run_leveraged_ap(
         # the columns' distances (HMM, DTW) on the Dask cluster of the config, where one is given
         where = _pairs_computed_by(context, config, similarity.matrix)
     with where:
-        run = leveraged_run(similarity, plan, ap)
+        run = run_leveraged_ap(similarity, plan, ap)
     result, note = run.result, run.note
     context.log.info(f"{note} in {run.seconds:.1f} s")
     context.log.info(

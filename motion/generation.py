@@ -59,7 +59,7 @@ def exemplar_dmps(
     return [fit_for_generation(segments[int(e)], n_basis, channels, ridge) for e in exemplars]
 
 
-def generate(
+def generate_motion(
     dmp: DMP,
     start: np.ndarray | None = None,
     goal: np.ndarray | None = None,
@@ -120,7 +120,7 @@ def generate_like(dmp: DMP, segment: Segment) -> np.ndarray:
     segment's frame times: positions (T, C) comparable frame by frame with ``segment.values``."""
     times = segment.times - segment.times[0]
     dt = float(np.median(np.diff(times)))
-    generated_times, positions = generate(
+    generated_times, positions = generate_motion(
         dmp, segment.values[0], segment.values[-1], segment.duration, dt
     )
     return np.column_stack(

@@ -98,7 +98,7 @@ class SquaredEuclidean:
         return assign_and_refine(self.points, exemplars)
 
     def net_similarity(self, labels, exemplars, preference: float) -> float:
-        return net_similarity(self.points, labels, exemplars, preference)
+        return net_similarity_of_points(self.points, labels, exemplars, preference)
 
 
 class MatrixColumns:
@@ -329,7 +329,7 @@ def assign_and_refine(points: np.ndarray, exemplars: np.ndarray) -> tuple[np.nda
     return labels, refined
 
 
-def net_similarity(points, labels, exemplars, preference: float) -> float:
+def net_similarity_of_points(points, labels, exemplars, preference: float) -> float:
     """Sum of each point's similarity to its exemplar, the exemplars counting the preference."""
     values = -((points - points[exemplars[labels]]) ** 2).sum(axis=1)
     values[exemplars] = preference

@@ -182,7 +182,7 @@ def segment_map_figure(
     if found.sampled:
         title += f" · {len(shown):,} of {found.n_segments:,} segments"
     title += f" · axes hold {found.explained:.0%} of the spread"
-    fig = plots.segment_map(
+    fig = plots.segment_map_plot(
         found.coords, labels[shown], is_exemplar[shown], classes if has_classes else None, title
     )
     image = plots.png_bytes(fig)

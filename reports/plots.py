@@ -337,7 +337,7 @@ def regenerated_overlays(
 MAP_MARKERS = "o^sDvP*Xh<>p"  # one shape per true class (cycling beyond 12 classes)
 
 
-def segment_map(
+def segment_map_plot(
     coords: np.ndarray, clusters: np.ndarray, is_exemplar: np.ndarray, classes, title: str
 ):
     """The segments as points in two dimensions (motion.segment_map): coloured by cluster,

@@ -21,7 +21,7 @@ PUBLIC_API = [
     affinity.affinity_propagation,
     datasets.load_dataset,
     capture.read_recording_csv,
-    generation.generate,
+    generation.generate_motion,
     sweep.sweep_preferences,
     sweep.numeric_preference,
     ap_for_k.preference_for_k,

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from motion.dmp import DMP
-from motion.generation import generate
+from motion.generation import generate_motion
 from motion.hmm import HMM
 from motion.hmm import sample as sample_hmm
 from motion.models import MODEL_BY_ID, MotionModel
@@ -128,8 +128,8 @@ class MotionLibrary:
     def generate(self, cluster: int, start=None, goal=None, duration=None, dt=None):
         """Cluster ``cluster``'s exemplar regenerated from ``start`` to ``goal`` (C,) in
         ``duration`` seconds: times (T,) and positions (T, C) (see
-        :func:`motion.generation.generate`; defaults are the exemplar's own)."""
-        return generate(self.entry(cluster).dmp, start, goal, duration, dt)
+        :func:`motion.generation.generate_motion`; defaults are the exemplar's own)."""
+        return generate_motion(self.entry(cluster).dmp, start, goal, duration, dt)
 
     def sample(self, cluster: int, n_frames: int | None = None, seed: int = 0) -> np.ndarray:
         """A motion (n_frames, C) drawn from cluster ``cluster``'s exemplar HMM, in the data's

@@ -11,8 +11,8 @@ from motion.generation import (
     channel_ranges,
     exemplar_dmps,
     fit_for_generation,
-    generate,
     generate_like,
+    generate_motion,
     members_for_generation,
     regeneration_summary,
     regeneration_table,
@@ -55,12 +55,12 @@ def test_generate_reaches_a_new_goal_and_stretches_in_time(blocks_clusters):
     segments, _ = blocks_clusters
     dmp = fit_for_generation(segments[0], 10)
     goal = dmp.goal + np.array([0.1, 0.05])
-    times, positions = generate(dmp, goal=goal, duration=2 * dmp.duration)
+    times, positions = generate_motion(dmp, goal=goal, duration=2 * dmp.duration)
     assert times[-1] == pytest.approx(2 * dmp.duration, rel=0.02)
     assert np.abs(positions[-1] - goal).max() < 0.01  # the phase ends at 0.99: near the goal
     # twice the duration at the same goal: the same path at half the speed
-    _, normal = generate(dmp)
-    _, slow = generate(dmp, duration=2 * dmp.duration)
+    _, normal = generate_motion(dmp)
+    _, slow = generate_motion(dmp, duration=2 * dmp.duration)
     assert np.abs(slow[::2][: len(normal)] - normal).max() < 0.005
 
 
@@ -68,9 +68,9 @@ def test_generate_refuses_a_start_of_the_wrong_size(blocks_clusters):
     segments, _ = blocks_clusters
     dmp = fit_for_generation(segments[0], 10, channels=("y", "z"))
     with pytest.raises(ValueError, match="1 value.*2 channel"):
-        generate(dmp, start=np.array([0.0]))
+        generate_motion(dmp, start=np.array([0.0]))
     with pytest.raises(ValueError, match="duration"):
-        generate(dmp, duration=0)
+        generate_motion(dmp, duration=0)
 
 
 def test_blocks_exemplars_regenerate_their_members_within_a_few_per_cent(blocks_clusters):

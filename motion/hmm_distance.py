@@ -21,7 +21,7 @@ import numpy as np
 from motion.candidate_pairs import floored_scales
 from motion.hmm import HMM, log_likelihoods, sample, to_hmmlearn
 from motion.parallel import BlockRunner, row_blocks
-from motion.settings import HMM_SCALINGS, HMMDistanceSettings
+from motion.settings import HMM_SCALINGS, SELF_TUNING_NEIGHBOUR, HMMDistanceSettings
 
 
 @dataclass(frozen=True)
@@ -127,10 +127,6 @@ def distance_matrix(material: DistanceSamples, n_models: int) -> np.ndarray:
     distance = 0.5 * (one_sided + one_sided.T)
     np.fill_diagonal(distance, 0.0)
     return distance
-
-
-# Zelnik-Manor & Perona's (2004) local scale: each segment's distance to its 7th nearest one
-SELF_TUNING_NEIGHBOUR = 7
 
 
 def scale_distances(distances: np.ndarray, scaling: str) -> np.ndarray:

@@ -1,5 +1,7 @@
-"""The settings of every stage: one frozen, validated dataclass per stage, the only place a
-library default is written down.
+"""The settings of every stage: one frozen, validated dataclass per stage, the only place the
+default of a setting a user can give is written down, and the defaults the pipeline's research
+assets, the library and the server share. (A constant that tunes one module's method, e.g. a
+kernel's block size, is named in that module, beside the code it tunes.)
 
 Each field is declared with :func:`setting`: its default, what it means, and its bounds (``ge``,
 ``gt``, ``lt``) or ``choices``. Creating a settings object checks every field and normalises it
@@ -43,6 +45,9 @@ def setting(
 
 PREFERENCE_MODES = ("median", "min", "silhouette", "merged")
 HMM_SCALINGS = ("self-tuning", "none")  # see motion.hmm_distance.scale_distances
+# Zelnik-Manor & Perona's (2004) local scale of 'self-tuning': each segment's distance to its
+# 7th nearest one
+SELF_TUNING_NEIGHBOUR = 7
 CANONICAL_SYSTEMS = ("second-order", "first-order")  # see motion.dmp
 FUSED_NORMALISATIONS = ("median", "rank")  # see motion.models.fused
 
@@ -356,7 +361,8 @@ class HMMDistanceSettings(Settings):
     scaling: str = setting(
         "self-tuning",
         "'self-tuning': each distance divided by the two segments' local scales (their "
-        "distance to the 7th nearest segment); 'none': the paper's eq. (4) as it is",
+        f"distance to their {SELF_TUNING_NEIGHBOUR}th nearest segment); 'none': the paper's "
+        "eq. (4) as it is",
         choices=HMM_SCALINGS,
     )
 
@@ -459,8 +465,9 @@ class KMedoidsSettings(Settings):
 
     n_runs: int = setting(
         50,
-        "random restarts; the best one is kept (above 2,500 segments cut to the same cost, "
-        "at least 5)",
+        "random restarts; the best one is kept (above "
+        f"{KMEDOIDS_FULL_RESTARTS_UP_TO:,} segments cut to the same cost, at least "
+        f"{KMEDOIDS_MIN_RESTARTS})",
         ge=1,
     )
     seed: int = setting(0, "seed of the restarts", ge=0)

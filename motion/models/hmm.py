@@ -23,7 +23,6 @@ from motion.candidate_pairs import CandidatePairs, RunnerPairs, local_scales, tr
 from motion.hmm import HMM, fit_hmm, log_likelihoods
 from motion.hmm import sample as sample_hmm
 from motion.hmm_distance import (
-    SELF_TUNING_NEIGHBOUR,
     HMMPairDistances,
     hmm_distances,
     scale_distances,
@@ -37,7 +36,12 @@ from motion.models._base import (
 )
 from motion.parallel import BlockRunner
 from motion.segmentation import Segment
-from motion.settings import HMM_SCALINGS, HMMDistanceSettings, HMMSettings
+from motion.settings import (
+    HMM_SCALINGS,
+    SELF_TUNING_NEIGHBOUR,
+    HMMDistanceSettings,
+    HMMSettings,
+)
 from motion.trajectory import Standardiser
 
 EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of the HMM distance

@@ -26,7 +26,8 @@ nearest K (ties: the wider run).
   data set: the co-association of two segments is the share of those partitions that put them
   together; average linkage on 1 - co-association, cut at the K with the longest lifetime (the
   widest span of merge heights) among 2 .. n/2 (:func:`consensus_k`). The model_consensus
-  asset's partition is the same over every grid point of the sweeps (:func:`model_consensus`).
+  asset's partition is this one, of the models in its run (:func:`model_consensus`; its form:
+  :data:`motion.settings.CONSENSUS_BY_WIDTH`).
 - ``silhouette+plateau``: each candidate ranked by silhouette and by run width (1 = best); the
   smallest sum of the two ranks wins, ties to the higher silhouette.
 
@@ -282,7 +283,7 @@ def consensus(partitions: Sequence[np.ndarray]) -> Consensus:
     heights = tree[:, 2]  # n - 1 merges, increasing; K clusters live in [h[n-K-1], h[n-K])
     top = max(2, int(n * SILHOUETTE_MAX_CLUSTERS))
     lifetimes = {k: heights[n - k] - heights[n - k - 1] for k in range(2, min(top, n - 1) + 1)}
-    if not lifetimes:  # two or three segments: the only cut is every segment apart or one group
+    if not lifetimes:  # two segments: the only cuts are both apart or one group
         lifetimes = {min(2, n): 0.0}
     best = max(lifetimes, key=lambda k: (lifetimes[k], -k))
     table = pd.DataFrame({"n_clusters": list(lifetimes), "lifetime": list(lifetimes.values())})
@@ -299,7 +300,9 @@ def consensus_k(partitions: Sequence[np.ndarray]) -> tuple[int, np.ndarray]:
     return found.n_clusters, found.labels
 
 
-def sweep_partitions(sweep: PreferenceSweep, by_width: bool = True) -> list[np.ndarray]:
+def sweep_partitions(
+    sweep: PreferenceSweep, by_width: bool = CONSENSUS_BY_WIDTH
+) -> list[np.ndarray]:
     """The partitions (each (n,) labels) of ``sweep`` with 2 .. n/2 clusters that a consensus
     combines: with ``by_width``, AP's partition at every grid point (a level counts as often as
     its run is wide: a wide level is a stable one); without, one per level

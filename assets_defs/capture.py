@@ -4,8 +4,8 @@ import dagster as dg
 
 from assets_defs.config import check_run_config
 from assets_defs.partitions import HASH_KEY, dataset_fingerprint, datasets
-from motion.capture import Dataset, duplicate_recordings
-from motion.datasets import load_dataset
+from motion.data.capture import Dataset, duplicate_recordings
+from motion.models.datasets import load_dataset
 from resources.mlflow_tracking import MLflowTracking, MLflowUnreachable
 from resources.paths import data_root
 

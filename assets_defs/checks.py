@@ -9,11 +9,11 @@ import dagster as dg
 import numpy as np
 
 from assets_defs.partitions import datasets
-from motion.capture import Dataset, duplicate_recordings, names
+from motion.data.capture import Dataset, duplicate_recordings, names
+from motion.data.segmentation import Segmentation
 from motion.models import MODEL_IDS, MOTION_MODELS, MotionModel
-from motion.segmentation import Segmentation
 from motion.settings import RESEARCH_SAMPLE, RESEARCH_SEED, CaptureSettings
-from motion.similarity import Similarity, identical_pairs, research_sample
+from motion.similarity.matrices import Similarity, identical_pairs, research_sample
 from reports.clustering_runs import ClusteringRun
 
 # Partitioned checks are a Dagster preview feature; they are what makes a check load only its

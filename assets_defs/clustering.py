@@ -1,6 +1,6 @@
 """The clustering assets: Affinity Propagation and the baselines of the registry
-(:mod:`motion.algorithms`), in parallel on the same similarity (and, for Ward and K-means, the
-same feature vectors).
+(:mod:`motion.baselines.registry`), in parallel on the same similarity (and, for Ward and K-means,
+the same feature vectors).
 
 One factory builds every clustering asset ``<name>_<model>`` for a motion model (``dmp``, and the
 ``hmm`` branch): it loads the common inputs, times the clustering function, and hands the
@@ -18,24 +18,24 @@ import numpy as np
 
 from assets_defs.config import BASELINE_CONFIGS, APConfig, APDistanceConfig, BaselineConfig
 from assets_defs.partitions import datasets
-from motion import algorithms
-from motion.affinity import RAMP_ITERATIONS, affinity_propagation_for_size, all_alike
-from motion.algorithms import Baseline
-from motion.label_free import levels
-from motion.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
+from motion.ap.engine import RAMP_ITERATIONS, affinity_propagation_for_size, all_alike
+from motion.ap.label_free import levels
+from motion.ap.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
+from motion.ap.sweep import merged_by_silhouette, preference_for_size
+from motion.baselines import registry as algorithms
+from motion.baselines.registry import Baseline
 from motion.library.build import level_preference
-from motion.memory import (
-    MemoryBudgetError,
-    fits,
-    over_budget,
-)
 from motion.settings import (
     LEVERAGED_PER_CLUSTER,
     LEVERAGED_SEED,
     APSettings,
 )
-from motion.similarity import Similarity
-from motion.sweep import merged_by_silhouette, preference_for_size
+from motion.similarity.matrices import Similarity
+from motion.similarity.memory import (
+    MemoryBudgetError,
+    fits,
+    over_budget,
+)
 from reports.clustering_runs import (
     ClusteringRun,
     features_tag,
@@ -86,7 +86,7 @@ def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
     (:func:`leveraged_ap_outcome`) when dense AP's arrays exceed the memory budget, or when dense
     AP at a size-scaled preference fails (does not converge, or makes every segment an
     exemplar). Dense AP at a size-scaled preference that goes degenerate starts again with a
-    ramped preference first (:func:`motion.affinity.affinity_propagation_for_size`)."""
+    ramped preference first (:func:`motion.ap.engine.affinity_propagation_for_size`)."""
     similarity = inputs.similarity
     if not similarity.dense or not fits("ap", len(similarity)):
         if config.level:
@@ -237,7 +237,7 @@ def _dense_outcome(
 def leveraged_ap_outcome(
     context, config: APConfig, inputs: Inputs, why: str | None = None, chosen: float | None = None
 ) -> Outcome:
-    """Leveraged AP (:mod:`motion.leveraged_plan`) for a data set whose dense AP exceeds the
+    """Leveraged AP (:mod:`motion.ap.leveraged_plan`) for a data set whose dense AP exceeds the
     memory budget, or whose similarity holds candidate pairs, or (``why``) where dense AP at a
     size-scaled preference failed (``chosen``: that preference's value, not chosen again):
     planned and run in ``motion/``, logged here, and said in the params (``ap_engine``:
@@ -306,7 +306,7 @@ def _ap_with_saved_messages(
     """AP on ``S``, warm-started from ``store``'s messages of the last run with the same
     ``settings`` (the settings behind S are among them, so a change never reuses a file; the
     store also compares S itself), saving this run's; ``scale`` the size factor of a preference
-    chosen on a sample (:func:`motion.affinity.affinity_propagation_for_size`). Returns
+    chosen on a sample (:func:`motion.ap.engine.affinity_propagation_for_size`). Returns
     (result, warm start or None)."""
     warm = None
     if store is not None:
@@ -343,7 +343,7 @@ def _warn_about_convergence(context, result, damping: float) -> None:
 
 def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
     """Run a registry baseline cut at AP's number of clusters (or ``n_clusters``), with what
-    its record says the result has to say (:attr:`motion.algorithms.Baseline.report`)."""
+    its record says the result has to say (:attr:`motion.baselines.registry.Baseline.report`)."""
 
     def run(context, config: BaselineConfig, inputs: Inputs) -> Outcome:
         n_clusters = cut_at(config, inputs)
@@ -530,8 +530,8 @@ def _note(context, config, inputs: Inputs, outcome: Outcome) -> str:
 def clustering_assets(
     model: str, has_features: bool, distributes: bool = False
 ) -> list[dg.AssetsDefinition]:
-    """AP and every baseline of :data:`motion.algorithms.BASELINES` that applies to one motion
-    model: Ward and K-means need Euclidean feature vectors, so a model without them
+    """AP and every baseline of :data:`motion.baselines.registry.BASELINES` that applies to one
+    motion model: Ward and K-means need Euclidean feature vectors, so a model without them
     (``has_features`` False) gets the others, on its precomputed distances. A model that
     ``distributes`` its distances gets ``scheduler_address`` in AP's config (for the columns
     of candidate pairs).

@@ -11,12 +11,12 @@ import numpy as np
 import pandas as pd
 
 from assets_defs.partitions import datasets
-from motion.evaluation import compare_partitions, scores
-from motion.label_free import Consensus
-from motion.label_free import model_consensus as model_consensus_of
+from motion.ap.label_free import Consensus
+from motion.ap.label_free import model_consensus as model_consensus_of
+from motion.ap.sweep import PreferenceSweep
+from motion.data.metrics import compare_partitions, scores
+from motion.data.segmentation import Segmentation, true_labels
 from motion.models import MODEL_IDS
-from motion.segmentation import Segmentation, true_labels
-from motion.sweep import PreferenceSweep
 from reports import plots
 from reports.clustering_runs import ClusteringRun, segment_map_figure, segment_table
 from reports.metadata import plot_entries, run_link, table_entry
@@ -113,7 +113,7 @@ def model_consensus(
     2005) over the stable levels of every model's preference sweep (each model's one partition
     per number of clusters it found stable). Two segments are close when most of those
     partitions put them together; the average-linkage tree of that is cut where it lives
-    longest (:func:`motion.label_free.model_consensus`). Its exemplar per group: the member the
+    longest (:func:`motion.ap.label_free.model_consensus`). Its exemplar per group: the member the
     partitions group most often with the others. The models this run materializes only; on the
     sweeps' research sample above that size (the other segments' labels are -1)."""
     start = time.perf_counter()

@@ -21,8 +21,7 @@ import numpy as np
 import pydantic
 from pydantic import Field
 
-from motion.algorithms import BASELINES
-from motion.memory import MemoryBudgetError, check_fits
+from motion.baselines.registry import BASELINES
 from motion.settings import (
     RESEARCH_SAMPLE,
     RESEARCH_SEED,
@@ -31,7 +30,8 @@ from motion.settings import (
     Settings,
     bounds_text,
 )
-from motion.similarity import Similarity, research_sample
+from motion.similarity.matrices import Similarity, research_sample
+from motion.similarity.memory import MemoryBudgetError, check_fits
 
 
 class SettingsConfig(dg.Config):
@@ -41,7 +41,7 @@ class SettingsConfig(dg.Config):
 
     def settings(self, cls: type[Settings], source, model: str | None = None) -> Settings:
         """The ``cls`` settings of this run: each field as given, else the data set's default
-        (``source``: a :class:`motion.capture.Dataset` or anything else with its
+        (``source``: a :class:`motion.data.capture.Dataset` or anything else with its
         ``defaults``), else the library's."""
         defaults: Mapping = source.defaults
         given = {name: getattr(self, name, None) for name in cls.names()}
@@ -268,8 +268,8 @@ def research_subset(context, config: ResearchFields, similarity: Similarity) -> 
 
 def check_memory(step: str, kind: str, n: int) -> None:
     """Stop ``step`` before it allocates when its dense arrays on ``n`` segments exceed the
-    memory budget (:mod:`motion.memory`): a Dagster failure whose one line says what it needs
-    and the budget."""
+    memory budget (:mod:`motion.similarity.memory`): a Dagster failure whose one line says what it
+    needs and the budget."""
     try:
         check_fits(step, kind, n)
     except MemoryBudgetError as error:
@@ -284,7 +284,8 @@ class BaselineConfig(dg.Config):
     )
 
 
-# the Dagster config of each baseline, by the settings class it takes (see motion.algorithms)
+# the Dagster config of each baseline, by the settings class it takes (see
+# motion.baselines.registry)
 BASELINE_CONFIGS: dict[type[Settings], type[dg.Config]] = {
     cls: settings_config(
         f"{cls.__name__.removesuffix('Settings').removeprefix('No')}BaselineConfig",

@@ -5,8 +5,8 @@ import numpy as np
 import pandas as pd
 
 from assets_defs.partitions import datasets
-from motion.algorithms import BASELINES, FEATURES
-from motion.evaluation import same_exemplars
+from motion.baselines.registry import BASELINES, FEATURES
+from motion.data.metrics import same_exemplars
 from reports import plots
 from reports.clustering_runs import ClusteringRun
 from reports.metadata import plot_entries, run_link, table_entry

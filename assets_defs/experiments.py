@@ -2,7 +2,7 @@
 median, minimum and true-K preference, every baseline at the true K, restart counts) on the
 configured similarity and on every experiment variant the model declares (DMP feature variants,
 HMM distance scalings); the rows also go to MLflow (tag experiment=results). See
-motion/experiments.py."""
+motion/research/experiments.py."""
 
 import time
 
@@ -12,13 +12,13 @@ from pydantic import Field
 
 from assets_defs.config import ResearchFields, ap_options, research_subset, settings_config
 from assets_defs.partitions import datasets
-from motion.algorithms import Inputs
-from motion.capture import Dataset
-from motion.experiments import AT_TRUE_K, Experiments, clustering_rows, restart_rows
+from motion.baselines.registry import Inputs
+from motion.data.capture import Dataset
+from motion.data.segmentation import true_labels
 from motion.models import ExperimentVariant, MotionModel, models_at
-from motion.segmentation import true_labels
+from motion.research.experiments import AT_TRUE_K, Experiments, clustering_rows, restart_rows
 from motion.settings import RESTART_POOL, APSettings, KMedoidsSettings
-from motion.similarity import Similarity
+from motion.similarity.matrices import Similarity
 from resources.mlflow_tracking import PARENT_TAG, MLflowTracking
 
 
@@ -124,7 +124,7 @@ def _variants(context, model: MotionModel, similarity, models, capture, with_var
 
 
 def _variant_rows(context, model: str, variants, truth, options: dict, n_runs: int) -> list:
-    """Every algorithm's row on every variant (:func:`motion.experiments.clustering_rows`),
+    """Every algorithm's row on every variant (:func:`motion.research.experiments.clustering_rows`),
     with the variant's name, feature seconds and params."""
     rows = []
     for number, variant in enumerate(variants, start=1):

@@ -18,14 +18,7 @@ import pandas as pd
 from pydantic import Field
 
 from assets_defs.partitions import datasets
-from motion.capture import Dataset
-from motion.dmp import DMP
-from motion.generation import (
-    exemplar_dmps,
-    generate_like,
-    regeneration_summary,
-    regeneration_table,
-)
+from motion.data.capture import Dataset
 from motion.library import (
     LibrarySettings,
     MotionLibrary,
@@ -34,10 +27,17 @@ from motion.library import (
     save_library,
     unable_to_recognise,
 )
+from motion.library.generation import (
+    exemplar_dmps,
+    generate_like,
+    regeneration_summary,
+    regeneration_table,
+)
+from motion.library.serving import frame_table
 from motion.models import MODEL_BY_ID, MotionModel
-from motion.serving import frame_table
+from motion.models.dmp.primitive import DMP
 from motion.settings import GENERATION_RIDGE, NOVELTY_FACTOR, DMPSettings
-from motion.similarity import Similarity
+from motion.similarity.matrices import Similarity
 from reports import plots
 from reports.clustering_runs import ClusteringRun
 from reports.metadata import plot_entries, run_link
@@ -67,7 +67,7 @@ class LibraryConfig(dg.Config):
 @dataclass(frozen=True)
 class Generation:
     """generated_<model>'s value: ``table`` one row per (generator, member), see
-    :func:`motion.generation.regeneration_table`; ``summary`` its medians and worst rows;
+    :func:`motion.library.generation.regeneration_table`; ``summary`` its medians and worst rows;
     ``exemplars`` the exemplars' segment ids and ``dmps`` their generation DMPs (fitted with
     ``ridge``), in cluster order, which the library stores as they are."""
 

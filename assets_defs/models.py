@@ -9,12 +9,12 @@ import numpy as np
 
 from assets_defs.config import check_memory, model_configs, pairs_choice
 from assets_defs.partitions import datasets
-from motion.capture import Dataset
-from motion.memory import over_budget
+from motion.data.capture import Dataset
+from motion.data.segmentation import Segmentation
 from motion.models import MotionModel, Similarities
-from motion.segmentation import Segmentation
 from motion.settings import MEDIAN_PAIRS, Settings
-from motion.similarity import Similarity
+from motion.similarity.matrices import Similarity
+from motion.similarity.memory import over_budget
 from resources.distance_workers import step_distance_runner
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import dagster as dg
 
-from motion.capture import dataset_name_problem, list_datasets
+from motion.data.capture import dataset_name_problem, list_datasets
 from resources.paths import dagster_home, data_root
 
 PARTITIONS_NAME = "datasets"
@@ -49,7 +49,7 @@ def dataset_fingerprint(folder: Path) -> str:
 def register_datasets(instance: dg.DagsterInstance, names: list[str] | None = None) -> list[str]:
     """Add the data sets ``names`` (default: every folder under the data root) that the
     instance does not know yet as partitions; returns the ones added. A folder whose name
-    cannot be a data set's (``motion.capture.DATASET_NAME``) is left out with one warning."""
+    cannot be a data set's (``motion.data.capture.DATASET_NAME``) is left out with one warning."""
     names = list_datasets(data_root()) if names is None else names
     problems = {name: dataset_name_problem(name) for name in names}
     for name, problem in problems.items():

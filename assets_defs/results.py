@@ -9,11 +9,11 @@ import pandas as pd
 from pydantic import Field
 
 from assets_defs.partitions import datasets
-from motion.capture import Dataset, list_datasets
-from motion.experiments import Experiments
+from motion.ap.sweep import PreferenceSweep
+from motion.data.capture import Dataset, list_datasets
 from motion.models import MODEL_IDS
+from motion.research.experiments import Experiments
 from motion.settings import HEADLINE_MODEL
-from motion.sweep import PreferenceSweep
 from reports import plots
 from reports.clustering_runs import ClusteringRun
 from reports.metadata import table_entry

@@ -4,8 +4,8 @@ import dagster as dg
 
 from assets_defs.config import SegmentsConfig
 from assets_defs.partitions import datasets
-from motion.capture import Dataset
-from motion.segmentation import Segmentation, segment_dataset
+from motion.data.capture import Dataset
+from motion.data.segmentation import Segmentation, segment_dataset
 from motion.settings import SegmentationSettings
 
 

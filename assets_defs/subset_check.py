@@ -7,9 +7,9 @@ from pydantic import Field
 
 from assets_defs.config import ResearchFields, research_subset, settings_config
 from assets_defs.partitions import datasets
-from motion.robustness import subset_then_full
+from motion.research.robustness import subset_then_full
 from motion.settings import SUBSET_FRACTION, SUBSET_SEED, SUBSET_TRIALS, APSettings
-from motion.similarity import Similarity
+from motion.similarity.matrices import Similarity
 from reports.clustering_runs import ClusteringRun, features_tag
 from resources.mlflow_tracking import MLflowTracking
 

@@ -9,12 +9,12 @@ from pydantic import Field
 
 from assets_defs.config import ResearchFields, ap_options, research_subset, settings_config
 from assets_defs.partitions import datasets
-from motion.affinity import affinity_propagation, all_alike
-from motion.ap_for_k import merge_tree
-from motion.label_free import exemplars_of, levels
+from motion.ap.engine import affinity_propagation, all_alike
+from motion.ap.label_free import exemplars_of, levels
+from motion.ap.sweep import PreferenceSweep, sweep_preferences
+from motion.ap.target_k import merge_tree
 from motion.settings import SWEEP_POINTS, APSettings
-from motion.similarity import Similarity
-from motion.sweep import PreferenceSweep, sweep_preferences
+from motion.similarity.matrices import Similarity
 from reports import plots
 from reports.clustering_runs import features_tag, segment_map_figure
 from reports.metadata import plot_entries, run_link
@@ -46,7 +46,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
         similarity: Similarity,
     ) -> PreferenceSweep:
         """Number of clusters over a grid of preferences, and the stable ranges of that number
-        (a :class:`motion.sweep.PreferenceSweep`); above ``research_sample`` segments, on a
+        (a :class:`motion.ap.sweep.PreferenceSweep`); above ``research_sample`` segments, on a
         seeded sample of them."""
         options = ap_options(config, similarity, model)
         sample = research_subset(context, config, similarity)
@@ -143,7 +143,7 @@ def _level_maps(similarity: Similarity, result: PreferenceSweep, found, title: s
 
 def _merging_dendrogram(similarity: Similarity, result, options, model: str, dataset: str):
     """The merging of AP's exemplars at the median preference down to one group (R apcluster's
-    aggExCluster, motion.ap_for_k.merge_tree) as a dendrogram (PNG), where there are 2 .. 80
+    aggExCluster, motion.ap.target_k.merge_tree) as a dendrogram (PNG), where there are 2 .. 80
     exemplars to draw; else None."""
     if not similarity.dense or not 2 <= result.median.n_clusters <= MERGING_MAX_LEAVES:
         return None

@@ -30,19 +30,19 @@ from sklearn.metrics import adjusted_rand_score
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import blobs, timed, timed_with_peak, write_results  # noqa: E402
 
-from motion.affinity import affinity_propagation  # noqa: E402
-from motion.similarity import negative_euclidean  # noqa: E402
+from motion.ap.engine import affinity_propagation  # noqa: E402
+from motion.similarity.matrices import negative_euclidean  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "ap_dense.md"
 DAMPING, MAX_ITER, CONVERGENCE_ITER = 0.9, 400, 30
 
 
 def dmp_like_features(n: int) -> np.ndarray:
-    """DMP weight vectors (n, 20) of simulated block moves (motion.blocks, many seeds)."""
-    from motion.blocks import generate
-    from motion.capture import Dataset
-    from motion.dmp import feature_matrix, fit_dmp
-    from motion.segmentation import SegmentationSettings, segment_dataset
+    """DMP weight vectors (n, 20) of simulated block moves (motion.data.blocks, many seeds)."""
+    from motion.data.blocks import generate
+    from motion.data.capture import Dataset
+    from motion.data.segmentation import SegmentationSettings, segment_dataset
+    from motion.models.dmp.primitive import feature_matrix, fit_dmp
 
     features, seed = [], 100
     while sum(len(f) for f in features) < n:
@@ -151,7 +151,7 @@ def main() -> None:
         run("DMP weights (blocks moves)", features[:n], rows, rows_32)
     write_results(
         RESULTS,
-        "Dense AP: motion.affinity vs. scikit-learn",
+        "Dense AP: motion.ap.engine vs. scikit-learn",
         [
             f"damping {DAMPING}, max_iter {MAX_ITER}, convergence_iter {CONVERGENCE_ITER}, "
             "preference = median similarity for both; float64; 2 cores, one run: compare "

@@ -18,8 +18,8 @@ from sklearn.metrics import adjusted_rand_score
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import blobs, timed, write_results  # noqa: E402
 
-from motion.affinity import affinity_propagation, extend_messages  # noqa: E402
-from motion.similarity import negative_euclidean  # noqa: E402
+from motion.ap.engine import affinity_propagation, extend_messages  # noqa: E402
+from motion.similarity.matrices import negative_euclidean  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "ap_incremental.md"
 CASES = [(1000, 50), (1000, 200), (2000, 100), (2000, 500)]

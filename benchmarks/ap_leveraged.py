@@ -1,4 +1,4 @@
-"""Benchmark: leveraged AP (motion.leveraged_ap) against dense AP at the same preference, and
+"""Benchmark: leveraged AP (motion.ap.leveraged) against dense AP at the same preference, and
 alone at n = 100,000.
 
 Blobs in 20-D (n / 500 centres, as benchmarks/ap_sparse.py), s = -||x - y||^2, and two
@@ -44,9 +44,9 @@ def measure(
     from sklearn.metrics import adjusted_rand_score
     from sklearn.neighbors import NearestNeighbors
 
-    from motion.affinity import affinity_propagation
-    from motion.leveraged_ap import leveraged_affinity_propagation
-    from motion.similarity import negative_euclidean
+    from motion.ap.engine import affinity_propagation
+    from motion.ap.leveraged import leveraged_affinity_propagation
+    from motion.similarity.matrices import negative_euclidean
 
     points, truth = blobs(n, n_centres=max(20, n // 500), seed=n)
     # compile the kernels outside the measurement

@@ -27,10 +27,10 @@ from sklearn.neighbors import NearestNeighbors
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import blobs, timed, timed_with_peak, write_results  # noqa: E402
+from sparse_ap import sparse_affinity_propagation  # noqa: E402
 
-from motion.affinity import affinity_propagation  # noqa: E402
-from motion.similarity import negative_euclidean  # noqa: E402
-from motion.sparse_ap import sparse_affinity_propagation
+from motion.ap.engine import affinity_propagation  # noqa: E402
+from motion.similarity.matrices import negative_euclidean  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "ap_sparse.md"
 DAMPING, MAX_ITER, CONVERGENCE_ITER = 0.9, 1000, 50

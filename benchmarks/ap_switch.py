@@ -1,5 +1,5 @@
 """Benchmark: the size-aware switch of ``ap_<model>`` on a real similarity. The scale data set
-(``python -m motion.blocks OUT --copies N``) goes through the pipeline's capture, segments,
+(``python -m motion.data.blocks OUT --copies N``) goes through the pipeline's capture, segments,
 dmp_models and dmp_similarity (in-process, a throw-away instance); then, on that DMP
 similarity, dense AP (what ``ap_dmp`` runs within the memory budget) and leveraged AP on the
 matrix's columns with the pipeline's settings (what it runs over the budget:
@@ -39,7 +39,7 @@ def dmp_similarity_of(segments: int, folder: Path):
 
     from assets_defs.capture import capture
     from assets_defs.segments import segments as segments_asset
-    from motion.blocks import write_blocks
+    from motion.data.blocks import write_blocks
     from motion.models import MODEL_BY_ID
     from pipelines.definitions import model_assets
     from resources.stored_values import load_value
@@ -66,8 +66,8 @@ def dmp_similarity_of(segments: int, folder: Path):
 def measure(segments: int) -> dict:
     from sklearn.metrics import adjusted_rand_score
 
-    from motion.affinity import AffinityPropagationWarning, affinity_propagation
-    from motion.leveraged_ap import MatrixColumns, matrix_preference
+    from motion.ap.engine import AffinityPropagationWarning, affinity_propagation
+    from motion.ap.leveraged import MatrixColumns, matrix_preference
     from motion.settings import LEVERAGED_SEED
 
     with tempfile.TemporaryDirectory(prefix="motion-ap-switch-") as name:

@@ -3,7 +3,7 @@
 The executor runs two steps at once on a 2-core machine, so two AP runs (or an AP run and an
 HMM fit) often share the cores. For n = 24 ... 1000 this measures the dense engine's time per
 iteration with 1 thread, with every thread numba has, with the engine's own choice
-(:func:`motion.affinity.ap_threads`), and scikit-learn's, each measured alone and as two
+(:func:`motion.ap.engine.ap_threads`), and scikit-learn's, each measured alone and as two
 copies running at the same time in two processes (the median of the two). Fixed 200
 iterations (convergence off), the median similarity as preference, float64.
 
@@ -37,8 +37,8 @@ def per_iteration_ms(n: int, engine: str, repeats: int = 3) -> float:
     import numba
     from sklearn.cluster import AffinityPropagation
 
-    from motion.affinity import affinity_propagation
-    from motion.similarity import negative_euclidean
+    from motion.ap.engine import affinity_propagation
+    from motion.similarity.matrices import negative_euclidean
 
     points, _ = blobs(n)
     S = negative_euclidean(points, squared=True)
@@ -76,7 +76,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[24, 50, 100, 200, 360, 500, 1000])
     args = parser.parse_args()
-    from motion.affinity import ap_threads
+    from motion.ap.engine import ap_threads
 
     header = " | ".join(f"{e} alone / two at once" for e in ENGINES)
     rows = [
@@ -98,8 +98,8 @@ def main() -> None:
             f"{ITERATIONS} iterations (no early stop), blobs 20-D, median preference, float64; "
             "best of 3 per copy; 'two at once' = median of two processes started together; "
             "2 cores, one run: compare within a row. 'engine's choice' is what the pipeline "
-            "runs alone (motion.affinity.ap_threads: one thread below "
-            "motion.affinity.THREADS_MIN_N points, else every thread numba was given); two "
+            "runs alone (motion.ap.engine.ap_threads: one thread below "
+            "motion.ap.engine.THREADS_MIN_N points, else every thread numba was given); two "
             "concurrent steps of the pipeline's executor get NUMBA_NUM_THREADS = cores // 2 = 1 "
             "each (pipelines/executors.py), i.e. the '1 thread' column's 'two at once'."
         ],

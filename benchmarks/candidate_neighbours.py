@@ -7,7 +7,7 @@ computed. The current code takes an exemplar's neighbours from that column; the 
 always among the round's candidates. The earlier code took them from the proxy (the
 standardised trajectory, 20 frames).
 
-For the scale data set (``python -m motion.blocks``) at ``--segments`` and each model, per
+For the scale data set (``python -m motion.data.blocks``) at ``--segments`` and each model, per
 leveraged-AP seed, three runs at the same preference (the median of 20,000 random pairs, as
 ``ap_<model>`` takes it):
 
@@ -39,7 +39,7 @@ sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from candidate_pairs import fitted_models  # noqa: E402
 from common import pipeline_leveraged_ap, write_results  # noqa: E402
 
-from motion.candidate_pairs import CandidatePairs  # noqa: E402
+from motion.similarity.candidate_pairs import CandidatePairs  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "candidate_neighbours.md"
 
@@ -58,10 +58,10 @@ class ProxyNeighbours(CandidatePairs):
 def measure(model_id: str, models, segments, compare, seeds: int) -> list[dict]:
     from sklearn.metrics import adjusted_rand_score
 
-    from motion.affinity import AffinityPropagationWarning, affinity_propagation, net_similarity
-    from motion.candidate_pairs import pairs_preference
-    from motion.leveraged_ap import MatrixColumns, matrix_preference
+    from motion.ap.engine import AffinityPropagationWarning, affinity_propagation, net_similarity
+    from motion.ap.leveraged import MatrixColumns, matrix_preference
     from motion.models import MODEL_BY_ID
+    from motion.similarity.candidate_pairs import pairs_preference
 
     model = MODEL_BY_ID[model_id]
     n = len(segments)

@@ -1,5 +1,5 @@
 """Benchmark: candidate pairs against every pair, for the expensive distances (HMM, DTW). The
-scale data set (``python -m motion.blocks OUT --copies N``) goes through the pipeline's
+scale data set (``python -m motion.data.blocks OUT --copies N``) goes through the pipeline's
 capture, segments and <model>_models (in-process, a throw-away instance); then, in this
 process, one after the other:
 
@@ -47,7 +47,7 @@ def fitted_models(segments: int, models: list[str], folder: Path) -> dict:
 
     from assets_defs.capture import capture
     from assets_defs.segments import segments as segments_asset
-    from motion.blocks import write_blocks
+    from motion.data.blocks import write_blocks
     from motion.models import MODEL_BY_ID
     from pipelines.definitions import model_assets
     from resources.stored_values import load_value
@@ -97,12 +97,12 @@ class Counting:
 def measure(model_id: str, models, segments, compare) -> dict:
     from sklearn.metrics import adjusted_rand_score
 
-    from motion.affinity import AffinityPropagationWarning, affinity_propagation, net_similarity
-    from motion.candidate_pairs import pairs_preference
-    from motion.leveraged_ap import matrix_preference
+    from motion.ap.engine import AffinityPropagationWarning, affinity_propagation, net_similarity
+    from motion.ap.leveraged import matrix_preference
+    from motion.data.segmentation import true_labels
     from motion.models import MODEL_BY_ID
-    from motion.segmentation import true_labels
     from motion.settings import LEVERAGED_SEED
+    from motion.similarity.candidate_pairs import pairs_preference
 
     model = MODEL_BY_ID[model_id]
     truth = true_labels(segments)

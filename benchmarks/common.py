@@ -49,7 +49,7 @@ def pipeline_leveraged_ap(source, preference: float, seed: int | None = None):
     """Leveraged AP on a column ``source`` with the settings ``ap_<model>`` uses (first
     candidates, rounds, candidates per cluster; no memory cap), the random candidates drawn
     with ``seed`` (default: the pipeline's): (result, rounds)."""
-    from motion.leveraged_ap import leveraged_ap_on
+    from motion.ap.leveraged import leveraged_ap_on
     from motion.settings import (
         LEVERAGED_CANDIDATES,
         LEVERAGED_PER_CLUSTER,

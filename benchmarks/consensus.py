@@ -3,7 +3,7 @@ without labels, its tree cut at the true K, and whether it beats the headline mo
 (issue 48).
 
 The consensus is evidence accumulation (Fred & Jain 2005) over every configured model's
-preference sweep (:func:`motion.label_free.model_consensus`), cut where its average-linkage
+preference sweep (:func:`motion.ap.label_free.model_consensus`), cut where its average-linkage
 tree lives longest. Two forms are measured: ``by width`` (AP's partition at every
 grid point of every sweep, so a level counts as often as it is wide) and ``by level`` (one
 partition per stable level: the form of benchmarks/label_free.py, whose consensus numbers were
@@ -47,12 +47,12 @@ sys.path.insert(1, str(ROOT))
 from common import write_results  # noqa: E402
 from label_free import DATASETS, RESULTS, dataset_folder, similarities  # noqa: E402
 
-from motion.datasets import load_dataset  # noqa: E402
-from motion.evaluation import scores  # noqa: E402
-from motion.label_free import model_consensus  # noqa: E402
+from motion.ap.label_free import model_consensus  # noqa: E402
+from motion.ap.sweep import sweep_preferences  # noqa: E402
+from motion.data.metrics import scores  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402
+from motion.models.datasets import load_dataset  # noqa: E402
 from motion.settings import HEADLINE_MARGIN, HEADLINE_MODEL, SWEEP_POINTS, APSettings  # noqa: E402
-from motion.sweep import sweep_preferences  # noqa: E402
 from reports.verdicts import label_free_headline, label_free_rule  # noqa: E402
 
 OUT = Path(__file__).parent / "results" / "consensus.md"

@@ -1,4 +1,4 @@
-"""Benchmark: the HMM and DTW similarities of the scale data set (``python -m motion.blocks OUT
+"""Benchmark: the HMM and DTW similarities of the scale data set (``python -m motion.data.blocks OUT
 --copies N``) computed in the step's own process and in blocks on a local Dask cluster
 (``distributed.LocalCluster``, two worker processes of one thread each on this machine), the
 way ``<model>_similarity`` computes them with ``scheduler_address`` set. The models are
@@ -9,7 +9,7 @@ the blocks, and the largest difference between the two matrices. Then the same o
 pairs, as ``<model>_similarity`` (``pairs: candidates``) and ``ap_<model>`` compute them: the
 model's candidate-pair source (the HMM's scale search), then leveraged AP at the pipeline's
 settings, in-process and with the asks of 100,000 pairs or more on the cluster
-(:class:`motion.candidate_pairs.RunnerPairs`); whether labels and exemplars are the same.
+(:class:`motion.similarity.candidate_pairs.RunnerPairs`); whether labels and exemplars are the same.
 
     .venv/bin/python benchmarks/distance_blocks.py [--segments 2400]
 
@@ -36,10 +36,10 @@ RESULTS = Path(__file__).parent / "results" / "distance_blocks.md"
 def fitted(segments: int, folder: Path):
     """The scale data set's segments and, per model (hmm, dtw), its fitted models and the
     similarity settings, as the pipeline makes them by default."""
-    from motion.blocks import write_blocks
-    from motion.datasets import load_dataset
+    from motion.data.blocks import write_blocks
+    from motion.data.segmentation import segment_dataset, settings_for
     from motion.models import MODEL_BY_ID
-    from motion.segmentation import segment_dataset, settings_for
+    from motion.models.datasets import load_dataset
 
     copies = segments // 24
     write_blocks(folder / "blocks", copies=copies)
@@ -67,8 +67,8 @@ class CountingRunner:
 def candidate_pairs_here_and_there(model, fit, found, settings, runner) -> dict:
     """Seconds of the candidate-pair source plus leveraged AP in this process and with
     ``runner``; whether the answers are the same."""
-    from motion.candidate_pairs import pairs_preference
     from motion.settings import LEVERAGED_SEED
+    from motion.similarity.candidate_pairs import pairs_preference
 
     def clustered(on):
         start = time.perf_counter()

@@ -29,10 +29,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_results  # noqa: E402
 
-from motion.datasets import load_dataset
+from motion.data.segmentation import segment_dataset, settings_for
+from motion.data.standardise import Standardiser, standardised_trajectory
 from motion.importers.uea import import_ts
-from motion.segmentation import segment_dataset, settings_for
-from motion.trajectory import Standardiser, standardised_trajectory
+from motion.models.datasets import load_dataset
 
 PROJECT = Path(__file__).resolve().parents[1]
 N_FRAMES, RADIUS = 50, 5
@@ -46,7 +46,7 @@ def series_of(dataset_path: Path) -> np.ndarray:
 
 
 def dtaidistance_matrix(series: np.ndarray) -> np.ndarray:
-    from motion.dtw import dtw_distance_matrix
+    from motion.models.dtw.distance import dtw_distance_matrix
 
     return dtw_distance_matrix(list(series), RADIUS)
 

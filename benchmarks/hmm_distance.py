@@ -1,9 +1,9 @@
 """Benchmark: the full symmetrised HMM distance matrix, naive hmmlearn loop vs. batched.
 
 Naive = what the paper's method costs with hmmlearn alone: ``model.sample`` per model, then
-N^2 calls of ``model.score``. Batched = motion.hmm: vectorised sampling, then the batched
-log-space forward algorithm. Both are timed end to end (sampling + scoring + the matrix) in the
-same process, with peak traced memory (tracemalloc), and their matrices are compared on the
+N^2 calls of ``model.score``. Batched = motion.models.hmm.gaussian_hmm: vectorised sampling, then
+the batched log-space forward algorithm. Both are timed end to end (sampling + scoring + the matrix)
+in the same process, with peak traced memory (tracemalloc), and their matrices are compared on the
 same samples (the naive loop scored on the batched run's samples).
 
     .venv/bin/python benchmarks/hmm_distance.py [--natops DIR] [--n-synthetic 1000]
@@ -25,15 +25,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import timed, write_results  # noqa: E402
 
-from motion.datasets import load_dataset
-from motion.hmm import HMM, Standardiser, fit_hmm, to_hmmlearn
-from motion.hmm_distance import (
+from motion.importers.uea import import_ts
+from motion.models.datasets import load_dataset
+from motion.models.hmm.distance import (
     distance_matrix,
     draw_samples,
     hmm_distances_naive,
     score_samples,
 )
-from motion.importers.uea import import_ts
+from motion.models.hmm.gaussian_hmm import HMM, Standardiser, fit_hmm, to_hmmlearn
 
 RESULTS = Path(__file__).parent / "results" / "hmm_distance.md"
 

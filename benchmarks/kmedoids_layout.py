@@ -3,10 +3,10 @@
 The K-medoids baseline is the best of 50 PAM runs (k-medoids++ starts, FastPAM1's swaps, the
 ``kmedoids`` package). FastPAM1's inner loop runs down a column of the matrix; the pipeline's
 distances are row-major (C order), so each step of that loop jumps a whole row. The same
-values in column-major order (Fortran; :func:`motion.baselines.pam_matrix`) give the same
+values in column-major order (Fortran; :func:`motion.baselines.clusterers.pam_matrix`) give the same
 swaps with the memory read in order.
 
-On the blocks scale data set (``python -m motion.blocks OUT --copies N``) at each size: the
+On the blocks scale data set (``python -m motion.data.blocks OUT --copies N``) at each size: the
 rocket model's distances (the headline model; AP's cluster count there is 4), then
 ``--restarts`` PAM runs from the same k-medoids++ starts on either layout: seconds per
 restart, and whether every run ended on the same medoids with the same objective.
@@ -31,11 +31,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
-from motion.baselines import pam_matrix  # noqa: E402
-from motion.blocks import write_blocks  # noqa: E402
-from motion.datasets import load_dataset  # noqa: E402
+from motion.baselines.clusterers import pam_matrix  # noqa: E402
+from motion.data.blocks import write_blocks  # noqa: E402
+from motion.data.segmentation import SegmentationSettings, segment_dataset  # noqa: E402
 from motion.models import MODEL_BY_ID, fit_and_compare  # noqa: E402
-from motion.segmentation import SegmentationSettings, segment_dataset  # noqa: E402
+from motion.models.datasets import load_dataset  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "kmedoids_layout.md"
 N_CLUSTERS = 4
@@ -113,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
             f"FastPAM1 (the `kmedoids` package) from the same {args.restarts} k-medoids++ "
             f"starts at K = {N_CLUSTERS} on the rocket model's distances of the blocks scale "
             "data set, on the row-major matrix (as the pipeline held it) and on its "
-            "column-major copy (`motion.baselines.pam_matrix`, made once per K-medoids step). "
+            "column-major copy (`motion.baselines.clusterers.pam_matrix`, made once per K-medoids "
+            "step). "
             "One run, 2 cores, nothing else running."
         ],
         rows,

@@ -1,7 +1,7 @@
 """Every motion model x label-free criterion on the seven shared data sets: what the default
 number of groups (AP's preference) and the headline model are chosen by (issue 48).
 
-The criteria are those of :mod:`motion.label_free` (median, silhouette, plateau, gap,
+The criteria are those of :mod:`motion.ap.label_free` (median, silhouette, plateau, gap,
 prediction strength, consensus, silhouette+plateau), each stated there before it was measured.
 Beside each model's configured similarity, the models with feature vectors (dmp, trajectory,
 rocket) are measured with minus the *squared* Euclidean distance too (rows ``<model>²``):
@@ -21,8 +21,8 @@ The rules, stated in issue 48 before this ran:
 The data: blocks, lasa and lasa_multi from data/; natops, racketsports, gunpoint and the
 pendigits sample (30 cases per digit, seed 0: its README) imported from ../shared/data with the
 UEA importer into ``--cache`` (git-ignored). Everything runs outside Dagster, with the
-library's functions (motion.models.fit_and_compare's fits, motion.sweep, motion.ap_for_k,
-motion.algorithms), every data set's own dataset.toml defaults.
+library's functions (motion.models.fit_and_compare's fits, motion.ap.sweep, motion.ap.target_k,
+motion.baselines.registry), every data set's own dataset.toml defaults.
 
     .venv/bin/python benchmarks/label_free.py [--datasets natops,gunpoint] [--cache DIR]
 
@@ -48,23 +48,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(ROOT))
 from common import write_results  # noqa: E402
 
-from motion.affinity import AffinityPropagationWarning, affinity_propagation  # noqa: E402
-from motion.algorithms import Inputs, baselines_for  # noqa: E402
-from motion.ap_for_k import preference_for_k  # noqa: E402
-from motion.datasets import load_dataset  # noqa: E402
-from motion.evaluation import scores  # noqa: E402
-from motion.label_free import CRITERIA, candidates, choose, consensus_k  # noqa: E402
+from motion.ap.engine import AffinityPropagationWarning, affinity_propagation  # noqa: E402
+from motion.ap.label_free import CRITERIA, candidates, choose, consensus_k  # noqa: E402
+from motion.ap.sweep import sweep_preferences  # noqa: E402
+from motion.ap.target_k import preference_for_k  # noqa: E402
+from motion.baselines.registry import Inputs, baselines_for  # noqa: E402
+from motion.data.metrics import scores  # noqa: E402
+from motion.data.segmentation import segment_dataset, true_labels  # noqa: E402
 from motion.library.build import segmentation_for  # noqa: E402
 from motion.models import MOTION_MODELS, in_dependency_order  # noqa: E402
-from motion.segmentation import segment_dataset, true_labels  # noqa: E402
+from motion.models.datasets import load_dataset  # noqa: E402
 from motion.settings import (  # noqa: E402
     HEADLINE_MARGIN,
     SWEEP_POINTS,
     APSettings,
     SegmentationSettings,
 )
-from motion.similarity import Similarity, negative_euclidean  # noqa: E402
-from motion.sweep import sweep_preferences  # noqa: E402
+from motion.similarity.matrices import Similarity, negative_euclidean  # noqa: E402
 from reports.verdicts import LABEL_FREE_LOSS as LOSS  # noqa: E402
 from reports.verdicts import label_free_headline, label_free_rule  # noqa: E402
 
@@ -252,7 +252,7 @@ def main() -> None:
     notes = [
         f"One run of `benchmarks/label_free.py` ({time.perf_counter() - started:.0f} s here, "
         "2-core machine); each cell is K / ARI of AP at the criterion's preference. Criteria: "
-        "motion/label_free.py. `<model>²`: minus the squared Euclidean distance of the same "
+        "motion/ap/label_free.py. `<model>²`: minus the squared Euclidean distance of the same "
         "features. 'best on the sweep' is the best partition the sweep holds, chosen with the "
         "labels (an upper bound for any criterion that picks a sweep point).",
     ]

@@ -34,9 +34,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
+from motion.ap.sweep import SILHOUETTE_MAX_CLUSTERS, resampling_stability  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402
 from motion.settings import APSettings  # noqa: E402
-from motion.sweep import SILHOUETTE_MAX_CLUSTERS, resampling_stability  # noqa: E402
 from reports.verdicts import TIE  # noqa: E402
 from resources.paths import storage_dir  # noqa: E402
 

@@ -34,13 +34,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import write_results  # noqa: E402
 
-from motion import blocks as blocks_generator  # noqa: E402
-from motion.capture import Dataset  # noqa: E402
-from motion.datasets import load_dataset  # noqa: E402
-from motion.dmp import fit_dmp  # noqa: E402
+from motion.data import blocks as blocks_generator  # noqa: E402
+from motion.data.capture import Dataset  # noqa: E402
+from motion.data.segmentation import SegmentationSettings, segment_dataset  # noqa: E402
 from motion.library import library_from_dataset, load_library, recognize, save_library  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402
-from motion.segmentation import SegmentationSettings, segment_dataset  # noqa: E402
+from motion.models.datasets import load_dataset  # noqa: E402
+from motion.models.dmp.primitive import fit_dmp  # noqa: E402
 
 RESULTS = PROJECT / "benchmarks" / "results" / "recognition.md"
 
@@ -160,7 +160,7 @@ def served_latency(library_path: Path, recording, repeats: int = 20) -> float:
     from mlflow.tracking import MlflowClient
 
     sys.path.insert(0, str(PROJECT))
-    from motion.serving import frame_table
+    from motion.library.serving import frame_table
     from resources.mlflow_tracking import MLflowTracking
 
     with tempfile.TemporaryDirectory() as folder:

@@ -3,7 +3,7 @@ variant, on the four shared data sets (issue 36, item 1): which kernels (MiniRoc
 MultiRocket), how many, how many PCA dimensions, and plain or squared distance.
 
 Each segment is resampled to 50 frames and standardised per channel over the data set (the
-trajectory model's series, :mod:`motion.trajectory`); sktime's transform (seeded) turns the
+trajectory model's series, :mod:`motion.data.standardise`); sktime's transform (seeded) turns the
 series into features, which are standardised and reduced by PCA; the similarity is minus the
 (squared) Euclidean distance. For every variant: AP at the median and at the silhouette-chosen
 preference (label-free), AP at the true K, Ward and K-means at the true K; ARI against the
@@ -37,17 +37,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
-from motion.affinity import affinity_propagation  # noqa: E402
-from motion.ap_for_k import preference_for_k
-from motion.baselines import hac, kmeans  # noqa: E402
-from motion.datasets import load_dataset  # noqa: E402
-from motion.evaluation import scores  # noqa: E402
+from motion.ap.engine import affinity_propagation  # noqa: E402
+from motion.ap.sweep import numeric_preference  # noqa: E402
+from motion.ap.target_k import preference_for_k
+from motion.baselines.clusterers import hac, kmeans  # noqa: E402
+from motion.data.metrics import scores  # noqa: E402
+from motion.data.segmentation import segment_dataset, true_labels  # noqa: E402
+from motion.data.standardise import Standardiser, standardised_trajectory  # noqa: E402
 from motion.library import segmentation_for  # noqa: E402
-from motion.segmentation import segment_dataset, true_labels  # noqa: E402
+from motion.models.datasets import load_dataset  # noqa: E402
 from motion.settings import SegmentationSettings  # noqa: E402
-from motion.similarity import negative_euclidean  # noqa: E402
-from motion.sweep import numeric_preference  # noqa: E402
-from motion.trajectory import Standardiser, standardised_trajectory  # noqa: E402
+from motion.similarity.matrices import negative_euclidean  # noqa: E402
 from reports.verdicts import TIE  # noqa: E402
 from resources.paths import data_root  # noqa: E402
 

@@ -1,4 +1,4 @@
-"""Benchmark: the whole pipeline on the scale data set (``python -m motion.blocks OUT --copies
+"""Benchmark: the whole pipeline on the scale data set (``python -m motion.data.blocks OUT --copies
 N``: N x 24 segments) at growing sizes, as a user with a big archive runs it: ``python -m
 pipelines.run_all --dataset <it> --jobs 1``, default settings, a fresh Dagster instance and
 MLflow store per size, one size after the other.
@@ -44,7 +44,7 @@ from common import write_results  # noqa: E402
 from pipeline import PROJECT, PYTHON, _steps_of, fresh_environment  # noqa: E402
 from upath import UPath  # noqa: E402
 
-from motion.blocks import write_blocks  # noqa: E402
+from motion.data.blocks import write_blocks  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "scale.md"
 TIME = "/usr/bin/time"  # GNU time: the peak RSS of the command's process
@@ -320,7 +320,8 @@ def main(argv: list[str] | None = None) -> int:
                 else ""
             )
             + "on `python -m "
-            "motion.blocks OUT --copies <segments / 24>`, default settings (the research assets "
+            "motion.data.blocks OUT --copies <segments / 24>`, default settings (the research "
+            "assets "
             "on a seeded sample of 500 segments above 500), a fresh Dagster instance and MLflow "
             "store per size, one size after the other, 2 cores. Peak RSS: GNU time's maximum "
             "resident set size of the run's process (on a Dask cluster also the workers' "

@@ -1,6 +1,6 @@
 """Benchmark: does AP's label-free preference give the same groups at any size?
 
-The blocks scale data set repeats the same four motion types (``python -m motion.blocks OUT
+The blocks scale data set repeats the same four motion types (``python -m motion.data.blocks OUT
 --copies N``: N x 24 segments). For each size and model, AP on the model's dense similarity
 at three preferences, each chosen by the model's own label-free rule (its library default:
 ``silhouette`` for rocket, trajectory, dtw and fused, ``median`` for dmp and hmm):
@@ -39,16 +39,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
-from motion.affinity import affinity_propagation, resolve_preference  # noqa: E402
-from motion.blocks import write_blocks  # noqa: E402
-from motion.datasets import load_dataset  # noqa: E402
-from motion.evaluation import scores  # noqa: E402
+from motion.ap.engine import affinity_propagation, resolve_preference  # noqa: E402
+from motion.ap.sweep import numeric_preference  # noqa: E402
+from motion.data.blocks import write_blocks  # noqa: E402
+from motion.data.metrics import scores  # noqa: E402
+from motion.data.segmentation import SegmentationSettings, segment_dataset, true_labels  # noqa: E402
 from motion.library.build import segmentation_for  # noqa: E402
 from motion.models import MODEL_BY_ID, fit_and_compare  # noqa: E402
-from motion.segmentation import SegmentationSettings, segment_dataset, true_labels  # noqa: E402
+from motion.models.datasets import load_dataset  # noqa: E402
 from motion.settings import APSettings  # noqa: E402
-from motion.similarity import research_sample  # noqa: E402
-from motion.sweep import numeric_preference  # noqa: E402
+from motion.similarity.matrices import research_sample  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "size_invariant_preference.md"
 SHARED = ("blocks", "lasa", "lasa_multi", "natops")

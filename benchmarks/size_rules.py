@@ -1,16 +1,16 @@
 """Benchmark: the size rules of the whole pipeline at 10,000 segments (issue 39, item 3).
 
-On the blocks scale data set (``python -m motion.blocks OUT --copies N``, 4 true motion types),
+On the blocks scale data set (``python -m motion.data.blocks OUT --copies N``, 4 true motion types),
 for each size and model, with the model's library AP settings and the size-scaled preference
-``ap_<model>`` takes (:func:`motion.sweep.preference_for_size`):
+``ap_<model>`` takes (:func:`motion.ap.sweep.preference_for_size`):
 
 - **dense or leveraged AP**: dense AP (the engine of ``ap_<model>`` below the memory budget)
-  and leveraged AP (``motion.leveraged_plan``, as ``ap_<model>`` runs it) at the same
+  and leveraged AP (``motion.ap.leveraged_plan``, as ``ap_<model>`` runs it) at the same
   preference value: seconds, clusters, convergence, ARI vs the truth, ARI of one against the
   other;
 - **K-medoids' restarts**: best of the setting's 50 k-medoids++ restarts against best of the
-  size rule's (:func:`motion.baselines.restarts_for_size`), cut at leveraged AP's cluster count:
-  seconds, objective, ARI;
+  size rule's (:func:`motion.baselines.clusterers.restarts_for_size`), cut at leveraged AP's cluster
+  count: seconds, objective, ARI;
 - **the other distance baselines' cost**: HAC single, complete, average and spectral clustering,
   seconds each.
 
@@ -78,18 +78,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
-from motion import baselines  # noqa: E402
-from motion.affinity import affinity_propagation, affinity_propagation_for_size  # noqa: E402
-from motion.blocks import write_blocks  # noqa: E402
-from motion.datasets import load_dataset  # noqa: E402
-from motion.evaluation import scores  # noqa: E402
-from motion.leveraged_plan import plan_leveraged_ap, run_leveraged_ap  # noqa: E402
+from motion.ap.engine import affinity_propagation, affinity_propagation_for_size  # noqa: E402
+from motion.ap.leveraged_plan import plan_leveraged_ap, run_leveraged_ap  # noqa: E402
+from motion.ap.sweep import preference_for_size  # noqa: E402
+from motion.baselines import clusterers as baselines  # noqa: E402
+from motion.data.blocks import write_blocks  # noqa: E402
+from motion.data.metrics import scores  # noqa: E402
+from motion.data.segmentation import SegmentationSettings, segment_dataset, true_labels  # noqa: E402
 from motion.library.build import segmentation_for  # noqa: E402
 from motion.models import MODEL_BY_ID, fit_and_compare  # noqa: E402
-from motion.segmentation import SegmentationSettings, segment_dataset, true_labels  # noqa: E402
+from motion.models.datasets import load_dataset  # noqa: E402
 from motion.settings import APSettings, KMedoidsSettings  # noqa: E402
-from motion.similarity import Similarity  # noqa: E402
-from motion.sweep import preference_for_size  # noqa: E402
+from motion.similarity.matrices import Similarity  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "size_rules.md"
 
@@ -206,7 +206,7 @@ def fails(result, n: int) -> bool:
 
 def measure_ramp(model: str, S, segments, truth, with_unguarded: bool) -> dict:
     """Rule 4: dense AP at the size-scaled preference as ``ap_<model>`` would run it with the
-    rule (:func:`motion.affinity.affinity_propagation_for_size`), then leveraged AP where it
+    rule (:func:`motion.ap.engine.affinity_propagation_for_size`), then leveraged AP where it
     fails; and, unless left out, the unguarded dense AP (then leveraged AP where it fails) that
     ``ap_<model>`` runs now. Seconds include the fallback."""
     n = len(S)

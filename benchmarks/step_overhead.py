@@ -9,7 +9,8 @@ its STEP_SUCCESS / STEP_FAILURE in the run's event log) is split into
   the MLflow and plot time inside it;
 - ``mlflow``: every ``MlflowClient`` call, ``mlflow.pyfunc.log_model`` and the store's write
   lock (``resources.locks.exclusive``), outermost call counted once;
-- ``plots``: building figures (``reports.plots``, ``motion.segment_map``) and rendering them
+- ``plots``: building figures (``reports.plots``, ``motion.research.segment_map``) and rendering
+them
   (``Figure.savefig``);
 - ``io``: loading the inputs and storing the output (``resources.stored_values``);
 - ``dagster``: the rest of the step (events, metadata, checks of the step's output).
@@ -104,7 +105,7 @@ def instrument(clock: Clock) -> None:
     import mlflow.pyfunc
     from mlflow.tracking import MlflowClient
 
-    import motion.segment_map
+    import motion.research.segment_map
     import reports.plots
     import resources.locks
     import resources.mlflow_tracking
@@ -119,7 +120,7 @@ def instrument(clock: Clock) -> None:
     resources.locks.exclusive = locked
     resources.mlflow_tracking.exclusive = locked
     matplotlib.figure.Figure.savefig = clock.wrap("plots", matplotlib.figure.Figure.savefig)
-    for module in (reports.plots, motion.segment_map):
+    for module in (reports.plots, motion.research.segment_map):
         for name in dir(module):
             attribute = getattr(module, name)
             is_own = getattr(attribute, "__module__", None) == module.__name__

@@ -11,8 +11,8 @@ readers:
 
 - the library's functions (their keyword defaults are these fields, e.g. ``DMPSettings.n_basis``);
 - ``dataset.toml`` ``[defaults]``: every field of the stages a table covers
-  (:func:`motion.datasets.dataset_tables`) can be given there, anything else is refused
-  (:func:`motion.datasets.check_dataset_defaults`);
+  (:func:`motion.models.datasets.dataset_tables`) can be given there, anything else is refused
+  (:func:`motion.models.datasets.check_dataset_defaults`);
 - the Dagster configs, built from the fields by ``assets_defs.config.settings_config``.
 
 Field names are unique across the settings a table covers, except where one name means the same
@@ -44,16 +44,16 @@ def setting(
 
 
 PREFERENCE_MODES = ("median", "min", "silhouette", "merged")
-HMM_SCALINGS = ("self-tuning", "none")  # see motion.hmm_distance.scale_distances
+HMM_SCALINGS = ("self-tuning", "none")  # see motion.models.hmm.distance.scale_distances
 # Zelnik-Manor & Perona's (2004) local scale of 'self-tuning': each segment's distance to its
 # 7th nearest one
 SELF_TUNING_NEIGHBOUR = 7
-CANONICAL_SYSTEMS = ("second-order", "first-order")  # see motion.dmp
+CANONICAL_SYSTEMS = ("second-order", "first-order")  # see motion.models.dmp.primitive
 FUSED_NORMALISATIONS = ("median", "rank")  # see motion.models.fused
 
 # The research assets' defaults (not settings of a stage, so no dataset.toml key), kept here so
 # that the domain functions and the asset configs share one value each:
-SWEEP_POINTS = 80  # log-spaced preferences of a sweep (motion.sweep; preference: silhouette)
+SWEEP_POINTS = 80  # log-spaced preferences of a sweep (motion.ap.sweep; preference: silhouette)
 SUBSET_FRACTION = 0.7  # share of the segments in each subset of the subset-then-full check
 SUBSET_TRIALS = 10  # random subsets of that check
 SUBSET_SEED = 0
@@ -72,7 +72,7 @@ RESAMPLING_FRACTION = 0.8
 RESEARCH_SAMPLE = 500
 RESEARCH_SEED = 0
 # A label-free preference (median, min, silhouette) that does not grow the number of groups
-# with the number of segments (motion.sweep.preference_for_size): above PREFERENCE_SAMPLE
+# with the number of segments (motion.ap.sweep.preference_for_size): above PREFERENCE_SAMPLE
 # segments the model's own rule chooses it on a seeded sample of that many, and the value is
 # scaled by n / PREFERENCE_SAMPLE. AP's net similarity gains, from splitting a group, about as
 # much per member as the split improves, while an exemplar costs the preference once: at a
@@ -84,14 +84,16 @@ RESEARCH_SEED = 0
 PREFERENCE_SAMPLE = 500
 PREFERENCE_SEED = 0
 # Leveraged AP, which ap_<model> runs instead of dense AP when dense AP's n x n arrays exceed
-# the memory budget (motion.memory): the first round's candidate exemplars, then at least this
+# the memory budget (motion.similarity.memory): the first round's candidate exemplars, then at least
+# this
 # many per cluster found (the rule measured in benchmarks/results/ap_leveraged.md: about 25
 # candidates per cluster agree with dense AP at ARI >= 0.9), over this many rounds, seeded.
 LEVERAGED_CANDIDATES = 1000
 LEVERAGED_PER_CLUSTER = 25
 LEVERAGED_ROUNDS = 5
 LEVERAGED_SEED = 0
-# K-medoids' restarts at size (motion.baselines.restarts_for_size): one PAM restart costs about
+# K-medoids' restarts at size (motion.baselines.clusterers.restarts_for_size): one PAM restart costs
+# about
 # n^2 (FastPAM1 reads the whole distance matrix per swap), so above KMEDOIDS_FULL_RESTARTS_UP_TO
 # segments the restarts are cut to cost what the setting's restarts cost there, but never fewer
 # than KMEDOIDS_MIN_RESTARTS (benchmarks/results/size_rules.md). Every shared data set (at most
@@ -100,7 +102,8 @@ KMEDOIDS_FULL_RESTARTS_UP_TO = 2_500
 KMEDOIDS_MIN_RESTARTS = 5
 # Random pairs of distinct segments behind a "median" (or sampled "min") preference where every
 # pair is too many to read (leveraged AP, candidate pairs, a dense similarity too big to copy;
-# motion.preference). A sample median's standard error is about 1.25 / sqrt(pairs) of the
+# motion.similarity.pair_preference). A sample median's standard error is about 1.25 / sqrt(pairs)
+# of the
 # similarities' spread: 0.9 % at 20,000. Candidate pairs compute each sampled distance (an
 # HMM pair costs milliseconds), so more pairs would cost minutes there.
 MEDIAN_PAIRS = 20_000
@@ -118,7 +121,8 @@ GENERATION_RIDGE = 1e-3
 # about 200,000 of NATOPS' 24: the byte limit comes first for wide recordings.
 SERVE_MAX_FRAMES = 500_000
 SERVE_MAX_BYTES = 100 * 2**20
-# The segment map of an AP clustering (motion.segment_map): classical MDS of at most this many
+# The segment map of an AP clustering (motion.research.segment_map): classical MDS of at most this
+# many
 # segments (a seeded sample, exemplars always in it, above it). A picture holds no more points
 # that one can tell apart, and the eigenvectors of 2,000 x 2,000 take well under a second.
 MAP_SEGMENTS = 2000
@@ -167,7 +171,7 @@ MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
 # the rule's answer, by a margin no wider than the measurement's noise.
 HEADLINE_MODEL = "dtw"
 HEADLINE_MARGIN = 0.05
-# The models' consensus (model_consensus; motion.label_free.model_consensus): one partition per
+# The models' consensus (model_consensus; motion.ap.label_free.model_consensus): one partition per
 # stable level of each sweep (False) or every grid point's (True), chosen by the rule stated in
 # benchmarks/consensus.py before its seven-set run (benchmarks/results/consensus.md): by level
 # qualifies (worst against dmp -0.034) with mean 0.624 (dtw's 0.573); by grid point falls 0.247
@@ -185,7 +189,7 @@ def model_default(name: str, fallback: Any, model: str | None) -> Any:
 def check_preference(value: Any) -> str | float:
     """``value`` (text from a config or ``dataset.toml``, or a number) parsed, once, into what
     AP takes: the mode 'median', 'min', 'silhouette' or 'merged' (label-free: see
-    :func:`motion.sweep.numeric_preference` and :func:`motion.sweep.merged_by_silhouette`) as
+    :func:`motion.ap.sweep.numeric_preference` and :func:`motion.ap.sweep.merged_by_silhouette`) as
     text, or a finite number as a float; else ValueError."""
     text = str(value).strip()
     if text in PREFERENCE_MODES:
@@ -306,7 +310,7 @@ class SegmentationSettings(Settings):
 
 @dataclass(frozen=True)
 class DMPSettings(Settings):
-    """The DMP fit of each segment (eqs. 1-3); see :func:`motion.dmp.fit_dmp`."""
+    """The DMP fit of each segment (eqs. 1-3); see :func:`motion.models.dmp.primitive.fit_dmp`."""
 
     n_basis: int = setting(10, "Gaussian basis functions per channel", ge=1)
     ridge: float = setting(0.1, "relative ridge penalty of the weight fit", ge=0)
@@ -327,7 +331,7 @@ class DMPSimilaritySettings(Settings):
 
 @dataclass(frozen=True)
 class HMMSettings(Settings):
-    """The Gaussian HMM fit of each segment; see :func:`motion.hmm.fit_hmm`."""
+    """The Gaussian HMM fit of each segment; see :func:`motion.models.hmm.gaussian_hmm.fit_hmm`."""
 
     n_states: int = setting(5, "hidden states", ge=1)
     n_iter: int = setting(100, "Baum-Welch iterations at most", ge=1)
@@ -336,7 +340,8 @@ class HMMSettings(Settings):
     hmm_seed: int = setting(0, "seed of the Baum-Welch starts", ge=0)
 
     def fit_options(self) -> dict:
-        """Keyword arguments of :func:`motion.hmm.fit_hmm` (whose seed is ``seed``; here it is
+        """Keyword arguments of :func:`motion.models.hmm.gaussian_hmm.fit_hmm` (whose seed is
+        ``seed``; here it is
         ``hmm_seed``, as ``seed`` is the restart baselines' in a ``[defaults]`` table)."""
         options = self.params()
         options["seed"] = options.pop("hmm_seed")
@@ -353,7 +358,8 @@ class HMMSettings(Settings):
 
 @dataclass(frozen=True)
 class HMMDistanceSettings(Settings):
-    """The Monte-Carlo HMM distance (eq. 4); see :func:`motion.hmm_distance.distance_matrix`."""
+    """The Monte-Carlo HMM distance (eq. 4); see
+    :func:`motion.models.hmm.distance.distance_matrix`."""
 
     n_samples: int = setting(1, "sequences sampled per model", ge=1)
     sample_length: int = setting(0, "frames per sampled sequence; 0 = the segment's", ge=0)
@@ -369,14 +375,14 @@ class HMMDistanceSettings(Settings):
 
 @dataclass(frozen=True)
 class TrajectorySettings(Settings):
-    """The standardised trajectory of each segment; see :mod:`motion.trajectory`."""
+    """The standardised trajectory of each segment; see :mod:`motion.data.standardise`."""
 
     n_frames: int = setting(50, "frames each segment is resampled to", ge=2)
 
 
 @dataclass(frozen=True)
 class DTWSettings(Settings):
-    """Multichannel DTW between standardised trajectories; see :mod:`motion.dtw`."""
+    """Multichannel DTW between standardised trajectories; see :mod:`motion.models.dtw.distance`."""
 
     n_frames: int = setting(50, "frames each segment is resampled to", ge=2)
     band: float = setting(
@@ -386,7 +392,8 @@ class DTWSettings(Settings):
 
 @dataclass(frozen=True)
 class RocketSettings(Settings):
-    """MiniRocket features of the standardised trajectories; see :mod:`motion.rocket`."""
+    """MiniRocket features of the standardised trajectories; see
+    :mod:`motion.models.rocket.minirocket`."""
 
     n_frames: int = setting(50, "frames each segment is resampled to", ge=9)
     n_kernels: int = setting(
@@ -461,7 +468,7 @@ class KMeansSettings(Settings):
 @dataclass(frozen=True)
 class KMedoidsSettings(Settings):
     """K-medoids (PAM) on the distances, best of ``n_runs`` k-medoids++ starts (fewer above
-    KMEDOIDS_FULL_RESTARTS_UP_TO segments: motion.baselines.restarts_for_size)."""
+    KMEDOIDS_FULL_RESTARTS_UP_TO segments: motion.baselines.clusterers.restarts_for_size)."""
 
     n_runs: int = setting(
         50,
@@ -478,7 +485,8 @@ class NoSettings(Settings):
     """For the algorithms that take none (HAC, spectral clustering)."""
 
 
-# Every model's branch takes these (motion.datasets builds the dataset.toml tables from them).
+# Every model's branch takes these (motion.models.datasets builds the dataset.toml tables from
+# them).
 BRANCH_SETTINGS = (APSettings, KMedoidsSettings)
 
 

@@ -24,7 +24,7 @@ import os
 import dagster as dg
 
 from assets_defs.partitions import HASH_KEY, PARTITIONS_NAME, dataset_fingerprint, datasets
-from motion.capture import list_datasets
+from motion.data.capture import list_datasets
 from resources.model_choice import run_choice
 from resources.paths import data_root
 

@@ -17,7 +17,7 @@
 
 Whatever the executor, the pipeline's processes run BLAS (numpy's OpenBLAS) and scikit-learn's
 OpenMP (K-means) on one thread (:func:`one_library_thread`, applied when the code location
-loads); numba's threads, AP's, are set apart (:func:`motion.affinity.ap_threads`). The algebra
+loads); numba's threads, AP's, are set apart (:func:`motion.ap.engine.ap_threads`). The algebra
 is small (a 10 x 10 solve per DMP fit, K forward passes per HMM, K-means on a few hundred
 segments) and a second thread only waits for the first. Measured on the 2-core reference
 machine: a 10 x 10 ``np.linalg.solve`` takes 4 us on one thread, 11 us on two with the other

@@ -42,7 +42,7 @@ os.environ.setdefault("DAGSTER_HOME", str(PROJECT_DIR / ".dagster"))
 import dagster as dg  # noqa: E402
 
 from assets_defs.partitions import register_datasets  # noqa: E402
-from motion.capture import dataset_name_problem, list_datasets  # noqa: E402
+from motion.data.capture import dataset_name_problem, list_datasets  # noqa: E402
 from motion.models import MODEL_IDS  # noqa: E402
 from motion.settings import HEADLINE_MODEL  # noqa: E402
 from pipelines.definitions import ASSETS, asset_selection_for, defs, everything_job  # noqa: E402

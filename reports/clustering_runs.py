@@ -10,10 +10,10 @@ import dagster as dg
 import numpy as np
 import pandas as pd
 
-from motion.evaluation import confusion_table, scores
+from motion.data.metrics import confusion_table, scores
+from motion.data.segmentation import Segmentation, true_labels
 from motion.models import MODEL_BY_ID
-from motion.segment_map import segment_map
-from motion.segmentation import Segmentation, true_labels
+from motion.research.segment_map import segment_map
 from reports import plots
 from reports.metadata import plot_entries, run_link
 from resources.mlflow_tracking import MLflowTracking
@@ -95,7 +95,7 @@ def report_clustering(
 
     ``note`` is what a reader of any table must know about the result (e.g. "not
     converged"): an MLflow tag, a metadata entry and ``details["note"]``. ``with_map`` adds the
-    segment map (motion.segment_map) to the plots, where the similarity is a dense matrix.
+    segment map (motion.research.segment_map) to the plots, where the similarity is a dense matrix.
     Without ``every_plot`` (the baselines) one plot only: the confusion matrix, or without
     labels the segments per cluster (rendering is most of a small data set's step time).
     ``extra_metadata`` / ``extra_artifacts``: the asset's own entries and files beside these.

@@ -14,9 +14,9 @@ import pandas as pd  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.ticker import FixedLocator, MaxNLocator  # noqa: E402
 
-from motion.candidate_pairs import CandidatePairs  # noqa: E402
-from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, AT_TRUE_K  # noqa: E402
-from motion.generation import GENERATION_MEMBERS, members_for_generation  # noqa: E402
+from motion.library.generation import GENERATION_MEMBERS, members_for_generation  # noqa: E402
+from motion.research.experiments import AP_AT_TRUE_K, AP_MEDIAN, AT_TRUE_K  # noqa: E402
+from motion.similarity.candidate_pairs import CandidatePairs  # noqa: E402
 
 MAX_CLUSTERS_SHOWN = 12
 
@@ -340,7 +340,7 @@ MAP_MARKERS = "o^sDvP*Xh<>p"  # one shape per true class (cycling beyond 12 clas
 def segment_map_plot(
     coords: np.ndarray, clusters: np.ndarray, is_exemplar: np.ndarray, classes, title: str
 ):
-    """The segments as points in two dimensions (motion.segment_map): coloured by cluster,
+    """The segments as points in two dimensions (motion.research.segment_map): coloured by cluster,
     exemplars as large black-edged markers, and, where the data set has labels, one marker
     shape per true class (``classes`` (m,) strings, or None)."""
     fig, ax = plt.subplots(figsize=(5.6, 4.6))
@@ -401,7 +401,7 @@ def segment_map_plot(
 
 
 def exemplar_dendrogram(tree: np.ndarray, names: list[str], title: str):
-    """The merging of AP's exemplars (motion.ap_for_k.merge_tree: a SciPy linkage over the
+    """The merging of AP's exemplars (motion.ap.target_k.merge_tree: a SciPy linkage over the
     clusters), one leaf per exemplar named ``names[k]`` (its segment id and cluster size)."""
     from scipy.cluster.hierarchy import dendrogram
 

@@ -19,17 +19,17 @@ from pathlib import Path
 import pandas as pd
 
 from motion import settings as defaults
-from motion.dmp import RIDGE
-from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, AP_PREFIX, AT_TRUE_K, ap_row
-from motion.label_free import CRITERIA, levels
+from motion.ap.label_free import CRITERIA, levels
+from motion.ap.sweep import PreferenceSweep
 from motion.models import MODEL_IDS
+from motion.models.dmp.primitive import RIDGE
+from motion.research.experiments import AP_AT_TRUE_K, AP_MEDIAN, AP_PREFIX, AT_TRUE_K, ap_row
 from motion.settings import (
     HEADLINE_MARGIN,
     HEADLINE_MODEL,
     PREFERENCE_LOSS,
     PREFERENCE_WIN,
 )
-from motion.sweep import PreferenceSweep
 from reports.verdicts import (
     LABEL_FREE_LOSS,
     TIE,
@@ -475,7 +475,7 @@ def label_free_lines(path: Path = LABEL_FREE_RESULTS) -> list[str]:
         f"From `benchmarks/label_free.py` ({len(measured['dataset'].unique())} data sets: blocks, "
         "LASA, LASA multi, NATOPS, RacketSports, GunPoint and the PenDigits sample), every model "
         "(and, `<model>²`, the feature models with minus the squared distance) at every "
-        "criterion of `motion/label_free.py`, each cell K / ARI; `best at K` is the highest of "
+        "criterion of `motion/ap/label_free.py`, each cell K / ARI; `best at K` is the highest of "
         "AP and every baseline told the true K. The defaults are chosen here, by the rule stated "
         f"in issue 48 before it ran: per model the criterion with the smallest mean shortfall "
         f"(best at K - ARI), among those never more than {LABEL_FREE_LOSS} below the median.",

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import pandas as pd
 
-from motion.experiments import AP_AT_TRUE_K, AP_MEDIAN, ap_row
-from motion.label_free import CRITERIA
+from motion.ap.label_free import CRITERIA
 from motion.models import MODEL_IDS
+from motion.research.experiments import AP_AT_TRUE_K, AP_MEDIAN, ap_row
 from motion.settings import HEADLINE_MARGIN, PREFERENCE_LOSS, PREFERENCE_WIN, APSettings
 
 # The ARIs a feature variant is judged on, against the paper's features on the same data set.

@@ -1,6 +1,6 @@
 """Where the distance blocks of a similarity (and, on candidate pairs, of AP's columns) run
-(:mod:`motion.parallel`): on the workers of a Dask cluster (``distributed``) when a scheduler
-address is given, else in the step's own process.
+(:mod:`motion.similarity.parallel`): on the workers of a Dask cluster (``distributed``) when a
+scheduler address is given, else in the step's own process.
 
 The address: the step's ``scheduler_address`` config (``<model>_similarity``, and ``ap_<model>``
 of a model that distributes its distances), else the environment's ``DASK_SCHEDULER_ADDRESS``
@@ -33,8 +33,8 @@ def scheduler_address(configured: str = "") -> str:
 
 
 class DaskBlocks:
-    """A :class:`motion.parallel.BlockRunner` on a ``distributed.Client``: what every block
-    shares is sent to every worker once (scattered; once per runner, however many ``run``
+    """A :class:`motion.similarity.parallel.BlockRunner` on a ``distributed.Client``: what every
+    block shares is sent to every worker once (scattered; once per runner, however many ``run``
     calls share it: leveraged AP asks for columns round after round; so a shared value must
     not change while the runner lives), each block is one task, the results come back in the
     order of the blocks."""

@@ -21,7 +21,7 @@ import argparse
 import json
 import time
 
-from motion.serving import REQUEST_ARRIVED
+from motion.library.serving import REQUEST_ARRIVED
 from motion.settings import SERVE_MAX_BYTES, limit_from_environment
 
 CONTENT_TYPES = "application/json, text/csv or application/vnd.apache.parquet"

@@ -308,7 +308,7 @@ class MLflowTracking(dg.ConfigurableResource):
         from mlflow.models import infer_signature
 
         from motion.library import load_library
-        from motion.serving import LibraryPredictor
+        from motion.library.serving import LibraryPredictor
         from resources import served_library
 
         output = LibraryPredictor(load_library(library_file)).predict(input_example)

@@ -25,9 +25,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from motion.capture import CaptureError
-from motion.datasets import dataset_models
+from motion.data.capture import CaptureError
 from motion.models import MODEL_IDS, chosen_models
+from motion.models.datasets import dataset_models
 
 ENVIRONMENT = "MOTION_MODELS"
 

@@ -1,5 +1,5 @@
-"""The installed ``motion`` command: motion/cli.py's commands, with ``--library`` also an MLflow
-model URI (``models:/motion-blocks-dmp/latest``, ``runs:/<id>/library``) resolved against
+"""The installed ``motion`` command: motion/library/cli.py's commands, with ``--library`` also an
+MLflow model URI (``models:/motion-blocks-dmp/latest``, ``runs:/<id>/library``) resolved against
 ``$MLFLOW_TRACKING_URI``. It lives here, not in motion/, because motion/ never imports MLflow.
 
     motion recognize --library models:/motion-blocks-dmp/latest --output out.csv new/*.csv
@@ -10,9 +10,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from motion.cli import is_uri, open_library_file
-from motion.cli import main as motion_main
 from motion.library import LibraryError, MotionLibrary, load_library
+from motion.library.cli import is_uri, open_library_file
+from motion.library.cli import main as motion_main
 
 
 def open_library(location: str) -> MotionLibrary:
@@ -37,7 +37,7 @@ def open_library(location: str) -> MotionLibrary:
         flavor = yaml.safe_load((folder / "MLmodel").read_text())["flavors"]["python_function"]
     except (OSError, KeyError, TypeError) as error:
         raise LibraryError(f"{location}: not an MLflow model ({error})") from None
-    # motion.serving: libraries registered before served_library existed
+    # motion.serving: libraries registered before served_library existed (their loader module)
     if flavor.get("loader_module") not in ("served_library", "motion.serving"):
         raise LibraryError(f"{location}: an MLflow model, but not a motion library")
     return load_library(folder / flavor["data"])

@@ -2,9 +2,9 @@
 beside the ``motion`` package (a top-level module there, ``served_library``), so the model still
 loads with nothing of this project installed.
 
-It is :mod:`motion.serving`'s predictor with one addition that needs MLflow, which ``motion/``
-never imports: a recording the library refuses (NaN, times that go back, other channels) is
-raised as an ``MlflowException``, so that ``mlflow models serve`` answers HTTP 400 with the
+It is :mod:`motion.library.serving`'s predictor with one addition that needs MLflow, which
+``motion/`` never imports: a recording the library refuses (NaN, times that go back, other channels)
+is raised as an ``MlflowException``, so that ``mlflow models serve`` answers HTTP 400 with the
 library's own one-line message instead of its generic "unexpected error".
 
 Whether it runs inside the scoring server (where the request deadline applies) is MLflow's
@@ -29,10 +29,15 @@ from mlflow.protos.databricks_pb2 import (
     REQUEST_LIMIT_EXCEEDED,
 )
 
-from motion.capture import CaptureError
+from motion.data.capture import CaptureError
 from motion.library import LibraryError
-from motion.serving import REQUEST_ARRIVED, LibraryPredictor, RequestTimedOut, RequestTooLarge
-from motion.serving import _load_pyfunc as load_predictor
+from motion.library.serving import (
+    REQUEST_ARRIVED,
+    LibraryPredictor,
+    RequestTimedOut,
+    RequestTooLarge,
+)
+from motion.library.serving import _load_pyfunc as load_predictor
 
 LOADER_MODULE = "served_library"  # the name this file has inside a model folder
 _log = logging.getLogger(LOADER_MODULE)
@@ -52,7 +57,7 @@ class ServedLibrary:
     In a scoring server (MLflow sets ``_MLFLOW_IS_IN_SERVING_ENVIRONMENT``) recognition stops
     at the server's request timeout, so that a request the client gave up on (HTTP 504) does
     not keep the server busy: counted from the request's arrival under ``make serve``
-    (``motion.serving.REQUEST_ARRIVED``), from the start of recognition under plain ``mlflow
+    (``motion.library.serving.REQUEST_ARRIVED``), from the start of recognition under plain ``mlflow
     models serve``.
     """
 

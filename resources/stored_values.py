@@ -15,7 +15,9 @@ exists, and a file being written by another process at that moment is cut short.
 of many partitions (``results_report`` reads every data set's ``results``), such a value becomes
 an :class:`UnreadableValue` that the reader leaves out and names, instead of failing the step
 and so the report of every other data set; read alone, it is a :class:`StoredValueError` that
-says which file and what to rematerialize.
+says which file and what to rematerialize. A value pickled before motion/ was laid out in rooms
+(issue 51) names its classes by their old modules: :data:`MOVED_MODULES` reads them where they
+are now.
 """
 
 import mmap
@@ -32,6 +34,63 @@ from resources.model_choice import environment_models
 
 # what unpickling a value of another version, or a file cut short, raises
 UNREADABLE = (ImportError, AttributeError, EOFError, pickle.UnpicklingError, TypeError)
+
+
+# motion/'s modules before the rooms (issue 51) -> where they are now, for values stored before
+MOVED_MODULES = {
+    "motion._ap_kernels": "motion.ap._kernels",
+    "motion._dmp_kernels": "motion.models.dmp._kernels",
+    "motion._hmm_kernels": "motion.models.hmm._kernels",
+    "motion.affinity": "motion.ap.engine",
+    "motion.algorithms": "motion.baselines.registry",
+    "motion.ap_for_k": "motion.ap.target_k",
+    "motion.baselines": "motion.baselines.clusterers",
+    "motion.blocks": "motion.data.blocks",
+    "motion.candidate_pairs": "motion.similarity.candidate_pairs",
+    "motion.capture": "motion.data.capture",
+    "motion.cli": "motion.library.cli",
+    "motion.datasets": "motion.models.datasets",
+    "motion.dmp": "motion.models.dmp.primitive",
+    "motion.dmp_features": "motion.models.dmp.features",
+    "motion.dtw": "motion.models.dtw.distance",
+    "motion.estimator": "motion.ap.estimator",
+    "motion.evaluation": "motion.data.metrics",
+    "motion.experiments": "motion.research.experiments",
+    "motion.generation": "motion.library.generation",
+    "motion.hmm": "motion.models.hmm.gaussian_hmm",
+    "motion.hmm_distance": "motion.models.hmm.distance",
+    "motion.label_free": "motion.ap.label_free",
+    "motion.leveraged_ap": "motion.ap.leveraged",
+    "motion.leveraged_plan": "motion.ap.leveraged_plan",
+    "motion.memory": "motion.similarity.memory",
+    "motion.models.dmp": "motion.models.dmp.record",
+    "motion.models.dtw": "motion.models.dtw.record",
+    "motion.models.hmm": "motion.models.hmm.record",
+    "motion.models.rocket": "motion.models.rocket.record",
+    "motion.models.trajectory": "motion.models.trajectory.record",
+    "motion.parallel": "motion.similarity.parallel",
+    "motion.preference": "motion.similarity.pair_preference",
+    "motion.robustness": "motion.research.robustness",
+    "motion.rocket": "motion.models.rocket.minirocket",
+    "motion.segment_map": "motion.research.segment_map",
+    "motion.segmentation": "motion.data.segmentation",
+    "motion.serving": "motion.library.serving",
+    "motion.similarity": "motion.similarity.matrices",
+    "motion.sweep": "motion.ap.sweep",
+    "motion.trajectory": "motion.data.standardise",
+}
+
+
+class _Unpickler(pickle.Unpickler):
+    """:class:`pickle.Unpickler` that finds a class of a moved module (:data:`MOVED_MODULES`)
+    in its new module."""
+
+    def find_class(self, module, name):
+        return super().find_class(MOVED_MODULES.get(module, module), name)
+
+
+def _unpickle(file, buffers=()):
+    return _Unpickler(file, buffers=buffers).load()
 
 
 class StoredValueError(Exception):
@@ -124,7 +183,7 @@ def load_value(path: UPath):
     """The value :func:`dump_value` stored at ``path`` (or one of the older one-pickle
     layout), its big arrays memory-mapped copy-on-write."""
     with path.open("rb") as file:
-        first = pickle.load(file)
+        first = _unpickle(file)
         if not _is_header(first):
             return first  # the older layout: the value itself
         name, spans = first[1], first[2]
@@ -142,7 +201,7 @@ def load_value(path: UPath):
                 raise EOFError(f"{sidecar}: the file of its arrays is missing") from None
             view = memoryview(mapped)
             buffers = [view[start : start + length] for start, length in spans]
-        return pickle.load(file, buffers=buffers)
+        return _unpickle(file, buffers=buffers)
 
 
 # The metadata key of an input (dg.AssetIn(metadata={MODEL_INPUT: model id})) that belongs to

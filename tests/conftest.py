@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from motion.algorithms import ALGORITHM_IDS
+from motion.baselines.registry import ALGORITHM_IDS
 
 # The results_report asset writes docs/results.md; tests (and the processes they start) write theirs
 # to a throw-away folder instead of the project's committed report.
@@ -44,8 +44,8 @@ def expected_mlflow_runs(model) -> tuple[int, int]:
     normalisations and its optional rocket component the other way round, else one) AP at the
     median, the minimum, the median merged (ap-merged) and the true K and every baseline at the
     true K."""
-    from motion.algorithms import baselines_for
-    from motion.dmp_features import FEATURE_VARIANTS
+    from motion.baselines.registry import baselines_for
+    from motion.models.dmp.features import FEATURE_VARIANTS
     from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS
 
     variants = {
@@ -108,7 +108,7 @@ def blocks_path() -> Path:
 
 @pytest.fixture(scope="session")
 def blocks(blocks_path):
-    from motion.datasets import load_dataset
+    from motion.models.datasets import load_dataset
 
     return load_dataset(blocks_path)
 

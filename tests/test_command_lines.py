@@ -13,7 +13,7 @@ from resources.paths import PROJECT_DIR
 from tests.test_docs import modules_shown, scripts_shown
 
 KNOWN_ENTRY_POINTS = [
-    ["-m", "motion.blocks"],
+    ["-m", "motion.data.blocks"],
     ["-m", "motion.importers.uea"],
     ["-m", "motion.importers.lasa"],
     ["-m", "motion.importers.csv_folder"],

@@ -98,8 +98,18 @@ def modules_not_in_the_map(text: str) -> list[str]:
     ("Where things are": ``text``) does not name, as ``layer/name``."""
     missing = []
     for layer in LAYERS:
-        for path in sorted((PROJECT_DIR / layer).iterdir()):
-            if path.name == "__init__.py" or path.name.startswith("__"):
+        # motion/'s rooms are mapped module by module; the other layers one level deep
+        paths = (
+            (PROJECT_DIR / layer).rglob("*")
+            if layer == "motion"
+            else (PROJECT_DIR / layer).iterdir()
+        )
+        for path in sorted(paths):
+            if (
+                path.name == "__init__.py"
+                or "__pycache__" in path.parts
+                or path.name.startswith("__")
+            ):
                 continue
             if path.suffix == ".py":
                 shown = (f"`{path.name}`", f"`{path.stem}`", f"`{layer}/{path.name}`")
@@ -108,7 +118,7 @@ def modules_not_in_the_map(text: str) -> list[str]:
             else:
                 continue
             if not any(name in text for name in shown):
-                missing.append(f"{layer}/{path.name}")
+                missing.append(path.relative_to(PROJECT_DIR).as_posix())
     return missing
 
 
@@ -118,4 +128,6 @@ def test_the_development_map_names_every_module():
     text = (PROJECT_DIR / "docs" / "development.md").read_text()
     where = text.split("## Where things are", 1)[1].split("\n## ", 1)[0]
     assert modules_not_in_the_map(where) == []
-    assert modules_not_in_the_map(where.replace("`rocket.py`", "")) == ["motion/rocket.py"]
+    assert modules_not_in_the_map(where.replace("`minirocket.py`", "")) == [
+        "motion/models/rocket/minirocket.py"
+    ]

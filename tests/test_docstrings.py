@@ -10,7 +10,12 @@ import re
 import pytest
 
 import motion.library
-from motion import affinity, ap_for_k, capture, datasets, generation, sweep
+from motion.ap import engine as affinity
+from motion.ap import sweep
+from motion.ap import target_k as ap_for_k
+from motion.data import capture
+from motion.library import generation
+from motion.models import datasets
 
 PUBLIC_API = [
     *(

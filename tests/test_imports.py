@@ -44,5 +44,9 @@ def test_every_project_import_resolves(monkeypatch, tmp_path):
 
 def test_the_check_sees_a_name_that_moved(tmp_path):
     (tmp_path / "benchmarks").mkdir()
-    (tmp_path / "benchmarks" / "old.py").write_text("from motion.hmm import hmm_distances\n")
-    assert unresolved(tmp_path) == ["benchmarks/old.py:1: motion.hmm has no hmm_distances"]
+    (tmp_path / "benchmarks" / "old.py").write_text(
+        "from motion.models.hmm.gaussian_hmm import hmm_distances\n"
+    )
+    assert unresolved(tmp_path) == [
+        "benchmarks/old.py:1: motion.models.hmm.gaussian_hmm has no hmm_distances"
+    ]

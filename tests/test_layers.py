@@ -40,6 +40,68 @@ def test_a_layer_imports_no_layer_above_it(layer):
     assert violations(layer) == []
 
 
+# Inside motion/, the rooms bottom to top (issue 51); rooms on one level import neither each
+# other nor anything above. The data-set loader (motion.models.datasets) sits with the models
+# because it checks [defaults.<model>] against their registry, and the importers above them
+# because they check what they write with that loader.
+MOTION_LEVELS = [
+    ["settings"],
+    ["data"],
+    ["similarity"],
+    ["models", "ap"],
+    ["importers", "baselines"],
+    ["research"],
+    ["library"],
+]
+
+
+def motion_room(module: str) -> str | None:
+    """``motion.ap.sweep`` -> ``ap``; None for a module outside motion/ or motion itself."""
+    parts = module.split(".")
+    return parts[1] if parts[0] == "motion" and len(parts) > 1 else None
+
+
+def motion_violations(root: Path = PROJECT_DIR) -> list[str]:
+    level = {room: i for i, rooms in enumerate(MOTION_LEVELS) for room in rooms}
+    problems = []
+    for path in sorted((root / "motion").rglob("*.py")):
+        parts = path.relative_to(root).with_suffix("").parts
+        own = parts[1] if len(parts) > 1 and parts[1] != "__init__" else None
+        if own is None:
+            continue
+        for line, module in imported_modules(path):
+            room = motion_room(module)
+            if room is None or room == own:
+                continue
+            if room not in level or own not in level or level[room] >= level[own]:
+                problems.append(f"{path.relative_to(root)}:{line} ({own}) imports {module}")
+    return problems
+
+
+def test_the_rooms_of_motion_import_downwards_only():
+    assert motion_violations() == []
+
+
+def test_every_room_of_motion_has_its_level():
+    rooms = {p.name for p in (PROJECT_DIR / "motion").iterdir() if (p / "__init__.py").exists()}
+    rooms |= {p.stem for p in (PROJECT_DIR / "motion").glob("*.py") if p.stem != "__init__"}
+    assert rooms == {room for rooms in MOTION_LEVELS for room in rooms}
+
+
+def test_the_room_check_sees_an_upward_and_a_sideways_import(tmp_path):
+    for room in ("data", "models", "ap"):
+        (tmp_path / "motion" / room).mkdir(parents=True)
+    (tmp_path / "motion" / "data" / "capture.py").write_text(
+        "def f():\n    from motion.models import MODEL_IDS\n"
+    )
+    (tmp_path / "motion" / "ap" / "sweep.py").write_text("import motion.models.dmp.primitive\n")
+    (tmp_path / "motion" / "models" / "fit.py").write_text("from motion.data import capture\n")
+    assert motion_violations(tmp_path) == [
+        "motion/ap/sweep.py:1 (ap) imports motion.models.dmp.primitive",
+        "motion/data/capture.py:2 (data) imports motion.models",
+    ]
+
+
 def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     """The check fails when an asset module imports the wiring layer."""
     fake = tmp_path / "assets_defs"

@@ -1,5 +1,5 @@
-"""The `motion` command (console script of motion/cli.py): recognize, generate, show, and the
-one-line errors it gives instead of tracebacks."""
+"""The `motion` command (console script of motion/library/cli.py): recognize, generate, show, and
+the one-line errors it gives instead of tracebacks."""
 
 import subprocess
 import sys
@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from motion import blocks as blocks_generator
-from motion.capture import write_dataset
-from motion.cli import main
+from motion.data import blocks as blocks_generator
+from motion.data.capture import write_dataset
 from motion.library import library_from_dataset, save_library
+from motion.library.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +121,8 @@ def test_a_recording_with_other_channels_is_named(library_file, tmp_path, capsys
 
 
 def test_motion_cli_itself_reads_files_only(capsys):
-    """A models:/ URI needs MLflow, which motion/ never imports: motion.cli says where to go."""
+    """A models:/ URI needs MLflow, which motion/ never imports: motion.library.cli says where to
+    go."""
     assert main(["show", "--library", "models:/motion-blocks-dmp/latest"]) == 2
     assert "resources.motion_command" in capsys.readouterr().err
 
@@ -151,16 +152,18 @@ def test_channels_in_another_order_are_reordered_by_name(library_file, new_recor
 def test_a_long_recording_shows_progress(
     library_file, new_recordings, tmp_path, capsys, monkeypatch
 ):
-    import motion.cli
+    import motion.library.cli
 
     paths, _ = new_recordings
     arguments = ["recognize", "--library", str(library_file), "--output", str(tmp_path / "o.csv")]
     bar = f"motion recognize {paths[0].name}"
-    monkeypatch.setattr(motion.cli, "LONG_RECORDING_FRAMES", 10)  # every recording is long now
+    monkeypatch.setattr(
+        motion.library.cli, "LONG_RECORDING_FRAMES", 10
+    )  # every recording is long now
     assert main([*arguments, str(paths[0])]) == 0
     err = capsys.readouterr().err
     assert bar in err and "segment" in err
-    monkeypatch.setattr(motion.cli, "LONG_RECORDING_FRAMES", 10**9)
+    monkeypatch.setattr(motion.library.cli, "LONG_RECORDING_FRAMES", 10**9)
     assert main([*arguments, str(paths[0])]) == 0
     assert bar not in capsys.readouterr().err
 
@@ -190,7 +193,7 @@ def test_a_recording_at_another_frame_rate_is_resampled_and_said(
     """Issue 49: the same motion at 300 fps (the library's data: 30) gave 'no motion found' or
     another cluster, silently. Now it is resampled to 30 fps, in one line on stderr, and gets
     the 30 fps recording's answer, its frames counted in the recording as given."""
-    from motion.capture import read_recording_csv
+    from motion.data.capture import read_recording_csv
     from motion.library import load_library
 
     source = new_recordings[0][0]

@@ -37,8 +37,8 @@ def test_the_readme_python_example_runs(blocks, tmp_path, monkeypatch):
     names: a blocks DMP library in libraries/ and a new recording in new/."""
     import numpy as np
 
-    from motion import blocks as blocks_generator
-    from motion.capture import write_dataset
+    from motion.data import blocks as blocks_generator
+    from motion.data.capture import write_dataset
     from motion.library import library_from_dataset, save_library
 
     (example,) = python_examples((PROJECT_DIR / "README.md").read_text())

@@ -1,4 +1,4 @@
-"""Importers that turn other motion formats into the capture format (see motion.capture).
+"""Importers that turn other motion formats into the capture format (see motion.data.capture).
 
 Every importer reads and checks all of its inputs before it writes anything, and every problem
 with an input (missing, unreadable, broken, truncated, unsupported) is one line naming the file
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.capture import (
+from motion.data.capture import (
     CaptureError,
     LabelledInterval,
     Recording,
@@ -40,12 +40,12 @@ def run_import(write: Callable[[], int], out: Path) -> int:
 
 
 def loads_as(out: Path):
-    """The ``check`` of :func:`motion.capture.write_dataset` every importer passes: the staged
-    data set must load with the pipeline's own loader (:func:`motion.datasets.load_dataset`),
+    """The ``check`` of :func:`motion.data.capture.write_dataset` every importer passes: the staged
+    data set must load with the pipeline's own loader (:func:`motion.models.datasets.load_dataset`),
     else CaptureError naming ``out`` and saying that nothing was written."""
 
     def check(staged: Path) -> None:
-        from motion.datasets import load_dataset  # the loader imports the model registry
+        from motion.models.datasets import load_dataset  # the loader imports the model registry
 
         try:
             load_dataset(staged)
@@ -67,7 +67,7 @@ def write_whole(
     write_times: bool = False,
     extra_files: dict[str, str] | None = None,
 ) -> None:
-    """An importer's :func:`motion.capture.write_dataset`: whole or not at all, and only what
+    """An importer's :func:`motion.data.capture.write_dataset`: whole or not at all, and only what
     the pipeline's loader accepts (:func:`loads_as`)."""
     write_dataset(
         out,

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from bvh import Bvh
 
-from motion.capture import CaptureError, Recording, is_number
+from motion.data.capture import CaptureError, Recording, is_number
 from motion.importers import read_input_bytes, run_import, write_imported
 
 ROTATION = re.compile(r"^[XYZ]rotation$")

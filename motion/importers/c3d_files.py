@@ -33,7 +33,7 @@ from pathlib import Path
 import c3d
 import numpy as np
 
-from motion.capture import CaptureError, Recording
+from motion.data.capture import CaptureError, Recording
 from motion.importers import (
     fill_gaps_or_leave_out,
     read_input_bytes,

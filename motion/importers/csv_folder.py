@@ -19,7 +19,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from motion.capture import (
+from motion.data.capture import (
     MAX_FPS,
     CaptureError,
     Recording,

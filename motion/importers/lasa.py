@@ -29,7 +29,7 @@ import numpy as np
 import scipy.io
 from scipy.cluster.hierarchy import fcluster, linkage
 
-from motion.capture import CaptureError, LabelledInterval, Recording
+from motion.data.capture import CaptureError, LabelledInterval, Recording
 from motion.importers import check_input_file, run_import, write_whole
 
 CHANNELS = ("x", "y")

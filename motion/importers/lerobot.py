@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
-from motion.capture import MAX_FPS, CaptureError, LabelledInterval, Recording, is_frame_rate
+from motion.data.capture import MAX_FPS, CaptureError, LabelledInterval, Recording, is_frame_rate
 from motion.importers import run_import, write_imported
 
 SUPPORTED_VERSIONS = ("v2.0", "v2.1", "v3.0")

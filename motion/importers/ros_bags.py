@@ -45,7 +45,7 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from motion.capture import CaptureError, Recording
+from motion.data.capture import CaptureError, Recording
 from motion.importers import fill_gaps_or_leave_out, run_import, warn_on_stderr, write_imported
 
 ROS_MAX_GAP_SECONDS = 0.1  # seconds a channel may be missing and still be interpolated

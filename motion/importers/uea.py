@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.capture import CaptureError, LabelledInterval, Recording, is_number
+from motion.data.capture import CaptureError, LabelledInterval, Recording, is_number
 from motion.importers import read_input_bytes, run_import, write_whole
 
 NUMBERED_COMMENT = re.compile(r"^#\s*(\d+)\.\s+(.+?)\s*$")

@@ -11,9 +11,9 @@ standardisation of the HMMs).
 (:mod:`motion.models`) says how its library measures the distance of a new segment to an
 exemplar (its ``recognition``): ``dmp`` the paper's Euclidean distance between clustering DMP
 weight vectors (the channel's units); ``hmm`` the symmetrised eq. (4) in nats per frame (see
-:mod:`motion.models.hmm`); ``trajectory`` and ``dtw`` the Euclidean and the DTW distance between
-standardised trajectories; ``fused`` the mean of those, each normalised by its distribution over
-the training segments. What a model needs of an exemplar is stored in the entry's
+:mod:`motion.models.hmm.record`); ``trajectory`` and ``dtw`` the Euclidean and the DTW distance
+between standardised trajectories; ``fused`` the mean of those, each normalised by its distribution
+over the training segments. What a model needs of an exemplar is stored in the entry's
 ``representations`` under the model's id.
 
 **Novelty**: a segment is ``novel`` when its distance to the nearest exemplar exceeds that

@@ -10,11 +10,11 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from motion.affinity import affinity_propagation
-from motion.capture import Dataset
-from motion.dmp import DMP
-from motion.generation import exemplar_dmps
-from motion.hmm import HMM
+from motion.ap.engine import affinity_propagation
+from motion.data.capture import Dataset
+from motion.data.segmentation import Segment, segment_dataset, settings_for
+from motion.data.standardise import Standardiser
+from motion.library.generation import exemplar_dmps
 from motion.library.types import (
     LibraryEntry,
     LibraryError,
@@ -23,14 +23,14 @@ from motion.library.types import (
     distance_models,
 )
 from motion.models import MODEL_BY_ID, fit_and_compare
-from motion.models.hmm import own_hmm
-from motion.segmentation import Segment, segment_dataset, settings_for
+from motion.models.dmp.primitive import DMP
+from motion.models.hmm.gaussian_hmm import HMM
+from motion.models.hmm.record import own_hmm
 from motion.settings import (
     APSettings,
     SegmentationSettings,
     Settings,
 )
-from motion.trajectory import Standardiser
 
 
 def build_library(
@@ -67,7 +67,7 @@ def build_library(
         the clustering weights, each (C * n_basis,)); computed where not given.
     generation_dmps : sequence of DMP, length K, optional
         The exemplars' generation DMPs in cluster order
-        (:func:`motion.generation.exemplar_dmps`, fitted with ``settings.generation_ridge``
+        (:func:`motion.library.generation.exemplar_dmps`, fitted with ``settings.generation_ridge``
         where not given).
     provenance : dict, optional
         Where the library came from (data set, Dagster run, ...), kept as it is.
@@ -268,8 +268,8 @@ def library_settings(
 
 def level_preference(S: np.ndarray, clusters: int, ap: APSettings) -> float:
     """The preference of the level of ``clusters`` clusters on S (see library_from_dataset)."""
-    from motion.label_free import preference_for_level
-    from motion.sweep import LABEL_FREE_POINTS, sweep_preferences
+    from motion.ap.label_free import preference_for_level
+    from motion.ap.sweep import LABEL_FREE_POINTS, sweep_preferences
 
     sweep = sweep_preferences(S, LABEL_FREE_POINTS, **ap.options())
     return preference_for_level(S, sweep, clusters, **ap.options())
@@ -285,12 +285,12 @@ def _fitted(dataset: Dataset, model: str):
 
 
 def dataset_levels(dataset: Dataset, model: str = "dmp"):
-    """The stable levels of a data set's ``model`` similarity (:func:`motion.label_free.levels`
+    """The stable levels of a data set's ``model`` similarity (:func:`motion.ap.label_free.levels`
     of its preference sweep, with the ARI where the data set has labels), widest first, and the
     number of segments."""
-    from motion.label_free import levels
-    from motion.segmentation import true_labels
-    from motion.sweep import LABEL_FREE_POINTS, sweep_preferences
+    from motion.ap.label_free import levels
+    from motion.ap.sweep import LABEL_FREE_POINTS, sweep_preferences
+    from motion.data.segmentation import true_labels
 
     segments, fitted = _fitted(dataset, model)
     ap = APSettings.resolve(dataset.defaults, model)
@@ -315,7 +315,7 @@ def library_from_dataset(
     Parameters
     ----------
     dataset : Dataset
-        A loaded data set (:func:`motion.datasets.load_dataset`); every setting from its
+        A loaded data set (:func:`motion.models.datasets.load_dataset`); every setting from its
         ``dataset.toml``, else the library's defaults.
     model : str, default "dmp"
         The motion model whose similarity is clustered.
@@ -325,7 +325,7 @@ def library_from_dataset(
         AP's preference (a mode such as "median" or a number); default the model's.
     clusters : int, optional
         Instead of a preference, a level: AP where it gives this many clusters (the middle of
-        the preference sweep's widest run of that count, :func:`motion.label_free.levels`;
+        the preference sweep's widest run of that count, :func:`motion.ap.label_free.levels`;
         where the sweep never gives it, the preference that does, found by bisection).
 
     Returns
@@ -334,7 +334,7 @@ def library_from_dataset(
         One entry per AP cluster.
     """
     # here, not at the top: the sweep loads scikit-learn, which recognition never needs
-    from motion.sweep import merged_by_silhouette, preference_for_size
+    from motion.ap.sweep import merged_by_silhouette, preference_for_size
 
     if recording_ids is not None:
         keep = set(recording_ids)

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.dmp import DMP
-from motion.hmm import HMM
+from motion.data.standardise import Standardiser
 from motion.library.types import (
     LibraryEntry,
     LibraryError,
@@ -20,12 +19,13 @@ from motion.library.types import (
     distance_models,
 )
 from motion.models import MODEL_BY_ID
+from motion.models.dmp.primitive import DMP
+from motion.models.hmm.gaussian_hmm import HMM
 from motion.settings import (
     DMPSettings,
     HMMSettings,
     SegmentationSettings,
 )
-from motion.trajectory import Standardiser
 
 FORMAT = "motion-library"
 FORMAT_VERSION = 2  # 2: entries' "representations" by model, "model_settings", "fusion"

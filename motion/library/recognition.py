@@ -11,14 +11,14 @@ import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
-from motion.capture import MAX_ABS_VALUE, Recording, excerpt, names
-from motion.hmm import log_likelihoods
+from motion.data.capture import MAX_ABS_VALUE, Recording, excerpt, names
+from motion.data.segmentation import Segment, segment_recording
 from motion.library.types import (
     LibraryError,
     MotionLibrary,
 )
 from motion.models import MODEL_BY_ID
-from motion.segmentation import Segment, segment_recording
+from motion.models.hmm.gaussian_hmm import log_likelihoods
 from motion.settings import (
     SegmentationSettings,
 )

@@ -9,12 +9,13 @@ from typing import Any
 
 import numpy as np
 
-from motion.dmp import DMP
-from motion.generation import generate_motion
-from motion.hmm import HMM
-from motion.hmm import sample as sample_hmm
+from motion.data.standardise import Standardiser
+from motion.library.generation import generate_motion
 from motion.models import MODEL_BY_ID, MotionModel
-from motion.models.hmm import exemplar_sample
+from motion.models.dmp.primitive import DMP
+from motion.models.hmm.gaussian_hmm import HMM
+from motion.models.hmm.gaussian_hmm import sample as sample_hmm
+from motion.models.hmm.record import exemplar_sample
 from motion.settings import (
     GENERATION_RIDGE,
     NOVELTY_FACTOR,
@@ -23,7 +24,6 @@ from motion.settings import (
     SegmentationSettings,
     Settings,
 )
-from motion.trajectory import Standardiser
 
 # every entry holds an exemplar DMP and HMM, whatever the library's distance: these models'
 # settings are fields of LibrarySettings (``dmp``, ``hmm``), not entries of model_settings
@@ -128,7 +128,7 @@ class MotionLibrary:
     def generate(self, cluster: int, start=None, goal=None, duration=None, dt=None):
         """Cluster ``cluster``'s exemplar regenerated from ``start`` to ``goal`` (C,) in
         ``duration`` seconds: times (T,) and positions (T, C) (see
-        :func:`motion.generation.generate_motion`; defaults are the exemplar's own)."""
+        :func:`motion.library.generation.generate_motion`; defaults are the exemplar's own)."""
         return generate_motion(self.entry(cluster).dmp, start, goal, duration, dt)
 
     def sample(self, cluster: int, n_frames: int | None = None, seed: int = 0) -> np.ndarray:

@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from motion.models import dmp, dtw, fused, hmm, rocket, trajectory
+from motion.data.segmentation import Segment
 from motion.models._base import (
     ExperimentVariant,
     LibraryTransform,
@@ -31,7 +31,12 @@ from motion.models._base import (
     Similarities,
     euclidean_recognition,
 )
-from motion.segmentation import Segment
+from motion.models.dmp.record import MODEL as DMP_MODEL
+from motion.models.dtw.record import MODEL as DTW_MODEL
+from motion.models.fused import MODEL as FUSED_MODEL
+from motion.models.hmm.record import MODEL as HMM_MODEL
+from motion.models.rocket.record import MODEL as ROCKET_MODEL
+from motion.models.trajectory.record import MODEL as TRAJECTORY_MODEL
 
 __all__ = [
     "MODEL_BY_ID",
@@ -52,12 +57,12 @@ __all__ = [
 
 
 MOTION_MODELS: tuple[MotionModel, ...] = (
-    dmp.MODEL,
-    hmm.MODEL,
-    trajectory.MODEL,
-    dtw.MODEL,
-    rocket.MODEL,
-    fused.MODEL,
+    DMP_MODEL,
+    HMM_MODEL,
+    TRAJECTORY_MODEL,
+    DTW_MODEL,
+    ROCKET_MODEL,
+    FUSED_MODEL,
 )
 MODEL_IDS = tuple(m.id for m in MOTION_MODELS)
 MODEL_BY_ID = {m.id: m for m in MOTION_MODELS}
@@ -124,7 +129,7 @@ def fit_and_compare(
 ) -> dict[str, tuple[Any, Similarities]]:
     """Fit ``model`` and every model it uses on ``segments`` with a data set's ``defaults``
     (without the pipeline): {model id: (its models, its Similarities)}, in dependency order."""
-    from motion.similarity import Similarity
+    from motion.similarity.matrices import Similarity
 
     done: dict[str, tuple[Any, Similarities]] = {}
     for current in in_dependency_order([MODEL_BY_ID[m] for m in model.uses] + [model]):

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from motion.segmentation import Segment
+from motion.data.segmentation import Segment
 from motion.settings import BRANCH_SETTINGS, KMeansSettings, NoSettings, Settings
 
 Progress = Callable[[str], None] | None
@@ -117,11 +117,11 @@ class MotionModel:
     beside the configured one (a list of :class:`ExperimentVariant`), ``variant_name(fit,
     compare)`` the configured one's name from its fit and similarity settings where it is not
     ``features_tag``; ``distributes``: its ``similarity`` also takes ``runner=`` (a
-    :class:`motion.parallel.BlockRunner`), which the pipeline points at a Dask cluster when
-    one is configured, for distances too costly for one machine; ``candidate_pairs(models,
+    :class:`motion.similarity.parallel.BlockRunner`), which the pipeline points at a Dask cluster
+    when one is configured, for distances too costly for one machine; ``candidate_pairs(models,
     segments, settings, progress)`` (and ``runner=`` where it distributes) -> a
-    :class:`motion.candidate_pairs.CandidatePairs`, the same similarity computed only for the
-    pairs asked for (the path at sizes where every pair is too many; None: the model has only
+    :class:`motion.similarity.candidate_pairs.CandidatePairs`, the same similarity computed only for
+    the pairs asked for (the path at sizes where every pair is too many; None: the model has only
     the dense similarity); ``library_transform`` a :class:`LibraryTransform` when the
     model's recognition needs one fitted on the training segments (None: it needs only the
     library's standardiser and settings); ``min_frames`` the fewest frames its fit takes (a

@@ -23,13 +23,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.stats import rankdata
 
+from motion.data.segmentation import Segment
 from motion.models._base import ExperimentVariant, MotionModel, Progress, Recognition, Similarities
-from motion.models.dmp import MODEL as DMP_MODEL
-from motion.models.dtw import MODEL as DTW_MODEL
-from motion.models.hmm import MODEL as HMM_MODEL
-from motion.models.rocket import MODEL as ROCKET_MODEL
-from motion.models.trajectory import MODEL as TRAJECTORY_MODEL
-from motion.segmentation import Segment
+from motion.models.dmp.record import MODEL as DMP_MODEL
+from motion.models.dtw.record import MODEL as DTW_MODEL
+from motion.models.hmm.record import MODEL as HMM_MODEL
+from motion.models.rocket.record import MODEL as ROCKET_MODEL
+from motion.models.trajectory.record import MODEL as TRAJECTORY_MODEL
 from motion.settings import FUSED_NORMALISATIONS, FusedSettings, NoSettings
 
 COMPONENTS = ("dmp", "hmm", "trajectory", "dtw")  # always fused

@@ -8,9 +8,9 @@ import pytest
 
 from assets_defs import clustering
 from assets_defs.config import APConfig
-from motion.affinity import APResult
+from motion.ap.engine import APResult
 from motion.settings import PREFERENCE_SAMPLE
-from motion.similarity import Similarity
+from motion.similarity.matrices import Similarity
 
 
 class Log:
@@ -93,7 +93,7 @@ def test_the_fallback_takes_the_preference_chosen_for_dense_ap(three_groups, mon
         return chosen[-1]
 
     monkeypatch.setattr(clustering, "preference_for_size", counted)
-    monkeypatch.setattr("motion.sweep.preference_for_size", counted)
+    monkeypatch.setattr("motion.ap.sweep.preference_for_size", counted)
     outcome = clustering.run_ap(Context(), APConfig(), clustering.Inputs(three_groups, None))
     assert outcome.params["ap_engine"] == "leveraged"
     assert len(chosen) == 1
@@ -119,7 +119,7 @@ def test_a_degenerate_dense_ap_starts_again_with_a_ramp_before_any_fallback(monk
     """Dense AP whose size-scaled preference holds every segment an exemplar is abandoned and
     run again with the preference ramped from the sample's value (not leveraged AP): dense,
     converged, one group at this far-below preference, and the log and params say so."""
-    from motion.sweep import SizedPreference
+    from motion.ap.sweep import SizedPreference
     from tests.motion.test_affinity import four_blobs_far_below
 
     S, preference = four_blobs_far_below()

@@ -2,9 +2,9 @@
 models' own needs, and a refusal that names the recordings, the minimum and why."""
 
 from assets_defs.checks import frames_needed, short_recordings_text
-from motion.datasets import load_dataset
 from motion.importers.uea import import_ts
 from motion.models import MOTION_MODELS
+from motion.models.datasets import load_dataset
 from tests.conftest import SHARED_DATA_DIR
 
 

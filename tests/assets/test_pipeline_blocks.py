@@ -11,14 +11,14 @@ import pandas as pd
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
-from motion.affinity import affinity_propagation
-from motion.algorithms import baselines_for
-from motion.dmp_features import FEATURE_VARIANTS
-from motion.evaluation import scores
-from motion.label_free import levels, model_consensus
+from motion.ap.engine import affinity_propagation
+from motion.ap.label_free import levels, model_consensus
+from motion.baselines.registry import baselines_for
+from motion.data.metrics import scores
+from motion.data.segmentation import true_labels
 from motion.models import MODEL_IDS, MOTION_MODELS
+from motion.models.dmp.features import FEATURE_VARIANTS
 from motion.models.fused import variant_name
-from motion.segmentation import true_labels
 from motion.settings import FUSED_NORMALISATIONS, HMM_SCALINGS, FusedSettings
 from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
@@ -482,8 +482,8 @@ def test_generated_dmp_measures_the_exemplars_against_their_members(full_run, st
 
 
 def test_the_library_is_registered_and_recognises_new_recordings(full_run, store):
-    from motion import blocks as blocks_generator
-    from motion.serving import frame_table
+    from motion.data import blocks as blocks_generator
+    from motion.library.serving import frame_table
 
     library = full_run.output_for_node("motion_library_dmp")
     assert len(library.entries) == 4
@@ -580,8 +580,8 @@ def test_hmm_similarity_keeps_the_unscaled_distances_for_the_other_scaling(full_
     gives the matrix the clusterings used."""
     from dataclasses import replace
 
-    from motion.hmm_distance import scale_distances
     from motion.models import MODEL_BY_ID
+    from motion.models.hmm.distance import scale_distances
     from motion.settings import HMMDistanceSettings
 
     similarity = full_run.output_for_node("hmm_similarity")

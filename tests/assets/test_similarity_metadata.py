@@ -4,8 +4,8 @@
 import numpy as np
 
 from assets_defs.models import negative_distances
-from motion.hmm_distance import scale_distances
 from motion.models import Similarities
+from motion.models.hmm.distance import scale_distances
 
 
 def test_negative_distances_are_counted_before_the_scaling_and_off_the_diagonal():

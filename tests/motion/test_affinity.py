@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.cluster import AffinityPropagation
 
-from motion.affinity import (
+from motion.ap.engine import (
     RAMP_ITERATIONS,
     AffinityPropagationWarning,
     affinity_propagation,
@@ -17,10 +17,10 @@ from motion.affinity import (
     preference_range,
     resolve_preference,
 )
-from motion.evaluation import relabel
+from motion.ap.sweep import preference_grid, stable_ranges
+from motion.data.metrics import relabel
 from motion.settings import APSettings
-from motion.similarity import negative_euclidean
-from motion.sweep import preference_grid, stable_ranges
+from motion.similarity.matrices import negative_euclidean
 
 
 def reference_ap(S, preference, damping, max_iter, convergence_iter):
@@ -94,8 +94,8 @@ def test_matches_loop_transcription_of_the_equations(seed, preference):
 
 
 def test_matches_loop_transcription_on_blocks_similarities(blocks):
-    from motion.dmp import feature_matrix, fit_dmp
-    from motion.segmentation import SegmentationSettings, segment_dataset
+    from motion.data.segmentation import SegmentationSettings, segment_dataset
+    from motion.models.dmp.primitive import feature_matrix, fit_dmp
 
     d = blocks.defaults
     segments = segment_dataset(
@@ -341,7 +341,7 @@ def test_all_alike_needs_more_than_one_distance_to_say_so():
     """Two segments have one distance, trivially equal to itself: no 'all alike' warning
     (issue 37) unless it is 0, two identical segments (issue 49); three equal distances are
     alike, one differing is not."""
-    from motion.affinity import all_alike
+    from motion.ap.engine import all_alike
 
     assert all_alike(np.array([[0.0, -14.1], [-14.1, 0.0]])) is None
     assert all_alike(np.array([[0.0, -0.0], [-0.0, 0.0]])) == 0.0

@@ -1,6 +1,8 @@
 """The engine beyond the paper: sparse graphs, float32, warm starts (incremental AP), oscillation
 detection and adaptive damping, target K, and the scikit-learn style estimator."""
 
+import importlib.util
+import sys
 import warnings
 
 import numpy as np
@@ -11,18 +13,32 @@ from sklearn.base import clone
 from sklearn.metrics import adjusted_rand_score
 from sklearn.neighbors import NearestNeighbors
 
-from motion.affinity import (
+from motion.ap.engine import (
     AffinityPropagationWarning,
     affinity_propagation,
     carry_messages,
     extend_messages,
     preference_range,
 )
-from motion.ap_for_k import merge_clusters, preference_for_k
-from motion.estimator import AffinityPropagation
-from motion.evaluation import relabel, scores
-from motion.similarity import negative_euclidean
-from motion.sparse_ap import sparse_affinity_propagation
+from motion.ap.estimator import AffinityPropagation
+from motion.ap.target_k import merge_clusters, preference_for_k
+from motion.data.metrics import relabel, scores
+from motion.similarity.matrices import negative_euclidean
+from tests.conftest import PROJECT_DIR
+
+
+def _sparse_engine():
+    """benchmarks/sparse_ap.py (sparse AP serves only its benchmark, so it lives beside it)."""
+    spec = importlib.util.spec_from_file_location(
+        "sparse_ap", PROJECT_DIR / "benchmarks" / "sparse_ap.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["sparse_ap"] = module  # numba's cache finds a compiled function's module there
+    spec.loader.exec_module(module)
+    return module.sparse_affinity_propagation
+
+
+sparse_affinity_propagation = _sparse_engine()
 
 
 def blobs(seed, n_per=15, n_centres=4, dim=2, spread=1.0, gap=8.0):
@@ -262,7 +278,7 @@ def test_carried_messages_follow_their_points_and_refuse_another_matrix():
 def test_the_thread_count_changes_nothing_but_the_speed():
     import numba
 
-    from motion.affinity import THREADS_MIN_N, ap_threads
+    from motion.ap.engine import THREADS_MIN_N, ap_threads
 
     rng = np.random.default_rng(5)
     points = rng.normal(size=(150, 4))
@@ -297,7 +313,7 @@ def _merge_from_scratch(S, members):
 @pytest.mark.filterwarnings("ignore:Affinity propagation did not converge")
 @pytest.mark.parametrize("seed", range(3))
 def test_merging_levels_join_the_pair_a_from_scratch_search_joins(seed):
-    from motion.ap_for_k import merging_levels
+    from motion.ap.target_k import merging_levels
 
     X, _ = blobs(seed, n_per=6, n_centres=5)
     S = negative_euclidean(X, squared=True)
@@ -317,8 +333,8 @@ def test_merging_levels_join_the_pair_a_from_scratch_search_joins(seed):
 def test_merged_by_silhouette_cuts_at_the_level_with_the_highest_silhouette():
     from sklearn.metrics import silhouette_score
 
-    from motion.ap_for_k import merging_levels
-    from motion.sweep import merged_by_silhouette, similarity_distances
+    from motion.ap.sweep import merged_by_silhouette, similarity_distances
+    from motion.ap.target_k import merging_levels
 
     X, truth = blobs(1, n_per=12, n_centres=4, gap=12.0)
     S = negative_euclidean(X)

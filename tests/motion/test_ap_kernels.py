@@ -1,4 +1,4 @@
-"""The compiled AP message updates (motion._ap_kernels), one step at a time, against eqs. (5)
+"""The compiled AP message updates (motion.ap._kernels), one step at a time, against eqs. (5)
 and (6) of Frey & Dueck written with numpy, for the dense (n, n) layout and the leveraged (n, m)
 one (m candidate columns). Small integer-valued inputs make ties common (the max searches' "first
 of equals" and "second best equals the best" cases) and keep the arithmetic exact at damping
@@ -9,7 +9,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from motion import _ap_kernels as kernels
+from motion.ap import _kernels as kernels
 
 
 def similarities_with_preference(S, pref, owner):

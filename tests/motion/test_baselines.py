@@ -13,8 +13,8 @@ from scipy.spatial.distance import cdist
 from sklearn.cluster import KMeans, SpectralClustering
 from sklearn.metrics import adjusted_rand_score
 
-from motion import baselines
-from motion.evaluation import relabel
+from motion.baselines import clusterers as baselines
+from motion.data.metrics import relabel
 
 
 def points(seed, n_per=6, centres=((0, 0), (4, 0), (0, 4)), spread=0.8):
@@ -127,7 +127,7 @@ def test_pam_runs_make_scikit_learn_extras_swaps(n_clusters):
     own PAM ends, seed by seed: the same medoids, objective and number of swaps."""
     from sklearn_extra.cluster import KMedoids
 
-    from motion.baselines import pam_runs
+    from motion.baselines.clusterers import pam_runs
 
     rng = np.random.default_rng(n_clusters)
     points = np.concatenate([rng.normal(c, 0.8, size=(12, 3)) for c in range(5)])
@@ -154,7 +154,7 @@ def test_pam_reads_a_column_major_copy_with_the_same_values():
     import kmedoids as fast_kmedoids
     from sklearn_extra.cluster import KMedoids
 
-    from motion.baselines import pam_matrix, pam_runs
+    from motion.baselines.clusterers import pam_matrix, pam_runs
 
     rng = np.random.default_rng(3)
     points = np.concatenate([rng.normal(c, 0.8, size=(15, 3)) for c in range(4)])
@@ -193,7 +193,7 @@ def test_restarts_at_size_cost_at_most_the_setting_at_the_threshold(n_runs, n):
 
 
 def test_the_pipelines_kmedoids_runs_and_reports_the_restarts_of_its_size(monkeypatch):
-    from motion import algorithms
+    from motion.baselines import registry as algorithms
     from motion.settings import KMedoidsSettings
 
     monkeypatch.setattr(baselines, "KMEDOIDS_FULL_RESTARTS_UP_TO", 20)

@@ -5,8 +5,8 @@ from collections import Counter
 
 import numpy as np
 
-from motion.blocks import DEFAULT_PREFERENCE, main, write_blocks
-from motion.datasets import load_dataset
+from motion.data.blocks import DEFAULT_PREFERENCE, main, write_blocks
+from motion.models.datasets import load_dataset
 
 
 def test_committed_files_equal_a_fresh_generation(tmp_path, blocks_path):

@@ -1,5 +1,5 @@
-"""Candidate pairs (motion.candidate_pairs): the HMM and DTW distances computed for asked pairs
-only are the dense distances, and leveraged AP on them is dense AP where every point is a
+"""Candidate pairs (motion.similarity.candidate_pairs): the HMM and DTW distances computed for asked
+pairs only are the dense distances, and leveraged AP on them is dense AP where every point is a
 candidate."""
 
 import pickle
@@ -10,17 +10,22 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.metrics import adjusted_rand_score
 
-from motion import candidate_pairs
-from motion.affinity import affinity_propagation
-from motion.candidate_pairs import CandidatePairs, MatrixPairs, local_scales, trajectory_proxy
-from motion.dtw import DTWPairDistances, band_radius, dtw_distance_matrix
-from motion.hmm import fit_hmm
-from motion.hmm_distance import HMMPairDistances, hmm_distances, scale_distances
-from motion.leveraged_ap import MatrixColumns, leveraged_ap_on
+from motion.ap.engine import affinity_propagation
+from motion.ap.leveraged import MatrixColumns, leveraged_ap_on
+from motion.data.segmentation import SegmentationSettings, segment_dataset
+from motion.data.standardise import Standardiser, standardised_trajectory
 from motion.models import MODEL_BY_ID
-from motion.segmentation import SegmentationSettings, segment_dataset
-from motion.similarity import Similarity
-from motion.trajectory import Standardiser, standardised_trajectory
+from motion.models.dtw.distance import DTWPairDistances, band_radius, dtw_distance_matrix
+from motion.models.hmm.distance import HMMPairDistances, hmm_distances, scale_distances
+from motion.models.hmm.gaussian_hmm import fit_hmm
+from motion.similarity import candidate_pairs
+from motion.similarity.candidate_pairs import (
+    CandidatePairs,
+    MatrixPairs,
+    local_scales,
+    trajectory_proxy,
+)
+from motion.similarity.matrices import Similarity
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +69,7 @@ def test_dtw_pair_distances_are_the_dense_distances_bit_for_bit(blocks_segments)
 
 def test_local_scales_among_every_segment_are_the_self_tuning_scales(blocks_segments, blocks_hmms):
     """With every other segment a proxy neighbour, the scales and so the scaled similarity
-    are those of motion.hmm_distance.scale_distances."""
+    are those of motion.models.hmm.distance.scale_distances."""
     lengths = [s.n_frames for s in blocks_segments]
     dense = hmm_distances(blocks_hmms, lengths, n_samples=1, seed=0)
     pairs = HMMPairDistances(blocks_hmms, lengths, n_samples=1, seed=0)
@@ -181,8 +186,8 @@ def test_columns_shared_by_rounds_are_copied_not_computed_again():
 
 @pytest.mark.parametrize("squared", [False, True])
 def test_euclidean_pairs_are_the_feature_models_similarity(squared):
-    from motion.candidate_pairs import euclidean_candidate_pairs
-    from motion.similarity import negative_euclidean
+    from motion.similarity.candidate_pairs import euclidean_candidate_pairs
+    from motion.similarity.matrices import negative_euclidean
 
     features = np.random.default_rng(5).normal(size=(30, 4))
     source = euclidean_candidate_pairs(features, squared=squared)
@@ -198,7 +203,7 @@ def test_nn_descent_finds_the_nearest_from_a_useless_proxy():
     """Started from a proxy unrelated to the distance (random vectors), NN-descent's rounds
     find nearly every segment's true 7 nearest; its lists are sorted, without the segment
     itself and without repeats, and each distance is the true one."""
-    from motion.candidate_pairs import nearest_by_distance
+    from motion.similarity.candidate_pairs import nearest_by_distance
 
     points = blobs(40, 10, seed=4)
     distances = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
@@ -219,7 +224,7 @@ def test_nn_descent_finds_the_nearest_from_a_useless_proxy():
 
 
 class CountingRunner:
-    """motion.parallel.InProcess that counts the tasks it runs and what they share."""
+    """motion.similarity.parallel.InProcess that counts the tasks it runs and what they share."""
 
     def __init__(self):
         self.tasks = 0

@@ -4,8 +4,8 @@ names the file, the line and the problem."""
 import numpy as np
 import pytest
 
-from motion.capture import CaptureError, list_datasets
-from motion.datasets import dataset_tables, load_dataset
+from motion.data.capture import CaptureError, list_datasets
+from motion.models.datasets import dataset_tables, load_dataset
 
 
 def make_dataset(root, files: dict[str, str], toml: str | None = "fps = 10\n", labels=None):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from motion.dmp import (
+from motion.models.dmp.primitive import (
     ALPHA_Z,
     BETA_Z,
     PHASE_AT_END,
@@ -91,7 +91,7 @@ def test_rollout_reproduces_the_demonstration(n_basis, ridge, bound):
 @pytest.mark.parametrize("ridge, share", [(1e-2, 0.04), (RIDGE, 0.07)])
 def test_blocks_segments_are_reproduced(blocks, ridge, share):
     """Within ``share`` of the motion's extent: the ridge trades reproduction for smoothness."""
-    from motion.segmentation import SegmentationSettings, segment_dataset
+    from motion.data.segmentation import SegmentationSettings, segment_dataset
 
     d = blocks.defaults
     settings = SegmentationSettings(d["threshold"], d["window"], d["min_length"], d["pad"])
@@ -150,7 +150,7 @@ def test_fit_rejects_bad_input():
 
 
 def test_reproduction_error_is_the_largest_deviation_of_the_rollout():
-    from motion.dmp import reproduction_error
+    from motion.models.dmp.primitive import reproduction_error
 
     t = np.linspace(0.0, 1.0, 60)
     positions = np.stack([np.sin(3 * t), t**2], axis=1)
@@ -164,7 +164,7 @@ def test_reproduction_error_is_the_largest_deviation_of_the_rollout():
 
 def test_the_first_order_phase_solves_its_system_and_gates_f_by_x():
     """tau dx/dt = -alpha_x x, from 1 down to FIRST_ORDER_PHASE_AT_END at the motion's end."""
-    from motion.dmp import FIRST_ORDER_PHASE_AT_END, phase_and_gate
+    from motion.models.dmp.primitive import FIRST_ORDER_PHASE_AT_END, phase_and_gate
 
     duration = 1.5
     tau = tau_for_duration(duration)
@@ -182,7 +182,7 @@ def test_the_first_order_phase_solves_its_system_and_gates_f_by_x():
 
 
 def test_a_first_order_dmp_rolls_out_as_its_equations_say_and_reproduces_the_move():
-    from motion.dmp import phase_and_gate
+    from motion.models.dmp.primitive import phase_and_gate
 
     t, demo = minimum_jerk_move()
     dmp = fit_dmp(t, demo, n_basis=10, ridge=0.0, canonical="first-order")

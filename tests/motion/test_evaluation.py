@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from motion.evaluation import (
+from motion.data.metrics import (
     compare_partitions,
     confusion_table,
     purity,

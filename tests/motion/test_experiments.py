@@ -11,11 +11,11 @@ from scipy.cluster.hierarchy import fcluster, linkage
 from sklearn.cluster import KMeans
 from sklearn.metrics import adjusted_rand_score
 
-from motion.dmp import fit_dmp
-from motion.dmp_features import VARIANTS_BY_NAME, FeatureVariant, variant_features
-from motion.experiments import clustering_rows, restarts_needed
-from motion.segmentation import Segment
-from motion.similarity import negative_euclidean
+from motion.data.segmentation import Segment
+from motion.models.dmp.features import VARIANTS_BY_NAME, FeatureVariant, variant_features
+from motion.models.dmp.primitive import fit_dmp
+from motion.research.experiments import clustering_rows, restarts_needed
+from motion.similarity.matrices import negative_euclidean
 
 
 def test_restarts_needed_matches_the_exact_rates():

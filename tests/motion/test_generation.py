@@ -5,9 +5,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from motion.affinity import affinity_propagation
-from motion.dmp import feature_matrix, fit_dmp
-from motion.generation import (
+from motion.ap.engine import affinity_propagation
+from motion.data.segmentation import SegmentationSettings, segment_dataset
+from motion.library.generation import (
     channel_ranges,
     exemplar_dmps,
     fit_for_generation,
@@ -18,8 +18,8 @@ from motion.generation import (
     regeneration_table,
     rmse_per_channel,
 )
-from motion.segmentation import SegmentationSettings, segment_dataset
-from motion.similarity import negative_euclidean
+from motion.models.dmp.primitive import feature_matrix, fit_dmp
+from motion.similarity.matrices import negative_euclidean
 
 
 @pytest.fixture(scope="module")

@@ -9,15 +9,22 @@ from hmmlearn.hmm import GaussianHMM
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from motion.hmm import Standardiser, fit_hmm, free_parameters, log_likelihoods, sample, to_hmmlearn
-from motion.hmm_distance import (
+from motion.data.segmentation import SegmentationSettings, segment_dataset
+from motion.models.hmm.distance import (
     distance_matrix,
     draw_samples,
     hmm_distances,
     hmm_distances_naive,
     score_samples,
 )
-from motion.segmentation import SegmentationSettings, segment_dataset
+from motion.models.hmm.gaussian_hmm import (
+    Standardiser,
+    fit_hmm,
+    free_parameters,
+    log_likelihoods,
+    sample,
+    to_hmmlearn,
+)
 
 
 @pytest.fixture(scope="module")
@@ -42,13 +49,15 @@ def test_batched_forward_agrees_with_hmmlearn(blocks_models):
 def test_sequences_in_small_emission_batches_score_as_in_one(blocks_models, monkeypatch):
     """The emission array is bounded (EMISSION_BATCH_VALUES): sequences taken a few at a time,
     in batches that do not divide their number, score as hmmlearn scores them."""
-    import motion.hmm
+    import motion.models.hmm.gaussian_hmm
 
     segments, models = blocks_models
     rng = np.random.default_rng(1)
     sequences = np.stack([sample(models[i], 30, 1, rng)[0] for i in range(7)])
     whole = log_likelihoods(models, sequences)
-    monkeypatch.setattr(motion.hmm, "EMISSION_BATCH_VALUES", 3 * 30 * 24 * 5)  # 3 per batch
+    monkeypatch.setattr(
+        motion.models.hmm.gaussian_hmm, "EMISSION_BATCH_VALUES", 3 * 30 * 24 * 5
+    )  # 3 per batch
     batched = log_likelihoods(models, sequences)
     reference = np.array([[to_hmmlearn(m).score(seq) for m in models] for seq in sequences])
     assert np.allclose(batched, reference, rtol=0, atol=1e-6)
@@ -162,7 +171,7 @@ def _self_tuning_reference(distances, neighbour=7):
 
 
 def test_self_tuning_scaling_is_the_local_scale_formula():
-    from motion.hmm_distance import scale_distances
+    from motion.models.hmm.distance import scale_distances
 
     rng = np.random.default_rng(5)
     points = np.concatenate([rng.normal(0, 1, (10, 2)), rng.normal(8, 4, (10, 2))])
@@ -180,8 +189,8 @@ def test_self_tuning_scaling_is_the_local_scale_formula():
 
 @pytest.mark.parametrize("scaling", ["self-tuning", "none"])
 def test_a_negative_distance_estimate_counts_as_zero(scaling):
-    from motion.candidate_pairs import CandidatePairs, MatrixPairs
-    from motion.hmm_distance import scale_distances
+    from motion.models.hmm.distance import scale_distances
+    from motion.similarity.candidate_pairs import CandidatePairs, MatrixPairs
 
     rng = np.random.default_rng(2)
     points = rng.normal(0, 1, (12, 2))
@@ -205,7 +214,7 @@ def test_a_negative_distance_estimate_counts_as_zero(scaling):
 
 
 def test_self_tuning_scaling_survives_duplicates_and_tiny_sets():
-    from motion.hmm_distance import scale_distances
+    from motion.models.hmm.distance import scale_distances
 
     distances = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 2.0], [2.0, 2.0, 0.0]])
     scaled = scale_distances(distances, "self-tuning")  # scales 0 take the smallest positive
@@ -216,7 +225,7 @@ def test_self_tuning_scaling_survives_duplicates_and_tiny_sets():
 @settings(max_examples=25, deadline=None)
 @given(st.integers(min_value=9, max_value=14), st.randoms(use_true_random=False))
 def test_self_tuning_scaling_commutes_with_reordering_the_segments(n, random):
-    from motion.hmm_distance import scale_distances
+    from motion.models.hmm.distance import scale_distances
 
     rng = np.random.default_rng(random.randint(0, 2**32 - 1))
     points = rng.normal(size=(n, 3))
@@ -232,11 +241,11 @@ def test_self_tuning_scaling_commutes_with_reordering_the_segments(n, random):
 def test_distances_scored_in_blocks_by_a_runner_are_the_distances(
     blocks_models, monkeypatch, per_block
 ):
-    """The blocks a runner gets (motion.parallel) cover every sampled sequence once, in order,
-    and give the distances of the one-piece scoring (within rounding of the emission
+    """The blocks a runner gets (motion.similarity.parallel) cover every sampled sequence once, in
+    order, and give the distances of the one-piece scoring (within rounding of the emission
     products)."""
-    import motion.hmm_distance
-    from motion.parallel import InProcess
+    import motion.models.hmm.distance
+    from motion.similarity.parallel import InProcess
 
     segments, models = blocks_models
     lengths = [s.n_frames for s in segments]
@@ -249,7 +258,7 @@ def test_distances_scored_in_blocks_by_a_runner_are_the_distances(
             assert shared == (models,)
             return super().run(function, blocks, shared)
 
-    monkeypatch.setattr(motion.hmm_distance, "SEQUENCES_PER_BLOCK", per_block)
+    monkeypatch.setattr(motion.models.hmm.distance, "SEQUENCES_PER_BLOCK", per_block)
     blocked = hmm_distances(models, lengths, n_samples=2, seed=4, runner=Counting())
     assert sum(sum(sizes) for sizes in seen) == 2 * len(models)  # each sequence once
     assert all(max(sizes) <= per_block for sizes in seen)
@@ -258,7 +267,7 @@ def test_distances_scored_in_blocks_by_a_runner_are_the_distances(
 
 @given(st.integers(0, 500), st.integers(1, 60))
 def test_row_blocks_cover_the_rows_once_in_order(n, size):
-    from motion.parallel import row_blocks
+    from motion.similarity.parallel import row_blocks
 
     blocks = row_blocks(n, size)
     assert [i for a, b in blocks for i in range(a, b)] == list(range(n))
@@ -268,7 +277,7 @@ def test_row_blocks_cover_the_rows_once_in_order(n, size):
 def test_fits_in_worker_processes_are_the_fits_here(blocks_models, monkeypatch):
     """fit_hmms in two joblib processes (chunks smaller than the data set, so several tasks)
     gives the models of the fits in this process, array for array and in segment order."""
-    from motion.models import hmm as hmm_model
+    from motion.models.hmm import record as hmm_model
     from motion.settings import HMMSettings
 
     segments = blocks_models[0] * 3  # 72 segments: chunks of 100 would be one task
@@ -289,7 +298,7 @@ def test_fits_in_worker_processes_are_the_fits_here(blocks_models, monkeypatch):
 def test_a_fit_that_fails_in_a_worker_names_its_segment(blocks_models):
     from dataclasses import replace
 
-    from motion.models import hmm as hmm_model
+    from motion.models.hmm import record as hmm_model
     from motion.settings import HMMSettings
 
     segments = list(blocks_models[0][:4])

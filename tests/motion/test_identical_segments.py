@@ -7,13 +7,13 @@ import warnings
 import numpy as np
 import pytest
 
-from motion.affinity import affinity_propagation
-from motion.capture import Recording
+from motion.ap.engine import affinity_propagation
+from motion.ap.sweep import numeric_preference
+from motion.data.capture import Recording
+from motion.data.segmentation import Segment
 from motion.models import MOTION_MODELS, in_dependency_order
-from motion.segmentation import Segment
 from motion.settings import APSettings
-from motion.similarity import Similarity
-from motion.sweep import numeric_preference
+from motion.similarity.matrices import Similarity
 
 
 @pytest.mark.parametrize("copies", [2, 3])
@@ -47,9 +47,9 @@ def test_a_library_of_identical_segments_says_what_differs(tmp_path):
     """Its DMP library calls every differing input novel (the reach of its one cluster is 0;
     it was infinite, nothing novel); its rocket library has features without variance and
     refuses to recognise in one line (it matched noise 1000x out of range at distance 0)."""
-    from motion.capture import write_dataset
-    from motion.datasets import load_dataset
+    from motion.data.capture import write_dataset
     from motion.library import LibraryError, library_from_dataset, recognize
+    from motion.models.datasets import load_dataset
 
     t = np.arange(40) / 30.0
     values = np.column_stack([np.sin(3 * t), np.cos(2 * t)])

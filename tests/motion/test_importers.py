@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from motion import importers
-from motion.capture import CaptureError
-from motion.datasets import load_dataset
+from motion.data.capture import CaptureError
 from motion.importers.uea import import_ts, main, read_ts
+from motion.models.datasets import load_dataset
 from tests.conftest import SHARED_DATA_DIR
 
 NATOPS = SHARED_DATA_DIR / "natops"

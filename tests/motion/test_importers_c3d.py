@@ -7,9 +7,9 @@ import c3d
 import numpy as np
 import pytest
 
-from motion.capture import CaptureError
-from motion.datasets import load_dataset
+from motion.data.capture import CaptureError
 from motion.importers import c3d_files, fill_short_gaps
+from motion.models.datasets import load_dataset
 
 
 def write_c3d(path, markers, *, rate=100.0, units="mm", invalid=None, analog=None):

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import scipy.io
 
-from motion.capture import CaptureError
-from motion.datasets import load_dataset
+from motion.data.capture import CaptureError
 from motion.importers import bvh_files, csv_folder, lasa
+from motion.models.datasets import load_dataset
 from tests.conftest import DATA_DIR
 
 # ---------------------------------------------------------------- LASA

@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from motion.capture import CaptureError
-from motion.datasets import load_dataset
+from motion.data.capture import CaptureError
 from motion.importers import lerobot
+from motion.models.datasets import load_dataset
 
 FPS = 20
 TASKS = ["pick the cube", "push the cube left"]

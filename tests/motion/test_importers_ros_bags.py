@@ -11,9 +11,9 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_typestore
 
-from motion.capture import CaptureError
-from motion.datasets import load_dataset
+from motion.data.capture import CaptureError
 from motion.importers import ros_bags
+from motion.models.datasets import load_dataset
 
 ROS2 = get_typestore(Stores.ROS2_HUMBLE)
 ROS1 = get_typestore(Stores.ROS1_NOETIC)

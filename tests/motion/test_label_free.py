@@ -1,4 +1,4 @@
-"""The label-free criteria (motion/label_free.py) on data whose answer is known, and the levels
+"""The label-free criteria (motion/ap/label_free.py) on data whose answer is known, and the levels
 of a sweep against its stable ranges."""
 
 from dataclasses import replace
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
-from motion.label_free import (
+from motion.ap.label_free import (
     CRITERIA,
     candidates,
     choose,
@@ -19,7 +19,7 @@ from motion.label_free import (
     model_consensus,
     prediction_strength,
 )
-from motion.sweep import similarity_distances, sweep_preferences
+from motion.ap.sweep import similarity_distances, sweep_preferences
 
 
 @pytest.fixture(scope="module")
@@ -157,12 +157,12 @@ def test_an_exemplar_is_the_member_most_similar_to_its_cluster(blobs):
 
 
 def test_the_merge_tree_is_the_merging_levels_as_a_linkage(blobs):
-    """motion.ap_for_k.merge_tree records merging_levels' joins: cut at k groups, it groups the
+    """motion.ap.target_k.merge_tree records merging_levels' joins: cut at k groups, it groups the
     exemplars as the level of k clusters does, and SciPy takes it as a valid linkage."""
     from scipy.cluster.hierarchy import fcluster, is_valid_linkage
 
-    from motion.affinity import affinity_propagation
-    from motion.ap_for_k import merge_tree, merging_levels
+    from motion.ap.engine import affinity_propagation
+    from motion.ap.target_k import merge_tree, merging_levels
 
     S = blobs[0]
     result = affinity_propagation(S, preference=float(np.median(S)) / 4)

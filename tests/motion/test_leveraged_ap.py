@@ -11,14 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.metrics import adjusted_rand_score
 
-from motion.affinity import AffinityPropagationWarning, affinity_propagation
-from motion.leveraged_ap import (
+from motion.ap.engine import AffinityPropagationWarning, affinity_propagation
+from motion.ap.leveraged import (
     MatrixColumns,
     candidates,
     leveraged_affinity_propagation,
     leveraged_ap_on,
 )
-from motion.similarity import negative_euclidean
+from motion.similarity.matrices import negative_euclidean
 
 
 def blobs(n, n_centres, seed, spread=1.0, dim=5):
@@ -151,7 +151,7 @@ def test_a_round_worse_than_the_best_does_not_steer_the_next(monkeypatch):
     exemplars did at a preference far below the similarities, blocks x 4,167 with rocket) ends
     with a worse net similarity: the next round starts from the best round's exemplars, its
     candidates sized by the best round's clusters, not grown to the cap by the bad one's."""
-    import motion.leveraged_ap as leveraged
+    import motion.ap.leveraged as leveraged
 
     points = blobs(2000, 4, 7, spread=0.5)
     S = MatrixColumns(negative_euclidean(points, squared=True))
@@ -187,10 +187,10 @@ def test_a_matrix_that_is_not_square_is_refused():
 def test_the_plan_of_leveraged_ap_fits_the_budget_and_resolves_the_label_free_modes():
     """The planning the ap_<model> asset used to hold (issue 38), on its own: the candidate
     cap from the budget, 'merged' run at the median with a warning, 'silhouette' a number."""
-    from motion.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
-    from motion.memory import GB, dense_bytes
+    from motion.ap.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
     from motion.settings import APSettings
-    from motion.similarity import Similarity
+    from motion.similarity.matrices import Similarity
+    from motion.similarity.memory import GB, dense_bytes
 
     rng = np.random.default_rng(3)
     points = np.concatenate([rng.normal(c, 0.3, (40, 2)) for c in ((0, 0), (4, 0), (0, 4))])
@@ -213,12 +213,12 @@ def test_the_plan_of_leveraged_ap_fits_the_budget_and_resolves_the_label_free_mo
 
 def test_leveraged_ap_above_the_preference_sample_takes_the_scaled_rule():
     """Above PREFERENCE_SAMPLE segments the plan's median is the seeded sample's, scaled by
-    n / PREFERENCE_SAMPLE (motion.sweep.preference_for_size), and the log says so; on three
+    n / PREFERENCE_SAMPLE (motion.ap.sweep.preference_for_size), and the log says so; on three
     well-apart groups leveraged AP still finds three."""
-    from motion.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
-    from motion.memory import GB
+    from motion.ap.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
     from motion.settings import PREFERENCE_SAMPLE, APSettings
-    from motion.similarity import Similarity, research_sample
+    from motion.similarity.matrices import Similarity, research_sample
+    from motion.similarity.memory import GB
 
     n_per = PREFERENCE_SAMPLE // 3 + 40
     rng = np.random.default_rng(5)

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from motion import blocks as blocks_generator
-from motion.dmp import feature_matrix, fit_dmp
+from motion.data import blocks as blocks_generator
+from motion.data.segmentation import SegmentationSettings, segment_dataset
 from motion.library import (
     FORMAT_VERSION,
     LibraryError,
@@ -22,16 +22,16 @@ from motion.library import (
     recordings_from_frames,
     save_library,
 )
-from motion.segmentation import SegmentationSettings, segment_dataset
-from motion.serving import (
+from motion.library.serving import (
     LibraryPredictor,
     RequestTimedOut,
     RequestTooLarge,
     frame_table,
     max_frames_setting,
 )
+from motion.models.dmp.primitive import feature_matrix, fit_dmp
 from motion.settings import SERVE_MAX_FRAMES
-from motion.similarity import negative_euclidean
+from motion.similarity.matrices import negative_euclidean
 
 
 @pytest.fixture(scope="module")
@@ -184,7 +184,7 @@ def test_the_pyfunc_predictor_takes_a_frame_table(dmp_library):
 
 
 def test_hmm_samples_are_most_likely_under_their_own_exemplar(hmm_library):
-    from motion.hmm import log_likelihoods
+    from motion.models.hmm.gaussian_hmm import log_likelihoods
 
     hmms = [e.hmm for e in hmm_library.entries]
     standardise = hmm_library.settings.standardiser
@@ -240,7 +240,7 @@ def test_recognising_with_a_dmp_library_loads_neither_scikit_learn_nor_mlflow(
     recording = sorted((blocks_path / "recordings").glob("*.csv"))[0]
     code = (
         "import sys\n"
-        "from motion.capture import read_recording_csv\n"
+        "from motion.data.capture import read_recording_csv\n"
         "from motion.library import load_library, recognize\n"
         f"library = load_library({str(tmp_path / 'blocks-dmp.json')!r})\n"
         f"recording = read_recording_csv({str(recording)!r}, library.settings.fps)\n"
@@ -258,7 +258,7 @@ def test_recognising_with_a_dmp_library_loads_neither_scikit_learn_nor_mlflow(
 
 def test_a_recording_of_ten_thousand_channels_is_refused_in_a_short_line(dmp_library):
     """The message names the first channels and how many more, not every one (issue 37)."""
-    from motion.capture import Recording
+    from motion.data.capture import Recording
 
     channels = tuple(f"c{i}" for i in range(10_000))
     recording = Recording("wide", channels, np.arange(5) / 30, np.zeros((5, 10_000)))

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from motion.cli import main as motion_cli
 from motion.library import LibraryError, library_from_dataset, load_library, save_library
+from motion.library.cli import main as motion_cli
 
 
 @pytest.fixture(scope="module")

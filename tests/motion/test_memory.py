@@ -2,8 +2,8 @@
 
 import pytest
 
-from motion.algorithms import BY_ID
-from motion.memory import (
+from motion.baselines.registry import BY_ID
+from motion.similarity.memory import (
     GB,
     MemoryBudgetError,
     check_fits,

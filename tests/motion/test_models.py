@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.distance import cdist
 
-from motion.hmm_distance import hmm_distances, scale_distances
+from motion.data.segmentation import segment_dataset, settings_for
 from motion.models import (
     MODEL_BY_ID,
     MOTION_MODELS,
@@ -17,8 +17,8 @@ from motion.models import (
     in_dependency_order,
 )
 from motion.models.fused import COMPONENTS, normalised
-from motion.segmentation import segment_dataset, settings_for
-from motion.similarity import negative_euclidean
+from motion.models.hmm.distance import hmm_distances, scale_distances
+from motion.similarity.matrices import negative_euclidean
 
 
 @pytest.fixture(scope="module")
@@ -150,10 +150,10 @@ def test_models_come_after_the_models_they_use():
 def test_dtw_distances_in_blocks_by_a_runner_are_the_distances_bit_for_bit(
     blocks, pairs, monkeypatch
 ):
-    """The blocks a runner gets (motion.parallel) are consecutive rows of the upper triangle;
-    each pair is the same C call, so the matrix is the one-piece matrix exactly."""
-    from motion import dtw
-    from motion.parallel import InProcess
+    """The blocks a runner gets (motion.similarity.parallel) are consecutive rows of the upper
+    triangle; each pair is the same C call, so the matrix is the one-piece matrix exactly."""
+    from motion.models.dtw import distance as dtw
+    from motion.similarity.parallel import InProcess
 
     segments = segment_dataset(blocks, settings_for(blocks))
     model = MODEL_BY_ID["dtw"]
@@ -175,7 +175,7 @@ def test_dtw_distances_in_blocks_by_a_runner_are_the_distances_bit_for_bit(
 
 @given(st.integers(0, 300), st.integers(1, 5000))
 def test_upper_triangle_blocks_hold_each_pair_once_within_the_limit(n, pairs):
-    from motion.dtw import upper_triangle_blocks
+    from motion.models.dtw.distance import upper_triangle_blocks
 
     blocks = upper_triangle_blocks(n, pairs)
     assert [row for a, b in blocks for row in range(a, b)] == list(range(max(0, n - 1)))

@@ -6,11 +6,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from motion.data.segmentation import Segmentation, segment_dataset, settings_for
 from motion.models import models_at
 from motion.models.fused import Fusion, normalised
-from motion.segmentation import Segmentation, segment_dataset, settings_for
 from motion.settings import FusedSettings
-from motion.similarity import Similarity, negative_euclidean, research_sample
+from motion.similarity.matrices import Similarity, negative_euclidean, research_sample
 
 
 @given(n=st.integers(1, 400), at_most=st.integers(2, 400), seed=st.integers(0, 2**31))
@@ -84,7 +84,7 @@ def test_a_fusion_subset_normalises_the_samples_raw_distances():
 
 
 def test_models_without_a_subset_are_refused_by_type():
-    from motion.models.trajectory import Trajectories
+    from motion.models.trajectory.record import Trajectories
     from motion.settings import TrajectorySettings
 
     trajectories = Trajectories(np.zeros((4, 6)), TrajectorySettings())

@@ -9,6 +9,8 @@ import sys
 import numpy as np
 import pytest
 
+from motion.data.segmentation import SegmentationSettings, segment_dataset
+from motion.data.standardise import Standardiser
 from motion.library import (
     library_from_dataset,
     load_library,
@@ -16,11 +18,9 @@ from motion.library import (
     save_library,
     segmentation_for,
 )
-from motion.models.rocket import fit_rocket_features
-from motion.rocket import RocketTransform, fit_rocket, series_panel
-from motion.segmentation import SegmentationSettings, segment_dataset
+from motion.models.rocket.minirocket import RocketTransform, fit_rocket, series_panel
+from motion.models.rocket.record import fit_rocket_features
 from motion.settings import RocketSettings
-from motion.trajectory import Standardiser
 
 
 @pytest.fixture(scope="module")
@@ -114,10 +114,10 @@ def test_a_library_reloaded_in_a_fresh_process_gives_the_pipelines_features(bloc
     features = fit_rocket_features(segments, RocketSettings.resolve(blocks.defaults, "rocket"))
     code = (
         "import json, sys\n"
-        "from motion.datasets import load_dataset\n"
+        "from motion.models.datasets import load_dataset\n"
         "from motion.library import load_library\n"
-        "from motion.models.rocket import represent\n"
-        "from motion.segmentation import SegmentationSettings, segment_dataset\n"
+        "from motion.models.rocket.record import represent\n"
+        "from motion.data.segmentation import SegmentationSettings, segment_dataset\n"
         f"library = load_library({str(path)!r})\n"
         f"dataset = load_dataset({str(blocks.path)!r})\n"
         "segments = segment_dataset(dataset, library.settings.segmentation or "
@@ -152,12 +152,13 @@ def test_a_library_whose_stored_features_do_not_fit_its_transform_is_refused(blo
 
 
 def test_the_kernels_compiled_once_are_loaded_from_numbas_cache_by_a_new_process():
-    """Issue 50: `make install` compiles MiniRocket's kernels (motion.rocket.compile_kernels);
-    a new process then loads them from numba's cache instead of compiling them again."""
+    """Issue 50: `make install` compiles MiniRocket's kernels
+    (motion.models.rocket.minirocket.compile_kernels); a new process then loads them from numba's
+    cache instead of compiling them again."""
     from tests.conftest import PROJECT_DIR
 
     code = (
-        "from motion.rocket import compile_kernels\n"
+        "from motion.models.rocket.minirocket import compile_kernels\n"
         "from sktime.transformations.rocket import _minirocket_multi_numba as m\n"
         "compile_kernels()\n"
         "print(sum(m._transform_multi.stats.cache_hits.values()),"

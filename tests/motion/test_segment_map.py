@@ -5,7 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.distance import pdist
 
-from motion.segment_map import map_indices, segment_map
+from motion.research.segment_map import map_indices, segment_map
 
 
 def negative_squared_distances(points):

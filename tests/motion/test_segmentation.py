@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from motion.capture import Dataset, LabelledInterval, Recording
-from motion.segmentation import SegmentationSettings, moving_intervals, segment_dataset
+from motion.data.capture import Dataset, LabelledInterval, Recording
+from motion.data.segmentation import SegmentationSettings, moving_intervals, segment_dataset
 
 
 def ramp_recording(moves, n_frames=200):

@@ -6,9 +6,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from motion import algorithms, baselines, dmp, hmm
-from motion.affinity import affinity_propagation
-from motion.datasets import check_dataset_defaults, dataset_tables
+from motion.ap.engine import affinity_propagation
+from motion.baselines import clusterers as baselines
+from motion.baselines import registry as algorithms
+from motion.models.datasets import check_dataset_defaults, dataset_tables
+from motion.models.dmp import primitive as dmp
+from motion.models.hmm import gaussian_hmm as hmm
 from motion.settings import (
     APSettings,
     DMPSettings,

@@ -4,9 +4,9 @@ n / m, gives as many groups on many segments as on few; the unscaled value does 
 import numpy as np
 import pytest
 
-from motion.affinity import affinity_propagation, resolve_preference
-from motion.similarity import research_sample
-from motion.sweep import numeric_preference, preference_for_size
+from motion.ap.engine import affinity_propagation, resolve_preference
+from motion.ap.sweep import numeric_preference, preference_for_size
+from motion.similarity.matrices import research_sample
 
 
 def four_groups(per_group: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -7,15 +7,15 @@ import pandas as pd
 import pytest
 from sklearn.metrics import adjusted_rand_score, silhouette_score
 
-from motion.affinity import affinity_propagation
-from motion.similarity import negative_euclidean
-from motion.sweep import (
+from motion.ap.engine import affinity_propagation
+from motion.ap.sweep import (
     numeric_preference,
     partition_silhouette,
     silhouette_choice,
     similarity_distances,
     sweep_preferences,
 )
+from motion.similarity.matrices import negative_euclidean
 
 
 def blobs(n_groups: int, per_group: int = 8, seed: int = 0):
@@ -82,7 +82,7 @@ def test_preference_silhouette_resolves_to_the_sweeps_choice():
 
 
 def test_resampling_stability_is_high_for_real_groups_and_lower_for_noise():
-    from motion.sweep import resampling_stability
+    from motion.ap.sweep import resampling_stability
 
     S, truth = blobs(3)
     choice = sweep_preferences(S, 40).silhouette
@@ -102,8 +102,8 @@ def test_a_second_sweep_of_the_same_similarity_reads_the_first_and_gives_the_sam
 ):
     """ap_<model> at 'silhouette' and preference_sweep_<model> sweep one S in one run: the
     second sweep runs no AP and gives what a fresh sweep gives (AP is deterministic)."""
-    import motion.sweep as sweep_module
-    from motion.affinity import affinity_propagation as real_ap
+    import motion.ap.sweep as sweep_module
+    from motion.ap.engine import affinity_propagation as real_ap
 
     rng = np.random.default_rng(11)
     points = np.concatenate([rng.normal(c, 0.5, (12, 2)) for c in ((0, 0), (5, 0), (0, 5))])
@@ -112,7 +112,7 @@ def test_a_second_sweep_of_the_same_similarity_reads_the_first_and_gives_the_sam
     first = sweep_module.sweep_preferences(S, 12)
     calls = []
     monkeypatch.setattr(
-        "motion.sweep.affinity_propagation", lambda *a, **k: calls.append(1) or real_ap(*a, **k)
+        "motion.ap.sweep.affinity_propagation", lambda *a, **k: calls.append(1) or real_ap(*a, **k)
     )
     again = sweep_module.sweep_preferences(S.copy(), 12)  # equal content, another array
     grid_calls = len(calls)

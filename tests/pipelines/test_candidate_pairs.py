@@ -101,11 +101,11 @@ def test_pairs_auto_takes_candidate_pairs_over_the_budget(tmp_path, monkeypatch)
 
 
 def test_the_fused_model_refuses_candidate_pairs_by_name(blocks):
-    from motion.candidate_pairs import CandidatePairs, MatrixPairs
+    from motion.data.segmentation import segment_dataset
     from motion.models.fused import fit_fusion
-    from motion.segmentation import segment_dataset
     from motion.settings import FusedSettings
-    from motion.similarity import Similarity
+    from motion.similarity.candidate_pairs import CandidatePairs, MatrixPairs
+    from motion.similarity.matrices import Similarity
     from tests.motion.test_models import settings_for
 
     found = segment_dataset(blocks, settings_for(blocks))

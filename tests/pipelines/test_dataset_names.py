@@ -10,8 +10,8 @@ import pytest
 from mlflow import MlflowClient
 
 from assets_defs.partitions import PARTITIONS_NAME, register_datasets
-from motion.capture import CaptureError, dataset_name_problem
-from motion.datasets import load_dataset
+from motion.data.capture import CaptureError, dataset_name_problem
+from motion.models.datasets import load_dataset
 from resources.mlflow_tracking import filter_literal
 from tests.conftest import DATA_DIR
 

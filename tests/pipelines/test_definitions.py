@@ -8,7 +8,7 @@ import textwrap
 
 import dagster as dg
 
-from motion.algorithms import baselines_for
+from motion.baselines.registry import baselines_for
 from motion.models import MODEL_BY_ID, MOTION_MODELS
 from pipelines.definitions import defs
 from tests.conftest import PROJECT_DIR, SHARED_ASSETS

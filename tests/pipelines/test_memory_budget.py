@@ -11,7 +11,7 @@ from upath import UPath
 
 from assets_defs.capture import capture
 from assets_defs.segments import segments
-from motion.affinity import affinity_propagation
+from motion.ap.engine import affinity_propagation
 from motion.models import MODEL_BY_ID
 from pipelines.definitions import model_assets
 from resources.stored_values import load_value

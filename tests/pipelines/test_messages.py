@@ -3,12 +3,12 @@ from converged runs and only for segments whose similarities are exactly the sam
 
 import numpy as np
 
-from motion.affinity import affinity_propagation
-from motion.datasets import load_dataset
-from motion.dmp import feature_matrix, fit_dmp
+from motion.ap.engine import affinity_propagation
+from motion.data.segmentation import SegmentationSettings, segment_dataset
 from motion.importers.uea import import_ts
-from motion.segmentation import SegmentationSettings, segment_dataset
-from motion.similarity import negative_euclidean
+from motion.models.datasets import load_dataset
+from motion.models.dmp.primitive import feature_matrix, fit_dmp
+from motion.similarity.matrices import negative_euclidean
 from resources.ap_messages import APMessageStore
 from tests.conftest import SHARED_DATA_DIR
 

@@ -10,9 +10,9 @@ from types import SimpleNamespace
 import dagster as dg
 import pytest
 
-from motion.capture import CaptureError
-from motion.datasets import dataset_models
+from motion.data.capture import CaptureError
 from motion.models import MODEL_BY_ID, MODEL_IDS, chosen_models
+from motion.models.datasets import dataset_models
 from pipelines.definitions import ASSETS, asset_selection_for, dataset_sensor
 from resources.model_choice import ENVIRONMENT, environment_models, model_choice
 from resources.stored_values import models_in_run

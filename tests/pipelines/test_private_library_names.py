@@ -24,7 +24,7 @@ OWNED = {
     },
     # MiniRocket's compiled kernels: fit, transform and the dilations of a stored transform,
     # without sktime's estimator (which cannot be rebuilt from plain arrays)
-    "motion/rocket.py": {
+    "motion/models/rocket/minirocket.py": {
         "sktime.transformations.rocket._minirocket_multi_numba": {
             "_fit_multi",
             "_transform_multi",

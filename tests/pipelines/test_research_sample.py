@@ -10,10 +10,10 @@ import pytest
 
 from assets_defs.capture import capture
 from assets_defs.segments import segments
+from motion.ap.sweep import sweep_preferences
 from motion.models import MODEL_BY_ID
 from motion.settings import RESEARCH_SEED, SWEEP_POINTS, APSettings
-from motion.similarity import research_sample
-from motion.sweep import sweep_preferences
+from motion.similarity.matrices import research_sample
 from pipelines.definitions import model_assets
 from tests.conftest import mlflow_store, throwaway_resources
 

@@ -127,7 +127,7 @@ def test_issue_48s_rule_takes_the_smallest_shortfall_among_criteria_that_never_l
     """Per model: the criterion with the smallest mean shortfall against the best ARI at the
     true K, among those never more than LABEL_FREE_LOSS below the median on any set; then the
     headline among the models never more than HEADLINE_MARGIN below dmp."""
-    from motion.label_free import CRITERIA
+    from motion.ap.label_free import CRITERIA
     from reports.verdicts import LABEL_FREE_LOSS, label_free_headline, label_free_rule
 
     def rows_of(model, by_criterion, best=1.0, at_k=0.8):

@@ -201,3 +201,35 @@ def test_an_input_this_run_did_not_materialize_may_come_from_any_earlier_run(tmp
     dump_value(5, UPath(tmp_path) / "source", writer="an-earlier-run")
     result = dg.materialize([source, consumer], selection=[consumer], resources=resources)
     assert result.output_for_node("consumer") == 5
+
+
+@pytest.mark.parametrize("layout", ["one pickle", "header and body"])
+def test_a_value_stored_before_the_rooms_of_motion_reads_from_the_moved_module(tmp_path, layout):
+    """Issue 51 moved motion's modules into rooms: a value pickled when the standardiser was
+    motion.trajectory.Standardiser reads back as motion.data.standardise's, in either layout."""
+    from motion.data.standardise import Standardiser
+    from resources.stored_values import _LAYOUT_WITH_WRITER, MOVED_MODULES
+
+    value = Standardiser(mean=np.array([1.0, 2.0]), scale=np.array([0.5, 4.0]))
+    now = pickle.dumps(value, protocol=0)
+    assert b"cmotion.data.standardise\nStandardiser\n" in now  # protocol 0 names it as text
+    before = now.replace(b"cmotion.data.standardise\n", b"cmotion.trajectory\n")
+    path = UPath(tmp_path / "value")
+    header = pickle.dumps((_LAYOUT_WITH_WRITER, None, [], None), protocol=5)
+    path.write_bytes(before if layout == "one pickle" else header + before)
+    with pytest.raises(ModuleNotFoundError):
+        pickle.loads(before)  # what a plain unpickler makes of it
+    back = load_value(path)
+    assert type(back) is Standardiser
+    np.testing.assert_array_equal(back.mean, value.mean)
+    np.testing.assert_array_equal(back.scale, value.scale)
+    assert MOVED_MODULES["motion.trajectory"] == "motion.data.standardise"
+
+
+def test_every_moved_module_is_importable():
+    import importlib
+
+    from resources.stored_values import MOVED_MODULES
+
+    for new in MOVED_MODULES.values():
+        importlib.import_module(new)

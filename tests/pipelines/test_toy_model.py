@@ -14,9 +14,10 @@ import pytest
 
 from assets_defs.capture import capture
 from assets_defs.segments import segments
-from motion import algorithms
-from motion.algorithms import DISTANCES, Baseline, Report, baselines_for
-from motion.baselines import Clustering
+from motion.baselines import registry as algorithms
+from motion.baselines.clusterers import Clustering
+from motion.baselines.registry import DISTANCES, Baseline, Report, baselines_for
+from motion.data.segmentation import Segment
 from motion.library import load_library, recognize
 from motion.models import (
     MODEL_BY_ID,
@@ -24,9 +25,8 @@ from motion.models import (
     Similarities,
     euclidean_recognition,
 )
-from motion.segmentation import Segment
 from motion.settings import NoSettings, Settings, setting
-from motion.similarity import negative_euclidean
+from motion.similarity.matrices import negative_euclidean
 from pipelines.definitions import model_assets
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
@@ -140,7 +140,7 @@ def test_the_toy_branch_logs_to_mlflow_and_recognises(toy_run):
 
 
 # A toy baseline, registered as docs/development.md says ("Adding a baseline"): its function,
-# its record in motion.algorithms.BASELINES, this test.
+# its record in motion.baselines.registry.BASELINES, this test.
 def nearest_of_the_first(inputs, n_clusters: int, settings) -> Clustering:
     """Every segment with the nearest of the first ``n_clusters`` segments."""
     labels = np.argmin(inputs.distances[:, :n_clusters], axis=1)

@@ -18,7 +18,7 @@ from dagster import DagsterInstance, DagsterRunStatus, RunsFilter
 from mlflow.tracking import MlflowClient
 from playwright.sync_api import sync_playwright
 
-from motion.algorithms import baselines_for
+from motion.baselines.registry import baselines_for
 from resources.mlflow_tracking import runs_page
 from tests.conftest import PROJECT_DIR
 from tests.servers.processes import (

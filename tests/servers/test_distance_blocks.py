@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from distributed import Client, LocalCluster, get_task_stream
 
-import motion.candidate_pairs
-import motion.dtw
-import motion.hmm_distance
+import motion.models.dtw.distance
+import motion.models.hmm.distance
+import motion.similarity.candidate_pairs
 import resources.distance_workers
 from assets_defs.capture import capture
 from assets_defs.segments import segments
@@ -67,7 +67,9 @@ def scored_blocks(client: Client, task: str = "_scored_block") -> dict[str, int]
 
 
 def test_the_distances_scored_on_the_cluster_are_those_scored_here(cluster, tmp_path, monkeypatch):
-    monkeypatch.setattr(motion.hmm_distance, "SEQUENCES_PER_BLOCK", 4)  # blocks has 24 sequences
+    monkeypatch.setattr(
+        motion.models.hmm.distance, "SEQUENCES_PER_BLOCK", 4
+    )  # blocks has 24 sequences
     here, _ = similarity_of(tmp_path / "here")
     assert here.success
     address = cluster.scheduler_address
@@ -94,7 +96,9 @@ def test_the_distances_scored_on_the_cluster_are_those_scored_here(cluster, tmp_
 def test_the_dtw_distances_on_the_cluster_are_those_computed_here_bit_for_bit(
     cluster, tmp_path, monkeypatch
 ):
-    monkeypatch.setattr(motion.dtw, "PAIRS_PER_BLOCK", 60)  # blocks: 24 x 23 / 2 = 276 pairs
+    monkeypatch.setattr(
+        motion.models.dtw.distance, "PAIRS_PER_BLOCK", 60
+    )  # blocks: 24 x 23 / 2 = 276 pairs
     here, _ = similarity_of(tmp_path / "here", model="dtw")
     assert here.success
     address = cluster.scheduler_address
@@ -104,13 +108,13 @@ def test_the_dtw_distances_on_the_cluster_are_those_computed_here_bit_for_bit(
     assert there.success
     S_here = here.output_for_node("dtw_similarity").matrix
     assert np.array_equal(there.output_for_node("dtw_similarity").matrix, S_here)
-    expected = len(motion.dtw.upper_triangle_blocks(len(S_here), 60))
+    expected = len(motion.models.dtw.distance.upper_triangle_blocks(len(S_here), 60))
     with Client(address) as client:
         assert sum(scored_blocks(client, "_upper_rows").values()) - before == expected > 1
 
 
 def test_the_address_can_come_from_dask_scheduler_address(cluster, tmp_path, monkeypatch):
-    monkeypatch.setattr(motion.hmm_distance, "SEQUENCES_PER_BLOCK", 6)
+    monkeypatch.setattr(motion.models.hmm.distance, "SEQUENCES_PER_BLOCK", 6)
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)
     result, instance = similarity_of(tmp_path)
     assert result.success
@@ -136,8 +140,8 @@ def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
     # 24 segments: tasks of 400 pairs, so that the scale search and AP's columns are several
     # tasks (40 pairs made thousands, a minute of Dask's overhead for the same check), and
     # nearest-neighbour tasks of 100 query-segment pairs (the scale search's start)
-    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 400)
-    monkeypatch.setattr(motion.candidate_pairs, "NEIGHBOUR_PAIRS_PER_TASK", 100)
+    monkeypatch.setattr(motion.similarity.candidate_pairs, "PAIRS_PER_TASK", 400)
+    monkeypatch.setattr(motion.similarity.candidate_pairs, "NEIGHBOUR_PAIRS_PER_TASK", 100)
     address = cluster.scheduler_address
     selection = [*HMM, "ap_hmm"]
 
@@ -202,7 +206,7 @@ def test_the_rocket_distances_on_the_cluster_are_those_computed_here_bit_for_bit
     cluster, tmp_path, monkeypatch
 ):
     # blocks: 24 x 24 distances in tasks of at most 40 pairs: one row of 24 per task
-    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    monkeypatch.setattr(motion.similarity.candidate_pairs, "PAIRS_PER_TASK", 40)
     address = cluster.scheduler_address
     selection = ["capture", "segments", "rocket_models", "rocket_similarity"]
     here, _ = rocket_branch(tmp_path / "here", selection, {})
@@ -223,7 +227,7 @@ def test_rocket_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
 ):
     """ap_rocket on candidate pairs (the path at 100,000 segments): its columns as tasks on the
     cluster, the labels, exemplars and preference those of the run in the step's process."""
-    monkeypatch.setattr(motion.candidate_pairs, "PAIRS_PER_TASK", 40)
+    monkeypatch.setattr(motion.similarity.candidate_pairs, "PAIRS_PER_TASK", 40)
     address = cluster.scheduler_address
     selection = ["capture", "segments", "rocket_models", "rocket_similarity", "ap_rocket"]
     pairs = {"pairs": "candidates"}
@@ -249,18 +253,18 @@ def test_rocket_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
 def test_the_proxy_neighbours_found_by_tasks_are_those_found_here(cluster, monkeypatch):
     """The nearest-neighbour search in blocks of queries on the workers: the same neighbours,
     in the same order, as one index here; an ask below a task's size runs here."""
-    monkeypatch.setattr(motion.candidate_pairs, "NEIGHBOUR_PAIRS_PER_TASK", 500)
+    monkeypatch.setattr(motion.similarity.candidate_pairs, "NEIGHBOUR_PAIRS_PER_TASK", 500)
     rng = np.random.default_rng(0)
     proxy = rng.normal(size=(100, 5))
     queries = rng.choice(100, 30, replace=False)
-    here = motion.candidate_pairs.proxy_neighbours(proxy, queries, 7)
+    here = motion.similarity.candidate_pairs.proxy_neighbours(proxy, queries, 7)
     with Client(cluster.scheduler_address) as client:
         runner = resources.distance_workers.DaskBlocks(client)
         with get_task_stream(client) as stream:
-            there = motion.candidate_pairs.proxy_neighbours(proxy, queries, 7, runner)
+            there = motion.similarity.candidate_pairs.proxy_neighbours(proxy, queries, 7, runner)
         assert tasks_ran(stream, "_neighbours_task") == 6  # 500 pairs per task: 5 queries
         with get_task_stream(client) as stream:
-            few = motion.candidate_pairs.proxy_neighbours(proxy, queries[:4], 7, runner)
+            few = motion.similarity.candidate_pairs.proxy_neighbours(proxy, queries[:4], 7, runner)
         assert tasks_ran(stream, "_neighbours_task") == 0  # 400 pairs: here
     assert np.array_equal(there, here)
     assert np.array_equal(few, here[:4])

@@ -18,9 +18,9 @@ import dagster as dg
 import pandas as pd
 import pytest
 
-from motion import blocks as blocks_generator
-from motion.capture import write_dataset
-from motion.serving import frame_table
+from motion.data import blocks as blocks_generator
+from motion.data.capture import write_dataset
+from motion.library.serving import frame_table
 from pipelines.definitions import ASSETS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking
@@ -322,7 +322,7 @@ def test_the_served_models_deadline_runs_from_the_requests_arrival(blocks, monke
     from mlflow.exceptions import MlflowException
 
     from motion.library import library_from_dataset
-    from motion.serving import REQUEST_ARRIVED, LibraryPredictor
+    from motion.library.serving import REQUEST_ARRIVED, LibraryPredictor
     from resources.served_library import ServedLibrary
 
     monkeypatch.setenv("_MLFLOW_IS_IN_SERVING_ENVIRONMENT", "true")

@@ -1,0 +1,1 @@
+"""The comparison clusterers (HAC, K-means, K-medoids, spectral) and their registry."""

@@ -1,0 +1,1 @@
+"""The DTW model: the multichannel DTW distance and its registry record."""

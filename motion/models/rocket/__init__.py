@@ -1,0 +1,1 @@
+"""The MiniRocket model: the random-convolution features and its registry record."""

@@ -1,0 +1,1 @@
+"""The standardised-trajectory model: its registry record."""

@@ -1,0 +1,1 @@
+"""Research on the clusterings: the experiments, the robustness checks and the segment map."""

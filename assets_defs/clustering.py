@@ -11,20 +11,17 @@ clusters AP found (the paper's comparison) unless ``n_clusters`` is set.
 import time
 from collections.abc import Callable
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import dagster as dg
 import numpy as np
 
 from assets_defs.config import BASELINE_CONFIGS, APConfig, APDistanceConfig, BaselineConfig
 from assets_defs.partitions import datasets
-from motion.ap.engine import RAMP_ITERATIONS, affinity_propagation_for_size, all_alike
 from motion.ap.label_free import levels
-from motion.ap.leveraged_plan import plan_leveraged_ap, run_leveraged_ap
-from motion.ap.sweep import merged_by_silhouette, preference_for_size
+from motion.ap.policy import APOutcome, APPolicyError, cluster
 from motion.baselines import registry as algorithms
 from motion.baselines.registry import Baseline
-from motion.library.build import level_preference
 from motion.settings import (
     LEVERAGED_PER_CLUSTER,
     LEVERAGED_SEED,
@@ -33,7 +30,6 @@ from motion.settings import (
 from motion.similarity.matrices import Similarity
 from motion.similarity.memory import (
     MemoryBudgetError,
-    fits,
     over_budget,
 )
 from reports.clustering_runs import (
@@ -81,122 +77,87 @@ def cut_at(config: BaselineConfig, inputs: Inputs) -> int:
 
 
 def run_ap(context, config: APConfig, inputs: Inputs) -> Outcome:
-    """AP, warm-started from the last run's messages when the settings are the same (only
-    segments that are new start from zero: incremental AP); leveraged AP
-    (:func:`leveraged_ap_outcome`) when dense AP's arrays exceed the memory budget, or when dense
-    AP at a size-scaled preference fails (does not converge, or makes every segment an
-    exemplar). Dense AP at a size-scaled preference that goes degenerate starts again with a
-    ramped preference first (:func:`motion.ap.engine.affinity_propagation_for_size`)."""
+    """AP by the policy of :mod:`motion.ap.policy` (dense or leveraged, the size rules, the
+    fallback, merging), warm-started from the last run's messages when the settings are the
+    same (only segments that are new start from zero: incremental AP); its log lines go to the
+    step's log as they come, its outcome into params, details and metrics."""
     similarity = inputs.similarity
-    if not similarity.dense or not fits("ap", len(similarity)):
-        if config.level:
-            raise dg.Failure(
-                f"ap_{inputs.model}: level {config.level} needs the dense similarity and a "
-                f"sweep of it; at {len(similarity):,} segments AP runs leveraged: give a "
-                "preference instead"
-            )
-        return leveraged_ap_outcome(context, config, inputs)
     ap = config.settings(APSettings, similarity, inputs.model)
-    if config.level:
-        if not 1 <= config.level <= len(similarity):
-            raise dg.Failure(
-                f"ap_{inputs.model}: level {config.level}: the data set has "
-                f"{len(similarity)} segments"
-            )
-        value = level_preference(similarity.matrix, config.level, ap)
-        context.log.info(
-            f"level {config.level}: preference {value:.4g} (its widest run in the sweep)"
+    step = f"ap_{inputs.model}"
+    warm_starts = None
+    if inputs.message_store is not None:
+        warm_starts = _StepMessages(
+            inputs.message_store, step, context.partition_key, similarity, config.incremental
         )
-        ap = replace(ap, preference=value)
-    options = ap.params()
-    ids = similarity.segment_ids
-    S = similarity.matrix
-    alike = all_alike(S)
-    if alike is not None:
-        context.log.warning(
-            f"all {len(ids)} segments are alike (every distance is {-alike:g}): one group at "
-            f"any preference up to {alike:g}"
+
+    def leveraged_runs_in():
+        if not similarity.dense and hasattr(config, "scheduler_address"):
+            # the columns' distances (HMM, DTW) on the config's Dask cluster, where one is given
+            return _pairs_computed_by(context, config, similarity.matrix)
+        return nullcontext()
+
+    try:
+        outcome = cluster(
+            similarity,
+            ap,
+            step=step,
+            level=config.level,
+            warm_starts=warm_starts,
+            log=lambda level, line: getattr(context.log, level)(line),
+            leveraged_runs_in=leveraged_runs_in,
         )
-    sized = preference_for_size(
-        len(S), lambda idx: S if idx is None else S[np.ix_(idx, idx)], ap.preference, **ap.options()
-    )
-    value, choice = sized.value, sized.choice
-    if sized.sample is not None:
-        context.log.info(sized.describe(ap.preference))
-    if choice is not None:
-        context.log.info(
-            f"preference 'silhouette': {choice.preference:.4g} ({choice.n_clusters} clusters, "
-            f"silhouette {choice.silhouette:.3f}, the same count over {choice.range_points} of "
-            f"{choice.n_points} sweep points, resampled ARI {choice.stability:.3f})"
-        )
-    result, warm = _ap_with_saved_messages(
-        inputs.message_store,
-        f"ap_{inputs.model}",
-        context.partition_key,
-        {**options, **similarity.settings},
-        ids,
-        S,
-        {**options, "preference": value},
-        config.incremental,
-        sized.scale,
-    )
-    if result.restarted_after is not None:
-        context.log.info(
-            f"dense AP at the size-scaled preference {value:.4g} went degenerate (most "
-            f"segments exemplars in its first {result.restarted_after} iterations): started "
-            f"again with the preference ramped from the sample's {value / sized.scale:.4g} to "
-            f"{value:.4g} over {RAMP_ITERATIONS} iterations: {result.n_iter} iterations, "
-            f"{result.n_clusters} clusters"
-        )
-        warm = None  # the restart began from zero messages: the answer owes nothing to them
-    if warm:
-        context.log.info(
-            f"warm start from the last run's messages ({warm[1]} of {len(ids)} "
-            f"segments carried over): {result.n_iter} iterations"
-        )
-    if sized.sample is not None and (not result.converged or result.n_clusters == len(S)):
-        # A preference scaled far below every similarity can leave AP with every segment its
-        # own exemplar, oscillating (dtw at 10,008 blocks segments: 10,008 "groups" after both
-        # runs; trajectory: 818 s); leveraged AP keeps the best of its rounds (docs/usage.md,
-        # "The same groups at any size").
-        state = "did not converge" if not result.converged else "made every segment an exemplar"
-        context.log.warning(
-            f"dense AP at the size-scaled preference {value:.4g} {state} ({result.n_clusters} "
-            f"exemplars of {len(S):,} segments): leveraged AP instead, the best of its rounds"
-        )
-        # the value dense AP had, not chosen again ('merged': leveraged AP says it runs unmerged)
-        chosen = None if ap.preference == "merged" else value
-        return leveraged_ap_outcome(context, config, inputs, why=f"dense AP {state}", chosen=chosen)
-    _warn_about_convergence(context, result, ap.damping)
-    merged = None
-    if ap.preference == "merged":
-        merged = merged_by_silhouette(S, result)
-        result = merged.result
-        context.log.info(
-            f"preference 'merged': AP's {merged.merged_from} clusters at the median merged to "
-            f"{merged.n_clusters} (the highest silhouette, {merged.silhouette:.3f})"
-        )
-    return _dense_outcome(result, ap, config, warm, choice, merged, sized.scale)
+    except (APPolicyError, MemoryBudgetError) as error:
+        raise dg.Failure(description=str(error)) from None
+    if outcome.engine == "leveraged":
+        return _leveraged_outcome(outcome, config)
+    return _dense_outcome(outcome, config)
 
 
-def _dense_outcome(
-    result, ap: APSettings, config: APConfig, warm, choice, merged, scale: float = 1.0
-) -> Outcome:
-    """Dense AP's outcome: its settings and how the preference was chosen (``choice`` the
-    silhouette choice, ``merged`` the merging, where those modes ran; ``scale`` the size
-    factor of a preference chosen on a sample), the warm start and the adaptive retry, in
-    params, details and metrics."""
+@dataclass
+class _StepMessages:
+    """:class:`motion.ap.policy.WarmStarts` of one step and data set: the saved messages of the
+    last run with the same settings (AP's and the similarity's: a change never reuses a file;
+    the store also compares S itself)."""
+
+    store: APMessageStore
+    asset: str
+    partition: str
+    similarity: Similarity
+    incremental: bool
+
+    def _settings(self, settings: dict) -> dict:
+        return {**settings, **self.similarity.settings}
+
+    def warm_start(self, S, settings):
+        ids = self.similarity.segment_ids
+        return self.store.warm_start(
+            self.asset, self.partition, self._settings(settings), ids, S, self.incremental
+        )
+
+    def save(self, S, settings, messages, converged):
+        ids = self.similarity.segment_ids
+        self.store.save(
+            self.asset, self.partition, self._settings(settings), ids, S, messages, converged
+        )
+
+
+def _dense_outcome(outcome: APOutcome, config: APConfig) -> Outcome:
+    """Dense AP's outcome: its settings and how the preference was chosen (the silhouette
+    choice, the merging, where those modes ran; the size factor of a preference chosen on a
+    sample), the warm start and the adaptive retry, in params, details and metrics."""
+    result, ap, choice, merged = outcome.result, outcome.ap, outcome.choice, outcome.merged
+    warm = outcome.warm_carried is not None
     return Outcome(
         labels=result.labels,
         params={
             **ap.params(),
             "preference_value": float(result.preference[0]),
             # which rule chose the value: the mode ('median', 'silhouette', ...) or 'given'
-            "preference_mode": "level" if config.level else ap.preference_mode,
+            "preference_mode": outcome.preference_mode,
             "level": config.level,
             # n / the sample the label-free rule saw above PREFERENCE_SAMPLE segments, else 1
-            "preference_scale": round(scale, 6),
-            "warm_start": bool(warm),
+            "preference_scale": round(outcome.scale, 6),
+            "warm_start": warm,
             "incremental": config.incremental,
             "retried_adaptive": result.retried,
             "final_damping": result.damping,
@@ -209,13 +170,13 @@ def _dense_outcome(
         converged=result.converged,
         details={
             "net_similarity": result.net_similarity,
-            "warm_start": bool(warm),
+            "warm_start": warm,
             "oscillation_period": result.oscillation_period,
             "retried_adaptive": result.retried,
         },
         metrics={
             "net_similarity": result.net_similarity,
-            "warm_started_segments": warm[1] if warm else 0,
+            "warm_started_segments": outcome.warm_carried or 0,
             **(
                 {
                     "silhouette": choice.silhouette,
@@ -234,42 +195,16 @@ def _dense_outcome(
     )
 
 
-def leveraged_ap_outcome(
-    context, config: APConfig, inputs: Inputs, why: str | None = None, chosen: float | None = None
-) -> Outcome:
-    """Leveraged AP (:mod:`motion.ap.leveraged_plan`) for a data set whose dense AP exceeds the
-    memory budget, or whose similarity holds candidate pairs, or (``why``) where dense AP at a
-    size-scaled preference failed (``chosen``: that preference's value, not chosen again):
-    planned and run in ``motion/``, logged here, and said in the params (``ap_engine``:
-    leveraged) and the note. No warm start: the saved messages are dense AP's."""
-    similarity = inputs.similarity
-    ap = config.settings(APSettings, similarity, inputs.model)
-    at = ap if chosen is None else replace(ap, preference=chosen)
-    try:
-        plan = plan_leveraged_ap(similarity, at, f"ap_{inputs.model}", why=why)
-    except MemoryBudgetError as error:
-        raise dg.Failure(description=str(error)) from None
-    for level, line in plan.log:
-        getattr(context.log, level)(line)
-    where = nullcontext()
-    if not similarity.dense and hasattr(config, "scheduler_address"):
-        # the columns' distances (HMM, DTW) on the Dask cluster of the config, where one is given
-        where = _pairs_computed_by(context, config, similarity.matrix)
-    with where:
-        run = run_leveraged_ap(similarity, plan, ap)
-    result, note = run.result, run.note
-    context.log.info(f"{note} in {run.seconds:.1f} s")
-    context.log.info(
-        f"{note}: candidates and exemplars per round "
-        + ", ".join(f"{r.n_candidates}/{r.n_exemplars}" for r in run.rounds)
-    )
-    _warn_about_convergence(context, result, ap.damping)
+def _leveraged_outcome(outcome: APOutcome, config: APConfig) -> Outcome:
+    """Leveraged AP's outcome (:mod:`motion.ap.leveraged_plan`), said in the params
+    (``ap_engine``: leveraged) and the note. No warm start: the saved messages are dense AP's."""
+    result, ap, run = outcome.result, outcome.ap, outcome.leveraged
     return Outcome(
         labels=result.labels,
         params={
             **{key: ap.params()[key] for key in ("damping", "max_iter", "convergence_iter")},
             "preference_value": run.preference,
-            "preference_mode": ap.preference_mode,
+            "preference_mode": outcome.preference_mode,
             "warm_start": False,
             "incremental": config.incremental,
             "retried_adaptive": False,
@@ -284,7 +219,7 @@ def leveraged_ap_outcome(
         exemplars=result.exemplars,
         n_iter=result.n_iter,
         converged=result.converged,
-        details={"net_similarity": result.net_similarity, "warm_start": False, "note": note},
+        details={"net_similarity": result.net_similarity, "warm_start": False, "note": run.note},
         metrics={"net_similarity": result.net_similarity, "warm_started_segments": 0},
     )
 
@@ -298,47 +233,6 @@ def _pairs_computed_by(context, config: APDistanceConfig, source):
     ) as runner:
         with source.computed_by(runner):
             yield
-
-
-def _ap_with_saved_messages(
-    store, asset, partition, settings, ids, S, options, incremental, scale: float = 1.0
-):
-    """AP on ``S``, warm-started from ``store``'s messages of the last run with the same
-    ``settings`` (the settings behind S are among them, so a change never reuses a file; the
-    store also compares S itself), saving this run's; ``scale`` the size factor of a preference
-    chosen on a sample (:func:`motion.ap.engine.affinity_propagation_for_size`). Returns
-    (result, warm start or None)."""
-    warm = None
-    if store is not None:
-        warm = store.warm_start(asset, partition, settings, ids, S, incremental)
-    result = affinity_propagation_for_size(
-        S,
-        scale=scale,
-        **options,
-        init_messages=warm[0] if warm else None,
-        return_messages=store is not None,
-    )
-    if store is not None:
-        store.save(asset, partition, settings, ids, S, result.messages, result.converged)
-    return result, warm
-
-
-def _warn_about_convergence(context, result, damping: float) -> None:
-    if result.retried:
-        context.log.warning(
-            f"AP did not converge at damping {damping}; repeated with adaptive damping: "
-            + (
-                f"converged at damping {result.damping:g} in {result.n_iter} iterations"
-                if result.converged
-                else "did not converge either"
-            )
-        )
-    if not result.converged:
-        context.log.warning(
-            f"AP did not converge in {result.n_iter} iterations ({result.n_clusters} "
-            "exemplars at the last one): the result is marked non-converged everywhere it is "
-            "used; raise max_iter or damping"
-        )
 
 
 def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:

@@ -1,11 +1,12 @@
-"""Leveraged AP as the pipeline's ``ap_<model>`` runs it where dense AP cannot: on a similarity
-whose dense AP (four n x n float64 arrays) exceeds the memory budget, or that holds candidate
-pairs only (:mod:`motion.similarity.candidate_pairs`, the columns computed as they are asked for).
+"""Leveraged AP as the AP policy (:mod:`motion.ap.policy`) runs it where dense AP cannot: on a
+similarity whose dense AP (four n x n float64 arrays) exceeds the memory budget, or that holds
+candidate pairs only (:mod:`motion.similarity.candidate_pairs`, the columns computed as they
+are asked for).
 
 :func:`plan_leveraged_ap` decides, before anything heavy runs, how many candidate exemplars fit
 in the budget and which preference to take (a label-free mode resolved without an n x n copy);
 :func:`run_leveraged_ap` computes the preference's value and runs the rounds
-(:func:`motion.ap.leveraged.leveraged_ap_on`). The asset only logs and reports.
+(:func:`motion.ap.leveraged.leveraged_ap_on`). The policy logs; the asset reports.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from motion.ap.engine import affinity_propagation
+from motion.ap import policy
 from motion.data.capture import Dataset
 from motion.data.segmentation import Segment, segment_dataset, settings_for
 from motion.data.standardise import Standardiser
@@ -31,6 +31,8 @@ from motion.settings import (
     SegmentationSettings,
     Settings,
 )
+from motion.similarity.matrices import Similarity
+from motion.similarity.memory import MemoryBudgetError
 
 
 def build_library(
@@ -266,15 +268,6 @@ def library_settings(
     )
 
 
-def level_preference(S: np.ndarray, clusters: int, ap: APSettings) -> float:
-    """The preference of the level of ``clusters`` clusters on S (see library_from_dataset)."""
-    from motion.ap.label_free import preference_for_level
-    from motion.ap.sweep import LABEL_FREE_POINTS, sweep_preferences
-
-    sweep = sweep_preferences(S, LABEL_FREE_POINTS, **ap.options())
-    return preference_for_level(S, sweep, clusters, **ap.options())
-
-
 def _fitted(dataset: Dataset, model: str):
     """A data set's segments and ``model`` (with the models it uses) fitted on them:
     (segments, :func:`motion.models.fit_and_compare`'s result)."""
@@ -333,9 +326,6 @@ def library_from_dataset(
     MotionLibrary
         One entry per AP cluster.
     """
-    # here, not at the top: the sweep loads scikit-learn, which recognition never needs
-    from motion.ap.sweep import merged_by_silhouette, preference_for_size
-
     if recording_ids is not None:
         keep = set(recording_ids)
         dataset = replace(
@@ -346,20 +336,22 @@ def library_from_dataset(
     settings = library_settings(
         model, dataset.channels, segmentation, dataset.defaults, segments=segments, fps=dataset.fps
     )
-    S = fitted[model][1].matrix
+    similarity = Similarity(
+        model, fitted[model][1].matrix, segments, fitted[model][1].features, dataset.channels
+    )
     ap = APSettings.resolve(dataset.defaults, model, preference=preference)
     if clusters is not None:
         if preference is not None:
             raise LibraryError("give a preference or a number of clusters, not both")
-        if not 1 <= clusters <= len(S):
-            raise LibraryError(f"--clusters {clusters}: the data set has {len(S)} segments")
-        ap = replace(ap, preference=level_preference(S, clusters, ap))
-    value = preference_for_size(
-        len(S), lambda idx: S if idx is None else S[np.ix_(idx, idx)], ap.preference, **ap.options()
-    ).value
-    result = affinity_propagation(S, **{**ap.params(), "preference": value})
-    if ap.preference == "merged":
-        result = merged_by_silhouette(S, result).result
+        if not 1 <= clusters <= len(similarity):
+            raise LibraryError(
+                f"--clusters {clusters}: the data set has {len(similarity)} segments"
+            )
+    try:  # the pipeline's ap_<model> policy: dense or leveraged, the size rules, the fallback
+        outcome = policy.cluster(similarity, ap, step=f"ap_{model}", level=clusters or 0)
+    except (policy.APPolicyError, MemoryBudgetError) as error:
+        raise LibraryError(str(error)) from None
+    result = outcome.result
     hmms = fitted["hmm"][0] if "hmm" in fitted else None
     return build_library(
         dataset.name,
@@ -371,5 +363,6 @@ def library_from_dataset(
         provenance={
             "built_by": "motion.library.library_from_dataset",
             "ap_converged": result.converged,
+            "ap_engine": outcome.engine,
         },
     )

@@ -17,13 +17,8 @@ from motion.settings import HEADLINE_MODEL
 from reports import plots
 from reports.clustering_runs import ClusteringRun
 from reports.metadata import table_entry
-from reports.results_document import (
-    ResultsSection,
-    label_free_rows,
-    section,
-    summary_table,
-    write_report,
-)
+from reports.results_document import ResultsSection, label_free_rows, section, write_report
+from reports.results_summary import summary_table
 from reports.verdicts import headline_verdict
 from resources.mlflow_tracking import MLflowTracking
 from resources.paths import data_root, docs_dir

@@ -18,7 +18,8 @@ from sklearn.metrics import adjusted_rand_score
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import blobs, timed, write_results  # noqa: E402
 
-from motion.ap.engine import affinity_propagation, extend_messages  # noqa: E402
+from motion.ap.engine import affinity_propagation  # noqa: E402
+from motion.ap.incremental import extend_messages
 from motion.similarity.matrices import negative_euclidean  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "ap_incremental.md"

@@ -58,7 +58,8 @@ class ProxyNeighbours(CandidatePairs):
 def measure(model_id: str, models, segments, compare, seeds: int) -> list[dict]:
     from sklearn.metrics import adjusted_rand_score
 
-    from motion.ap.engine import AffinityPropagationWarning, affinity_propagation, net_similarity
+    from motion.ap.assignment import net_similarity
+    from motion.ap.engine import AffinityPropagationWarning, affinity_propagation
     from motion.ap.leveraged import MatrixColumns, matrix_preference
     from motion.models import MODEL_BY_ID
     from motion.similarity.candidate_pairs import pairs_preference

@@ -97,7 +97,8 @@ class Counting:
 def measure(model_id: str, models, segments, compare) -> dict:
     from sklearn.metrics import adjusted_rand_score
 
-    from motion.ap.engine import AffinityPropagationWarning, affinity_propagation, net_similarity
+    from motion.ap.assignment import net_similarity
+    from motion.ap.engine import AffinityPropagationWarning, affinity_propagation
     from motion.ap.leveraged import matrix_preference
     from motion.data.segmentation import true_labels
     from motion.models import MODEL_BY_ID

@@ -9,7 +9,7 @@ the blocks, and the largest difference between the two matrices. Then the same o
 pairs, as ``<model>_similarity`` (``pairs: candidates``) and ``ap_<model>`` compute them: the
 model's candidate-pair source (the HMM's scale search), then leveraged AP at the pipeline's
 settings, in-process and with the asks of 100,000 pairs or more on the cluster
-(:class:`motion.similarity.candidate_pairs.RunnerPairs`); whether labels and exemplars are the same.
+(:class:`motion.similarity.pair_distances.RunnerPairs`); whether labels and exemplars are the same.
 
     .venv/bin/python benchmarks/distance_blocks.py [--segments 2400]
 

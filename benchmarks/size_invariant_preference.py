@@ -39,7 +39,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
-from motion.ap.engine import affinity_propagation, resolve_preference  # noqa: E402
+from motion.ap.engine import affinity_propagation  # noqa: E402
+from motion.ap.preference import resolve_preference
 from motion.ap.sweep import numeric_preference  # noqa: E402
 from motion.data.blocks import write_blocks  # noqa: E402
 from motion.data.metrics import scores  # noqa: E402

@@ -78,8 +78,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 from common import write_results  # noqa: E402
 
-from motion.ap.engine import affinity_propagation, affinity_propagation_for_size  # noqa: E402
+from motion.ap.engine import affinity_propagation  # noqa: E402
 from motion.ap.leveraged_plan import plan_leveraged_ap, run_leveraged_ap  # noqa: E402
+from motion.ap.policy import affinity_propagation_for_size
 from motion.ap.sweep import preference_for_size  # noqa: E402
 from motion.baselines import clusterers as baselines  # noqa: E402
 from motion.data.blocks import write_blocks  # noqa: E402
@@ -206,7 +207,7 @@ def fails(result, n: int) -> bool:
 
 def measure_ramp(model: str, S, segments, truth, with_unguarded: bool) -> dict:
     """Rule 4: dense AP at the size-scaled preference as ``ap_<model>`` would run it with the
-    rule (:func:`motion.ap.engine.affinity_propagation_for_size`), then leveraged AP where it
+    rule (:func:`motion.ap.policy.affinity_propagation_for_size`), then leveraged AP where it
     fails; and, unless left out, the unguarded dense AP (then leveraged AP where it fails) that
     ``ap_<model>`` runs now. Seconds include the fallback."""
     n = len(S)

@@ -16,8 +16,8 @@ from motion.ap.engine import (
     _pass_messages,
     _report,
     _without_exemplars,
-    preference_vector,
 )
+from motion.ap.preference import preference_vector
 from motion.settings import APSettings
 
 

@@ -48,13 +48,8 @@ from motion.settings import HEADLINE_MODEL  # noqa: E402
 from pipelines.definitions import ASSETS, asset_selection_for, defs, everything_job  # noqa: E402
 from pipelines.executors import step_threads  # noqa: E402
 from pipelines.progress import ProgressLines  # noqa: E402
-from resources.mlflow_tracking import (
-    MLflowTracking,
-    MLflowUnreachable,
-    bound_mlflow_requests,
-    experiment_id_of,
-    runs_page,
-)
+from resources.mlflow_search import experiment_id_of, runs_page
+from resources.mlflow_tracking import MLflowTracking, MLflowUnreachable, bound_mlflow_requests
 from resources.model_choice import ENVIRONMENT, ModelChoice, run_choice  # noqa: E402
 from resources.paths import (
     dagster_home,

@@ -29,7 +29,7 @@ import dagster as dg
 import numpy as np
 from pydantic import Field
 
-from motion.ap.engine import carry_messages
+from motion.ap.incremental import carry_messages
 from resources.paths import storage_dir
 
 

@@ -34,6 +34,7 @@ from resources.mlflow_orphans import (
     end_abandoned_runs,
     run_process,
 )
+from resources.mlflow_search import filter_literal
 from resources.paths import EXPERIMENT_NAME, default_tracking_uri, mlflow_ui_address
 
 # MLflow 3's experiment type, as its UI sets it ("Model training" vs "GenAI apps & agents").
@@ -478,28 +479,3 @@ def _artifact_location(tracking_uri: str) -> str | None:
         return None
     database = Path(tracking_uri[len("sqlite:///") :])
     return (database.parent / "mlartifacts").resolve().as_uri()
-
-
-def filter_literal(value: str) -> str:
-    """``value`` as a string literal of MLflow's search grammar: in single quotes, or double
-    quotes when it holds a single quote (MLflow has no escapes; a backslash is literal).
-    ValueError for a value holding both, which no MLflow filter can name."""
-    value = str(value)
-    if "'" not in value:
-        return f"'{value}'"
-    if '"' not in value:
-        return f'"{value}"'
-    raise ValueError(f"{value!r} holds both quote characters: MLflow cannot search for it")
-
-
-def runs_page(ui_url: str, experiment_id: str) -> str:
-    """The MLflow UI address of an experiment's runs table in the model-training view."""
-    return f"{ui_url.rstrip('/')}/#/experiments/{experiment_id}/runs?workflowType=machine_learning"
-
-
-def experiment_id_of(tracking_uri: str, name: str = EXPERIMENT_NAME) -> str | None:
-    """The id of experiment ``name`` in the store at ``tracking_uri`` (None if it has none)."""
-    from mlflow import MlflowClient
-
-    experiment = MlflowClient(tracking_uri=tracking_uri).get_experiment_by_name(name)
-    return None if experiment is None else experiment.experiment_id

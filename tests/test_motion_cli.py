@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from motion.data import blocks as blocks_generator
-from motion.data.capture import write_dataset
+from motion.data.writing import write_dataset
 from motion.library import library_from_dataset, save_library
 from motion.library.cli import main
 

@@ -38,7 +38,7 @@ def test_the_readme_python_example_runs(blocks, tmp_path, monkeypatch):
     import numpy as np
 
     from motion.data import blocks as blocks_generator
-    from motion.data.capture import write_dataset
+    from motion.data.writing import write_dataset
     from motion.library import library_from_dataset, save_library
 
     (example,) = python_examples((PROJECT_DIR / "README.md").read_text())

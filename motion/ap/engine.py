@@ -25,6 +25,8 @@ import numba
 import numpy as np
 
 from motion.ap import _kernels as kernels
+from motion.ap.assignment import assign_to_exemplars, net_similarity
+from motion.ap.preference import resolve_preference
 from motion.settings import APSettings
 
 # below this many points AP's message passing runs on one thread (benchmarks/ap_threads.py)
@@ -49,7 +51,8 @@ class APResult:
     it); ``messages`` the final (R, A) when asked for (to warm-start a later run);
     ``abandoned`` whether the run was stopped in the degenerate state (``abandon_degenerate``);
     ``restarted_after`` the iterations of an abandoned first run before this one, a restart
-    with a ramped preference (:func:`affinity_propagation_for_size`; None: no restart).
+    with a ramped preference (:func:`motion.ap.policy.affinity_propagation_for_size`; None: no
+    restart).
     """
 
     labels: np.ndarray
@@ -72,52 +75,6 @@ class APResult:
     @property
     def oscillated(self) -> bool:
         return self.oscillation_period is not None
-
-
-def resolve_preference(
-    S: np.ndarray, preference: str | float | np.ndarray = "median"
-) -> np.ndarray:
-    """The per-point preference vector (n,) for similarity matrix ``S`` (n, n).
-
-    ``"median"`` / ``"min"``: the median / minimum of the off-diagonal similarities (Frey &
-    Dueck's choices for a moderate / small number of clusters); a number: that value for every
-    point; an array (n,): one value per point. A string holding a number (``"-2.5"``) is that
-    number, so that Dagster configs can pass preferences as text.
-    """
-    n = S.shape[0]
-    return preference_vector(preference, n, lambda: S[~np.eye(n, dtype=bool)])
-
-
-def preference_vector(preference, n: int, off_diagonal) -> np.ndarray:
-    """As :func:`resolve_preference`, with ``off_diagonal()`` giving the similarities that
-    "median" and "min" are taken over (called only for those)."""
-    if isinstance(preference, str):
-        key = preference.strip().lower()
-        if key in ("median", "min"):
-            values = np.asarray(off_diagonal())
-            if values.size == 0:
-                return np.zeros(n)
-            value = np.median(values) if key == "median" else values.min()
-            return np.full(n, float(value))
-        if key == "silhouette":
-            raise ValueError(
-                "preference 'silhouette' is chosen from a preference sweep: resolve it first "
-                "with motion.ap.sweep.numeric_preference"
-            )
-        try:
-            preference = float(key)
-        except ValueError:
-            raise ValueError(
-                f"preference must be 'median', 'min' or a number, got {preference!r}"
-            ) from None
-    values = np.asarray(preference, dtype=float)
-    if values.ndim == 0:
-        values = np.full(n, float(values))
-    if values.shape != (n,):
-        raise ValueError(f"preference must be a scalar or have shape ({n},), got {values.shape}")
-    if not np.all(np.isfinite(values)):
-        raise ValueError("preference must be finite")
-    return values
 
 
 def affinity_propagation(
@@ -149,7 +106,8 @@ def affinity_propagation(
         ``preference`` takes its place.
     preference : str, float or ndarray of shape (n,), default "median"
         Each point's suitability as an exemplar: 'median' or 'min' of the off-diagonal
-        similarities, a number, or one per point (see :func:`resolve_preference`).
+        similarities, a number, or one per point (see
+        :func:`motion.ap.preference.resolve_preference`).
     damping : float, default 0.9
         ``new = damping * old + (1 - damping) * update``, in [0.5, 1).
     max_iter : int, default 1000
@@ -167,7 +125,7 @@ def affinity_propagation(
         (Wang et al. 2007) does.
     init_messages : tuple of ndarray, optional
         (R, A), each (n, n), to start from instead of zeros, e.g. a previous run's ``messages``
-        extended by :func:`extend_messages` (incremental AP).
+        extended by :func:`motion.ap.incremental.extend_messages` (incremental AP).
     return_messages : bool, default False
         Keep the final (R, A) in the result.
     retry_adaptive : bool, default False
@@ -189,8 +147,8 @@ def affinity_propagation(
         segment its own exemplar). No adaptive retry follows an abandoned run. Runs also
         pass through that state and leave it for the right answer (dtw at 2,400 blocks
         segments, rocket at 10,008: benchmarks/results/size_rules_guard.md), so alone it is
-        not enough: :func:`affinity_propagation_for_size`, the pipeline's dense AP at a
-        size-scaled preference, restarts the runs it abandons with a ramped preference.
+        not enough: :func:`motion.ap.policy.affinity_propagation_for_size`, the pipeline's dense AP
+        at a size-scaled preference, restarts the runs it abandons with a ramped preference.
     ramp_scale : float, default 1.0
         Above 1, and starting from zero messages: the preference starts at ``preference /
         ramp_scale`` and moves geometrically to ``preference`` over the first
@@ -305,37 +263,6 @@ def affinity_propagation(
 
 DEGENERATE_ITERATIONS = 50  # iterations with most points exemplars: abandoned
 RAMP_ITERATIONS = 100  # a ramped preference reaches its value after this many iterations
-
-
-def affinity_propagation_for_size(S: np.ndarray, *, scale: float = 1.0, **options) -> APResult:
-    """Dense AP at a preference chosen on a sample and scaled by ``scale`` = n / the
-    sample's size (:func:`motion.ap.sweep.preference_for_size`), kept out of the degenerate state.
-
-    At ``scale`` 1 this is :func:`affinity_propagation` itself. Above, it runs with
-    ``abandon_degenerate``; a run stopped in that state starts again from zero messages with the
-    preference ramped from the sample's value (``ramp_scale=scale``), and that run is returned
-    with ``restarted_after`` set. A run the guard does not stop is the unguarded run itself.
-    Rule 4 of benchmarks/size_rules.py, measured in benchmarks/results/size_rules_ramp.md: at
-    10,008 blocks segments trajectory and dtw found the 4 types in about a minute where the
-    unguarded run spent 12-14 minutes and ended with every segment an exemplar.
-
-    ``S`` (n, n) and ``options`` as for :func:`affinity_propagation` (not ``ramp_scale`` or
-    ``abandon_degenerate``, which this sets).
-    """
-    if scale <= 1.0:
-        return affinity_propagation(S, **options)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", AffinityPropagationWarning)
-        first = affinity_propagation(S, abandon_degenerate=True, **options)
-    if not first.abandoned:
-        for warning in caught:  # the unguarded run's own warnings, passed on
-            warnings.warn(warning.message, warning.category, stacklevel=2)
-        return first
-    abandoned_after = first.n_iter
-    del first  # its messages (two n x n arrays) are not kept through the restart
-    restart = {**options, "init_messages": None}
-    again = affinity_propagation(S, ramp_scale=scale, **restart)
-    return replace(again, restarted_after=abandoned_after)
 
 
 def _best_other_similarity(S: np.ndarray, rows_per_block: int = 1024) -> np.ndarray:
@@ -552,88 +479,6 @@ def _without_exemplars(n: int, run: _Run, pref: np.ndarray, messages=None) -> AP
     )
 
 
-def assign_to_exemplars(
-    S: np.ndarray, pref: np.ndarray, exemplars: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Final clusters from a set of exemplars, as in Frey & Dueck's reference code.
-
-    ``S`` (n, n) similarities whose diagonal is replaced by ``pref`` (n,). Each point joins its
-    most similar exemplar; then each cluster's exemplar becomes the member with the largest
-    summed similarity to the members, and points are assigned once more. Returns labels (n,)
-    and the exemplars (K,) in increasing index order, ``labels[exemplars[k]] == k``.
-    """
-    exemplars = np.asarray(exemplars)
-    labels = _nearest_exemplar(S, pref, exemplars)
-    refined = np.empty_like(exemplars)
-    for k in range(len(exemplars)):
-        members = np.flatnonzero(labels == k)
-        block = np.array(S[np.ix_(members, members)], dtype=float)
-        np.fill_diagonal(block, pref[members])
-        refined[k] = members[np.argmax(block.sum(axis=0))]
-    refined = np.sort(refined)
-    return _nearest_exemplar(S, pref, refined), refined
-
-
-def _nearest_exemplar(S: np.ndarray, pref: np.ndarray, exemplars: np.ndarray) -> np.ndarray:
-    columns = np.array(S[:, exemplars], dtype=float)
-    columns[exemplars, np.arange(len(exemplars))] = pref[exemplars]
-    labels = np.argmax(columns, axis=1)
-    labels[exemplars] = np.arange(len(exemplars))
-    return labels
-
-
-def net_similarity(S: np.ndarray, pref: np.ndarray, labels: np.ndarray, exemplars) -> float:
-    """Sum of each point's similarity to its exemplar, the exemplars counting their preference."""
-    chosen = exemplars[labels]
-    values = np.array(S[np.arange(len(labels)), chosen], dtype=float)
-    values[exemplars] = pref[exemplars]
-    return float(values.sum())
-
-
-def extend_messages(
-    messages: tuple[np.ndarray, np.ndarray], n_new: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """(R, A) of n points padded with zero rows and columns for ``n_new`` points appended."""
-    R, A = messages
-    n = R.shape[0]
-    grown = []
-    for M in (R, A):
-        bigger = message_array((n + n_new, n + n_new), M.dtype)
-        bigger[:n, :n] = M
-        grown.append(bigger)
-    return grown[0], grown[1]
-
-
-def carry_messages(
-    old_ids: list[str],
-    old_messages: tuple[np.ndarray, np.ndarray],
-    old_S: np.ndarray,
-    new_ids: list[str],
-    new_S: np.ndarray,
-) -> tuple[tuple[np.ndarray, np.ndarray], int] | None:
-    """Messages (R, A) of an earlier run on points ``old_ids`` (similarity ``old_S``) laid out
-    for the points ``new_ids`` (similarity ``new_S``): pairs of points in both keep their
-    messages, new points start from zero. Returns them with the number of points carried over,
-    or None when no point is in both or the similarities of the shared points differ (another
-    matrix: data or similarity settings changed, so nothing can be carried over)."""
-    position = {point: index for index, point in enumerate(old_ids)}
-    new_index = [i for i, point in enumerate(new_ids) if point in position]
-    if not new_index:
-        return None
-    old_index = [position[new_ids[i]] for i in new_index]
-    if not np.array_equal(
-        np.asarray(new_S)[np.ix_(new_index, new_index)], old_S[np.ix_(old_index, old_index)]
-    ):
-        return None
-    n = len(new_ids)
-    carried = []
-    for M in old_messages:
-        laid_out = message_array((n, n), M.dtype)
-        laid_out[np.ix_(new_index, new_index)] = M[np.ix_(old_index, old_index)]
-        carried.append(laid_out)
-    return (carried[0], carried[1]), len(new_index)
-
-
 def _validated(S, damping, max_iter, convergence_iter, dtype=np.float64) -> np.ndarray:
     S = np.ascontiguousarray(S, dtype=dtype)
     if S.ndim != 2 or S.shape[0] != S.shape[1] or S.shape[0] == 0:
@@ -651,33 +496,3 @@ def _check_options(damping: float, max_iter: int, convergence_iter: int) -> None
         raise ValueError(f"damping must be in [0.5, 1), got {damping}")
     if max_iter < 1 or convergence_iter < 1:
         raise ValueError("max_iter and convergence_iter must be >= 1")
-
-
-def preference_range(S: np.ndarray) -> tuple[float, float]:
-    """The preferences ``(p_min, p_max)`` between which AP's answer goes from 1 to n clusters.
-
-    As Frey & Dueck's ``preferenceRange`` (exact method): above ``p_max``, the largest
-    off-diagonal similarity, making every point its own exemplar beats any merge; below
-    ``p_min = best one-exemplar net similarity - best two-exemplar net similarity`` one cluster
-    beats any two. The two-exemplar search is exact, O(n^3) time in blocks of O(n^2) memory.
-    """
-    S = np.asarray(S, dtype=float)
-    n = S.shape[0]
-    if n < 2:
-        raise ValueError("the preference range needs at least two points")
-    S = S.copy()
-    np.fill_diagonal(S, 0.0)  # a point's similarity to itself is not counted
-    p_max = float(S[~np.eye(n, dtype=bool)].max())
-    one = float(S.sum(axis=0).max())
-    two = -np.inf
-    for j in range(n - 1):  # best partner for exemplar j among exemplars j+1..n-1
-        pair = np.maximum(S[:, j : j + 1], S[:, j + 1 :]).sum(axis=0)
-        two = max(two, float(pair.max()))
-    p_min = one - two
-    return p_min, p_max
-
-
-def preference_midpoint(low: float, high: float) -> float:
-    """The middle of preferences ``low`` .. ``high``: geometric in magnitude when both are
-    negative (preferences spread over decades), else arithmetic."""
-    return -float(np.sqrt(low * high)) if low < 0 and high < 0 else (low + high) / 2.0

@@ -39,7 +39,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from motion.ap import _kernels as kernels
-from motion.ap import engine as affinity
+from motion.ap import assignment
 from motion.ap.engine import APResult, _pass_messages, ap_threads, message_array
 from motion.settings import APSettings, check_preference
 from motion.similarity.pair_preference import preference_from_pairs
@@ -126,11 +126,11 @@ class MatrixColumns:
 
     def assign_and_refine(self, exemplars: np.ndarray, preference: float):
         pref = np.full(self.n, preference)
-        return affinity.assign_to_exemplars(self.matrix, pref, np.sort(exemplars))
+        return assignment.assign_to_exemplars(self.matrix, pref, np.sort(exemplars))
 
     def net_similarity(self, labels, exemplars, preference: float) -> float:
         pref = np.full(self.n, preference)
-        return affinity.net_similarity(self.matrix, pref, labels, exemplars)
+        return assignment.net_similarity(self.matrix, pref, labels, exemplars)
 
 
 def leveraged_affinity_propagation(
@@ -313,7 +313,7 @@ def columns_affinity_propagation(
 
 
 def assign_and_refine(points: np.ndarray, exemplars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`motion.ap.engine.assign_to_exemplars` for s = -||x - y||^2: each point joins
+    """As :func:`motion.ap.assignment.assign_to_exemplars` for s = -||x - y||^2: each point joins
     its nearest exemplar, each cluster's exemplar becomes the member nearest the cluster's mean
     (the member with the largest summed similarity to the others), points join once more.
     Returns labels (n,) and the exemplars in increasing order, labels[exemplars[k]] == k."""

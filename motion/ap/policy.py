@@ -13,7 +13,7 @@ The cases, in the order :func:`cluster` meets them:
    scaled by n / the sample above PREFERENCE_SAMPLE segments
    (:func:`motion.ap.sweep.preference_for_size`); warm-started from saved messages where a
    :class:`WarmStarts` is given; at a scaled preference kept out of the degenerate state by a
-   ramped restart (:func:`motion.ap.engine.affinity_propagation_for_size`).
+   ramped restart (:func:`affinity_propagation_for_size`).
 3. Dense AP at a scaled preference that does not converge, or that makes every segment an
    exemplar: leveraged AP instead, at that preference's value (the best of its rounds).
 4. ``preference = "merged"``: dense AP's clusters merged to the highest silhouette.
@@ -24,6 +24,7 @@ way goes to ``log(level, line)`` as it happens (the asset passes Dagster's log).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, replace
@@ -33,8 +34,9 @@ import numpy as np
 
 from motion.ap.engine import (
     RAMP_ITERATIONS,
+    AffinityPropagationWarning,
     APResult,
-    affinity_propagation_for_size,
+    affinity_propagation,
     all_alike,
 )
 from motion.ap.leveraged_plan import LeveragedRun, plan_leveraged_ap, run_leveraged_ap
@@ -295,3 +297,34 @@ def _log_convergence(log: Log, result: APResult, damping: float) -> None:
             "exemplars at the last one): the result is marked non-converged everywhere it is "
             "used; raise max_iter or damping",
         )
+
+
+def affinity_propagation_for_size(S: np.ndarray, *, scale: float = 1.0, **options) -> APResult:
+    """Dense AP at a preference chosen on a sample and scaled by ``scale`` = n / the
+    sample's size (:func:`motion.ap.sweep.preference_for_size`), kept out of the degenerate state.
+
+    At ``scale`` 1 this is :func:`affinity_propagation` itself. Above, it runs with
+    ``abandon_degenerate``; a run stopped in that state starts again from zero messages with the
+    preference ramped from the sample's value (``ramp_scale=scale``), and that run is returned
+    with ``restarted_after`` set. A run the guard does not stop is the unguarded run itself.
+    Rule 4 of benchmarks/size_rules.py, measured in benchmarks/results/size_rules_ramp.md: at
+    10,008 blocks segments trajectory and dtw found the 4 types in about a minute where the
+    unguarded run spent 12-14 minutes and ended with every segment an exemplar.
+
+    ``S`` (n, n) and ``options`` as for :func:`affinity_propagation` (not ``ramp_scale`` or
+    ``abandon_degenerate``, which this sets).
+    """
+    if scale <= 1.0:
+        return affinity_propagation(S, **options)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", AffinityPropagationWarning)
+        first = affinity_propagation(S, abandon_degenerate=True, **options)
+    if not first.abandoned:
+        for warning in caught:  # the unguarded run's own warnings, passed on
+            warnings.warn(warning.message, warning.category, stacklevel=2)
+        return first
+    abandoned_after = first.n_iter
+    del first  # its messages (two n x n arrays) are not kept through the restart
+    restart = {**options, "init_messages": None}
+    again = affinity_propagation(S, ramp_scale=scale, **restart)
+    return replace(again, restarted_after=abandoned_after)

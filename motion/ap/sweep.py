@@ -19,16 +19,9 @@ import numpy as np
 import pandas as pd
 from sklearn.metrics import adjusted_rand_score, silhouette_score
 
-from motion.ap.engine import (
-    AffinityPropagationWarning,
-    APResult,
-    affinity_propagation,
-    all_alike,
-    net_similarity,
-    preference_midpoint,
-    preference_range,
-    resolve_preference,
-)
+from motion.ap.assignment import net_similarity
+from motion.ap.engine import AffinityPropagationWarning, APResult, affinity_propagation, all_alike
+from motion.ap.preference import preference_midpoint, preference_range, resolve_preference
 from motion.ap.target_k import merging_levels
 from motion.data.metrics import scores
 from motion.settings import (

@@ -9,14 +9,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from motion.ap.engine import (
-    AffinityPropagationWarning,
-    APResult,
-    affinity_propagation,
-    net_similarity,
-    preference_midpoint,
-    preference_range,
-)
+from motion.ap.assignment import net_similarity
+from motion.ap.engine import AffinityPropagationWarning, APResult, affinity_propagation
+from motion.ap.preference import preference_midpoint, preference_range
 from motion.settings import APSettings
 
 

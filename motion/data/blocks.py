@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.data.capture import LabelledInterval, Recording, write_dataset
+from motion.data.capture import LabelledInterval, Recording
+from motion.data.writing import write_dataset
 
 FPS = 30.0
 BLOCK = 0.05  # block edge, m; a block's centre rests at z = BLOCK / 2 on the table

@@ -13,14 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.data.capture import (
-    CaptureError,
-    LabelledInterval,
-    Recording,
-    check_labels,
-    names,
-    write_dataset,
-)
+from motion.data.capture import CaptureError, LabelledInterval, Recording, check_labels, names
+from motion.data.writing import write_dataset
 
 
 def run_import(write: Callable[[], int], out: Path) -> int:
@@ -40,7 +34,7 @@ def run_import(write: Callable[[], int], out: Path) -> int:
 
 
 def loads_as(out: Path):
-    """The ``check`` of :func:`motion.data.capture.write_dataset` every importer passes: the staged
+    """The ``check`` of :func:`motion.data.writing.write_dataset` every importer passes: the staged
     data set must load with the pipeline's own loader (:func:`motion.models.datasets.load_dataset`),
     else CaptureError naming ``out`` and saying that nothing was written."""
 
@@ -67,7 +61,7 @@ def write_whole(
     write_times: bool = False,
     extra_files: dict[str, str] | None = None,
 ) -> None:
-    """An importer's :func:`motion.data.capture.write_dataset`: whole or not at all, and only what
+    """An importer's :func:`motion.data.writing.write_dataset`: whole or not at all, and only what
     the pipeline's loader accepts (:func:`loads_as`)."""
     write_dataset(
         out,

@@ -3,7 +3,7 @@ read: leveraged AP on feature vectors, candidate pairs, and a dense similarity t
 (the exact median of n^2 values needs a copy of all of them).
 
 Dense AP on a similarity it can copy takes the exact median instead
-(:func:`motion.ap.engine.resolve_preference`).
+(:func:`motion.ap.preference.resolve_preference`).
 """
 
 from __future__ import annotations

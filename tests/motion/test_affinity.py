@@ -9,14 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.cluster import AffinityPropagation
 
-from motion.ap.engine import (
-    RAMP_ITERATIONS,
-    AffinityPropagationWarning,
-    affinity_propagation,
-    affinity_propagation_for_size,
-    preference_range,
-    resolve_preference,
-)
+from motion.ap.engine import RAMP_ITERATIONS, AffinityPropagationWarning, affinity_propagation
+from motion.ap.policy import affinity_propagation_for_size
+from motion.ap.preference import preference_range, resolve_preference
 from motion.ap.sweep import preference_grid, stable_ranges
 from motion.data.metrics import relabel
 from motion.settings import APSettings

@@ -13,14 +13,10 @@ from sklearn.base import clone
 from sklearn.metrics import adjusted_rand_score
 from sklearn.neighbors import NearestNeighbors
 
-from motion.ap.engine import (
-    AffinityPropagationWarning,
-    affinity_propagation,
-    carry_messages,
-    extend_messages,
-    preference_range,
-)
+from motion.ap.engine import AffinityPropagationWarning, affinity_propagation
 from motion.ap.estimator import AffinityPropagation
+from motion.ap.incremental import carry_messages, extend_messages
+from motion.ap.preference import preference_range
 from motion.ap.target_k import merge_clusters, preference_for_k
 from motion.data.metrics import relabel, scores
 from motion.similarity.matrices import negative_euclidean

@@ -18,14 +18,10 @@ from motion.models import MODEL_BY_ID
 from motion.models.dtw.distance import DTWPairDistances, band_radius, dtw_distance_matrix
 from motion.models.hmm.distance import HMMPairDistances, hmm_distances, scale_distances
 from motion.models.hmm.gaussian_hmm import fit_hmm
-from motion.similarity import candidate_pairs
-from motion.similarity.candidate_pairs import (
-    CandidatePairs,
-    MatrixPairs,
-    local_scales,
-    trajectory_proxy,
-)
+from motion.similarity import candidate_pairs, pair_distances
+from motion.similarity.candidate_pairs import CandidatePairs, local_scales, trajectory_proxy
 from motion.similarity.matrices import Similarity
+from motion.similarity.pair_distances import MatrixPairs
 
 
 @pytest.fixture(scope="module")
@@ -239,11 +235,11 @@ class CountingRunner:
 def test_pairs_cut_into_runner_tasks_are_the_pairs_computed_at_once(
     blocks_segments, blocks_hmms, monkeypatch
 ):
-    monkeypatch.setattr(candidate_pairs, "PAIRS_PER_TASK", 50)
+    monkeypatch.setattr(pair_distances, "PAIRS_PER_TASK", 50)
     lengths = [s.n_frames for s in blocks_segments]
     direct = HMMPairDistances(blocks_hmms, lengths, n_samples=2, seed=3)
     runner = CountingRunner()
-    tasks = candidate_pairs.RunnerPairs(direct, runner)
+    tasks = pair_distances.RunnerPairs(direct, runner)
     rows, cols = np.arange(24), np.array([2, 5, 11, 17, 23])
     # 24 x 5 pairs in tasks of 10 rows (50 pairs): 3 tasks
     np.testing.assert_allclose(tasks.distances(rows, cols), direct.distances(rows, cols), 0, 1e-12)

@@ -1,4 +1,4 @@
-"""Writing a data set (motion.data.capture.write_dataset, what every importer calls): whole or not
+"""Writing a data set (motion.data.writing.write_dataset, what every importer calls): whole or not
 at all, values that read back as written, and importers that write only what the pipeline's
 loader accepts."""
 
@@ -9,13 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from motion.data.capture import (
-    IMPORT_PREFIX,
-    CaptureError,
-    LabelledInterval,
-    Recording,
-    write_dataset,
-)
+from motion.data.capture import CaptureError, LabelledInterval, Recording
+from motion.data.writing import IMPORT_PREFIX, write_dataset
 from motion.importers import loads_as
 from motion.models.datasets import load_dataset
 
@@ -93,10 +88,10 @@ def test_the_importers_refusal_names_the_real_folder_not_the_staging_one(tmp_pat
 
 def _kill_at(line_number: int, folder) -> None:
     """In a forked child: write the new set over ``folder``, SIGKILLed at the
-    ``line_number``-th line executed inside motion.data.capture."""
-    import motion.data.capture
+    ``line_number``-th line executed inside motion.data.writing."""
+    import motion.data.writing
 
-    target = motion.data.capture.__file__
+    target = motion.data.writing.__file__
     seen = 0
 
     def tracer(frame, event, arg):

@@ -190,7 +190,8 @@ def test_self_tuning_scaling_is_the_local_scale_formula():
 @pytest.mark.parametrize("scaling", ["self-tuning", "none"])
 def test_a_negative_distance_estimate_counts_as_zero(scaling):
     from motion.models.hmm.distance import scale_distances
-    from motion.similarity.candidate_pairs import CandidatePairs, MatrixPairs
+    from motion.similarity.candidate_pairs import CandidatePairs
+    from motion.similarity.pair_distances import MatrixPairs
 
     rng = np.random.default_rng(2)
     points = rng.normal(0, 1, (12, 2))

@@ -47,7 +47,7 @@ def test_a_library_of_identical_segments_says_what_differs(tmp_path):
     """Its DMP library calls every differing input novel (the reach of its one cluster is 0;
     it was infinite, nothing novel); its rocket library has features without variance and
     refuses to recognise in one line (it matched noise 1000x out of range at distance 0)."""
-    from motion.data.capture import write_dataset
+    from motion.data.writing import write_dataset
     from motion.library import LibraryError, library_from_dataset, recognize
     from motion.models.datasets import load_dataset
 

@@ -4,7 +4,8 @@ n / m, gives as many groups on many segments as on few; the unscaled value does 
 import numpy as np
 import pytest
 
-from motion.ap.engine import affinity_propagation, resolve_preference
+from motion.ap.engine import affinity_propagation
+from motion.ap.preference import resolve_preference
 from motion.ap.sweep import numeric_preference, preference_for_size
 from motion.similarity.matrices import research_sample
 

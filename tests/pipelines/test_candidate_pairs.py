@@ -104,8 +104,9 @@ def test_the_fused_model_refuses_candidate_pairs_by_name(blocks):
     from motion.data.segmentation import segment_dataset
     from motion.models.fused import fit_fusion
     from motion.settings import FusedSettings
-    from motion.similarity.candidate_pairs import CandidatePairs, MatrixPairs
+    from motion.similarity.candidate_pairs import CandidatePairs
     from motion.similarity.matrices import Similarity
+    from motion.similarity.pair_distances import MatrixPairs
     from tests.motion.test_models import settings_for
 
     found = segment_dataset(blocks, settings_for(blocks))

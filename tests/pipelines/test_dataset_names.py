@@ -12,7 +12,7 @@ from mlflow import MlflowClient
 from assets_defs.partitions import PARTITIONS_NAME, register_datasets
 from motion.data.capture import CaptureError, dataset_name_problem
 from motion.models.datasets import load_dataset
-from resources.mlflow_tracking import filter_literal
+from resources.mlflow_search import filter_literal
 from tests.conftest import DATA_DIR
 
 HOSTILE = ["o'brien", "back\\slash", 'say"hi"', "-blocks", ".hidden", "two words", "a/b", ""]

@@ -7,7 +7,8 @@ import dagster as dg
 import numpy as np
 import pytest
 
-from motion.data.capture import LabelledInterval, Recording, write_dataset
+from motion.data.capture import LabelledInterval, Recording
+from motion.data.writing import write_dataset
 from pipelines.definitions import ASSETS, CHECKS
 from resources.ap_messages import APMessageStore
 from resources.mlflow_tracking import MLflowTracking

@@ -70,7 +70,7 @@ def test_report_says_which_data_sets_it_leaves_out(tmp_path):
 
 
 def test_what_to_believe_puts_the_label_free_answer_beside_the_true_k():
-    from reports.results_document import _summary, believe_table
+    from reports.results_summary import _summary, believe_table
     from reports.verdicts import preference_table
 
     rows = pd.DataFrame(_rows("a", {"paper": 0.5}) + _rows("b", {"paper": 0.4}))

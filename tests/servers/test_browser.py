@@ -19,7 +19,7 @@ from mlflow.tracking import MlflowClient
 from playwright.sync_api import sync_playwright
 
 from motion.baselines.registry import baselines_for
-from resources.mlflow_tracking import runs_page
+from resources.mlflow_search import runs_page
 from tests.conftest import PROJECT_DIR
 from tests.servers.processes import (
     RUN_DEADLINE,

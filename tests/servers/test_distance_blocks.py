@@ -17,6 +17,7 @@ from distributed import Client, LocalCluster, get_task_stream
 import motion.models.dtw.distance
 import motion.models.hmm.distance
 import motion.similarity.candidate_pairs
+import motion.similarity.pair_distances
 import resources.distance_workers
 from assets_defs.capture import capture
 from assets_defs.segments import segments
@@ -140,7 +141,7 @@ def test_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
     # 24 segments: tasks of 400 pairs, so that the scale search and AP's columns are several
     # tasks (40 pairs made thousands, a minute of Dask's overhead for the same check), and
     # nearest-neighbour tasks of 100 query-segment pairs (the scale search's start)
-    monkeypatch.setattr(motion.similarity.candidate_pairs, "PAIRS_PER_TASK", 400)
+    monkeypatch.setattr(motion.similarity.pair_distances, "PAIRS_PER_TASK", 400)
     monkeypatch.setattr(motion.similarity.candidate_pairs, "NEIGHBOUR_PAIRS_PER_TASK", 100)
     address = cluster.scheduler_address
     selection = [*HMM, "ap_hmm"]
@@ -206,7 +207,7 @@ def test_the_rocket_distances_on_the_cluster_are_those_computed_here_bit_for_bit
     cluster, tmp_path, monkeypatch
 ):
     # blocks: 24 x 24 distances in tasks of at most 40 pairs: one row of 24 per task
-    monkeypatch.setattr(motion.similarity.candidate_pairs, "PAIRS_PER_TASK", 40)
+    monkeypatch.setattr(motion.similarity.pair_distances, "PAIRS_PER_TASK", 40)
     address = cluster.scheduler_address
     selection = ["capture", "segments", "rocket_models", "rocket_similarity"]
     here, _ = rocket_branch(tmp_path / "here", selection, {})
@@ -227,7 +228,7 @@ def test_rocket_candidate_pairs_on_the_cluster_give_the_answer_computed_here(
 ):
     """ap_rocket on candidate pairs (the path at 100,000 segments): its columns as tasks on the
     cluster, the labels, exemplars and preference those of the run in the step's process."""
-    monkeypatch.setattr(motion.similarity.candidate_pairs, "PAIRS_PER_TASK", 40)
+    monkeypatch.setattr(motion.similarity.pair_distances, "PAIRS_PER_TASK", 40)
     address = cluster.scheduler_address
     selection = ["capture", "segments", "rocket_models", "rocket_similarity", "ap_rocket"]
     pairs = {"pairs": "candidates"}

@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 
 from motion.data import blocks as blocks_generator
-from motion.data.capture import write_dataset
+from motion.data.writing import write_dataset
 from motion.library.serving import frame_table
 from pipelines.definitions import ASSETS
 from resources.ap_messages import APMessageStore

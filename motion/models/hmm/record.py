@@ -41,12 +41,8 @@ from motion.settings import (
     HMMDistanceSettings,
     HMMSettings,
 )
-from motion.similarity.candidate_pairs import (
-    CandidatePairs,
-    RunnerPairs,
-    local_scales,
-    trajectory_proxy,
-)
+from motion.similarity.candidate_pairs import CandidatePairs, local_scales, trajectory_proxy
+from motion.similarity.pair_distances import RunnerPairs
 from motion.similarity.parallel import BlockRunner
 
 EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of the HMM distance

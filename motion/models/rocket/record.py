@@ -27,13 +27,9 @@ from motion.models._base import (
 )
 from motion.models.rocket.minirocket import RocketTransform, fit_rocket, series_panel
 from motion.settings import NoSettings, RocketSettings
-from motion.similarity.candidate_pairs import (
-    CandidatePairs,
-    EuclideanPairs,
-    RunnerPairs,
-    euclidean_candidate_pairs,
-)
+from motion.similarity.candidate_pairs import CandidatePairs, euclidean_candidate_pairs
 from motion.similarity.matrices import negative_euclidean
+from motion.similarity.pair_distances import EuclideanPairs, RunnerPairs
 from motion.similarity.parallel import BlockRunner
 
 

@@ -145,18 +145,19 @@ def _dense_outcome(outcome: APOutcome, config: APConfig) -> Outcome:
     """Dense AP's outcome: its settings and how the preference was chosen (the silhouette
     choice, the merging, where those modes ran; the size factor of a preference chosen on a
     sample), the warm start and the adaptive retry, in params, details and metrics."""
-    result, ap, choice, merged = outcome.result, outcome.ap, outcome.choice, outcome.merged
+    result, ap, merged = outcome.result, outcome.ap, outcome.merged
+    preference, choice = outcome.preference, outcome.preference.choice
     warm = outcome.warm_carried is not None
     return Outcome(
         labels=result.labels,
         params={
             **ap.params(),
-            "preference_value": float(result.preference[0]),
-            # which rule chose the value: the mode ('median', 'silhouette', ...) or 'given'
-            "preference_mode": outcome.preference_mode,
+            "preference_value": preference.value,
+            # which rule chose the value: the mode ('median', 'silhouette', ...), 'given', 'level'
+            "preference_mode": preference.mode,
             "level": config.level,
             # n / the sample the label-free rule saw above PREFERENCE_SAMPLE segments, else 1
-            "preference_scale": round(outcome.scale, 6),
+            "preference_scale": round(preference.scale, 6),
             "warm_start": warm,
             "incremental": config.incremental,
             "retried_adaptive": result.retried,
@@ -203,8 +204,8 @@ def _leveraged_outcome(outcome: APOutcome, config: APConfig) -> Outcome:
         labels=result.labels,
         params={
             **{key: ap.params()[key] for key in ("damping", "max_iter", "convergence_iter")},
-            "preference_value": run.preference,
-            "preference_mode": outcome.preference_mode,
+            "preference_value": outcome.preference.value,
+            "preference_mode": outcome.preference.mode,
             "warm_start": False,
             "incremental": config.incremental,
             "retried_adaptive": False,

@@ -445,12 +445,6 @@ class APSettings(Settings):
         True, "repeat a run that did not converge with adaptive damping (at most once)"
     )
 
-    @property
-    def preference_mode(self) -> str:
-        """Which rule gives the preference: 'median', 'min', 'silhouette', or 'given' (a
-        number)."""
-        return self.preference if isinstance(self.preference, str) else "given"
-
     def options(self) -> dict:
         """The message-passing options (everything but the preference) as keyword arguments."""
         return {k: v for k, v in self.params().items() if k != "preference"}

@@ -23,6 +23,7 @@ from motion.ap.leveraged import (
     leveraged_ap_on,
     matrix_preference,
 )
+from motion.ap.preference import Preference
 from motion.settings import (
     LEVERAGED_CANDIDATES,
     LEVERAGED_PER_CLUSTER,
@@ -84,15 +85,15 @@ def plan_leveraged_ap(
     n = len(similarity)
     cap = leveraged_candidates_cap(step, n, budget, dense_beside=similarity.dense)
     log = []
-    preference = ap.preference
-    if preference == "merged":
-        preference = "median"
+    asked = Preference.of(ap.preference)
+    preference = asked.engine_preference
+    if asked.merges:
         text = (
             "preference 'merged' merges clusters on every pair's similarity, which leveraged "
             "AP does not hold: AP at the median, unmerged"
         )
         log.append(("warning", text))
-    if isinstance(preference, str) and (preference == "silhouette" or n > PREFERENCE_SAMPLE):
+    if asked.label_free and (asked.from_sweep or n > PREFERENCE_SAMPLE):
 
         def block(indices):
             chosen = np.arange(n) if indices is None else indices

@@ -40,12 +40,13 @@ from motion.ap.engine import (
     all_alike,
 )
 from motion.ap.leveraged_plan import LeveragedRun, plan_leveraged_ap, run_leveraged_ap
+from motion.ap.preference import Preference
 from motion.settings import APSettings
 from motion.similarity.matrices import Similarity
 from motion.similarity.memory import fits
 
 if TYPE_CHECKING:  # the sweep loads scikit-learn, which a library's recognition never needs
-    from motion.ap.sweep import LabelFreeChoice, MergedChoice
+    from motion.ap.sweep import MergedChoice
 
 Log = Callable[[str, str], None]  # log(level, line): level 'info' or 'warning'
 
@@ -77,26 +78,19 @@ class WarmStarts(Protocol):
 class APOutcome:
     """What :func:`cluster` did. ``result`` the AP result (labels, exemplars, iterations,
     convergence, the preference vector); ``engine`` 'dense' or 'leveraged'; ``ap`` the settings
-    it ran with (a level's preference resolved into them); ``level`` the level asked for (0:
-    none); dense only: ``scale`` the size factor of a preference chosen on a sample, ``choice``
-    the silhouette choice, ``merged`` the merging, ``warm_carried`` the segments a warm start
-    carried over (None: no warm start); leveraged only: ``leveraged`` its run and plan."""
+    it ran with (a level's preference resolved into them); ``preference`` how the preference
+    was chosen (its mode: 'level', a setting's mode or 'given'; the value AP took; the size
+    factor of a value chosen on a sample; the silhouette choice); dense only: ``merged`` the
+    merging, ``warm_carried`` the segments a warm start carried over (None: no warm start);
+    leveraged only: ``leveraged`` its run."""
 
     result: APResult
     engine: str
     ap: APSettings
-    level: int = 0
-    scale: float = 1.0
-    choice: LabelFreeChoice | None = None
+    preference: Preference
     merged: MergedChoice | None = None
     warm_carried: int | None = None
     leveraged: LeveragedRun | None = None
-
-    @property
-    def preference_mode(self) -> str:
-        """Which rule chose the preference: 'level', the setting's mode ('median',
-        'silhouette', ...) or 'given'."""
-        return "level" if self.level and self.engine == "dense" else self.ap.preference_mode
 
 
 def level_preference(S: np.ndarray, clusters: int, ap: APSettings) -> float:
@@ -177,6 +171,7 @@ def _dense(similarity, ap, at, step, level, warm_starts, log, leveraged_runs_in,
     from motion.ap.sweep import merged_by_silhouette, preference_for_size  # scikit-learn
 
     S = similarity.matrix
+    asked = Preference.of(at.preference)
     alike = all_alike(S)
     if alike is not None:
         log(
@@ -235,13 +230,13 @@ def _dense(similarity, ap, at, step, level, warm_starts, log, leveraged_runs_in,
             f"exemplars of {len(S):,} segments): leveraged AP instead, the best of its rounds",
         )
         # the value dense AP had, not chosen again ('merged': leveraged AP says it runs unmerged)
-        chosen = None if at.preference == "merged" else value
+        chosen = None if asked.merges else value
         return _leveraged(
             similarity, ap, step, log, leveraged_runs_in, budget, f"dense AP {state}", chosen
         )
     _log_convergence(log, result, at.damping)
     merged = None
-    if at.preference == "merged":
+    if asked.merges:
         merged = merged_by_silhouette(S, result)
         result = merged.result
         log(
@@ -249,13 +244,14 @@ def _dense(similarity, ap, at, step, level, warm_starts, log, leveraged_runs_in,
             f"preference 'merged': AP's {merged.merged_from} clusters at the median merged to "
             f"{merged.n_clusters} (the highest silhouette, {merged.silhouette:.3f})",
         )
+    preference = Preference(
+        "level" if level else asked.mode, float(result.preference[0]), sized.scale, choice
+    )
     return APOutcome(
         result=result,
         engine="dense",
         ap=at,
-        level=level,
-        scale=sized.scale,
-        choice=choice,
+        preference=preference,
         merged=merged,
         warm_carried=warm[1] if warm else None,
     )
@@ -276,7 +272,8 @@ def _leveraged(similarity, ap, step, log, leveraged_runs_in, budget, why=None, c
         + ", ".join(f"{r.n_candidates}/{r.n_exemplars}" for r in run.rounds),
     )
     _log_convergence(log, run.result, ap.damping)
-    return APOutcome(result=run.result, engine="leveraged", ap=ap, leveraged=run)
+    preference = Preference(Preference.of(ap.preference).mode, run.preference)
+    return APOutcome(run.result, "leveraged", ap, preference, leveraged=run)
 
 
 def _log_convergence(log: Log, result: APResult, damping: float) -> None:

@@ -1,10 +1,66 @@
-"""A preference for every point: the median or the minimum of the similarities, a number, or
-one per point (:func:`resolve_preference`), and the range of preferences between one cluster
-and n (:func:`preference_range`)."""
+"""AP's preference: the setting as the policy holds it and resolves it (:class:`Preference`), a
+preference for every point (the median or the minimum of the similarities, a number, or one per
+point: :func:`resolve_preference`), and the range of preferences between one cluster and n
+(:func:`preference_range`)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+from motion.settings import PREFERENCE_MODES
+
+if TYPE_CHECKING:  # the sweep loads scikit-learn
+    from motion.ap.sweep import LabelFreeChoice
+
+
+@dataclass(frozen=True)
+class Preference:
+    """AP's preference: ``mode`` the rule that gives it (a label-free mode of
+    :data:`motion.settings.PREFERENCE_MODES`: 'median', 'min', 'silhouette', 'merged'; 'given':
+    a number the user set; 'level': a level's), ``value`` the number AP took once resolved
+    (None before), ``scale`` n / the segments it was chosen on (1.0: all of them), ``choice``
+    the silhouette choice behind it, where there is one."""
+
+    mode: str
+    value: float | None = None
+    scale: float = 1.0
+    choice: LabelFreeChoice | None = None
+
+    @classmethod
+    def of(cls, setting: str | float) -> Preference:
+        """The preference a setting names (as :func:`motion.settings.check_preference` gives
+        it: a mode's name, or a number)."""
+        if isinstance(setting, str):
+            if setting not in PREFERENCE_MODES:
+                raise ValueError(f"preference {setting!r} is not one of {PREFERENCE_MODES}")
+            return cls(setting)
+        return cls("given", float(setting))
+
+    @property
+    def label_free(self) -> bool:
+        """Whether a rule chooses the value from the data (a mode, not a number)."""
+        return self.mode in PREFERENCE_MODES
+
+    @property
+    def from_sweep(self) -> bool:
+        """Whether the value is a preference sweep's choice ('silhouette')."""
+        return self.mode == "silhouette"
+
+    @property
+    def merges(self) -> bool:
+        """Whether AP's clusters are merged afterwards ('merged': AP starts at the median)."""
+        return self.mode == "merged"
+
+    @property
+    def engine_preference(self) -> str | float:
+        """What AP's engine starts from: the mode's name for 'median' and 'min' (and the
+        median for 'merged'), the number for 'given' ('silhouette' needs its sweep first)."""
+        if self.merges:
+            return "median"
+        return self.mode if self.label_free else self.value
 
 
 def resolve_preference(

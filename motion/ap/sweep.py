@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import warnings
-from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -21,7 +20,13 @@ from sklearn.metrics import adjusted_rand_score, silhouette_score
 
 from motion.ap.assignment import net_similarity
 from motion.ap.engine import AffinityPropagationWarning, APResult, affinity_propagation, all_alike
-from motion.ap.preference import preference_midpoint, preference_range, resolve_preference
+from motion.ap.preference import (
+    Preference,
+    preference_midpoint,
+    preference_range,
+    resolve_preference,
+)
+from motion.ap.sweep_memory import SWEEP_MEMORY
 from motion.ap.target_k import merging_levels
 from motion.data.metrics import scores
 from motion.settings import (
@@ -192,11 +197,11 @@ def sweep_preferences(
     PreferenceSweep
         The table (one row per preference), the stable ranges of the number of clusters, AP at
         the named preferences ('median', 'min') and the silhouette choice (None when no
-        partition qualifies). A sweep of the same S and options in this process is read back,
-        not run again.
+        partition qualifies). A sweep of the same S and options in this process is read back
+        from :data:`SWEEP_MEMORY`, not run again.
     """
     grid = preference_grid(S, n_points)
-    results = _remembered(
+    results = SWEEP_MEMORY.get_or_compute(
         ("sweep", _digest(S), grid.tobytes(), _options_key(ap_options)),
         lambda: preference_sweep(S, grid, progress=progress, **ap_options),
     )
@@ -224,7 +229,7 @@ def sweep_preferences(
         named[name] = NamedPreference(value, result.n_clusters)
     choice = silhouette_choice(table)
     if choice is not None:
-        stability = _remembered(
+        stability = SWEEP_MEMORY.get_or_compute(
             ("stability", _digest(S), choice.preference, _options_key(ap_options)),
             lambda: resampling_stability(S, choice.preference, **ap_options),
         )
@@ -235,14 +240,6 @@ def sweep_preferences(
     )
 
 
-# The last few sweeps of this process, by the similarity's content and AP's options: ap_<model>
-# at preference 'silhouette' and preference_sweep_<model> sweep the same S on the same grid in
-# one run, and AP is deterministic, so the second reads the first's results (the same numbers;
-# a process of its own, e.g. the multiprocess executor's, computes them again).
-_REMEMBERED: OrderedDict[tuple, object] = OrderedDict()
-REMEMBERED_SWEEPS = 8
-
-
 def _digest(S: np.ndarray) -> str:
     S = np.ascontiguousarray(S)
     return hashlib.blake2b(S.view(np.uint8), digest_size=16).hexdigest() + str(S.shape)
@@ -250,17 +247,6 @@ def _digest(S: np.ndarray) -> str:
 
 def _options_key(ap_options: dict) -> tuple:
     return tuple(sorted((name, repr(value)) for name, value in ap_options.items()))
-
-
-def _remembered(key: tuple, compute: Callable[[], object]):
-    if key in _REMEMBERED:
-        _REMEMBERED.move_to_end(key)
-        return _REMEMBERED[key]
-    value = compute()
-    _REMEMBERED[key] = value
-    while len(_REMEMBERED) > REMEMBERED_SWEEPS:
-        _REMEMBERED.popitem(last=False)
-    return value
 
 
 def resampling_stability(
@@ -370,10 +356,9 @@ def numeric_preference(
     choice : LabelFreeChoice or None
         The silhouette choice, where ``"silhouette"`` made one.
     """
-    if preference == "merged":
-        return "median", None
-    if preference != "silhouette":
-        return preference, None
+    asked = Preference.of(preference)
+    if not asked.from_sweep:
+        return asked.engine_preference, None
     choice = sweep_preferences(S, n_points, **ap_options).silhouette
     return ("median", None) if choice is None else (choice.preference, choice)
 
@@ -438,13 +423,12 @@ def preference_for_size(
         the members it improves, its cost per exemplar is the preference, so scaling the
         preference with n keeps the number of groups the sample has.
     """
-    if not isinstance(preference, str):
+    asked = Preference.of(preference)
+    if not asked.label_free:
         return SizedPreference(preference, None, None, 1.0)
     if n <= sample_size:
-        if preference != "silhouette":  # 'median', 'min' as they are; 'merged' starts there
-            return SizedPreference(
-                "median" if preference == "merged" else preference, None, None, 1.0
-            )
+        if not asked.from_sweep:  # 'median', 'min' as they are; 'merged' starts at the median
+            return SizedPreference(asked.engine_preference, None, None, 1.0)
         value, choice = numeric_preference(block(None), preference, **ap_options)
         return SizedPreference(value, choice, None, 1.0)
     sample = research_sample(n, sample_size, seed)

@@ -12,6 +12,7 @@ import pytest
 
 from motion.ap import policy
 from motion.ap.engine import APResult
+from motion.ap.preference import Preference
 from motion.settings import PREFERENCE_SAMPLE, APSettings
 from motion.similarity.matrices import Similarity
 from motion.similarity.memory import dense_bytes
@@ -75,14 +76,15 @@ def test_a_dense_ap_that_converges_is_kept(three_groups):
     outcome, _ = cluster(three_groups)
     assert outcome.engine == "dense" and outcome.result.converged
     assert len(np.unique(outcome.result.labels)) == 3
-    assert outcome.scale == pytest.approx(len(three_groups) / PREFERENCE_SAMPLE)
+    assert outcome.preference.scale == pytest.approx(len(three_groups) / PREFERENCE_SAMPLE)
+    assert outcome.preference.value == outcome.result.preference[0]
 
 
 def test_a_given_preference_is_not_second_guessed(three_groups, monkeypatch):
     monkeypatch.setattr(policy, "affinity_propagation_for_size", every_segment_alone(False))
     outcome, _ = cluster(three_groups, replace(APSettings(), preference=-5.0))
     assert outcome.engine == "dense" and outcome.result.converged is False
-    assert outcome.preference_mode == "given"
+    assert outcome.preference.mode == "given"
 
 
 def test_the_fallback_takes_the_preference_chosen_for_dense_ap(three_groups, monkeypatch):
@@ -102,8 +104,8 @@ def test_the_fallback_takes_the_preference_chosen_for_dense_ap(three_groups, mon
     outcome, _ = cluster(three_groups)
     assert outcome.engine == "leveraged"
     assert len(chosen) == 1
-    assert outcome.leveraged.preference == pytest.approx(float(chosen[0].value))
-    assert outcome.preference_mode == "median"  # the mode, not "given"
+    assert outcome.preference.value == pytest.approx(float(chosen[0].value))
+    assert outcome.preference.mode == "median"  # the mode, not "given"
 
 
 def test_the_fallback_of_merged_says_it_runs_unmerged(three_groups, monkeypatch):
@@ -112,7 +114,7 @@ def test_the_fallback_of_merged_says_it_runs_unmerged(three_groups, monkeypatch)
     monkeypatch.setattr(policy, "affinity_propagation_for_size", every_segment_alone(False))
     outcome, log = cluster(three_groups, replace(APSettings(), preference="merged"))
     assert outcome.engine == "leveraged"
-    assert outcome.preference_mode == "merged"
+    assert outcome.preference.mode == "merged"
     assert any("AP at the median, unmerged" in w for w in log.of("warning"))
 
 
@@ -156,7 +158,7 @@ def test_a_level_gives_that_many_clusters_and_one_out_of_range_is_refused():
     np.fill_diagonal(S, 0.0)
     similarity = Similarity("toy", S, (), None, ())
     outcome, log = cluster(similarity, level=3)
-    assert outcome.result.n_clusters == 3 and outcome.preference_mode == "level"
+    assert outcome.result.n_clusters == 3 and outcome.preference.mode == "level"
     assert any(line.startswith("level 3: preference") for _, line in log.lines)
     with pytest.raises(policy.APPolicyError, match="level 31: the data set has 30 segments"):
         cluster(similarity, level=31)
@@ -184,3 +186,26 @@ def test_warm_starts_are_taken_and_saved_with_the_settings_ap_ran_with(three_gro
     assert np.array_equal(again.result.labels, first.result.labels)
     assert again.result.n_iter < first.result.n_iter  # it started from the converged messages
     assert any("warm start from the last run's messages" in line for _, line in log.lines)
+
+
+@pytest.mark.parametrize(
+    ("setting", "mode", "engine", "label_free"),
+    [
+        ("median", "median", "median", True),
+        ("min", "min", "min", True),
+        ("merged", "merged", "median", True),  # AP starts at the median, merging follows
+        ("silhouette", "silhouette", "silhouette", True),
+        (-0.73, "given", -0.73, False),
+    ],
+)
+def test_a_preference_setting_names_its_mode_and_what_the_engine_starts_from(
+    setting, mode, engine, label_free
+):
+    preference = Preference.of(APSettings(preference=setting).preference)
+    assert preference.mode == mode
+    assert preference.engine_preference == engine
+    assert preference.label_free is label_free
+    assert preference.merges is (mode == "merged")
+    assert preference.from_sweep is (mode == "silhouette")
+    with pytest.raises(ValueError, match="not one of"):
+        Preference.of("mean")

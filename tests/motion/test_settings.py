@@ -57,7 +57,6 @@ def test_values_are_normalised():
     assert type(DMPSettings(ridge=1).ridge) is float
     assert APSettings(preference=-0.73).preference == -0.73
     assert APSettings(preference="-0.73").preference == -0.73  # text parsed once, here
-    assert APSettings(preference=-0.73).preference_mode == "given"
     assert APSettings(preference=" median ").preference == "median"
 
 

@@ -15,6 +15,7 @@ from motion.ap.sweep import (
     similarity_distances,
     sweep_preferences,
 )
+from motion.ap.sweep_memory import SWEEP_MEMORY
 from motion.similarity.matrices import negative_euclidean
 
 
@@ -108,7 +109,7 @@ def test_a_second_sweep_of_the_same_similarity_reads_the_first_and_gives_the_sam
     rng = np.random.default_rng(11)
     points = np.concatenate([rng.normal(c, 0.5, (12, 2)) for c in ((0, 0), (5, 0), (0, 5))])
     S = negative_euclidean(points)
-    sweep_module._REMEMBERED.clear()
+    SWEEP_MEMORY.clear()
     first = sweep_module.sweep_preferences(S, 12)
     calls = []
     monkeypatch.setattr(
@@ -116,13 +117,14 @@ def test_a_second_sweep_of_the_same_similarity_reads_the_first_and_gives_the_sam
     )
     again = sweep_module.sweep_preferences(S.copy(), 12)  # equal content, another array
     grid_calls = len(calls)
-    sweep_module._REMEMBERED.clear()
+    SWEEP_MEMORY.clear()
     fresh = sweep_module.sweep_preferences(S, 12)
     pd.testing.assert_frame_equal(again.table, first.table)
     pd.testing.assert_frame_equal(fresh.table, first.table)
     assert again.silhouette == fresh.silhouette
     assert grid_calls == 2  # AP at the median and the minimum only: the 12 grid points were
     # read back
+    assert len(SWEEP_MEMORY) >= 1
     other = S.copy()
     other[0, 1] = other[1, 0] = other[0, 1] - 1e-9  # another similarity: swept anew
     calls.clear()

@@ -6,14 +6,10 @@ point: :func:`resolve_preference`), and the range of preferences between one clu
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from motion.settings import PREFERENCE_MODES
-
-if TYPE_CHECKING:  # the sweep loads scikit-learn
-    from motion.ap.sweep import LabelFreeChoice
 
 
 @dataclass(frozen=True)
@@ -22,12 +18,14 @@ class Preference:
     :data:`motion.settings.PREFERENCE_MODES`: 'median', 'min', 'silhouette', 'merged'; 'given':
     a number the user set; 'level': a level's), ``value`` the number AP took once resolved
     (None before), ``scale`` n / the segments it was chosen on (1.0: all of them), ``choice``
-    the silhouette choice behind it, where there is one."""
+    the silhouette choice behind it, where there is one (a
+    :class:`motion.ap.sweep.LabelFreeChoice`; not imported here: the sweep imports this
+    module)."""
 
     mode: str
     value: float | None = None
     scale: float = 1.0
-    choice: LabelFreeChoice | None = None
+    choice: object | None = None
 
     @classmethod
     def of(cls, setting: str | float) -> Preference:

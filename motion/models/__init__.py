@@ -1,19 +1,19 @@
-"""The registry of motion models: one module per kind of model a segment becomes.
+"""The registry of motion models: one room per kind of model a segment becomes.
 
-Each module of this package (``dmp``, ``hmm``, ``trajectory``, ``dtw``, ``rocket``,
-``fused``) declares one
-:class:`MotionModel` as ``MODEL``: its settings (classes of :mod:`motion.settings`, the one
-settings source), how segments become models (``fit``), how models become the similarity S
-(n, n) and, where the model has them, Euclidean feature vectors (``similarity``), the
-experiment variants beside the configured setting, and how the exemplar library measures the
-distance of a new segment to each exemplar (``recognition``).
+Each model's registry record (``dmp/record.py``, ``hmm/record.py``, ``trajectory/record.py``,
+``dtw/record.py``, ``rocket/record.py``, beside the model's maths in its room, and
+``fused.py``) declares one :class:`MotionModel` as ``MODEL``: its settings (classes of
+:mod:`motion.settings`, the one settings source), how segments become models (``fit``), how models
+become the similarity S (n, n) and, where the model has them, Euclidean feature vectors
+(``similarity``), the experiment variants beside the configured setting, and how the exemplar
+library measures the distance of a new segment to each exemplar (``recognition``).
 
 The ``id`` is the asset suffix (``<id>_models``, ``ap_<id>``, ...), the MLflow ``model`` tag,
 the library's ``model`` and the ``dataset.toml`` sub-table ``[defaults.<id>]``. The pipeline
 builds every per-model asset by looping over :data:`MOTION_MODELS`; nothing outside a model's
-module names it. Adding a model: a module here with its ``MODEL``, its settings class in
-:mod:`motion.settings`, and one line in :data:`MOTION_MODELS` (docs/development.md: "Adding a
-motion model").
+module names it. Adding a model: a room here with its ``record.py`` and ``MODEL``, its settings
+class in :mod:`motion.settings`, and one line in :data:`MOTION_MODELS` (docs/development.md: "Adding
+a motion model").
 """
 
 from __future__ import annotations

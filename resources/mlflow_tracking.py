@@ -27,6 +27,7 @@ import dagster as dg
 import pandas as pd
 from pydantic import Field
 
+from resources.interrupts import interrupted, raise_if_interrupted, remembered_interrupts
 from resources.locks import exclusive
 from resources.mlflow_orphans import (
     HOST_TAG,
@@ -179,21 +180,27 @@ class MLflowTracking(dg.ConfigurableResource):
         a later run can end one whose process was killed outright (see :meth:`_reconcile`).
         """
         run_id = parent_id = None
-        try:
-            with self._under_parent(context) as (client, experiment_id, parent_id):
-                run_id = _create_nested(client, experiment_id, context, parent_id, run_name, tags)
-                # from here on the run exists: an interruption even before the block starts
-                # (e.g. during this call) must end it
-                _finish_parent(client, parent_id)
-            yield run_id
-        except Exception:
-            if run_id is not None:
-                self._end(run_id, "FAILED", parent_id)  # a failed step fails the parent
-            raise
-        except BaseException:  # KeyboardInterrupt, DagsterExecutionInterruptedError
-            if run_id is not None:
-                self._end_in_time(run_id, "KILLED", parent_id, context.log.warning)
-            raise
+        with remembered_interrupts():  # a Ctrl-C that Python drops still ends the run KILLED
+            try:
+                with self._under_parent(context) as (client, experiment_id, parent_id):
+                    run_id = _create_nested(
+                        client, experiment_id, context, parent_id, run_name, tags
+                    )
+                    # from here on the run exists: an interruption even before the block
+                    # starts (e.g. during this call) must end it
+                    _finish_parent(client, parent_id)
+                yield run_id
+                raise_if_interrupted()
+            except Exception:
+                if run_id is not None and interrupted():  # e.g. MLflow failed after a Ctrl-C
+                    self._end_in_time(run_id, "KILLED", parent_id, context.log.warning)
+                elif run_id is not None:
+                    self._end(run_id, "FAILED", parent_id)  # a failed step fails the parent
+                raise
+            except BaseException:  # KeyboardInterrupt, DagsterExecutionInterruptedError
+                if run_id is not None:
+                    self._end_in_time(run_id, "KILLED", parent_id, context.log.warning)
+                raise
         self._end(run_id, "FINISHED")
 
     @contextmanager
@@ -201,6 +208,7 @@ class MLflowTracking(dg.ConfigurableResource):
         """Inside the store's lock: (client, experiment id, parent run id) of ``context``'s
         Dagster run and partition, after ending the runs whose process is gone (the one way
         every nested run is opened)."""
+        raise_if_interrupted()
         with exclusive(self.lock_name()):
             client = self._client()
             experiment_id = self._experiment_id(client)
@@ -238,6 +246,7 @@ class MLflowTracking(dg.ConfigurableResource):
         (written as they are) or text. Metric values that are None or NaN are left out (e.g.
         ARI without labels).
         """
+        raise_if_interrupted()  # a Ctrl-C that Python dropped in the step's work stops it here
         with exclusive(self.lock_name()):
             client = self._client()
             self._log_values(client, run_id, params, metrics, tags or {})
@@ -320,6 +329,7 @@ class MLflowTracking(dg.ConfigurableResource):
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=integer_hint)
             signature = infer_signature(input_example, output)
+        raise_if_interrupted()
         with exclusive(self.lock_name()), warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=integer_hint)
             mlflow.set_tracking_uri(self.resolved_uri())

@@ -71,8 +71,17 @@ _MLFLOW_TEMPLATE: list[Path] = []  # one empty store per test process, made on f
 
 def mlflow_store(folder: Path) -> str:
     """The URI of the MLflow SQLite store ``folder/mlflow.db``; when there is none yet, a new,
-    empty one: a copy of one store made once per test process (creating a store runs every
-    MLflow migration, 2-3 s)."""
+    empty one (:func:`mlflow_database`)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if not (folder / "mlflow.db").exists():  # a second run in the folder logs to the same store
+        mlflow_database(folder / "mlflow.db")
+    return f"sqlite:///{folder / 'mlflow.db'}"
+
+
+def mlflow_database(path: Path) -> None:
+    """An empty MLflow SQLite database at ``path``: a copy of one made once per test process
+    (creating a database runs every MLflow migration, 3-6 s; an ``mlflow server`` given one
+    runs none)."""
     import shutil
 
     from mlflow.tracking import MlflowClient
@@ -81,10 +90,7 @@ def mlflow_store(folder: Path) -> str:
         template = Path(tempfile.mkdtemp(prefix="motion-mlflow-template-")) / "mlflow.db"
         MlflowClient(tracking_uri=f"sqlite:///{template}").search_experiments()
         _MLFLOW_TEMPLATE.append(template)
-    folder.mkdir(parents=True, exist_ok=True)
-    if not (folder / "mlflow.db").exists():  # a second run in the folder logs to the same store
-        shutil.copyfile(_MLFLOW_TEMPLATE[0], folder / "mlflow.db")
-    return f"sqlite:///{folder / 'mlflow.db'}"
+    shutil.copyfile(_MLFLOW_TEMPLATE[0], path)
 
 
 def throwaway_resources(folder: Path) -> dict:

@@ -18,7 +18,7 @@ import urllib.request
 from contextlib import contextmanager
 from pathlib import Path
 
-from tests.conftest import PROJECT_DIR
+from tests.conftest import PROJECT_DIR, mlflow_database
 
 VENV_BIN = PROJECT_DIR / ".venv" / "bin"
 
@@ -216,16 +216,19 @@ def wait_for_run(url: str, run_id: str, deadline: float = RUN_DEADLINE) -> str:
 
 
 @contextmanager
-def mlflow_server(folder: Path):
-    """An ``mlflow server`` with a SQLite backend, serving its artifacts; yields its URI."""
-    with mlflow_server_process(folder) as (url, _):
+def mlflow_server(folder: Path, workers: int = 1):
+    """An ``mlflow server`` with a SQLite backend, serving its artifacts, with ``workers``
+    worker processes (each one imports MLflow's app: 5-10 s more to start); yields its URI."""
+    with mlflow_server_process(folder, workers) as (url, _):
         yield url
 
 
 @contextmanager
-def mlflow_server_process(folder: Path):
+def mlflow_server_process(folder: Path, workers: int = 1):
     """:func:`mlflow_server`, yielding (its URI, its process: the leader of its group)."""
     port = free_port()
+    if not (folder / "server.db").exists():
+        mlflow_database(folder / "server.db")  # migrated: the server starts seconds sooner
     command = [
         "mlflow", "server",
         "--backend-store-uri", f"sqlite:///{folder / 'server.db'}",
@@ -233,7 +236,7 @@ def mlflow_server_process(folder: Path):
         "--serve-artifacts",
         "--host", "127.0.0.1",
         "--port", str(port),
-        "--workers", "2",
+        "--workers", str(workers),
     ]  # fmt: skip
     url = f"http://127.0.0.1:{port}"
     with server(command, folder / "mlflow-server.log", environment(), f"{url}/health") as process:

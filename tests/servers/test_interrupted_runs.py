@@ -29,17 +29,43 @@ from tests.servers.processes import (
 UPSTREAM = "capture,segments,dmp_models,dmp_similarity"
 
 
+@pytest.fixture(scope="module")
+def upstream_world(tmp_path_factory, blocks_path):
+    """A folder (data/blocks, a Dagster home, an MLflow store) in which the sweep's upstream
+    (UPSTREAM) is materialized by one CLI run, made once for the file: each test's world is a
+    copy of it, and its runs are the sweep's step alone, instead of the same four steps again
+    in every test (10-15 s each; nothing here is about them)."""
+    folder = tmp_path_factory.mktemp("upstream")
+    made = _world_in(folder, blocks_path)
+    done = run_command(materialize(made, UPSTREAM, n_points=5), in_process(made["env"]))
+    assert done.returncode == 0, done.stderr[-3000:]
+    return folder
+
+
 @pytest.fixture
-def world(tmp_path, blocks_path):
-    shutil.copytree(blocks_path, tmp_path / "data" / "blocks")
-    (tmp_path / "home").mkdir()
-    uri = mlflow_store(tmp_path)
+def world(tmp_path, upstream_world):
+    for name in ("data", "home"):
+        shutil.copytree(upstream_world / name, tmp_path / name)
+    shutil.copyfile(upstream_world / "mlflow.db", tmp_path / "mlflow.db")
+    made = _world_in(tmp_path)
+    with DagsterInstance.from_config(str(made["home"])) as instance:
+        made["upstream_runs"] = {run.run_id for run in instance.get_runs()}
+    return made
+
+
+def _world_in(folder, blocks_path=None) -> dict:
+    """The environment of a CLI run on ``folder``'s data, Dagster home and MLflow store (a
+    copy of blocks and an empty home first, when ``blocks_path`` is given)."""
+    if blocks_path is not None:
+        shutil.copytree(blocks_path, folder / "data" / "blocks")
+        (folder / "home").mkdir()
+    uri = mlflow_store(folder)
     env = environment(
-        DAGSTER_HOME=str(tmp_path / "home"),
-        MOTION_DATA_DIR=str(tmp_path / "data"),
+        DAGSTER_HOME=str(folder / "home"),
+        MOTION_DATA_DIR=str(folder / "data"),
         MLFLOW_TRACKING_URI=uri,
     )
-    return {"env": env, "uri": uri, "home": tmp_path / "home", "log": tmp_path / "cli.log"}
+    return {"env": env, "uri": uri, "home": folder / "home", "log": folder / "cli.log"}
 
 
 def materialize(world, select: str, n_points: int) -> list[str]:
@@ -63,16 +89,10 @@ def in_process(env: dict[str, str]) -> dict[str, str]:
     return {k: v for k, v in env.items() if k not in ("MOTION_EXECUTOR", "MOTION_DASK_ADDRESS")}
 
 
-def start_a_long_sweep(world, upstream_first: bool = False) -> subprocess.Popen:
-    """A CLI run whose preference sweep (2000 preferences) keeps its MLflow run open for a
-    while; returns once that run is RUNNING. ``upstream_first``: its upstream is materialized
-    before, in-process, and the run is the sweep's step alone (a run whose every step starts
-    a process or a Dask task costs minutes more, for nothing this file tests)."""
-    select = f"{UPSTREAM},preference_sweep_dmp"
-    if upstream_first:
-        done = run_command(materialize(world, UPSTREAM, n_points=5), in_process(world["env"]))
-        assert done.returncode == 0, done.stderr[-3000:]
-        select = "preference_sweep_dmp"
+def start_a_long_sweep(world) -> subprocess.Popen:
+    """A CLI run of the sweep's step (2000 preferences), which keeps its MLflow run open for a
+    while; returns once that run is RUNNING."""
+    select = "preference_sweep_dmp"
     with open(world["log"], "w") as log:
         process = subprocess.Popen(
             materialize(world, select, n_points=2000),
@@ -95,8 +115,7 @@ def start_a_long_sweep(world, upstream_first: bool = False) -> subprocess.Popen:
 
 
 def dagster_run_status(world):
-    with DagsterInstance.from_config(str(world["home"])) as instance:
-        return [run.status.value for run in instance.get_runs()]
+    return [run.status.value for run in _runs_of(world)]
 
 
 def status_of(world, mlflow_run) -> str:
@@ -118,7 +137,7 @@ def test_ctrl_c_ends_the_open_mlflow_run_as_killed(world):
 def test_a_killed_run_is_ended_by_the_next_one(world, executor):
     """Whether the steps ran in the run's own process or in processes of their own."""
     world["env"]["MOTION_EXECUTOR"] = executor
-    process = start_a_long_sweep(world, upstream_first=executor != "in_process")
+    process = start_a_long_sweep(world)
     os.killpg(process.pid, signal.SIGKILL)
     process.wait(timeout=60)
     [left] = sweep_runs(world)
@@ -166,7 +185,7 @@ def test_a_killed_run_on_dask_workers_is_ended_by_the_next_one(world, tmp_path):
             )
         )
         world["env"] = {**env, "MOTION_EXECUTOR": "dask", "MOTION_DASK_ADDRESS": address}
-        process = start_a_long_sweep(world, upstream_first=True)
+        process = start_a_long_sweep(world)
         os.killpg(process.pid, signal.SIGKILL)
         process.wait(timeout=60)
         [left] = sweep_runs(world)
@@ -213,8 +232,8 @@ def test_ctrl_c_shuts_down_in_seconds_when_the_mlflow_server_stops_answering(tmp
         assert seconds < 30, output[-3000:]  # MLflow's own retries alone take minutes
         # the warning is in the run's event log (the UI's run page), the one record an
         # interrupted step's output is sure to reach
+        [run] = _runs_of(world)
         with DagsterInstance.from_config(str(world["home"])) as instance:
-            [run] = instance.get_runs()
             messages = [record.user_message for record in instance.all_logs(run.run_id)]
         said = f"MLflow at {url} did not answer within 5 s"
         assert any(said in message for message in messages), output[-3000:]
@@ -223,8 +242,9 @@ def test_ctrl_c_shuts_down_in_seconds_when_the_mlflow_server_stops_answering(tmp
 
 
 def _runs_of(world) -> list:
+    """The Dagster runs of the test (not the copied upstream's)."""
     with DagsterInstance.from_config(str(world["home"])) as instance:
-        return instance.get_runs()
+        return [run for run in instance.get_runs() if run.run_id not in world["upstream_runs"]]
 
 
 def test_a_second_run_of_a_data_set_is_refused_in_one_line_naming_the_first(world):
@@ -285,8 +305,9 @@ def test_a_killed_run_all_is_failed_by_the_next_run(world):
     assert killed.status.value == "STARTED"  # nothing could end it
     assert killed.tags["motion.run_pid"] == str(process.pid)
     # the next run: the sweep's step opens an MLflow run, which ends the abandoned ones
-    select = f"{UPSTREAM},preference_sweep_dmp"
-    again = run_command(materialize(world, select, n_points=5), in_process(world["env"]))
+    again = run_command(
+        materialize(world, "preference_sweep_dmp", n_points=5), in_process(world["env"])
+    )
     assert again.returncode == 0, again.stderr[-3000:]
     with DagsterInstance.from_config(str(world["home"])) as instance:
         assert instance.get_run_by_id(killed.run_id).status.value == "FAILURE"

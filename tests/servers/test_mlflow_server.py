@@ -36,7 +36,7 @@ def two_concurrent_runs(tmp_path_factory, blocks_path):
     # moment race ("table secondary_indexes already exists"), a Dagster limitation that has
     # nothing to do with MLflow (a team's instance exists long before its runs).
     DagsterInstance.from_config(str(folder / "home")).dispose()
-    with mlflow_server(folder) as url:
+    with mlflow_server(folder, workers=2) as url:  # as a team's server: concurrent writes
         env = environment(
             MLFLOW_TRACKING_URI=url,
             MOTION_DATA_DIR=str(folder / "data"),

@@ -47,10 +47,11 @@ natops: $(STAMP)
 
 # Two worker processes (pytest-xdist), whole test files each, so that a file's module fixtures
 # (a pipeline run, a server) are built once; most of the suite waits on launched processes and
-# servers, which a second worker overlaps. TEST_WORKERS=0: one process, in file order.
+# servers, which a second worker overlaps; the slowest files first (tests/conftest.py,
+# SLOWEST_FILES). TEST_WORKERS=0: one process, in that order.
 TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 # The development loop: the library and the in-process pipeline, no launched processes/servers.
 test-fast: $(STAMP)

@@ -131,3 +131,24 @@ def pytest_collection_modifyitems(config, items):
         spawns = function is not None and "subprocess." in inspect.getsource(function)
         if "servers" in path.parts or path.name in launching or spawns:
             item.add_marker(pytest.mark.launcher)
+    rank = {name: place for place, name in enumerate(SLOWEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))  # stable
+
+
+# `make test` hands whole files to its two workers (--dist loadfile, --no-loadscope-reorder),
+# in collection order. These go first, slowest first (the CI log's durations, 2026-12-25), so
+# that the short files fill both workers at the end instead of one worker running a server
+# file alone for minutes while the other has finished. Scheduling only: the same tests run.
+SLOWEST_FILES = [
+    "tests/servers/test_browser.py",
+    "tests/servers/test_interrupted_runs.py",
+    "tests/servers/test_mlflow_server.py",
+    "tests/servers/test_dask.py",
+    "tests/pipelines/test_end_to_end.py",
+    "tests/servers/test_model_serving.py",
+    "tests/motion/test_leveraged_ap.py",
+    "tests/pipelines/test_partial_failures.py",
+    "tests/assets/test_pipeline_blocks.py",
+    "tests/pipelines/test_candidate_pairs.py",
+    "tests/servers/test_distance_blocks.py",
+]

@@ -50,3 +50,11 @@ def test_the_check_sees_a_name_that_moved(tmp_path):
     assert unresolved(tmp_path) == [
         "benchmarks/old.py:1: motion.models.hmm.gaussian_hmm has no hmm_distances"
     ]
+
+
+def test_the_files_scheduled_first_exist():
+    """tests/conftest.py's SLOWEST_FILES name test files: a renamed one would silently lose
+    its place at the front of `make test`'s queue."""
+    from tests.conftest import SLOWEST_FILES
+
+    assert [name for name in SLOWEST_FILES if not (PROJECT_DIR / name).is_file()] == []

@@ -30,10 +30,10 @@ _depth = 0  # nested blocks (a run opened inside another block): the outermost c
 
 @contextmanager
 def remembered_interrupts() -> Iterator[None]:
-    """Within the block, SIGINT and SIGTERM are noted, then handled by the handler in force
-    before the block (Dagster's, which raises; a default one raises ``KeyboardInterrupt``; an
-    ignored signal stays ignored and is not noted). Only the main thread can set handlers: in
-    any other thread the block changes nothing."""
+    """Within the block, SIGINT and SIGTERM go to the handler in force before the block, and
+    are noted when it raises (Dagster's does; a default one raises ``KeyboardInterrupt``; an
+    ignored signal stays ignored, and one whose handler returns is not noted). Only the main
+    thread can set handlers: in any other thread the block changes nothing."""
     global _depth
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -44,11 +44,14 @@ def remembered_interrupts() -> Iterator[None]:
         handler = previous[signo]
         if handler == signal.SIG_IGN:
             return
-        _noted.set()
-        if callable(handler):
-            handler(signo, frame)  # Dagster's raises; one that returns has chosen to wait
-        else:
-            raise KeyboardInterrupt  # SIG_DFL
+        if not callable(handler):  # SIG_DFL
+            _noted.set()
+            raise KeyboardInterrupt
+        try:
+            handler(signo, frame)  # a handler that returns has chosen to wait: not noted
+        except BaseException:  # Dagster's raises: remembered, in case it is dropped
+            _noted.set()
+            raise
 
     for signo in SIGNALS:
         signal.signal(signo, note)

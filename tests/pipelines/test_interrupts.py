@@ -46,8 +46,10 @@ def test_a_dropped_interrupt_is_raised_again_and_forgotten_after_the_block(raisi
     assert signal.getsignal(signal.SIGINT) is raising  # and restored after it
 
 
-def test_an_ignored_signal_stays_ignored_and_unnoted():
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+@pytest.mark.parametrize("handler", [signal.SIG_IGN, lambda signo, frame: None])
+def test_an_interrupt_ignored_or_deferred_by_its_handler_is_not_noted(handler):
+    """Ignored, or left for later by a handler that returns (Dagster's between steps)."""
+    previous = signal.signal(signal.SIGINT, handler)
     try:
         with remembered_interrupts():
             signal.raise_signal(signal.SIGINT)

@@ -42,20 +42,28 @@ RESULTS = Path(__file__).parent / "results" / "candidate_pairs.md"
 def fitted_models(segments: int, models: list[str], folder: Path) -> dict:
     """{model: (its fitted models, the segments, its similarity settings)} of ``segments`` (a
     multiple of 24) scale segments, fitted by the pipeline's assets."""
+    from motion.data.blocks import write_blocks
+
+    copies = segments // 24
+    name = f"blocks_x{copies}"
+    write_blocks(folder / "data" / name, copies=copies)
+    return models_of(folder, name, models)
+
+
+def models_of(folder: Path, name: str, models: list[str]):
+    """(the segments, {model: (its fitted models, its similarity settings)}) of the data set
+    ``folder/data/<name>``, fitted by the pipeline's assets (capture, segments,
+    <model>_models)."""
     import dagster as dg
     from upath import UPath
 
     from assets_defs.capture import capture
     from assets_defs.segments import segments as segments_asset
-    from motion.data.blocks import write_blocks
     from motion.models import MODEL_BY_ID
     from pipelines.definitions import model_assets
     from resources.stored_values import load_value
     from tests.conftest import throwaway_resources
 
-    copies = segments // 24
-    name = f"blocks_x{copies}"
-    write_blocks(folder / "data" / name, copies=copies)
     os.environ["MOTION_DATA_DIR"] = str(folder / "data")
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", [name])

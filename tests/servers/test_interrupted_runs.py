@@ -90,12 +90,14 @@ def in_process(env: dict[str, str]) -> dict[str, str]:
 
 
 def start_a_long_sweep(world) -> subprocess.Popen:
-    """A CLI run of the sweep's step (2000 preferences), which keeps its MLflow run open for a
-    while; returns once that run is RUNNING."""
+    """A CLI run of the sweep's step, which keeps its MLflow run open for a while; returns once
+    that run is RUNNING. 8000 preferences (2000 took 12 s here, and the plots after them 5 s
+    more): every test ends the run long before its end, and a busy machine's late look at
+    MLflow must still find the step inside its run, not past it."""
     select = "preference_sweep_dmp"
     with open(world["log"], "w") as log:
         process = subprocess.Popen(
-            materialize(world, select, n_points=2000),
+            materialize(world, select, n_points=8000),
             cwd=PROJECT_DIR,
             env=world["env"],
             stdout=log,

@@ -70,6 +70,8 @@ def model_agreement(
     fig = plots.confusion_heatmap(
         agreement, f"ARI between the models' AP clusterings · {context.partition_key}"
     )
+    image = plots.png_bytes(fig)  # rendered once, for MLflow and Dagster alike
+    plots.close(fig)
     summary = f"# The models' AP clusterings of `{context.partition_key}`\n\n" + (
         table.round(3).to_markdown(index=False) + "\n"
         if rows
@@ -80,7 +82,7 @@ def model_agreement(
         artifacts={
             "model_agreement.md": summary,
             "model_agreement.csv": table,
-            "model_agreement.png": fig,
+            "model_agreement.png": image,
             **{f"model_agreement_{name}": value for name, value in contingencies.items()},
         },
     )
@@ -89,12 +91,11 @@ def model_agreement(
             "table": table_entry(table.round(4)),
             "summary": dg.MetadataValue.md(summary),
             **plot_entries(
-                mlflow, parent_id, "plot", "model_agreement.png", fig, "ARI between the models"
+                mlflow, parent_id, "plot", "model_agreement.png", image, "ARI between the models"
             ),
             **run_link(mlflow, parent_id),
         }
     )
-    plots.close(fig)
     return table
 
 

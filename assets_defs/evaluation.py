@@ -74,12 +74,14 @@ def evaluation_asset(model: str, has_features: bool = True) -> dg.AssetsDefiniti
             f"{subset['nested'].mean():.0%} the two partitions differ only by merged clusters.\n"
         )
         fig = plots.algorithm_bars(table, f"{model.upper()} clusterings · {context.partition_key}")
+        image = plots.png_bytes(fig)  # rendered once, for MLflow and Dagster alike
+        plots.close(fig)
         parent_id = mlflow.log_to_parent(
             context,
             artifacts={
                 f"evaluation_{model}.csv": table,
                 f"evaluation_{model}.md": summary,
-                f"evaluation_{model}.png": fig,
+                f"evaluation_{model}.png": image,
             },
             tables={f"evaluation_{model}.json": table},
         )
@@ -89,12 +91,11 @@ def evaluation_asset(model: str, has_features: bool = True) -> dg.AssetsDefiniti
                 "ap_kmedoids_same_exemplars": same,
                 "summary": dg.MetadataValue.md(summary),
                 **plot_entries(
-                    mlflow, parent_id, "plot", f"evaluation_{model}.png", fig, "ARI and NMI"
+                    mlflow, parent_id, "plot", f"evaluation_{model}.png", image, "ARI and NMI"
                 ),
                 **run_link(mlflow, parent_id),
             }
         )
-        plots.close(fig)
         # the run's summary in its log (and on the console of `dagster asset materialize`)
         context.log.info(
             f"{model.upper()} clusterings of {context.partition_key}:\n"

@@ -77,6 +77,8 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                 marks=[(name, info.preference) for name, info in result.named.items()]
                 + _default_mark(similarity, model),
             )
+            image = plots.png_bytes(fig)  # rendered once, for MLflow and Dagster alike
+            plots.close(fig)
             params = {**options, **similarity.settings, **sample.params}
             params["n_points"] = config.n_points
             found = levels(result)
@@ -84,7 +86,7 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
             merging = _merging_dendrogram(similarity, result, options, model, context.partition_key)
             if merging is not None:
                 maps["merging.png"] = merging
-            _log_sweep(mlflow, run_id, result, fig, seconds, params, found, maps)
+            _log_sweep(mlflow, run_id, result, image, seconds, params, found, maps)
             map_entries = {}
             for artifact, image in maps.items():
                 name = artifact.removesuffix(".png")
@@ -97,10 +99,9 @@ def preference_sweep_asset(model: str) -> dg.AssetsDefinition:
                     **sample.metadata,
                     "mlflow_run_id": run_id,
                     **run_link(mlflow, run_id),
-                    **plot_entries(mlflow, run_id, "plot", "sweep.png", fig, "preference sweep"),
+                    **plot_entries(mlflow, run_id, "plot", "sweep.png", image, "preference sweep"),
                 }
             )
-            plots.close(fig)
         return result
 
     return sweep
@@ -164,7 +165,7 @@ def _merging_dendrogram(similarity: Similarity, result, options, model: str, dat
 
 
 def _log_sweep(
-    mlflow, run_id: str, result: PreferenceSweep, fig, seconds: float, params: dict, found, maps
+    mlflow, run_id: str, result: PreferenceSweep, image, seconds: float, params: dict, found, maps
 ):
     """The sweep's MLflow run: its settings and grid, the counts at the named preferences and
     the label-free choice, the tables (the levels among them), the curve and the levels'
@@ -194,7 +195,7 @@ def _log_sweep(
             "sweep.csv": result.table,
             "ranges.csv": result.ranges,
             "levels.csv": found,
-            "sweep.png": fig,
+            "sweep.png": image,
             **maps,
         },
     )

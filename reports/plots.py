@@ -97,21 +97,7 @@ def cluster_overlays(segments, labels: np.ndarray, exemplars, channels, title: s
     sizes = np.bincount(labels)
     clusters = sorted(np.argsort(-sizes, kind="stable")[:MAX_CLUSTERS_SHOWN].tolist())
     shown = list(range(min(len(channels), 6)))
-    width, height = 1.9 * len(clusters) + 1.0, 1.4 * len(shown) + 1.0  # inches
-    fig, axes = plt.subplots(
-        len(shown),
-        1,
-        squeeze=False,
-        sharex=True,
-        figsize=(width, height),
-        gridspec_kw={
-            "left": 0.8 / width,
-            "right": 1 - 0.1 / width,
-            "bottom": 0.45 / height,
-            "top": 1 - 0.6 / height,
-            "hspace": 0.1,
-        },
-    )
+    fig, axes = _panel_rows(len(shown), len(clusters))
     for row, c in enumerate(shown):
         ax = axes[row, 0]
         members, exemplar_lines = [], []
@@ -131,29 +117,57 @@ def cluster_overlays(segments, labels: np.ndarray, exemplars, channels, title: s
         ax.set_ylabel(channels[c], fontsize=8)
         ax.yaxis.set_major_locator(MaxNLocator(3))
         ax.tick_params(labelsize=7)
-    top, bottom = axes[0, 0], axes[-1, 0]
-    top.set_xlim(-(1 - PANEL_WIDTH) / 2, len(clusters) - (1 - PANEL_WIDTH) / 2)
-    for column, k in enumerate(clusters):
-        name = segments[int(exemplars[k])].segment_id if exemplars is not None else ""
-        top.text(
-            column + PANEL_WIDTH / 2,
-            1.03,
-            f"cluster {k} {name}",
-            fontsize=8,
-            ha="center",
-            transform=top.get_xaxis_transform(),
-        )
-    bottom.xaxis.set_major_locator(
-        FixedLocator([j + PANEL_WIDTH / 2 for j in range(len(clusters))])
-    )
-    bottom.set_xticklabels([f"{sizes[k]} segments" for k in clusters])
-    bottom.set_xlabel("normalised time within each cluster's panel", fontsize=8)
+    names = [
+        f"cluster {k} {segments[int(exemplars[k])].segment_id if exemplars is not None else ''}"
+        for k in clusters
+    ]
+    _name_panels(axes[0, 0], axes[-1, 0], names, [f"{sizes[k]} segments" for k in clusters])
     if len(clusters) < len(sizes):
         title += f" (the {len(clusters)} largest of {len(sizes)} clusters)"
+    width, height = fig.get_size_inches()
     fig.suptitle(
         title + " · grey: members, red: exemplar", fontsize=9, y=1 - 0.1 / height, va="top"
     )
     return fig
+
+
+def _panel_rows(n_rows: int, n_panels: int):
+    """A figure of ``n_rows`` axes, one above the other, sharing x, sized for ``n_panels``
+    panels side by side in each (panel j spans j .. j + PANEL_WIDTH of x): (fig, axes (n_rows,
+    1))."""
+    width, height = 1.9 * n_panels + 1.0, 1.4 * n_rows + 1.0  # inches
+    return plt.subplots(
+        n_rows,
+        1,
+        squeeze=False,
+        sharex=True,
+        figsize=(width, height),
+        gridspec_kw={
+            "left": 0.8 / width,
+            "right": 1 - 0.1 / width,
+            "bottom": 0.45 / height,
+            "top": 1 - 0.6 / height,
+            "hspace": 0.1,
+        },
+    )
+
+
+def _name_panels(top, bottom, names: list[str], sizes: list[str]) -> None:
+    """Panel j's name above the ``top`` axes and its size as ``bottom``'s x tick label (see
+    :func:`_panel_rows`)."""
+    top.set_xlim(-(1 - PANEL_WIDTH) / 2, len(names) - (1 - PANEL_WIDTH) / 2)
+    for column, name in enumerate(names):
+        top.text(
+            column + PANEL_WIDTH / 2,
+            1.03,
+            name,
+            fontsize=8,
+            ha="center",
+            transform=top.get_xaxis_transform(),
+        )
+    bottom.xaxis.set_major_locator(FixedLocator([j + PANEL_WIDTH / 2 for j in range(len(names))]))
+    bottom.set_xticklabels(sizes)
+    bottom.set_xlabel("normalised time within each cluster's panel", fontsize=8)
 
 
 def png_bytes(fig, dpi: int = 90) -> bytes:
@@ -285,53 +299,100 @@ def regenerated_overlays(
     segments, labels: np.ndarray, exemplars, regenerate, channels, title: str, seed: int = 0
 ):
     """Each cluster's members (grey) and its exemplar regenerated towards each member's own
-    start, goal and duration (colour): one panel per cluster (the MAX_CLUSTERS_SHOWN largest;
-    a cluster of more than GENERATION_MEMBERS: the regeneration table's sample of its members,
-    by ``seed``).
-    Planar data (two channels) are drawn as paths in the plane; other data as one row per
-    channel (at most 3) over normalised time. ``regenerate(cluster, segment)`` gives the
+    start, goal and duration (dashed blue): one panel per cluster (the MAX_CLUSTERS_SHOWN
+    largest; a cluster of more than GENERATION_MEMBERS: the regeneration table's sample of its
+    members, by ``seed``).
+    Planar data (two channels) are drawn as paths in the plane, one axes per cluster; other data
+    as one row per channel (at most 3) over normalised time, the clusters side by side in one
+    axes per row as in :func:`cluster_overlays`, each panel on its own scale (its range written
+    in its corner): an axes per cluster and channel made this figure 2.9 s on NATOPS, most of it
+    in tick layout, against 0.8 s. ``regenerate(cluster, segment)`` gives the
     regenerated positions (T, C) at the segment's frames."""
     sizes = np.bincount(labels)
     clusters = sorted(np.argsort(-sizes, kind="stable")[:MAX_CLUSTERS_SHOWN].tolist())
     planar = len(channels) == 2
     rows = 1 if planar else min(len(channels), 3)
-    fig, axes = plt.subplots(
-        rows,
-        len(clusters),
-        squeeze=False,
-        figsize=(2.4 * len(clusters) + 0.6, (2.4 if planar else 1.7) * rows + 0.6),
-    )
+    names = [f"cluster {k} · {segments[int(exemplars[k])].segment_id}" for k in clusters]
+    # per panel (cluster) and row: the members' lines and their regenerations'
+    members = [[[] for _ in range(rows)] for _ in clusters]
+    regenerated = [[[] for _ in range(rows)] for _ in clusters]
     for column, k in enumerate(clusters):
         for i in members_for_generation(labels, k, GENERATION_MEMBERS, seed):
             segment = segments[int(i)]
             generated = regenerate(k, segment)
-            time = np.linspace(0, 1, segment.n_frames)
+            time = column + PANEL_WIDTH * np.linspace(0, 1, segment.n_frames)
             for row in range(rows):
-                ax = axes[row, column]
                 if planar:
-                    ax.plot(segment.values[:, 0], segment.values[:, 1], color="0.6", lw=1.4)
-                    ax.plot(generated[:, 0], generated[:, 1], color="C0", lw=0.8, ls="--")
+                    members[column][row].append(segment.values[:, :2])
+                    regenerated[column][row].append(generated[:, :2])
                 else:
-                    ax.plot(time, segment.values[:, row], color="0.6", lw=1.4)
-                    ax.plot(time, generated[:, row], color="C0", lw=0.8, ls="--")
+                    members[column][row].append(np.column_stack([time, segment.values[:, row]]))
+                    regenerated[column][row].append(np.column_stack([time, generated[:, row]]))
+
+    def draw(ax, lines, dashed):
+        ax.add_collection(LineCollection(lines, colors="0.6", linewidths=1.4))
+        ax.add_collection(LineCollection(dashed, colors="C0", linewidths=0.8, linestyles="--"))
+        ax.autoscale_view()
+        ax.tick_params(labelsize=7)
+
+    if planar:
+        fig, axes = plt.subplots(
+            1, len(clusters), squeeze=False, figsize=(2.4 * len(clusters) + 0.6, 3)
+        )
+        for column in range(len(clusters)):
+            ax = axes[0, column]
+            draw(ax, members[column][0], regenerated[column][0])
+            ax.set_xlabel(channels[0], fontsize=7)
+            ax.set_title(names[column], fontsize=8)
+        axes[0, 0].set_ylabel(channels[1], fontsize=7)
+    else:
+        fig, axes = _panel_rows(rows, len(clusters))
         for row in range(rows):
-            ax = axes[row, column]
-            ax.tick_params(labelsize=7)
-            if planar:
-                ax.set_xlabel(channels[0], fontsize=7)
-                if column == 0:
-                    ax.set_ylabel(channels[1], fontsize=7)
-            elif column == 0:
-                ax.set_ylabel(channels[row], fontsize=7)
-        name = segments[int(exemplars[k])].segment_id
-        axes[0, column].set_title(f"cluster {k} · {name}", fontsize=8)
+            ax = axes[row, 0]
+            scaled, scaled_regenerated = [], []
+            for column in range(len(clusters)):
+                # each panel on its own scale, as separate axes would have it: the small
+                # motions of one cluster stay visible beside another's large ones
+                lines, dashed = members[column][row], regenerated[column][row]
+                low, high = _value_range(lines + dashed)
+                scaled += [_into_band(line, low, high) for line in lines]
+                scaled_regenerated += [_into_band(line, low, high) for line in dashed]
+                ax.text(
+                    column + 0.02,
+                    0.98,
+                    f"{low:.3g} .. {high:.3g}",
+                    fontsize=6,
+                    va="top",
+                    color="0.3",
+                    transform=ax.get_xaxis_transform(),
+                )
+                if column:
+                    ax.axvline(column - (1 - PANEL_WIDTH) / 2, color="0.8", lw=0.8)
+            draw(ax, scaled, scaled_regenerated)
+            ax.set_ylim(-0.08, 1.2)
+            ax.set_yticks([])
+            ax.set_ylabel(f"{channels[row]}\n(panel's range)", fontsize=8)
+        _name_panels(axes[0, 0], axes[-1, 0], names, [f"{sizes[k]} segments" for k in clusters])
     if len(clusters) < len(sizes):
         title += f" (the {len(clusters)} largest of {len(sizes)} clusters)"
     fig.suptitle(
         title + "\ngrey: members · dashed: exemplar regenerated to each member", fontsize=9
     )
-    fig.tight_layout()
+    if planar:
+        fig.tight_layout()
     return fig
+
+
+def _value_range(lines: list[np.ndarray]) -> tuple[float, float]:
+    """The lowest and highest y of ``lines`` (each (T, 2): x, y)."""
+    values = np.concatenate([line[:, 1] for line in lines])
+    return float(values.min()), float(values.max())
+
+
+def _into_band(line: np.ndarray, low: float, high: float) -> np.ndarray:
+    """``line`` (T, 2) with its y mapped from low .. high onto 0 .. 1 (a flat range: 0.5)."""
+    y = (line[:, 1] - low) / (high - low) if high > low else np.full(len(line), 0.5)
+    return np.column_stack([line[:, 0], y])
 
 
 MAP_MARKERS = "o^sDvP*Xh<>p"  # one shape per true class (cycling beyond 12 classes)

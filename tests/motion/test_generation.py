@@ -114,13 +114,19 @@ def test_a_big_cluster_is_regenerated_towards_a_seeded_sample_of_its_members(blo
         assert np.array_equal(rows["nrmse"].to_numpy(), expected)
 
 
-def test_the_overlays_draw_a_big_cluster_by_a_sample_of_its_members(blocks_clusters, monkeypatch):
+@pytest.mark.parametrize("channels", [("y", "z"), ("y",)])
+def test_the_overlays_draw_a_big_cluster_by_a_sample_of_its_members(
+    blocks_clusters, monkeypatch, channels
+):
     """The picture of the regenerated exemplars draws at most GENERATION_MEMBERS members of
-    a cluster (two lines each: the member and its regeneration), every member below it."""
+    a cluster (two lines each: the member and its regeneration), every member below it: in the
+    plane, one axes per cluster; over time (not two channels), one axes per channel with
+    cluster j's lines inside its panel, j .. j + PANEL_WIDTH of x, on the panel's own scale."""
     from reports import plots
 
     segments, result = blocks_clusters
     dmps = exemplar_dmps(segments, result.exemplars, 10, ("y", "z"))
+    planar = len(channels) == 2
 
     def lines_per_panel():
         fig = plots.regenerated_overlays(
@@ -128,12 +134,22 @@ def test_the_overlays_draw_a_big_cluster_by_a_sample_of_its_members(blocks_clust
             result.labels,
             result.exemplars,
             lambda k, segment: generate_like(dmps[k], segment),
-            ("y", "z"),
+            channels,
             "overlays",
         )
-        counts = [len(ax.lines) for ax in fig.axes]
+        lines = [
+            [line for collection in ax.collections for line in collection.get_segments()]
+            for ax in fig.axes
+        ]
         plots.close(fig)
-        return counts
+        if planar:
+            return [len(panel) for panel in lines]
+        assert len(lines) == 1  # one channel: one row
+        panels = [int(np.floor(line[0, 0])) for line in lines[0]]
+        for line, panel in zip(lines[0], panels, strict=True):
+            assert panel <= line[:, 0].min() and line[:, 0].max() <= panel + plots.PANEL_WIDTH
+            assert 0 <= line[:, 1].min() and line[:, 1].max() <= 1  # on the panel's own scale
+        return np.bincount(panels, minlength=len(sizes)).tolist()
 
     sizes = np.bincount(result.labels)
     assert lines_per_panel() == [2 * size for size in sizes]

@@ -21,22 +21,33 @@ from motion.similarity.candidate_pairs import CandidatePairs  # noqa: E402
 MAX_CLUSTERS_SHOWN = 12
 
 
+# a confusion heatmap writes its cells' values up to this many rows (found clusters); above,
+# colour only, on thinner rows: 44 rows of written values took 0.6 s a figure on NATOPS, in every
+# baseline's step, and the values are in the run's confusion.csv and the asset's metadata
+CONFUSION_VALUES_UP_TO = 20
+
+
 def confusion_heatmap(table: pd.DataFrame, title: str):
     """The paper's Table I as a heatmap: rows = found clusters, columns = true classes."""
-    fig, ax = plt.subplots(figsize=(1.2 + 0.9 * table.shape[1], 0.9 + 0.45 * table.shape[0]))
-    ax.imshow(table.to_numpy(), cmap="Blues", vmin=0, vmax=1, aspect="auto")
+    written = table.shape[0] <= CONFUSION_VALUES_UP_TO
+    row_height = 0.45 if written else 0.2
+    fig, ax = plt.subplots(figsize=(1.2 + 0.9 * table.shape[1], 0.9 + row_height * table.shape[0]))
+    image = ax.imshow(table.to_numpy(), cmap="Blues", vmin=0, vmax=1, aspect="auto")
     ax.set_xticks(range(table.shape[1]), table.columns)
-    ax.set_yticks(range(table.shape[0]), table.index)
-    for (i, j), value in np.ndenumerate(table.to_numpy()):
-        ax.text(
-            j,
-            i,
-            f"{value:.2f}",
-            ha="center",
-            va="center",
-            color="white" if value > 0.6 else "black",
-            fontsize=8,
-        )
+    ax.set_yticks(range(table.shape[0]), table.index, fontsize=None if written else 7)
+    if written:
+        for (i, j), value in np.ndenumerate(table.to_numpy()):
+            ax.text(
+                j,
+                i,
+                f"{value:.2f}",
+                ha="center",
+                va="center",
+                color="white" if value > 0.6 else "black",
+                fontsize=8,
+            )
+    else:
+        fig.colorbar(image, ax=ax, fraction=0.05, pad=0.02)
     ax.set_xlabel("true class (column-normalised)")
     ax.set_title(title, fontsize=9)
     return fig

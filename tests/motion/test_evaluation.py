@@ -1,6 +1,7 @@
 """Scores and the paper's Table I."""
 
 import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -67,3 +68,20 @@ def test_a_moved_segment_is_grouped_differently():
     assert comparison.grouped_differently == ["w"]
     assert comparison.exemplars_in_common == ["u"]
     assert comparison.contingency.loc[0, 1] == 1
+
+
+def test_a_confusion_heatmap_writes_its_values_up_to_a_number_of_clusters():
+    """Up to CONFUSION_VALUES_UP_TO found clusters every cell's value is written; above, the
+    cells are colour only, with a colour bar (the values are in confusion.csv)."""
+    from reports import plots
+
+    def drawn(n_rows: int):
+        rng = np.random.default_rng(0)
+        table = pd.DataFrame(rng.random((n_rows, 3)), columns=["a", "b", "c"])
+        fig = plots.confusion_heatmap(table, "t")
+        found = (len(fig.axes[0].texts), len(fig.axes))
+        plots.close(fig)
+        return found
+
+    assert drawn(plots.CONFUSION_VALUES_UP_TO) == (3 * plots.CONFUSION_VALUES_UP_TO, 1)
+    assert drawn(plots.CONFUSION_VALUES_UP_TO + 1) == (0, 2)  # the heatmap and its colour bar

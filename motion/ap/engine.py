@@ -19,6 +19,7 @@ compiled kernels (:mod:`motion.ap._kernels`) that stream over them row by row.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numba
@@ -89,7 +90,7 @@ def affinity_propagation(
     adaptive_damping: bool = False,
     init_messages: tuple[np.ndarray, np.ndarray] | None = None,
     return_messages: bool = False,
-    retry_adaptive: bool = False,
+    retry_adaptive: bool | Callable[[APResult], bool] = False,
     threads: int | None = None,
     abandon_degenerate: bool = False,
     ramp_scale: float = 1.0,
@@ -128,10 +129,12 @@ def affinity_propagation(
         extended by :func:`motion.ap.incremental.extend_messages` (incremental AP).
     return_messages : bool, default False
         Keep the final (R, A) in the result.
-    retry_adaptive : bool, default False
+    retry_adaptive : bool or callable, default False
         When the run does not converge (and ``adaptive_damping`` is off), run again from the
         same start with adaptive damping; the repeat's result is returned if it converged
-        (``retried`` is set either way). Costs at most one more run.
+        (``retried`` is set either way). Costs at most one more run. A callable decides from
+        the first run's (unconverged) result whether to retry: the preference sweep retries
+        only where the answer could be chosen (:func:`motion.ap.sweep.preference_sweep`).
     threads : int, optional
         Numba threads for the message passing; None: :func:`ap_threads` (one below
         ``THREADS_MIN_N`` points, where parallel overhead dominates, else every thread numba
@@ -183,7 +186,7 @@ def affinity_propagation(
             "abandon_degenerate": abandon_degenerate,
             "ramp_scale": ramp_scale,
         }
-        return _with_one_adaptive_retry(S, options)
+        return _with_one_adaptive_retry(S, options, retry_adaptive)
     dtype = np.dtype(dtype)
     if dtype not in (np.float32, np.float64):
         raise ValueError(f"dtype must be float32 or float64, got {dtype}")
@@ -338,19 +341,29 @@ def _one_group(S: np.ndarray, pref: np.ndarray, damping: float, return_messages:
     return APResult(labels, exemplars, 0, True, net, pref, None, damping, zeros)
 
 
-def _with_one_adaptive_retry(S: np.ndarray, options: dict) -> APResult:
-    """AP with ``options``; when it does not converge, once more from the same start with
-    adaptive damping. The repeat's result if it converged, else the first run's (with a
-    warning); ``retried`` says whether a repeat was run."""
+def _with_one_adaptive_retry(S: np.ndarray, options: dict, retry=True) -> APResult:
+    """AP with ``options``; when it does not converge (and ``retry``, True or a callable of
+    the first result, says so), once more from the same start with adaptive damping. The
+    repeat's result if it converged, else the first run's (with a warning); ``retried`` says
+    whether a repeat was run."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)
         first = affinity_propagation(S, **options)
         if first.converged:
             return first
-        if not first.abandoned:
+        wanted = retry(first) if callable(retry) else True
+        if wanted and not first.abandoned:
             again = affinity_propagation(S, adaptive_damping=True, **options)
     if first.abandoned:  # no retry: the state is left, not waited out
         warnings.warn(_abandoned_text(first.n_iter), AffinityPropagationWarning, stacklevel=3)
+        return first
+    if not wanted:
+        warnings.warn(
+            f"Affinity propagation did not converge in {options['max_iter']} iterations (not "
+            "retried); the result is the last iteration's exemplar set",
+            AffinityPropagationWarning,
+            stacklevel=3,
+        )
         return first
     if again.converged:
         return replace(again, retried=True)

@@ -41,6 +41,14 @@ from motion.similarity.matrices import research_sample
 # the silhouette choice considers partitions with 2 .. n * this many clusters: one cluster has
 # no silhouette, and near n clusters it rewards singletons
 SILHOUETTE_MAX_CLUSTERS = 0.5
+# A sweep point whose AP does not converge is run again with adaptive damping
+# (``retry_adaptive``); with SWEEP_RETRY_UP_TO (a fraction of n) only when its first answer has at
+# most n * that many clusters, since no label-free choice reads more than n/2. Measured with 0.5
+# on the seven shared sets by the rule in benchmarks/sweep_retries.py (results/sweep_retries.md):
+# 16 % less sweep time (the rule asked 15 %), but on LASA's rocket branch a point that only the
+# retry brings to n/2 clusters or fewer changes a level and the criteria's candidates. Not
+# adopted: None retries every point.
+SWEEP_RETRY_UP_TO: float | None = None
 LABEL_FREE_POINTS = SWEEP_POINTS  # grid points of the sweep behind ``preference: silhouette``
 
 
@@ -66,14 +74,21 @@ def preference_grid(S: np.ndarray, n_points: int = SWEEP_POINTS) -> np.ndarray:
 
 
 def preference_sweep(
-    S: np.ndarray, preferences: np.ndarray, progress=None, **ap_options
+    S: np.ndarray, preferences: np.ndarray, progress=None, retry_up_to=None, **ap_options
 ) -> list[tuple[float, APResult]]:
     """AP at each preference; returns ``[(preference, result), ...]`` in the given order.
 
     ``progress`` (optional callable) gets a message after every tenth of the preferences.
+    ``retry_up_to`` (a number of clusters; None: no limit): with ``retry_adaptive``, a run
+    that does not converge is retried only when its answer has at most that many clusters.
     """
     results = []
     step = max(1, len(preferences) // 10)
+    if retry_up_to is not None and ap_options.get("retry_adaptive"):
+        ap_options = {
+            **ap_options,
+            "retry_adaptive": lambda first: first.n_clusters <= retry_up_to,
+        }
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)  # reported per result
         for number, p in enumerate(preferences, start=1):
@@ -201,9 +216,10 @@ def sweep_preferences(
         from :data:`SWEEP_MEMORY`, not run again.
     """
     grid = preference_grid(S, n_points)
+    retry_up_to = None if SWEEP_RETRY_UP_TO is None else len(S) * SWEEP_RETRY_UP_TO
     results = SWEEP_MEMORY.get_or_compute(
-        ("sweep", _digest(S), grid.tobytes(), _options_key(ap_options)),
-        lambda: preference_sweep(S, grid, progress=progress, **ap_options),
+        ("sweep", _digest(S), grid.tobytes(), _options_key(ap_options), retry_up_to),
+        lambda: preference_sweep(S, grid, progress=progress, retry_up_to=retry_up_to, **ap_options),
     )
     table = pd.DataFrame(
         {

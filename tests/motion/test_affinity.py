@@ -306,6 +306,30 @@ def test_a_run_that_does_not_converge_is_retried_with_adaptive_damping():
     assert retried.n_iter == adaptive.n_iter
 
 
+def test_a_retry_rule_decides_from_the_first_runs_answer():
+    """``retry_adaptive`` as a callable: called with the unconverged first result; False keeps
+    that result (reported, not retried), True retries as ``retry_adaptive=True`` does."""
+    S, options = lattice_similarity(5), {"damping": 0.5, "max_iter": 300, "convergence_iter": 30}
+    seen = []
+
+    def never(first):
+        seen.append(first)
+        return False
+
+    with pytest.warns(AffinityPropagationWarning, match="not retried"):
+        kept = affinity_propagation(S, retry_adaptive=never, **options)
+    with pytest.warns(AffinityPropagationWarning):
+        plain = affinity_propagation(S, **options)
+    assert len(seen) == 1 and not seen[0].converged
+    assert not kept.converged and not kept.retried
+    assert np.array_equal(kept.labels, plain.labels) and kept.n_iter == plain.n_iter
+    retried = affinity_propagation(S, retry_adaptive=lambda first: True, **options)
+    assert retried.retried and retried.converged
+    assert np.array_equal(
+        retried.labels, affinity_propagation(S, retry_adaptive=True, **options).labels
+    )
+
+
 def test_a_converged_run_is_not_retried():
     S = blobs(3)
     once = affinity_propagation(S, retry_adaptive=True)

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 from sklearn.metrics import adjusted_rand_score, silhouette_score
 
-from motion.ap.engine import affinity_propagation
+from motion.ap.engine import AffinityPropagationWarning, affinity_propagation
 from motion.ap.sweep import (
     numeric_preference,
     partition_silhouette,
@@ -130,3 +130,33 @@ def test_a_second_sweep_of_the_same_similarity_reads_the_first_and_gives_the_sam
     calls.clear()
     sweep_module.sweep_preferences(other, 12)
     assert len(calls) >= 12
+
+
+def test_with_a_retry_limit_the_sweep_retries_only_where_its_answer_can_be_chosen(monkeypatch):
+    """SWEEP_RETRY_UP_TO = 0.5 (benchmarks/sweep_retries.py; not the default): a grid point
+    whose AP does not converge is retried with adaptive damping when its first answer has at
+    most n/2 clusters, and kept as it is above: each point equals that rule applied by hand to
+    direct AP runs."""
+    import motion.ap.sweep as sweep_module
+    from motion.ap.sweep import SILHOUETTE_MAX_CLUSTERS, preference_grid
+
+    assert sweep_module.SWEEP_RETRY_UP_TO is None  # the default: every point retried
+    monkeypatch.setattr(sweep_module, "SWEEP_RETRY_UP_TO", SILHOUETTE_MAX_CLUSTERS)
+    points = np.round(np.random.default_rng(1).normal(size=(30, 2)) * 2) / 2
+    S = -np.sqrt(((points[:, None, :] - points[None, :, :]) ** 2).sum(-1))  # exact ties: cycles
+    options = {"damping": 0.5, "max_iter": 300, "convergence_iter": 30, "retry_adaptive": True}
+    SWEEP_MEMORY.clear()
+    swept = sweep_preferences(S, 20, **options)
+    kinds = set()
+    with pytest.warns(AffinityPropagationWarning):
+        for point, p in enumerate(preference_grid(S, 20)):
+            first = affinity_propagation(S, preference=p, **{**options, "retry_adaptive": False})
+            if first.converged:
+                expected = first
+            elif first.n_clusters > len(S) * SILHOUETTE_MAX_CLUSTERS:
+                expected, _ = first, kinds.add("kept above n/2")
+            else:
+                expected, _ = affinity_propagation(S, preference=p, **options), kinds.add("retried")
+            assert np.array_equal(swept.labels[point], expected.labels), point
+            assert swept.table["converged"].iloc[point] == expected.converged
+    assert kinds == {"kept above n/2", "retried"}  # both sides of the rule were exercised

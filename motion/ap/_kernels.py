@@ -76,21 +76,34 @@ def _row_max_except(S, A, i, skip_1, skip_2):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", cache=True)
+def _first_column_of(S, A, i, own, own_value, value):  # pragma: no cover - compiled
+    """The first column k of row i whose a(i, k) + s(i, k) equals ``value`` (column ``own``,
+    -1: none, compared by ``own_value``), as a branch-free minimum over the row, which LLVM
+    vectorises: a scan that stops at the first match is a compare and a branch per column. One
+    update of R on NATOPS' 360 segments (DMP distances, one thread): 211 us with the scan, 170 us
+    with this; 370 and 180 us on random blobs, where the best lies further along the row."""
+    n = np.int64(S.shape[1])
+    first = n
+    for k in range(n):
+        match = A[i, k] + S[i, k] == value and k != own
+        first = min(first, np.int64(k) if match else n)
+    if own >= 0 and own_value == value and own < first:
+        first = np.int64(own)
+    return first
+
+
+@numba.njit(inline="always", cache=True)
 def _top_two(S, A, pref_i, i, own):  # pragma: no cover - compiled
     """The best and second best a(i, k) + s(i, k) of row i (as float64, so that the updates
     compute in float64 whatever the messages' dtype) and the column of the best (the first of
     equals); column ``own`` (-1: none) takes the preference ``pref_i`` instead of s.
 
-    Two vectorised passes over the row (the best, then the best of the others) and between
-    them a scan for the first column holding the best, while the row is in cache."""
+    Three vectorised passes over the row while it is in cache: the best, the first column
+    holding it, the best of the others."""
     no_value = S.dtype.type(-np.inf)
     own_value = A[i, own] + pref_i if own >= 0 else no_value
     first = _max(_row_max_except(S, A, i, own, own), own_value)
-    best = 0
-    for k in range(S.shape[1]):
-        if (own_value if k == own else A[i, k] + S[i, k]) == first:
-            best = k
-            break
+    best = _first_column_of(S, A, i, own, own_value, first)
     second = _row_max_except(S, A, i, own, best)
     if own != best:
         second = _max(second, own_value)

@@ -76,20 +76,32 @@ def _row_max_except(S, A, i, skip_1, skip_2):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", cache=True)
-def _first_column_of(S, A, i, own, own_value, value):  # pragma: no cover - compiled
-    """The first column k of row i whose a(i, k) + s(i, k) equals ``value`` (column ``own``,
-    -1: none, compared by ``own_value``), as a branch-free minimum over the row, which LLVM
-    vectorises: a scan that stops at the first match is a compare and a branch per column. One
-    update of R on NATOPS' 360 segments (DMP distances, one thread): 211 us with the scan, 170 us
-    with this; 370 and 180 us on random blobs, where the best lies further along the row."""
+def _best_and_second(S, A, i, own, own_value, first):  # pragma: no cover - compiled
+    """For row i, whose best a(i, k) + s(i, k) is ``first`` (column ``own``, -1: none, valued
+    ``own_value``): the first column holding it and the best value of the other columns.
+
+    One branch-free pass that LLVM vectorises: over the columns but ``own``, the first and last
+    that equal ``first`` and the best value below it. Two columns at ``first`` make the second
+    best ``first`` too; else it is the best below, with ``own_value`` when own is not the best.
+    It replaced a scan that stopped at the first match (a compare and a branch per column) and
+    a second pass for the best of the others: one update of R on NATOPS' 360 segments (DMP
+    distances, one thread) 211 us -> 135 us, with the same bits."""
+    no_value = S.dtype.type(-np.inf)
     n = np.int64(S.shape[1])
-    first = n
+    low, high, below = n, np.int64(-1), no_value
     for k in range(n):
-        match = A[i, k] + S[i, k] == value and k != own
-        first = min(first, np.int64(k) if match else n)
-    if own >= 0 and own_value == value and own < first:
-        first = np.int64(own)
-    return first
+        value = A[i, k] + S[i, k]
+        match = value == first and k != own
+        low = min(low, np.int64(k) if match else n)
+        high = max(high, np.int64(k) if match else np.int64(-1))
+        below = _max(below, value if value < first and k != own else no_value)
+    own_is_first = own >= 0 and own_value == first
+    best = np.int64(own) if own_is_first and own < low else low
+    if low < high or (own_is_first and low < n):  # first is held twice
+        return best, first
+    if best == own:
+        return best, below
+    return best, _max(below, own_value)
 
 
 @numba.njit(inline="always", cache=True)
@@ -98,15 +110,12 @@ def _top_two(S, A, pref_i, i, own):  # pragma: no cover - compiled
     compute in float64 whatever the messages' dtype) and the column of the best (the first of
     equals); column ``own`` (-1: none) takes the preference ``pref_i`` instead of s.
 
-    Three vectorised passes over the row while it is in cache: the best, the first column
-    holding it, the best of the others."""
+    Two vectorised passes over the row while it is in cache: the best, then
+    :func:`_best_and_second`."""
     no_value = S.dtype.type(-np.inf)
     own_value = A[i, own] + pref_i if own >= 0 else no_value
     first = _max(_row_max_except(S, A, i, own, own), own_value)
-    best = _first_column_of(S, A, i, own, own_value, first)
-    second = _row_max_except(S, A, i, own, best)
-    if own != best:
-        second = _max(second, own_value)
+    best, second = _best_and_second(S, A, i, own, own_value, first)
     return np.float64(first), np.float64(second), best
 
 

@@ -33,7 +33,6 @@ Writes benchmarks/results/consensus.md and consensus.csv.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -45,7 +44,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(ROOT))
 from common import write_results  # noqa: E402
-from label_free import DATASETS, RESULTS, dataset_folder, similarities  # noqa: E402
+from label_free import (  # noqa: E402
+    DATASETS,
+    RESULTS,
+    dataset_folder,
+    parsed,
+    shared_sets_parser,
+    similarities,
+)
 
 from motion.ap.label_free import model_consensus  # noqa: E402
 from motion.ap.sweep import sweep_preferences  # noqa: E402
@@ -133,11 +139,7 @@ def rule(consensus: pd.DataFrame, models: pd.DataFrame) -> tuple[pd.DataFrame, l
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--datasets", default=",".join(DATASETS))
-    parser.add_argument("--cache", type=Path, default=ROOT / ".label_free")
-    args = parser.parse_args()
-    args.cache.mkdir(exist_ok=True)
+    args = parsed(shared_sets_parser(__doc__.splitlines()[0]))
     started = time.perf_counter()
     rows = []
     for name in args.datasets.split(","):

@@ -211,13 +211,27 @@ def markdown(frame: pd.DataFrame) -> list[str]:
     return frame.to_markdown(index=False, floatfmt=".3f").splitlines()
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def shared_sets_parser(description: str) -> argparse.ArgumentParser:
+    """The command line of a benchmark on the seven shared sets: ``--datasets`` (comma-
+    separated names, default all of DATASETS) and ``--cache`` (where the UEA sets are imported,
+    made if missing by :func:`parsed`)."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--datasets", default=",".join(DATASETS))
     parser.add_argument("--cache", type=Path, default=ROOT / ".label_free")
-    parser.add_argument("--fresh", action="store_true", help="measure every data set again")
+    return parser
+
+
+def parsed(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    """``parser``'s arguments, the cache folder made."""
     args = parser.parse_args()
     args.cache.mkdir(exist_ok=True)
+    return args
+
+
+def main() -> None:
+    parser = shared_sets_parser(__doc__.splitlines()[0])
+    parser.add_argument("--fresh", action="store_true", help="measure every data set again")
+    args = parsed(parser)
     frames = []
     started = time.perf_counter()
     for name in args.datasets.split(","):

@@ -31,7 +31,6 @@ Writes benchmarks/results/sweep_retries.md.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -42,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(ROOT))
 from common import write_results  # noqa: E402
-from label_free import DATASETS, dataset_folder, similarities  # noqa: E402
+from label_free import dataset_folder, parsed, shared_sets_parser, similarities  # noqa: E402
 
 from motion.ap import sweep as sweeps  # noqa: E402
 from motion.ap.label_free import candidates, levels  # noqa: E402
@@ -103,11 +102,7 @@ def compare(before, after, n: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--datasets", default=",".join(DATASETS))
-    parser.add_argument("--cache", type=Path, default=ROOT / ".label_free")
-    args = parser.parse_args()
-    args.cache.mkdir(exist_ok=True)
+    args = parsed(shared_sets_parser(__doc__.splitlines()[0]))
     rows = []
     for name in args.datasets.split(","):
         dataset = load_dataset(dataset_folder(name, args.cache))

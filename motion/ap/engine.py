@@ -133,8 +133,9 @@ def affinity_propagation(
         When the run does not converge (and ``adaptive_damping`` is off), run again from the
         same start with adaptive damping; the repeat's result is returned if it converged
         (``retried`` is set either way). Costs at most one more run. A callable decides from
-        the first run's (unconverged) result whether to retry: the preference sweep retries
-        only where the answer could be chosen (:func:`motion.ap.sweep.preference_sweep`).
+        the first run's (unconverged) result whether to retry, e.g. a preference sweep that
+        retries only where its answer could be chosen (``retry_up_to`` of
+        :func:`motion.ap.sweep.preference_sweep`; off by default).
     threads : int, optional
         Numba threads for the message passing; None: :func:`ap_threads` (one below
         ``THREADS_MIN_N`` points, where parallel overhead dominates, else every thread numba

@@ -395,9 +395,12 @@ def regenerated_overlays(
 
 
 def _value_range(lines: list[np.ndarray]) -> tuple[float, float]:
-    """The lowest and highest y of ``lines`` (each (T, 2): x, y)."""
+    """The lowest and highest y of ``lines`` (each (T, 2): x, y), NaNs left out (all NaN:
+    NaN, which :func:`_into_band` draws at 0.5)."""
     values = np.concatenate([line[:, 1] for line in lines])
-    return float(values.min()), float(values.max())
+    if np.isnan(values).all():
+        return float("nan"), float("nan")
+    return float(np.nanmin(values)), float(np.nanmax(values))
 
 
 def _into_band(line: np.ndarray, low: float, high: float) -> np.ndarray:

@@ -65,14 +65,10 @@ def _row_max(S, A, i, start, stop):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", cache=True)
-def _row_max_except(S, A, i, skip_1, skip_2):  # pragma: no cover - compiled
-    """max of a(i, k) + s(i, k) over all columns but skip_1 and skip_2 (-1: none; the two
-    may be equal), as three vectorisable ranges."""
-    low, high = min(skip_1, skip_2), max(skip_1, skip_2)
-    return _max(
-        _max(_row_max(S, A, i, 0, max(low, 0)), _row_max(S, A, i, low + 1, high)),
-        _row_max(S, A, i, high + 1, S.shape[1]),
-    )
+def _row_max_except(S, A, i, skip):  # pragma: no cover - compiled
+    """max of a(i, k) + s(i, k) over all columns but ``skip`` (-1: none), as two vectorisable
+    ranges."""
+    return _max(_row_max(S, A, i, 0, max(skip, 0)), _row_max(S, A, i, skip + 1, S.shape[1]))
 
 
 @numba.njit(inline="always", cache=True)
@@ -114,7 +110,7 @@ def _top_two(S, A, pref_i, i, own):  # pragma: no cover - compiled
     :func:`_best_and_second`."""
     no_value = S.dtype.type(-np.inf)
     own_value = A[i, own] + pref_i if own >= 0 else no_value
-    first = _max(_row_max_except(S, A, i, own, own), own_value)
+    first = _max(_row_max_except(S, A, i, own), own_value)
     best, second = _best_and_second(S, A, i, own, own_value, first)
     return np.float64(first), np.float64(second), best
 

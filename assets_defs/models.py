@@ -94,7 +94,7 @@ def similarity_asset(model: MotionModel) -> dg.AssetsDefinition:
         fit_settings = _fit_settings(
             model, models, config.settings(model.fit_settings, capture, model.id)
         )
-        if _candidate_pairs(context, model, pairs_choice(config), len(segments)):
+        if _candidate_pairs(context, model, pairs_choice(config), len(segments), models):
             found, metadata = _candidate_pair_similarity(
                 context, model, config, models, segments, settings
             )
@@ -181,15 +181,22 @@ def negative_distances(found: Similarities, distances: np.ndarray) -> int:
     return int((raw < 0).sum() - (np.diagonal(raw) < 0).sum())
 
 
-def _candidate_pairs(context, model: MotionModel, choice: str, n: int) -> bool:
+def _candidate_pairs(context, model: MotionModel, choice: str, n: int, models) -> bool:
     """Whether ``model``'s similarity on ``n`` segments computes candidate pairs only: asked
-    for (``pairs`` "candidates"), or "auto" and the dense similarity over the memory budget
-    (logged with the reason). "all", or a model without candidate pairs: the dense one (which
-    stops over the budget)."""
+    for (``pairs`` "candidates"), or "auto" and either the dense similarity over the memory
+    budget or ``models`` (a combination of other models' similarities, such as the fusion)
+    holding candidate pairs (logged with the reason). "all", or a model without candidate
+    pairs: the dense one (which stops over the budget)."""
     if model.candidate_pairs is None or choice == "all":
         return False
     if choice == "candidates":
         context.log.info(f"{model.id}_similarity: candidate pairs (pairs 'candidates')")
+        return True
+    if not getattr(models, "dense", True):
+        pending = ", ".join(f"{c}_similarity" for c in getattr(models, "pending", []))
+        context.log.info(
+            f"{model.id}_similarity: candidate pairs, as its components' ({pending}) hold"
+        )
         return True
     too_big = over_budget(f"{model.id}_similarity", "similarity", n)
     if too_big is not None:

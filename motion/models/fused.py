@@ -8,6 +8,13 @@ distance, and minus it the similarity. No single representation wins on every ki
 the fusion is meant never to be the worst of its parts. A precomputed distance only: AP, HAC
 (but Ward), K-medoids and spectral apply.
 
+At sizes where a component's similarity holds candidate pairs (its distances computed only for
+the pairs asked for, :mod:`motion.similarity.candidate_pairs`), the fusion does too
+(:func:`fused_candidate_pairs`): each asked pair's distance is every component's distance of
+that pair, normalised by the component's distances on a seeded sample of MEDIAN_PAIRS random
+pairs (their median, or their empirical distribution for 'rank': the construction the library
+recognises with), averaged. So the fused branch runs wherever its components run.
+
 The library recognises with the same construction: each component's library distance from the
 new segment to every exemplar, normalised by that component's distances over the training
 segments (their median, or their empirical distribution for 'rank', kept as
@@ -30,7 +37,10 @@ from motion.models.dtw.record import MODEL as DTW_MODEL
 from motion.models.hmm.record import MODEL as HMM_MODEL
 from motion.models.rocket.record import MODEL as ROCKET_MODEL
 from motion.models.trajectory.record import MODEL as TRAJECTORY_MODEL
-from motion.settings import FUSED_NORMALISATIONS, FusedSettings, NoSettings
+from motion.settings import FUSED_NORMALISATIONS, MEDIAN_PAIRS, FusedSettings, NoSettings
+from motion.similarity.candidate_pairs import CandidatePairs, trajectory_proxy
+from motion.similarity.pair_distances import MatrixPairs
+from motion.similarity.pair_preference import random_pair_indices
 
 COMPONENTS = ("dmp", "hmm", "trajectory", "dtw")  # always fused
 OPTIONAL = ("rocket",)  # fused when the settings say so (FusedSettings.with_rocket)
@@ -44,37 +54,51 @@ FUSION_QUANTILES = 101  # 0 %, 1 %, ..., 100 % of each component's training dist
 
 @dataclass(frozen=True)
 class Fusion:
-    """The fused model of a data set: ``components`` the model ids, ``raw`` (n, n) each one's
-    distances as its similarity gave them, in the order of ``components``, and ``settings``;
+    """The fused model of a data set: ``components`` the model ids, ``raw`` each one's
+    distances as its similarity gave them, in the order of ``components``: (n, n), or the
+    component's :class:`CandidatePairs` where its similarity holds candidate pairs (its
+    distances minus its similarities, computed as they are asked for); ``settings``;
     ``unused`` {model id: raw distances} of the optional components the settings leave out
     (kept for the experiment variant that fuses them)."""
 
     components: tuple[str, ...]
-    raw: tuple[np.ndarray, ...]
+    raw: tuple[np.ndarray | CandidatePairs, ...]
     settings: FusedSettings
-    unused: dict[str, np.ndarray] = field(default_factory=dict)
+    unused: dict[str, np.ndarray | CandidatePairs] = field(default_factory=dict)
 
     @property
     def distances(self) -> tuple[np.ndarray, ...]:
-        """Each component's distances after the ``normalisation``."""
+        """Each component's distances after the ``normalisation`` (dense components only)."""
         return tuple(normalised(d, self.normalisation) for d in self.raw)
 
     @property
     def normalisation(self) -> str:
         return self.settings.normalisation
 
+    @property
+    def dense(self) -> bool:
+        """Whether every component's distances are a matrix (False: one holds candidate
+        pairs, and so does the fused similarity, :func:`fused_candidate_pairs`)."""
+        return not any(isinstance(d, CandidatePairs) for d in (*self.raw, *self.unused.values()))
+
+    @property
+    def pending(self) -> list[str]:
+        """The components whose similarity holds candidate pairs."""
+        everything = {**dict(zip(self.components, self.raw, strict=True)), **self.unused}
+        return [model for model, d in everything.items() if isinstance(d, CandidatePairs)]
+
     def __len__(self) -> int:
-        return len(self.distances[0]) if self.distances else 0
+        return int(self.raw[0].shape[0]) if self.raw else 0
 
     def subset(self, indices: np.ndarray) -> Fusion:
         """The fusion of the segments at ``indices`` (m,): each component's raw distances
-        (m, m), normalised anew on them (the median or the ranks of a random sample are
-        those of the whole, up to sampling noise)."""
-        square = np.ix_(indices, indices)
+        (m, m) (of candidate pairs: computed here), normalised anew on them (the median or the
+        ranks of a random sample are those of the whole, up to sampling noise)."""
+        indices = np.asarray(indices, dtype=int)
         return replace(
             self,
-            raw=tuple(d[square] for d in self.raw),
-            unused={model: d[square] for model, d in self.unused.items()},
+            raw=tuple(_square(d, indices) for d in self.raw),
+            unused={model: _square(d, indices) for model, d in self.unused.items()},
         )
 
     def with_settings(self, settings: FusedSettings) -> Fusion:
@@ -84,6 +108,13 @@ class Fusion:
         components = components_of(settings)
         unused = {model: d for model, d in raw.items() if model not in components}
         return Fusion(components, tuple(raw[c] for c in components), settings, unused)
+
+
+def _square(distances: np.ndarray | CandidatePairs, indices: np.ndarray) -> np.ndarray:
+    """The (m, m) distances among the segments at ``indices`` (m,)."""
+    if isinstance(distances, CandidatePairs):
+        return -distances.block(indices, indices)
+    return distances[np.ix_(indices, indices)]
 
 
 def normalised(distances: np.ndarray, normalisation: str) -> np.ndarray:
@@ -119,8 +150,9 @@ def fit_fusion(
     upstream: Mapping | None = None,
 ) -> Fusion:
     """The components' raw distances, from ``upstream`` {model id: Similarity} (the segments
-    in the same order as ``segments``); an optional component the settings leave out is kept
-    aside when ``upstream`` has it."""
+    in the same order as ``segments``): -S where S is a matrix, the candidate pairs themselves
+    where it holds those; an optional component the settings leave out is kept aside when
+    ``upstream`` has it."""
     upstream = upstream or {}
     components = components_of(settings)
     missing = [c for c in components if c not in upstream]
@@ -135,11 +167,8 @@ def fit_fusion(
         if similarity.segment_ids != ids:
             raise ValueError(f"{component}_similarity holds other segments than `segments`")
         if not similarity.dense:
-            raise ValueError(
-                f"{component}_similarity holds candidate pairs (n = {len(similarity):,}), and "
-                "the fused model needs every pair of its components: materialize it with pairs "
-                "'all' (if the dense similarity fits the memory budget)"
-            )
+            parts[component] = similarity.matrix
+            continue
         distances = -np.asarray(similarity.matrix, dtype=float)
         np.fill_diagonal(distances, 0.0)
         parts[component] = distances
@@ -150,8 +179,92 @@ def fit_fusion(
 def fused_similarity(
     models: Fusion, segments, settings: NoSettings, progress: Progress = None
 ) -> Similarities:
-    """S: minus the mean of the components' normalised distances."""
+    """S: minus the mean of the components' normalised distances (every pair: ValueError
+    naming them when a component holds candidate pairs)."""
+    if not models.dense:
+        raise ValueError(
+            f"{', '.join(f'{c}_similarity' for c in models.pending)} hold(s) candidate pairs "
+            f"(n = {len(models):,}), and fused_similarity with pairs 'all' needs every pair of "
+            "its components: give fused_similarity pairs 'candidates' or 'auto' (or its "
+            "components pairs 'all', if their dense similarities fit the memory budget)"
+        )
     return Similarities(-np.mean(np.stack(models.distances), axis=0))
+
+
+class FusedPairDistances:
+    """The fused distance for asked pairs (a
+    :class:`motion.similarity.pair_distances.PairDistances`): the mean over ``sources`` (one
+    PairDistances per component, -S of its similarity) of each component's distances put on the
+    footing of its ``quantiles`` (:func:`normalise_distances`: over their median, or for 'rank'
+    the share of the sampled distances below)."""
+
+    def __init__(self, sources: Sequence, quantiles: Sequence[np.ndarray], normalisation: str):
+        if normalisation not in FUSED_NORMALISATIONS:
+            raise ValueError(f"normalisation must be one of {FUSED_NORMALISATIONS}")
+        self.sources = tuple(sources)
+        self.quantiles = tuple(np.asarray(q, dtype=float) for q in quantiles)
+        self.normalisation = normalisation
+        self.n = self.sources[0].n
+
+    def _mean(self, parts) -> np.ndarray:
+        return np.mean(
+            [
+                normalise_distances(d, q, self.normalisation)
+                for d, q in zip(parts, self.quantiles, strict=True)
+            ],
+            axis=0,
+        )
+
+    def distances(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        fused = self._mean([s.distances(rows, cols) for s in self.sources])
+        fused[np.asarray(rows)[:, None] == np.asarray(cols)[None, :]] = 0.0
+        return fused
+
+    def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        return np.where(i == j, 0.0, self._mean([s.pairs(i, j) for s in self.sources]))
+
+
+class _CandidateDistances:
+    """A component's candidate pairs as the PairDistances of its similarity: -S of the asked
+    pairs, after the component's own scaling (the HMM's self-tuning scales)."""
+
+    def __init__(self, pairs: CandidatePairs):
+        self.candidates = pairs
+        self.n = pairs.n
+
+    def distances(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return -self.candidates.block(rows, cols)
+
+    def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        return -self.candidates.pair_similarities(i, j)
+
+
+def _pair_source(distances: np.ndarray | CandidatePairs):
+    if isinstance(distances, CandidatePairs):
+        return _CandidateDistances(distances)
+    return MatrixPairs(distances)
+
+
+def fused_candidate_pairs(
+    models: Fusion, segments, settings: NoSettings, progress: Progress = None, seed: int = 0
+) -> CandidatePairs:
+    """The fused similarity computed only for the pairs asked for: :class:`FusedPairDistances`
+    over the components (candidate pairs or matrices), each normalised by its distances on the
+    same ``seed``-ed MEDIAN_PAIRS random pairs; the proxy whose neighbours stand in for the
+    nearest by the fused distance: the standardised trajectories
+    (:func:`motion.similarity.candidate_pairs.trajectory_proxy`, as for the HMM and DTW)."""
+    start = time.perf_counter()
+    sources = [_pair_source(d) for d in models.raw]
+    i, j = random_pair_indices(len(models), MEDIAN_PAIRS, np.random.default_rng(seed))
+    levels = np.linspace(0.0, 1.0, FUSION_QUANTILES)
+    quantiles = [np.quantile(np.maximum(s.pairs(i, j), 0.0), levels) for s in sources]
+    pairs = FusedPairDistances(sources, quantiles, models.normalisation)
+    if progress is not None:
+        progress(
+            f"fused candidate pairs: {len(i):,} random pairs of {len(sources)} components "
+            f"normalised in {time.perf_counter() - start:.1f} s"
+        )
+    return CandidatePairs(pairs, trajectory_proxy(segments))
 
 
 def variant_name(settings: FusedSettings) -> str:
@@ -164,6 +277,8 @@ def variants(segments, similarity, models: Fusion, defaults, progress: Progress 
     """The other normalisation of the same components' distances, and the configured
     normalisation with the optional components (rocket) fused or not, the other way round
     from the settings (when the rocket distances are at hand)."""
+    if not models.dense:  # candidate pairs, every segment in the experiments: all pairs here
+        models = models.subset(np.arange(len(models)))
     others = [replace(models.settings, normalisation=n) for n in FUSED_NORMALISATIONS]
     others.append(replace(models.settings, with_rocket=not models.settings.with_rocket))
     found = []
@@ -240,6 +355,7 @@ MODEL = MotionModel(
     fit=fit_fusion,
     similarity_settings=NoSettings,
     similarity=fused_similarity,
+    candidate_pairs=fused_candidate_pairs,
     has_features=False,
     features_tag="fused",
     recognition=Recognition(lambda settings, segment: None, distances, prepare),

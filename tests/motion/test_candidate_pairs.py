@@ -282,3 +282,72 @@ def test_the_nearest_of_a_known_column_are_by_the_similarity_not_the_proxy():
     [again] = list(source.nearest(np.array([10]), q))
     _, by_proxy = candidate_pairs._nearest_neighbour_index(useless).kneighbors(useless[[10]], q + 1)
     assert list(again) == [i for i in by_proxy[0] if i != 10][:q]
+
+
+@pytest.mark.parametrize("normalisation", ["median", "rank"])
+def test_fused_pair_distances_are_the_dense_fusion(normalisation):
+    """With the quantiles of every pair, the fused distances of asked pairs are the dense
+    fusion's (motion.models.fused.normalised, averaged): exactly for the median, within the
+    quantiles' resolution for the ranks; a block is symmetric with 0 on the diagonal and its
+    pairs are the same values."""
+    from motion.models.fused import FUSION_QUANTILES, FusedPairDistances, normalised
+
+    rng = np.random.default_rng(3)
+    n = 30
+    components = []
+    for scale in (1.0, 40.0, 0.01):  # footings far apart, as the models' distances are
+        points = rng.normal(size=(n, 3)) * scale
+        components.append(np.linalg.norm(points[:, None] - points[None], axis=2))
+    upper = np.triu_indices(n, 1)
+    levels = np.linspace(0.0, 1.0, FUSION_QUANTILES)
+    fused = FusedPairDistances(
+        [MatrixPairs(d) for d in components],
+        [np.quantile(d[upper], levels) for d in components],
+        normalisation,
+    )
+    everyone = np.arange(n)
+    block = fused.distances(everyone, everyone)
+    dense = np.mean([normalised(d, normalisation) for d in components], axis=0)
+    tolerance = 1e-12 if normalisation == "median" else 1.5 / (FUSION_QUANTILES - 1)
+    assert np.abs(block - dense).max() <= tolerance
+    assert np.array_equal(block, block.T) and not np.diagonal(block).any()
+    i, j = rng.integers(0, n, 50), rng.integers(0, n, 50)
+    assert np.allclose(fused.pairs(i, j), block[i, j], rtol=0, atol=1e-15)
+
+
+def test_fused_candidate_pairs_over_candidate_pair_components(blocks_segments, blocks_hmms):
+    """The fusion of a candidate-pair HMM component and dense ones: the candidate pairs' block
+    of every pair is the fused distance of their sampled normalisation, each component's
+    distances read from its own source."""
+    from motion.models.fused import Fusion, fused_candidate_pairs, normalise_distances
+    from motion.settings import FusedSettings
+
+    n = len(blocks_segments)
+    hmm = CandidatePairs(
+        HMMPairDistances(blocks_hmms, [s.n_frames for s in blocks_segments], 20, 0),
+        trajectory_proxy(blocks_segments),
+    )
+    proxy = trajectory_proxy(blocks_segments)
+    trajectory = np.linalg.norm(proxy[:, None] - proxy[None], axis=2)
+    fusion = Fusion(("hmm", "trajectory"), (hmm, trajectory), FusedSettings("median"))
+    assert not fusion.dense and fusion.pending == ["hmm"]
+    pairs = fused_candidate_pairs(fusion, blocks_segments, None)
+    everyone = np.arange(n)
+    S = pairs.block(everyone, everyone)
+    hmm_dense = -hmm.block(everyone, everyone)
+    assert np.allclose(S, S.T) and not np.diagonal(S).any()
+    [hmm_q, trajectory_q] = pairs.pairs_source.quantiles
+    expected = (
+        -(
+            normalise_distances(hmm_dense, hmm_q, "median")
+            + normalise_distances(trajectory, trajectory_q, "median")
+        )
+        / 2
+    )
+    np.fill_diagonal(expected, 0.0)
+    assert np.allclose(S, expected, rtol=1e-12, atol=0)
+    # the sampled medians are the components' medians over every pair, up to sampling noise
+    upper = np.triu_indices(n, 1)
+    assert abs(hmm_q[len(hmm_q) // 2] / np.median(hmm_dense[upper]) - 1) < 0.05
+    # a subset of the fusion computes its candidate-pair component's distances: dense
+    assert fusion.subset(everyone[:5]).dense

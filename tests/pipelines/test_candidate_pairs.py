@@ -4,6 +4,8 @@ research assets and the checks run on a dense sample, the library builds; ``pair
 takes candidate pairs when the dense similarity does not fit the memory budget. On blocks (24
 segments) with every candidate, the AP answer is the dense run's."""
 
+from dataclasses import replace
+
 import dagster as dg
 import numpy as np
 import pytest
@@ -100,23 +102,63 @@ def test_pairs_auto_takes_candidate_pairs_over_the_budget(tmp_path, monkeypatch)
     assert "needs about 9.0 kB" in str(failure.step_failure_data.error)
 
 
-def test_the_fused_model_refuses_candidate_pairs_by_name(blocks):
-    from motion.data.segmentation import segment_dataset
-    from motion.models.fused import fit_fusion
-    from motion.settings import FusedSettings
-    from motion.similarity.candidate_pairs import CandidatePairs
-    from motion.similarity.matrices import Similarity
-    from motion.similarity.pair_distances import MatrixPairs
-    from tests.motion.test_models import settings_for
+def test_the_fused_branch_follows_its_components_onto_candidate_pairs(tmp_path):
+    """The HMM similarity as candidate pairs, the other components dense: fused_similarity's
+    'auto' takes candidate pairs too (it could not have every pair of the HMM), AP runs
+    leveraged on the fused columns and finds the dense fusion's answer (24 segments: every
+    one a candidate), the research assets run on all pairs of the 24, the library builds."""
+    from motion.ap.policy import cluster
+    from motion.models.fused import fit_fusion, fused_similarity
+    from motion.settings import APSettings, FusedSettings, NoSettings
 
-    found = segment_dataset(blocks, settings_for(blocks))
-    n = len(found)
-    dense = Similarity("dmp", -np.ones((n, n)), found, None, ())
-    pairs = CandidatePairs(MatrixPairs(np.ones((n, n))), np.zeros((n, 1)))
-    upstream = {c: dense for c in ("dmp", "trajectory", "dtw", "rocket")}
-    upstream["hmm"] = Similarity("hmm", pairs, found, None, ())
-    with pytest.raises(ValueError, match=r"hmm_similarity holds candidate pairs \(n = 24\)"):
-        fit_fusion(found, FusedSettings(), upstream=upstream)
+    fused = MODEL_BY_ID["fused"]
+    assets = [capture, segments, *model_assets(fused)]
+    for component in fused.uses:
+        assets += model_assets(MODEL_BY_ID[component])
+    wanted = ["ap_fused", "experiments_fused", "kmedoids_fused", "motion_library_fused"]
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    result = dg.materialize(
+        assets,
+        selection=dg.AssetSelection.assets(*wanted).upstream(),
+        partition_key="blocks",
+        resources=throwaway_resources(tmp_path),
+        instance=instance,
+        run_config={"ops": {"hmm_similarity": {"config": {"pairs": "candidates"}}}},
+    )
+    assert result.success
+    similarity = result.output_for_node("fused_similarity")
+    assert not similarity.dense
+    messages = [record.message for record in instance.all_logs(result.run_id)]
+    assert any(
+        "fused_similarity: candidate pairs, as its components' (hmm_similarity) hold" in m
+        for m in messages
+    )
+    ap = result.output_for_node("ap_fused")
+    assert ap.params["ap_engine"] == "leveraged"
+    # the reference: the dense fusion of the same components (the HMM's 24 x 24 computed
+    # here), clustered by the same policy
+    upstream = {c: result.output_for_node(f"{c}_similarity") for c in fused.uses}
+    upstream["hmm"] = upstream["hmm"].subset(np.arange(24))
+    found = similarity.segments
+    dense = fused_similarity(fit_fusion(found, FusedSettings(), upstream=upstream), found, None)
+    reference = cluster(
+        replace(similarity, matrix=dense.matrix), APSettings(), step="ap_fused"
+    ).result
+    assert adjusted_rand_score(reference.labels, ap.labels) == 1.0
+    run = result.output_for_node("kmedoids_fused")
+    assert run.n_clusters == 0
+    assert "fused_similarity at n = 24 holds candidate pairs" in run.details["note"]
+    experiments = result.output_for_node("experiments_fused")
+    # the configured fusion on the 24's pairs, and its variants (on all pairs of the 24)
+    assert set(experiments.rows["features"]) == {
+        "fused, median, with rocket",
+        "fused, rank, with rocket",
+        "fused, median",
+    }
+    assert len(result.output_for_node("motion_library_fused").entries) == ap.n_clusters
+    with pytest.raises(ValueError, match=r"hmm_similarity hold\(s\) candidate pairs \(n = 24\)"):
+        fused_similarity(result.output_for_node("fused_models"), found, NoSettings())
 
 
 def test_a_feature_model_on_candidate_pairs_keeps_k_means_and_its_library(tmp_path):

@@ -22,9 +22,11 @@ from motion.ap.label_free import levels
 from motion.ap.policy import APOutcome, APPolicyError, cluster
 from motion.baselines import registry as algorithms
 from motion.baselines.registry import Baseline
+from motion.baselines.sampled import baseline_on_a_sample
 from motion.settings import (
     LEVERAGED_PER_CLUSTER,
     LEVERAGED_SEED,
+    RESEARCH_SEED,
     APSettings,
 )
 from motion.similarity.matrices import Similarity
@@ -238,25 +240,44 @@ def _pairs_computed_by(context, config: APDistanceConfig, source):
 
 def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
     """Run a registry baseline cut at AP's number of clusters (or ``n_clusters``), with what
-    its record says the result has to say (:attr:`motion.baselines.registry.Baseline.report`)."""
+    its record says the result has to say (:attr:`motion.baselines.registry.Baseline.report`);
+    on the research sample where its size rule says so
+    (:func:`motion.baselines.registry.sampled_at`), the rest given to the nearest medoid, and
+    its report on the sample."""
 
     def run(context, config: BaselineConfig, inputs: Inputs) -> Outcome:
         n_clusters = cut_at(config, inputs)
         chosen = config.settings(baseline.settings, inputs.similarity, inputs.model)
         similarity = inputs.similarity
-        if similarity.dense:
-            given = algorithms.Inputs.from_similarity(similarity.matrix, similarity.features)
-        else:  # candidate pairs: only a baseline that reads the features alone runs
-            given = algorithms.Inputs(None, similarity.features)
-        clustering = baseline.cluster(given, n_clusters, chosen)
-        report = baseline.report(
-            clustering,
-            chosen,
-            similarity.true_labels,
-            lambda other: baseline.cluster(given, n_clusters, other),
-        )
+        truth = similarity.true_labels
+        sample = algorithms.sampled_at(baseline, len(similarity), similarity.dense)
+        if sample is not None:
+
+            def cluster(settings):
+                return baseline_on_a_sample(
+                    baseline, settings, n_clusters, similarity.matrix, sample
+                )
+
+            truth = None if truth is None else truth[sample]
+        else:
+            if similarity.dense:
+                given = algorithms.Inputs.from_similarity(similarity.matrix, similarity.features)
+            else:  # candidate pairs: only a baseline that reads the features alone runs
+                given = algorithms.Inputs(None, similarity.features)
+
+            def cluster(settings):
+                return baseline.cluster(given, n_clusters, settings)
+
+        clustering = cluster(chosen)
+        report = baseline.report(clustering, chosen, truth, cluster)
         params = {"n_clusters": n_clusters, **chosen.params(), **report.params}
         details, metrics = report.details, report.metrics
+        if sample is not None:
+            params["baseline_sample"] = len(sample)
+            details["note"] = "; ".join(
+                [_sample_note(similarity, sample), *filter(None, [details.get("note")])]
+            )
+            context.log.info(f"{baseline.id}: {details['note']}")
         return Outcome(
             labels=clustering.labels,
             params=params,
@@ -268,6 +289,22 @@ def baseline_runner(baseline: Baseline) -> Callable[..., Outcome]:
         )
 
     return run
+
+
+def _sample_note(similarity: Similarity, sample: np.ndarray) -> str:
+    """What a baseline run on the research sample says of it (its note)."""
+    why = (
+        f"above {algorithms.BASELINE_SAMPLE_ABOVE:,} segments"
+        if similarity.dense
+        else f"{similarity.model}_similarity holds candidate pairs"
+    )
+    if len(sample) == len(similarity):  # candidate pairs of few segments: all of them
+        return f"every pair of the {len(sample):,} segments computed here: {why}"
+    return (
+        f"on a seeded sample of {len(sample):,} of {len(similarity):,} segments (seed "
+        f"{RESEARCH_SEED}), every other segment given the cluster of its nearest sample medoid: "
+        f"{why}"
+    )
 
 
 def clustering_asset(
@@ -397,6 +434,9 @@ def _why_skipped(step: str, baseline: Baseline | None, similarity: Similarity) -
     if baseline is None:
         return None
     reads_features = baseline.reads_features_only and similarity.features is not None
+    sample = algorithms.sampled_at(baseline, len(similarity), similarity.dense)
+    if sample is not None:  # on the research sample: its m x m arrays (and n K distances)
+        return over_budget(step, baseline.dense_arrays, len(sample))
     if not similarity.dense:
         if reads_features:  # K-means on the feature vectors: no dense matrix
             return None

@@ -100,6 +100,14 @@ LEVERAGED_SEED = 0
 # 360 segments) lies below it.
 KMEDOIDS_FULL_RESTARTS_UP_TO = 2_500
 KMEDOIDS_MIN_RESTARTS = 5
+# The distance baselines that the rule of benchmarks/baseline_samples.py adopted
+# (Baseline.sampled_at_size) run above BASELINE_SAMPLE_ABOVE segments, and on candidate pairs at
+# any size, on the research sample (RESEARCH_SAMPLE, RESEARCH_SEED), every other segment given
+# the cluster of its nearest sample medoid (motion.baselines.sampled): m^2 + n K distances
+# instead of n^2 (at 10,008 segments HAC took 2-7 s, spectral clustering about 30 s, K-medoids
+# 17-31 s per model on every pair; benchmarks/results/size_rules.md). The seven shared sets as
+# the label-free benchmark reads them lie below it; all 10,992 PenDigits cases lie above.
+BASELINE_SAMPLE_ABOVE = 5_000
 # Random pairs of distinct segments behind a "median" (or sampled "min") preference where every
 # pair is too many to read (leveraged AP, candidate pairs, a dense similarity too big to copy;
 # motion.similarity.pair_preference). A sample median's standard error is about 1.25 / sqrt(pairs)

@@ -21,12 +21,16 @@ from motion.baselines import clusterers as baselines
 from motion.baselines.clusterers import Clustering
 from motion.data.metrics import scores
 from motion.settings import (
+    BASELINE_SAMPLE_ABOVE,
     KMEDOIDS_FULL_RESTARTS_UP_TO,
+    RESEARCH_SAMPLE,
+    RESEARCH_SEED,
     KMeansSettings,
     KMedoidsSettings,
     NoSettings,
     Settings,
 )
+from motion.similarity.matrices import research_sample
 
 FEATURES = "features"  # Euclidean vectors (n, d): Ward, K-means
 DISTANCES = "distances"  # any precomputed distance matrix (n, n)
@@ -76,7 +80,10 @@ class Baseline:
     ``dense_arrays``: the n x n float64 arrays it holds at its peak (what the memory check
     holds a step to, :func:`motion.similarity.memory.over_budget`); ``report`` what its result says
     beside the labels (a :data:`Reporter`); ``reads_features_only``: it reads the feature
-    vectors and no distance, so it runs where the similarity holds candidate pairs only.
+    vectors and no distance, so it runs where the similarity holds candidate pairs only;
+    ``sampled_at_size``: above BASELINE_SAMPLE_ABOVE segments and on candidate pairs it runs on
+    the research sample, the rest given to the nearest medoid (:func:`sampled_at`; adopted per
+    baseline by the rule of benchmarks/baseline_samples.py).
     """
 
     id: str
@@ -87,6 +94,7 @@ class Baseline:
     dense_arrays: float
     report: Reporter = no_report
     reads_features_only: bool = False
+    sampled_at_size: bool = False
 
     @property
     def stem(self) -> str:
@@ -172,6 +180,9 @@ def kernel_report(clustering: Clustering, settings, truth, rerun) -> Report:
     return Report(params={"sigma": clustering.details["sigma"]})
 
 
+# sampled_at_size (spectral, K-medoids; not HAC): the rule of benchmarks/baseline_samples.py, on
+# every model at 2,400 segments the sampled ARI against the types no more than 0.05 below the full
+# run's; each HAC linkage fails it on two or three models (benchmarks/results/baseline_samples.md).
 # dense n x n float64 arrays at the peak, measured on the code as it is: the condensed
 # distances and their linkage copy; spectral's affinity and its Laplacian; K-medoids'
 # distances and S; K-means the similarity it reads (K-means itself needs only the features)
@@ -208,6 +219,7 @@ BASELINES: tuple[Baseline, ...] = (
         "K-medoids (PAM) on the distances, best of n_runs restarts",
         KMEDOIDS_ARRAYS,
         kmedoids_report,
+        sampled_at_size=True,
     ),
     Baseline(
         "spectral",
@@ -217,10 +229,23 @@ BASELINES: tuple[Baseline, ...] = (
         "Spectral clustering on a Gaussian kernel of the distances (scikit-learn)",
         SPECTRAL_ARRAYS,
         kernel_report,
+        sampled_at_size=True,
     ),
 )
 BY_ID = {baseline.id: baseline for baseline in BASELINES}
 ALGORITHM_IDS = ("ap", *BY_ID)  # every clustering asset's algorithm, AP first
+
+
+def sampled_at(baseline: Baseline, n: int, dense: bool) -> np.ndarray | None:
+    """The research sample (m,) that ``baseline`` runs on for a similarity of ``n`` segments
+    (``dense`` False: candidate pairs), or None: every pair. A baseline with
+    ``sampled_at_size`` samples above BASELINE_SAMPLE_ABOVE segments and on candidate pairs
+    (while n is above RESEARCH_SAMPLE; below, its sample is all of them)."""
+    if not baseline.sampled_at_size or (dense and n <= BASELINE_SAMPLE_ABOVE):
+        return None
+    return (
+        research_sample(n, RESEARCH_SAMPLE, RESEARCH_SEED) if n > RESEARCH_SAMPLE else np.arange(n)
+    )
 
 
 def baselines_for(has_features: bool) -> tuple[Baseline, ...]:

@@ -210,3 +210,64 @@ def test_the_pipelines_kmedoids_runs_and_reports_the_restarts_of_its_size(monkey
     report = kmedoids.report(found, chosen, None, None)
     assert report.params["restarts_run"] == expected
     assert f"{expected} of the 50 restarts" in report.details["note"]
+
+
+def _blobs(seed: int, sizes=(40, 30, 30), spread=0.3):
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(len(sizes), 2)) * 10
+    points = np.concatenate(
+        [c + spread * rng.normal(size=(s, 2)) for c, s in zip(centres, sizes, strict=True)]
+    )
+    return points, np.repeat(np.arange(len(sizes)), sizes)
+
+
+def test_cluster_medoids_are_the_brute_force_medoids():
+    from motion.baselines.sampled import cluster_medoids
+
+    points, labels = _blobs(1, sizes=(7, 5, 9), spread=2.0)
+    D = cdist(points, points)
+    found = cluster_medoids(D, labels)
+    for k, medoid in enumerate(found):
+        members = np.flatnonzero(labels == k)
+        costs = {int(m): D[m, members].sum() for m in members}
+        assert labels[medoid] == k and costs[int(medoid)] == min(costs.values())
+
+
+@pytest.mark.parametrize("baseline_id", ["hac-single", "hac-average", "kmedoids", "spectral"])
+def test_a_baseline_on_a_sample_of_everyone_is_the_baseline(baseline_id):
+    """With every segment in the sample nothing is assigned: the baseline's own labels; on
+    candidate pairs of the same distances, the same labels."""
+    from motion.baselines.registry import BY_ID, Inputs
+    from motion.baselines.sampled import baseline_on_a_sample
+    from motion.similarity.candidate_pairs import CandidatePairs
+    from motion.similarity.pair_distances import MatrixPairs
+
+    baseline = BY_ID[baseline_id]
+    points, _ = _blobs(2, spread=3.0)  # groups that touch: the baselines disagree
+    D = cdist(points, points)
+    everyone = np.arange(len(D))
+    full = baseline.cluster(Inputs(D), 3, baseline.settings())
+    sampled = baseline_on_a_sample(baseline, baseline.settings(), 3, -D, everyone)
+    assert np.array_equal(sampled.labels, relabel(full.labels))
+    assert np.array_equal(sampled.labels[sampled.exemplars], np.arange(3))
+    pairs = CandidatePairs(MatrixPairs(D), points)
+    on_pairs = baseline_on_a_sample(baseline, baseline.settings(), 3, pairs, everyone)
+    assert np.array_equal(on_pairs.labels, sampled.labels)
+
+
+def test_the_rest_goes_to_the_nearest_sample_medoid():
+    """Separated groups: a sample of a third finds them, and every other point joins the group
+    of its nearest medoid (checked against the distances directly)."""
+    from motion.baselines.registry import BY_ID
+    from motion.baselines.sampled import baseline_on_a_sample
+
+    points, truth = _blobs(3)
+    D = cdist(points, points)
+    sample = np.sort(np.random.default_rng(0).choice(len(D), 33, replace=False))
+    found = baseline_on_a_sample(BY_ID["kmedoids"], BY_ID["kmedoids"].settings(), 3, -D, sample)
+    assert adjusted_rand_score(truth, found.labels) == 1.0
+    assert found.details["sample"] == 33 and len(found.details["sample_labels"]) == 33
+    rest = np.setdiff1d(np.arange(len(D)), sample)
+    nearest = np.argmin(D[np.ix_(rest, found.exemplars)], axis=1)
+    assert np.array_equal(found.labels[rest], nearest)
+    assert set(found.exemplars) <= set(sample)

@@ -14,6 +14,7 @@ from sklearn.metrics import adjusted_rand_score
 from assets_defs.capture import capture
 from assets_defs.checks import CHECKS
 from assets_defs.segments import segments
+from motion.baselines.registry import BY_ID, Inputs
 from motion.models import MODEL_BY_ID
 from pipelines.definitions import model_assets
 from tests.conftest import nested_runs, throwaway_resources
@@ -59,13 +60,25 @@ def test_the_hmm_branch_on_candidate_pairs(tmp_path):
     # among each segment's 30 proxy neighbours: all 23 others here, so the same)
     assert adjusted_rand_score(reference.labels, ap.labels) == 1.0
     assert ap.params["preference_value"] != reference.params["preference_value"]  # sampled
-    for baseline in ("hac_single", "hac_average", "kmedoids", "spectral"):
+    for baseline in ("hac_single", "hac_average"):
         run = result.output_for_node(f"{baseline}_hmm")
         assert run.n_clusters == 0
         assert "hmm_similarity at n = 24 holds candidate pairs" in run.details["note"]
+    # K-medoids and spectral clustering take the research sample (here: all 24, every pair
+    # computed): the baseline on the 24 x 24 similarity
+    every_pair = Inputs.from_similarity(similarity.subset(np.arange(24)).matrix)
+    for baseline in ("kmedoids", "spectral"):
+        run = result.output_for_node(f"{baseline}_hmm")
+        assert run.n_clusters == ap.n_clusters
+        assert run.params["baseline_sample"] == 24
+        assert run.details["note"].startswith("every pair of the 24 segments computed here")
+        record = BY_ID[baseline]
+        direct = record.cluster(every_pair, ap.n_clusters, record.settings())
+        assert adjusted_rand_score(direct.labels, run.labels) == 1.0
     table = result.output_for_node("evaluation_hmm").set_index("algorithm")
     assert table.loc["ap", "note"].startswith("leveraged AP")
-    assert table.loc["kmedoids", "note"].startswith("skipped: kmedoids_hmm needs every pair")
+    assert table.loc["hac-average", "note"].startswith("skipped: hac_average_hmm needs every")
+    assert table.loc["kmedoids", "note"].startswith("every pair of the 24 segments")
     experiments = result.output_for_node("experiments_hmm")
     assert set(experiments.rows["features"]) == {"hmm, self-tuning", "hmm, none"}
     assert len(result.output_for_node("motion_library_hmm").entries) == ap.n_clusters
@@ -115,7 +128,8 @@ def test_the_fused_branch_follows_its_components_onto_candidate_pairs(tmp_path):
     assets = [capture, segments, *model_assets(fused)]
     for component in fused.uses:
         assets += model_assets(MODEL_BY_ID[component])
-    wanted = ["ap_fused", "experiments_fused", "kmedoids_fused", "motion_library_fused"]
+    wanted = ["ap_fused", "experiments_fused", "kmedoids_fused", "hac_single_fused"]
+    wanted.append("motion_library_fused")
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions("datasets", ["blocks"])
     result = dg.materialize(
@@ -146,9 +160,10 @@ def test_the_fused_branch_follows_its_components_onto_candidate_pairs(tmp_path):
         replace(similarity, matrix=dense.matrix), APSettings(), step="ap_fused"
     ).result
     assert adjusted_rand_score(reference.labels, ap.labels) == 1.0
-    run = result.output_for_node("kmedoids_fused")
+    run = result.output_for_node("hac_single_fused")
     assert run.n_clusters == 0
     assert "fused_similarity at n = 24 holds candidate pairs" in run.details["note"]
+    assert result.output_for_node("kmedoids_fused").n_clusters == ap.n_clusters
     experiments = result.output_for_node("experiments_fused")
     # the configured fusion on the 24's pairs, and its variants (on all pairs of the 24)
     assert set(experiments.rows["features"]) == {
@@ -176,3 +191,37 @@ def test_a_feature_model_on_candidate_pairs_keeps_k_means_and_its_library(tmp_pa
     library = result.output_for_node("motion_library_dmp")
     assert len(library.entries) == ap.n_clusters
     assert all(e.representations["dmp"] is not None for e in library.entries)
+
+
+def test_k_medoids_and_spectral_above_the_size_rule_run_on_the_research_sample(
+    tmp_path, monkeypatch
+):
+    """BASELINE_SAMPLE_ABOVE 10 and a research sample of 12 make blocks' 24 segments a big data
+    set: K-medoids and spectral clustering run on the 12, every other segment joins its
+    nearest sample medoid (checked on the similarity), and they say so; HAC runs on every
+    pair as before."""
+    from motion.baselines import registry
+    from motion.settings import RESEARCH_SEED
+    from motion.similarity.matrices import research_sample
+
+    monkeypatch.setattr(registry, "BASELINE_SAMPLE_ABOVE", 10)
+    monkeypatch.setattr(registry, "RESEARCH_SAMPLE", 12)
+    wanted = ["kmedoids_dmp", "spectral_dmp", "hac_average_dmp"]
+    result, _ = run_branch(tmp_path, "dmp", None, dg.AssetSelection.assets(*wanted).upstream())
+    assert result.success
+    S = result.output_for_node("dmp_similarity").matrix
+    sample = research_sample(24, 12, RESEARCH_SEED)
+    rest = np.setdiff1d(np.arange(24), sample)
+    for baseline in ("kmedoids", "spectral"):
+        run = result.output_for_node(f"{baseline}_dmp")
+        assert run.params["baseline_sample"] == 12
+        assert run.details["note"].startswith(
+            "on a seeded sample of 12 of 24 segments (seed 0), every other segment given the "
+            "cluster of its nearest sample medoid: above 10 segments"
+        )
+        medoids = run.exemplars
+        assert set(medoids) <= set(sample)
+        assert np.array_equal(run.labels[medoids], np.arange(len(medoids)))
+        assert np.array_equal(run.labels[rest], np.argmax(S[np.ix_(rest, medoids)], axis=1))
+    hac = result.output_for_node("hac_average_dmp")
+    assert "baseline_sample" not in hac.params and hac.n_clusters == 4

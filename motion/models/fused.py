@@ -320,31 +320,36 @@ def normalise_distances(values: np.ndarray, quantiles: np.ndarray, normalisation
     return np.interp(values, quantiles, np.linspace(0.0, 1.0, len(quantiles)))
 
 
+# where prepare leaves a component's library distances of a training segment in its ``known``
+# dict, for the spreads' call of :func:`distances` on the same library entries to take (once)
+_PREPARED = "library distances of"
+
+
 def prepare(library, segments: Sequence[Segment], known: Sequence[dict]):
     """The library's settings with each component's distribution of library distances over
-    the training segments (every segment to every exemplar)."""
+    the training segments (every segment to every exemplar). Each segment's (K,) distances
+    stay in its ``known`` dict, so that the spreads measured next on the same entries do not
+    compute them again (they do not depend on the distribution this adds)."""
     fusion = {}
     for model in _component_models(library):
-        values = np.concatenate(
-            [
-                model.recognition.distances(library, s, k)
-                for s, k in zip(segments, known, strict=True)
-            ]
+        values = []
+        for segment, k in zip(segments, known, strict=True):
+            k[(_PREPARED, model.id)] = model.recognition.distances(library, segment, k)
+            values.append(k[(_PREPARED, model.id)])
+        fusion[model.id] = np.quantile(
+            np.concatenate(values), np.linspace(0.0, 1.0, FUSION_QUANTILES)
         )
-        fusion[model.id] = np.quantile(values, np.linspace(0.0, 1.0, FUSION_QUANTILES))
     return replace(library.settings, fusion=fusion)
 
 
 def distances(library, segment: Segment, known: dict) -> np.ndarray:
     normalisation = library.settings.model_settings["fused"].normalisation
-    parts = [
-        normalise_distances(
-            model.recognition.distances(library, segment, known),
-            library.settings.fusion[model.id],
-            normalisation,
-        )
-        for model in _component_models(library)
-    ]
+    parts = []
+    for model in _component_models(library):
+        values = known.pop((_PREPARED, model.id), None)
+        if values is None:
+            values = model.recognition.distances(library, segment, known)
+        parts.append(normalise_distances(values, library.settings.fusion[model.id], normalisation))
     return np.mean(parts, axis=0)
 
 

@@ -22,6 +22,7 @@ import pydantic
 from pydantic import Field
 
 from motion.baselines.registry import BASELINES
+from motion.models.hmm.record import CANDIDATE_PAIRS_ABOVE as HMM_CANDIDATE_PAIRS_ABOVE
 from motion.settings import (
     RESEARCH_SAMPLE,
     RESEARCH_SEED,
@@ -130,8 +131,10 @@ class CandidatePairFields(dg.Config):
     pairs: Pairs = Field(
         default=Pairs.auto,
         description="'all': the dense n x n similarity; 'candidates': only the pairs the "
-        "clusterings ask for (AP's candidate exemplars, samples; the baselines that need every "
-        "pair are skipped); 'auto': all while the dense similarity fits the memory budget",
+        "clusterings ask for (AP's candidate exemplars, samples; HAC, which needs every pair, "
+        "is skipped); 'auto': all while the dense similarity fits the memory budget, up to the "
+        f"model's size rule (the HMM: {HMM_CANDIDATE_PAIRS_ABOVE:,} segments) and while its "
+        "components (the fusion's) are dense",
     )
 
 

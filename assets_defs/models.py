@@ -183,14 +183,22 @@ def negative_distances(found: Similarities, distances: np.ndarray) -> int:
 
 def _candidate_pairs(context, model: MotionModel, choice: str, n: int, models) -> bool:
     """Whether ``model``'s similarity on ``n`` segments computes candidate pairs only: asked
-    for (``pairs`` "candidates"), or "auto" and either the dense similarity over the memory
-    budget or ``models`` (a combination of other models' similarities, such as the fusion)
-    holding candidate pairs (logged with the reason). "all", or a model without candidate
+    for (``pairs`` "candidates"), or "auto" and either ``n`` above the model's
+    ``candidate_pairs_above``, or the dense similarity over the memory budget, or ``models`` (a
+    combination of other models' similarities, such as the fusion) holding candidate pairs
+    (logged with the reason). "all", or a model without candidate
     pairs: the dense one (which stops over the budget)."""
     if model.candidate_pairs is None or choice == "all":
         return False
     if choice == "candidates":
         context.log.info(f"{model.id}_similarity: candidate pairs (pairs 'candidates')")
+        return True
+    above = model.candidate_pairs_above
+    if above is not None and n > above:
+        context.log.info(
+            f"{model.id}_similarity at n = {n:,} segments: candidate pairs (pairs 'auto' above "
+            f"{above:,} segments, where they are the faster path)"
+        )
         return True
     if not getattr(models, "dense", True):
         pending = ", ".join(f"{c}_similarity" for c in getattr(models, "pending", []))

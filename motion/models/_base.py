@@ -122,7 +122,10 @@ class MotionModel:
     segments, settings, progress)`` (and ``runner=`` where it distributes) -> a
     :class:`motion.similarity.candidate_pairs.CandidatePairs`, the same similarity computed only for
     the pairs asked for (the path at sizes where every pair is too many; None: the model has only
-    the dense similarity); ``library_transform`` a :class:`LibraryTransform` when the
+    the dense similarity); ``candidate_pairs_above``: above this many segments the similarity's
+    ``pairs`` "auto" takes candidate pairs even where the dense one fits the memory budget (the
+    size where they became the faster path, measured; None: on the budget alone);
+    ``library_transform`` a :class:`LibraryTransform` when the
     model's recognition needs one fitted on the training segments (None: it needs only the
     library's standardiser and settings); ``min_frames`` the fewest frames its fit takes (a
     recording with fewer is refused by the capture check, which names the model)."""
@@ -144,6 +147,7 @@ class MotionModel:
     variant_name: Callable[[Settings, Settings], str] | None = None
     distributes: bool = False
     candidate_pairs: Callable[..., Any] | None = None
+    candidate_pairs_above: int | None = None
     library_transform: LibraryTransform | None = None
     min_frames: int = 2  # the fewest frames a segment's fit takes (the capture check names it)
 

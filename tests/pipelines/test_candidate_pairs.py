@@ -225,3 +225,25 @@ def test_k_medoids_and_spectral_above_the_size_rule_run_on_the_research_sample(
         assert np.array_equal(run.labels[rest], np.argmax(S[np.ix_(rest, medoids)], axis=1))
     hac = result.output_for_node("hac_average_dmp")
     assert "baseline_sample" not in hac.params and hac.n_clusters == 4
+
+
+def test_pairs_auto_takes_candidate_pairs_above_the_models_size_rule(tmp_path):
+    """A model's candidate_pairs_above (the HMM's 7,500) at 10: 'auto' on blocks' 24 segments
+    computes candidate pairs though the dense similarity fits, and says why."""
+    hmm = replace(MODEL_BY_ID["hmm"], candidate_pairs_above=10)
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions("datasets", ["blocks"])
+    result = dg.materialize(
+        [capture, segments, *model_assets(hmm)],
+        selection=dg.AssetSelection.assets("hmm_similarity").upstream(),
+        partition_key="blocks",
+        resources=throwaway_resources(tmp_path),
+        instance=instance,
+    )
+    assert result.success
+    assert not result.output_for_node("hmm_similarity").dense
+    messages = [record.message for record in instance.all_logs(result.run_id)]
+    assert any(
+        "hmm_similarity at n = 24 segments: candidate pairs (pairs 'auto' above 10 segments" in m
+        for m in messages
+    )

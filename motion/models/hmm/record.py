@@ -55,6 +55,16 @@ EXEMPLAR_SAMPLE_SEED = 0  # + the cluster number: the exemplar HMM samples of th
 # segments) lies below it.
 PARALLEL_FITS_FROM = 1_000
 FIT_CHUNK = 100
+# Above this many segments hmm_similarity's pairs "auto" takes candidate pairs (the eq. (4)
+# distance only for the pairs the clusterings ask for) although the dense n^2 would fit the
+# memory budget: by the rule of benchmarks/hmm_pairs_at_scale.py, stated before PenDigits was
+# measured. On the scale set the dense path grows as n^2 (29, 115 s at 2,400, 4,800 segments,
+# 475-770 s at 10,008) and candidate pairs about as n^1.2 (81, 161, 389 s), equal near 7,300;
+# at 10,008 candidate pairs also found the types better (ARI 0.777 against 0.663), and on all
+# 10,992 PenDigits cases they scored 0.077 against dense's 0.082 (within the rule's 0.05) in
+# 168 s against 307 s (benchmarks/results/hmm_pairs_at_scale*.md). Every shared data set as
+# `make run` and the label-free benchmark read them lies below it.
+CANDIDATE_PAIRS_ABOVE = 7_500
 
 
 def fit_workers() -> int:
@@ -297,4 +307,5 @@ MODEL = MotionModel(
     variant_name=lambda fit, compare: f"hmm, {compare.scaling}",
     distributes=True,
     candidate_pairs=hmm_candidate_pairs,
+    candidate_pairs_above=CANDIDATE_PAIRS_ABOVE,
 )

@@ -17,6 +17,11 @@ reported beside the run's.
 
     .venv/bin/python benchmarks/scale.py [--segments 360 2400] [--deadline-minutes 30] [--dask]
         [--separate-processes] [--models rocket]
+        [--ts FILE --fps 8 --min-frames 8]
+
+``--ts``: one in-process run on a UEA ``.ts`` file imported as the data set instead of the
+blocks sizes (e.g. all 10,992 PenDigits cases, whose 8 points need ``min_frames = 8``); its row
+and every step's seconds are printed, not written.
 
 ``--separate-processes`` runs each size once more on a scheduler and two workers started as
 their own commands (``dask scheduler``, ``dask worker``), as on other machines.
@@ -63,17 +68,32 @@ def branch_assets(models: list[str]) -> list[str]:
 
 
 def run_size(
-    segments: int, deadline: float, models: list[str] | None = None, scheduler: str | None = None
+    segments: int,
+    deadline: float,
+    models: list[str] | None = None,
+    scheduler: str | None = None,
+    ts: tuple[Path, float, int] | None = None,
 ) -> dict:
     """One run of every asset (``models``: of those models' branches only) on ``segments`` (a
-    multiple of 24) blocks segments; the distances on the Dask ``scheduler`` where given."""
+    multiple of 24) blocks segments, or on ``ts`` = (a UEA .ts file, its frame rate, the
+    data set's min_frames) imported instead; the distances on the Dask ``scheduler`` where
+    given."""
     copies = max(1, segments // 24)
     with tempfile.TemporaryDirectory(prefix="motion-scale-") as name:
         folder = Path(name)
         env = fresh_environment(folder, None)
         data = folder / "data"
-        dataset = f"blocks_x{copies}"
-        write_blocks(data / dataset, copies=copies)
+        if ts is None:
+            dataset = f"blocks_x{copies}"
+            write_blocks(data / dataset, copies=copies)
+        else:
+            from motion.importers.uea import main as import_ts
+
+            path, fps, min_frames = ts
+            dataset = path.stem.lower()
+            assert import_ts([str(data / dataset), str(path), "--fps", str(fps)]) == 0
+            with open(data / dataset / "dataset.toml", "a") as toml:
+                toml.write(f"\n[defaults]\nmin_frames = {min_frames}\n")
         env["MOTION_DATA_DIR"] = str(data)
         env.pop("DASK_SCHEDULER_ADDRESS", None)
         if scheduler:
@@ -105,7 +125,7 @@ def run_size(
         steps, running = _all_steps(folder / "DAGSTER_HOME")
         return {
             "ap": _ap_runs(folder / "DAGSTER_HOME" / "storage", dataset),
-            "segments": copies * 24,
+            "segments": copies * 24 if ts is None else dataset,
             "finished": finished,
             "returncode": process.returncode,
             "wall": wall,
@@ -283,7 +303,20 @@ def main(argv: list[str] | None = None) -> int:
         "started as their own processes",
     )
     parser.add_argument("--results", type=Path, default=RESULTS, help="the table's file")
+    parser.add_argument(
+        "--ts", type=Path, help="one run on this UEA .ts file imported instead of the sizes"
+    )
+    parser.add_argument("--fps", type=float, default=30.0, help="frame rate of --ts")
+    parser.add_argument("--min-frames", type=int, default=10, help="--ts data set's min_frames")
     args = parser.parse_args(argv)
+    if args.ts is not None:  # one run, its row printed (the results file is the blocks' table)
+        found = run_size(
+            0, args.deadline_minutes * 60, args.models, ts=(args.ts, args.fps, args.min_frames)
+        )
+        print(_row(found, "in-process", None, None))
+        for step, value in sorted(found["steps"].items(), key=lambda item: -item[1]):
+            print(f"{found['segments']},{step},{value:.1f}")
+        return 0
     rows = [
         "| segments | distances | wall s | finished | peak RSS GB (run; Dask workers) | steps done "
         "| ap_<model> ARI vs truth | slowest steps (s) |",

@@ -79,7 +79,7 @@ class Fusion:
     def dense(self) -> bool:
         """Whether every component's distances are a matrix (False: one holds candidate
         pairs, and so does the fused similarity, :func:`fused_candidate_pairs`)."""
-        return not any(isinstance(d, CandidatePairs) for d in (*self.raw, *self.unused.values()))
+        return not self.pending
 
     @property
     def pending(self) -> list[str]:

@@ -46,6 +46,7 @@ sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from common import write_results  # noqa: E402
+from memory_trace import MemoryTrace  # noqa: E402
 from pipeline import PROJECT, PYTHON, _steps_of, fresh_environment  # noqa: E402
 from upath import UPath  # noqa: E402
 
@@ -113,16 +114,17 @@ def run_size(
             text=True,
             start_new_session=True,
         )
-        try:
-            output, _ = process.communicate(timeout=deadline)
-            finished = True
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            output, _ = process.communicate()
-            finished = False
+        with MemoryTrace(process.pid) as trace:
+            try:
+                output, _ = process.communicate(timeout=deadline)
+                finished = True
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                output, _ = process.communicate()
+                finished = False
         wall = time.perf_counter() - start
         peak_kb = _peak_kb(peak_file, output)
-        steps, running = _all_steps(folder / "DAGSTER_HOME")
+        steps, running, intervals = _all_steps(folder / "DAGSTER_HOME")
         return {
             "ap": _ap_runs(folder / "DAGSTER_HOME" / "storage", dataset),
             "segments": copies * 24 if ts is None else dataset,
@@ -131,9 +133,36 @@ def run_size(
             "wall": wall,
             "peak_gb": peak_kb / 2**20 if peak_kb else float("nan"),
             "steps": steps,
+            "step_memory": trace.step_peaks(intervals),
+            "started": {step: start for step, (start, _) in intervals.items()},
+            "sampled_peak_gb": trace.peak_gb,
             "running": running,
             "tail": output[-2000:],
         }
+
+
+PROFILE = ["segments", "step", "started_s", "seconds", "peak_rss_gb", "peak_anonymous_gb"]
+
+
+def _profile(found: dict) -> list[dict]:
+    """Every finished step of a run, slowest first: when it started (seconds after the first
+    step), its seconds and its sampled peak resident set (all of it, and the anonymous part:
+    the arrays the process made, not the stored files' pages)."""
+    rows = []
+    first = min(found["started"].values(), default=0.0)
+    for step, value in sorted(found["steps"].items(), key=lambda item: -item[1]):
+        total, anonymous = found["step_memory"].get(step, (float("nan"), float("nan")))
+        rows.append(
+            {
+                "segments": found["segments"],
+                "step": step,
+                "started_s": round(found["started"].get(step, first) - first, 1),
+                "seconds": round(value, 1),
+                "peak_rss_gb": round(total, 2),
+                "peak_anonymous_gb": round(anonymous, 2),
+            }
+        )
+    return rows
 
 
 def _peak_kb(peak_file: Path, output: str) -> int | None:
@@ -173,9 +202,10 @@ def _agreement(found: dict, reference: dict | None) -> str:
     return ", ".join(parts) or "–"
 
 
-def _all_steps(dagster_home: Path) -> tuple[dict[str, float], dict[str, float]]:
+def _all_steps(dagster_home: Path) -> tuple[dict, dict, dict]:
     """Over the instance's runs: (each finished step's seconds, each step still running when
-    the run was stopped: the seconds from its start to now)."""
+    the run was stopped: the seconds from its start to now, each step's (start, end) wall
+    times: now for a step still running)."""
     os.environ["DAGSTER_HOME"] = str(dagster_home)
     import dagster as dg
 
@@ -188,7 +218,11 @@ def _all_steps(dagster_home: Path) -> tuple[dict[str, float], dict[str, float]]:
                 started[record.dagster_event.step_key] = record.timestamp
     now = time.time()
     running = {step: now - start for step, start in started.items() if step not in seconds}
-    return seconds, running
+    intervals = {
+        step: (start, start + seconds[step] if step in seconds else now)
+        for step, start in started.items()
+    }
+    return seconds, running, intervals
 
 
 def run_on_local_cluster(segments: int, deadline_minutes: float, models) -> tuple[dict, float]:
@@ -269,6 +303,8 @@ def _row(found: dict, where: str, workers_gb: float | None, reference: dict | No
         running = ", ".join(f"{step} {value:.0f} s" for step, value in found["running"].items())
         state += f" (running: {running})"
     peak = "–" if found["peak_gb"] != found["peak_gb"] else f"{found['peak_gb']:.2f}"
+    if "sampled_peak_gb" in found:  # not on the Dask rows' own runs
+        peak += f" (anon. {found['sampled_peak_gb'][1]:.2f})"
     if workers_gb is not None:
         peak += f"; {workers_gb:.2f}"
     row = (
@@ -314,8 +350,7 @@ def main(argv: list[str] | None = None) -> int:
             0, args.deadline_minutes * 60, args.models, ts=(args.ts, args.fps, args.min_frames)
         )
         print(_row(found, "in-process", None, None))
-        for step, value in sorted(found["steps"].items(), key=lambda item: -item[1]):
-            print(f"{found['segments']},{step},{value:.1f}")
+        print(pd.DataFrame(_profile(found), columns=PROFILE).to_csv(index=False))
         return 0
     rows = [
         "| segments | distances | wall s | finished | peak RSS GB (run; Dask workers) | steps done "
@@ -326,10 +361,7 @@ def main(argv: list[str] | None = None) -> int:
     for segments in args.segments:
         found = run_size(segments, args.deadline_minutes * 60, args.models)
         rows.append(_row(found, "in-process", None, None))
-        profile += [
-            {"segments": found["segments"], "step": step, "seconds": round(value, 1)}
-            for step, value in sorted(found["steps"].items(), key=lambda item: -item[1])
-        ]
+        profile += _profile(found)
         if args.dask:
             on_cluster, workers_gb = run_on_local_cluster(
                 segments, args.deadline_minutes, args.models
@@ -366,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
         rows,
     )
     steps_file = args.results.with_name(args.results.stem + "_steps.csv")
-    pd.DataFrame(profile, columns=["segments", "step", "seconds"]).to_csv(steps_file, index=False)
+    pd.DataFrame(profile, columns=PROFILE).to_csv(steps_file, index=False)
     print(f"every in-process step's seconds: {steps_file}", flush=True)
     return 0
 

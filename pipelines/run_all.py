@@ -40,6 +40,7 @@ from resources.paths import PROJECT_DIR
 os.environ.setdefault("DAGSTER_HOME", str(PROJECT_DIR / ".dagster"))
 
 import dagster as dg  # noqa: E402
+from upath import UPath  # noqa: E402
 
 from assets_defs.partitions import register_datasets  # noqa: E402
 from motion.data.capture import dataset_name_problem, list_datasets  # noqa: E402
@@ -57,6 +58,7 @@ from resources.paths import (
     default_tracking_uri,
     docs_dir,
     mlflow_ui_address,
+    storage_dir,
 )
 from resources.run_guard import (  # noqa: E402
     DataSetBusy,
@@ -64,6 +66,7 @@ from resources.run_guard import (  # noqa: E402
     holding_data_set,
     process_tags,
 )
+from resources.stored_values import STORED_ONLY_TAG, load_value  # noqa: E402
 
 
 class Refused(Exception):
@@ -275,7 +278,8 @@ def run_assets(
             result = defs.resolve_job_def(everything_job.name).execute_in_process(
                 partition_key=name,
                 instance=instance,
-                tags=process_tags(),
+                # the values stay in the store, not in the result too (the tables read them)
+                tags={**process_tags(), STORED_ONLY_TAG: "true"},
                 asset_selection=[dg.AssetKey(key) for key in selection] if selection else None,
                 run_config={"loggers": {"console": {"config": {"log_level": log_level}}}},
                 raise_on_error=False,
@@ -392,6 +396,12 @@ def step_failures(result) -> list[tuple[str, str]]:
     return failures
 
 
+def stored_value(asset: str, name: str):
+    """The value of ``asset`` for data set ``name`` as the run stored it (run_all's runs keep
+    no values in memory: STORED_ONLY_TAG)."""
+    return load_value(UPath(storage_dir() / asset / name))
+
+
 def print_tables(result, name: str, models: tuple[str, ...] = MODEL_IDS) -> None:
     """The evaluation table and sweep summary of every model of ``models`` whose branch
     materialized."""
@@ -405,11 +415,11 @@ def print_tables(result, name: str, models: tuple[str, ...] = MODEL_IDS) -> None
             print(f"\n{name} · {model.upper()} models: not materialized (see FAILED below)")
             continue
         print(f"\n{name} · {model.upper()} models")
-        table = result.output_for_node(f"evaluation_{model}")
+        table = stored_value(f"evaluation_{model}", name)
         print(table.round(3).to_markdown(index=False))
         if f"preference_sweep_{model}" not in done:
             continue
-        sweep = result.output_for_node(f"preference_sweep_{model}")
+        sweep = stored_value(f"preference_sweep_{model}", name)
         print(
             f"AP at the median preference ({sweep.median.preference:.4g}): "
             f"{sweep.median.n_clusters} clusters; at the minimum "

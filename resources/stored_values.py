@@ -32,6 +32,10 @@ from upath import UPath
 from motion.models import MODEL_IDS
 from resources.model_choice import environment_models
 
+# A run with this tag "true" keeps no asset value in memory once it is stored (see
+# ``_Pickles.handle_output``): run_all's in-process runs, whose tables read the store
+STORED_ONLY_TAG = "motion/stored_only"
+
 # what unpickling a value of another version, or a file cut short, raises
 UNREADABLE = (ImportError, AttributeError, EOFError, pickle.UnpicklingError, TypeError)
 
@@ -255,6 +259,10 @@ class _Pickles(dg.UPathIOManager):
                 return None
         return super().load_input(context)
 
+    def handle_output(self, context: dg.OutputContext, obj) -> None:
+        super().handle_output(context, obj)
+        release_captured_output(context)
+
     def dump_to_path(self, context: dg.OutputContext, obj, path: UPath):
         dump_value(obj, path, context.run_id)
 
@@ -271,6 +279,24 @@ class _Pickles(dg.UPathIOManager):
                 f"read ({problem}); it was written by another version of the pipeline or cut "
                 "short. Materialize that asset again (the Dagster UI's Materialize, or make run)."
             ) from error
+
+
+def release_captured_output(context: dg.OutputContext) -> None:
+    """In a run tagged STORED_ONLY_TAG, let go of the value Dagster's ``execute_in_process``
+    keeps of this output for the run's result (its output capture, held until the run ends):
+    stored, it is read back from the store. Without this a run of every asset held every
+    similarity matrix it made until its end (10,008 segments: 7 GB of arrays that no step
+    read any more, measured by benchmarks/scale.py's per-step resident set)."""
+    try:
+        run = context.step_context.dagster_run
+        capture = context.step_context.output_capture
+    except (dg.DagsterInvariantViolationError, AttributeError):
+        return  # outside a step (a test's build_output_context): nothing is captured
+    if capture is None or run.tags.get(STORED_ONLY_TAG) != "true":
+        return
+    for handle in [h for h in capture if h.step_key == context.step_key]:
+        if handle.output_name == context.name:
+            del capture[handle]
 
 
 def check_same_run(context: dg.InputContext, path: UPath) -> None:

@@ -3,7 +3,9 @@ another process wrote it) never takes the other data sets' report down with it, 
 its own it says which file and what to do."""
 
 import errno
+import gc
 import pickle
+import weakref
 
 import dagster as dg
 import numpy as np
@@ -12,6 +14,7 @@ import pytest
 from upath import UPath
 
 from resources.stored_values import (
+    STORED_ONLY_TAG,
     StoredValueError,
     StoredValues,
     UnreadableValue,
@@ -233,3 +236,44 @@ def test_every_moved_module_is_importable():
 
     for new in MOVED_MODULES.values():
         importlib.import_module(new)
+
+
+_made: list = []  # weak references to what `matrix` returned, for `reader` to look at
+
+
+@dg.asset
+def matrix() -> np.ndarray:
+    value = np.arange(1000.0)
+    _made.append(weakref.ref(value))
+    return value
+
+
+@dg.asset(ins={"matrix": dg.AssetIn("matrix")})
+def reader(matrix) -> bool:
+    """Whether the array `matrix` returned was still alive (somebody holding it) while this
+    later step ran on the stored copy."""
+    gc.collect()
+    return _made[-1]() is not None
+
+
+@pytest.mark.parametrize("stored_only", [True, False])
+def test_a_stored_only_run_holds_no_asset_value_once_stored(tmp_path, stored_only):
+    """run_all's in-process runs (tagged STORED_ONLY_TAG) let go of each value once it is
+    stored: execute_in_process would otherwise keep every asset's value until the run ends
+    (every similarity matrix of the run, 7 GB at 10,008 segments). Untagged, the result
+    keeps them, as Dagster's execute_in_process promises."""
+    defs = dg.Definitions(
+        assets=[matrix, reader],
+        resources={"io_manager": StoredValues(base_dir=str(tmp_path / "storage"))},
+    )
+    tags = {STORED_ONLY_TAG: "true"} if stored_only else {}
+    result = defs.resolve_implicit_global_asset_job_def().execute_in_process(tags=tags)
+    assert result.success
+    alive_later = load_value(UPath(tmp_path / "storage" / "reader"))
+    assert alive_later is not stored_only
+    assert np.array_equal(load_value(UPath(tmp_path / "storage" / "matrix")), np.arange(1000.0))
+    if stored_only:
+        with pytest.raises(dg.DagsterInvariantViolationError):
+            result.output_for_node("matrix")
+    else:
+        assert np.array_equal(result.output_for_node("matrix"), np.arange(1000.0))

@@ -223,6 +223,14 @@ class FusedPairDistances:
     def pairs(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return np.where(i == j, 0.0, self._mean([s.pairs(i, j) for s in self.sources]))
 
+    def memoise(self, columns: np.ndarray) -> None:
+        """Each candidate-pair component's whole ``columns`` into the memo, where they fit
+        (:meth:`motion.similarity.candidate_pairs.CandidatePairs.memoise`): the fused branch's
+        AP then reads the HMM distances the HMM branch's computed in the same process."""
+        for source in self.sources:
+            if isinstance(source, _CandidateDistances):
+                source.candidates.memoise(columns)
+
 
 class _CandidateDistances:
     """A component's candidate pairs as the PairDistances of its similarity: -S of the asked

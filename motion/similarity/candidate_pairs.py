@@ -9,7 +9,9 @@ asked:
 
 - **columns** for leveraged AP (:func:`motion.ap.leveraged.leveraged_ap_on`): every segment
   against the round's candidate exemplars, n x m distances; the columns a round shares with the
-  round before are copied, not computed again;
+  round before are copied, not computed again, and of the expensive distances (HMM, DTW) every
+  whole column is kept per process within a limit (:mod:`motion.similarity.column_memo`), for
+  the later rounds, the exemplars' columns and the fused branch's AP in the same run;
 - **nearest neighbours**: leveraged AP takes fresh candidates near the current exemplars,
   found in the exemplars' own columns, which the round has just computed (as on a dense S);
   elsewhere (the refinement of big clusters, the start of the scale search below) by a cheap
@@ -37,6 +39,7 @@ Measured against every pair in benchmarks/results/candidate_pairs.md.
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
@@ -45,6 +48,7 @@ import numpy as np
 
 from motion.data.standardise import Standardiser, standardised_trajectory
 from motion.settings import check_preference
+from motion.similarity.column_memo import MEMO
 from motion.similarity.pair_distances import EuclideanPairs, PairDistances, RunnerPairs
 from motion.similarity.pair_preference import preference_from_pairs, random_pair_indices
 
@@ -100,6 +104,9 @@ class CandidatePairs:
         self._exemplars: tuple[np.ndarray, np.ndarray] | None = None  # the last exemplars' S
         self._columns: tuple[np.ndarray, np.ndarray] | None = None  # the last columns' S
         self.computed_columns = 0  # columns computed (not copied) so far
+        # what the per-process memo of whole columns knows these pairs by (every copy of them
+        # loaded from the store too: motion.similarity.column_memo)
+        self.key = uuid.uuid4().hex
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -129,8 +136,47 @@ class CandidatePairs:
     # -- distances and similarities --------------------------------------------------------
 
     def unscaled(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        """The distances d (R, C) before the scaling."""
-        return self.pairs_source.distances(np.asarray(rows, int), np.asarray(cols, int))
+        """The distances d (R, C) before the scaling: the columns the memo keeps read from it
+        (:mod:`motion.similarity.column_memo`), the others computed."""
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        known = MEMO.known(self.key, cols) if self._memoised else {}
+        if not known:
+            return self.pairs_source.distances(rows, cols)
+        d = np.empty((len(rows), len(cols)))
+        todo = np.array([int(c) not in known for c in cols], dtype=bool)
+        for j in np.flatnonzero(~todo):
+            d[:, j] = known[int(cols[j])][rows]
+        if todo.any():
+            d[:, todo] = self.pairs_source.distances(rows, cols[todo])
+        return d
+
+    def memoise(self, columns: np.ndarray) -> None:
+        """Compute the whole columns ``columns`` the memo does not keep yet and keep them, where
+        they fit in it (else nothing: they are computed when asked, as without it); first the
+        same for the candidate pairs these distances are made of (the fused model's
+        components)."""
+        components = getattr(self.pairs_source, "memoise", None)
+        if components is not None:
+            components(columns)
+        if not self._memoised:
+            return
+        columns = np.asarray(columns, int)
+        known = MEMO.known(self.key, columns)
+        fresh = np.array([c for c in columns if int(c) not in known], dtype=int)
+        if not len(fresh) or not MEMO.room_for(self.key, 8 * self.n * len(fresh)):
+            return
+        values = np.empty((len(fresh), self.n))
+        for start in range(0, self.n, ROWS_PER_BLOCK):
+            rows = np.arange(start, min(self.n, start + ROWS_PER_BLOCK))
+            values[:, rows] = self.pairs_source.distances(rows, fresh).T
+        MEMO.keep(self.key, fresh, values)
+
+    @property
+    def _memoised(self) -> bool:
+        """Whether these distances are kept in the memo: they opt in (``memoised``), and the
+        pairs have a key (pairs stored before there was a memo have none)."""
+        source = getattr(self.pairs_source, "inner", self.pairs_source)  # RunnerPairs: its inner
+        return getattr(source, "memoised", False) and hasattr(self, "key")
 
     def block(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """The similarities (R, C), float64; 0 where a row is its column."""
@@ -189,7 +235,9 @@ class CandidatePairs:
         self._columns = self._exemplars = None
 
     def _computed(self, columns: np.ndarray, dtype) -> np.ndarray:
-        """The (n, m) similarities to ``columns``, computed in blocks of rows."""
+        """The (n, m) similarities to ``columns``, computed in blocks of rows (whole columns
+        into the memo first, where they fit)."""
+        self.memoise(columns)
         S = np.empty((self.n, len(columns)), dtype)
         for start in range(0, self.n, ROWS_PER_BLOCK):
             rows = np.arange(start, min(self.n, start + ROWS_PER_BLOCK))

@@ -115,6 +115,8 @@ class DTWPairDistances:
     only (:mod:`motion.similarity.candidate_pairs`): the same C calls as
     :func:`dtw_distance_matrix`, so the same distances bit for bit."""
 
+    memoised = True  # whole columns kept per process (motion.similarity.column_memo)
+
     def __init__(self, series: Sequence[np.ndarray], radius: int):
         self.series = [_series(s) for s in series]
         self.radius = radius

@@ -211,6 +211,8 @@ class HMMPairDistances:
     ``distances(rows, cols)`` costs (R + C) x n_samples forward passes per row and column
     pair, ``pairs(i, j)`` two per pair and sample."""
 
+    memoised = True  # whole columns kept per process (motion.similarity.column_memo)
+
     def __init__(
         self,
         models: list[HMM],

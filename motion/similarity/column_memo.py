@@ -5,9 +5,10 @@ in-process run that read the same stored candidate pairs compute each column onc
 (:mod:`motion.similarity.candidate_pairs`): every round computes the eq. (4) distances of all n
 segments to its candidate exemplars (2 n forward passes a column), and its exemplars' columns
 once more to assign and refine. The fused branch's AP computes the HMM distances of its own
-candidates again, and its first round's candidates are the HMM's (the same seeded draw). Measured at 2,400 segments: of the 5,000
-columns ap_hmm's five rounds ask for, 2,103 were computed and 264 of them had been computed in
-an earlier round (the kept previous round catches the rest).
+candidates again, and its first round's candidates are the HMM's (the same seeded draw).
+Measured at 2,400 segments (the scale set): of the 5,000 columns ap_hmm's five rounds asked
+for, 2,101 were computed, 262 of them computed in an earlier round already, and the
+exemplars' columns 15 times more.
 
 :data:`MEMO` keeps such columns, unscaled (the distances before the model's scaling, float64,
 so a column read from it is the column computed), keyed by the candidate pairs' ``key`` (made

@@ -4,7 +4,9 @@ pipelines.run_all --dataset <it> --jobs 1``, default settings, a fresh Dagster i
 MLflow store per size, one size after the other.
 
 Per size: the wall seconds (or how far the run got by the deadline), the peak RSS of the run's
-process (GNU time's maximum resident set size), how many steps finished, the slowest steps
+process (GNU time's maximum resident set size; beside it the largest anonymous part sampled by
+benchmarks/memory_trace.py: the arrays made, not the pages of memory-mapped stored arrays, which
+the kernel can drop), how many steps finished, the slowest steps
 (seconds from the Dagster event log) and each ``ap_<model>``'s agreement: its ARI against the
 true labels and, on the Dask cluster, against the in-process run of the same size.
 
@@ -26,7 +28,8 @@ and every step's seconds are printed, not written.
 ``--separate-processes`` runs each size once more on a scheduler and two workers started as
 their own commands (``dask scheduler``, ``dask worker``), as on other machines.
 
-Writes benchmarks/results/scale.md. Issue 26's targets: 2,400 segments < 10 minutes; 10,000 <
+Writes benchmarks/results/scale.md, and every step's seconds, start and sampled peak memory to
+``<results>_steps.csv``. Issue 26's targets: 2,400 segments < 10 minutes; 10,000 <
 15 minutes and < 8 GB.
 """
 

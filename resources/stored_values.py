@@ -286,7 +286,9 @@ def release_captured_output(context: dg.OutputContext) -> None:
     keeps of this output for the run's result (its output capture, held until the run ends):
     stored, it is read back from the store. Without this a run of every asset held every
     similarity matrix it made until its end (10,008 segments: 7 GB of arrays that no step
-    read any more, measured by benchmarks/scale.py's per-step resident set)."""
+    read any more, measured by benchmarks/scale.py's per-step resident set). The capture is
+    the step context's ``output_capture``, outside Dagster's documented API (dagster is pinned
+    in requirements.lock); if it went, tests/pipelines/test_stored_values.py would fail."""
     try:
         run = context.step_context.dagster_run
         capture = context.step_context.output_capture

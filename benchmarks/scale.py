@@ -306,8 +306,7 @@ def _row(found: dict, where: str, workers_gb: float | None, reference: dict | No
         running = ", ".join(f"{step} {value:.0f} s" for step, value in found["running"].items())
         state += f" (running: {running})"
     peak = "–" if found["peak_gb"] != found["peak_gb"] else f"{found['peak_gb']:.2f}"
-    if "sampled_peak_gb" in found:  # not on the Dask rows' own runs
-        peak += f" (anon. {found['sampled_peak_gb'][1]:.2f})"
+    peak += f" (anon. {found['sampled_peak_gb'][1]:.2f})"
     if workers_gb is not None:
         peak += f"; {workers_gb:.2f}"
     row = (

@@ -15,10 +15,13 @@ NATOPS ?= $(CURDIR)/../shared/data/natops
 $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	@# the lock is a whole `pip freeze`: installed as it is, without resolving again (25 s of
-	@# CI); `pip check` fails the install if a requirement (the project's too) is missing from it
-	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -r requirements.lock
-	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -e .
+	@# the lock is a whole `pip freeze`: installed as it is, without resolving again; by uv (the
+	@# version the lock pins), which takes 7 s where pip took 93 s on the 2-core machine (pip
+	@# byte-compiles every file; Python compiles what it imports). `pip check` fails the install
+	@# if a requirement (the project's too) is missing from the lock.
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps $$(grep '^uv==' requirements.lock)
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -r requirements.lock
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
 	$(BIN)/pip check
 	@# MiniRocket's numba kernels compiled once here, not in every process that fits rocket
 	$(BIN)/python -c 'from motion.models.rocket.minirocket import compile_kernels; compile_kernels()'

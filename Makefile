@@ -23,8 +23,9 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -r requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
 	$(BIN)/pip check
-	@# MiniRocket's numba kernels compiled once here, not in every process that fits rocket
-	$(BIN)/python -c 'from motion.models.rocket.minirocket import compile_kernels; compile_kernels()'
+	@# every numba kernel (AP, DMP, HMM, MiniRocket) compiled once here into numba's cache, not
+	@# in every process started before the cache exists (motion/kernels.py)
+	$(BIN)/python -c 'from motion.kernels import compile_kernels; compile_kernels("data/blocks")'
 	touch $(STAMP)
 
 install: $(STAMP)

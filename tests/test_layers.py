@@ -52,6 +52,7 @@ MOTION_LEVELS = [
     ["importers", "baselines"],
     ["research"],
     ["library"],
+    ["kernels"],  # compiles every kernel by calling their callers (make install)
 ]
 
 

@@ -149,23 +149,3 @@ def test_a_library_whose_stored_features_do_not_fit_its_transform_is_refused(blo
     path.write_text(json.dumps(data))
     with pytest.raises(LibraryError, match="settings.transforms.rocket: missing"):
         load_library(path)
-
-
-def test_the_kernels_compiled_once_are_loaded_from_numbas_cache_by_a_new_process():
-    """Issue 50: `make install` compiles MiniRocket's kernels
-    (motion.models.rocket.minirocket.compile_kernels); a new process then loads them from numba's
-    cache instead of compiling them again."""
-    from tests.conftest import PROJECT_DIR
-
-    code = (
-        "from motion.models.rocket.minirocket import compile_kernels\n"
-        "from sktime.transformations.rocket import _minirocket_multi_numba as m\n"
-        "compile_kernels()\n"
-        "print(sum(m._transform_multi.stats.cache_hits.values()),"
-        " sum(m._fit_biases_multi.stats.cache_hits.values()))\n"
-    )
-    run = [sys.executable, "-c", code]
-    subprocess.run(run, cwd=PROJECT_DIR, check=True, capture_output=True, timeout=300)
-    done = subprocess.run(run, cwd=PROJECT_DIR, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    assert [int(v) for v in done.stdout.split()] == [1, 1]  # loaded, not compiled

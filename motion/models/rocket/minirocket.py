@@ -254,7 +254,8 @@ def _holds_a_boolean(value) -> bool:
 
 def compile_kernels() -> None:
     """Compile sktime's MiniRocket kernels once, on a tiny panel, so that numba's on-disk cache
-    (``cache=True``, beside sktime's modules) holds them: ``make install`` calls it, and every
+    (``cache=True``, beside sktime's modules) holds them: ``make install`` calls it (through
+    :func:`motion.kernels.compile_kernels`), and every
     later process (the data sets' processes of ``make run``, the test workers) loads them in
     about a second instead of compiling for 35-60 s each."""
     panel = np.random.default_rng(0).normal(size=(6, 2, 20)).astype(np.float32)

@@ -86,11 +86,12 @@ def stack(tmp_path_factory):
 def sensor_runs(stack, blocks_path):
     """The daemon's sensor sees `blocks` appear in the data root and runs every asset for it:
     (the finished runs for partition blocks, the registered partitions)."""
-    # the daemon's sensor has ticked on the empty root (a second "Checking" line: the first
-    # evaluation has finished), so that the folder below is new to it
+    # the daemon's sensor has evaluated the empty root (its first tick ended with nothing to
+    # run), so that the folder below is new to it
     wait_until(
         lambda: (
-            stack["log"].read_text().count("Checking for new runs for sensor: dataset_sensor") >= 2
+            "Sensor dataset_sensor skipped: Sensor function returned an empty result"
+            in stack["log"].read_text()
         ),
         SERVER_DEADLINE,
         "a first tick of dataset_sensor in the log of make ui",

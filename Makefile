@@ -16,11 +16,13 @@ $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@# the lock is a whole `pip freeze`: installed as it is, without resolving again; by uv (the
-	@# version the lock pins), which takes 7 s where pip took 93 s on the 2-core machine (pip
-	@# byte-compiles every file; Python compiles what it imports). `pip check` fails the install
-	@# if a requirement (the project's too) is missing from the lock.
+	@# version the lock pins), which takes 22 s where pip took 93 s on the 2-core machine. Byte-
+	@# compiled as pip does: where PYTHONDONTWRITEBYTECODE is set (as on the CI machines) Python
+	@# would otherwise compile every module it imports again in every process (the suite took
+	@# 938 s instead of 657). `pip check` fails the install if a requirement (the project's
+	@# too) is missing from the lock.
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps $$(grep '^uv==' requirements.lock)
-	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -r requirements.lock
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps --compile-bytecode -r requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
 	$(BIN)/pip check
 	@# every numba kernel (AP, DMP, HMM, MiniRocket) compiled once here into numba's cache, not

@@ -49,6 +49,10 @@ SILHOUETTE_MAX_CLUSTERS = 0.5
 # retry brings to n/2 clusters or fewer changes a level and the criteria's candidates. Not
 # adopted: None retries every point.
 SWEEP_RETRY_UP_TO: float | None = None
+# Each sweep point's AP starts from the messages of the point before it (lower preference)
+# instead of from zero: measured on the seven shared sets by the rule stated in
+# benchmarks/sweep_warm_start.py (results/sweep_warm_start.md).
+SWEEP_WARM_START = False
 LABEL_FREE_POINTS = SWEEP_POINTS  # grid points of the sweep behind ``preference: silhouette``
 
 
@@ -74,15 +78,23 @@ def preference_grid(S: np.ndarray, n_points: int = SWEEP_POINTS) -> np.ndarray:
 
 
 def preference_sweep(
-    S: np.ndarray, preferences: np.ndarray, progress=None, retry_up_to=None, **ap_options
+    S: np.ndarray,
+    preferences: np.ndarray,
+    progress=None,
+    retry_up_to=None,
+    warm_start: bool = False,
+    **ap_options,
 ) -> list[tuple[float, APResult]]:
     """AP at each preference; returns ``[(preference, result), ...]`` in the given order.
 
     ``progress`` (optional callable) gets a message after every tenth of the preferences.
     ``retry_up_to`` (a number of clusters; None: no limit): with ``retry_adaptive``, a run
     that does not converge is retried only when its answer has at most that many clusters.
+    ``warm_start``: each run starts from the final messages (R, A) of the run before it
+    instead of from zero (benchmarks/sweep_warm_start.py); the results keep no messages.
     """
     results = []
+    messages = None
     step = max(1, len(preferences) // 10)
     if retry_up_to is not None and ap_options.get("retry_adaptive"):
         ap_options = {
@@ -92,7 +104,12 @@ def preference_sweep(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)  # reported per result
         for number, p in enumerate(preferences, start=1):
-            results.append((float(p), affinity_propagation(S, preference=p, **ap_options)))
+            result = affinity_propagation(
+                S, preference=p, init_messages=messages, return_messages=warm_start, **ap_options
+            )
+            if warm_start:
+                messages, result = result.messages, replace(result, messages=None)
+            results.append((float(p), result))
             if progress is not None and (number % step == 0 or number == len(preferences)):
                 progress(f"preference sweep: {number} of {len(preferences)} preferences")
     return results
@@ -217,9 +234,12 @@ def sweep_preferences(
     """
     grid = preference_grid(S, n_points)
     retry_up_to = None if SWEEP_RETRY_UP_TO is None else len(S) * SWEEP_RETRY_UP_TO
+    warm = SWEEP_WARM_START
     results = SWEEP_MEMORY.get_or_compute(
-        ("sweep", _digest(S), grid.tobytes(), _options_key(ap_options), retry_up_to),
-        lambda: preference_sweep(S, grid, progress=progress, retry_up_to=retry_up_to, **ap_options),
+        ("sweep", _digest(S), grid.tobytes(), _options_key(ap_options), retry_up_to, warm),
+        lambda: preference_sweep(
+            S, grid, progress=progress, retry_up_to=retry_up_to, warm_start=warm, **ap_options
+        ),
     )
     table = pd.DataFrame(
         {

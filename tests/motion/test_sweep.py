@@ -160,3 +160,33 @@ def test_with_a_retry_limit_the_sweep_retries_only_where_its_answer_can_be_chose
             assert np.array_equal(swept.labels[point], expected.labels), point
             assert swept.table["converged"].iloc[point] == expected.converged
     assert kinds == {"kept above n/2", "retried"}  # both sides of the rule were exercised
+
+
+def test_a_warm_started_sweep_starts_each_point_from_the_messages_of_the_one_before(monkeypatch):
+    """SWEEP_WARM_START (benchmarks/sweep_warm_start.py; not the default): the first grid point
+    starts from zero messages, each later one from the final (R, A) of the point before it;
+    each point equals a direct AP run chained by hand, and the stored results keep no messages."""
+    import motion.ap.sweep as sweep_module
+    from motion.ap.sweep import preference_grid
+
+    assert sweep_module.SWEEP_WARM_START is False  # the default: every point from zero
+    monkeypatch.setattr(sweep_module, "SWEEP_WARM_START", True)
+    S, _ = blobs(3, per_group=6, seed=2)
+    options = {"max_iter": 400, "convergence_iter": 30}
+    SWEEP_MEMORY.clear()
+    swept = sweep_preferences(S, 12, **options)
+    cold = sweep_module.preference_sweep(S, preference_grid(S, 12), **options)
+    messages, differs = None, 0
+    for point, p in enumerate(preference_grid(S, 12)):
+        expected = affinity_propagation(
+            S, preference=p, init_messages=messages, return_messages=True, **options
+        )
+        messages = expected.messages
+        assert np.array_equal(swept.labels[point], expected.labels), point
+        assert swept.table["iterations"].iloc[point] == expected.n_iter, point
+        differs += swept.table["iterations"].iloc[point] != cold[point][1].n_iter
+    assert swept.table["iterations"].iloc[0] == cold[0][1].n_iter  # the first from zero too
+    assert differs > 0  # the later points did start elsewhere
+    warm = sweep_module.preference_sweep(S, preference_grid(S, 12), warm_start=True, **options)
+    assert all(result.messages is None for _, result in warm)  # no (n, n) pair per point kept
+    SWEEP_MEMORY.clear()

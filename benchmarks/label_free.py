@@ -134,6 +134,18 @@ def similarities(dataset) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, np.nd
     return true_labels(segments), found
 
 
+def branch_similarities(names: list[str], cache: Path):
+    """For each named shared set, fitted in turn: (data set name, its true labels, model id, S)
+    of every pipeline branch (not the squared forms, which are this script's own)."""
+    for name in names:
+        dataset = load_dataset(dataset_folder(name, cache))
+        print(f"{name}: fitting", flush=True)
+        truth, found = similarities(dataset)
+        for model, (S, _) in found.items():
+            if "²" not in model:
+                yield name, truth, model, S
+
+
 def best_at_k(S, features, truth, k: int, has_features: bool) -> tuple[float, str, float]:
     """AP at K's ARI, and the best ARI at K over AP and the baselines, with its algorithm."""
     with warnings.catch_warnings():

@@ -41,12 +41,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(ROOT))
 from common import write_results  # noqa: E402
-from label_free import dataset_folder, parsed, shared_sets_parser, similarities  # noqa: E402
+from label_free import branch_similarities, parsed, shared_sets_parser  # noqa: E402
 
 from motion.ap import sweep as sweeps  # noqa: E402
 from motion.ap.label_free import candidates, levels  # noqa: E402
 from motion.ap.sweep_memory import SWEEP_MEMORY  # noqa: E402
-from motion.models.datasets import load_dataset  # noqa: E402
 from motion.settings import SWEEP_POINTS, APSettings  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "sweep_retries.md"
@@ -104,20 +103,14 @@ def compare(before, after, n: int) -> dict:
 def main() -> None:
     args = parsed(shared_sets_parser(__doc__.splitlines()[0]))
     rows = []
-    for name in args.datasets.split(","):
-        dataset = load_dataset(dataset_folder(name, args.cache))
-        print(f"{name}: fitting", flush=True)
-        truth, found = similarities(dataset)
-        for model, (S, _) in found.items():
-            if "²" in model:  # the squared forms are label_free.py's, not a pipeline branch
-                continue
-            before, seconds_before = timed_sweep(S, truth, None)
-            after, seconds_after = timed_sweep(S, truth, NEW_RULE)
-            row = {"data set": name, "model": model, "n": len(S)}
-            row.update({"before s": seconds_before, "after s": seconds_after})
-            row.update(compare(before, after, len(S)))
-            rows.append(row)
-            print(row, flush=True)
+    for name, truth, model, S in branch_similarities(args.datasets.split(","), args.cache):
+        before, seconds_before = timed_sweep(S, truth, None)
+        after, seconds_after = timed_sweep(S, truth, NEW_RULE)
+        row = {"data set": name, "model": model, "n": len(S)}
+        row.update({"before s": seconds_before, "after s": seconds_after})
+        row.update(compare(before, after, len(S)))
+        rows.append(row)
+        print(row, flush=True)
     write(rows)
 
 

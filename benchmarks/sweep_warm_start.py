@@ -40,13 +40,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(1, str(ROOT))
 from common import write_results  # noqa: E402
-from label_free import dataset_folder, parsed, shared_sets_parser, similarities  # noqa: E402
+from label_free import branch_similarities, parsed, shared_sets_parser  # noqa: E402
 
 from motion.ap import sweep as sweeps  # noqa: E402
 from motion.ap.label_free import levels  # noqa: E402
 from motion.ap.sweep_memory import SWEEP_MEMORY  # noqa: E402
 from motion.data.metrics import scores  # noqa: E402
-from motion.models.datasets import load_dataset  # noqa: E402
 from motion.settings import SWEEP_POINTS, APSettings  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "sweep_warm_start.md"
@@ -120,20 +119,14 @@ def compare(cold, warm, n: int, truth) -> dict:
 def main() -> None:
     args = parsed(shared_sets_parser(__doc__.splitlines()[0]))
     rows = []
-    for name in args.datasets.split(","):
-        dataset = load_dataset(dataset_folder(name, args.cache))
-        print(f"{name}: fitting", flush=True)
-        truth, found = similarities(dataset)
-        for model, (S, _) in found.items():
-            if "²" in model:  # the squared forms are label_free.py's, not a pipeline branch
-                continue
-            cold, seconds_cold = timed_sweep(S, truth, False)
-            warm, seconds_warm = timed_sweep(S, truth, True)
-            row = {"data set": name, "model": model, "n": len(S)}
-            row.update({"cold s": seconds_cold, "warm s": seconds_warm})
-            row.update(compare(cold, warm, len(S), truth))
-            rows.append(row)
-            print(row, flush=True)
+    for name, truth, model, S in branch_similarities(args.datasets.split(","), args.cache):
+        cold, seconds_cold = timed_sweep(S, truth, False)
+        warm, seconds_warm = timed_sweep(S, truth, True)
+        row = {"data set": name, "model": model, "n": len(S)}
+        row.update({"cold s": seconds_cold, "warm s": seconds_warm})
+        row.update(compare(cold, warm, len(S), truth))
+        rows.append(row)
+        print(row, flush=True)
     sweeps.SWEEP_WARM_START = False
     write(rows)
 

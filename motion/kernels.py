@@ -22,9 +22,9 @@ import numpy as np
 def compile_kernels(dataset_folder: Path | str) -> None:
     """Compile every kernel: fit the DMPs and HMMs of the data set in ``dataset_folder`` and
     their similarities (the DMP's Euler loop, the HMM forward algorithm), roll one DMP out (the
-    generation's loop), run dense AP on both
-    and leveraged AP (the candidate-column kernels, float32 and float64) on the DMP features,
-    and fit and apply MiniRocket on a tiny panel."""
+    generation's loop), run dense AP on both (float64 and float32 messages) and leveraged AP
+    (the candidate-column kernels, float32 and float64) on the DMP features, and fit and apply
+    MiniRocket on a tiny panel."""
     from motion.ap.engine import AffinityPropagationWarning, affinity_propagation
     from motion.ap.leveraged import leveraged_affinity_propagation
     from motion.data.segmentation import segment_dataset
@@ -44,7 +44,8 @@ def compile_kernels(dataset_folder: Path | str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AffinityPropagationWarning)
         for _, similarity in fitted.values():
-            affinity_propagation(similarity.matrix)
+            for dtype in (np.float64, np.float32):  # the messages' type (float32 at size)
+                affinity_propagation(similarity.matrix, dtype=dtype)
         features = np.asarray(fitted["dmp"][1].features, dtype=float)
         for dtype in (np.float32, np.float64):
             leveraged_affinity_propagation(

@@ -15,7 +15,8 @@ KERNEL_MODULES = [
     "sktime.transformations.rocket._minirocket_multi_numba",
 ]
 
-# after compile_kernels, each public numba kernel of those modules: [cache hits, cache misses]
+# after compile_kernels, each numba kernel of those modules: [signatures loaded from the cache,
+# compilations]
 REPORT = f"""
 import importlib, json
 from numba.core.registry import CPUDispatcher
@@ -29,7 +30,7 @@ for name in {KERNEL_MODULES!r}:
             if kernel.targetoptions.get("inline", "never") == "always":
                 continue  # compiled into its callers, never called on its own
             counts[name + "." + attribute] = [
-                sum(kernel.stats.cache_hits.values()), sum(kernel.stats.cache_misses.values())
+                len(kernel.stats.cache_hits), sum(kernel.stats.cache_misses.values())
             ]
 print(json.dumps(counts))
 """
@@ -51,6 +52,9 @@ def test_every_kernel_compiled_once_is_loaded_from_numbas_cache_by_a_new_process
         "sktime.transformations.rocket._minirocket_multi_numba._transform_multi",
     } <= set(counts)
     project = {name: c for name, c in counts.items() if name.startswith("motion.")}
-    assert all(hits >= 1 and misses == 0 for hits, misses in project.values()), project
+    assert all(loaded >= 1 and misses == 0 for loaded, misses in project.values()), project
+    # AP's kernels for both message types: float64, and float32 (what make run's larger sets use)
+    ap = {name: c for name, c in project.items() if name.startswith("motion.ap.")}
+    assert all(loaded == 2 for loaded, _ in ap.values()), ap
     rocket = {name: c for name, c in counts.items() if "minirocket" in name and c != [0, 0]}
     assert rocket and all(misses == 0 for _, misses in rocket.values()), rocket

@@ -49,9 +49,10 @@ SILHOUETTE_MAX_CLUSTERS = 0.5
 # retry brings to n/2 clusters or fewer changes a level and the criteria's candidates. Not
 # adopted: None retries every point.
 SWEEP_RETRY_UP_TO: float | None = None
-# Each sweep point's AP starts from the messages of the point before it (lower preference)
-# instead of from zero: measured on the seven shared sets by the rule stated in
-# benchmarks/sweep_warm_start.py (results/sweep_warm_start.md).
+# True: each sweep point's AP starts from the messages of the point before it (the next lower
+# preference) instead of from zero. Measured by the rule stated in benchmarks/sweep_warm_start.py
+# (results/sweep_warm_start.md): 47 % less sweep time on blocks and NATOPS, but the levels move
+# on every model and the label-free choice on four of the twelve. Not adopted: False.
 SWEEP_WARM_START = False
 LABEL_FREE_POINTS = SWEEP_POINTS  # grid points of the sweep behind ``preference: silhouette``
 

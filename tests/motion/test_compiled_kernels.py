@@ -56,5 +56,7 @@ def test_every_kernel_compiled_once_is_loaded_from_numbas_cache_by_a_new_process
     # AP's kernels for both message types: float64, and float32 (what make run's larger sets use)
     ap = {name: c for name, c in project.items() if name.startswith("motion.ap.")}
     assert all(loaded == 2 for loaded, _ in ap.values()), ap
-    rocket = {name: c for name, c in counts.items() if "minirocket" in name and c != [0, 0]}
-    assert rocket and all(misses == 0 for _, misses in rocket.values()), rocket
+    rocket = {name: c for name, c in counts.items() if "minirocket" in name}
+    assert all(misses == 0 for _, misses in rocket.values()), rocket
+    for kernel in ("_fit_biases_multi", "_transform_multi"):  # what the rocket features call
+        assert rocket[f"{KERNEL_MODULES[-1]}.{kernel}"][0] >= 1, rocket

@@ -72,6 +72,12 @@ def _chosen_labels(sweep):
     return sweep.labels[row]
 
 
+def _level_counts(sweep) -> list[int]:
+    """The numbers of clusters of the sweep's levels, widest first."""
+    found = levels(sweep)
+    return [] if found.empty else found["n_clusters"].tolist()
+
+
 def compare(cold, warm, n: int, truth) -> dict:
     """What differs between the cold and the warm sweep of one S (the rule above)."""
     k_cold = cold.table["n_clusters"].to_numpy()
@@ -89,8 +95,7 @@ def compare(cold, warm, n: int, truth) -> dict:
         and warm.silhouette is not None
         and cold.silhouette.n_clusters == warm.silhouette.n_clusters
     )
-    levels_cold = levels(cold)["n_clusters"].tolist() if not levels(cold).empty else []
-    levels_warm = levels(warm)["n_clusters"].tolist() if not levels(warm).empty else []
+    levels_cold, levels_warm = _level_counts(cold), _level_counts(warm)
     ari = {}
     for name, labels in (("cold", labels_cold), ("warm", labels_warm)):
         ari[name] = np.nan if labels is None or truth is None else scores(labels, truth)["ari"]

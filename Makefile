@@ -78,8 +78,11 @@ ui: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	PYTHONWARNINGS='ignore:Function `dev_command` is superseded' \
 	  $(BIN)/dagster dev -w workspace.yaml -h 127.0.0.1 -p $(UI_PORT)
 
+# MLflow's job runner (GenAI jobs: judges, prompt optimisation; nine processes, ~25 s of CPU at
+# start) is off unless MLFLOW_SERVER_ENABLE_JOB_EXECUTION=true: nothing of the project uses it
 mlflow-ui: $(STAMP)
-	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db --port 5000
+	MLFLOW_SERVER_ENABLE_JOB_EXECUTION="$${MLFLOW_SERVER_ENABLE_JOB_EXECUTION:-false}" \
+	  $(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db --port 5000
 
 # A registered exemplar library over HTTP (POST /invocations): MLflow's scoring server behind
 # the request limits of resources/library_server.py. SERVE_MODEL=motion-lasa-fused SERVE_PORT=5002

@@ -239,5 +239,8 @@ def mlflow_server_process(folder: Path, workers: int = 1):
         "--workers", str(workers),
     ]  # fmt: skip
     url = f"http://127.0.0.1:{port}"
-    with server(command, folder / "mlflow-server.log", environment(), f"{url}/health") as process:
+    # as the project's `make mlflow-ui` and the README's server: no GenAI job runner (a Huey
+    # consumer per job function, about 55 s of CPU a server in the suite; nothing here uses jobs)
+    env = environment(MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false")
+    with server(command, folder / "mlflow-server.log", env, f"{url}/health") as process:
         yield url, process

@@ -254,6 +254,9 @@ def test_a_second_run_of_a_data_set_is_refused_in_one_line_naming_the_first(worl
     launch on blocks stops before its first step, naming the run that holds the data set; the
     first run goes on."""
     process = start_a_long_sweep(world)
+    # paused, not ended: it holds the data set as a running one does, without taking a core
+    # from the two launches below (its sweep of 8000 preferences took 34 s of CPU meanwhile)
+    os.killpg(process.pid, signal.SIGSTOP)
     try:
         [first] = _runs_of(world)
         second = run_command(materialize(world, "capture", n_points=5), in_process(world["env"]))
@@ -273,6 +276,7 @@ def test_a_second_run_of_a_data_set_is_refused_in_one_line_naming_the_first(worl
         assert len(_runs_of(world)) == 2  # it started none
     finally:
         os.killpg(process.pid, signal.SIGINT)
+        os.killpg(process.pid, signal.SIGCONT)
         process.wait(timeout=RUN_DEADLINE)
 
 

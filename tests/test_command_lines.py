@@ -29,6 +29,7 @@ KNOWN_ENTRY_POINTS = [
     ["benchmarks/ap_leveraged.py"],
     ["benchmarks/ap_switch.py"],
     ["benchmarks/distance_blocks.py"],
+    ["benchmarks/suite_processes.py"],
 ]
 # and every module and script the README and docs/ show
 ENTRY_POINTS = sorted(

@@ -78,7 +78,7 @@ ui: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	PYTHONWARNINGS='ignore:Function `dev_command` is superseded' \
 	  $(BIN)/dagster dev -w workspace.yaml -h 127.0.0.1 -p $(UI_PORT)
 
-# MLflow's job runner (GenAI jobs: judges, prompt optimisation; nine processes, ~25 s of CPU at
+# MLflow's job runner (GenAI jobs: judges, prompt optimisation; nine processes, ~20 s of CPU at
 # start) is off unless MLFLOW_SERVER_ENABLE_JOB_EXECUTION=true: nothing of the project uses it
 mlflow-ui: $(STAMP)
 	MLFLOW_SERVER_ENABLE_JOB_EXECUTION="$${MLFLOW_SERVER_ENABLE_JOB_EXECUTION:-false}" \

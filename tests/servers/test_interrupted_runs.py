@@ -252,7 +252,7 @@ def _runs_of(world) -> list:
 def test_a_second_run_of_a_data_set_is_refused_in_one_line_naming_the_first(world):
     """One run per data set at a time: while a CLI run of blocks is in progress, another CLI
     launch on blocks stops before its first step, naming the run that holds the data set; the
-    first run goes on."""
+    first run is still in progress (paused meanwhile, which holds the data set as running does)."""
     process = start_a_long_sweep(world)
     # paused, not ended: it holds the data set as a running one does, without taking a core
     # from the two launches below (its sweep of 8000 preferences took 34 s of CPU meanwhile)

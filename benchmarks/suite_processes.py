@@ -140,7 +140,7 @@ def report(processes: list[Seen], wall: float, status: int, command: str, interv
         kind = kind_of(p, by_pid)
         totals[kind][0] += 1
         totals[kind][1] += p.cpu
-    cpu = sum(p.cpu for p in processes)
+    cpu = sum(p.cpu for p in processes) or 0.01  # a command that took no CPU at all
     rows = ["| kind | processes | CPU s | share |", "|---|---:|---:|---:|"]
     for kind, (count, seconds) in sorted(totals.items(), key=lambda kv: -kv[1][1]):
         rows.append(f"| {kind} | {count} | {seconds:.1f} | {100 * seconds / cpu:.1f} % |")
@@ -155,7 +155,7 @@ def report(processes: list[Seen], wall: float, status: int, command: str, interv
         f"{interval} s; one run.",
         "",
         f"**Wall {wall:.0f} s, CPU {cpu:.0f} s over {len(processes)} processes: "
-        f"{cpu / wall:.2f} cores busy on average of the machine's {os.cpu_count()}.**",
+        f"{cpu / max(wall, 0.01):.2f} cores busy on average of the machine's {os.cpu_count()}.**",
     ]
     return rows + top, notes
 
